@@ -1,0 +1,253 @@
+"""JAAD parser: the five annotation kinds and the split lists -> TrackSegment.
+
+Layout and formats: ``docs/DATASETS.md`` (JAAD). Pure functions of files;
+vocabularies and column order come from ``data_manifest/jaad.json``.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from data_manifest import UNKNOWN_CODE, Manifest, UnknownLabel
+
+from .record import AnnotationError, TrackRows, TrackSegment, cut_segments
+from .xmlio import attr_float, attr_int, check_box, read_xml
+
+NAME = "jaad"
+DEFAULT_ROOT = "data/JAAD"
+HOW_TO_GET = (
+    "JAAD annotations: https://github.com/ykotseruba/JAAD (unpack so that DIR/annotations/video_0001.xml exists); "
+    "videos: the JAAD_clips archive from the same page, unpacked into DIR/JAAD_clips/."
+)
+ANNOTATION_DIRS = {
+    "annotations": "{clip}.xml",
+    "annotations_attributes": "{clip}_attributes.xml",
+    "annotations_traffic": "{clip}_traffic.xml",
+    "annotations_vehicle": "{clip}_vehicle.xml",
+    "annotations_appearance": "{clip}_appearance.xml",
+}
+BEHAVIOURAL_LABEL = "pedestrian"
+BYSTANDER_LABEL = "ped"
+
+
+def list_clips(root: Path) -> list[str]:
+    """Clip names that have a main annotation file, sorted."""
+    return sorted(p.stem for p in (Path(root) / "annotations").glob("video_*.xml"))
+
+
+def annotation_files(root: Path, clip: str) -> list[Path]:
+    """Every annotation file that ``parse_clip`` reads for ``clip`` (the unit's inputs)."""
+    return [Path(root) / d / pat.format(clip=clip) for d, pat in ANNOTATION_DIRS.items()]
+
+
+def video_path(root: Path, clip: str) -> Path:
+    return Path(root) / "JAAD_clips" / f"{clip}.mp4"
+
+
+def read_split_lists(root: Path) -> dict[str, dict[str, str]]:
+    """``split_ids/<scheme>/<split>.txt`` as scheme -> clip -> split."""
+    out: dict[str, dict[str, str]] = {}
+    base = Path(root) / "split_ids"
+    for scheme_dir in sorted(p for p in base.glob("*") if p.is_dir()):
+        clips: dict[str, str] = {}
+        for split in ("train", "val", "test"):
+            f = scheme_dir / f"{split}.txt"
+            if not f.exists():
+                continue
+            for line in f.read_text(encoding="utf-8", errors="strict").split():
+                if line in clips:
+                    raise AnnotationError(f, f"clip {line!r} is listed in both {clips[line]} and {split}")
+                clips[line] = split
+        out[scheme_dir.name] = clips
+    return out
+
+
+def check_split_lists(root: Path, manifest: Manifest) -> None:
+    """The dataset's own split files must agree with the manifest's copy (one source of truth)."""
+    for scheme, clips in read_split_lists(root).items():
+        s = manifest.split_schemes.get(scheme)
+        if s is None or s.kind != "lists":
+            continue
+        for clip, split in clips.items():
+            expected = manifest.split_of(clip, scheme)
+            if expected != split:
+                f = Path(root) / "split_ids" / scheme / f"{split}.txt"
+                raise AnnotationError(
+                    f, f"clip {clip!r} is in {split!r} here but in {expected!r} in data_manifest/jaad.json"
+                )
+
+
+def _encode(path, col, value, where):
+    try:
+        return col.encode(value)
+    except UnknownLabel as e:
+        raise AnnotationError(path, f"{where}: {e}") from None
+
+
+def _frame_table(path: Path, root_elem, columns, manifest_cols, where_kind: str) -> dict[int, list[float]]:
+    """Per-frame ``<frame id=... col=...>`` rows as frame -> codes (traffic, vehicle files)."""
+    table: dict[int, list[float]] = {}
+    for fr in root_elem.iter("frame"):
+        f = attr_int(path, fr, "id", f"{where_kind} frame")
+        table[f] = [_encode(path, c, fr.get(a), f"frame {f}") for a, c in zip(columns, manifest_cols)]
+    return table
+
+
+def _parse_scene(root: Path, clip: str, manifest: Manifest):
+    path = Path(root) / "annotations_traffic" / f"{clip}_traffic.xml"
+    el = read_xml(path)
+    cols = manifest.group("scene")
+    per_frame = [c for c in cols if c.name != "road_type"]
+    table = _frame_table(path, el, [c.name for c in per_frame], per_frame, "traffic")
+    rt = el.find("road_type")
+    road = _encode(path, manifest.column("scene", "road_type"), None if rt is None else (rt.text or "").strip(), "road_type")
+    return {f: v + [road] for f, v in table.items()}, len(cols)
+
+
+def _parse_ego(root: Path, clip: str, manifest: Manifest):
+    path = Path(root) / "annotations_vehicle" / f"{clip}_vehicle.xml"
+    el = read_xml(path)
+    col = manifest.column("ego", "vehicle_action")
+    return _frame_table(path, el, ["action"], [col], "vehicle"), 1
+
+
+def _parse_attributes(root: Path, clip: str, manifest: Manifest, video_attrs: dict[str, str]):
+    path = Path(root) / "annotations_attributes" / f"{clip}_attributes.xml"
+    el = read_xml(path)
+    cols = manifest.group("attributes")
+    intention_values = manifest.crossing["intention_values"]
+    out: dict[str, tuple[np.ndarray, float]] = {}
+    for ped in el.iter("pedestrian"):
+        pid = ped.get("id")
+        if not pid:
+            raise AnnotationError(path, "a <pedestrian> has no id")
+        raw = {**video_attrs, **ped.attrib}
+        vec = []
+        for c in cols:
+            value = raw.get(c.name)
+            if value is None:
+                raise AnnotationError(path, f"pedestrian {pid!r}: missing attribute {c.name!r}")
+            try:
+                vec.append(c.encode(value))
+            except (UnknownLabel, ValueError) as e:
+                raise AnnotationError(path, f"pedestrian {pid!r}: {e}") from None
+        label = ped.get(manifest.crossing["intention_attribute"])
+        if label not in intention_values:
+            raise AnnotationError(path, f"pedestrian {pid!r}: crossing={label!r}, expected one of {list(intention_values)}")
+        intention = intention_values[label]
+        out[pid] = (np.asarray(vec, np.float32), math.nan if intention is None else float(intention))
+    return out
+
+
+def _parse_appearance(root: Path, clip: str, manifest: Manifest) -> dict[str, dict[int, list[float]]]:
+    path = Path(root) / "annotations_appearance" / f"{clip}_appearance.xml"
+    el = read_xml(path)
+    cols = manifest.group("appearance")
+    out: dict[str, dict[int, list[float]]] = {}
+    for tr in el.iter("track"):
+        pid = tr.get("id")
+        rows = out.setdefault(pid, {})
+        for box in tr.iter("box"):
+            f = attr_int(path, box, "frame", f"track {pid!r} appearance box")
+            rows[f] = [_encode(path, c, box.get(c.name), f"track {pid!r} frame {f}") for c in cols]
+    return out
+
+
+def parse_clip(root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bool = False) -> list[TrackSegment]:
+    """All track segments of one clip.
+
+    Behavioural pedestrians (label ``pedestrian``) by default; with
+    ``all_pedestrians`` the bystanders (``ped``) too, with unknown codes for the
+    behaviour, attributes and crossing labels they lack. Groups (``people``)
+    are never pedestrians.
+    """
+    root = Path(root)
+    path = root / "annotations" / f"{clip}.xml"
+    el = read_xml(path)
+    task = el.find("meta/task")
+    if task is None:
+        raise AnnotationError(path, "no meta/task element (not a CVAT dump?)")
+    try:
+        n_frames = int(task.findtext("size"))
+        size = (int(task.findtext("original_size/width")), int(task.findtext("original_size/height")))
+    except (TypeError, ValueError):
+        raise AnnotationError(path, "meta/task/size or original_size is missing or not an integer") from None
+    video_attrs = {k: (task.findtext(f"video_attributes/{k}") or "").strip() for k in ("time_of_day", "weather", "location")}
+
+    labels = {BEHAVIOURAL_LABEL, BYSTANDER_LABEL} if all_pedestrians else {BEHAVIOURAL_LABEL}
+    behaviour_cols = manifest.group("behaviour")
+    cross_col = manifest.crossing["column"]
+    cross_vocab = manifest.crossing["vocab"]
+    positive = manifest.crossing["positive"]
+    occl = manifest.occlusion
+
+    tracks: list[TrackRows] = []
+    for tr in el.iter("track"):
+        label = tr.get("label")
+        if label not in labels:
+            continue
+        rows = None
+        for box in tr.iter("box"):
+            f = attr_int(path, box, "frame", f"{label} box")
+            attrs = {a.get("name"): (a.text or "").strip() for a in box.iter("attribute")}
+            pid = attrs.get("id")
+            if not pid:
+                raise AnnotationError(path, f"frame {f}: {label} box without an id attribute")
+            if rows is None:
+                rows = TrackRows(ped_id=pid, label=label)
+            elif pid != rows.ped_id:
+                raise AnnotationError(path, f"frame {f}: track {rows.ped_id!r} changes id to {pid!r}")
+            where = f"track {pid!r} frame {f}"
+            if box.get("outside", "0") == "1":
+                continue  # no box in this frame: a gap, cut into segments below
+            if not 0 <= f < n_frames:
+                raise AnnotationError(path, f"{where}: frame outside the clip's {n_frames} frames")
+            xyxy = [attr_float(path, box, k, where) for k in ("xtl", "ytl", "xbr", "ybr")]
+            check_box(path, xyxy, where)
+            rows.frames.append(f)
+            rows.boxes.append(xyxy)
+            rows.occlusion.append(_encode(path, occl, attrs.get("occlusion", "none"), where))
+            if label == BEHAVIOURAL_LABEL:
+                rows.behaviour.append([_encode(path, c, attrs.get(c.name), where) for c in behaviour_cols])
+                cross = attrs.get(cross_col)
+                if cross not in cross_vocab:
+                    raise AnnotationError(path, f"{where}: unknown value {cross!r} for {cross_col!r} (allowed: {', '.join(cross_vocab)})")
+                rows.crossing.append(1 if cross == positive else 0)
+            else:
+                rows.behaviour.append([UNKNOWN_CODE] * len(behaviour_cols))
+                rows.crossing.append(-1)
+        if rows is not None and rows.frames:
+            tracks.append(rows)
+
+    scene, n_scene = _parse_scene(root, clip, manifest)
+    ego, n_ego = _parse_ego(root, clip, manifest)
+    attributes = _parse_attributes(root, clip, manifest, video_attrs)
+    appearance = _parse_appearance(root, clip, manifest)
+    n_app = len(manifest.group("appearance"))
+    unknown_attr = np.array([c.encode(None) for c in manifest.group("attributes")], np.float32)
+    splits = {s: manifest.split_of(clip, s) for s in manifest.split_schemes}
+
+    segments: list[TrackSegment] = []
+    for rows in tracks:
+        if rows.label == BEHAVIOURAL_LABEL and rows.ped_id not in attributes:
+            raise AnnotationError(root / "annotations_attributes" / f"{clip}_attributes.xml",
+                                  f"no attributes for behavioural pedestrian {rows.ped_id!r}")
+        vec, intention = attributes.get(rows.ped_id, (unknown_attr, math.nan))
+        app = appearance.get(rows.ped_id, {})
+        per_frame = {
+            "behaviour": np.asarray(rows.behaviour, np.float32).reshape(-1, len(behaviour_cols)),
+            "scene": np.asarray([scene.get(f, [UNKNOWN_CODE] * n_scene) for f in rows.frames], np.float32).reshape(-1, n_scene),
+            "ego": np.asarray([ego.get(f, [UNKNOWN_CODE] * n_ego) for f in rows.frames], np.float32).reshape(-1, n_ego),
+            "appearance": np.asarray([app.get(f, [UNKNOWN_CODE] * n_app) for f in rows.frames], np.float32).reshape(-1, n_app),
+        }
+        try:
+            segments += cut_segments(
+                dataset=NAME, clip=clip, rows=rows, behavioural=rows.label == BEHAVIOURAL_LABEL,
+                fps=manifest.fps, image_size=size, per_frame=per_frame, attributes=vec,
+                intention=intention, splits=splits,
+            )
+        except ValueError as e:
+            raise AnnotationError(path, str(e)) from None
+    return segments

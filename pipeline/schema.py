@@ -1,0 +1,226 @@
+"""The shard schema: the single contract between the pipeline and the trainer.
+
+One HDF5 file per track segment (see :class:`pipeline.record.TrackSegment`),
+at ``<out>/<dataset>/<clip>/<ped_id>_s<segment>.h5`` with ids sanitised.
+
+Datasets (T = frames in the segment)
+
+=================  =========  ===================  ==========================================
+name               dtype      shape                meaning / units
+=================  =========  ===================  ==========================================
+frame_numbers      int32      (T,)                 frame numbers in the clip, consecutive
+boxes              float32    (T, 4)               [x1, y1, x2, y2], original-image pixels
+occlusion          int8       (T,)                 code in the manifest's occlusion vocabulary
+crossing           int8       (T,)                 1 crossing, 0 not, -1 unknown
+behaviour          float32    (T, C_behaviour)     manifest group codes (-1 / NaN = unknown)
+scene              float32    (T, C_scene)         manifest group codes
+ego                float32    (T, C_ego)           codes (JAAD) or values (PIE OBD, km/h ...)
+appearance         float32    (T, C_appearance)    manifest group codes
+attributes         float32    (C_attributes,)      static pedestrian attributes
+frames (opt.)      uint8      (T, 240, 420, 3)     RGB, resized from the original frame
+flow (opt.)        float16    (T, 2, 240, 420)     optical flow (dx, dy) in pixels of the
+                                                   240x420 frames; flow[t] goes from frame t-1
+                                                   to frame t; flow[0] is zero
+=================  =========  ===================  ==========================================
+
+Attributes: ``schema_version``, ``manifest_version``, ``dataset``, ``clip``,
+``ped_id``, ``segment``, ``label``, ``behavioural``, ``fps``, ``image_width``,
+``image_height``, ``intention`` (NaN = none), ``splits`` (JSON: scheme ->
+split), ``columns`` (JSON: group -> column names), ``frames_note`` (why frames
+are absent, empty when stored), ``flow_meta`` (JSON, when flow is present:
+method, model, weights hash, parameters) and ``checksum`` (SHA-256 over every
+dataset and attribute above, see :func:`content_checksum`).
+
+Every write goes to a temporary name in the same folder and is renamed into
+place, so a reader never sees a half-written shard under a final name.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .record import PER_FRAME_GROUPS, TrackSegment
+
+SCHEMA_VERSION = 1
+FRAME_HEIGHT, FRAME_WIDTH = 240, 420
+SHARD_SUFFIX = ".h5"
+# Chosen by bench/bench_shard_io.py (see its table in the README): one chunk per
+# frame so a window read touches exactly its frames; no compression, since
+# decompression costs more than the disk it saves on rendered and real frames.
+FRAME_CHUNK = (1, FRAME_HEIGHT, FRAME_WIDTH, 3)
+FRAME_COMPRESSION: str | None = None
+FLOW_CHUNK = (1, 2, FRAME_HEIGHT, FRAME_WIDTH)
+FLOW_DTYPE = np.float16
+
+_ANNOTATION_DATASETS = ("frame_numbers", "boxes", "occlusion", "crossing", *PER_FRAME_GROUPS, "attributes")
+
+
+class ShardError(ValueError):
+    """A shard that cannot be used; the message names the file and the reason."""
+
+    def __init__(self, path, reason: str):
+        super().__init__(f"{path}: {reason}")
+        self.path, self.reason = str(path), reason
+
+
+_SAFE = re.compile(r"[^A-Za-z0-9._-]")
+
+
+def safe_name(text: str) -> str:
+    """A file-name component from an annotation id: no separators, no NUL, no ``..``."""
+    name = _SAFE.sub("_", str(text)).strip(".")
+    if not name:
+        raise ValueError(f"identifier {text!r} leaves no usable file name")
+    return name
+
+
+def shard_relpath(dataset: str, clip: str, ped_id: str, segment: int) -> Path:
+    # PIE clips are "set01/video_0001": keep the set as a folder, each part sanitised.
+    clip_parts = [safe_name(p) for p in str(clip).split("/") if p not in ("", ".", "..")]
+    return Path(safe_name(dataset), *clip_parts, f"{safe_name(ped_id)}_s{int(segment)}{SHARD_SUFFIX}")
+
+
+def content_checksum(f: h5py.File) -> str:
+    """SHA-256 over every dataset's name, dtype, shape and bytes and every attribute but ``checksum``."""
+    h = hashlib.sha256()
+    for name in sorted(f.keys()):
+        d = f[name]
+        h.update(f"{name}|{d.dtype.str}|{d.shape}|".encode())
+        if d.ndim and d.shape[0]:
+            for i in range(0, d.shape[0], 64):
+                h.update(np.ascontiguousarray(d[i : i + 64]).tobytes())
+        else:
+            h.update(np.ascontiguousarray(d[()]).tobytes())
+    for key in sorted(k for k in f.attrs.keys() if k != "checksum"):
+        h.update(f"{key}={f.attrs[key]!r}".encode())
+    return h.hexdigest()
+
+
+@contextmanager
+def atomic_shard(path: Path, *, copy_from: Path | None = None):
+    """Yield an open HDF5 file at a temporary name; on success, checksum it and rename to ``path``.
+
+    With ``copy_from`` the temporary starts as a copy of that shard (to add flow).
+    On any exception the temporary is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        if copy_from is not None:
+            shutil.copyfile(copy_from, tmp)
+        with h5py.File(tmp, "r+" if copy_from is not None else "w") as f:
+            yield f
+            f.attrs["checksum"] = content_checksum(f)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_shard(
+    path: Path,
+    seg: TrackSegment,
+    *,
+    columns: dict[str, list[str]],
+    manifest_version: int,
+    frames: np.ndarray | None = None,
+    frames_note: str = "",
+) -> None:
+    """Write one segment (and its frames, uint8 (T, 240, 420, 3), when given) atomically."""
+    t = len(seg)
+    if frames is not None and frames.shape != (t, FRAME_HEIGHT, FRAME_WIDTH, 3):
+        raise ValueError(f"{seg.key}: frames have shape {frames.shape}, expected ({t}, {FRAME_HEIGHT}, {FRAME_WIDTH}, 3)")
+    with atomic_shard(path) as f:
+        f.create_dataset("frame_numbers", data=seg.frames.astype(np.int32))
+        f.create_dataset("boxes", data=seg.boxes.astype(np.float32))
+        f.create_dataset("occlusion", data=seg.occlusion.astype(np.int8))
+        f.create_dataset("crossing", data=seg.crossing.astype(np.int8))
+        for g in PER_FRAME_GROUPS:
+            f.create_dataset(g, data=seg.groups[g].astype(np.float32))
+        f.create_dataset("attributes", data=seg.attributes.astype(np.float32))
+        if frames is not None:
+            f.create_dataset("frames", data=frames.astype(np.uint8), chunks=FRAME_CHUNK, compression=FRAME_COMPRESSION)
+        a = f.attrs
+        a["schema_version"] = SCHEMA_VERSION
+        a["manifest_version"] = int(manifest_version)
+        a["dataset"], a["clip"], a["ped_id"], a["segment"] = seg.dataset, seg.clip, seg.ped_id, int(seg.segment)
+        a["label"], a["behavioural"], a["fps"] = seg.label, bool(seg.behavioural), float(seg.fps)
+        a["image_width"], a["image_height"] = int(seg.image_size[0]), int(seg.image_size[1])
+        a["intention"] = float(seg.intention)
+        a["splits"] = json.dumps(seg.splits, sort_keys=True)
+        a["columns"] = json.dumps(columns, sort_keys=True)
+        a["frames_note"] = "" if frames is not None else (frames_note or "no frames")
+
+
+def _check_version(path, f: h5py.File) -> None:
+    v = f.attrs.get("schema_version")
+    if v is None:
+        raise ShardError(path, "not a ptinet shard (no schema_version attribute)")
+    if int(v) != SCHEMA_VERSION:
+        raise ShardError(path, f"schema version {int(v)}, this ptinet reads version {SCHEMA_VERSION}; rerun `ptinet-prep extract`")
+
+
+def open_shard(path: Path) -> h5py.File:
+    """Open a shard for reading, checking that it is one of ours and of this schema version."""
+    try:
+        f = h5py.File(path, "r")
+    except (OSError, ValueError) as e:
+        raise ShardError(path, f"cannot open as HDF5 ({e})") from None
+    try:
+        _check_version(path, f)
+    except ShardError:
+        f.close()
+        raise
+    return f
+
+
+def read_record(path: Path) -> TrackSegment:
+    """The annotation part of a shard as a :class:`TrackSegment` (no frames or flow)."""
+    with open_shard(path) as f:
+        try:
+            a = f.attrs
+            return TrackSegment(
+                dataset=str(a["dataset"]), clip=str(a["clip"]), ped_id=str(a["ped_id"]), segment=int(a["segment"]),
+                label=str(a["label"]), behavioural=bool(a["behavioural"]), fps=float(a["fps"]),
+                image_size=(int(a["image_width"]), int(a["image_height"])),
+                frames=f["frame_numbers"][()], boxes=f["boxes"][()], occlusion=f["occlusion"][()],
+                crossing=f["crossing"][()], groups={g: f[g][()] for g in PER_FRAME_GROUPS},
+                attributes=f["attributes"][()], intention=float(a["intention"]), splits=json.loads(a["splits"]),
+            )
+        except (KeyError, OSError, ValueError) as e:
+            raise ShardError(path, f"missing or unreadable field: {e}") from None
+
+
+def verify_shard(path: Path) -> None:
+    """Raise :class:`ShardError` unless the shard opens, has every field and matches its checksum."""
+    with open_shard(path) as f:
+        missing = [n for n in _ANNOTATION_DATASETS if n not in f]
+        if missing:
+            raise ShardError(path, f"missing datasets {missing}")
+        stored = f.attrs.get("checksum")
+        if stored is None:
+            raise ShardError(path, "no checksum attribute")
+        try:
+            actual = content_checksum(f)
+        except (OSError, ValueError) as e:
+            raise ShardError(path, f"unreadable content ({e})") from None
+        if actual != stored:
+            raise ShardError(path, "checksum mismatch: the shard is corrupt")
+
+
+def list_shards(out: Path) -> list[Path]:
+    """Every shard under ``out`` (temporary files excluded), sorted."""
+    return sorted(p for p in Path(out).rglob(f"*{SHARD_SUFFIX}") if not p.name.startswith("."))

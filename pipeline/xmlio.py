@@ -1,0 +1,71 @@
+"""Safe XML reading shared by the JAAD and PIE parsers.
+
+Annotation files may come from anywhere, so they are parsed with defusedxml:
+entity-expansion bombs and external entities are refused, and a file above
+``MAX_XML_BYTES`` is refused before it is read.
+"""
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import defusedxml.ElementTree as SafeET
+from defusedxml import DefusedXmlException
+
+from .record import AnnotationError
+
+MAX_XML_BYTES = 256 * 1024 * 1024  # the largest real JAAD/PIE file is well under this
+
+
+def read_xml(path: Path, *, max_bytes: int = MAX_XML_BYTES) -> ET.Element:
+    """Parse ``path`` and return its root element, or raise :class:`AnnotationError`."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise AnnotationError(path, "missing annotation file") from None
+    except OSError as e:
+        raise AnnotationError(path, f"cannot read: {e.strerror}") from None
+    if size > max_bytes:
+        raise AnnotationError(path, f"file is {size} bytes, above the {max_bytes}-byte limit for annotation XML")
+    try:
+        return SafeET.parse(path, forbid_dtd=True).getroot()
+    except DefusedXmlException as e:
+        raise AnnotationError(path, f"refused unsafe XML ({type(e).__name__})") from None
+    except ET.ParseError as e:
+        raise AnnotationError(path, f"malformed XML: {e}") from None
+    except (OSError, UnicodeError, ValueError) as e:
+        raise AnnotationError(path, f"cannot parse: {e}") from None
+
+
+def attr_float(path: Path, elem: ET.Element, name: str, where: str) -> float:
+    """A finite float attribute of ``elem``, or an :class:`AnnotationError` naming ``where``."""
+    raw = elem.get(name)
+    if raw is None:
+        raise AnnotationError(path, f"{where}: missing attribute {name!r}")
+    try:
+        value = float(raw)
+    except ValueError:
+        raise AnnotationError(path, f"{where}: attribute {name!r} is not a number: {raw!r}") from None
+    if not math.isfinite(value):
+        raise AnnotationError(path, f"{where}: attribute {name!r} is not finite: {raw!r}")
+    return value
+
+
+def attr_int(path: Path, elem: ET.Element, name: str, where: str) -> int:
+    raw = elem.get(name)
+    if raw is None:
+        raise AnnotationError(path, f"{where}: missing attribute {name!r}")
+    try:
+        return int(raw)
+    except ValueError:
+        raise AnnotationError(path, f"{where}: attribute {name!r} is not an integer: {raw!r}") from None
+
+
+def check_box(path: Path, box: list[float], where: str) -> None:
+    x1, y1, x2, y2 = box
+    if not (x2 > x1 and y2 > y1):
+        raise AnnotationError(path, f"{where}: box {box} is empty or inverted (need x2 > x1 and y2 > y1)")
+    if max(abs(v) for v in box) > 1e5:
+        raise AnnotationError(path, f"{where}: box {box} is implausibly far outside the image")

@@ -1,0 +1,36 @@
+"""Shared fixtures: the real annotations from ../shared, unpacked once per session."""
+from __future__ import annotations
+
+import os
+import tarfile
+import zipfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("PTINET_SHARED", REPO.parent / "shared"))
+JAAD_TAR = SHARED / "data" / "jaad" / "JAAD-annotations.tar.xz"
+PIE_ZIP = SHARED / "data" / "pie" / "annotations_attributes.zip"
+
+
+@pytest.fixture(scope="session")
+def jaad_root(tmp_path_factory) -> Path:
+    """The real JAAD annotations (no videos), unpacked into a temporary folder."""
+    if not JAAD_TAR.exists():
+        pytest.skip(f"real JAAD annotations not found at {JAAD_TAR} (../shared is absent)")
+    dest = tmp_path_factory.mktemp("jaad_real")
+    with tarfile.open(JAAD_TAR, "r:xz") as tar:
+        tar.extractall(dest, filter="data")
+    return dest / "JAAD"
+
+
+@pytest.fixture(scope="session")
+def pie_attributes_root(tmp_path_factory) -> Path:
+    """The real PIE attribute files, unpacked: ROOT/annotations_attributes/setXX/..."""
+    if not PIE_ZIP.exists():
+        pytest.skip(f"real PIE attributes not found at {PIE_ZIP} (../shared is absent)")
+    dest = tmp_path_factory.mktemp("pie_real")
+    with zipfile.ZipFile(PIE_ZIP) as z:
+        z.extractall(dest)
+    return dest
