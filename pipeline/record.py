@@ -119,6 +119,10 @@ def cut_segments(
 
     ``per_frame`` holds each per-frame group as (T, C) aligned with ``rows``.
     """
+    lengths = {"frames": len(rows.frames), "boxes": len(rows.boxes), "occlusion": len(rows.occlusion),
+               "crossing": len(rows.crossing), **{g: len(a) for g, a in per_frame.items()}}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f"track {rows.ped_id!r}: per-frame rows differ in length: {lengths}")
     frames = np.asarray(rows.frames, dtype=np.int32)
     order = np.argsort(frames, kind="stable")
     frames = frames[order]

@@ -1,0 +1,60 @@
+"""Window cutting from shards."""
+import math
+
+import numpy as np
+import pytest
+
+from model.windows import WindowSpec, horizon_frames, load_windows
+from pipeline import schema
+from pipeline.record import PER_FRAME_GROUPS, TrackSegment
+
+
+def write(tmp_path, ped, t, crossing_from=None, split="train", behavioural=True):
+    x = np.arange(t, dtype=np.float32)
+    cross = np.zeros(t, np.int8)
+    if crossing_from is not None:
+        cross[crossing_from:] = 1
+    seg = TrackSegment(
+        dataset="jaad", clip=f"clip_{ped}", ped_id=ped, segment=0, label="pedestrian", behavioural=behavioural,
+        fps=30.0, image_size=(1920, 1080), frames=np.arange(100, 100 + t, dtype=np.int32),
+        boxes=np.stack([x, x, x + 10, x + 20], 1), occlusion=np.zeros(t, np.int8), crossing=cross,
+        groups={g: np.zeros((t, 2), np.float32) for g in PER_FRAME_GROUPS}, attributes=np.ones(3, np.float32),
+        intention=math.nan, splits={"default": split},
+    )
+    p = tmp_path / schema.shard_relpath("jaad", seg.clip, ped, 0)
+    schema.write_shard(p, seg, columns={}, manifest_version=1)
+    return p
+
+
+def test_starts_follow_protocol_formula():
+    assert list(WindowSpec(obs_len=16, horizon=15, stride=16).starts(63)) == [0, 16, 32]
+    assert list(WindowSpec(obs_len=15, horizon=45, stride=7, min_track_len=61).starts(60)) == []
+    assert list(WindowSpec(obs_len=15, horizon=45, stride=7, min_track_len=61).starts(74)) == [0, 7, 14]
+    with pytest.raises(ValueError, match="stride"):
+        WindowSpec(stride=0)
+
+
+def test_horizon_frames():
+    assert [horizon_frames(s, 30) for s in (0.5, 1.0, 1.5)] == [15, 30, 45]
+    assert [horizon_frames(s, 10) for s in (0.5, 1.0, 1.5)] == [5, 10, 15]
+    with pytest.raises(ValueError):
+        horizon_frames(0.25, 10)
+
+
+def test_load_windows_contents_split_and_crossing_drop(tmp_path):
+    a = write(tmp_path, "a", 70)
+    b = write(tmp_path, "b", 70, crossing_from=20)  # second observation [16, 32) contains crossing
+    write(tmp_path, "c", 70, split="test")
+    write(tmp_path, "d", 70, behavioural=False)
+    spec = WindowSpec(obs_len=16, horizon=15, stride=16)
+    w = load_windows(sorted(tmp_path.rglob("*.h5")), spec, scheme="default", split="train")
+    assert len(w) == 3 + 1 and w.dropped_crossing_in_obs == 2
+    i = w.clip.index("clip_a")
+    np.testing.assert_array_equal(w.obs_boxes[i, :, 0], np.arange(16))
+    np.testing.assert_array_equal(w.future_boxes[i, :, 0], np.arange(16, 31))
+    assert w.first_frame[i] == 100 and w.shard[i] == str(a)
+    assert w.groups["scene"].shape == (4, 16, 2) and w.attributes.shape == (4, 3)
+    assert str(b) in w.shard and w.future_crossing[w.shard.index(str(b))].max() == 1
+    # order does not change the index hash; a different window set does
+    assert w.index_hash() == w.subset(np.arange(len(w))[::-1]).index_hash()
+    assert w.index_hash() != w.subset([0, 1]).index_hash()
