@@ -1,0 +1,145 @@
+"""Evaluation protocols, named and defined exactly as in ``docs/PROTOCOLS.md``.
+
+A protocol fixes which pedestrians and windows are scored and which metrics
+are reported. Each horizon of a protocol is its own window set (longer
+horizons have fewer windows); :func:`window_sets` turns a protocol and a
+dataset's frame rate into the :class:`~model.windows.WindowSpec` of each set.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from .windows import WindowSpec, horizon_frames
+
+DEFAULT_SPLIT_SCHEME = "default"
+
+
+@dataclass(frozen=True)
+class WindowSet:
+    """One scored set of windows: its label (``"0.5s"``, ``"45f"``), spec and metrics."""
+
+    label: str
+    spec: WindowSpec
+    trajectory_metrics: tuple[str, ...]
+    intention: bool
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """An evaluation protocol.
+
+    ``horizons_s`` are horizons in seconds, converted to frames by the
+    dataset's fps (``ptinet``); ``horizon_frames`` is a single horizon fixed
+    in frames (``pie``, defined at 30 fps). ``peers`` records, per published
+    method, which pedestrians it was evaluated on, as far as it is known.
+    """
+
+    name: str
+    description: str
+    obs_len: int
+    stride: int
+    min_track_len: int
+    behavioural_only: bool
+    drop_crossing_in_obs: bool
+    trajectory_metrics: tuple[str, ...]
+    intention: bool
+    horizons_s: tuple[float, ...] = ()
+    horizon_frames: int = 0
+    defined_at_fps: float = 0.0
+    peers: tuple[tuple[str, str], ...] = ()
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["peers"] = dict(self.peers)
+        return d
+
+
+PTINET = Protocol(
+    name="ptinet",
+    description=(
+        "PTINet paper (inherited from PV-LSTM): behavioural pedestrians; observation 16 frames; "
+        "horizons 0.5/1.0/1.5 s, each its own window set; starts every 16 frames (observations do not "
+        "overlap); windows whose observation already contains a crossing frame are dropped. ADE/FDE of "
+        "box centres in original pixels, pooled over all windows of the split. Intention: crossing state "
+        "of every future step, and per window crossing anywhere in the horizon; crossing is positive."
+    ),
+    obs_len=16,
+    stride=16,
+    min_track_len=0,
+    behavioural_only=True,
+    drop_crossing_in_obs=True,
+    trajectory_metrics=("ADE", "FDE"),
+    intention=True,
+    horizons_s=(0.5, 1.0, 1.5),
+    peers=(
+        ("PTINet", "behavioural pedestrians (JAAD track label 'pedestrian'), split as in its own code (ptinet70 on JAAD)"),
+    ),
+)
+
+PIE = Protocol(
+    name="pie",
+    description=(
+        "PIEPredict (also BiTraP, SGNet): all pedestrians; observation 15 frames, prediction 45; tracks "
+        "shorter than 61 frames skipped; starts every 7 frames (range(0, len - 60 + 1, 7)); no window is "
+        "dropped. MSE@15/30/45 over the 4 box coordinates and C_MSE / CF_MSE over the 2 centre "
+        "coordinates, in pixels^2, pooled over all windows. Best-of-K (K = 20) for BiTraP and SGNet."
+    ),
+    obs_len=15,
+    stride=7,
+    min_track_len=61,
+    behavioural_only=False,
+    drop_crossing_in_obs=False,
+    trajectory_metrics=("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"),
+    intention=False,
+    horizon_frames=45,
+    defined_at_fps=30.0,
+    peers=(
+        ("PIEPredict", "PIE: all annotated pedestrians (every PIE pedestrian has intention annotations). "
+         "JAAD: not stated in docs/PROTOCOLS.md; unknown here."),
+        ("BiTraP", "PIE: all pedestrians with intention annotations, best-of-20 for BiTraP-NP/-D. "
+         "JAAD: pedestrian selection not stated in docs/PROTOCOLS.md; unknown here."),
+        ("SGNet", "PIE: all pedestrians with intention annotations, best-of-20. "
+         "JAAD: pedestrian selection not stated in docs/PROTOCOLS.md; unknown here."),
+        ("Linear", "as quoted by the PTINet paper from PIEPredict's table; selection as PIEPredict."),
+        ("ours", "every pedestrian present in the shards (behavioural_only False): on JAAD this includes "
+         "bystanders only when the shards were extracted with all pedestrians."),
+    ),
+)
+
+PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (PTINET, PIE)}
+
+
+def get_protocol(name: str) -> Protocol:
+    try:
+        return PROTOCOLS[name]
+    except KeyError:
+        raise ValueError(f"unknown protocol {name!r}; expected one of {sorted(PROTOCOLS)}") from None
+
+
+def window_sets(protocol: Protocol, fps: float) -> list[WindowSet]:
+    """The window sets of ``protocol`` on a dataset recorded at ``fps``."""
+    if protocol.horizons_s:
+        horizons = [(f"{s:.1f}s", horizon_frames(s, fps)) for s in protocol.horizons_s]
+    else:
+        if protocol.defined_at_fps and abs(fps - protocol.defined_at_fps) > 1e-6:
+            raise ValueError(
+                f"protocol {protocol.name!r} is defined in frames at {protocol.defined_at_fps:g} fps, "
+                f"the shards are at {fps:g} fps"
+            )
+        horizons = [(f"{protocol.horizon_frames}f", protocol.horizon_frames)]
+    return [
+        WindowSet(
+            label=label,
+            spec=WindowSpec(
+                obs_len=protocol.obs_len,
+                horizon=n,
+                stride=protocol.stride,
+                min_track_len=protocol.min_track_len,
+                drop_crossing_in_obs=protocol.drop_crossing_in_obs,
+                behavioural_only=protocol.behavioural_only,
+            ),
+            trajectory_metrics=protocol.trajectory_metrics,
+            intention=protocol.intention,
+        )
+        for label, n in horizons
+    ]
