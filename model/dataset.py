@@ -1,0 +1,125 @@
+"""A torch Dataset over :class:`model.windows.Windows`, reading frames and flow per window.
+
+Annotation arrays are already in memory (``load_windows``); frames and flow
+stay in the shards and are sliced per window (``frames[start:start + m]``),
+through HDF5 handles that each DataLoader worker opens lazily for itself.
+Videos are never decoded here. Items are dicts of numpy arrays, raw as the
+shards store them (pixels, codes); :class:`model.network.PTINet` normalises.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
+
+from pipeline.schema import ShardError, open_shard
+
+from .windows import Windows
+
+MEDIA = ("frames", "flow")
+
+
+def shards_lacking(windows: Windows, name: str) -> list[str]:
+    """The shards of ``windows`` that have no dataset ``name`` (``frames`` or ``flow``), sorted."""
+    lacking = []
+    for path in sorted(set(windows.shard)):
+        with open_shard(Path(path)) as f:
+            if name not in f:
+                lacking.append(path)
+    return lacking
+
+
+def require_media(windows: Windows, name: str) -> None:
+    """Raise :class:`ShardError` naming the first shard of ``windows`` without ``name``."""
+    lacking = shards_lacking(windows, name)
+    if lacking:
+        with open_shard(Path(lacking[0])) as f:
+            note = str(f.attrs.get("frames_note", "")) if name == "frames" else ""
+        why = f" ({note})" if note else ""
+        raise ShardError(lacking[0], f"the model uses {name} but this shard has none{why}; "
+                         f"{len(lacking)} of {len(set(windows.shard))} shards lack them (train with --no-{name})")
+
+
+def dataset_of(windows: Windows) -> str:
+    """The one dataset name that every shard of ``windows`` carries."""
+    names = {}
+    for path in sorted(set(windows.shard)):
+        with open_shard(Path(path)) as f:
+            names.setdefault(str(f.attrs["dataset"]), path)
+    if len(names) != 1:
+        raise ValueError(f"windows come from {len(names)} datasets {sorted(names)}, expected exactly one "
+                         f"(e.g. {names})")
+    return next(iter(names))
+
+
+class WindowDataset(Dataset):
+    """Item ``i`` of ``windows`` as a dict of arrays (m observed, n future steps).
+
+    ``obs_boxes`` (m, 4) and ``future_boxes`` (n, 4) float32 pixels,
+    ``image_size`` (2,), ``obs_crossing`` (m,) and ``future_crossing`` (n,)
+    int64, ``behaviour``/``scene``/``ego``/``appearance`` (m, C) codes,
+    ``attributes`` (C_a,), ``index`` (); with ``frames=True`` ``frames``
+    (m, 240, 420, 3) uint8, with ``flow=True`` ``flow`` (m, 2, 240, 420) float16.
+    """
+
+    def __init__(self, windows: Windows, *, frames: bool = False, flow: bool = False):
+        self.windows, self.use = windows, {"frames": frames, "flow": flow}
+        self._files: dict[str, object] = {}
+        self._pid = None
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_files"], state["_pid"] = {}, None  # each worker opens its own handles
+        return state
+
+    def _file(self, path: str):
+        if self._pid != os.getpid():
+            self._files, self._pid = {}, os.getpid()
+        f = self._files.get(path)
+        if f is None:
+            f = self._files[path] = open_shard(Path(path))
+        return f
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files = {}
+
+    def __getitem__(self, i: int) -> dict[str, np.ndarray]:
+        w = self.windows
+        item = {
+            "obs_boxes": w.obs_boxes[i], "future_boxes": w.future_boxes[i],
+            "image_size": w.image_size[i].astype(np.float32),
+            "obs_crossing": w.obs_crossing[i].astype(np.int64), "future_crossing": w.future_crossing[i].astype(np.int64),
+            "attributes": w.attributes[i], "index": np.int64(i),
+            **{g: a[i] for g, a in w.groups.items()},
+        }
+        start, m = int(w.start[i]), w.spec.obs_len
+        for name in MEDIA:
+            if not self.use[name]:
+                continue
+            f = self._file(w.shard[i])
+            if name not in f:
+                raise ShardError(w.shard[i], f"the model uses {name} but this shard has none")
+            item[name] = f[name][start : start + m]
+        return item
+
+
+def window_loader(dataset: WindowDataset, *, batch_size: int, shuffle: bool, seed: int = 0, epoch: int = 0,
+                  workers: int = 0, rank: int = 0, world_size: int = 1) -> DataLoader:
+    """A DataLoader whose order depends only on ``(seed, epoch)``; with ``world_size > 1`` each
+    rank reads its own part through a :class:`DistributedSampler`."""
+    g = torch.Generator()
+    g.manual_seed(seed * 1_000_003 + epoch)
+    sampler = None
+    if world_size > 1:
+        sampler = DistributedSampler(dataset, num_replicas=world_size, rank=rank, shuffle=shuffle, seed=seed)
+        sampler.set_epoch(epoch)
+    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle if sampler is None else False, sampler=sampler,
+                      num_workers=workers, generator=g, persistent_workers=False, drop_last=False)

@@ -1,0 +1,71 @@
+"""Predictions of a trained PTINet on windows, in pixels: what the evaluator calls.
+
+``predict_windows(model, config, windows, horizon=n)`` runs the deterministic
+prediction (every VAE latent at its posterior mean) and, with ``samples=K``,
+K more passes with latents drawn from the posterior (for best-of-K metrics),
+seeded so that the same call gives the same samples.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .dataset import WindowDataset, require_media, window_loader
+from .windows import Windows
+
+
+@dataclass
+class Prediction:
+    """``boxes`` (N, n, 4) float64 pixels [x1, y1, x2, y2]; ``crossing_prob`` (N, n) float64;
+    ``sampled_boxes`` (K, N, n, 4) float64 pixels or None when ``samples == 0``."""
+
+    boxes: np.ndarray
+    crossing_prob: np.ndarray
+    sampled_boxes: np.ndarray | None = None
+
+
+def _to(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+@torch.no_grad()
+def predict_windows(model, config, windows: Windows, *, horizon: int, samples: int = 0, batch_size: int = 256,
+                    seed: int = 0) -> Prediction:
+    """Predict ``horizon`` future steps for every window (``config``: the run's ``TrainConfig``)."""
+    if horizon < 1:
+        raise ValueError(f"predict_windows: horizon must be >= 1, got {horizon}")
+    if samples < 0:
+        raise ValueError(f"predict_windows: samples must be >= 0, got {samples}")
+    cfg = model.config
+    for name in ("frames", "flow"):
+        if getattr(cfg, f"use_{name}") and len(windows):
+            require_media(windows, name)
+    n = len(windows)
+    boxes = np.zeros((n, horizon, 4))
+    prob = np.zeros((n, horizon))
+    sampled = np.zeros((samples, n, horizon, 4)) if samples else None
+    if n == 0:
+        return Prediction(boxes, prob, sampled)
+    device = next(model.parameters()).device
+    was_training = model.training
+    model.eval()
+    data = WindowDataset(windows, frames=cfg.use_frames, flow=cfg.use_flow)
+    loader = window_loader(data, batch_size=batch_size, shuffle=False, workers=getattr(config, "workers", 0))
+    devices = [device.index] if device.type == "cuda" else []
+    try:
+        with torch.random.fork_rng(devices=devices):
+            torch.manual_seed(seed)
+            for batch in loader:
+                idx = batch["index"].numpy()
+                batch = _to(batch, device)
+                out = model(batch, horizon=horizon, sample=False)
+                boxes[idx] = out["boxes"].double().cpu().numpy()
+                prob[idx] = torch.sigmoid(out["cross_logit"]).double().cpu().numpy()
+                for k in range(samples):
+                    sampled[k, idx] = model(batch, horizon=horizon, sample=True)["boxes"].double().cpu().numpy()
+    finally:
+        data.close()
+        model.train(was_training)
+    return Prediction(boxes, prob, sampled)

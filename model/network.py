@@ -1,0 +1,274 @@
+"""PTINet: encoders -> concatenated features F -> trajectory and intention decoders.
+
+Inputs are the raw window arrays (see :mod:`model.dataset`); the model does its
+own normalisation so that a checkpoint alone turns windows into pixels:
+
+* boxes ``[x1, y1, x2, y2]`` are divided by the clip's image size
+  ``[w, h, w, h]``; velocities are frame-to-frame differences of those
+  normalised boxes (0 at the first observed step) divided by ``vel_std``, their
+  per-coordinate standard deviation over the training windows. Predicted
+  velocities are multiplied back by ``vel_std``, summed from the last observed
+  box and multiplied by the image size: predictions come out in pixels.
+* categorical group columns are one-hot (width from ``data_manifest``,
+  code -1 -> all zeros); numeric columns are standardised with the training
+  windows' mean and standard deviation (NaN -> 0 after standardising).
+* frames uint8 -> [0, 1]; flow (pixels of the 240x420 frames) / ``flow_scale``.
+
+The normalisation statistics are buffers, so they travel in the state dict.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH
+
+from .encoders import AttributeMLP, FlowEncoder, FrameEncoder, LSTMEncoder, LSTMVAE
+
+SEQUENCE_GROUPS = ("behaviour", "scene", "ego")
+CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture and input layout. Defaults are the paper's sizes.
+
+    ``<group>_columns`` give each column's one-hot width (its vocabulary size)
+    or 0 for a numeric column; an empty tuple means the dataset lacks the group.
+    Build them from a manifest with :meth:`for_manifest`.
+    """
+
+    behaviour_columns: tuple[int, ...] = ()
+    scene_columns: tuple[int, ...] = ()
+    ego_columns: tuple[int, ...] = ()
+    attributes_columns: tuple[int, ...] = ()
+    hidden: int = 512
+    latent: int = 64
+    layers: int = 2
+    attributes_hidden: int = 64
+    decoder_hidden: int = 512
+    use_vae: bool = True
+    use_behaviour: bool = True
+    use_scene: bool = True
+    use_attributes: bool = True
+    use_ego: bool = True
+    use_frames: bool = False
+    use_flow: bool = False
+    conv_filters: int = 32
+    conv_kernel: int = 5
+    frame_feature: int = 256
+    frame_downsample: int = 1
+    flow_backbone: str = "resnet50"
+    flow_feature: int = 256
+    flow_temporal: str = "mean"
+    flow_downsample: int = 1
+    flow_scale: float = 10.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name.endswith("_columns"):
+                object.__setattr__(self, f.name, tuple(int(w) for w in v))  # lists from a checkpoint
+        for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample", "flow_downsample"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"ModelConfig.{name} must be >= 1, got {getattr(self, name)}")
+
+    @classmethod
+    def for_manifest(cls, manifest, **overrides) -> "ModelConfig":
+        """Column layouts of ``manifest`` (a :class:`data_manifest.Manifest`) plus ``overrides``."""
+        cols = {
+            f"{g}_columns": tuple(c.width if c.categorical else 0 for c in manifest.group(g)) for g in CONTEXT_GROUPS
+        }
+        return cls(**{**cols, **overrides})
+
+    def width(self, group: str) -> int:
+        """Input width of a context group after one-hot expansion (0 = absent)."""
+        return sum(max(w, 1) for w in getattr(self, f"{group}_columns"))
+
+    def active(self, group: str) -> bool:
+        return getattr(self, f"use_{group}") and self.width(group) > 0
+
+
+class GroupCoder(nn.Module):
+    """Raw codes (..., C) -> model inputs (..., width): one-hot categorical, standardised numeric."""
+
+    def __init__(self, *, columns: tuple[int, ...]):
+        super().__init__()
+        self.columns = tuple(columns)
+        self.width = sum(max(w, 1) for w in self.columns)
+        self.register_buffer("mean", torch.zeros(len(self.columns)))
+        self.register_buffer("std", torch.ones(len(self.columns)))
+
+    def fit(self, codes: np.ndarray) -> None:
+        """Mean and std of the numeric columns over ``codes`` (..., C), ignoring NaN."""
+        flat = np.asarray(codes, np.float64).reshape(-1, len(self.columns))
+        for j, w in enumerate(self.columns):
+            col = flat[:, j][np.isfinite(flat[:, j])]
+            if w == 0 and len(col):
+                self.mean[j] = float(col.mean())
+                self.std[j] = float(col.std()) if col.std() > 1e-6 else 1.0
+
+    def forward(self, codes: torch.Tensor) -> torch.Tensor:
+        if codes.shape[-1] != len(self.columns):
+            raise ValueError(f"GroupCoder: expected {len(self.columns)} columns, got shape {tuple(codes.shape)}")
+        parts = []
+        for j, w in enumerate(self.columns):
+            x = codes[..., j]
+            if w == 0:
+                parts.append(torch.nan_to_num((x - self.mean[j]) / self.std[j], nan=0.0).unsqueeze(-1))
+            else:
+                idx = torch.nan_to_num(x, nan=-1.0).long()
+                valid = (idx >= 0) & (idx < w)
+                parts.append(F.one_hot(idx.clamp(0, w - 1), w).to(codes.dtype) * valid.unsqueeze(-1))
+        return torch.cat(parts, dim=-1)
+
+
+class StepDecoder(nn.Module):
+    """LSTM decoder whose initial state comes from F, fed its own output back step by step.
+
+    ``forward(feature (B, D), first (B, in_dim), horizon, step) -> (B, horizon, out_dim)``
+    where ``step(prev_input, output) -> next_input`` closes the loop.
+    """
+
+    def __init__(self, *, feature_dim: int, in_dim: int, out_dim: int, hidden: int = 512):
+        super().__init__()
+        self.init_h = nn.Linear(feature_dim, hidden)
+        self.init_c = nn.Linear(feature_dim, hidden)
+        self.cell = nn.LSTMCell(in_dim, hidden)
+        self.head = nn.Linear(hidden, out_dim)
+
+    def forward(self, feature: torch.Tensor, first: torch.Tensor, horizon: int, step) -> torch.Tensor:
+        h, c = torch.tanh(self.init_h(feature)), self.init_c(feature)
+        x, outs = first, []
+        for _ in range(horizon):
+            h, c = self.cell(x, (h, c))
+            y = self.head(h)
+            outs.append(y)
+            x = step(x, y)
+        return torch.stack(outs, dim=1)
+
+
+class PTINet(nn.Module):
+    """The multi-task model. ``forward(batch, horizon=n)`` returns
+
+    ``boxes`` (B, n, 4) pixels, ``boxes_norm`` (B, n, 4) image-normalised,
+    ``cross_logit`` (B, n), ``kl`` (B,) and ``recon`` (B,) (sums over the VAE
+    blocks; zeros without VAE).
+
+    ``batch`` holds ``obs_boxes`` (B, m, 4) pixels, ``image_size`` (B, 2)
+    (width, height), ``obs_crossing`` (B, m) int, the raw codes ``behaviour``
+    / ``scene`` / ``ego`` (B, m, C_g) and ``attributes`` (B, C_a), and when
+    used ``frames`` (B, m, 240, 420, 3) uint8 and ``flow`` (B, m, 2, 240, 420).
+    """
+
+    def __init__(self, *, config: ModelConfig):
+        super().__init__()
+        self.config = cfg = config
+        self.register_buffer("vel_std", torch.ones(4))
+        encoder = LSTMVAE if cfg.use_vae else LSTMEncoder
+        size = dict(hidden=cfg.hidden, latent=cfg.latent, layers=cfg.layers)
+        self.trajectory = encoder(input_dim=8, **size)
+        self.coders = nn.ModuleDict({g: GroupCoder(columns=getattr(cfg, f"{g}_columns")) for g in CONTEXT_GROUPS if cfg.active(g)})
+        self.context = nn.ModuleDict({g: encoder(input_dim=cfg.width(g), **size) for g in SEQUENCE_GROUPS if cfg.active(g)})
+        feature = cfg.latent * (1 + len(self.context))
+        self.attributes = None
+        if cfg.active("attributes"):
+            self.attributes = AttributeMLP(input_dim=cfg.width("attributes"), hidden=cfg.attributes_hidden)
+            feature += cfg.attributes_hidden
+        self.frames = self.flow = None
+        if cfg.use_frames:
+            self.frames = FrameEncoder(height=FRAME_HEIGHT, width=FRAME_WIDTH, filters=cfg.conv_filters, kernel=cfg.conv_kernel,
+                                       out_dim=cfg.frame_feature, downsample=cfg.frame_downsample)
+            feature += cfg.frame_feature
+        if cfg.use_flow:
+            self.flow = FlowEncoder(backbone=cfg.flow_backbone, out_dim=cfg.flow_feature, temporal=cfg.flow_temporal,
+                                    downsample=cfg.flow_downsample)
+            feature += cfg.flow_feature
+        self.feature_dim = feature
+        self.trajectory_decoder = StepDecoder(feature_dim=feature, in_dim=8, out_dim=4, hidden=cfg.decoder_hidden)
+        self.intention_decoder = StepDecoder(feature_dim=feature, in_dim=1, out_dim=1, hidden=cfg.decoder_hidden)
+
+    def fit_normalisation(self, windows) -> None:
+        """Set ``vel_std`` and the numeric columns' statistics from training windows (a :class:`Windows`)."""
+        if len(windows) == 0:
+            raise ValueError("fit_normalisation: no windows to fit on")
+        scale = np.tile(windows.image_size.astype(np.float64), 2)[:, None, :]
+        boxes = np.concatenate([windows.obs_boxes, windows.future_boxes], axis=1) / scale
+        vel = np.diff(boxes, axis=1).reshape(-1, 4)
+        std = vel.std(axis=0)
+        self.vel_std.copy_(torch.as_tensor(np.where(std > 1e-8, std, 1.0), dtype=torch.float32))
+        for g, coder in self.coders.items():
+            coder.fit(windows.attributes if g == "attributes" else windows.groups[g])
+
+    def _scale(self, batch) -> torch.Tensor:
+        return batch["image_size"].to(self.vel_std.dtype).repeat(1, 2).unsqueeze(1)  # (B, 1, 4)
+
+    def encode(self, batch: dict, *, sample: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Concatenated features ``F`` (B, D), the last observed input (B, 8), KL (B,) and recon NLL (B,)."""
+        boxes = batch["obs_boxes"].float() / self._scale(batch)
+        vel = torch.cat([torch.zeros_like(boxes[:, :1]), boxes.diff(dim=1)], dim=1) / self.vel_std
+        traj = torch.cat([boxes, vel], dim=-1)
+        z, _, kl, recon = self.trajectory(traj, sample=sample)
+        parts = [z]
+        for g, enc in self.context.items():
+            zg, _, klg, recg = enc(self.coders[g](batch[g].float()), sample=sample)
+            parts.append(zg)
+            kl, recon = kl + klg, recon + recg
+        if self.attributes is not None:
+            parts.append(self.attributes(self.coders["attributes"](batch["attributes"].float())))
+        if self.frames is not None:
+            frames = batch["frames"].permute(0, 1, 4, 2, 3).float() / 255.0
+            parts.append(self.frames(frames))
+        if self.flow is not None:
+            parts.append(self.flow(batch["flow"].float() / self.config.flow_scale))
+        return torch.cat(parts, dim=-1), traj[:, -1], kl, recon
+
+    def forward(self, batch: dict, *, horizon: int, sample: bool | None = None) -> dict:
+        if horizon < 1:
+            raise ValueError(f"PTINet: horizon must be >= 1, got {horizon}")
+        sample = self.training if sample is None else sample
+        feature, last, kl, recon = self.encode(batch, sample=sample)
+
+        def next_box(x, vel):  # x = [box, vel] normalised; the predicted velocity moves the box
+            return torch.cat([x[:, :4] + vel * self.vel_std, vel], dim=-1)
+
+        vel = self.trajectory_decoder(feature, last, horizon, next_box)
+        boxes_norm = last[:, None, :4] + torch.cumsum(vel * self.vel_std, dim=1)
+        first_cross = batch["obs_crossing"][:, -1:].float().clamp(min=0)
+        logits = self.intention_decoder(feature, first_cross, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)
+        return {"boxes": boxes_norm * self._scale(batch), "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """``loss = lambda_traj * (beta * KL + RMSE + lambda_recon * recon) + lambda_int * BCE``."""
+
+    lambda_traj: float = 1.0
+    lambda_int: float = 1.0
+    beta: float = 1.0
+    lambda_recon: float = 1.0
+
+
+def ptinet_loss(out: dict, batch: dict, weights: LossWeights) -> dict[str, torch.Tensor]:
+    """Loss terms of one batch (each a scalar tensor), ``loss`` their weighted sum.
+
+    RMSE is over the image-normalised future boxes; BCE is over future steps
+    whose crossing code is 0 or 1 (code -1, unknown, is masked out); KL and the
+    reconstruction NLL are averaged over the batch.
+    """
+    scale = batch["image_size"].float().repeat(1, 2).unsqueeze(1)
+    target = batch["future_boxes"].float() / scale
+    rmse = torch.sqrt(F.mse_loss(out["boxes_norm"], target) + 1e-12)
+    cross = batch["future_crossing"]
+    mask = cross >= 0
+    if mask.any():
+        bce = F.binary_cross_entropy_with_logits(out["cross_logit"][mask], cross[mask].float())
+    else:
+        bce = out["cross_logit"].sum() * 0.0
+    kl, recon = out["kl"].mean(), out["recon"].mean()
+    loss = weights.lambda_traj * (weights.beta * kl + rmse + weights.lambda_recon * recon) + weights.lambda_int * bce
+    return {"loss": loss, "rmse": rmse, "bce": bce, "kl": kl, "recon": recon}
