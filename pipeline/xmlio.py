@@ -16,6 +16,7 @@ from defusedxml import DefusedXmlException
 from .record import AnnotationError
 
 MAX_XML_BYTES = 256 * 1024 * 1024  # the largest real JAAD/PIE file is well under this
+INT32_LIMIT = 2**31  # frame numbers are stored as int32
 
 
 def read_xml(path: Path, *, max_bytes: int = MAX_XML_BYTES) -> ET.Element:
@@ -58,9 +59,12 @@ def attr_int(path: Path, elem: ET.Element, name: str, where: str) -> int:
     if raw is None:
         raise AnnotationError(path, f"{where}: missing attribute {name!r}")
     try:
-        return int(raw)
+        value = int(raw)
     except ValueError:
         raise AnnotationError(path, f"{where}: attribute {name!r} is not an integer: {raw!r}") from None
+    if not -INT32_LIMIT <= value < INT32_LIMIT:
+        raise AnnotationError(path, f"{where}: attribute {name!r} is out of range: {raw!r} (need |value| < 2**31)")
+    return value
 
 
 def check_box(path: Path, box: list[float], where: str) -> None:

@@ -1,0 +1,124 @@
+"""Bad JAAD input: every error is an AnnotationError naming the file and the reason."""
+import re
+
+import pytest
+
+import data_manifest
+from jaad_fixture import edit_line, write_jaad_clip
+from pipeline import jaad
+from pipeline.record import AnnotationError
+
+CLIP = "video_0001"
+
+
+@pytest.fixture
+def clip(tmp_path):
+    return tmp_path, write_jaad_clip(tmp_path, CLIP)
+
+
+def parse(root, **kw):
+    return jaad.parse_clip(root, CLIP, data_manifest.load("jaad"), **kw)
+
+
+def test_fixture_clip_parses(clip):
+    root, _ = clip
+    segs = parse(root, all_pedestrians=True)
+    assert sorted((s.ped_id, len(s)) for s in segs) == [("0_1_1b", 20), ("0_1_2", 10)]
+
+
+def test_malformed_xml_names_file(clip):
+    root, files = clip
+    path = files["annotations"]
+    path.write_bytes(path.read_bytes()[:500])
+    with pytest.raises(AnnotationError, match="malformed XML") as e:
+        parse(root)
+    assert e.value.path == str(path)
+
+
+@pytest.mark.parametrize("kind", list(jaad.ANNOTATION_DIRS))
+def test_missing_annotation_file_of_each_kind(clip, kind):
+    root, files = clip
+    files[kind].unlink()
+    with pytest.raises(AnnotationError, match="missing annotation file") as e:
+        parse(root)
+    assert e.value.path == str(files[kind])
+
+
+def test_unknown_behaviour_value_names_file_track_frame_value(clip):
+    root, files = clip
+    edit_line(files["annotations"], 'frame="3"', ">walking<", ">flying<")
+    with pytest.raises(AnnotationError) as e:
+        parse(root)
+    msg = str(e.value)
+    assert msg.startswith(str(files["annotations"]))
+    assert "'0_1_1b'" in msg and "frame 3" in msg and "'flying'" in msg
+
+
+def test_unknown_cross_value_names_track_frame_value(clip):
+    root, files = clip
+    edit_line(files["annotations"], 'frame="12"', ">crossing<", ">crossed<")
+    with pytest.raises(AnnotationError, match=r"track '0_1_1b' frame 12: unknown value 'crossed' for 'cross'"):
+        parse(root)
+
+
+@pytest.mark.parametrize(
+    "kind, contains, old, new, expect",
+    [
+        ("annotations_traffic", 'id="7"', 'traffic_light="n/a"', 'traffic_light="blue"', "frame 7.*'blue'"),
+        ("annotations_vehicle", 'id="2"', "moving_slow", "flying", "frame 2.*'flying'"),
+        ("annotations_appearance", 'frame="5"', 'cap="0"', 'cap="2"', "track '0_1_1b' frame 5.*'2'"),
+        ("annotations_attributes", "0_1_1b", 'age="adult"', 'age="ancient"', "pedestrian '0_1_1b'.*'ancient'"),
+        ("annotations_attributes", "0_1_1b", 'crossing="1"', 'crossing="yes"', "pedestrian '0_1_1b'.*crossing='yes'"),
+    ],
+)
+def test_unknown_value_in_side_files(clip, kind, contains, old, new, expect):
+    root, files = clip
+    edit_line(files[kind], contains, old, new)
+    with pytest.raises(AnnotationError, match=expect) as e:
+        parse(root)
+    assert e.value.path == str(files[kind])
+
+
+def test_inverted_box(clip):
+    root, files = clip
+    edit_line(files["annotations"], 'frame="4"', 'xtl="108.0"', 'xtl="9999.0"')
+    with pytest.raises(AnnotationError, match=r"frame 4: box .* is empty or inverted") as e:
+        parse(root)
+    assert e.value.path == str(files["annotations"])
+
+
+def test_duplicate_frame(clip):
+    root, files = clip
+    edit_line(files["annotations"], 'xtl="110.0"', 'frame="5"', 'frame="4"')
+    with pytest.raises(AnnotationError, match=r"track '0_1_1b' has frame 4 more than once") as e:
+        parse(root)
+    assert e.value.path == str(files["annotations"])
+
+
+def test_non_numeric_coordinate(clip):
+    root, files = clip
+    edit_line(files["annotations"], 'frame="6"', 'ybr="520.0"', 'ybr="5x0"')
+    with pytest.raises(AnnotationError, match=re.escape("frame 6: attribute 'ybr' is not a number: '5x0'")):
+        parse(root)
+
+
+def test_frame_beyond_clip_length(clip):
+    root, files = clip
+    edit_line(files["annotations"], 'xtl="100.0"', 'frame="0"', 'frame="30"')
+    with pytest.raises(AnnotationError, match="frame outside the clip's 30 frames"):
+        parse(root)
+
+
+def test_huge_frame_number_is_an_annotation_error(clip):
+    root, files = clip
+    edit_line(files["annotations"], "<size>", "<size>30<", "<size>99999999999<")
+    edit_line(files["annotations"], 'xtl="100.0"', 'frame="0"', 'frame="9999999999"')
+    with pytest.raises(AnnotationError, match="frame"):
+        parse(root)
+
+
+def test_behavioural_pedestrian_without_attributes(clip):
+    root, files = clip
+    edit_line(files["annotations_attributes"], "0_1_1b", 'id="0_1_1b"', 'id="0_1_9b"')
+    with pytest.raises(AnnotationError, match="no attributes for behavioural pedestrian '0_1_1b'"):
+        parse(root)
