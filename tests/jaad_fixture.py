@@ -36,6 +36,7 @@ class Track:
 
 def ped_boxes(frames, attrs_of, *, x0: float = 100.0) -> list[Box]:
     """Boxes moving right by 2 px a frame; ``attrs_of(frame)`` gives each box's attributes."""
+    x0 = float(x0)
     return [Box(f, (x0 + 2 * f, 400.0, x0 + 2 * f + 50, 520.0), attrs_of(f)) for f in frames]
 
 
