@@ -18,9 +18,10 @@ ego                float32    (T, C_ego)           codes (JAAD) or values (PIE O
 appearance         float32    (T, C_appearance)    manifest group codes
 attributes         float32    (C_attributes,)      static pedestrian attributes
 frames (opt.)      uint8      (T, 240, 420, 3)     RGB, resized from the original frame
-flow (opt.)        float16    (T, 2, 240, 420)     optical flow (dx, dy) in pixels of the
-                                                   240x420 frames; flow[t] goes from frame t-1
-                                                   to frame t; flow[0] is zero
+flow (opt.)        int16      (T, 2, 240, 420)     optical flow (dx, dy) in pixels of the
+                                                   240x420 frames, stored as round(px * 64)
+                                                   (read with :func:`read_flow`); flow[t] goes
+                                                   from frame t-1 to frame t; flow[0] is zero
 =================  =========  ===================  ==========================================
 
 Attributes: ``schema_version``, ``manifest_version``, ``dataset``, ``clip``,
@@ -59,7 +60,15 @@ SHARD_SUFFIX = ".h5"
 FRAME_CHUNK = (1, FRAME_HEIGHT, FRAME_WIDTH, 3)
 FRAME_COMPRESSION: str | None = None
 FLOW_CHUNK = (1, 2, FRAME_HEIGHT, FRAME_WIDTH)
-FLOW_DTYPE = np.float16
+# Chosen by bench/bench_flow.py (table in its docstring): flow as int16 in steps of
+# 1/64 px (range +-512 px, beyond the 240x420 frame's diagonal; error <= 1/128 px
+# against float32) with gzip is about 6x smaller than float16 (~64 kB vs 403 kB a
+# frame) and reads in about 1 ms a frame.
+FLOW_DTYPE = np.int16
+FLOW_SCALE = 64
+FLOW_ENCODING = "int16/64"
+FLOW_COMPRESSION = "gzip"
+FLOW_COMPRESSION_OPTS = 4
 
 _ANNOTATION_DATASETS = ("frame_numbers", "boxes", "occlusion", "crossing", *PER_FRAME_GROUPS, "attributes")
 
@@ -163,6 +172,59 @@ def write_shard(
         a["splits"] = json.dumps(seg.splits, sort_keys=True)
         a["columns"] = json.dumps(columns, sort_keys=True)
         a["frames_note"] = "" if frames is not None else (frames_note or "no frames")
+
+
+def encode_flow(flow: np.ndarray) -> np.ndarray:
+    """Flow in pixels, float (..., 2, 240, 420) -> the stored int16 steps of 1/FLOW_SCALE px."""
+    flow = np.asarray(flow, dtype=np.float32)
+    if flow.shape[-3:] != (2, FRAME_HEIGHT, FRAME_WIDTH):
+        raise ValueError(f"flow has shape {flow.shape}, expected (..., 2, {FRAME_HEIGHT}, {FRAME_WIDTH})")
+    if not np.isfinite(flow).all():
+        raise ValueError("flow has non-finite values")
+    limit = np.iinfo(FLOW_DTYPE).max
+    return np.clip(np.rint(flow * FLOW_SCALE), -limit, limit).astype(FLOW_DTYPE)
+
+
+def read_flow(f: h5py.File, index=slice(None)) -> np.ndarray:
+    """``f["flow"][index]`` decoded to float32 pixels, e.g. (T, 2, 240, 420) for the whole segment."""
+    stored = f["flow"][index]
+    if stored.dtype == FLOW_DTYPE:
+        return stored.astype(np.float32) / FLOW_SCALE
+    return stored.astype(np.float32)  # an unquantised float flow dataset
+
+
+@contextmanager
+def adding_flow(path: Path, *, meta: dict):
+    """Add or replace a shard's flow all-or-nothing; yield ``put(t, flow)`` taking (2, 240, 420) pixels.
+
+    The shard is rebuilt at a temporary name from every dataset and attribute
+    but its old ``flow``/``flow_meta`` (so replacing flow does not grow the
+    file); ``flow`` starts as zeros (an index never put, like ``flow[0]``, reads
+    0) and ``flow_meta`` is ``meta`` plus the encoding, as JSON. On success the
+    copy is checksummed and renamed over ``path``; on any exception ``path`` is
+    untouched.
+    """
+    path = Path(path)
+    with open_shard(path) as src, atomic_shard(path) as f:
+        for name in src.keys():
+            if name != "flow":
+                src.copy(src[name], f, name=name)
+        for key, value in src.attrs.items():
+            if key not in ("flow_meta", "checksum"):
+                f.attrs[key] = value
+        t = len(src["frame_numbers"])
+        ds = f.create_dataset(
+            "flow", shape=(t, 2, FRAME_HEIGHT, FRAME_WIDTH), dtype=FLOW_DTYPE, chunks=FLOW_CHUNK,
+            compression=FLOW_COMPRESSION, compression_opts=FLOW_COMPRESSION_OPTS, fillvalue=0,
+        )
+        f.attrs["flow_meta"] = json.dumps({**meta, "encoding": FLOW_ENCODING}, sort_keys=True)
+
+        def put(index: int, flow: np.ndarray) -> None:
+            if not 0 <= index < t:
+                raise ValueError(f"{path}: flow index {index} outside the segment's {t} frames")
+            ds[index] = encode_flow(flow)
+
+        yield put
 
 
 def _check_version(path, f: h5py.File) -> None:
