@@ -1,0 +1,125 @@
+"""What the stages have done in an output folder, and whether its shards are sound.
+
+:func:`stage_status` reads every stage's resume records (each folder under
+``<out>/.ptinet/``) and every shard's header; :func:`verify_shards` checks
+every shard's content against its checksum. Neither writes anything.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .resume import STATE_DIR, ResumeLog
+from .schema import ShardError, list_shards, open_shard, verify_shard
+
+SPLIT_SCHEME = "default"
+
+
+def _stage(out: Path, name: str, known: set[str]) -> dict:
+    records = ResumeLog(out, name).records()
+    done = sorted(r.unit for r in records if r.status == "done")
+    failed = {r.unit: r.error for r in records if r.status == "failed"}
+    pending = {r.unit for r in records if r.status not in ("done", "failed")}
+    pending |= known - set(done) - set(failed)
+    return {"done": done, "failed": dict(sorted(failed.items())), "pending": sorted(pending)}
+
+
+def _split_counts(out: Path) -> tuple[dict, list[str]]:
+    """dataset -> split (default scheme) -> counts, read from the shards' headers; and unreadable shards."""
+    acc: dict = defaultdict(lambda: defaultdict(lambda: {"clips": set(), "pedestrians": set(), "segments": 0,
+                                                          "frames": 0, "frames_stored": 0}))
+    unreadable = []
+    for path in list_shards(out):
+        try:
+            with open_shard(path) as f:
+                a = f.attrs
+                dataset, clip, ped = str(a["dataset"]), str(a["clip"]), str(a["ped_id"])
+                split = json.loads(a["splits"]).get(SPLIT_SCHEME, "none")
+                t = int(f["frame_numbers"].shape[0])
+                stored = int(f["frames"].shape[0]) if "frames" in f else 0
+        except (ShardError, KeyError, OSError, ValueError) as e:
+            unreadable.append(f"{path.relative_to(out)}: {getattr(e, 'reason', e)}")
+            continue
+        c = acc[dataset][split]
+        c["clips"].add(clip)
+        c["pedestrians"].add((clip, ped))
+        c["segments"] += 1
+        c["frames"] += t
+        c["frames_stored"] += stored
+    splits = {
+        d: {s: {**c, "clips": len(c["clips"]), "pedestrians": len(c["pedestrians"])} for s, c in sorted(by.items())}
+        for d, by in sorted(acc.items())
+    }
+    return splits, unreadable
+
+
+def stage_status(out: Path) -> dict:
+    """Per stage: ``done`` units, ``failed`` (unit -> error), ``pending`` (being or to be redone, or
+    clips the extract records know that this stage has not done); per dataset and split of the
+    default scheme: ``clips``, ``pedestrians``, ``segments``, ``frames`` (annotated) and
+    ``frames_stored``; ``shards``: how many; ``unreadable``: shards whose header cannot be read."""
+    out = Path(out)
+    state = out / STATE_DIR
+    stage_dirs = sorted(p.name for p in state.iterdir() if p.is_dir()) if state.is_dir() else []
+    known = {r.unit for r in ResumeLog(out, "extract").records()} if "extract" in stage_dirs else set()
+    stages = {name: _stage(out, name, known if name != "extract" else set()) for name in stage_dirs}
+    splits, unreadable = _split_counts(out)
+    shards = sum(c["segments"] for by in splits.values() for c in by.values())
+    return {"out": str(out), "stages": stages, "splits": splits, "shards": shards, "unreadable": unreadable}
+
+
+def format_status(status: dict) -> str:
+    """``stage_status`` as text for people."""
+    lines = [f"{status['out']}: {status['shards']} shards"]
+    if not status["stages"]:
+        lines.append(f"  no stage has run here (no {STATE_DIR}/ records)")
+    for name, st in status["stages"].items():
+        lines.append(f"stage {name}: {len(st['done'])} done, {len(st['failed'])} failed, {len(st['pending'])} pending")
+        lines += [f"  failed {u}: {err}" for u, err in st["failed"].items()]
+        if st["pending"]:
+            shown = ", ".join(st["pending"][:10]) + (" ..." if len(st["pending"]) > 10 else "")
+            lines.append(f"  pending: {shown}")
+    for dataset, by in status["splits"].items():
+        lines.append(f"{dataset} ({SPLIT_SCHEME} split)    clips  pedestrians  segments    frames  frames stored")
+        for split, c in by.items():
+            lines.append(f"  {split:<20} {c['clips']:>6} {c['pedestrians']:>12} {c['segments']:>9} "
+                         f"{c['frames']:>9} {c['frames_stored']:>14}")
+    lines += [f"unreadable shard {u}" for u in status["unreadable"]]
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class VerifyReport:
+    """``checked`` shards; ``bad`` holds (path relative to the folder, reason) for each that fails."""
+
+    out: Path
+    checked: int
+    bad: tuple[tuple[str, str], ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.bad
+
+    def summary(self) -> str:
+        head = f"{self.out}: {self.checked} shards checked, {len(self.bad)} bad"
+        return "\n".join([head] + [f"  bad {p}: {why}" for p, why in self.bad])
+
+
+def verify_shards(out: Path, *, progress: bool = True) -> VerifyReport:
+    """Check every shard under ``out`` with :func:`pipeline.schema.verify_shard` (opens, complete, checksum)."""
+    out = Path(out)
+    if not out.is_dir():
+        raise FileNotFoundError(f"{out}: no such folder (expected the output of `ptinet-prep extract`)")
+    shards = list_shards(out)
+    bad = []
+    for path in tqdm(shards, desc="verify", unit="shard", disable=not progress, file=sys.stderr):
+        try:
+            verify_shard(path)
+        except ShardError as e:
+            bad.append((path.relative_to(out).as_posix(), e.reason))
+    return VerifyReport(out=out, checked=len(shards), bad=tuple(bad))
