@@ -32,5 +32,91 @@ def fail(message: str, code: int = 2) -> None:
     sys.exit(code)
 
 
+# --- prep: extract, status, verify -------------------------------------------------------------
+
+def _part(ctx, param, value: str) -> tuple[int, int]:
+    try:
+        k, n = (int(x) for x in value.split("/"))
+    except ValueError:
+        raise click.BadParameter(f"expected K/N such as 1/4, got {value!r}") from None
+    if not (n >= 1 and 1 <= k <= n):
+        raise click.BadParameter(f"expected 1 <= K <= N, got {value!r}")
+    return k, n
+
+
+@prep.command("extract")
+@click.option("--dataset", type=click.Choice(["jaad", "pie", "titan"]), required=True, help="Which dataset.")
+@click.option("--root", type=click.Path(file_okay=False), default=None,
+              help="Dataset folder [default: data/JAAD, data/PIE or data/TITAN, or $PTINET_<DATASET>_ROOT].")
+@click.option("--out", type=click.Path(file_okay=False), default="shards", show_default=True,
+              help="Output folder for the shards and the resume records.")
+@click.option("--split", "splits", multiple=True, type=click.Choice(["train", "val", "test", "none"]),
+              help="Keep clips of this split (repeatable) [default: every clip].")
+@click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
+@click.option("--clips", multiple=True, help="Only these clips (repeatable or comma-separated).")
+@click.option("--all-pedestrians/--behavioural-only", default=False, show_default=True,
+              help="Also write bystanders (JAAD 'ped'), with unknown behaviour codes.")
+@click.option("--frames/--no-frames", default=True, show_default=True,
+              help="Store the 240x420 RGB frames when videos are present.")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Parallel workers, one video each.")
+@click.option("--backend", type=click.Choice(["loky", "threading", "multiprocessing", "dask"]), default="loky",
+              show_default=True, help="joblib backend (dask needs: pip install 'ptinet[dask]').")
+@click.option("--part", default="1/1", show_default=True, callback=_part,
+              help="Do part K of N: clip i of the sorted selection goes to part i % N + 1.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Plan summary and progress bars.")
+@click.option("--shard-delay", type=float, default=0.0, hidden=True)  # test aid: sleep after each shard
+def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians, frames, jobs, backend, part,
+                progress, shard_delay):
+    """Write one HDF5 shard per track segment (frames too when videos are present).
+
+    Resumable: a rerun skips clips whose inputs are unchanged and whose shards
+    verify, and redoes failed, changed or missing ones. Exit code 1 when any
+    clip failed (the others are still written), 2 on bad usage or missing data.
+    """
+    from pipeline.extract import DatasetNotFound, ExtractConfig, run_extract
+    from pipeline.resume import StageBusy
+
+    clip_list = tuple(c for item in clips for c in item.split(",") if c)
+    try:
+        config = ExtractConfig(dataset=dataset, root=root, out=out, splits=splits, split_scheme=split_scheme,
+                               clips=clip_list, all_pedestrians=all_pedestrians, frames=frames, jobs=jobs,
+                               backend=backend, part=part, verbose=progress, shard_delay_s=shard_delay)
+        result = run_extract(config)
+    except (DatasetNotFound, StageBusy, ValueError) as e:
+        fail(str(e))
+    click.echo(result.summary())
+    sys.exit(0 if result.ok else 1)
+
+
+@prep.command("status")
+@click.argument("out", type=click.Path(file_okay=False), default="shards")
+@click.option("--json", "as_json", is_flag=True, help="Print the same as JSON, for scripts.")
+def status_cmd(out, as_json):
+    """What each stage has done in OUT [default: shards/]: done, failed (with the error) and
+    pending clips, and per split the clips, pedestrians, segments and frames in the shards."""
+    import json
+
+    from pipeline.status import format_status, stage_status
+
+    st = stage_status(out)
+    click.echo(json.dumps(st, indent=1) if as_json else format_status(st))
+
+
+@prep.command("verify")
+@click.argument("out", type=click.Path(file_okay=False), default="shards")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def verify_cmd(out, progress):
+    """Check every shard in OUT [default: shards/] against its checksum; name the corrupt or
+    truncated ones. Exit code 1 when any is bad."""
+    from pipeline.status import verify_shards
+
+    try:
+        report = verify_shards(out, progress=progress)
+    except FileNotFoundError as e:
+        fail(str(e))
+    click.echo(report.summary())
+    sys.exit(0 if report.ok else 1)
+
+
 if __name__ == "__main__":
     main()
