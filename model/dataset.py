@@ -10,37 +10,39 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
-from pipeline.schema import ShardError, open_shard
+from pipeline.schema import ShardError, open_shard, read_flow
 
 from .windows import Windows
 
 MEDIA = ("frames", "flow")
 
 
-def shards_lacking(windows: Windows, name: str) -> list[str]:
-    """The shards of ``windows`` that have no dataset ``name`` (``frames`` or ``flow``), sorted."""
+def shards_lacking(shards: Iterable[str], name: str) -> list[str]:
+    """The shards (paths, e.g. ``windows.shard``) that have no dataset ``name`` (``frames`` or ``flow``), sorted."""
     lacking = []
-    for path in sorted(set(windows.shard)):
+    for path in sorted(set(shards)):
         with open_shard(Path(path)) as f:
             if name not in f:
                 lacking.append(path)
     return lacking
 
 
-def require_media(windows: Windows, name: str) -> None:
-    """Raise :class:`ShardError` naming the first shard of ``windows`` without ``name``."""
-    lacking = shards_lacking(windows, name)
+def require_media(shards: Iterable[str], name: str) -> None:
+    """Raise :class:`ShardError` naming the first of ``shards`` without ``name``."""
+    shards = set(shards)
+    lacking = shards_lacking(shards, name)
     if lacking:
         with open_shard(Path(lacking[0])) as f:
             note = str(f.attrs.get("frames_note", "")) if name == "frames" else ""
         why = f" ({note})" if note else ""
         raise ShardError(lacking[0], f"the model uses {name} but this shard has none{why}; "
-                         f"{len(lacking)} of {len(set(windows.shard))} shards lack them (train with --no-{name})")
+                         f"{len(lacking)} of {len(shards)} shards lack them (train with --no-{name})")
 
 
 def dataset_of(windows: Windows) -> str:
@@ -62,7 +64,8 @@ class WindowDataset(Dataset):
     ``image_size`` (2,), ``obs_crossing`` (m,) and ``future_crossing`` (n,)
     int64, ``behaviour``/``scene``/``ego``/``appearance`` (m, C) codes,
     ``attributes`` (C_a,), ``index`` (); with ``frames=True`` ``frames``
-    (m, 240, 420, 3) uint8, with ``flow=True`` ``flow`` (m, 2, 240, 420) float16.
+    (m, 240, 420, 3) uint8, with ``flow=True`` ``flow`` (m, 2, 240, 420) float32 pixels
+    (decoded by :func:`pipeline.schema.read_flow`).
     """
 
     def __init__(self, windows: Windows, *, frames: bool = False, flow: bool = False):
@@ -107,7 +110,7 @@ class WindowDataset(Dataset):
             f = self._file(w.shard[i])
             if name not in f:
                 raise ShardError(w.shard[i], f"the model uses {name} but this shard has none")
-            item[name] = f[name][start : start + m]
+            item[name] = f["frames"][start : start + m] if name == "frames" else read_flow(f, slice(start, start + m))
         return item
 
 

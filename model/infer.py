@@ -41,7 +41,7 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
     cfg = model.config
     for name in ("frames", "flow"):
         if getattr(cfg, f"use_{name}") and len(windows):
-            require_media(windows, name)
+            require_media(windows.shard, name)
     n = len(windows)
     boxes = np.zeros((n, horizon, 4))
     prob = np.zeros((n, horizon))

@@ -1,0 +1,103 @@
+"""Checkpoints: one plain dict per file, readable with ``torch.load(path, weights_only=True)``.
+
+Keys: ``format`` (``"ptinet-checkpoint"``), ``version``, ``config`` (the full
+:class:`model.config.TrainConfig` as plain data), ``model`` (state dict,
+normalisation statistics included), ``optimizer``, ``scheduler`` (the epoch
+and learning rate; the rate is a pure function of the epoch),
+``epoch`` (epochs completed), ``best_val_loss``, ``rng`` (python, numpy and
+torch generator states as lists and tensors), ``dataset``, ``horizon``
+(frames) and ``windows`` (counts and index hashes of the train/val windows).
+Files are written to a temporary name and renamed into place.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import random
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import TrainConfig
+from .network import PTINet
+
+FORMAT = "ptinet-checkpoint"
+VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A file that is not a usable ptinet checkpoint; the message names it."""
+
+    def __init__(self, path, reason: str):
+        super().__init__(f"{path}: {reason}")
+        self.path, self.reason = str(path), reason
+
+
+def save_checkpoint(path: Path, ckpt: dict) -> None:
+    """Write ``ckpt`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save({"format": FORMAT, "version": VERSION, **ckpt}, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: Path) -> dict:
+    """Load a checkpoint with ``weights_only=True``; a missing, truncated or foreign file is a
+    :class:`CheckpointError` naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(path, "no such checkpoint file")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError) as e:
+        raise CheckpointError(path, f"cannot be read as a checkpoint (truncated or not a torch file?): {e}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise CheckpointError(path, f"not a ptinet checkpoint (expected format {FORMAT!r})")
+    if ckpt.get("version") != VERSION:
+        raise CheckpointError(path, f"checkpoint version {ckpt.get('version')}, this ptinet reads version {VERSION}")
+    missing = [k for k in ("config", "model", "epoch") if k not in ckpt]
+    if missing:
+        raise CheckpointError(path, f"checkpoint lacks {missing}")
+    return ckpt
+
+
+def model_from_checkpoint(ckpt: dict) -> tuple[PTINet, TrainConfig]:
+    """The trained model (eval mode, CPU) and its configuration, from the checkpoint alone."""
+    config = TrainConfig.from_dict(ckpt["config"])
+    model = PTINet(config=config.model)
+    model.load_state_dict(ckpt["model"])
+    return model.eval(), config
+
+
+def rng_state() -> dict:
+    """Python, numpy and torch generator states as checkpoint-safe values."""
+    kind, keys, pos, has_gauss, gauss = np.random.get_state()
+    version, internal, py_gauss = random.getstate()
+    state = {
+        "python": [version, list(internal), py_gauss],
+        "numpy": [kind, keys.tolist(), int(pos), int(has_gauss), float(gauss)],
+        "torch": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict) -> None:
+    version, internal, py_gauss = state["python"]
+    random.setstate((version, tuple(internal), py_gauss))
+    kind, keys, pos, has_gauss, gauss = state["numpy"]
+    np.random.set_state((kind, np.asarray(keys, dtype=np.uint32), pos, has_gauss, gauss))
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])

@@ -1,0 +1,264 @@
+"""The lean trainer: ``run_train(TrainConfig) -> TrainResult``.
+
+One process on CPU (torch threads = cores available) or one GPU; several GPUs
+or nodes under ``torchrun`` (DistributedDataParallel, NCCL on CUDA, gloo on
+CPU; each rank reads its own part of the windows). In ``<out>`` it writes
+``config.json``, ``last.pt`` every epoch, ``best.pt`` at the lowest validation
+loss (training loss when the validation split is empty) and ``metrics.jsonl``,
+one JSON line per epoch. ``resume=True`` continues from ``last.pt``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from tqdm import tqdm
+
+import data_manifest
+from pipeline import flow as flow_stage
+from pipeline.resume import write_json_atomic
+from pipeline.schema import list_shards, open_shard
+
+from . import metrics
+from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from .config import TrainConfig
+from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
+from .network import ModelConfig, PTINet, ptinet_loss
+from .windows import WindowSpec, Windows, horizon_frames, load_windows
+
+TERMS = ("loss", "rmse", "bce", "kl", "recon")
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+@dataclass
+class TrainResult:
+    out: Path
+    last: Path
+    best: Path
+    epochs_done: int
+    best_val_loss: float
+    train_windows: int
+    val_windows: int
+    history: list[dict] = field(default_factory=list)
+    model_config: ModelConfig | None = None
+
+
+@dataclass
+class _Dist:
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+    device: torch.device = torch.device("cpu")
+
+
+def _setup(config: TrainConfig) -> _Dist:
+    """Process group (under torchrun), device and torch threads."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    d = _Dist(rank=int(os.environ.get("RANK", "0")), world=world, local_rank=int(os.environ.get("LOCAL_RANK", "0")))
+    want = config.device
+    cuda = want.startswith("cuda") or (want == "auto" and torch.cuda.is_available())
+    if cuda and not torch.cuda.is_available():
+        raise ValueError(f"device {want!r} asked for but CUDA is not available")
+    if cuda:
+        d.device = torch.device("cuda", d.local_rank) if world > 1 or want in ("auto", "cuda") else torch.device(want)
+        torch.cuda.set_device(d.device)
+    elif want not in ("auto", "cpu"):
+        raise ValueError(f"device must be auto, cpu or cuda[:N], got {want!r}")
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if cuda else "gloo")
+    cores = len(os.sched_getaffinity(0))
+    local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
+    torch.set_num_threads(config.threads or max(1, cores // local_world))
+    return d
+
+
+def _resolve_model(config: TrainConfig, manifest, train: Windows, val: Windows) -> ModelConfig:
+    """Column layouts from the manifest; frames/flow on when asked for or (auto) when every shard has them."""
+    both = train.shard + val.shard
+    use = {}
+    for name in ("frames", "flow"):
+        want = getattr(config, name)
+        if want is None:
+            use[name] = len(both) > 0 and not shards_lacking(both, name)
+        elif want:
+            require_media(both, name)
+            use[name] = True
+        else:
+            use[name] = False
+    arch = {k: v for k, v in config.model.__dict__.items() if not k.endswith("_columns")}
+    arch.update(use_frames=use["frames"], use_flow=use["flow"])
+    return ModelConfig.for_manifest(manifest, **arch)
+
+
+def _check_flow_method(shards: list[str]) -> None:
+    """Every shard's flow must come from one method, model and parameters (else FlowMismatch naming two)."""
+    flow_stage.check_flow_consistent(sorted({Path(p) for p in shards}))
+
+
+def _windows(config: TrainConfig) -> tuple[str, int, Windows, Windows]:
+    shards = list_shards(Path(config.shards))
+    if not shards:
+        raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
+    with open_shard(shards[0]) as f:
+        name = str(f.attrs["dataset"])
+    manifest = data_manifest.load(name)
+    horizon = horizon_frames(config.horizon_s, manifest.fps)
+    spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
+                      drop_crossing_in_obs=config.drop_crossing_in_obs)
+    train = load_windows(shards, spec, scheme=config.scheme, split=config.train_split)
+    val = load_windows(shards, replace(spec, stride=config.val_stride or config.obs_len), scheme=config.scheme,
+                       split=config.val_split)
+    if len(train) == 0:
+        raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "
+                         f"(obs {config.obs_len} + horizon {horizon} frames)")
+    dataset_of(train)
+    return name, horizon, train, val
+
+
+def _batch_to(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+@torch.no_grad()
+def evaluate(model: PTINet, config: TrainConfig, windows: Windows, *, horizon: int, device: torch.device) -> dict:
+    """Validation loss terms (latent means) and pooled ADE/FDE (pixels, box centres) and per-step F1."""
+    if len(windows) == 0:
+        return {}
+    model.eval()
+    data = WindowDataset(windows, frames=model.config.use_frames, flow=model.config.use_flow)
+    sums, boxes, prob = {k: 0.0 for k in TERMS}, np.zeros((len(windows), horizon, 4)), np.zeros((len(windows), horizon))
+    for batch in window_loader(data, batch_size=max(config.batch_size, 64), shuffle=False, workers=config.workers):
+        idx = batch["index"].numpy()
+        batch = _batch_to(batch, device)
+        out = model(batch, horizon=horizon, sample=False)
+        for k, v in ptinet_loss(out, batch, config.loss).items():
+            sums[k] += float(v) * len(idx)
+        boxes[idx] = out["boxes"].double().cpu().numpy()
+        prob[idx] = torch.sigmoid(out["cross_logit"]).double().cpu().numpy()
+    data.close()
+    model.train()
+    res = {f"val_{k}": v / len(windows) for k, v in sums.items()}
+    res["val_ade"] = metrics.ade(boxes, windows.future_boxes)
+    res["val_fde"] = metrics.fde(boxes, windows.future_boxes)
+    res["val_f1"] = metrics.binary_metrics(windows.future_crossing, prob)["f1"]
+    return res
+
+
+def _start(config: TrainConfig, out: Path, model: PTINet, opt) -> tuple[int, float]:
+    """Fresh run (refusing to overwrite one) or the state of ``last.pt``; returns (epoch, best loss)."""
+    last = out / "last.pt"
+    if not config.resume:
+        if last.exists():
+            raise ValueError(f"{last} exists: pass --resume to continue that run, or choose another --out")
+        return 0, math.inf
+    ckpt = load_checkpoint(last)
+    stored = TrainConfig.from_dict(ckpt["config"])
+    diff = stored.differences(config)
+    if diff:
+        raise CheckpointError(last, "cannot resume with a different configuration: " + "; ".join(diff))
+    model.load_state_dict(ckpt["model"])
+    opt.load_state_dict(ckpt["optimizer"])
+    set_rng_state(ckpt["rng"])
+    return int(ckpt["epoch"]), float(ckpt["best_val_loss"])
+
+
+def _log(path: Path, epoch_done: int, row: dict | None) -> list[dict]:
+    """Keep the log lines of epochs <= ``epoch_done`` (a resumed run drops any later ones), append ``row``."""
+    rows = []
+    if path.exists():
+        rows = [r for r in map(json.loads, path.read_text(encoding="utf-8").splitlines()) if r["epoch"] <= epoch_done]
+    if row is not None:
+        rows.append(row)
+    def plain(v):  # NaN/inf (e.g. F1 without positives) as null: strict JSON
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("".join(json.dumps({k: plain(v) for k, v in r.items()}, sort_keys=True) + "\n" for r in rows),
+                   encoding="utf-8")
+    os.replace(tmp, path)
+    return rows
+
+
+def run_train(config: TrainConfig) -> TrainResult:
+    """Train PTINet as ``config`` says; see the module docstring for what is written where."""
+    d = _setup(config)
+    out = Path(config.out)
+    name, horizon, train_w, val_w = _windows(config)
+    config = replace(config, model=_resolve_model(config, data_manifest.load(name), train_w, val_w))
+    if config.model.use_flow:
+        _check_flow_method(train_w.shard + val_w.shard)
+    torch.manual_seed(config.seed)
+    model = PTINet(config=config.model)
+    model.fit_normalisation(train_w)
+    model.to(d.device)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr, eps=config.eps, weight_decay=config.weight_decay)
+    start, best = _start(config, out, model, opt)
+    net = DistributedDataParallel(model, device_ids=[d.device.index] if d.device.type == "cuda" else None) if d.world > 1 else model
+    main = d.rank == 0
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(out / "config.json", {"config": config.to_dict(), "dataset": name, "horizon": horizon})
+    history = _log(out / "metrics.jsonl", start, None) if main else []
+    data = WindowDataset(train_w, frames=config.model.use_frames, flow=config.model.use_flow)
+    windows_info = {"train": len(train_w), "val": len(val_w), "train_hash": train_w.index_hash(), "val_hash": val_w.index_hash()}
+    for epoch in range(start, config.epochs):
+        t0, lr = time.time(), config.lr_at(epoch)
+        for group in opt.param_groups:
+            group["lr"] = lr
+        torch.manual_seed(config.seed * 1_000_003 + epoch * 1009 + d.rank)  # VAE noise: a function of (seed, epoch, rank)
+        loader = window_loader(data, batch_size=config.batch_size, shuffle=True, seed=config.seed, epoch=epoch,
+                               workers=config.workers, rank=d.rank, world_size=d.world)
+        sums, seen = {k: 0.0 for k in TERMS}, 0
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not (main and config.progress), leave=False)
+        for step, batch in enumerate(bar):
+            if config.max_batches and step >= config.max_batches:
+                break
+            batch = _batch_to(batch, d.device)
+            terms = ptinet_loss(net(batch, horizon=horizon), batch, config.loss)
+            finite = torch.isfinite(terms["loss"].detach()).float()
+            if d.world > 1:
+                dist.all_reduce(finite, op=dist.ReduceOp.MIN)
+            if finite.item() < 1:
+                kept = f"the last good checkpoint ({out / 'last.pt'}, epoch {epoch}) is kept" if epoch else "no checkpoint was written"
+                raise TrainingDiverged(f"non-finite loss ({float(terms['loss']):.4g}) at epoch {epoch + 1} "
+                                       f"step {step + 1}; training stopped, {kept}")
+            opt.zero_grad(set_to_none=True)
+            terms["loss"].backward()
+            opt.step()
+            n = len(batch["index"])
+            for k, v in terms.items():
+                sums[k] += float(v.detach()) * n
+            seen += n
+            bar.set_postfix(loss=f"{sums['loss'] / seen:.4f}")
+        bar.close()
+        elapsed = time.time() - t0
+        row = {"epoch": epoch + 1, "lr": lr, "time_s": elapsed, "samples_per_s": seen * d.world / max(elapsed, 1e-9),
+               **{f"train_{k}": v / max(seen, 1) for k, v in sums.items()},
+               **evaluate(model, config, val_w, horizon=horizon, device=d.device)}
+        score = row.get("val_loss", row["train_loss"])
+        if main:
+            ckpt = {"config": config.to_dict(), "model": model.state_dict(), "optimizer": opt.state_dict(),
+                    "scheduler": {"rule": "poly", "epoch": epoch + 1, "lr": lr, "power": config.lr_power},
+                    "epoch": epoch + 1, "best_val_loss": min(best, score), "rng": rng_state(), "dataset": name,
+                    "horizon": horizon, "windows": windows_info}
+            save_checkpoint(out / "last.pt", ckpt)
+            if score < best:
+                save_checkpoint(out / "best.pt", ckpt)
+            history = _log(out / "metrics.jsonl", epoch, row)
+        best = min(best, score)
+        if d.world > 1:
+            dist.barrier()
+    data.close()
+    return TrainResult(out=out, last=out / "last.pt", best=out / "best.pt", epochs_done=config.epochs, best_val_loss=best,
+                       train_windows=len(train_w), val_windows=len(val_w), history=history, model_config=config.model)
