@@ -118,5 +118,79 @@ def verify_cmd(out, progress):
     sys.exit(0 if report.ok else 1)
 
 
+
+# --- prep: flow --------------------------------------------------------------------------------
+
+@prep.command("flow")
+@click.argument("out", type=click.Path(file_okay=False), default="shards")
+@click.option("--method", type=click.Choice(["raft", "farneback", "dis"]), default="raft", show_default=True,
+              help="RAFT (torchvision, needs weights) or OpenCV Farneback / DIS (no weights).")
+@click.option("--model", type=click.Choice(["raft_large", "raft_small"]), default="raft_large", show_default=True,
+              help="Which RAFT (with --method raft).")
+@click.option("--weights", type=click.Path(dir_okay=False), default=None,
+              help="A torchvision RAFT state dict [default: torchvision's cached file under $TORCH_HOME/hub/"
+                   "checkpoints]. Nothing is downloaded.")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--batch-size", type=click.IntRange(min=1), default=4, show_default=True, help="Frame pairs per RAFT call.")
+@click.option("--num-flow-updates", type=click.IntRange(min=1), default=12, show_default=True,
+              help="RAFT refinement iterations (12 as in torchvision; fewer is faster and coarser).")
+@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
+              help="CPU threads for torch and OpenCV (0: leave their defaults).")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
+def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, threads, progress):
+    """Optical flow between consecutive frames into every shard with frames in OUT [default: shards/].
+
+    flow[t] is the (dx, dy) pixel flow from frame t-1 to frame t of the 240x420
+    frames; flow[0] is zero. Each frame pair is computed once per clip and
+    written to every track that holds it; each shard records the method, model,
+    weights hash and parameters. Resumable per clip; shards are replaced whole,
+    never half-written. Exit code 1 when any clip failed (the others are still
+    written), 2 on bad usage or missing weights.
+    """
+    from pipeline.flow import FlowConfig, run_flow
+    from pipeline.resume import StageBusy
+
+    try:
+        config = FlowConfig(out=out, method=method, model=model, weights=weights, device=device,
+                            batch_size=batch_size, num_flow_updates=num_flow_updates, threads=threads,
+                            progress=progress)
+        result = run_flow(config)
+    except (StageBusy, ValueError) as e:
+        fail(str(e))
+    click.echo(result.summary())
+    sys.exit(0 if result.ok else 1)
+
+# --- prep: sample ------------------------------------------------------------------------------
+
+def _size(ctx, param, value: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 1920x1080, got {value!r}") from None
+    return w, h
+
+
+@prep.command("sample")
+@click.argument("out", type=click.Path(file_okay=False))
+@click.option("--clips", type=click.IntRange(min=1), default=4, show_default=True, help="Number of clips.")
+@click.option("--frames", type=click.IntRange(min=1), default=150, show_default=True, help="Frames per clip (30 fps).")
+@click.option("--size", default="1920x1080", show_default=True, callback=_size, help="Frame size WIDTHxHEIGHT.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same annotation bytes.")
+def sample_cmd(out, clips, frames, size, seed):
+    """Write a small synthetic dataset into OUT in JAAD's exact layout: annotations, split_ids
+    and rendered JAAD_clips/*.mp4 whose figures move as their boxes say.
+
+    OUT becomes a JAAD root (e.g. data/JAAD, the default `extract --dataset jaad` reads). It must
+    be empty or an earlier sample; clip names are real JAAD names so the manifest's splits apply.
+    """
+    from pipeline.sample import SampleConfig, describe, write_sample
+
+    try:
+        root = write_sample(SampleConfig(out=out, clips=clips, frames=frames, width=size[0], height=size[1], seed=seed))
+    except (OSError, ValueError) as e:
+        fail(str(e))
+    click.echo(describe(root))
+
+
 if __name__ == "__main__":
     main()

@@ -91,14 +91,14 @@ class FlowResult:
     def ok(self) -> bool:
         return not self.failures
 
-    def summary(self) -> list[str]:
+    def summary(self) -> str:
         lines = [f"flow: {self.clips_done} clips computed ({self.pairs_computed} frame pairs for "
                  f"{self.pairs_used} shard frames, {self.shards_written} shards written), "
                  f"{self.clips_skipped} clips already done"]
         if self.shards_without_frames:
             lines.append(f"{self.shards_without_frames} shards have no frames; run extract with videos")
         lines += [f"failed: {unit}: {reason}" for unit, reason in self.failures]
-        return lines
+        return "\n".join(lines)
 
 
 class FlowMismatch(ValueError):

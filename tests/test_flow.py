@@ -1,0 +1,264 @@
+"""Flow stage: convention, OpenCV accuracy on known shifts, RAFT plumbing, fan-out, resume, atomicity."""
+import hashlib
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+from torchvision.models import optical_flow
+
+from pipeline import flow as flowmod
+from pipeline import schema
+from pipeline.flow import FlowConfig, check_flow_consistent, flow_signature, run_flow
+from pipeline.raft import MissingWeights
+from pipeline.record import PER_FRAME_GROUPS, TrackSegment
+
+H, W = schema.FRAME_HEIGHT, schema.FRAME_WIDTH
+SHIFT = (3, -2)  # content moves by +3 px in x and -2 px in y per frame
+MARGIN = 32
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def textured(seed=0) -> np.ndarray:
+    """A smooth random RGB texture larger than a frame, so shifted crops stay inside it."""
+    rng = np.random.default_rng(seed)
+    small = rng.integers(0, 256, ((H + 2 * MARGIN) // 4, (W + 2 * MARGIN) // 4, 3), dtype=np.uint8)
+    big = cv2.resize(small, (W + 2 * MARGIN, H + 2 * MARGIN), interpolation=cv2.INTER_CUBIC)
+    return cv2.GaussianBlur(big, (0, 0), 1.0)
+
+
+def shifted_frames(first: int, n: int, shift=SHIFT, seed=0) -> np.ndarray:
+    """Frames ``first .. first+n-1`` of a clip whose content moves by ``shift`` px per frame number."""
+    base, (dx, dy) = textured(seed), shift
+    if (first + n - 1) * max(abs(dx), abs(dy)) > MARGIN:
+        raise ValueError(f"frames up to {first + n - 1} shift beyond the {MARGIN} px margin")
+    return np.stack([base[MARGIN - k * dy : MARGIN - k * dy + H, MARGIN - k * dx : MARGIN - k * dx + W]
+                     for k in range(first, first + n)])
+
+
+def write_track(out, clip, ped, first, n, *, frames=True, seed=0):
+    t = n
+    seg = TrackSegment(
+        dataset="jaad", clip=clip, ped_id=ped, segment=0, label="pedestrian", behavioural=True, fps=30.0,
+        image_size=(1920, 1080), frames=np.arange(first, first + t, dtype=np.int32),
+        boxes=np.tile(np.array([10, 20, 50, 120], np.float32), (t, 1)), occlusion=np.zeros(t, np.int8),
+        crossing=np.zeros(t, np.int8), groups={g: np.zeros((t, 2), np.float32) for g in PER_FRAME_GROUPS},
+        attributes=np.array([1, math.nan], np.float32), intention=0.0, splits={"default": "train"},
+    )
+    p = out / schema.shard_relpath("jaad", clip, ped, 0)
+    schema.write_shard(p, seg, columns={"behaviour": ["a", "b"]}, manifest_version=1,
+                       frames=shifted_frames(first, n, seed=seed) if frames else None)
+    return p
+
+
+def cfg(out, **kw):
+    kw.setdefault("method", "farneback")
+    return FlowConfig(out=out, progress=False, threads=1, **kw)
+
+
+def file_sha(p):
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def interior(flow):
+    return flow[..., 20:-20, 20:-20]
+
+
+@pytest.mark.parametrize("estimator", [flowmod.FarnebackFlow, flowmod.DISFlow])
+def test_opencv_recovers_a_known_shift(estimator):
+    """Second frame = first shifted by (3, -2) px: within 0.25 px everywhere and 0.05 px on average, 20 px in."""
+    f = shifted_frames(0, 2)
+    fl = estimator()(f[:1], f[1:])
+    assert fl.shape == (1, 2, H, W) and fl.dtype == np.float32
+    err = np.abs(interior(fl[0]) - np.array(SHIFT, np.float32)[:, None, None])
+    assert err.max() < 0.25 and err.mean() < 0.05
+
+
+def test_shapes_convention_and_meta(tmp_path):
+    p = write_track(tmp_path, "video_0001", "p1", 2, 4)
+    frames_before = schema.open_shard(p)["frames"][()]
+    res = run_flow(cfg(tmp_path))
+    assert res.ok and (res.clips_done, res.shards_written, res.pairs_computed) == (1, 1, 3)
+    schema.verify_shard(p)
+    with schema.open_shard(p) as f:
+        fl = schema.read_flow(f)
+        assert f["flow"].dtype == schema.FLOW_DTYPE and f["flow"].chunks == schema.FLOW_CHUNK
+        np.testing.assert_array_equal(f["frames"][()], frames_before)
+        meta = json.loads(f.attrs["flow_meta"])
+    assert fl.shape == (4, 2, H, W) and fl.dtype == np.float32
+    assert not fl[0].any(), "flow[0] is zero by convention"
+    for t in (1, 2, 3):  # flow[t] goes from frame t-1 to frame t: the content's shift, not its negative
+        np.testing.assert_allclose(np.median(interior(fl[t]), axis=(1, 2)), SHIFT, atol=0.05)
+    assert meta["method"] == "farneback" and meta["params"] == flowmod.FARNEBACK_PARAMS
+    assert meta["encoding"] == schema.FLOW_ENCODING and "opencv" in meta["versions"]
+
+
+def test_encoding_round_trip_error_and_range():
+    rng = np.random.default_rng(0)
+    fl = rng.uniform(-400, 400, (2, H, W)).astype(np.float32)
+    back = schema.encode_flow(fl).astype(np.float32) / schema.FLOW_SCALE
+    assert np.abs(back - fl).max() <= 0.5 / schema.FLOW_SCALE + 1e-6
+    with pytest.raises(ValueError, match="expected"):
+        schema.encode_flow(fl[:, :10])
+    with pytest.raises(ValueError, match="non-finite"):
+        schema.encode_flow(np.full((2, H, W), np.nan, np.float32))
+
+
+def test_each_pair_once_per_clip_and_fanned_out(tmp_path, monkeypatch):
+    a = write_track(tmp_path, "video_0001", "a", 0, 6)  # frames 0..5
+    b = write_track(tmp_path, "video_0001", "b", 3, 6)  # frames 3..8, overlaps 3..5
+    write_track(tmp_path, "video_0002", "c", 0, 3)
+    calls = []
+    real = flowmod.FarnebackFlow.__call__
+    monkeypatch.setattr(flowmod.FarnebackFlow, "__call__", lambda self, x, y: calls.append(len(x)) or real(self, x, y))
+    res = run_flow(cfg(tmp_path, batch_size=3))
+    # clip 1: distinct pairs t = 1..8 (8), used by a at 1..5 and by b at 4..8 (10); clip 2: 2 pairs
+    assert (res.pairs_computed, res.pairs_used, sum(calls)) == (10, 12, 10)
+    assert max(calls) <= 3
+    with schema.open_shard(a) as fa, schema.open_shard(b) as fb:
+        np.testing.assert_array_equal(fa["flow"][4:6], fb["flow"][1:3])  # frames 4, 5 in both
+        assert not fb["flow"][0].any(), "b's first frame (3) gets zero although a holds frame 2"
+
+
+def test_shards_without_frames_are_counted_not_failed(tmp_path):
+    write_track(tmp_path, "video_0001", "a", 0, 3)
+    bare = write_track(tmp_path, "video_0002", "b", 0, 3, frames=False)
+    res = run_flow(cfg(tmp_path))
+    assert res.ok and res.shards_without_frames == 1 and res.clips_done == 1
+    assert "1 shards have no frames; run extract with videos" in res.summary().splitlines()
+    assert flow_signature(bare) is None
+
+
+def test_rerun_skips_and_changed_parameter_recomputes(tmp_path):
+    p = write_track(tmp_path, "video_0001", "a", 0, 3)
+    first = run_flow(cfg(tmp_path))
+    again = run_flow(cfg(tmp_path))
+    assert (again.clips_skipped, again.clips_done, again.pairs_computed) == (1, 0, 0)
+    sig_f = flow_signature(p)
+    changed = run_flow(cfg(tmp_path, method="dis"))
+    assert (changed.clips_done, changed.pairs_computed) == (1, 2)
+    assert flow_signature(p) != sig_f and json.loads(flow_signature(p))["method"] == "dis"
+    assert first.signature == sig_f and changed.signature == flow_signature(p)
+
+
+def test_changed_frames_recompute(tmp_path):
+    write_track(tmp_path, "video_0001", "a", 0, 3)
+    run_flow(cfg(tmp_path))
+    write_track(tmp_path, "video_0001", "a", 0, 3, seed=1)  # extract rewrote the shard: new frames, no flow
+    res = run_flow(cfg(tmp_path))
+    assert res.clips_done == 1 and res.clips_skipped == 0
+
+
+def test_failed_clip_does_not_stop_others_and_resumes(tmp_path, monkeypatch):
+    for i in (1, 2, 3):
+        write_track(tmp_path, f"video_000{i}", "a", 0, 3)
+    real, seen = schema.adding_flow, []
+
+    def failing(path, *, meta):
+        seen.append(path)
+        if "video_0002" in str(path):
+            raise OSError(f"{path}: disk full (simulated)")
+        return real(path, meta=meta)
+
+    monkeypatch.setattr(schema, "adding_flow", failing)
+    res = run_flow(cfg(tmp_path))
+    assert not res.ok and res.clips_done == 2 and res.failures[0][0] == "jaad/video_0002"
+    assert "disk full" in res.failures[0][1]
+    monkeypatch.setattr(schema, "adding_flow", real)
+    res = run_flow(cfg(tmp_path))
+    assert res.ok and (res.clips_skipped, res.clips_done, res.pairs_computed) == (2, 1, 2)
+
+
+def test_killed_mid_write_leaves_shards_as_they_were(tmp_path, monkeypatch):
+    a = write_track(tmp_path, "video_0001", "a", 0, 5)
+    b = write_track(tmp_path, "video_0001", "b", 1, 5)
+    before = {p: file_sha(p) for p in (a, b)}
+    real_encode, n = schema.encode_flow, []
+
+    def dying(flow):
+        n.append(1)
+        if len(n) == 3:
+            raise KeyboardInterrupt  # the run is killed while both shards' rebuilds are open
+        return real_encode(flow)
+
+    monkeypatch.setattr(schema, "encode_flow", dying)
+    with pytest.raises(KeyboardInterrupt):
+        run_flow(cfg(tmp_path, batch_size=2))
+    assert {p: file_sha(p) for p in (a, b)} == before
+    assert not [p for p in tmp_path.rglob("*.tmp")], "no temporary copies left behind"
+    monkeypatch.setattr(schema, "encode_flow", real_encode)
+    res = run_flow(cfg(tmp_path))
+    assert res.ok and res.clips_done == 1 and res.shards_written == 2
+
+
+def test_check_flow_consistent_names_two_disagreeing_shards(tmp_path):
+    a = write_track(tmp_path / "x", "video_0001", "a", 0, 3)
+    b = write_track(tmp_path / "y", "video_0001", "b", 0, 3)
+    c = write_track(tmp_path / "z", "video_0001", "c", 0, 3)
+    assert check_flow_consistent([a, b]) is None
+    run_flow(cfg(tmp_path / "x"))
+    run_flow(cfg(tmp_path / "y"))
+    run_flow(cfg(tmp_path / "z", method="dis"))
+    assert check_flow_consistent([a, b]) == flow_signature(a)
+    with pytest.raises(flowmod.FlowMismatch) as e:
+        check_flow_consistent([a, b, c])
+    assert str(a) in str(e.value) and str(c) in str(e.value) and "dis" in str(e.value)
+
+
+def _save_random_raft(path, model):
+    torch.manual_seed(0)
+    builder = optical_flow.raft_small if model == "raft_small" else optical_flow.raft_large
+    torch.save(builder(weights=None).state_dict(), path)
+    return path
+
+
+@pytest.mark.parametrize("model", ["raft_small", pytest.param("raft_large", marks=pytest.mark.slow)])
+def test_raft_end_to_end_with_random_weights(tmp_path, model):
+    """Plumbing only: the real torchvision RAFT with RANDOMLY initialised weights, loaded from a saved state
+    dict, runs through the stage and writes finite flow of the right shape; its values mean nothing."""
+    weights = _save_random_raft(tmp_path / f"{model}.pth", model)
+    p = write_track(tmp_path / "shards", "video_0001", "a", 0, 3)
+    res = run_flow(cfg(tmp_path / "shards", method="raft", model=model, weights=weights, num_flow_updates=2,
+                       batch_size=2))
+    assert res.ok and res.pairs_computed == 2
+    with schema.open_shard(p) as f:
+        fl = schema.read_flow(f)
+        meta = json.loads(f.attrs["flow_meta"])
+    assert fl.shape == (3, 2, H, W) and np.isfinite(fl).all() and not fl[0].any() and fl[1:].any()
+    assert meta["model"] == model and meta["params"] == {"num_flow_updates": 2}
+    assert meta["weights_sha256"] == hashlib.sha256(weights.read_bytes()).hexdigest()
+
+
+def test_missing_weights_stop_before_any_work(tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
+    write_track(tmp_path / "shards", "video_0001", "a", 0, 3)
+    with pytest.raises(MissingWeights) as e:
+        run_flow(cfg(tmp_path / "shards", method="raft", model="raft_small"))
+    msg = str(e.value)
+    assert "--weights" in msg and str(tmp_path / "torch_home" / "hub" / "checkpoints") in msg
+    assert not (tmp_path / "shards" / ".ptinet").exists(), "nothing was started"
+
+
+def test_cli_flow(tmp_path, monkeypatch):
+    from cli import prep
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
+    write_track(tmp_path / "s", "video_0001", "a", 0, 3)
+    write_track(tmp_path / "s", "video_0002", "b", 0, 3, frames=False)
+    runner = CliRunner()
+    r = runner.invoke(prep, ["flow", str(tmp_path / "s"), "--method", "farneback", "--threads", "1", "--no-progress"])
+    assert r.exit_code == 0, r.output
+    assert "1 clips computed" in r.output and "1 shards have no frames" in r.output
+    r = runner.invoke(prep, ["flow", str(tmp_path / "s"), "--method", "raft", "--model", "raft_small"])
+    assert r.exit_code == 2 and "--weights" in r.output
+    assert "--num-flow-updates" in runner.invoke(prep, ["flow", "--help"]).output
