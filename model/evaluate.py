@@ -1,0 +1,241 @@
+"""The evaluate stage: a checkpoint and the baselines, scored on one protocol's windows.
+
+Entry point :func:`run_evaluate` takes an :class:`EvaluateConfig` and returns
+an :class:`EvaluationResult` (see :mod:`model.report` for JSON and Markdown).
+Every method is scored on the same windows of the chosen split, each metric
+pooled over the whole split (:mod:`model.metrics`). Every run also audits the
+splits (train, val and test share no clip, read from the shards' ``splits``
+attribute for the chosen scheme) and reports the windows already crossing
+during their observation.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from tqdm import tqdm
+
+from data_manifest import SPLITS
+from pipeline.schema import ShardError, list_shards, open_shard
+
+from . import baselines as B
+from . import metrics as M
+from .protocols import DEFAULT_SPLIT_SCHEME, WindowSet, get_protocol, window_sets
+from .windows import Windows, load_windows
+
+
+class LeakageError(ValueError):
+    """The shards put one clip in more than one split."""
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """What to evaluate. ``baselines`` None means every baseline; ``()`` none."""
+
+    shards: Path
+    protocol: str = "ptinet"
+    split: str = "test"
+    split_scheme: str = DEFAULT_SPLIT_SCHEME
+    checkpoint: Path | None = None
+    baselines: tuple[str, ...] | None = None
+    samples: int = 20
+    batch_size: int = 256
+    seed: int = 0
+    threshold: float = 0.5
+
+    def __post_init__(self):
+        if self.split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
+        if self.samples < 0:
+            raise ValueError(f"samples must be >= 0, got {self.samples}")
+        get_protocol(self.protocol)
+        if self.baselines is not None:
+            B.check_names(self.baselines or B.BASELINES)
+        if self.checkpoint is None and self.baselines == ():
+            raise ValueError("nothing to evaluate: give a checkpoint or at least one baseline")
+
+
+@dataclass
+class MethodOutput:
+    """A method's predictions on N windows of horizon n: any of the three may be None.
+
+    ``boxes`` (N, n, 4) px, ``crossing_prob`` (N, n), ``sampled_boxes`` (K, N, n, 4).
+    """
+
+    boxes: np.ndarray | None = None
+    crossing_prob: np.ndarray | None = None
+    sampled_boxes: np.ndarray | None = None
+
+
+@dataclass
+class Method:
+    """A scored method: ``fit(train_windows)`` (may be a no-op) then ``predict(windows) -> MethodOutput``."""
+
+    name: str
+    source: str  # "baseline" or "checkpoint"
+    predict: Callable[[Windows], MethodOutput]
+    fit: Callable[[Windows], None] = lambda train: None
+    needs_train: bool = False
+
+
+@dataclass
+class EvaluationResult:
+    protocol: dict
+    data: dict
+    checkpoint: dict | None
+    window_sets: list[dict]
+    results: list[dict]
+    notes: list[str] = field(default_factory=list)
+    created: str = ""
+
+    def to_dict(self) -> dict:
+        return {
+            "created": self.created, "protocol": self.protocol, "data": self.data, "checkpoint": self.checkpoint,
+            "window_sets": self.window_sets, "results": self.results, "notes": self.notes,
+        }
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_shard_index(shards: list[Path], scheme: str) -> list[dict]:
+    """Per shard: path, dataset, fps, clip, behavioural and its split under ``scheme``."""
+    rows = []
+    for path in shards:
+        with open_shard(path) as f:
+            a = f.attrs
+            splits = json.loads(a["splits"])
+            if scheme not in splits:
+                raise ShardError(path, f"no split for scheme {scheme!r} (has {sorted(splits)})")
+            rows.append({"path": str(path), "dataset": str(a["dataset"]), "fps": float(a["fps"]),
+                         "clip": str(a["clip"]), "behavioural": bool(a["behavioural"]), "split": splits[scheme]})
+    return rows
+
+
+def audit_splits(index: list[dict], scheme: str) -> dict:
+    """Clips and shards per split; raises :class:`LeakageError` when a clip is in two splits."""
+    seen: dict[str, set[str]] = {}
+    shards_per: dict[str, int] = {}
+    for row in index:
+        seen.setdefault(row["clip"], set()).add(row["split"])
+        shards_per[row["split"]] = shards_per.get(row["split"], 0) + 1
+    shared = sorted(c for c, s in seen.items() if len(s) > 1)
+    if shared:
+        raise LeakageError(
+            f"split scheme {scheme!r}: {len(shared)} clip(s) are in more than one split, e.g. "
+            f"{shared[0]!r} in {sorted(seen[shared[0]])}; re-extract the shards with one manifest version"
+        )
+    clips_per = {s: sum(1 for v in seen.values() if s in v) for s in (*SPLITS, "none")}
+    return {"scheme": scheme, "clips": clips_per, "shards": {s: shards_per.get(s, 0) for s in (*SPLITS, "none")},
+            "clips_in_two_splits": 0}
+
+
+def baseline_methods(names: tuple[str, ...]) -> list[Method]:
+    """The named baselines as scored methods (horizon taken from each window set's spec)."""
+    methods = []
+    for name in names:
+        if name in B.TRAJECTORY:
+            fn = B.TRAJECTORY[name]
+            methods.append(Method(name, "baseline", lambda w, fn=fn: MethodOutput(boxes=fn(w.obs_boxes, w.spec.horizon))))
+        else:
+            model = B.INTENTION[name]()
+            methods.append(Method(name, "baseline", lambda w, m=model: MethodOutput(crossing_prob=m.predict(w)),
+                                  fit=lambda train, m=model: m.fit(train), needs_train=True))
+    return methods
+
+
+def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int) -> Method:
+    """The model of a checkpoint (``model.checkpoint`` / ``model.infer``) as a scored method."""
+    try:
+        from .checkpoint import load_checkpoint, model_from_checkpoint
+        from .infer import predict_windows
+    except ImportError as e:
+        raise ValueError(f"{path}: evaluating a checkpoint needs model/checkpoint.py and model/infer.py ({e})") from None
+    model, config = model_from_checkpoint(load_checkpoint(path))
+
+    def predict(w: Windows) -> MethodOutput:
+        p = predict_windows(model, config, w, horizon=w.spec.horizon, samples=samples, batch_size=batch_size, seed=seed)
+        return MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob, sampled_boxes=p.sampled_boxes)
+
+    return Method(f"ptinet[{Path(path).stem}]", "checkpoint", predict)
+
+
+def score(method: Method, out: MethodOutput, windows: Windows, ws: WindowSet, *, samples: int, threshold: float) -> list[dict]:
+    """Result rows of one method on one window set: deterministic, and best-of-K when sampled."""
+    base = {"method": method.name, "source": method.source, "window_set": ws.label,
+            "horizon_frames": ws.spec.horizon, "n_windows": len(windows)}
+    truth = windows.future_boxes.astype(np.float64)
+    rows = [{**base, "decoding": "deterministic",
+             "trajectory": M.trajectory_metrics(out.boxes, truth, ws.trajectory_metrics) if out.boxes is not None else None,
+             "intention": (M.intention_metrics(windows.future_crossing, out.crossing_prob, threshold=threshold)
+                           if ws.intention and out.crossing_prob is not None else None)}]
+    if out.sampled_boxes is not None and samples > 0:
+        rows.append({**base, "decoding": f"best_of_{out.sampled_boxes.shape[0]}",
+                     "trajectory": M.best_of_k(out.sampled_boxes, truth, ws.trajectory_metrics), "intention": None})
+    return rows
+
+
+def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None = None) -> EvaluationResult:
+    """Score the checkpoint, the baselines and ``extra_methods`` on ``config.split`` of the protocol."""
+    protocol = get_protocol(config.protocol)
+    shards = list_shards(config.shards)
+    if not shards:
+        raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
+    index = read_shard_index(shards, config.split_scheme)
+    datasets = sorted({r["dataset"] for r in index})
+    fps_values = sorted({r["fps"] for r in index})
+    if len(datasets) != 1 or len(fps_values) != 1:
+        raise ValueError(f"{config.shards}: shards of one dataset at one fps expected, got datasets {datasets} at fps {fps_values}")
+    audit = audit_splits(index, config.split_scheme)
+    notes: list[str] = []
+    ckpt = None
+    if config.checkpoint is not None:
+        ckpt = {"path": str(Path(config.checkpoint).resolve()), "sha256": sha256_file(Path(config.checkpoint))}
+    names = B.BASELINES if config.baselines is None else tuple(config.baselines)
+    methods = baseline_methods(names)
+    if config.checkpoint is not None:
+        methods.append(checkpoint_method(config.checkpoint, samples=config.samples,
+                                         batch_size=config.batch_size, seed=config.seed))
+    methods.extend(extra_methods or [])
+    sets_out, results = [], []
+    for ws in tqdm(window_sets(protocol, fps_values[0]), desc="window sets", unit="set", leave=False):
+        per_split = {s: load_windows(shards, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
+        test, train = per_split[config.split], per_split["train"]
+        shared_clips = sorted(set(train.clip) & set(test.clip)) if config.split != "train" else []
+        if shared_clips:
+            raise LeakageError(f"train and {config.split} windows share clip {shared_clips[0]!r}")
+        sets_out.append({
+            "label": ws.label, "spec": ws.spec.__dict__.copy(),
+            "n_windows": {s: len(w) for s, w in per_split.items()},
+            "index_hash": {s: w.index_hash() for s, w in per_split.items()},
+            "dropped_crossing_in_obs": {s: w.dropped_crossing_in_obs for s, w in per_split.items()},
+            "kept_with_crossing_in_obs": {s: int((w.obs_crossing == 1).any(axis=1).sum()) for s, w in per_split.items()},
+        })
+        if len(test) == 0:
+            notes.append(f"{ws.label}: the {config.split} split has no window; its metrics are undefined")
+        for method in methods:
+            if not ws.intention and method.needs_train:
+                continue  # an intention-only baseline has nothing to score under a trajectory-only protocol
+            try:
+                method.fit(train)
+            except ValueError as e:
+                notes.append(f"{ws.label}: {method.name} skipped: {e}")
+                continue
+            results.extend(score(method, method.predict(test), test, ws, samples=config.samples, threshold=config.threshold))
+    return EvaluationResult(
+        protocol=protocol.to_dict(),
+        data={"shards": str(Path(config.shards).resolve()), "n_shards": len(shards), "dataset": datasets[0],
+              "fps": fps_values[0], "split": config.split, "split_scheme": config.split_scheme, "audit": audit},
+        checkpoint=ckpt, window_sets=sets_out, results=results, notes=notes,
+        created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    )

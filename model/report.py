@@ -1,0 +1,211 @@
+"""Reports of an evaluation: JSON with every number, Markdown tables, and the published figures.
+
+:func:`write_json` keeps everything (protocol, data, window counts and index
+hashes, checkpoint path and SHA-256, every metric); undefined values are
+written as ``null``. :func:`results_table` is our numbers as Markdown;
+:func:`comparison_table` places them beside :data:`PUBLISHED`, each row with
+the protocol it was measured under.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from .evaluate import EvaluationResult
+
+PUBLISHED_SOURCE = (
+    "Munir & Kucner, 'Context-aware Multi-task Learning for Pedestrian Intent and Trajectory Prediction' "
+    "(PTINet), results tables; the `pie`-protocol rows are other papers' figures as the PTINet paper quotes them "
+    "(BiTraP and SGNet publish best-of-20)."
+)
+
+_H = ("0.5s", "1.0s", "1.5s")
+
+
+def _ptinet_row(ade, fde, f1, acc):
+    return {"protocol": "ptinet", "decoding": "deterministic",
+            "metrics": {**{f"ADE {h}": v for h, v in zip(_H, ade)}, **{f"FDE {h}": v for h, v in zip(_H, fde)},
+                        "F1": f1, "accuracy": acc}}
+
+
+def _pie_row(mse, cf_mse, decoding="deterministic"):
+    return {"protocol": "pie", "decoding": decoding,
+            "metrics": {"MSE@15": mse[0], "MSE@30": mse[1], "MSE@45": mse[2], "CF_MSE": cf_mse}}
+
+
+# dataset -> method -> row. Numbers as printed in the PTINet paper (see PUBLISHED_SOURCE).
+PUBLISHED: dict[str, dict[str, dict]] = {
+    "jaad": {
+        "PTINet": _ptinet_row((11.25, 22.26, 42.05), (20.60, 46.30, 98.23), 0.92, 0.96),
+        "Linear": _pie_row((233, 857, 2303), 6111),
+        "PIEPredict": _pie_row((110, 399, 1248), 4780),
+        "BiTraP-D": _pie_row((93, 378, 1206), 4565, "best_of_20"),
+        "BiTraP-NP": _pie_row((38, 94, 222), 565, "best_of_20"),
+        "SGNet": _pie_row((82, 328, 1049), 4076, "best_of_20"),
+    },
+    "pie": {
+        "PTINet": _ptinet_row((4.246, 9.495, 16.942), (9.012, 23.154, 49.025), 0.965, 0.98),
+        "Linear": _pie_row((123, 477, 1365), 3983),
+        "PIEPredict": _pie_row((58, 200, 636), 2477),
+        "BiTraP-D": _pie_row((41, 161, 511), 1949, "best_of_20"),
+        "BiTraP-NP": _pie_row((23, 48, 102), 261, "best_of_20"),
+        "SGNet": _pie_row((34, 133, 442), 1761, "best_of_20"),
+    },
+    "titan": {
+        "PTINet": _ptinet_row((16.977, 37.786, 56.412), (28.79, 71.596, 115.924), 0.96, 0.975),
+    },
+}
+
+
+def _clean(obj):
+    """JSON-safe copy: NaN/inf -> None, numpy scalars -> Python numbers, paths -> str."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def to_json(result: EvaluationResult) -> str:
+    return json.dumps(_clean(result.to_dict()), indent=1, sort_keys=True, allow_nan=False)
+
+
+def write_json(result: EvaluationResult, path: Path) -> None:
+    _write_text_atomic(path, to_json(result) + "\n")
+
+
+def _fmt(value) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    value = float(value)
+    if abs(value) >= 100:
+        return f"{value:.0f}"
+    if abs(value) >= 1:
+        return f"{value:.2f}"
+    return f"{value:.3f}"
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+INTENTION_COLUMNS = (("per_step", "f1"), ("per_step", "accuracy"), ("per_step", "balanced_accuracy"),
+                     ("per_step", "roc_auc"), ("per_step", "average_precision"), ("per_step", "positive_rate"),
+                     ("per_window", "f1"), ("per_window", "accuracy"))
+
+
+def results_table(result: EvaluationResult) -> str:
+    """Our numbers: one row per method, decoding and window set."""
+    metrics = list(result.protocol["trajectory_metrics"])
+    intention = bool(result.protocol["intention"])
+    header = ["method", "decoding", "window set", "N", *metrics]
+    if intention:
+        header += [f"{name} ({'step' if level == 'per_step' else 'window'})" for level, name in INTENTION_COLUMNS]
+    rows = []
+    for r in result.results:
+        row = [r["method"], r["decoding"], r["window_set"], str(r["n_windows"])]
+        row += [_fmt(r["trajectory"][m]) if r["trajectory"] else "-" for m in metrics]
+        if intention:
+            row += [_fmt(r["intention"][lvl][k]) if r["intention"] else "-" for lvl, k in INTENTION_COLUMNS]
+        rows.append(row)
+    d = result.data
+    counts = ", ".join(f"{w['label']}: {w['n_windows'][d['split']]} ({w['index_hash'][d['split']]})" for w in result.window_sets)
+    title = (f"**{result.protocol['name']}** protocol, {d['dataset']} `{d['split']}` split "
+             f"(scheme `{d['split_scheme']}`); windows (index hash): {counts}")
+    return title + "\n\n" + _table(header, rows)
+
+
+def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str], dict]:
+    """(method, decoding) -> flat metric dict in the published rows' naming."""
+    out: dict[tuple[str, str], dict] = {}
+    for r in result.results:
+        flat = out.setdefault((r["method"], r["decoding"]), {})
+        if result.protocol["name"] == "ptinet":
+            if r["trajectory"]:
+                for k, v in r["trajectory"].items():
+                    flat[f"{k} {r['window_set']}"] = v
+            if r["intention"] and r["window_set"] == _H[-1]:
+                flat["F1"] = r["intention"]["per_step"]["f1"]
+                flat["accuracy"] = r["intention"]["per_step"]["accuracy"]
+        elif r["trajectory"]:
+            flat.update(r["trajectory"])
+    return out
+
+
+def comparison_table(result: EvaluationResult) -> str:
+    """Our numbers beside the published ones of the same dataset and protocol."""
+    name, dataset = result.protocol["name"], result.data["dataset"]
+    if name == "ptinet":
+        columns = [f"ADE {h}" for h in _H] + [f"FDE {h}" for h in _H] + ["F1", "accuracy"]
+    else:
+        columns = ["MSE@15", "MSE@30", "MSE@45", "CF_MSE"]
+    split = f"{result.data['split']} of `{result.data['split_scheme']}`"
+    rows = []
+    for (method, decoding), flat in _ours_by_method(result).items():
+        rows.append([f"ours: {method}", name, decoding, split, *(_fmt(flat.get(c)) if c in flat else "-" for c in columns)])
+    for method, pub in PUBLISHED.get(dataset, {}).items():
+        if pub["protocol"] != name:
+            continue
+        rows.append([f"published: {method}", pub["protocol"], pub["decoding"], "as published",
+                     *(_fmt(pub["metrics"].get(c)) if c in pub["metrics"] else "-" for c in columns)])
+    other = sorted({p["protocol"] for p in PUBLISHED.get(dataset, {}).values()} - {name})
+    note = [f"Published figures: {PUBLISHED_SOURCE}"]
+    if name == "ptinet":
+        note.append("Our F1 and accuracy are per future step at the 1.5 s horizon; the paper does not say which "
+                    "step or horizon its intention figures pool over.")
+    if other:
+        note.append(f"Published {dataset} rows under the {', '.join(other)} protocol are not comparable with these "
+                    f"and are left out; run with `--protocol {other[0]}` to compare with them.")
+    return _table(["method", "protocol", "decoding", "split", *columns], rows) + "\n\n" + "\n".join(f"- {n}" for n in note)
+
+
+def markdown(result: EvaluationResult) -> str:
+    """The whole Markdown report: results, comparison, audit and notes."""
+    a = result.data["audit"]
+    ws_lines = [
+        f"- {w['label']}: windows per split {w['n_windows']}; index hash {w['index_hash']}; "
+        f"dropped for crossing during observation {w['dropped_crossing_in_obs']}; kept with crossing during "
+        f"observation {w['kept_with_crossing_in_obs']}"
+        for w in result.window_sets
+    ]
+    ckpt = result.checkpoint
+    parts = [
+        "# Evaluation", "", results_table(result), "", "## Beside the published figures", "", comparison_table(result),
+        "", "## Data and leakage audit", "",
+        f"- shards: `{result.data['shards']}` ({result.data['n_shards']} shards, {result.data['dataset']}, "
+        f"{result.data['fps']:g} fps)",
+        f"- split scheme `{a['scheme']}`: clips per split {a['clips']}, shards per split {a['shards']}; no clip is in two splits",
+        *ws_lines,
+        f"- checkpoint: `{ckpt['path']}` (sha256 {ckpt['sha256']})" if ckpt else "- checkpoint: none (baselines only)",
+    ]
+    if result.notes:
+        parts += ["", "## Notes", "", *(f"- {n}" for n in result.notes)]
+    return "\n".join(parts) + "\n"
+
+
+def write_markdown(result: EvaluationResult, path: Path) -> None:
+    _write_text_atomic(path, markdown(result))

@@ -1,0 +1,128 @@
+"""The evaluate stage on synthetic shards: baselines, a fake model, the leakage audit."""
+import math
+
+import numpy as np
+import pytest
+from sklearn.metrics import f1_score
+
+from model.evaluate import EvaluateConfig, LeakageError, Method, MethodOutput, run_evaluate
+from pipeline import schema
+from pipeline.record import PER_FRAME_GROUPS, TrackSegment
+
+
+def write_track(root, *, clip, ped, t, split, crossing_from=None, speed=2.0, walking=1.0):
+    """A pedestrian moving right at ``speed`` px/frame; crossing from frame ``crossing_from`` on."""
+    x = (100 + speed * np.arange(t)).astype(np.float32)
+    boxes = np.stack([x, x * 0 + 300, x + 40, x * 0 + 400], 1)
+    crossing = np.zeros(t, np.int8)
+    if crossing_from is not None:
+        crossing[crossing_from:] = 1
+    groups = {g: np.zeros((t, 1), np.float32) for g in PER_FRAME_GROUPS}
+    groups["behaviour"][:] = walking
+    seg = TrackSegment(
+        dataset="jaad", clip=clip, ped_id=ped, segment=0, label="pedestrian", behavioural=True, fps=30.0,
+        image_size=(1920, 1080), frames=np.arange(t, dtype=np.int32), boxes=boxes,
+        occlusion=np.zeros(t, np.int8), crossing=crossing, groups=groups, attributes=np.zeros(1, np.float32),
+        intention=math.nan, splits={"default": split, "other": "train"},
+    )
+    schema.write_shard(root / schema.shard_relpath("jaad", clip, ped, 0), seg, columns={}, manifest_version=1)
+
+
+@pytest.fixture
+def shards(tmp_path):
+    root = tmp_path / "shards"
+    i = 0
+    for split, n_clips in (("train", 4), ("val", 1), ("test", 2)):
+        for c in range(n_clips):
+            i += 1
+            for p in range(3):
+                crosses = p != 0
+                write_track(root, clip=f"video_{i:04d}", ped=f"{p}b", t=64 + 16 * p, split=split,
+                            crossing_from=40 if crosses else None, walking=float(crosses))
+    return root
+
+
+def test_baselines_on_the_ptinet_protocol(shards):
+    result = run_evaluate(EvaluateConfig(shards=shards))
+    sets = {w["label"]: w for w in result.window_sets}
+    # per clip: tracks of 64, 80, 96 frames -> 0.5 s starts 0,16,32 | 0,...,48 | 0,...,64, less those
+    # whose observation reaches frame 40 of the two crossing tracks (starts 32, 48 | 32, 48, 64).
+    assert sets["0.5s"]["n_windows"] == {"train": 4 * 7, "val": 7, "test": 2 * 7}
+    assert sets["0.5s"]["dropped_crossing_in_obs"]["test"] == 2 * 5
+    assert all(len(h) == 16 for h in sets["1.5s"]["index_hash"].values())
+    rows = {(r["method"], r["window_set"]): r for r in result.results}
+    cv = rows[("constant_velocity", "1.0s")]
+    assert cv["trajectory"]["ADE"] == pytest.approx(0.0, abs=1e-4)  # straight lines: exact
+    assert rows[("stationary", "1.0s")]["trajectory"]["FDE"] == pytest.approx(2.0 * 30, rel=1e-5)
+    assert cv["intention"] is None and rows[("majority_class", "0.5s")]["trajectory"] is None
+    logistic = rows[("logistic_regression", "1.5s")]["intention"]["per_window"]
+    assert logistic["n"] == 10 and logistic["accuracy"] == 1.0  # at 1.5 s walking separates the classes
+    assert result.data["audit"]["clips"] == {"train": 4, "val": 1, "test": 2, "none": 0}
+
+
+def test_pie_protocol_scores_mse_only(shards):
+    result = run_evaluate(EvaluateConfig(shards=shards, protocol="pie", baselines=("stationary", "majority_class")))
+    (ws,) = result.window_sets
+    assert ws["label"] == "45f" and ws["kept_with_crossing_in_obs"]["test"] > 0
+    (row,) = result.results  # the intention baseline has nothing to score under `pie`
+    assert set(row["trajectory"]) == {"MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"}
+    # stationary: x error 2k px at step k on x1 and x2; centre error 2k on x
+    k = np.arange(1, 46)
+    assert row["trajectory"]["MSE@45"] == pytest.approx(np.mean((2.0 * k) ** 2) / 2, rel=1e-5)
+    assert row["trajectory"]["CF_MSE"] == pytest.approx((2.0 * 45) ** 2 / 2, rel=1e-5)
+
+
+def test_the_evaluator_pools_intention_over_the_whole_split(shards):
+    rng = np.random.default_rng(0)
+    seen = {}
+
+    def predict(w):
+        p = rng.uniform(0, 1, w.future_crossing.shape)
+        seen[w.spec.horizon] = (w.future_crossing.copy(), p)
+        boxes = w.future_boxes.astype(np.float64) + 1.0
+        samples = np.stack([w.future_boxes + d for d in (5.0, 0.5, 3.0)]).astype(np.float64)
+        return MethodOutput(boxes=boxes, crossing_prob=p, sampled_boxes=samples)
+
+    result = run_evaluate(EvaluateConfig(shards=shards, baselines=("stationary",), samples=3),
+                          extra_methods=[Method("fake", "checkpoint", predict)])
+    rows = {(r["method"], r["decoding"], r["horizon_frames"]): r for r in result.results}
+    y, p = seen[15]
+    known = y.reshape(-1) != -1
+    expected = f1_score(y.reshape(-1)[known], p.reshape(-1)[known] >= 0.5)
+    assert rows[("fake", "deterministic", 15)]["intention"]["per_step"]["f1"] == pytest.approx(expected)
+    assert rows[("fake", "deterministic", 15)]["trajectory"]["ADE"] == pytest.approx(math.sqrt(2))
+    assert rows[("fake", "best_of_3", 15)]["trajectory"]["ADE"] == pytest.approx(0.5 * math.sqrt(2), rel=1e-5)
+
+
+def test_leakage_is_refused(shards):
+    write_track(shards, clip="video_0001", ped="9b", t=64, split="test")  # video_0001 is a train clip
+    with pytest.raises(LeakageError, match="video_0001"):
+        run_evaluate(EvaluateConfig(shards=shards))
+
+
+def test_config_and_input_errors(tmp_path, shards):
+    with pytest.raises(ValueError, match="no shards"):
+        run_evaluate(EvaluateConfig(shards=tmp_path / "empty"))
+    with pytest.raises(ValueError, match="no split for scheme 'ptinet70'"):
+        run_evaluate(EvaluateConfig(shards=shards, split_scheme="ptinet70"))
+    with pytest.raises(ValueError, match="split must be one of"):
+        EvaluateConfig(shards=shards, split="dev")
+    with pytest.raises(ValueError, match="unknown baseline"):
+        EvaluateConfig(shards=shards, baselines=("kalman",))
+    with pytest.raises(ValueError, match="nothing to evaluate"):
+        EvaluateConfig(shards=shards, baselines=())
+
+
+def test_an_empty_split_is_noted_and_scores_nan(shards):
+    # under scheme "other" every clip is in train, so its test split is empty
+    result = run_evaluate(EvaluateConfig(shards=shards, split_scheme="other", baselines=("stationary",)))
+    assert sum("the test split has no window" in n for n in result.notes) == 3
+    assert all(r["n_windows"] == 0 and math.isnan(r["trajectory"]["ADE"]) for r in result.results)
+
+
+def test_a_baseline_that_cannot_fit_is_noted_not_fatal(tmp_path):
+    for i, split in enumerate(("train", "test")):
+        write_track(tmp_path, clip=f"video_{i:04d}", ped="0b", t=64, split=split)  # nobody crosses in train
+    result = run_evaluate(EvaluateConfig(shards=tmp_path, baselines=("logistic_regression", "stationary")))
+    assert [r["method"] for r in result.results] == ["stationary"] * 3
+    assert sum("logistic_regression skipped: " in n and "one class only" in n for n in result.notes) == 3

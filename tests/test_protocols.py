@@ -1,0 +1,78 @@
+"""Window counts of both protocols on small synthetic tracks written as shards."""
+import math
+
+import numpy as np
+import pytest
+
+from model.protocols import PIE, PTINET, get_protocol, window_sets
+from model.windows import load_windows
+from pipeline import schema
+from pipeline.record import PER_FRAME_GROUPS, TrackSegment
+
+
+def write_track(root, *, clip, ped, t, split="test", behavioural=True, crossing_frames=(), fps=30.0):
+    x = np.linspace(100, 100 + 2 * t, t, dtype=np.float32)
+    boxes = np.stack([x, x * 0 + 300, x + 40, x * 0 + 400], 1)
+    crossing = np.zeros(t, np.int8)
+    crossing[list(crossing_frames)] = 1
+    seg = TrackSegment(
+        dataset="jaad", clip=clip, ped_id=ped, segment=0, label="pedestrian" if behavioural else "ped",
+        behavioural=behavioural, fps=fps, image_size=(1920, 1080), frames=np.arange(t, dtype=np.int32),
+        boxes=boxes, occlusion=np.zeros(t, np.int8), crossing=crossing,
+        groups={g: np.zeros((t, 1), np.float32) for g in PER_FRAME_GROUPS}, attributes=np.zeros(1, np.float32),
+        intention=math.nan, splits={"default": split},
+    )
+    path = root / schema.shard_relpath("jaad", clip, ped, 0)
+    schema.write_shard(path, seg, columns={}, manifest_version=1)
+    return path
+
+
+@pytest.fixture
+def shards(tmp_path):
+    return [
+        write_track(tmp_path, clip="video_0001", ped="a", t=80, crossing_frames=range(20, 26)),
+        write_track(tmp_path, clip="video_0001", ped="b", t=80, behavioural=False),
+        write_track(tmp_path, clip="video_0002", ped="c", t=60),
+        write_track(tmp_path, clip="video_0002", ped="d", t=61),
+    ]
+
+
+def test_ptinet_protocol_has_one_window_set_per_horizon():
+    sets = window_sets(PTINET, 30.0)
+    assert [(s.label, s.spec.horizon, s.spec.obs_len, s.spec.stride) for s in sets] == [
+        ("0.5s", 15, 16, 16), ("1.0s", 30, 16, 16), ("1.5s", 45, 16, 16)]
+    assert [s.spec.horizon for s in window_sets(PTINET, 10.0)] == [5, 10, 15]  # TITAN at 10 Hz
+
+
+def test_ptinet_window_counts(shards):
+    counts, dropped = {}, {}
+    for ws in window_sets(PTINET, 30.0):
+        w = load_windows(shards, ws.spec, scheme="default", split="test")
+        counts[ws.label], dropped[ws.label] = len(w), w.dropped_crossing_in_obs
+        assert set(w.ped_id) <= {"a", "c", "d"}  # the bystander is not scored
+    # a (80 frames): starts 0,16,32,48 | 0,16,32 | 0,16; the start-16 observation crosses.
+    # c (60): 0,16 | 0 | -; d (61): 0,16 | 0 | 0.
+    assert counts == {"0.5s": 3 + 2 + 2, "1.0s": 2 + 1 + 1, "1.5s": 1 + 0 + 1}
+    assert dropped == {"0.5s": 1, "1.0s": 1, "1.5s": 1}
+
+
+def test_pie_window_counts(shards):
+    (ws,) = window_sets(PIE, 30.0)
+    assert (ws.spec.obs_len, ws.spec.horizon, ws.spec.stride, ws.spec.min_track_len) == (15, 45, 7, 61)
+    w = load_windows(shards, ws.spec, scheme="default", split="test")
+    # a and b (80 frames, bystander included): starts 0, 7, 14; c (60) is too short; d (61): 0.
+    assert len(w) == 3 + 3 + 0 + 1 and w.dropped_crossing_in_obs == 0
+    assert sorted(set(w.ped_id)) == ["a", "b", "d"]
+
+
+def test_pie_protocol_is_defined_at_30_fps_only():
+    with pytest.raises(ValueError, match="at 30 fps, the shards are at 10 fps"):
+        window_sets(PIE, 10.0)
+    with pytest.raises(ValueError, match="unknown protocol 'bitrap'"):
+        get_protocol("bitrap")
+
+
+def test_protocols_record_each_peers_pedestrian_selection():
+    peers = PIE.to_dict()["peers"]
+    assert {"PIEPredict", "BiTraP", "SGNet"} <= set(peers)
+    assert all("unknown" in peers[p] for p in ("PIEPredict", "BiTraP", "SGNet"))  # JAAD selection not documented
