@@ -183,10 +183,12 @@ def sample_cmd(out, clips, frames, size, seed):
     OUT becomes a JAAD root (e.g. data/JAAD, the default `extract --dataset jaad` reads). It must
     be empty or an earlier sample; clip names are real JAAD names so the manifest's splits apply.
     """
+    from pathlib import Path
+
     from pipeline.sample import SampleConfig, describe, write_sample
 
     try:
-        root = write_sample(SampleConfig(out=out, clips=clips, frames=frames, width=size[0], height=size[1], seed=seed))
+        root = write_sample(SampleConfig(out=Path(out), clips=clips, frames=frames, width=size[0], height=size[1], seed=seed))
     except (OSError, ValueError) as e:
         fail(str(e))
     click.echo(describe(root))
