@@ -36,6 +36,8 @@ def read_xml(path: Path, *, max_bytes: int = MAX_XML_BYTES) -> ET.Element:
         raise AnnotationError(path, f"refused unsafe XML ({type(e).__name__})") from None
     except ET.ParseError as e:
         raise AnnotationError(path, f"malformed XML: {e}") from None
+    except LookupError as e:  # an encoding declaration that Python does not know
+        raise AnnotationError(path, f"cannot parse: {e}") from None
     except (OSError, UnicodeError, ValueError) as e:
         raise AnnotationError(path, f"cannot parse: {e}") from None
 
