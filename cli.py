@@ -194,5 +194,99 @@ def sample_cmd(out, clips, frames, size, seed):
     click.echo(describe(root))
 
 
+@main.command("train")
+@click.argument("shards", type=click.Path(exists=True, file_okay=False))
+@click.option("--out", type=click.Path(file_okay=False), required=True, help="Run folder, e.g. runs/NAME.")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")
+@click.option("--scheme", default="default", show_default=True, help="Split scheme of the data manifest.")
+@click.option("--train-split", default="train", show_default=True, help="Split to train on.")
+@click.option("--val-split", default="val", show_default=True, help="Split for validation loss, best.pt and metrics.")
+@click.option("--horizon", "horizon_s", type=float, default=1.5, show_default=True,
+              help="Prediction horizon in seconds (0.5/1.0/1.5), turned into frames by the dataset's fps.")
+@click.option("--obs-len", type=click.IntRange(min=1), default=16, show_default=True, help="Observed frames per window.")
+@click.option("--train-stride", type=click.IntRange(min=1), default=16, show_default=True,
+              help="Frames between training window starts (evaluation uses stride = obs-len).")
+@click.option("--val-stride", type=click.IntRange(min=0), default=0, show_default=True, help="Validation stride; 0 = obs-len.")
+@click.option("--drop-crossing-obs/--keep-crossing-obs", default=True, show_default=True,
+              help="Drop windows whose observation already contains crossing (the paper's protocol).")
+@click.option("--epochs", type=click.IntRange(min=1), default=200, show_default=True)
+@click.option("--batch-size", type=click.IntRange(min=1), default=4, show_default=True)
+@click.option("--lr", type=float, default=1e-4, show_default=True, help="Adam learning rate, decayed lr*(1-epoch/epochs)^power.")
+@click.option("--lr-power", type=float, default=0.9, show_default=True, help="Power of the polynomial decay.")
+@click.option("--eps", type=float, default=1e-9, show_default=True, help="Adam epsilon.")
+@click.option("--weight-decay", type=float, default=1e-4, show_default=True)
+@click.option("--lambda-traj", type=float, default=1.0, show_default=True, help="Weight of beta*KL + RMSE + recon.")
+@click.option("--lambda-int", type=float, default=1.0, show_default=True, help="Weight of the intention BCE.")
+@click.option("--beta", type=float, default=1.0, show_default=True, help="Weight of the VAE KL terms.")
+@click.option("--lambda-recon", type=float, default=1.0, show_default=True, help="Weight of the VAE reconstruction NLL.")
+@click.option("--frames/--no-frames", default=None, help="Use the frame ConvLSTM [default: when every shard has frames].")
+@click.option("--flow/--no-flow", default=None, help="Use the flow ResNet [default: when every shard has flow].")
+@click.option("--vae/--no-vae", default=True, show_default=True, help="LSTM-VAE encoders, or plain LSTMs (ablation).")
+@click.option("--behaviour/--no-behaviour", default=True, show_default=True, help="Per-frame behaviour context.")
+@click.option("--scene/--no-scene", default=True, show_default=True, help="Per-frame scene context.")
+@click.option("--attributes/--no-attributes", default=True, show_default=True, help="Static pedestrian attributes.")
+@click.option("--ego/--no-ego", default=True, show_default=True, help="Per-frame ego-vehicle state (beyond the paper).")
+@click.option("--hidden", type=click.IntRange(min=1), default=512, show_default=True, help="Encoder LSTM units.")
+@click.option("--latent", type=click.IntRange(min=1), default=64, show_default=True, help="VAE latent size.")
+@click.option("--decoder-hidden", type=click.IntRange(min=1), default=512, show_default=True, help="Decoder LSTM units.")
+@click.option("--flow-backbone", type=click.Choice(["resnet50", "resnet18"]), default="resnet50", show_default=True)
+@click.option("--flow-temporal", type=click.Choice(["mean", "lstm"]), default="mean", show_default=True,
+              help="How per-frame flow features are aggregated over time.")
+@click.option("--frame-downsample", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Average-pool frames by this factor before the ConvLSTM (1 = full 240x420).")
+@click.option("--flow-downsample", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Average-pool flow by this factor before the ResNet.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same parameters.")
+@click.option("--device", default="auto", show_default=True, help="auto (CUDA when present), cpu, cuda or cuda:N.")
+@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help="Torch threads; 0 = cores available.")
+@click.option("--workers", type=click.IntRange(min=0), default=0, show_default=True, help="DataLoader worker processes.")
+@click.option("--max-batches", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Stop each epoch after this many batches (smoke runs); 0 = all.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
+def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride, val_stride,
+              drop_crossing_obs, epochs, batch_size, lr, lr_power, eps, weight_decay, lambda_traj, lambda_int, beta,
+              lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden,
+              flow_backbone, flow_temporal, frame_downsample, flow_downsample, seed, device, threads, workers,
+              max_batches, progress):
+    """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
+
+    Several GPUs or nodes: run under torchrun (one process per GPU, each
+    reading its own part of the windows), e.g.
+    `torchrun --nproc_per_node 4 -m cli train shards --out runs/x`.
+    Exit code 1 when the loss became NaN/infinite (the last good checkpoint
+    is kept), 2 on bad usage or bad input.
+    """
+    from model.checkpoint import CheckpointError
+    from model.config import TrainConfig
+    from model.network import LossWeights, ModelConfig
+    from model.train import TrainingDiverged, run_train
+    from pipeline.schema import ShardError
+
+    try:
+        config = TrainConfig(
+            shards=shards, out=out, scheme=scheme, train_split=train_split, val_split=val_split, obs_len=obs_len,
+            horizon_s=horizon_s, train_stride=train_stride, val_stride=val_stride,
+            drop_crossing_in_obs=drop_crossing_obs, epochs=epochs, batch_size=batch_size, lr=lr, eps=eps,
+            weight_decay=weight_decay, lr_power=lr_power, seed=seed, device=device, threads=threads, workers=workers,
+            frames=frames, flow=flow, max_batches=max_batches, resume=resume, progress=progress,
+            loss=LossWeights(lambda_traj=lambda_traj, lambda_int=lambda_int, beta=beta, lambda_recon=lambda_recon),
+            model=ModelConfig(hidden=hidden, latent=latent, decoder_hidden=decoder_hidden, use_vae=vae,
+                              use_behaviour=behaviour, use_scene=scene, use_attributes=attributes, use_ego=ego,
+                              flow_backbone=flow_backbone, flow_temporal=flow_temporal,
+                              frame_downsample=frame_downsample, flow_downsample=flow_downsample),
+        )
+        result = run_train(config)
+    except TrainingDiverged as e:
+        fail(str(e), code=1)
+    except (CheckpointError, ShardError, ValueError) as e:
+        fail(str(e))
+    last = result.history[-1] if result.history else {}
+    click.echo(f"trained {result.epochs_done} epochs on {result.train_windows} windows "
+               f"(val {result.val_windows}); best val loss {result.best_val_loss:.4f}")
+    if last:
+        click.echo("last epoch: " + ", ".join(f"{k} {v:.4g}" for k, v in sorted(last.items()) if isinstance(v, float)))
+    click.echo(f"checkpoints: {result.last}, {result.best}")
+
+
 if __name__ == "__main__":
     main()
