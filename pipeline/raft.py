@@ -9,6 +9,7 @@ them: ``torch.hub.get_dir()/checkpoints/<file name of the weights' url>``
 from __future__ import annotations
 
 import hashlib
+import pickle
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -124,8 +125,10 @@ class RaftFlow(nn.Module):
         """Load a torchvision state dict saved with ``torch.save`` (read with ``weights_only=True``)."""
         try:
             state = torch.load(weights, map_location="cpu", weights_only=True)
-        except (OSError, RuntimeError, ValueError) as e:
-            raise MissingWeights(f"{weights}: cannot read as a torch state dict ({e})") from None
+        except (OSError, RuntimeError, ValueError, pickle.UnpicklingError) as e:
+            raise MissingWeights(f"{weights}: cannot read as a torch state dict ({str(e).splitlines()[0]})") from None
+        if not isinstance(state, dict):
+            raise MissingWeights(f"{weights}: holds a {type(state).__name__}, expected a state dict")
         try:
             return cls(model=model, state_dict=state, num_flow_updates=num_flow_updates)
         except RuntimeError as e:
