@@ -219,6 +219,15 @@ def estimate_bytes(segments: Iterable[TrackSegment], *, frames: bool) -> int:
     return total
 
 
+def check_shard(path: Path) -> None:
+    """:func:`pipeline.schema.verify_shard`, with low-level HDF5 errors that it lets through
+    (a corrupt header raises KeyError or RuntimeError) reported as :class:`ShardError` too."""
+    try:
+        verify_shard(path)
+    except (KeyError, OSError, RuntimeError) as e:
+        raise ShardError(path, f"unreadable content ({e})") from None
+
+
 def unit_hash(parser, root: Path, clip: str, params: dict, split_lists: dict) -> str:
     """Hash of one clip's inputs: its annotation files' bytes, its video's identity
     (:func:`pipeline.video.clip_identity`, only when frames are stored), its entries
@@ -394,7 +403,7 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
                   "store_frames": have_video, "frame_size": [FRAME_HEIGHT, FRAME_WIDTH],
                   "schema_version": SCHEMA_VERSION, "manifest_version": manifest.version}
         hashes = {c: unit_hash(parser, root, c, params, split_lists) for c in chosen}
-        skipped = [c for c in chosen if log.is_done(c, hashes[c], verify=verify_shard)]
+        skipped = [c for c in chosen if log.is_done(c, hashes[c], verify=check_shard)]
         todo = [c for c in chosen if c not in set(skipped)]
         parsed = {}
         failed = []
