@@ -288,5 +288,56 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
     click.echo(f"checkpoints: {result.last}, {result.best}")
 
 
+# --- ptinet: evaluate --------------------------------------------------------------------------
+
+@main.command("evaluate")
+@click.argument("shards", type=click.Path(file_okay=False, exists=True))
+@click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="A trained model (best.pt / last.pt of `ptinet train`).")
+@click.option("--baseline", "baselines", multiple=True,
+              type=click.Choice(["constant_velocity", "linear_regression", "stationary", "majority_class",
+                                 "logistic_regression"]),
+              help="Baselines to score beside the model (repeatable) [default: all].")
+@click.option("--no-baselines", is_flag=True, help="Score the checkpoint alone.")
+@click.option("--protocol", type=click.Choice(["ptinet", "pie"]), default="ptinet", show_default=True,
+              help="ptinet: obs 16, 0.5/1.0/1.5 s, ADE/FDE + intention; pie: obs 15, 45 frames, MSE (docs/PROTOCOLS.md).")
+@click.option("--split", type=click.Choice(["train", "val", "test"]), default="test", show_default=True)
+@click.option("--split-scheme", default="default", show_default=True,
+              help="The dataset's split scheme (e.g. JAAD: default, all_videos, high_visibility, ptinet70).")
+@click.option("--samples", type=click.IntRange(min=0), default=20, show_default=True,
+              help="K for the model's best-of-K (0: deterministic only).")
+@click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the model's samples.")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write every number here.")
+@click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
+def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, split_scheme, samples, batch_size, seed,
+                 json_out, md_out):
+    """Score a checkpoint and/or baselines on SHARDS under a named protocol.
+
+    Every method runs on the same windows; every metric is pooled over the
+    whole split. The run audits the splits (no clip in two splits) and reports
+    window counts, index hashes and the windows already crossing during their
+    observation. Baselines need no frames, so annotation-only shards suffice.
+    """
+    from pathlib import Path
+
+    from model.evaluate import EvaluateConfig, run_evaluate
+    from model.report import markdown, write_json, write_markdown
+
+    try:
+        config = EvaluateConfig(shards=Path(shards), protocol=protocol, split=split, split_scheme=split_scheme,
+                                checkpoint=Path(checkpoint) if checkpoint else None,
+                                baselines=() if no_baselines else (tuple(baselines) or None),
+                                samples=samples, batch_size=batch_size, seed=seed)
+        result = run_evaluate(config)
+    except ValueError as e:
+        fail(str(e))
+    if json_out:
+        write_json(result, Path(json_out))
+    if md_out:
+        write_markdown(result, Path(md_out))
+    click.echo(markdown(result))
+
+
 if __name__ == "__main__":
     main()

@@ -25,6 +25,8 @@ from pipeline.schema import ShardError, list_shards, open_shard
 
 from . import baselines as B
 from . import metrics as M
+from .checkpoint import load_checkpoint, model_from_checkpoint
+from .infer import predict_windows
 from .protocols import DEFAULT_SPLIT_SCHEME, WindowSet, get_protocol, window_sets
 from .windows import Windows, load_windows
 
@@ -156,11 +158,6 @@ def baseline_methods(names: tuple[str, ...]) -> list[Method]:
 
 def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int) -> Method:
     """The model of a checkpoint (``model.checkpoint`` / ``model.infer``) as a scored method."""
-    try:
-        from .checkpoint import load_checkpoint, model_from_checkpoint
-        from .infer import predict_windows
-    except ImportError as e:
-        raise ValueError(f"{path}: evaluating a checkpoint needs model/checkpoint.py and model/infer.py ({e})") from None
     model, config = model_from_checkpoint(load_checkpoint(path))
 
     def predict(w: Windows) -> MethodOutput:

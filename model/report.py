@@ -99,6 +99,8 @@ def write_json(result: EvaluationResult, path: Path) -> None:
 def _fmt(value) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
+    if isinstance(value, int):
+        return str(value)
     value = float(value)
     if abs(value) >= 100:
         return f"{value:.0f}"
