@@ -1,0 +1,199 @@
+"""PTINet: shapes for JAAD, PIE and TITAN input sizes, input coding, pixel round trip, loss, switches."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import data_manifest
+from model.network import GroupCoder, LossWeights, ModelConfig, PTINet, StepDecoder, ptinet_loss
+
+torch.set_num_threads(1)
+SMALL = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
+
+
+def fake_batch(cfg: ModelConfig, *, b: int = 3, m: int = 16, n: int = 15, size=(1920, 1080), seed: int = 0) -> dict:
+    """Raw codes within each column's vocabulary (with some unknowns), boxes moving right."""
+    g = torch.Generator().manual_seed(seed)
+
+    def codes(cols, shape):
+        out = torch.zeros(*shape, len(cols))
+        for j, w in enumerate(cols):
+            out[..., j] = torch.randint(-1, w, shape, generator=g).float() if w else torch.randn(shape, generator=g)
+        return out
+
+    t = torch.arange(m + n, dtype=torch.float32)
+    boxes = torch.stack([100 + 3 * t, 400 + 0 * t, 150 + 3 * t, 520 + 0 * t], dim=-1).expand(b, -1, -1)
+    return {
+        "obs_boxes": boxes[:, :m], "future_boxes": boxes[:, m:], "image_size": torch.tensor([size] * b, dtype=torch.float32),
+        "obs_crossing": torch.zeros(b, m, dtype=torch.long), "future_crossing": torch.randint(-1, 2, (b, n), generator=g),
+        "behaviour": codes(cfg.behaviour_columns, (b, m)), "scene": codes(cfg.scene_columns, (b, m)),
+        "ego": codes(cfg.ego_columns, (b, m)), "attributes": codes(cfg.attributes_columns, (b,)),
+    }
+
+
+@pytest.mark.parametrize("dataset", ["jaad", "pie", "titan"])
+def test_output_shapes_per_dataset(dataset):
+    manifest = data_manifest.load(dataset)
+    cfg = ModelConfig.for_manifest(manifest, **SMALL)
+    net = PTINet(config=cfg)
+    n = {"jaad": 45, "pie": 45, "titan": 15}[dataset]
+    out = net(fake_batch(cfg, n=n), horizon=n)
+    assert out["boxes"].shape == out["boxes_norm"].shape == (3, n, 4)
+    assert out["cross_logit"].shape == (3, n) and out["kl"].shape == out["recon"].shape == (3,)
+    # Input widths follow the manifest; a group with no columns has no encoder.
+    for g in ("behaviour", "scene", "ego"):
+        assert (g in net.context) == (manifest.width(g) > 0)
+        if g in net.context:
+            assert net.context[g].input_dim == manifest.width(g)
+    assert net.attributes.input_dim == manifest.width("attributes")
+
+
+def test_titan_has_no_scene_or_ego_encoder():
+    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("titan"), **SMALL))
+    assert sorted(net.context) == ["behaviour"]
+
+
+def test_widths_from_manifest_columns():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"))
+    assert cfg.width("behaviour") == 2 + 2 + 2 + 5 + 4 and cfg.width("ego") == 5
+    assert cfg.attributes_columns[2] == 0  # group_size is numeric: one standardised input
+
+
+def test_group_coder_one_hot_unknown_and_numeric():
+    coder = GroupCoder(columns=(3, 0))
+    coder.fit(np.array([[0, 10.0], [1, 20.0], [2, np.nan]], np.float32))
+    assert coder.mean[1].item() == pytest.approx(15.0) and coder.std[1].item() == pytest.approx(5.0)
+    x = coder(torch.tensor([[2.0, 20.0], [-1.0, float("nan")]]))
+    torch.testing.assert_close(x, torch.tensor([[0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match="expected 2 columns"):
+        coder(torch.zeros(1, 3))
+
+
+def test_zero_velocity_decoder_predicts_the_last_box_in_pixels():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    net = PTINet(config=cfg).eval()
+    nn_head = net.trajectory_decoder.head
+    torch.nn.init.zeros_(nn_head.weight)
+    torch.nn.init.zeros_(nn_head.bias)
+    batch = fake_batch(cfg, size=(1280, 720))
+    out = net(batch, horizon=15)
+    torch.testing.assert_close(out["boxes"], batch["obs_boxes"][:, -1:].expand(-1, 15, -1))
+
+
+def test_constant_velocity_head_extrapolates_in_pixels():
+    """A head that outputs the (normalised) observed velocity continues the straight line exactly."""
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    net = PTINet(config=cfg).eval()
+    net.vel_std.fill_(0.5)
+    head = net.trajectory_decoder.head
+    torch.nn.init.zeros_(head.weight)
+    step = torch.tensor([3 / 1920, 0.0, 3 / 1920, 0.0]) / 0.5  # 3 px per frame, normalised and standardised
+    with torch.no_grad():
+        head.bias.copy_(step)
+    batch = fake_batch(cfg)
+    out = net(batch, horizon=15)
+    torch.testing.assert_close(out["boxes"], batch["future_boxes"], rtol=0, atol=1e-3)
+
+
+def test_fit_normalisation_sets_velocity_std_and_numeric_stats():
+    class W:  # the fields of model.windows.Windows that fit_normalisation reads
+        image_size = np.array([[100, 50]] * 2)
+        obs_boxes = np.cumsum(np.ones((2, 4, 4), np.float32), axis=1)
+        future_boxes = obs_boxes[:, -1:] + np.cumsum(np.ones((2, 3, 4), np.float32), axis=1)
+        groups = {"behaviour": np.zeros((2, 4, 5)), "scene": np.zeros((2, 4, 5)), "ego": np.zeros((2, 4, 1))}
+        attributes = np.tile(np.arange(12, dtype=np.float32), (2, 1))
+
+        def __len__(self):
+            return 2
+
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    net = PTINet(config=cfg)
+    net.fit_normalisation(W())
+    assert net.vel_std.tolist() == [1.0] * 4  # constant steps have zero spread: falls back to 1
+    assert net.coders["attributes"].mean[2].item() == pytest.approx(2.0)  # group_size column
+
+
+def test_loss_masks_unknown_intention_and_weights_terms():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    net = PTINet(config=cfg)
+    batch = fake_batch(cfg)
+    out = net(batch, horizon=15)
+    batch["future_crossing"] = torch.full((3, 15), -1)
+    terms = ptinet_loss(out, batch, LossWeights())
+    assert terms["bce"].item() == 0.0
+    batch["future_crossing"][0, 0] = 1
+    one = ptinet_loss(out, batch, LossWeights())
+    expect = torch.nn.functional.softplus(-out["cross_logit"][0, 0])  # BCE of one positive target
+    assert one["bce"].item() == pytest.approx(expect.item(), rel=1e-5)
+    w = LossWeights(lambda_traj=2.0, lambda_int=3.0, beta=0.5, lambda_recon=0.25)
+    t = ptinet_loss(out, batch, w)
+    manual = 2.0 * (0.5 * t["kl"] + t["rmse"] + 0.25 * t["recon"]) + 3.0 * t["bce"]
+    assert t["loss"].item() == pytest.approx(manual.item(), rel=1e-6)
+
+
+def test_rmse_is_over_image_normalised_boxes():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    batch = fake_batch(cfg, b=1, n=2)
+    out = {"boxes_norm": batch["future_boxes"] / torch.tensor([1920.0, 1080, 1920, 1080]) + 0.1,
+           "cross_logit": torch.zeros(1, 2), "kl": torch.zeros(1), "recon": torch.zeros(1)}
+    out["boxes"] = out["boxes_norm"]
+    assert ptinet_loss(out, batch, LossWeights())["rmse"].item() == pytest.approx(0.1, rel=1e-4)
+
+
+@pytest.mark.parametrize("switch", ["use_vae", "use_behaviour", "use_scene", "use_attributes", "use_ego"])
+def test_ablation_switches_remove_their_part(switch):
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, **{switch: False})
+    net = PTINet(config=cfg)
+    out = net(fake_batch(cfg), horizon=5)
+    assert out["boxes"].shape == (3, 5, 4)
+    if switch == "use_vae":
+        assert out["kl"].abs().sum() == 0 and not any("to_gaussian" in k for k in net.state_dict())
+    elif switch == "use_attributes":
+        assert net.attributes is None
+    else:
+        assert switch[4:] not in net.context
+    full = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL))
+    assert (net.feature_dim < full.feature_dim) == (switch != "use_vae")
+
+
+def test_frames_and_flow_inputs():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_frames=True, use_flow=True,
+                                   conv_filters=2, frame_feature=8, frame_downsample=4, flow_backbone="resnet18",
+                                   flow_feature=8, flow_downsample=8)
+    net = PTINet(config=cfg).eval()
+    batch = fake_batch(cfg, b=1, m=2)
+    batch["frames"] = torch.randint(0, 256, (1, 2, 240, 420, 3), dtype=torch.uint8)
+    batch["flow"] = torch.randn(1, 2, 2, 240, 420)
+    assert net(batch, horizon=3)["boxes"].shape == (1, 3, 4)
+    assert net.feature_dim == 8 * 4 + 8 + 8 + 8
+
+
+def test_step_decoder_feeds_its_output_back():
+    dec = StepDecoder(feature_dim=4, in_dim=1, out_dim=1, hidden=8)
+    seen = []
+
+    def step(x, y):
+        seen.append(x)
+        return y
+
+    ys = dec(torch.randn(2, 4), torch.zeros(2, 1), 4, step)
+    assert ys.shape == (2, 4, 1)
+    torch.testing.assert_close(seen[1], ys[:, 0])
+
+
+def test_bad_config_and_horizon():
+    with pytest.raises(ValueError, match="hidden must be >= 1, got 0"):
+        ModelConfig(hidden=0)
+    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL))
+    with pytest.raises(ValueError, match="horizon must be >= 1, got 0"):
+        net(fake_batch(net.config), horizon=0)
+
+
+def test_paper_default_sizes():
+    cfg = ModelConfig()
+    assert (cfg.hidden, cfg.latent, cfg.layers, cfg.attributes_hidden) == (512, 64, 2, 64)
+    assert (cfg.conv_filters, cfg.conv_kernel, cfg.flow_backbone) == (32, 5, "resnet50")
+    assert math.isclose(cfg.flow_scale, 10.0)
