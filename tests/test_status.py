@@ -1,0 +1,100 @@
+"""Stage status and shard verification over a small extract of the real JAAD annotations."""
+import json
+import shutil
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import h5py
+import pytest
+from click.testing import CliRunner
+
+import data_manifest
+from cli import prep
+from pipeline import jaad
+from pipeline.extract import ExtractConfig, run_extract
+from pipeline.resume import ResumeLog, UnitRecord, write_json_atomic
+from pipeline.schema import list_shards
+from pipeline.status import format_status, stage_status, verify_shards
+
+CLIPS = ("video_0001", "video_0005", "video_0006", "video_0007")  # default split: train, test, val, train
+BROKEN = "video_0007"
+
+
+@pytest.fixture
+def extracted(jaad_root, tmp_path) -> tuple[Path, Path]:
+    """A copy of four real clips' annotations (one made malformed), extracted into ``out``."""
+    root = tmp_path / "JAAD"
+    for clip in CLIPS:
+        for src in jaad.annotation_files(jaad_root, clip):
+            dst = root / src.relative_to(jaad_root)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+    (root / "annotations_vehicle" / f"{BROKEN}_vehicle.xml").write_text("<vehicle_info><frame")
+    out = tmp_path / "shards"
+    result = run_extract(ExtractConfig(dataset="jaad", root=root, out=out, verbose=False))
+    assert [u.unit for u in result.failed] == [BROKEN]
+    return root, out
+
+
+def test_status_lists_done_failed_and_split_counts(extracted):
+    root, out = extracted
+    st = stage_status(out)
+    ex = st["stages"]["extract"]
+    assert ex["done"] == ["video_0001", "video_0005", "video_0006"] and ex["pending"] == []
+    assert list(ex["failed"]) == [BROKEN] and "video_0007_vehicle.xml: malformed XML" in ex["failed"][BROKEN]
+    m = data_manifest.load("jaad")
+    for split, clip in (("train", "video_0001"), ("test", "video_0005"), ("val", "video_0006")):
+        segs = jaad.parse_clip(root, clip, m)
+        assert st["splits"]["jaad"][split] == {
+            "clips": 1, "pedestrians": len({s.ped_id for s in segs}), "segments": len(segs),
+            "frames": sum(len(s) for s in segs), "frames_stored": 0}
+    assert st["shards"] == len(list_shards(out)) and st["unreadable"] == []
+    text = format_status(st)
+    assert "stage extract: 3 done, 1 failed, 0 pending" in text and f"failed {BROKEN}: " in text
+
+
+def test_pending_units_and_other_stages_show_up(extracted):
+    _, out = extracted
+    rec = UnitRecord("video_0005", "h", "pending", finished=time.time())  # as a killed run leaves it
+    write_json_atomic(out / ".ptinet" / "extract" / "video_0005.json", asdict(rec))
+    ResumeLog(out, "flow").mark_done("video_0001", "h2", [])
+    st = stage_status(out)
+    assert st["stages"]["extract"]["pending"] == ["video_0005"]
+    flow = st["stages"]["flow"]
+    assert flow["done"] == ["video_0001"]
+    assert flow["pending"] == ["video_0005", "video_0006", BROKEN]  # known to extract, not done by flow
+
+
+def test_status_cli_text_and_json(extracted):
+    _, out = extracted
+    r = CliRunner().invoke(prep, ["status", str(out), "--json"])
+    assert r.exit_code == 0 and json.loads(r.output) == json.loads(json.dumps(stage_status(out)))
+    r = CliRunner().invoke(prep, ["status", str(out)])
+    assert r.exit_code == 0 and "jaad (default split)" in r.output
+    empty = CliRunner().invoke(prep, ["status", str(out / "nothing")])
+    assert empty.exit_code == 0 and "no stage has run here" in empty.output
+
+
+def test_verify_names_corrupt_and_truncated_shards(extracted):
+    _, out = extracted
+    assert verify_shards(out, progress=False).ok
+    shards = list_shards(out)
+    corrupt, truncated = shards[0], shards[-1]
+    with h5py.File(corrupt, "r+") as f:  # change a value without updating the checksum
+        f["boxes"][0, 0] += 1
+    data = truncated.read_bytes()
+    truncated.write_bytes(data[: len(data) // 2])
+    report = verify_shards(out, progress=False)
+    bad = dict(report.bad)
+    assert report.checked == len(shards) and len(bad) == 2
+    assert "checksum mismatch" in bad[corrupt.relative_to(out).as_posix()]
+    assert truncated.relative_to(out).as_posix() in bad
+    r = CliRunner().invoke(prep, ["verify", str(out), "--no-progress"])
+    assert r.exit_code == 1 and corrupt.name in r.output and truncated.name in r.output
+    assert stage_status(out)["unreadable"] == [f"{truncated.relative_to(out)}: " + bad[truncated.relative_to(out).as_posix()]]
+
+
+def test_verify_of_a_missing_folder_is_a_usage_error(tmp_path):
+    r = CliRunner().invoke(prep, ["verify", str(tmp_path / "absent")])
+    assert r.exit_code == 2 and "absent: no such folder" in r.output
