@@ -262,16 +262,22 @@ def _parse_one(dataset: str, root: Path, clip: str, manifest, all_pedestrians: b
         return clip, (), str(e)
 
 
-@contextmanager
-def _backend(config: ExtractConfig):
-    if config.backend != "dask":
-        with parallel_config(backend=config.backend, n_jobs=config.jobs):
-            yield
-        return
+def _dask():
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
         raise ValueError("backend 'dask' needs dask.distributed: pip install 'ptinet[dask]'") from None
+    return Client, LocalCluster
+
+
+@contextmanager
+def _backend(config: ExtractConfig):
+    """joblib's backend for ``config``; ``dask`` runs on a local cluster of ``jobs`` single-thread workers."""
+    if config.backend != "dask":
+        with parallel_config(backend=config.backend, n_jobs=config.jobs):
+            yield
+        return
+    Client, LocalCluster = _dask()
     with LocalCluster(n_workers=config.jobs, threads_per_worker=1) as cluster, Client(cluster):
         with parallel_config(backend="dask"):
             yield
@@ -380,6 +386,8 @@ def _find_clips(parser, root: Path) -> list[str]:
 
 def run_extract(config: ExtractConfig) -> ExtractResult:
     """Run the extract stage; see the module doc. Raises :class:`DatasetNotFound` when there is no data."""
+    if config.backend == "dask" and config.jobs > 1:
+        _dask()  # fail before any work when dask is not installed
     parser = datasets.parser(config.dataset)
     manifest = data_manifest.load(config.dataset)
     root, out = config.data_root, config.out
