@@ -1,0 +1,98 @@
+"""Figures: right size, pixels changed where the lines are drawn, on frames and on a canvas; curves."""
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from model.render import CANVAS, PREDICTED, TRUTH, RenderConfig, draw_window, plot_training_curves, run_render
+from pipeline import schema
+from pipeline.record import PER_FRAME_GROUPS, TrackSegment
+
+
+def write_track(root, *, t=70, frames=False, size=(1280, 720)):
+    x = (100 + 4.0 * np.arange(t)).astype(np.float32)
+    seg = TrackSegment(
+        dataset="jaad", clip="video_0001", ped_id="1b", segment=0, label="pedestrian", behavioural=True, fps=30.0,
+        image_size=size, frames=np.arange(t, dtype=np.int32),
+        boxes=np.stack([x, x * 0 + 300, x + 40, x * 0 + 420], 1), occlusion=np.zeros(t, np.int8),
+        crossing=np.zeros(t, np.int8), groups={g: np.zeros((t, 1), np.float32) for g in PER_FRAME_GROUPS},
+        attributes=np.zeros(1, np.float32), intention=math.nan, splits={"default": "test"},
+    )
+    img = np.zeros((t, schema.FRAME_HEIGHT, schema.FRAME_WIDTH, 3), np.uint8) if frames else None
+    schema.write_shard(root / schema.shard_relpath("jaad", seg.clip, seg.ped_id, 0), seg, columns={},
+                       manifest_version=1, frames=img)
+    return root
+
+
+def test_draw_window_marks_the_lines_and_the_bar():
+    canvas = np.zeros((200, 300, 3), np.uint8)
+    truth = np.array([[50 + 4 * k, 40, 70 + 4 * k, 80] for k in range(20)], float)  # centre y = 60
+    pred = np.array([[50 + 4 * k, 100, 70 + 4 * k, 140] for k in range(20)], float)  # centre y = 120
+    prob = np.linspace(0, 1, 20)
+    img = draw_window(canvas, current_box=np.array([30, 40, 50, 80.0]), true_future=truth, pred_future=pred,
+                      crossing_prob=prob)
+    assert img.shape == canvas.shape and not canvas.any()  # drawn on a copy
+    assert (img[55:66, 60:150] == TRUTH).all(axis=-1).any()
+    assert (img[115:126, 60:150] == PREDICTED).all(axis=-1).any()
+    assert not (img[115:126, 60:150] == TRUTH).all(axis=-1).any()
+    assert not img[150:170, 200:290].any()  # away from the lines and above the bar: untouched
+    bar = img[-25:]
+    assert bar[:, -10:].any() and bar[:-2, :10].sum() < bar[:-2, -10:].sum()  # p = 0 left, p = 1 right
+
+
+def test_draw_window_checks_the_canvas():
+    with pytest.raises(ValueError, match=r"uint8 \(H, W, 3\)"):
+        draw_window(np.zeros((10, 10)), current_box=np.zeros(4), true_future=None, pred_future=np.zeros((2, 4)),
+                    crossing_prob=None)
+
+
+def test_render_on_a_canvas_of_the_original_size(tmp_path):
+    shards = write_track(tmp_path / "shards")
+    res = run_render(RenderConfig(shards=shards, out=tmp_path / "fig.png", video=tmp_path / "fig.mp4"))
+    img = cv2.imread(str(res.png))
+    assert img.shape == (720, 1280, 3) and not res.on_frames
+    changed = (img != np.array(CANVAS[::-1])).any(axis=-1)
+    # the future centres of the first window: x from 100 + 4*16 + 20 onwards at y = 360
+    assert changed[355:366, 190:330].any() and not changed[600:, :].any()
+    cap = cv2.VideoCapture(str(res.video))
+    count = 0
+    while cap.read()[0]:
+        count += 1
+    assert count == 16 + 45
+    assert not list(tmp_path.glob(".*"))
+
+
+def test_render_on_stored_frames_scales_the_boxes(tmp_path):
+    shards = write_track(tmp_path / "shards", frames=True)
+    res = run_render(RenderConfig(shards=shards, out=tmp_path / "fig.png"))
+    img = cv2.imread(str(res.png))
+    assert img.shape == (schema.FRAME_HEIGHT, schema.FRAME_WIDTH, 3) and res.on_frames
+    ys, xs = np.nonzero(img.any(axis=-1)[: schema.FRAME_HEIGHT - 40])
+    cy = 360 * schema.FRAME_HEIGHT / 720
+    assert abs(np.median(ys) - cy) < 15 and xs.max() < schema.FRAME_WIDTH * 0.4  # scaled, not original pixels
+
+
+def test_render_errors_name_the_problem(tmp_path):
+    shards = write_track(tmp_path / "shards")
+    with pytest.raises(ValueError, match="index 9 is out of range"):
+        run_render(RenderConfig(shards=shards, out=tmp_path / "f.png", index=9))
+    with pytest.raises(ValueError, match="predicts no trajectory"):
+        run_render(RenderConfig(shards=shards, out=tmp_path / "f.png", baseline="majority_class"))
+    with pytest.raises(ValueError, match="must end in .png"):
+        RenderConfig(shards=shards, out=tmp_path / "f.jpg")
+
+
+def test_training_curves(tmp_path):
+    log = tmp_path / "metrics.jsonl"
+    rows = [{"epoch": e, "train_loss": 1 / e, "val_loss": 1.2 / e, "lr": 1e-4, "val_ade": 30 / e, "val_fde": 60 / e,
+             "val_f1": None if e == 1 else 0.5} for e in range(1, 5)]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    keys = plot_training_curves(log, tmp_path / "curves.png")
+    assert keys == ["train_loss", "val_loss", "val_ade", "val_fde", "val_f1", "lr"]
+    img = cv2.imread(str(tmp_path / "curves.png"))
+    assert img.shape == (320, 1600, 3) and img.std() > 10
+    log.write_text("not json\n")
+    with pytest.raises(ValueError, match="metrics.jsonl: not JSON lines"):
+        plot_training_curves(log, tmp_path / "c.png")
