@@ -60,10 +60,10 @@ SHARD_SUFFIX = ".h5"
 FRAME_CHUNK = (1, FRAME_HEIGHT, FRAME_WIDTH, 3)
 FRAME_COMPRESSION: str | None = None
 FLOW_CHUNK = (1, 2, FRAME_HEIGHT, FRAME_WIDTH)
-# Chosen by bench/bench_flow.py (table in its docstring): flow as int16 in steps of
-# 1/64 px (range +-512 px, beyond the 240x420 frame's diagonal; error <= 1/128 px
-# against float32) with gzip is about 6x smaller than float16 (~64 kB vs 403 kB a
-# frame) and reads in about 1 ms a frame.
+# Chosen by bench/bench_flow.py: flow as int16 in steps of 1/64 px (range +-512 px,
+# beyond the 240x420 frame's diagonal; error <= 1/128 px against float32) with gzip
+# took 62-83 kB a frame against float16's 403 kB (gzip'd float16: 280 kB; int8 would
+# clip at +-16 px) and reads in a few ms a frame on a busy 2-core CPU.
 FLOW_DTYPE = np.int16
 FLOW_SCALE = 64
 FLOW_ENCODING = "int16/64"
