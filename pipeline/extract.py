@@ -14,7 +14,10 @@ work is one clip. A run
 
 ``part=(K, N)`` keeps clip ``i`` of the sorted selected clips when
 ``i % N == K - 1`` (round robin), so the N parts are disjoint, together are the
-whole selection, and each is a fixed set for a fixed selection.
+whole selection, and each is a fixed set for a fixed selection. A run holds
+the lock ``<out>/.ptinet/extract.lock`` (``extract.partKofN.lock`` for a part),
+so the N parts of an array job may run at once on one output folder: they
+touch disjoint clips, clip folders and records.
 
 Kill safety: every shard is written to a temporary name and renamed; a clip's
 record is marked done only after all its shards are in place and the shards it
@@ -394,7 +397,8 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
     all_clips = _find_clips(parser, root)
     split_lists = parser.read_split_lists(root)
     chosen = select_clips(all_clips, config, manifest, split_lists, root)
-    with stage_lock(out, STAGE):
+    k, n = config.part
+    with stage_lock(out, STAGE if n == 1 else f"{STAGE}.part{k}of{n}"):
         log = ResumeLog(out, STAGE)
         notes = []
         have_video = config.frames and any(parser.video_path(root, c).exists() for c in all_clips)

@@ -17,6 +17,8 @@ import data_manifest
 from cli import prep
 from pipeline import jaad, video
 from pipeline.extract import DatasetNotFound, ExtractConfig, run_extract, select_clips
+from pipeline.resume import StageBusy, stage_lock
+from pipeline.sample import SampleConfig, write_sample
 from pipeline.schema import list_shards, verify_shard
 
 REPO = Path(__file__).resolve().parents[1]
@@ -157,6 +159,19 @@ def test_no_frames_writes_annotation_only_shards_and_says_why(tiny, tmp_path):
             assert "frames" not in f and "--no-frames" in f.attrs["frames_note"]
 
 
+def test_the_builtin_sample_extracts_with_frames(tmp_path):
+    root = write_sample(SampleConfig(out=tmp_path / "JAAD", clips=2, frames=48, width=160, height=90))
+    result = run_extract(cfg(root, tmp_path / "s", all_pedestrians=True))
+    clips = jaad.list_clips(root)
+    segs = expected_segments(root, clips, all_pedestrians=True)
+    assert result.ok and len(result.done) == 2 and len(list_shards(tmp_path / "s")) == len(segs)
+    assert sum(u.frames for u in result.done) == sum(len(s) for s in segs)
+    for p in list_shards(tmp_path / "s"):
+        verify_shard(p)
+        with h5py.File(p, "r") as f:
+            assert f["frames"].shape == (f["frame_numbers"].shape[0], 240, 420, 3)
+
+
 # --- the real JAAD annotations (no videos) ----------------------------------------------------------
 
 REAL_CLIPS = ("video_0001", "video_0005", "video_0061", "video_0100")
@@ -261,6 +276,17 @@ def test_parts_together_equal_a_full_run(tiny, tmp_path):
     assert [u.unit for u in one.done] == ["video_0001", "video_0006"]
     assert [u.unit for u in two.done] == ["video_0005", "video_0007"]
     assert checksums(tmp_path / "parts") == checksums(tmp_path / "full")
+
+
+def test_parts_lock_separately_so_array_jobs_can_share_a_folder(tiny, tmp_path):
+    out = tmp_path / "s"
+    with stage_lock(out, "extract.part1of2"):
+        assert run_extract(cfg(tiny, out, part=(2, 2))).ok
+        with pytest.raises(StageBusy, match="another `extract.part1of2` run"):
+            run_extract(cfg(tiny, out, part=(1, 2)))
+    with stage_lock(out, "extract"):
+        with pytest.raises(StageBusy):
+            run_extract(cfg(tiny, out))
 
 
 @pytest.mark.parametrize("backend", ["loky", "threading"])
