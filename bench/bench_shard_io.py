@@ -19,6 +19,7 @@ Run: ``python bench/bench_shard_io.py [--frames 64] [--windows 40]``. Prints a t
 """
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 import tempfile
@@ -161,7 +162,8 @@ def main(frames, windows, seed):
 
     print(f"# one {WINDOW}-frame window of 240x420 RGB frames; median of {windows} windows "
           f"({len(few)} for full-size PNG); {n}-frame track from a rendered 1920x1080 sample clip "
-          f"(MP4-decoded); page cache warm; OpenCV 1 thread; 2-core CPU, no GPU")
+          f"(MP4-decoded); page cache warm; OpenCV 1 thread; 2-core CPU shared with other work "
+          f"(load average {os.getloadavg()[0]:.1f} at the end), no GPU")
     header = f"| {'method':<84} | {'ms/window':>9} | {'KiB/frame':>9} | {'write ms/frame':>14} | {'x full PNG':>10} | {'x 240x420 PNG':>13} |"
     print(header)
     print("|" + "|".join("-" * (len(c)) for c in header.split("|")[1:-1]) + "|")
