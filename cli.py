@@ -84,6 +84,9 @@ def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians
         result = run_extract(config)
     except (DatasetNotFound, StageBusy, ValueError) as e:
         fail(str(e))
+    if not progress:  # with progress the stage has printed its plan and these notes already
+        for note in result.plan.notes:
+            click.echo(f"note: {note}")
     click.echo(result.summary())
     sys.exit(0 if result.ok else 1)
 

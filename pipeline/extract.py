@@ -291,10 +291,9 @@ def _map(fn: Callable, args: list[tuple], config: ExtractConfig, desc: str) -> I
     bar = tqdm(total=len(args), desc=desc, unit="clip", disable=not config.verbose or not args, file=sys.stderr)
     with bar:
         if config.jobs == 1 or len(args) <= 1:
-            results = (fn(*a) for a in args)
-            for r in results:
+            for a in args:
+                yield fn(*a)
                 bar.update()
-                yield r
             return
         with _backend(config):
             for r in Parallel(n_jobs=config.jobs, return_as="generator_unordered")(delayed(fn)(*a) for a in args):
