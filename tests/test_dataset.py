@@ -1,0 +1,104 @@
+"""WindowDataset and window_loader: items, per-window frame/flow reads, workers, order, errors."""
+from __future__ import annotations
+
+import pickle
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from model.dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
+from model.windows import WindowSpec, load_windows
+from model_shards import make_shards
+from pipeline.schema import FLOW_SCALE, ShardError
+
+torch.set_num_threads(1)
+SPEC = WindowSpec(obs_len=16, horizon=15, stride=16)
+
+
+@pytest.fixture(scope="module")
+def media_shards(tmp_path_factory):
+    return make_shards(tmp_path_factory.mktemp("media"), tracks=2, length=31, val=0, frames=True, flow=True)
+
+
+@pytest.fixture(scope="module")
+def plain_shards(tmp_path_factory):
+    return make_shards(tmp_path_factory.mktemp("plain"), tracks=4, length=80, val=1)
+
+
+def test_item_shapes_and_dtypes(plain_shards):
+    w = load_windows(plain_shards, SPEC)
+    item = WindowDataset(w)[0]
+    assert item["obs_boxes"].shape == (16, 4) and item["future_boxes"].shape == (15, 4)
+    assert item["behaviour"].shape == (16, 5) and item["attributes"].shape == (12,)
+    assert item["future_crossing"].dtype == np.int64 and item["image_size"].tolist() == [1920.0, 1080.0]
+    assert "frames" not in item and "flow" not in item
+
+
+def test_frames_and_flow_are_the_windows_slice(media_shards):
+    w = load_windows(media_shards, SPEC)
+    data = WindowDataset(w, frames=True, flow=True)
+    item = data[1]
+    start = int(w.start[1])
+    with h5py.File(w.shard[1], "r") as f:
+        np.testing.assert_array_equal(item["frames"], f["frames"][start : start + 16])
+        np.testing.assert_allclose(item["flow"], f["flow"][start : start + 16].astype(np.float32) / FLOW_SCALE)
+    assert item["frames"].dtype == np.uint8 and item["flow"].shape == (16, 2, 240, 420)
+    assert item["flow"].dtype == np.float32
+    data.close()
+
+
+def test_loader_with_workers_gives_the_same_batches(media_shards):
+    w = load_windows(media_shards, SPEC)
+    data = WindowDataset(w, frames=True, flow=False)
+    a = [b["frames"] for b in window_loader(data, batch_size=1, shuffle=False, workers=0)]
+    b = [b["frames"] for b in window_loader(data, batch_size=1, shuffle=False, workers=2)]
+    assert len(a) == len(b) == len(w)
+    for x, y in zip(a, b):
+        torch.testing.assert_close(x, y)
+    data.close()
+
+
+def test_dataset_pickles_without_open_handles(media_shards):
+    data = WindowDataset(load_windows(media_shards, SPEC), frames=True)
+    data[0]
+    assert data._files
+    clone = pickle.loads(pickle.dumps(data))
+    assert clone._files == {} and clone[0]["frames"].shape == (16, 240, 420, 3)
+    data.close()
+    clone.close()
+
+
+def test_missing_media_is_an_error_naming_the_shard(plain_shards):
+    w = load_windows(plain_shards, SPEC)
+    assert shards_lacking(w.shard, "frames") == sorted(set(w.shard))
+    with pytest.raises(ShardError, match=r"_s0\.h5: the model uses frames but this shard has none \(no frames\)"):
+        require_media(w.shard, "frames")
+    with pytest.raises(ShardError, match="the model uses flow"):
+        WindowDataset(w, flow=True)[0]
+
+
+def test_order_depends_only_on_seed_and_epoch(plain_shards):
+    data = WindowDataset(load_windows(plain_shards, SPEC))
+
+    def order(seed, epoch):
+        return torch.cat([b["index"] for b in window_loader(data, batch_size=2, shuffle=True, seed=seed, epoch=epoch)]).tolist()
+
+    assert order(0, 0) == order(0, 0)
+    assert order(0, 0) != order(0, 1) or order(0, 0) != order(1, 0)
+    assert sorted(order(3, 2)) == list(range(len(data)))
+
+
+def test_distributed_parts_cover_the_windows(plain_shards):
+    data = WindowDataset(load_windows(plain_shards, SPEC))
+    parts = [
+        torch.cat([b["index"] for b in window_loader(data, batch_size=2, shuffle=True, epoch=1, rank=r, world_size=2)]).tolist()
+        for r in range(2)
+    ]
+    assert len(parts[0]) == len(parts[1])
+    assert set(parts[0]) | set(parts[1]) == set(range(len(data)))
+
+
+def test_dataset_of(plain_shards):
+    assert dataset_of(load_windows(plain_shards, SPEC)) == "jaad"

@@ -1,0 +1,165 @@
+"""The trainer: overfitting, end to end with frames and flow, resume, seeding, NaN stop, CLI."""
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+import cli
+import data_manifest
+import model.train as train_mod
+from model.checkpoint import CheckpointError, load_checkpoint
+from model.config import TrainConfig
+from model.dataset import WindowDataset, window_loader
+from model.network import LossWeights, ModelConfig, PTINet, ptinet_loss
+from model.train import TrainingDiverged, run_train
+from model.windows import WindowSpec, load_windows
+from model_shards import make_shards
+
+torch.set_num_threads(1)
+TINY = ModelConfig(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory):
+    root = tmp_path_factory.mktemp("shards")
+    make_shards(root, tracks=4, length=80, val=1)
+    return root
+
+
+def tiny(shards, out, **kw) -> TrainConfig:
+    return TrainConfig(shards=str(shards), out=str(out), epochs=1, batch_size=2, threads=1, progress=False,
+                       model=TINY, **kw)
+
+
+def params(path) -> dict:
+    return load_checkpoint(path)["model"]
+
+
+def test_loss_falls_when_overfitting_a_few_windows(shards):
+    torch.manual_seed(0)
+    windows = load_windows(sorted(shards.rglob("*.h5")), WindowSpec(obs_len=16, horizon=15, stride=16))
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
+    net = PTINet(config=cfg)
+    net.fit_normalisation(windows)
+    batch = next(iter(window_loader(WindowDataset(windows), batch_size=len(windows), shuffle=False)))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    history = []
+    for _ in range(50):
+        terms = ptinet_loss(net(batch, horizon=15), batch, LossWeights())
+        opt.zero_grad()
+        terms["loss"].backward()
+        opt.step()
+        history.append({k: float(v.detach()) for k, v in terms.items()})
+    first, last = history[0], history[-1]
+    assert last["loss"] < 0.5 * first["loss"], (first, last)
+    assert last["rmse"] < 0.5 * first["rmse"], (first, last)
+    assert last["bce"] < first["bce"] and last["kl"] < first["kl"], (first, last)
+
+
+def test_one_epoch_writes_checkpoints_and_log(shards, tmp_path):
+    result = run_train(tiny(shards, tmp_path / "run"))
+    assert result.train_windows == 6 and result.val_windows == 2
+    assert result.last.exists() and result.best.exists() and (tmp_path / "run" / "config.json").exists()
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [1]
+    for key in ("train_loss", "val_loss", "val_ade", "val_fde", "val_f1", "lr", "time_s", "samples_per_s"):
+        assert key in rows[0]
+    assert rows[0]["val_ade"] > 0 and rows[0]["lr"] == pytest.approx(1e-4)
+    ckpt = torch.load(result.last, weights_only=True)
+    assert ckpt["epoch"] == 1 and tuple(ckpt["config"]["model"]["behaviour_columns"]) == (2, 2, 2, 5, 4)
+    assert not result.model_config.use_frames and not result.model_config.use_flow  # the shards have none
+
+
+def test_resume_continues_exactly(shards, tmp_path):
+    straight = run_train(replace(tiny(shards, tmp_path / "a"), epochs=2))
+    run_train(tiny(shards, tmp_path / "b"))
+    resumed = run_train(replace(tiny(shards, tmp_path / "b"), epochs=2, resume=True))
+    assert resumed.epochs_done == 2
+    pa, pb = params(straight.last), params(resumed.last)
+    for k in pa:
+        torch.testing.assert_close(pa[k], pb[k], rtol=0, atol=0, msg=k)
+    rows = (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(r)["epoch"] for r in rows] == [1, 2]
+    assert load_checkpoint(resumed.last)["optimizer"]["state"]  # the optimiser state travelled
+
+
+def test_same_seed_same_parameters(shards, tmp_path):
+    a = params(run_train(tiny(shards, tmp_path / "a", seed=3)).last)
+    b = params(run_train(tiny(shards, tmp_path / "b", seed=3)).last)
+    c = params(run_train(tiny(shards, tmp_path / "c", seed=4)).last)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_refuses_to_overwrite_and_to_resume_a_different_run(shards, tmp_path):
+    run_train(tiny(shards, tmp_path / "run"))
+    with pytest.raises(ValueError, match="last.pt exists: pass --resume"):
+        run_train(tiny(shards, tmp_path / "run"))
+    with pytest.raises(CheckpointError, match="different configuration: lr: 0.0001 != 0.001"):
+        run_train(replace(tiny(shards, tmp_path / "run"), lr=1e-3, resume=True, epochs=2))
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        run_train(replace(tiny(shards, tmp_path / "other"), resume=True))
+
+
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(shards, tmp_path, monkeypatch):
+    run_train(tiny(shards, tmp_path / "run"))
+    good = params(tmp_path / "run" / "last.pt")
+
+    def poisoned(out, batch, weights):
+        terms = ptinet_loss(out, batch, weights)
+        terms["loss"] = terms["loss"] * float("nan")
+        return terms
+
+    monkeypatch.setattr(train_mod, "ptinet_loss", poisoned)
+    with pytest.raises(TrainingDiverged, match=r"non-finite loss \(nan\) at epoch 2 step 1.*epoch 1\) is kept"):
+        run_train(replace(tiny(shards, tmp_path / "run"), epochs=2, resume=True))
+    after = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert after["epoch"] == 1 and all(torch.equal(good[k], after["model"][k]) for k in good)
+
+
+def test_frames_required_but_absent_names_the_shard(shards, tmp_path):
+    with pytest.raises(ValueError, match=r"\.h5: the model uses frames but this shard has none"):
+        run_train(tiny(shards, tmp_path / "run", frames=True))
+
+
+def test_no_training_windows_is_a_clear_error(shards, tmp_path):
+    with pytest.raises(ValueError, match="no 'test' windows of scheme 'default'"):
+        run_train(tiny(shards, tmp_path / "run", train_split="test"))
+
+
+def test_end_to_end_with_frames_and_flow(tmp_path):
+    root = tmp_path / "shards"
+    make_shards(root, tracks=3, length=31, val=1, frames=True, flow=True)
+    model = replace(TINY, conv_filters=4, frame_feature=8, frame_downsample=4, flow_backbone="resnet18",
+                    flow_feature=8, flow_downsample=4)
+    config = replace(tiny(root, tmp_path / "run", horizon_s=0.5), model=model)
+    result = run_train(config)
+    assert result.model_config.use_frames and result.model_config.use_flow  # auto: every shard has them
+    assert result.train_windows == 2 and result.val_windows == 1
+    ckpt = load_checkpoint(result.last)
+    assert ckpt["horizon"] == 15 and any(k.startswith("flow.backbone") for k in ckpt["model"])
+    assert any(k.startswith("frames.cells") for k in ckpt["model"])
+
+
+def test_cli_train_runs_and_reports(shards, tmp_path):
+    runner = CliRunner()
+    args = ["train", str(shards), "--out", str(tmp_path / "run"), "--epochs", "1", "--batch-size", "3", "--hidden", "8",
+            "--latent", "4", "--decoder-hidden", "8", "--no-vae", "--no-ego", "--threads", "1", "--no-progress"]
+    res = runner.invoke(cli.main, args)
+    assert res.exit_code == 0, res.output
+    assert "trained 1 epochs on 6 windows (val 2)" in res.output
+    cfg = load_checkpoint(tmp_path / "run" / "last.pt")["config"]
+    assert cfg["model"]["use_vae"] is False and cfg["model"]["use_ego"] is False and cfg["batch_size"] == 3
+    again = runner.invoke(cli.main, args)
+    assert again.exit_code == 2 and "pass --resume" in again.output
+
+
+def test_cli_help_explains_the_switches():
+    out = CliRunner().invoke(cli.main, ["train", "--help"]).output
+    for flag in ("--no-frames", "--no-flow", "--no-vae", "--no-behaviour", "--no-scene", "--no-attributes",
+                 "--no-ego", "--resume", "--train-stride", "--horizon"):
+        assert flag in out
