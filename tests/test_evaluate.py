@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import f1_score
 
-from model.evaluate import EvaluateConfig, LeakageError, Method, MethodOutput, run_evaluate
+from model.evaluate import EvaluateConfig, LeakageError, Method, MethodOutput, run_evaluate, sha256_file
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 
@@ -126,3 +126,28 @@ def test_a_baseline_that_cannot_fit_is_noted_not_fatal(tmp_path):
     result = run_evaluate(EvaluateConfig(shards=tmp_path, baselines=("logistic_regression", "stationary")))
     assert [r["method"] for r in result.results] == ["stationary"] * 3
     assert sum("logistic_regression skipped: " in n and "one class only" in n for n in result.notes) == 3
+
+
+def test_a_trained_checkpoint_is_scored_beside_the_baselines(tmp_path):
+    import torch
+
+    from model.config import TrainConfig
+    from model.network import ModelConfig
+    from model.train import run_train
+    from model_shards import make_shards
+
+    torch.set_num_threads(1)
+    make_shards(tmp_path / "shards", tracks=4, length=80)
+    tiny = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
+    ckpt = run_train(TrainConfig(shards=str(tmp_path / "shards"), out=str(tmp_path / "run"), epochs=1, threads=1,
+                                 progress=False, model=tiny)).best
+    result = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", split="val", checkpoint=ckpt, samples=4,
+                                         baselines=("constant_velocity",)))
+    assert result.checkpoint["sha256"] == sha256_file(ckpt)
+    rows = {(r["method"], r["decoding"], r["window_set"]) for r in result.results}
+    assert ("ptinet[best]", "deterministic", "1.5s") in rows and ("ptinet[best]", "best_of_4", "0.5s") in rows
+    model_rows = [r for r in result.results if r["method"] == "ptinet[best]"]
+    for det, best in zip(model_rows[::2], model_rows[1::2]):
+        assert det["decoding"] == "deterministic" and best["decoding"] == "best_of_4"
+        assert det["n_windows"] == best["n_windows"] > 0 and det["intention"]["per_step"]["n"] > 0
+        assert all(np.isfinite(v) and v > 0 for v in (*det["trajectory"].values(), *best["trajectory"].values()))
