@@ -30,6 +30,7 @@ ANNOTATION_DIRS = {
 }
 BEHAVIOURAL_LABEL = "pedestrian"
 BYSTANDER_LABEL = "ped"
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def list_clips(root: Path) -> list[str]:
@@ -130,9 +131,12 @@ def _parse_attributes(root: Path, clip: str, manifest: Manifest, video_attrs: di
             if value is None:
                 raise AnnotationError(path, f"pedestrian {pid!r}: missing attribute {c.name!r}")
             try:
-                vec.append(c.encode(value))
+                code = c.encode(value)
             except (UnknownLabel, ValueError) as e:
                 raise AnnotationError(path, f"pedestrian {pid!r}: {e}") from None
+            if abs(code) > FLOAT32_MAX:  # inf, or a number the float32 shard would turn into inf
+                raise AnnotationError(path, f"pedestrian {pid!r}: {c.name}={value!r} is too large")
+            vec.append(code)
         label = ped.get(manifest.crossing["intention_attribute"])
         if label not in intention_values:
             raise AnnotationError(path, f"pedestrian {pid!r}: crossing={label!r}, expected one of {list(intention_values)}")

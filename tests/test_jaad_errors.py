@@ -122,3 +122,10 @@ def test_behavioural_pedestrian_without_attributes(clip):
     edit_line(files["annotations_attributes"], "0_1_1b", 'id="0_1_1b"', 'id="0_1_9b"')
     with pytest.raises(AnnotationError, match="no attributes for behavioural pedestrian '0_1_1b'"):
         parse(root)
+
+
+def test_numeric_attribute_too_large_for_float32(clip):
+    root, files = clip
+    edit_line(files["annotations_attributes"], "0_1_1b", 'group_size="1"', 'group_size="1e39"')
+    with pytest.raises(AnnotationError, match="pedestrian '0_1_1b': group_size='1e39' is too large"):
+        parse(root)
