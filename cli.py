@@ -6,6 +6,7 @@ prints their results; the stages know nothing of click.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import click
 
@@ -125,12 +126,12 @@ def verify_cmd(out, progress):
 # --- prep: flow --------------------------------------------------------------------------------
 
 @prep.command("flow")
-@click.argument("out", type=click.Path(file_okay=False), default="shards")
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="shards")
 @click.option("--method", type=click.Choice(["raft", "farneback", "dis"]), default="raft", show_default=True,
               help="RAFT (torchvision, needs weights) or OpenCV Farneback / DIS (no weights).")
 @click.option("--model", type=click.Choice(["raft_large", "raft_small"]), default="raft_large", show_default=True,
               help="Which RAFT (with --method raft).")
-@click.option("--weights", type=click.Path(dir_okay=False), default=None,
+@click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="A torchvision RAFT state dict [default: torchvision's cached file under $TORCH_HOME/hub/"
                    "checkpoints]. Nothing is downloaded.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)

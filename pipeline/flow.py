@@ -228,12 +228,13 @@ class _Clip:
 
 
 def plan_clips(out: Path) -> tuple[list[_Clip], int, list[tuple[str, str]]]:
-    """Group the shards under ``out`` that have frames by (dataset, clip).
+    """Group the shards under ``out`` that have frames by (dataset, clip); a clip's unit is its clip name,
+    as in the extract stage's resume records.
 
     Returns the clips, the number of shards without frames, and (shard, reason)
     for shards that could not be read.
     """
-    clips: dict[str, _Clip] = {}
+    clips: dict[tuple[str, str], _Clip] = {}
     without, bad = 0, []
     for p in schema.list_shards(out):
         rel = p.relative_to(out).as_posix()
@@ -246,12 +247,12 @@ def plan_clips(out: Path) -> tuple[list[_Clip], int, list[tuple[str, str]]]:
                 expected = (len(fn), schema.FRAME_HEIGHT, schema.FRAME_WIDTH, 3)
                 if f["frames"].shape != expected:
                     raise schema.ShardError(p, f"frames have shape {f['frames'].shape}, expected {expected}")
-                unit = f"{f.attrs['dataset']}/{f.attrs['clip']}"
+                key = (str(f.attrs["dataset"]), str(f.attrs["clip"]))
         except (schema.ShardError, KeyError, OSError) as e:
             bad.append((rel, str(e)))
             continue
-        clips.setdefault(unit, _Clip(unit)).shards.append(_Shard(p, rel, fn))
-    return [clips[u] for u in sorted(clips)], without, bad
+        clips.setdefault(key, _Clip(key[1])).shards.append(_Shard(p, rel, fn))
+    return [clips[k] for k in sorted(clips)], without, bad
 
 
 class _FrameSource:

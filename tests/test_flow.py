@@ -172,7 +172,7 @@ def test_failed_clip_does_not_stop_others_and_resumes(tmp_path, monkeypatch):
 
     monkeypatch.setattr(schema, "adding_flow", failing)
     res = run_flow(cfg(tmp_path))
-    assert not res.ok and res.clips_done == 2 and res.failures[0][0] == "jaad/video_0002"
+    assert not res.ok and res.clips_done == 2 and res.failures[0][0] == "video_0002"
     assert "disk full" in res.failures[0][1]
     monkeypatch.setattr(schema, "adding_flow", real)
     res = run_flow(cfg(tmp_path))
