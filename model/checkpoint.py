@@ -59,7 +59,8 @@ def load_checkpoint(path: Path) -> dict:
         raise CheckpointError(path, "no such checkpoint file")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError) as e:
+    except (RuntimeError, EOFError, OSError, ValueError, KeyError, IndexError, pickle.UnpicklingError) as e:
+        # torch's legacy reader fails on arbitrary bytes with any of these
         raise CheckpointError(path, f"cannot be read as a checkpoint (truncated or not a torch file?): {e}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(path, f"not a ptinet checkpoint (expected format {FORMAT!r})")
