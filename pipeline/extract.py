@@ -31,6 +31,7 @@ import time
 from collections import Counter
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
@@ -203,6 +204,7 @@ class _Job:
     video: Path | None
     frames_note: str
     shard_delay_s: float
+    image_of: Callable | None = None  # frame -> image file, for parsers with ``image_file`` (TITAN)
 
 
 def _human(n: int) -> str:
@@ -301,16 +303,18 @@ def _map(fn: Callable, args: list[tuple], config: ExtractConfig, desc: str) -> I
                 yield r
 
 
-def _segment_frames(video: Path, segments: tuple[TrackSegment, ...]) -> Iterator[tuple[TrackSegment, np.ndarray]]:
+def _segment_frames(video: Path, segments: tuple[TrackSegment, ...], image_of: Callable | None = None,
+                    ) -> Iterator[tuple[TrackSegment, np.ndarray]]:
     """Each segment with its frames (T, 240, 420, 3) uint8, in order of the segment's last frame.
 
     The video is read once; a frame is held only while an unwritten segment still needs it.
+    ``image_of`` maps a frame to its image file for datasets that ship image folders.
     """
     uses = Counter(int(f) for s in segments for f in s.frames)
     by_end = sorted(segments, key=lambda s: (int(s.frames[-1]), s.ped_id, s.segment))
     kept: dict[int, np.ndarray] = {}
     i = 0
-    for f, rgb in iter_frames(video, uses, expect_size=segments[0].image_size):
+    for f, rgb in iter_frames(video, uses, expect_size=segments[0].image_size, image_of=image_of):
         kept[f] = rgb
         while i < len(by_end) and int(by_end[i].frames[-1]) <= f:
             seg = by_end[i]
@@ -348,7 +352,7 @@ def _write_clip(job: _Job) -> tuple[list[str], int]:
         for seg in job.segments:
             put(seg, None)
     else:
-        for seg, frames in _segment_frames(job.video, job.segments):
+        for seg, frames in _segment_frames(job.video, job.segments, job.image_of):
             put(seg, frames)
             stored += len(frames)
     for rel in sorted(before - set(written)):
@@ -375,6 +379,12 @@ def _mark_pending(log: ResumeLog, clip: str, input_hash: str) -> None:
     """Record that ``clip`` is being redone, so a killed run shows it as pending (see pipeline.status)."""
     rec = UnitRecord(clip, input_hash, "pending", finished=time.time())
     write_json_atomic(log.dir / f"{clip.replace('/', '__')}.json", asdict(rec))
+
+
+def _image_of(parser, root: Path, clip: str, manifest) -> Callable | None:
+    """The parser's frame -> image file map for image-folder datasets (picklable), else None."""
+    image_file = getattr(parser, "image_file", None)
+    return None if image_file is None else partial(image_file, root, clip, manifest=manifest)
 
 
 def _find_clips(parser, root: Path) -> list[str]:
@@ -442,7 +452,8 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
             jobs.append((_Job(out=out, dataset=config.dataset, clip=clip, input_hash=hashes[clip], segments=parsed[clip],
                               columns=columns, manifest_version=manifest.version,
                               video=parser.video_path(root, clip) if have_video else None,
-                              frames_note=frames_note, shard_delay_s=config.shard_delay_s),))
+                              frames_note=frames_note, shard_delay_s=config.shard_delay_s,
+                              image_of=_image_of(parser, root, clip, manifest)),))
         units = list(_map(_extract_clip, jobs, config, "extract"))
     units += [UnitResult(c, "skipped") for c in skipped] + failed
     return ExtractResult(plan=plan, units=tuple(sorted(units, key=lambda u: u.unit)))

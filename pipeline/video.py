@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import cv2
 import numpy as np
@@ -57,12 +57,19 @@ def image_files(folder: Path) -> dict[int, Path]:
 
 
 def iter_frames(
-    path: Path, wanted: Iterable[int], *, expect_size: tuple[int, int] | None = None
+    path: Path,
+    wanted: Iterable[int],
+    *,
+    expect_size: tuple[int, int] | None = None,
+    image_of: Callable[[int], Path] | None = None,
 ) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(frame_number, rgb)`` for each wanted frame in increasing order, rgb (240, 420, 3) uint8.
 
     ``expect_size`` (width, height) is the annotations' image size; frames of
-    another size are an error, since the boxes would not fit them. Raises
+    another size are an error, since the boxes would not fit them. For a folder
+    of images, ``image_of(frame)`` names the frame's file (TITAN numbers its
+    images in steps of 6: ``pipeline.titan.image_file``); without it, frame
+    ``f`` is the image whose stem is the integer ``f``. Raises
     :class:`VideoError` for a missing, unreadable or too-short clip.
     """
     path = Path(path)
@@ -70,7 +77,7 @@ def iter_frames(
     if frames and frames[0] < 0:
         raise ValueError(f"frame numbers must be >= 0, got {frames[0]}")
     if path.is_dir():
-        yield from _iter_images(path, frames, expect_size)
+        yield from _iter_images(path, frames, expect_size, image_of)
     else:
         yield from _iter_video(path, frames, expect_size)
 
@@ -103,14 +110,19 @@ def _iter_video(path: Path, frames: list[int], expect_size) -> Iterator[tuple[in
         cap.release()
 
 
-def _iter_images(folder: Path, frames: list[int], expect_size) -> Iterator[tuple[int, np.ndarray]]:
+def _iter_images(folder: Path, frames: list[int], expect_size, image_of) -> Iterator[tuple[int, np.ndarray]]:
     files = image_files(folder)
     if not files:
         raise VideoError(folder, f"no images named by frame number ({', '.join(IMAGE_SUFFIXES)}) in this folder")
     for f in frames:
-        p = files.get(f)
-        if p is None:
-            raise VideoError(folder, f"no image for annotated frame {f} (the folder has frames {min(files)}..{max(files)})")
+        if image_of is not None:
+            p = Path(image_of(f))
+            if not p.is_file():
+                raise VideoError(p, f"missing image for annotated frame {f}")
+        else:
+            p = files.get(f)
+            if p is None:
+                raise VideoError(folder, f"no image for annotated frame {f} (the folder has frames {min(files)}..{max(files)})")
         bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
         if bgr is None:
             raise VideoError(p, "cannot read as an image")

@@ -172,6 +172,38 @@ def test_the_builtin_sample_extracts_with_frames(tmp_path):
             assert f["frames"].shape == (f["frame_numbers"].shape[0], 240, 420, 3)
 
 
+TITAN_HEADER = ("frames,label,obj_track_id,top,left,height,width,attributes.Trunk Open,attributes.Motion Status,"
+                "attributes.Doors Open,attributes.Communicative,attributes.Complex Contextual,"
+                "attributes.Atomic Actions,attributes.Simple Context,attributes.Transporting,attributes.Age")
+
+
+def test_titan_image_folders_give_frames_by_the_parsers_numbering(tmp_path):
+    from pipeline import titan
+
+    root, m = tmp_path / "TITAN", data_manifest.load("titan")
+    rows = [f"{n:06d}.png,person,1,400.0,{100 + n}.0,120.0,50.0,,,,none of the above,none of the above,walking,"
+            f"waiting to cross street,none of the above,adult" for n in range(6, 31, 6)]
+    csv = root / "dataset" / "titan_0_4" / "clip_1.csv"
+    csv.parent.mkdir(parents=True)
+    csv.write_text("\n".join([TITAN_HEADER, *rows]) + "\n", encoding="utf-8")
+    (root / "dataset" / "train_set.txt").write_text("clip_1\n")
+    folder = titan.video_path(root, "clip_1")
+    folder.mkdir(parents=True)
+    for i, n in enumerate(range(6, 37, 6)):  # image 000036.png belongs to no track
+        cv2.imwrite(str(folder / f"{n:06d}.png"), np.full((1520, 2704, 3), 30 * i, np.uint8))
+    result = run_extract(ExtractConfig(dataset="titan", root=root, out=tmp_path / "s", verbose=False))
+    assert result.ok, result.summary()
+    (shard,) = list_shards(tmp_path / "s")
+    with h5py.File(shard, "r") as f:
+        numbers, frames = f["frame_numbers"][()], f["frames"][()]
+    assert numbers.tolist() == [1, 2, 3, 4, 5] and frames.shape == (5, 240, 420, 3)
+    for n, img in zip(numbers, frames):
+        np.testing.assert_array_equal(img, video.resize_frame(cv2.imread(str(titan.image_file(root, "clip_1", n, m)))))
+    (folder / "000018.png").unlink()
+    failed = run_extract(ExtractConfig(dataset="titan", root=root, out=tmp_path / "s", verbose=False)).failed
+    assert len(failed) == 1 and "000018.png: missing image for annotated frame 3" in failed[0].error
+
+
 # --- the real JAAD annotations (no videos) ----------------------------------------------------------
 
 REAL_CLIPS = ("video_0001", "video_0005", "video_0061", "video_0100")
