@@ -271,10 +271,12 @@ class _FrameSource:
 
 
 class _FanOut:
-    """Writes each computed pair into every shard of the clip that holds it, one shard rebuild at a time.
+    """Writes each computed pair into every shard of the clip that holds it; each shard is rebuilt whole.
 
-    A shard's rebuild opens at its first pair and is committed once the pairs
-    pass its last frame (or at :meth:`finish`); :meth:`abort` drops open ones.
+    A shard's rebuild (:func:`pipeline.schema.adding_flow`) opens when the
+    pairs reach its first frame and is committed once they pass its last (or
+    at :meth:`finish`), so only the tracks present at the same time are open
+    together; :meth:`abort` drops the open ones, leaving those shards as they were.
     """
 
     def __init__(self, clip: _Clip, meta: dict):

@@ -221,8 +221,11 @@ def adding_flow(path: Path, *, meta: dict):
 
         def put(index: int, flow: np.ndarray) -> None:
             if not 0 <= index < t:
-                raise ValueError(f"{path}: flow index {index} outside the segment's {t} frames")
-            ds[index] = encode_flow(flow)
+                raise ShardError(path, f"flow index {index} outside the segment's {t} frames")
+            try:
+                ds[index] = encode_flow(flow)
+            except ValueError as e:
+                raise ShardError(path, f"flow[{index}]: {e}") from None
 
         yield put
 

@@ -262,3 +262,20 @@ def test_cli_flow(tmp_path, monkeypatch):
     r = runner.invoke(prep, ["flow", str(tmp_path / "s"), "--method", "raft", "--model", "raft_small"])
     assert r.exit_code == 2 and "--weights" in r.output
     assert "--num-flow-updates" in runner.invoke(prep, ["flow", "--help"]).output
+
+
+def test_non_finite_flow_fails_the_clip_naming_the_shard(tmp_path, monkeypatch):
+    p = write_track(tmp_path, "video_0001", "a", 0, 3)
+    before = file_sha(p)
+    monkeypatch.setattr(flowmod.FarnebackFlow, "__call__", lambda self, x, y: np.full((len(x), 2, H, W), np.nan))
+    res = run_flow(cfg(tmp_path))
+    assert not res.ok and str(p) in res.failures[0][1] and "non-finite" in res.failures[0][1]
+    assert file_sha(p) == before
+
+
+def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
+    from pipeline.resume import StageBusy, stage_lock
+
+    write_track(tmp_path, "video_0001", "a", 0, 3)
+    with stage_lock(tmp_path, "flow"), pytest.raises(StageBusy, match="another `flow` run"):
+        run_flow(cfg(tmp_path))
