@@ -52,6 +52,7 @@ class TrainResult:
     val_windows: int
     history: list[dict] = field(default_factory=list)
     model_config: ModelConfig | None = None
+    model: PTINet | None = None  # the trained model after the last epoch (on the training device)
 
 
 @dataclass
@@ -60,6 +61,7 @@ class _Dist:
     world: int = 1
     local_rank: int = 0
     device: torch.device = torch.device("cpu")
+    owns_group: bool = False
 
 
 def _setup(config: TrainConfig) -> _Dist:
@@ -77,6 +79,7 @@ def _setup(config: TrainConfig) -> _Dist:
         raise ValueError(f"device must be auto, cpu or cuda[:N], got {want!r}")
     if world > 1 and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if cuda else "gloo")
+        d.owns_group = True
     cores = len(os.sched_getaffinity(0))
     local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
     torch.set_num_threads(config.threads or max(1, cores // local_world))
@@ -193,6 +196,14 @@ def _log(path: Path, epoch_done: int, row: dict | None) -> list[dict]:
 def run_train(config: TrainConfig) -> TrainResult:
     """Train PTINet as ``config`` says; see the module docstring for what is written where."""
     d = _setup(config)
+    try:
+        return _train(config, d)
+    finally:
+        if d.owns_group:
+            dist.destroy_process_group()
+
+
+def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     out = Path(config.out)
     name, horizon, train_w, val_w = _windows(config)
     config = replace(config, model=_resolve_model(config, data_manifest.load(name), train_w, val_w))
@@ -261,4 +272,5 @@ def run_train(config: TrainConfig) -> TrainResult:
             dist.barrier()
     data.close()
     return TrainResult(out=out, last=out / "last.pt", best=out / "best.pt", epochs_done=config.epochs, best_val_loss=best,
-                       train_windows=len(train_w), val_windows=len(val_w), history=history, model_config=config.model)
+                       train_windows=len(train_w), val_windows=len(val_w), history=history, model_config=config.model,
+                       model=model)
