@@ -1,6 +1,7 @@
 """The extract stage on the real JAAD annotations (no videos) and on tiny JAAD clips with MP4s written here."""
+import json
 import os
-import shutil
+import re
 import signal
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from pipeline.extract import DatasetNotFound, ExtractConfig, run_extract, select
 from pipeline.resume import StageBusy, stage_lock
 from pipeline.sample import SampleConfig, write_sample
 from pipeline.schema import list_shards, verify_shard
+from pipeline.status import stage_status
 
 REPO = Path(__file__).resolve().parents[1]
 SIZE = (64, 48)  # width, height of the tiny clips
@@ -223,7 +225,6 @@ def test_real_annotations_without_videos_give_annotation_only_shards(jaad_root, 
         verify_shard(p)
         with h5py.File(p, "r") as f:
             assert "frames" not in f and f.attrs["frames_note"].startswith("annotation-only: no videos")
-            import json
             assert json.loads(f.attrs["columns"])["scene"] == list(m.column_names("scene"))
     actual = sum(p.stat().st_size for p in shards)
     assert 0.5 < result.plan.estimated_bytes / actual < 2  # the estimate is of the right size
@@ -351,6 +352,7 @@ def test_kill_9_mid_run_then_rerun_equals_an_uninterrupted_run(tiny, tmp_path):
     assert 0 < len(killed_with) < len(checksums(reference))
     for p in killed_with:
         verify_shard(p)  # nothing half-written under a final name
+    assert stage_status(out)["stages"]["extract"]["pending"]  # the killed clip shows as pending
     rerun = run_extract(cfg(tiny, out))
     assert rerun.ok and rerun.done
     assert checksums(out) == checksums(reference)
@@ -398,7 +400,6 @@ def test_bad_input_fails_only_its_clip_with_file_and_reason(tiny, tmp_path, brea
     result = run_extract(cfg(tiny, tmp_path / "s"))
     assert [u.unit for u in result.failed] == ["video_0005"]
     assert [u.unit for u in result.done] == ["video_0001", "video_0006"]
-    import re
     assert re.search(pattern, result.failed[0].error), result.failed[0].error
     r = CliRunner().invoke(prep, ["extract", "--dataset", "jaad", "--root", str(tiny), "--out", str(tmp_path / "c"),
                                   "--no-progress"])
