@@ -15,6 +15,7 @@ import io
 import math
 import re
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -175,6 +176,40 @@ def _vocab_checker(manifest: Manifest):
     return out
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """Where each needed value sits in a clip CSV's rows, and how it is checked."""
+
+    index: dict[str, int]
+    checks: dict[str, tuple[tuple[str, ...], dict[str, str]]]
+    behaviour: tuple
+    age: object
+    step: int
+    rule: dict
+
+
+def _person(path: Path, row: list[str], lay: _Layout, where: str):
+    """One person row -> (box, behaviour codes, age, crossing 0/1), or an AnnotationError naming ``where``."""
+    idx = lay.index
+    top, left, h, w = (_number(path, row[idx[k]], k, where) for k in ("top", "left", "height", "width"))
+    box = [left, top, left + w, top + h]
+    check_box(path, box, where)
+    age = row[idx["age"]].strip()
+    try:
+        codes = [c.encode(row[idx[c.name]].strip()) for c in lay.behaviour]
+        lay.age.encode(age)
+    except UnknownLabel as e:
+        raise AnnotationError(path, f"{where}: {e}") from None
+    values = {}
+    for column, (vocab, aliases) in lay.checks.items():
+        raw = row[idx[column]].strip()
+        values[column] = aliases.get(raw, raw)
+        if values[column] not in vocab:
+            raise AnnotationError(path, f"{where}: unknown value {values[column]!r} for {column!r} (allowed: {', '.join(vocab)})")
+    crossing = 1 if values[lay.rule["column"]] in lay.rule["positive"] else 0
+    return box, codes, age, crossing
+
+
 def parse_clip(
     root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bool = False, crossing_rule: str | None = None
 ) -> list[TrackSegment]:
@@ -184,23 +219,21 @@ def parse_clip(
     nothing. ``crossing_rule`` picks the per-frame crossing state
     (``manifest.crossing['rules']``; default ``simple_context``). Per-frame
     groups: ``behaviour`` (T, 4); ``scene``, ``ego``, ``appearance`` (T, 0).
-    ``attributes`` is (1,): the track's Age.
+    ``attributes`` is (1,): the track's Age, its most frequent value over the rows.
     """
     rules = manifest.crossing["rules"]
     crossing_rule = crossing_rule or manifest.crossing["default_rule"]
     if crossing_rule not in rules:
         raise ValueError(f"unknown TITAN crossing_rule {crossing_rule!r}; expected one of {sorted(rules)}")
-    rule = rules[crossing_rule]
     root = Path(root)
     path = annotation_files(root, clip)[0]
     header, table = read_csv(path)
-    idx = _column_index(path, header, manifest)
-    checks = _vocab_checker(manifest)
-    step = int(manifest.facts["frame_step"])
+    lay = _Layout(
+        index=_column_index(path, header, manifest), checks=_vocab_checker(manifest),
+        behaviour=manifest.group("behaviour"), age=manifest.column("attributes", "age"),
+        step=int(manifest.facts["frame_step"]), rule=rules[crossing_rule],
+    )
     person = manifest.facts["person_label"]
-    behaviour = manifest.group("behaviour")
-    age_col = manifest.column("attributes", "age")
-
     tracks: dict[str, TrackRows] = {}
     ages: dict[str, Counter] = {}
     seen: dict[tuple[str, int], int] = {}
@@ -209,43 +242,23 @@ def parse_clip(
             continue
         if len(row) != len(header):
             raise AnnotationError(path, f"row {n} has {len(row)} fields, expected {len(header)}")
-        if row[idx["label"]].strip() != person:
+        if row[lay.index["label"]].strip() != person:
             continue
-        tid = row[idx["track"]].strip()
-        fname = row[idx["frame"]].strip()
+        tid, fname = row[lay.index["track"]].strip(), row[lay.index["frame"]].strip()
         where = f"row {n} track {tid!r} frame {fname!r}"
         if not tid:
             raise AnnotationError(path, f"row {n}: empty obj_track_id")
-        f = _frame_index(path, fname, step, where)
+        f = _frame_index(path, fname, lay.step, where)
         if (tid, f) in seen:
             raise AnnotationError(path, f"{where}: track {tid!r} has this frame already in row {seen[tid, f]}")
         seen[tid, f] = n
-        top, left, h, w = (_number(path, row[idx[k]], k, where) for k in ("top", "left", "height", "width"))
-        box = [left, top, left + w, top + h]
-        check_box(path, box, where)
-        codes = []
-        for c in behaviour:
-            try:
-                codes.append(c.encode(row[idx[c.name]].strip()))
-            except UnknownLabel as e:
-                raise AnnotationError(path, f"{where}: {e}") from None
-        for column, (vocab, aliases) in checks.items():
-            value = aliases.get(row[idx[column]].strip(), row[idx[column]].strip())
-            if value not in vocab:
-                raise AnnotationError(path, f"{where}: unknown value {value!r} for {column!r} (allowed: {', '.join(vocab)})")
-        age = row[idx["age"]].strip()
-        try:
-            age_col.encode(age)
-        except UnknownLabel as e:
-            raise AnnotationError(path, f"{where}: {e}") from None
+        box, codes, age, crossing = _person(path, row, lay, where)
         rows = tracks.setdefault(tid, TrackRows(ped_id=tid, label=person))
         ages.setdefault(tid, Counter())[age] += 1
-        cross = row[idx[rule["column"]]].strip()
-        cross = checks[rule["column"]][1].get(cross, cross)
         rows.frames.append(f)
         rows.boxes.append(box)
         rows.occlusion.append(-1)
-        rows.crossing.append(1 if cross in rule["positive"] else 0)
+        rows.crossing.append(crossing)
         rows.behaviour.append(codes)
 
     listed = read_split_lists(root)
@@ -255,16 +268,14 @@ def parse_clip(
         t = len(rows.frames)
         age = ages[tid].most_common(1)[0][0]
         per_frame = {
-            "behaviour": np.asarray(rows.behaviour, np.float32).reshape(t, len(behaviour)),
-            "scene": np.zeros((t, 0), np.float32),
-            "ego": np.zeros((t, 0), np.float32),
-            "appearance": np.zeros((t, 0), np.float32),
+            "behaviour": np.asarray(rows.behaviour, np.float32).reshape(t, len(lay.behaviour)),
+            **{g: np.zeros((t, 0), np.float32) for g in ("scene", "ego", "appearance")},
         }
         try:
             segments += cut_segments(
                 dataset=NAME, clip=clip, rows=rows, behavioural=True, fps=manifest.fps,
                 image_size=tuple(manifest.image_size), per_frame=per_frame,
-                attributes=np.array([age_col.encode(age)], np.float32), intention=math.nan, splits=splits,
+                attributes=np.array([lay.age.encode(age)], np.float32), intention=math.nan, splits=splits,
             )
         except ValueError as e:
             raise AnnotationError(path, str(e)) from None
