@@ -396,6 +396,23 @@ def _find_clips(parser, root: Path) -> list[str]:
     return clips
 
 
+def _is_done(out: Path, clip: str, input_hash: str) -> tuple[str, bool]:
+    """A worker's task: whether ``clip`` is done with these inputs and its shards verify."""
+    return clip, ResumeLog(out, STAGE).is_done(clip, input_hash, verify=check_shard)
+
+
+def _frames_setting(config: ExtractConfig, parser, root: Path, all_clips: list[str]) -> tuple[bool, str, list[str]]:
+    """(store frames?, the shards' ``frames_note``, notes to say once). Frames are stored when asked
+    for and some clip of the dataset has its video; then a clip without one is a failure."""
+    if not config.frames:
+        return False, "annotation-only: run with --no-frames", ["--no-frames: writing annotation-only shards"]
+    if any(parser.video_path(root, c).exists() for c in all_clips):
+        return True, "", []
+    note = (f"no videos found (looked for {parser.video_path(root, all_clips[0])} and the like): "
+            f"writing annotation-only shards. {parser.HOW_TO_GET}")
+    return False, f"annotation-only: no videos under {root}", [note]
+
+
 def run_extract(config: ExtractConfig) -> ExtractResult:
     """Run the extract stage; see the module doc. Raises :class:`DatasetNotFound` when there is no data."""
     if config.backend == "dask" and config.jobs > 1:
@@ -409,26 +426,15 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
     k, n = config.part
     with stage_lock(out, STAGE if n == 1 else f"{STAGE}.part{k}of{n}"):
         log = ResumeLog(out, STAGE)
-        notes = []
-        have_video = config.frames and any(parser.video_path(root, c).exists() for c in all_clips)
-        if not config.frames:
-            frames_note = "annotation-only: run with --no-frames"
-            notes.append("--no-frames: writing annotation-only shards")
-        elif not have_video:
-            frames_note = f"annotation-only: no videos under {root}"
-            notes.append(f"no videos found (looked for {parser.video_path(root, chosen[0] if chosen else all_clips[0])} "
-                         f"and the like): writing annotation-only shards. {parser.HOW_TO_GET}")
-        else:
-            frames_note = ""
+        store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips)
         params = {"stage": STAGE, "dataset": config.dataset, "all_pedestrians": config.all_pedestrians,
-                  "store_frames": have_video, "frame_size": [FRAME_HEIGHT, FRAME_WIDTH],
+                  "store_frames": store_frames, "frame_size": [FRAME_HEIGHT, FRAME_WIDTH],
                   "schema_version": SCHEMA_VERSION, "manifest_version": manifest.version}
         hashes = {c: unit_hash(parser, root, c, params, split_lists) for c in chosen}
-        skipped = [c for c in chosen if log.is_done(c, hashes[c], verify=check_shard)]
-        todo = [c for c in chosen if c not in set(skipped)]
-        parsed = {}
-        failed = []
-        args = [(config.dataset, root, c, manifest, config.all_pedestrians) for c in todo]
+        done = {c for c, ok in _map(_is_done, [(out, c, hashes[c]) for c in chosen], config, "check") if ok}
+        skipped = [c for c in chosen if c in done]
+        parsed, failed = {}, []
+        args = [(config.dataset, root, c, manifest, config.all_pedestrians) for c in chosen if c not in done]
         for clip, segs, error in _map(_parse_one, args, config, "parse"):
             if error:
                 log.mark_failed(clip, hashes[clip], error)
@@ -440,8 +446,8 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
             dataset=config.dataset, root=root, out=out, selected=len(chosen), todo=tuple(sorted(parsed)),
             skipped=tuple(skipped), failed=tuple(sorted(failed, key=lambda u: u.unit)),
             tracks=len({(s.clip, s.ped_id) for s in segments}), segments=len(segments),
-            frames=int(sum(len(s) for s in segments)), store_frames=have_video,
-            estimated_bytes=estimate_bytes(segments, frames=have_video), notes=tuple(notes),
+            frames=int(sum(len(s) for s in segments)), store_frames=store_frames,
+            estimated_bytes=estimate_bytes(segments, frames=store_frames), notes=tuple(notes),
         )
         if config.verbose:
             tqdm.write(plan.summary(), file=sys.stderr)
@@ -451,7 +457,7 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
             _mark_pending(log, clip, hashes[clip])
             jobs.append((_Job(out=out, dataset=config.dataset, clip=clip, input_hash=hashes[clip], segments=parsed[clip],
                               columns=columns, manifest_version=manifest.version,
-                              video=parser.video_path(root, clip) if have_video else None,
+                              video=parser.video_path(root, clip) if store_frames else None,
                               frames_note=frames_note, shard_delay_s=config.shard_delay_s,
                               image_of=_image_of(parser, root, clip, manifest)),))
         units = list(_map(_extract_clip, jobs, config, "extract"))
