@@ -61,16 +61,18 @@ def scene(n: int, seed: int = 0) -> np.ndarray:
     return np.stack(out)
 
 
-def time_method(name: str, fn, frames: np.ndarray, pairs: int, batch: int) -> tuple[str, float, float]:
+def time_method(name: str, fn, frames: np.ndarray, pairs: int, batch: int) -> tuple[str, float, float, float]:
+    """(name, pairs/s of the fastest call, ms/pair of the fastest call, mean ms/pair) over >= ``pairs`` pairs."""
     first, second = frames[:-1], frames[1:]
     fn(first[:batch], second[:batch])  # warm-up
-    done, t0 = 0, time.perf_counter()
+    done, times = 0, []
     while done < pairs:
         k = done % (len(first) - batch + 1)
+        t0 = time.perf_counter()
         fn(first[k : k + batch], second[k : k + batch])
+        times.append((time.perf_counter() - t0) / batch)
         done += batch
-    dt = time.perf_counter() - t0
-    return name, done / dt, 1000 * dt / done
+    return name, 1 / min(times), 1000 * min(times), 1000 * sum(times) / len(times)
 
 
 def raft_fn(model: str, updates: int, device: str):
@@ -85,7 +87,7 @@ def raft_fn(model: str, updates: int, device: str):
     return run
 
 
-def speed_table(args) -> list[tuple[str, float, float]]:
+def speed_table(args) -> list[tuple[str, float, float, float]]:
     frames = scene(args.batch_size + 4)
     rows = []
     for model in ("raft_small", "raft_large"):
@@ -146,10 +148,11 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
         cv2.setNumThreads(args.threads)
-    print(f"device {args.device}, torch threads {torch.get_num_threads()}, batch {args.batch_size}, frames {H}x{W}\n")
-    print("| method | pairs/s | ms/pair |\n|---|---:|---:|")
-    for name, rate, ms in speed_table(args):
-        print(f"| {name} | {rate:.2f} | {ms:.0f} |")
+    print(f"device {args.device}, torch threads {torch.get_num_threads()}, batch {args.batch_size}, frames {H}x{W}, "
+          f"load average {os.getloadavg()[0]:.1f} at the start\n")
+    print("| method | pairs/s (fastest call) | ms/pair (fastest) | ms/pair (mean) |\n|---|---:|---:|---:|")
+    for name, rate, fastest, mean in speed_table(args):
+        print(f"| {name} | {rate:.2f} | {fastest:.0f} | {mean:.0f} |")
     rows, peak, n = storage_table(args.storage_frames)
     print(f"\nstorage: {n} flow fields (DIS + Farneback on a rendered scene), |flow| up to {peak:.1f} px; "
           f"error of decoded flow vs float32 in px\n")
@@ -157,6 +160,7 @@ def main() -> None:
     for enc, comp, size, emax, emean, read_ms in rows:
         mark = " (stored)" if enc == schema.FLOW_ENCODING and comp == "gzip" else ""
         print(f"| {enc}{mark} | {comp} | {size:,.0f} | {emax:.4f} | {emean:.5f} | {read_ms:.2f} |")
+    print(f"\nload average {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":
