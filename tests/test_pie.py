@@ -274,3 +274,19 @@ def test_interface_paths(tmp_path):
         "video_0001_annt.xml", "video_0001_attributes.xml", "video_0001_obd.xml"]
     assert pie.read_split_lists(tmp_path) == {}
     assert pie.DEFAULT_ROOT == "data/PIE" and pie.HOW_TO_GET
+
+
+def test_segments_round_trip_through_a_shard(clip, manifest, tmp_path):
+    from pipeline.schema import read_record, shard_relpath, verify_shard, write_shard
+
+    root, _ = clip
+    columns = {g: list(manifest.column_names(g)) for g in data_manifest.GROUPS}
+    for seg in pie.parse_clip(root, CLIP, manifest):
+        path = tmp_path / "shards" / shard_relpath(seg.dataset, seg.clip, seg.ped_id, seg.segment)
+        write_shard(path, seg, columns=columns, manifest_version=manifest.version)
+        verify_shard(path)
+        back = read_record(path)
+        assert back.key == seg.key and back.splits == seg.splits and back.intention == pytest.approx(seg.intention)
+        for g in seg.groups:
+            np.testing.assert_array_equal(back.groups[g], seg.groups[g])  # NaN ego rows included
+        assert back.groups["appearance"].shape == (len(seg), 0)

@@ -196,3 +196,17 @@ def test_file_level_errors(tmp_path, manifest):
 def test_vehicles_are_ignored_even_with_odd_values(tmp_path, manifest):
     write_titan_clip(tmp_path, rows=[person_row(6, 1), vehicle_row(7, 2)])
     assert [s.ped_id for s in titan.parse_clip(tmp_path, "clip_1", manifest)] == ["1"]
+
+
+def test_segments_round_trip_through_a_shard(tmp_path, manifest):
+    from pipeline.schema import read_record, shard_relpath, write_shard
+
+    write_titan_clip(tmp_path)
+    columns = {g: list(manifest.column_names(g)) for g in data_manifest.GROUPS}
+    for seg in titan.parse_clip(tmp_path, "clip_1", manifest):
+        path = tmp_path / "shards" / shard_relpath(seg.dataset, seg.clip, seg.ped_id, seg.segment)
+        write_shard(path, seg, columns=columns, manifest_version=manifest.version)
+        back = read_record(path)
+        np.testing.assert_array_equal(back.frames, seg.frames)
+        np.testing.assert_array_equal(back.crossing, seg.crossing)
+        assert all(back.groups[g].shape == (len(seg), 0) for g in ("scene", "ego", "appearance"))
