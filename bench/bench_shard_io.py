@@ -147,7 +147,7 @@ def main(frames, windows, seed):
         rows.append(("png 1920x1080 + resize", t_full, sum(p.stat().st_size for p in full_png) / len(full_png), None))
         rows.append(("png 240x420", t_small, sum(p.stat().st_size for p in small_png) / len(small_png), None))
         chosen = f"chunk {schema.FRAME_CHUNK[0]}, compression {schema.FRAME_COMPRESSION}"
-        rows.append((f"shard via write_shard ({chosen}; write incl. checksum, fsync), open+read",
+        rows.append((f"shard from write_shard ({chosen}), open+read",
                      time_windows(shard_reader(shard, keep_open=False), starts), shard.stat().st_size / n, shard_write))
         rows.append(("  same, kept open", time_windows(shard_reader(shard, keep_open=True), starts), None, None))
         aligned = [s - s % WINDOW for s in starts if s - s % WINDOW + WINDOW <= n]
@@ -164,13 +164,14 @@ def main(frames, windows, seed):
           f"({len(few)} for full-size PNG); {n}-frame track from a rendered 1920x1080 sample clip "
           f"(MP4-decoded); page cache warm; OpenCV 1 thread; 2-core CPU shared with other work "
           f"(load average {os.getloadavg()[0]:.1f} at the end), no GPU")
-    header = f"| {'method':<84} | {'ms/window':>9} | {'KiB/frame':>9} | {'write ms/frame':>14} | {'x full PNG':>10} | {'x 240x420 PNG':>13} |"
+    header = f"| {'method':<70} | {'ms/window':>9} | {'KiB/frame':>9} | {'write ms/frame':>14} | {'x full PNG':>10} | {'x 240x420 PNG':>13} |"
     print(header)
     print("|" + "|".join("-" * (len(c)) for c in header.split("|")[1:-1]) + "|")
     for name, t, size, w in rows:
         kib = f"{size / 1024:.1f}" if size is not None else ""
         wms = f"{w * 1e3:.2f}" if w is not None else ""
-        print(f"| {name:<84} | {t * 1e3:>9.2f} | {kib:>9} | {wms:>14} | {t_full / t:>10.1f} | {t_small / t:>13.1f} |")
+        print(f"| {name:<70} | {t * 1e3:>9.2f} | {kib:>9} | {wms:>14} | {t_full / t:>10.1f} | {t_small / t:>13.1f} |")
+    print("(write ms/frame of write_shard includes its checksum and fsync; the variants write the frames alone)")
     t_shard = rows[2][1]
     ok_full, ok_small = t_full / t_shard >= 50, t_small / t_shard >= 5
     print(f"goal: shard read >= 50x faster than full-size PNG + resize ({t_full / t_shard:.0f}x: "

@@ -153,7 +153,8 @@ def pick_clips(manifest: Manifest, n: int) -> list[str]:
 
 
 def _track(street, *, ped_id, old_id, label, colour, xs, ys, frames, walking, looking=None, pose="front",
-           attributes=None, on_road=False):
+           attributes=None, on_road=False) -> PlannedTrack:
+    """A track whose feet are at (``xs``, ``ys``) in ``frames``; with ``on_road``, crossing while the centre is on the road."""
     boxes = np.array([street.box(x, y) for x, y in zip(xs, ys)], dtype=np.int32)
     crossing = np.zeros(len(frames), bool)
     if on_road:
@@ -319,7 +320,8 @@ def draw_figure(img: np.ndarray, box, colour, *, walking: bool, step: int) -> No
     x1, y1, x2, y2 = (int(v) for v in box)
     roi = img[max(y1, 0):y2, max(x1, 0):x2]
     bh, bw = roi.shape[:2]
-    if bh < 4 or bw < 2:
+    if bh < 4 or bw < 2:  # too small for limbs: a block of the figure's colour
+        roi[:] = colour
         return
     arm = tuple(int(c * 0.75) for c in colour)
     cv2.rectangle(roi, (0, int(0.22 * bh)), (bw - 1, int(0.55 * bh)), arm, -1)
@@ -493,7 +495,10 @@ def _check_target(out: Path) -> dict:
     """The previous sample's info when ``out`` holds one; refuse a folder that holds anything else."""
     info_path = out / INFO_FILE
     if info_path.exists():
-        return json.loads(info_path.read_text(encoding="utf-8"))
+        try:
+            return json.loads(info_path.read_text(encoding="utf-8"))
+        except (UnicodeError, ValueError) as e:
+            raise ValueError(f"{info_path}: unreadable sample record ({e}); remove the folder or choose another") from None
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out}: folder is not empty and holds no {INFO_FILE}; "
                          "the sample is written only into an empty folder or over an earlier sample")

@@ -4,6 +4,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import data_manifest
 from pipeline import jaad
@@ -178,3 +180,18 @@ def test_rewriting_with_fewer_clips_removes_the_old_ones(tmp_path):
 def test_bad_config_is_a_clear_error(tmp_path, bad, message):
     with pytest.raises(ValueError, match=message):
         write_sample(SampleConfig(out=tmp_path, **{**SMALL, **bad}))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), index=st.integers(0, 5), frames=st.integers(48, 400),
+       width=st.integers(80, 1000).map(lambda v: 2 * v), height=st.integers(45, 600).map(lambda v: 2 * v))
+def test_every_plan_has_valid_boxes_inside_the_frame(seed, index, frames, width, height):
+    config = SampleConfig(out=Path("unused"), frames=frames, width=width, height=height, seed=seed)
+    plan = plan_clip(config, "video_0001", index)
+    for tr in plan.tracks:
+        b = tr.boxes
+        assert (b[:, 2] > b[:, 0]).all() and (b[:, 3] > b[:, 1]).all(), tr.ped_id
+        assert (b[:, :2] >= 0).all() and (b[:, 2] <= width).all() and (b[:, 3] <= height).all(), tr.ped_id
+        assert len(tr.occlusion) == len(tr.frames) and np.all(np.diff(tr.frames) >= 1)
+    crosser = plan.tracks[0]
+    assert crosser.crossing.any() and not crosser.crossing[0] and crosser.attributes["crossing"] == "1"
