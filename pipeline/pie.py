@@ -72,8 +72,8 @@ def _encode(path, col, value, where):
 
 
 def _check_float32(path, value: float, where: str) -> float:
-    """``value`` unless it is infinite or would overflow the float32 shard arrays."""
-    if math.isinf(value) or abs(value) > FLOAT32_MAX:
+    """``value`` unless it is infinite or would overflow the float32 shard arrays (NaN = unknown passes)."""
+    if abs(value) > FLOAT32_MAX:
         raise AnnotationError(path, f"{where}: {value} is too large (float32 holds at most {FLOAT32_MAX:.3g})")
     return value
 
@@ -101,9 +101,7 @@ def parse_attributes_file(path: Path, manifest: Manifest) -> dict[str, PedAttrib
             value = ped.get(c.name)
             if value is None:
                 raise AnnotationError(path, f"{where}: missing attribute {c.name!r}")
-            vec.append(_encode(path, c, value, where))
-        for c, v in zip(cols, vec):
-            _check_float32(path, v, f"{where}: {c.name}")
+            vec.append(_check_float32(path, _encode(path, c, value, where), f"{where}: {c.name}"))
         intention = attr_float(path, ped, key, where)
         if not 0.0 <= intention <= 1.0:
             raise AnnotationError(path, f"{where}: {key}={intention} is outside [0, 1]")
