@@ -214,7 +214,10 @@ def parse_clip(root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bo
             rows.boxes.append(xyxy)
             rows.occlusion.append(_encode(path, occl, attrs.get("occlusion", "none"), where))
             if label == BEHAVIOURAL_LABEL:
-                rows.behaviour.append([_encode(path, c, attrs.get(c.name), where) for c in behaviour_cols])
+                lacking = [c.name for c in behaviour_cols if c.name not in attrs]
+                if lacking:  # only bystanders have unknown behaviour; every real pedestrian box has all five
+                    raise AnnotationError(path, f"{where}: missing attribute(s) {lacking}")
+                rows.behaviour.append([_encode(path, c, attrs[c.name], where) for c in behaviour_cols])
                 cross = attrs.get(cross_col)
                 if cross not in cross_vocab:
                     raise AnnotationError(path, f"{where}: unknown value {cross!r} for {cross_col!r} (allowed: {', '.join(cross_vocab)})")

@@ -129,3 +129,10 @@ def test_numeric_attribute_too_large_for_float32(clip):
     edit_line(files["annotations_attributes"], "0_1_1b", 'group_size="1"', 'group_size="1e39"')
     with pytest.raises(AnnotationError, match="pedestrian '0_1_1b': group_size='1e39' is too large"):
         parse(root)
+
+
+def test_behavioural_box_without_a_behaviour_attribute(clip):
+    root, files = clip
+    edit_line(files["annotations"], 'frame="8"', '<attribute name="nod">__undefined__</attribute>', "")
+    with pytest.raises(AnnotationError, match=r"track '0_1_1b' frame 8: missing attribute\(s\) \['nod'\]"):
+        parse(root)
