@@ -61,6 +61,9 @@ class FlowConfig:
     progress: bool = True
 
     def __post_init__(self):
+        object.__setattr__(self, "out", Path(self.out))
+        if self.weights is not None:
+            object.__setattr__(self, "weights", Path(self.weights))
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.model not in RAFT_MODELS:

@@ -279,3 +279,31 @@ def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
     write_track(tmp_path, "video_0001", "a", 0, 3)
     with stage_lock(tmp_path, "flow"), pytest.raises(StageBusy, match="another `flow` run"):
         run_flow(cfg(tmp_path))
+
+
+def test_on_the_built_in_sample_flow_follows_the_boxes(tmp_path):
+    """Sample (rendered JAAD clip) -> extract -> flow (DIS): inside each moving pedestrian's box the median
+    flow has the box's direction and roughly its speed; inside a standing one's it is near zero."""
+    from pipeline.extract import ExtractConfig, run_extract
+    from pipeline.sample import SampleConfig, write_sample
+
+    root = write_sample(SampleConfig(out=tmp_path / "JAAD", clips=1, frames=48, width=320, height=180))
+    run_extract(ExtractConfig(dataset="jaad", root=root, out=tmp_path / "shards", verbose=False))
+    res = run_flow(cfg(tmp_path / "shards", method="dis"))
+    assert res.ok and res.clips_done == 1 and res.pairs_computed < res.pairs_used  # tracks share frames
+    moving = 0
+    for p in schema.list_shards(tmp_path / "shards"):
+        schema.verify_shard(p)
+        with schema.open_shard(p) as f:
+            fl, boxes = schema.read_flow(f), f["boxes"][()]
+            scale = np.array([W / f.attrs["image_width"], H / f.attrs["image_height"]] * 2, np.float32)
+        b = boxes * scale
+        box_dx = np.diff((b[:, 0] + b[:, 2]) / 2).mean()
+        flow_dx = np.mean([np.median(fl[t, 0, int(y1):int(y2), int(x1):int(x2)])
+                           for t, (x1, y1, x2, y2) in enumerate(b) if t])
+        if abs(box_dx) > 1:
+            moving += 1
+            assert np.sign(flow_dx) == np.sign(box_dx) and 0.4 < flow_dx / box_dx < 1.5, (p, box_dx, flow_dx)
+        elif box_dx == 0:
+            assert abs(flow_dx) < 0.5, (p, flow_dx)
+    assert moving >= 2
