@@ -166,87 +166,107 @@ def _track(street, *, ped_id, old_id, label, colour, xs, ys, frames, walking, lo
                         crossing, np.asarray(looking, bool), pose, attributes or {})
 
 
-def plan_clip(config: SampleConfig, clip: str, index: int) -> ClipPlan:
-    """The scenario of one clip; a pure function of (config, clip, index)."""
-    rng = np.random.default_rng([config.seed, index])
-    n, street = config.frames, Street(config.width, config.height)
-    H = config.height
-    t = np.arange(n)
-    num = int(clip.rsplit("_", 1)[-1])
-    colours = [PALETTE[i] for i in rng.permutation(len(PALETTE))]
-    zebra = bool(rng.random() < 0.5)
-    common = {"designated": "D" if zebra else "ND", "intersection": "no", "signalized": "NS" if zebra else "n/a",
-              "traffic_direction": "TW", "num_lanes": "2", "group_size": "1"}
-    tracks = []
+@dataclass(frozen=True)
+class _Scene:
+    """What the scenario functions share: the street, frame count, clip number, side the crosser starts from."""
 
-    # 1. the crosser: waits on the near curb, then walks laterally across the road and on.
-    yc = H * rng.uniform(0.66, 0.78)
-    d = 1 if rng.random() < 0.5 else -1
+    street: Street
+    n: int
+    num: int
+    index: int
+    d: int  # +1: the crosser walks left to right; the walker and one bystander use the other sidewalk
+    common: dict  # attributes that describe the place, the same for every pedestrian of the clip
+
+
+def _crosser(sc: _Scene, rng, colour) -> PlannedTrack:
+    """Waits on the near curb, then walks laterally across the road (``crossing`` while on it) and on."""
+    street, n, d, t = sc.street, sc.n, sc.d, np.arange(sc.n)
+    yc = street.h * rng.uniform(0.66, 0.78)
     pw, _ = street.person_size(yc)
     left, right = street.road_edges(yc)
     near, far = (left, right) if d == 1 else (right, left)
     x0 = near - d * pw * rng.uniform(0.8, 1.3)
     go = int(n * rng.uniform(0.15, 0.3))
-    speed = (abs(far - x0) + 0.5 * pw) / (0.6 * n)
+    speed = (abs(far - x0) + 0.5 * pw) / (0.6 * n)  # on the far sidewalk by 90 % of the clip at the latest
     xs = x0 + d * speed * np.clip(t - go, 0, None)
     look = (t >= go - n // 10) & (t < go + n // 20)
-    crosser = _track(street, ped_id=f"0_{num}_1b", old_id="pedestrian1", label=BEHAVIOURAL_LABEL, colour=colours[0],
-                     xs=xs, ys=np.full(n, yc), frames=t, walking=t >= go, looking=look,
-                     pose="right" if d == 1 else "left", on_road=True)
-    first_cross = int(np.flatnonzero(crosser.crossing)[0])
-    crosser.attributes = {**common, "age": "adult", "gender": str(rng.choice(["female", "male"])), "crossing": "1",
-                          "crossing_point": str(first_cross), "decision_point": str(go), "motion_direction": "LAT"}
-    tracks.append(crosser)
+    tr = _track(street, ped_id=f"0_{sc.num}_1b", old_id="pedestrian1", label=BEHAVIOURAL_LABEL, colour=colour,
+                xs=xs, ys=np.full(n, yc), frames=t, walking=t >= go, looking=look,
+                pose="right" if d == 1 else "left", on_road=True)
+    tr.attributes = {**sc.common, "age": "adult", "gender": str(rng.choice(["female", "male"])), "crossing": "1",
+                     "crossing_point": str(int(np.flatnonzero(tr.crossing)[0])), "decision_point": str(go),
+                     "motion_direction": "LAT"}
+    return tr
 
-    # 2. the stander: waits on the far curb, a little further away, and does not cross.
-    ys_ = yc - H * rng.uniform(0.03, 0.07)
-    sw, _ = street.person_size(ys_)
-    far_s = street.road_edges(ys_)[1 if d == 1 else 0]
-    xs_ = far_s + d * (1.2 * pw + sw)
-    look = (t // max(n // 6, 1)) % 2 == 1
-    tracks.append(_track(street, ped_id=f"0_{num}_2b", old_id="pedestrian2", label=BEHAVIOURAL_LABEL,
-                         colour=colours[1], xs=np.full(n, xs_), ys=np.full(n, ys_), frames=t,
-                         walking=np.zeros(n, bool), looking=look, pose="front",
-                         attributes={**common, "age": "senior" if index % 2 else "young", "gender": "female",
-                                     "crossing": "0", "crossing_point": "-1", "decision_point": "-1",
-                                     "motion_direction": "n/a"}))
 
-    # 3. the walker: comes along the sidewalk towards the camera; some clips lose it for a few frames.
-    side = -d
-    yw = np.linspace(H * 0.5, H * 0.72, n)
-    xw = np.array([config.width / 2 + side * 1.4 * street.road_half_width(y) for y in yw])
+def _stander(sc: _Scene, rng, colour, crosser: PlannedTrack) -> PlannedTrack:
+    """Waits on the far curb, a little further away than the crosser, looking now and then; never crosses."""
+    street, n, d, t = sc.street, sc.n, sc.d, np.arange(sc.n)
+    yc = float(crosser.boxes[0, 3])
+    y = yc - street.h * rng.uniform(0.03, 0.07)
+    width, _ = street.person_size(y)
+    curb = street.road_edges(y)[1 if d == 1 else 0]
+    x = curb + d * (1.2 * street.person_size(yc)[0] + width)
+    return _track(street, ped_id=f"0_{sc.num}_2b", old_id="pedestrian2", label=BEHAVIOURAL_LABEL, colour=colour,
+                  xs=np.full(n, x), ys=np.full(n, y), frames=t, walking=np.zeros(n, bool),
+                  looking=(t // max(n // 6, 1)) % 2 == 1, pose="front",
+                  attributes={**sc.common, "age": "senior" if sc.index % 2 else "young", "gender": "female",
+                              "crossing": "0", "crossing_point": "-1", "decision_point": "-1",
+                              "motion_direction": "n/a"})
+
+
+def _walker(sc: _Scene, colour) -> PlannedTrack:
+    """Comes along the other sidewalk towards the camera; in clips 0, 3, 6 ... some frames are missing (a gap)."""
+    street, n, t = sc.street, sc.n, np.arange(sc.n)
+    ys = np.linspace(street.h * 0.5, street.h * 0.72, n)
+    xs = np.array([street.w / 2 - sc.d * 1.4 * street.road_half_width(y) for y in ys])
     keep = np.ones(n, bool)
-    if index % 3 == 0:
-        gap = max(5, n // 12)
-        keep[int(0.45 * n): int(0.45 * n) + gap] = False
-    tracks.append(_track(street, ped_id=f"0_{num}_3b", old_id="pedestrian3", label=BEHAVIOURAL_LABEL,
-                         colour=colours[2], xs=xw[keep], ys=yw[keep], frames=t[keep], walking=np.ones(keep.sum()),
-                         pose="front",
-                         attributes={**common, "age": "adult", "gender": "male",
-                                     "crossing": "-1" if index % 2 else "0", "crossing_point": "-1",
-                                     "decision_point": "-1", "motion_direction": "LONG"}))
+    if sc.index % 3 == 0:
+        keep[int(0.45 * n): int(0.45 * n) + max(5, n // 12)] = False
+    return _track(street, ped_id=f"0_{sc.num}_3b", old_id="pedestrian3", label=BEHAVIOURAL_LABEL, colour=colour,
+                  xs=xs[keep], ys=ys[keep], frames=t[keep], walking=np.ones(keep.sum()), pose="front",
+                  attributes={**sc.common, "age": "adult", "gender": "male",
+                              "crossing": "-1" if sc.index % 2 else "0", "crossing_point": "-1",
+                              "decision_point": "-1", "motion_direction": "LONG"})
 
-    # 4. bystanders (``ped``): far away on the sidewalks, one walking away, one standing part of the clip.
-    yb = np.linspace(H * 0.56, H * 0.5, n)
-    xb = np.array([config.width / 2 + d * 1.35 * street.road_half_width(y) for y in yb])
-    tracks.append(_track(street, ped_id=f"0_{num}_4", old_id="ped1", label=BYSTANDER_LABEL, colour=colours[3],
-                         xs=xb, ys=yb, frames=t, walking=np.ones(n), pose="back"))
-    if index % 2 == 0:
-        part = t[n // 3:]
-        y = H * 0.53
-        tracks.append(_track(street, ped_id=f"0_{num}_5", old_id="ped2", label=BYSTANDER_LABEL, colour=colours[4],
-                             xs=np.full(len(part), config.width / 2 + side * 2.2 * street.road_half_width(y)),
-                             ys=np.full(len(part), y), frames=part, walking=np.zeros(len(part))))
-    if index == 0:
-        y = H * 0.5
-        tracks.append(_track(street, ped_id=f"0_{num}_1p", old_id="people1", label=GROUP_LABEL, colour=colours[5],
-                             xs=np.full(n, config.width / 2 - d * 1.9 * street.road_half_width(y)),
-                             ys=np.full(n, y), frames=t, walking=np.zeros(n)))
-        g = tracks[-1]
-        g.boxes[:, 2] = g.boxes[:, 0] + 3 * (g.boxes[:, 2] - g.boxes[:, 0])  # a group is three people wide
 
-    plan = ClipPlan(clip=clip, index=index, n_frames=n, size=(config.width, config.height), seed=config.seed,
-                    zebra_y=float(yc) if zebra else None,
+def _bystanders(sc: _Scene, colours) -> list[PlannedTrack]:
+    """``ped`` tracks far away on the sidewalks (one walking away; in even clips one standing from a third on),
+    and in the first clip a ``people`` group three people wide."""
+    street, n, d, t = sc.street, sc.n, sc.d, np.arange(sc.n)
+    ys = np.linspace(street.h * 0.56, street.h * 0.5, n)
+    xs = np.array([street.w / 2 + d * 1.35 * street.road_half_width(y) for y in ys])
+    out = [_track(street, ped_id=f"0_{sc.num}_4", old_id="ped1", label=BYSTANDER_LABEL, colour=colours[0],
+                  xs=xs, ys=ys, frames=t, walking=np.ones(n), pose="back")]
+    if sc.index % 2 == 0:
+        part, y = t[n // 3:], street.h * 0.53
+        out.append(_track(street, ped_id=f"0_{sc.num}_5", old_id="ped2", label=BYSTANDER_LABEL, colour=colours[1],
+                          xs=np.full(len(part), street.w / 2 - d * 2.2 * street.road_half_width(y)),
+                          ys=np.full(len(part), y), frames=part, walking=np.zeros(len(part))))
+    if sc.index == 0:
+        y = street.h * 0.5
+        group = _track(street, ped_id=f"0_{sc.num}_1p", old_id="people1", label=GROUP_LABEL, colour=colours[2],
+                       xs=np.full(n, street.w / 2 - d * 1.9 * street.road_half_width(y)), ys=np.full(n, y),
+                       frames=t, walking=np.zeros(n))
+        group.boxes[:, 2] = group.boxes[:, 0] + 3 * (group.boxes[:, 2] - group.boxes[:, 0])
+        out.append(group)
+    return out
+
+
+def plan_clip(config: SampleConfig, clip: str, index: int) -> ClipPlan:
+    """The scenario of one clip; a pure function of (config, clip, index)."""
+    rng = np.random.default_rng([config.seed, index])
+    colours = [PALETTE[i] for i in rng.permutation(len(PALETTE))]
+    zebra = bool(rng.random() < 0.5)
+    common = {"designated": "D" if zebra else "ND", "intersection": "no", "signalized": "NS" if zebra else "n/a",
+              "traffic_direction": "TW", "num_lanes": "2", "group_size": "1"}
+    sc = _Scene(street=Street(config.width, config.height), n=config.frames, num=int(clip.rsplit("_", 1)[-1]),
+                index=index, d=1 if rng.random() < 0.5 else -1, common=common)
+    crosser = _crosser(sc, rng, colours[0])
+    tracks = [crosser, _stander(sc, rng, colours[1], crosser), _walker(sc, colours[2]), *_bystanders(sc, colours[3:6])]
+    yc = float(crosser.boxes[0, 3])
+    plan = ClipPlan(clip=clip, index=index, n_frames=config.frames, size=(config.width, config.height), seed=config.seed,
+                    zebra_y=yc if zebra else None,
                     video_attributes={"time_of_day": str(rng.choice(["daytime", "afternoon"])),
                                       "weather": str(rng.choice(["clear", "cloudy"])), "location": "street"},
                     tracks=tracks)
