@@ -43,7 +43,7 @@ FARNEBACK_PARAMS = {"pyr_scale": 0.5, "levels": 3, "winsize": 15, "iterations": 
 DIS_PRESET = "medium"
 _DIS_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
                 "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
-_CLIP_ERRORS = (OSError, ValueError, RuntimeError, KeyError)
+_CLIP_ERRORS = (OSError, ValueError, RuntimeError, KeyError, cv2.error)  # a clip failing for these is recorded
 
 
 @dataclass(frozen=True)
