@@ -343,5 +343,91 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
     click.echo(markdown(result))
 
 
+# --- ptinet: predict, render -------------------------------------------------------------------
+
+@main.command("predict")
+@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("shards", nargs=-1, required=True, type=click.Path(exists=True))
+@click.option("--out", required=True, type=click.Path(dir_okay=False),
+              help="Output file: .h5 (datasets) or .jsonl (one JSON object per window).")
+@click.option("--stride", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Frames between window starts (0: the checkpoint's observation length).")
+@click.option("--split", type=click.Choice(["train", "val", "test"]), default=None,
+              help="Only windows of this split [default: every window].")
+@click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
+@click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True)
+def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size):
+    """Predicted boxes (original pixels) and crossing probabilities for every window of SHARDS
+    (folders or shard files), keyed by clip, pedestrian id and frame numbers."""
+    from pathlib import Path
+
+    from model.predict import PredictConfig, run_predict
+
+    try:
+        result = run_predict(PredictConfig(checkpoint=Path(checkpoint), shards=tuple(map(Path, shards)), out=Path(out),
+                                           stride=stride, split=split, split_scheme=split_scheme, batch_size=batch_size))
+    except ValueError as e:
+        fail(str(e))
+    click.echo(f"{result.windows} windows (observe {result.obs_len}, predict {result.horizon} frames) -> {result.out}")
+
+
+@main.group("render", context_settings={"help_option_names": ["-h", "--help"]})
+def render_grp():
+    """Figures: one window's prediction (PNG / MP4) and the training curves (PNG)."""
+
+
+@render_grp.command("window")
+@click.argument("shards", type=click.Path(file_okay=False, exists=True))
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="The PNG to write.")
+@click.option("--video", type=click.Path(dir_okay=False), default=None,
+              help="Also an MP4 of the window's frames with the moving box.")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="The model to draw [default: the --baseline's trajectory, no crossing bar].")
+@click.option("--baseline", type=click.Choice(["constant_velocity", "linear_regression", "stationary"]),
+              default="constant_velocity", show_default=True, help="Trajectory drawn when no checkpoint is given.")
+@click.option("--clip", default=None, help="Only windows of this clip.")
+@click.option("--ped", "ped_id", default=None, help="Only windows of this pedestrian id.")
+@click.option("--index", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Which of the matching windows (in shard order).")
+@click.option("--horizon", "horizon_s", type=click.Choice(["0.5", "1.0", "1.5"]), default="1.5", show_default=True,
+              help="Prediction horizon in seconds.")
+def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, index, horizon_s):
+    """The paper's qualitative figure: current box (white), true (green) and predicted (red)
+    future box centres as dotted lines, and the crossing probability per future step as a bar.
+
+    Drawn on the shard's stored frame (240x420, boxes scaled) when it has frames, else on a
+    plain canvas of the original image size.
+    """
+    from pathlib import Path
+
+    from model.render import RenderConfig, run_render
+
+    try:
+        res = run_render(RenderConfig(shards=Path(shards), out=Path(out), video=Path(video) if video else None,
+                                      checkpoint=Path(checkpoint) if checkpoint else None, baseline=baseline,
+                                      clip=clip, ped_id=ped_id, index=index, horizon_s=float(horizon_s)))
+    except ValueError as e:
+        fail(str(e))
+    where = "stored frame" if res.on_frames else "plain canvas (the shard has no frames)"
+    click.echo(f"{res.method}: {res.clip} pedestrian {res.ped_id} from frame {res.first_frame}, on the {where} -> "
+               f"{res.png}" + (f", {res.video}" if res.video else ""))
+
+
+@render_grp.command("curves")
+@click.argument("log", type=click.Path(dir_okay=False, exists=True))
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="The PNG to write.")
+def render_curves_cmd(log, out):
+    """Training curves from LOG, the trainer's metrics.jsonl (loss, ADE/FDE, F1, learning rate)."""
+    from pathlib import Path
+
+    from model.render import plot_training_curves
+
+    try:
+        keys = plot_training_curves(Path(log), Path(out))
+    except ValueError as e:
+        fail(str(e))
+    click.echo(f"{', '.join(keys)} -> {out}")
+
+
 if __name__ == "__main__":
     main()
