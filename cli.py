@@ -68,7 +68,7 @@ def _part(ctx, param, value: str) -> tuple[int, int]:
 @click.option("--shard-delay", type=float, default=0.0, hidden=True)  # test aid: sleep after each shard
 def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians, frames, jobs, backend, part,
                 progress, shard_delay):
-    """Write one HDF5 shard per track segment (frames too when videos are present).
+    """Write one HDF5 shard per track segment, with frames when videos are present.
 
     Resumable: a rerun skips clips whose inputs are unchanged and whose shards
     verify, and redoes failed, changed or missing ones. Exit code 1 when any
@@ -96,8 +96,12 @@ def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians
 @click.argument("out", type=click.Path(file_okay=False), default="shards")
 @click.option("--json", "as_json", is_flag=True, help="Print the same as JSON, for scripts.")
 def status_cmd(out, as_json):
-    """What each stage has done in OUT [default: shards/]: done, failed (with the error) and
-    pending clips, and per split the clips, pedestrians, segments and frames in the shards."""
+    """Show what each stage has done in OUT, and what the shards hold.
+
+    Per stage: done, failed (with the error) and pending clips; per split of
+    the default scheme: clips, pedestrians, segments and frames. OUT defaults
+    to shards/.
+    """
     import json
 
     from pipeline.status import format_status, stage_status
@@ -110,8 +114,11 @@ def status_cmd(out, as_json):
 @click.argument("out", type=click.Path(file_okay=False), default="shards")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def verify_cmd(out, progress):
-    """Check every shard in OUT [default: shards/] against its checksum; name the corrupt or
-    truncated ones. Exit code 1 when any is bad."""
+    """Check every shard in OUT against its checksum.
+
+    Names the corrupt or truncated ones; exit code 1 when any is bad. OUT
+    defaults to shards/.
+    """
     from pipeline.status import verify_shards
 
     try:
