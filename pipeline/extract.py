@@ -401,13 +401,22 @@ def _is_done(out: Path, clip: str, input_hash: str) -> tuple[str, bool]:
     return clip, ResumeLog(out, STAGE).is_done(clip, input_hash, verify=check_shard)
 
 
-def _frames_setting(config: ExtractConfig, parser, root: Path, all_clips: list[str]) -> tuple[bool, str, list[str]]:
+def _frames_setting(config: ExtractConfig, parser, root: Path, all_clips: list[str],
+                    log: ResumeLog) -> tuple[bool, str, list[str]]:
     """(store frames?, the shards' ``frames_note``, notes to say once). Frames are stored when asked
-    for and some clip of the dataset has its video; then a clip without one is a failure."""
+    for and some clip of the dataset has its video; then a clip without one is a failure.
+
+    When no video is found but earlier shards hold frames (videos unmounted?), stop rather than
+    replace them with annotation-only shards; ``frames=False`` says that is wanted.
+    """
     if not config.frames:
         return False, "annotation-only: run with --no-frames", ["--no-frames: writing annotation-only shards"]
     if any(parser.video_path(root, c).exists() for c in all_clips):
         return True, "", []
+    if any(r.status == "done" and r.info.get("frames_stored", 0) > 0 for r in log.records()):
+        raise DatasetNotFound(f"{config.out} holds shards with frames but no videos are under {root} now "
+                              f"(looked for {parser.video_path(root, all_clips[0])}); put the videos back, or pass "
+                              "--no-frames to replace those shards with annotation-only ones")
     note = (f"no videos found (looked for {parser.video_path(root, all_clips[0])} and the like): "
             f"writing annotation-only shards. {parser.HOW_TO_GET}")
     return False, f"annotation-only: no videos under {root}", [note]
@@ -426,7 +435,7 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
     k, n = config.part
     with stage_lock(out, STAGE if n == 1 else f"{STAGE}.part{k}of{n}"):
         log = ResumeLog(out, STAGE)
-        store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips)
+        store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips, log)
         params = {"stage": STAGE, "dataset": config.dataset, "all_pedestrians": config.all_pedestrians,
                   "store_frames": store_frames, "frame_size": [FRAME_HEIGHT, FRAME_WIDTH],
                   "schema_version": SCHEMA_VERSION, "manifest_version": manifest.version}

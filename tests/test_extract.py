@@ -2,6 +2,7 @@
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -204,6 +205,17 @@ def test_titan_image_folders_give_frames_by_the_parsers_numbering(tmp_path):
     (folder / "000018.png").unlink()
     failed = run_extract(ExtractConfig(dataset="titan", root=root, out=tmp_path / "s", verbose=False)).failed
     assert len(failed) == 1 and "000018.png: missing image for annotated frame 3" in failed[0].error
+
+
+def test_vanished_videos_do_not_replace_frame_shards(tiny, tmp_path):
+    out = tmp_path / "s"
+    run_extract(cfg(tiny, out))
+    kept = checksums(out)
+    shutil.rmtree(tiny / "JAAD_clips")
+    with pytest.raises(DatasetNotFound, match="holds shards with frames but no videos are under"):
+        run_extract(cfg(tiny, out))
+    assert checksums(out) == kept
+    assert len(run_extract(cfg(tiny, out, frames=False)).done) == 3  # asked for: annotation-only now
 
 
 # --- the real JAAD annotations (no videos) ----------------------------------------------------------
