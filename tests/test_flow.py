@@ -307,3 +307,45 @@ def test_on_the_built_in_sample_flow_follows_the_boxes(tmp_path):
         elif box_dx == 0:
             assert abs(flow_dx) < 0.5, (p, flow_dx)
     assert moving >= 2
+
+
+KILLED_RUN = """
+import sys, time
+from pathlib import Path
+from pipeline import flow
+real = flow.FarnebackFlow.__call__
+def slow(self, a, b):
+    time.sleep(0.3)
+    return real(self, a, b)
+flow.FarnebackFlow.__call__ = slow
+flow.run_flow(flow.FlowConfig(out=Path(sys.argv[1]), method="farneback", batch_size=1, threads=1, progress=False))
+"""
+
+
+@pytest.mark.slow
+def test_sigkill_mid_run_leaves_each_shard_as_it_was_or_complete(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    paths = [write_track(tmp_path, f"video_000{i}", "a", 0, 5) for i in (1, 2, 3)]
+    before = {p: file_sha(p) for p in paths}
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_RUN, str(tmp_path)])
+    records = tmp_path / ".ptinet" / "flow"
+    deadline = time.monotonic() + 120
+    while not (records.exists() and any(records.glob("*.json"))) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)  # into the second clip
+    proc.kill()
+    proc.wait()
+    states = []
+    for p in paths:
+        if file_sha(p) == before[p]:
+            states.append("as it was")
+        else:
+            schema.verify_shard(p)
+            assert flow_signature(p) is not None
+            states.append("complete")
+    assert "complete" in states and "as it was" in states, states
+    res = run_flow(cfg(tmp_path))
+    assert res.ok and res.clips_skipped == states.count("complete") and res.clips_done == states.count("as it was")
