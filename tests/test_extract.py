@@ -342,24 +342,29 @@ def test_two_jobs_equal_one(tiny, tmp_path, backend):
     assert checksums(tmp_path / "two") == checksums(tmp_path / "one")
 
 
-def test_kill_9_mid_run_then_rerun_equals_an_uninterrupted_run(tiny, tmp_path):
-    reference = tmp_path / "reference"
-    run_extract(cfg(tiny, reference))
-    out = tmp_path / "killed"
-    cmd = [sys.executable, "-c", "import cli; cli.prep()", "extract", "--dataset", "jaad", "--root", str(tiny),
-           "--out", str(out), "--no-progress", "--shard-delay", "0.4"]
+def _start_and_kill(root: Path, out: Path, *, delay: float, after_first_shard_s: float) -> None:
+    """Run the CLI in a subprocess and SIGKILL it ``after_first_shard_s`` after its first shard appears."""
+    cmd = [sys.executable, "-c", "import cli; cli.prep()", "extract", "--dataset", "jaad", "--root", str(root),
+           "--out", str(out), "--no-progress", "--shard-delay", str(delay)]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
         while not list_shards(out) and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.05)
-        time.sleep(0.1)
+            time.sleep(0.01)
+        time.sleep(after_first_shard_s)
         assert proc.poll() is None, "the run finished before it could be killed"
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_kill_9_mid_run_then_rerun_equals_an_uninterrupted_run(tiny, tmp_path):
+    reference = tmp_path / "reference"
+    run_extract(cfg(tiny, reference))
+    out = tmp_path / "killed"
+    _start_and_kill(tiny, out, delay=0.4, after_first_shard_s=0.1)
     killed_with = list_shards(out)
     assert 0 < len(killed_with) < len(checksums(reference))
     for p in killed_with:
@@ -369,6 +374,28 @@ def test_kill_9_mid_run_then_rerun_equals_an_uninterrupted_run(tiny, tmp_path):
     assert rerun.ok and rerun.done
     assert checksums(out) == checksums(reference)
     assert not [p for p in out.rglob("*.tmp")]
+
+
+@pytest.mark.slow
+def test_kill_9_at_many_moments(tiny, tmp_path):
+    reference = tmp_path / "reference"
+    run_extract(cfg(tiny, reference))
+    for i, wait in enumerate((0.0, 0.013, 0.031, 0.057, 0.09, 0.15, 0.22)):
+        out = tmp_path / f"killed{i}"
+        _start_and_kill(tiny, out, delay=0.02, after_first_shard_s=wait)
+        for p in list_shards(out):
+            verify_shard(p)
+        assert run_extract(cfg(tiny, out)).ok
+        assert checksums(out) == checksums(reference), f"killed {wait} s after the first shard"
+
+
+def test_bad_options_say_what_was_expected(tiny, tmp_path):
+    for kw, msg in (({"jobs": 0}, "jobs must be >= 1, got 0"), ({"part": (3, 2)}, "1 <= K <= N, got 3/2"),
+                    ({"backend": "mpi"}, "backend must be one of"), ({"splits": ("dev",)}, "got ['dev']")):
+        with pytest.raises(ValueError, match=re.escape(msg)):
+            cfg(tiny, tmp_path, **kw)
+    r = CliRunner().invoke(prep, ["extract", "--dataset", "jaad", "--root", str(tiny), "--part", "3/2"])
+    assert r.exit_code == 2 and "expected 1 <= K <= N, got '3/2'" in r.output
 
 
 # --- bad input ------------------------------------------------------------------------------------
