@@ -22,7 +22,12 @@ touch disjoint clips, clip folders and records.
 Kill safety: every shard is written to a temporary name and renamed; a clip's
 record is marked done only after all its shards are in place and the shards it
 no longer writes are removed. A run killed at any moment leaves the clip
-``pending``, and the rerun redoes it from scratch.
+``pending``, and the rerun redoes it from scratch (removing the temporary files
+a kill left in the clip's folder). A clip that fails keeps the shards it had.
+
+Memory: a worker holds its clip's segments and, with frames, the decoded
+240x420 frames (302 kB each) of the tracks not yet written, i.e. of the tracks
+that overlap in time, each frame once however many tracks share it.
 """
 from __future__ import annotations
 
@@ -60,7 +65,8 @@ UNIT_ERRORS = (ValueError, OSError, cv2.error)  # a unit failing for these is re
 
 
 class DatasetNotFound(FileNotFoundError):
-    """No annotations where the stage looked; the message says where and how to get them."""
+    """No data where the stage looked (annotations, or the videos that earlier shards came from);
+    the message says where it looked and what to do."""
 
 
 @dataclass(frozen=True)
