@@ -436,5 +436,36 @@ def render_curves_cmd(log, out):
     click.echo(f"{', '.join(keys)} -> {out}")
 
 
+# --- ptinet: demo ------------------------------------------------------------------------------
+
+@main.command("demo")
+@click.option("--out", type=click.Path(file_okay=False), default="demo_out", show_default=True,
+              help="Folder for everything the demo writes (a rerun resumes each stage).")
+@click.option("--epochs", type=click.IntRange(min=1), default=3, show_default=True, help="Training epochs.")
+@click.option("--clips", type=click.IntRange(min=3), default=6, show_default=True,
+              help="Synthetic clips (spread over train, val and test).")
+@click.option("--frames", type=click.IntRange(min=61), default=150, show_default=True, help="Frames per clip (30 fps).")
+@click.option("--samples", type=click.IntRange(min=0), default=3, show_default=True,
+              help="K of the model's best-of-K in the evaluation (0: deterministic only).")
+@click.option("--tiny/--no-tiny", default=False, show_default=True, help="An even smaller network (fastest).")
+@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Torch/OpenCV threads; 0 = cores available.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bars.")
+def demo_cmd(out, epochs, clips, frames, samples, tiny, threads, progress):
+    """The whole job on a built-in synthetic sample, in a few minutes on a CPU, with no download:
+    sample dataset -> extract (frames) -> optical flow (RAFT when its weights are on disk,
+    otherwise Farneback) -> train a small PTINet -> evaluate beside the baselines -> figures."""
+    from pathlib import Path
+
+    from model.demo import DemoConfig, run_demo
+
+    try:
+        result = run_demo(DemoConfig(out=Path(out), epochs=epochs, clips=clips, frames=frames, samples=samples,
+                                     tiny=tiny, threads=threads, progress=progress), say=click.echo)
+    except (RuntimeError, ValueError) as e:
+        fail(str(e), code=1)
+    click.echo(result.summary().split("\n\n", 1)[1])
+
+
 if __name__ == "__main__":
     main()
