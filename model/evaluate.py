@@ -120,7 +120,8 @@ def read_shard_index(shards: list[Path], scheme: str) -> list[dict]:
             if scheme not in splits:
                 raise ShardError(path, f"no split for scheme {scheme!r} (has {sorted(splits)})")
             rows.append({"path": str(path), "dataset": str(a["dataset"]), "fps": float(a["fps"]),
-                         "clip": str(a["clip"]), "behavioural": bool(a["behavioural"]), "split": splits[scheme]})
+                         "clip": str(a["clip"]), "behavioural": bool(a["behavioural"]), "split": splits[scheme],
+                         "splits": splits})
     return rows
 
 
@@ -142,6 +143,29 @@ def audit_splits(index: list[dict], scheme: str) -> dict:
             "clips_in_two_splits": 0}
 
 
+def audit_checkpoint(ckpt: dict, index: list[dict], *, scheme: str, split: str, path: Path) -> dict:
+    """The clips the checkpoint trained or validated on (by its own scheme) must not be in the evaluated split.
+
+    Raises :class:`LeakageError` naming a clip that is; returns what was checked.
+    """
+    cfg = ckpt.get("config", {})
+    own = cfg.get("scheme", scheme)
+    used = {cfg.get("train_split", "train"), cfg.get("val_split", "val")}
+    evaluated = {r["clip"] for r in index if r["splits"].get(scheme) == split}
+    seen_in_training = {r["clip"] for r in index if r["splits"].get(own) in used}
+    overlap = sorted(evaluated & seen_in_training)
+    if split in used and own == scheme:
+        overlap = []  # evaluating on the training or validation split itself is allowed, and says so
+    if overlap:
+        raise LeakageError(
+            f"{path}: trained with scheme {own!r} on {sorted(used)}, which holds {len(overlap)} clip(s) of the "
+            f"evaluated {split!r} split of scheme {scheme!r}, e.g. {overlap[0]!r}"
+        )
+    return {"checkpoint_scheme": own, "checkpoint_splits": sorted(used),
+            "evaluated_split_seen_in_training": split in used and own == scheme,
+            "checkpoint_clips_in_evaluated_split": 0}
+
+
 def baseline_methods(names: tuple[str, ...]) -> list[Method]:
     """The named baselines as scored methods (horizon taken from each window set's spec)."""
     methods = []
@@ -156,9 +180,11 @@ def baseline_methods(names: tuple[str, ...]) -> list[Method]:
     return methods
 
 
-def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int) -> Method:
-    """The model of a checkpoint (``model.checkpoint`` / ``model.infer``) as a scored method."""
-    model, config = model_from_checkpoint(load_checkpoint(path))
+def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, ckpt: dict | None = None) -> Method:
+    """The model of a checkpoint (``model.checkpoint`` / ``model.infer``) as a scored method.
+
+    ``ckpt`` is the already loaded checkpoint of ``path``, if any."""
+    model, config = model_from_checkpoint(ckpt if ckpt is not None else load_checkpoint(path))
 
     def predict(w: Windows) -> MethodOutput:
         p = predict_windows(model, config, w, horizon=w.spec.horizon, samples=samples, batch_size=batch_size, seed=seed)
@@ -196,13 +222,18 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
     audit = audit_splits(index, config.split_scheme)
     notes: list[str] = []
     ckpt = None
-    if config.checkpoint is not None:
-        ckpt = {"path": str(Path(config.checkpoint).resolve()), "sha256": sha256_file(Path(config.checkpoint))}
     names = B.BASELINES if config.baselines is None else tuple(config.baselines)
     methods = baseline_methods(names)
     if config.checkpoint is not None:
-        methods.append(checkpoint_method(config.checkpoint, samples=config.samples,
-                                         batch_size=config.batch_size, seed=config.seed))
+        path = Path(config.checkpoint)
+        loaded = load_checkpoint(path)
+        ckpt = {"path": str(path.resolve()), "sha256": sha256_file(path), "epoch": int(loaded["epoch"]),
+                "trained_windows": loaded.get("windows")}
+        audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))
+        if audit["evaluated_split_seen_in_training"]:
+            notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
+        methods.append(checkpoint_method(path, samples=config.samples, batch_size=config.batch_size,
+                                         seed=config.seed, ckpt=loaded))
     methods.extend(extra_methods or [])
     sets_out, results = [], []
     for ws in tqdm(window_sets(protocol, fps_values[0]), desc="window sets", unit="set", leave=False):

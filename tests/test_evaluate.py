@@ -151,3 +151,17 @@ def test_a_trained_checkpoint_is_scored_beside_the_baselines(tmp_path):
         assert det["decoding"] == "deterministic" and best["decoding"] == "best_of_4"
         assert det["n_windows"] == best["n_windows"] > 0 and det["intention"]["per_step"]["n"] > 0
         assert all(np.isfinite(v) and v > 0 for v in (*det["trajectory"].values(), *best["trajectory"].values()))
+
+
+def test_the_checkpoints_training_clips_may_not_be_evaluated():
+    from model.evaluate import audit_checkpoint
+
+    index = [{"clip": "video_0001", "split": "test", "splits": {"default": "test", "ptinet70": "train"}},
+             {"clip": "video_0002", "split": "train", "splits": {"default": "train", "ptinet70": "test"}}]
+    ptinet70 = {"config": {"scheme": "ptinet70", "train_split": "train", "val_split": "val"}}
+    with pytest.raises(LeakageError, match="trained with scheme 'ptinet70'.*'video_0001'"):
+        audit_checkpoint(ptinet70, index, scheme="default", split="test", path="best.pt")
+    ok = audit_checkpoint(ptinet70, index, scheme="ptinet70", split="test", path="best.pt")
+    assert ok["checkpoint_clips_in_evaluated_split"] == 0 and not ok["evaluated_split_seen_in_training"]
+    on_val = audit_checkpoint(ptinet70, index, scheme="ptinet70", split="train", path="best.pt")
+    assert on_val["evaluated_split_seen_in_training"]
