@@ -51,7 +51,7 @@ from data_manifest import DATASETS, GROUPS, SPLITS
 
 from . import datasets
 from .record import TrackSegment
-from .resume import ResumeLog, UnitRecord, hash_inputs, stage_lock, write_json_atomic
+from .resume import ResumeLog, hash_inputs, stage_lock, write_json_atomic
 from .schema import (FRAME_HEIGHT, FRAME_WIDTH, SCHEMA_VERSION, SHARD_SUFFIX, ShardError, shard_relpath,
                      verify_shard, write_shard)
 from .video import VideoError, clip_identity, iter_frames
@@ -230,15 +230,6 @@ def estimate_bytes(segments: Iterable[TrackSegment], *, frames: bool) -> int:
     return total
 
 
-def check_shard(path: Path) -> None:
-    """:func:`pipeline.schema.verify_shard`, with low-level HDF5 errors that it lets through
-    (a corrupt header raises KeyError or RuntimeError) reported as :class:`ShardError` too."""
-    try:
-        verify_shard(path)
-    except (KeyError, OSError, RuntimeError) as e:
-        raise ShardError(path, f"unreadable content ({e})") from None
-
-
 def unit_hash(parser, root: Path, clip: str, params: dict, split_lists: dict) -> str:
     """Hash of one clip's inputs: its annotation files' bytes, its video's identity
     (:func:`pipeline.video.clip_identity`, only when frames are stored), its entries
@@ -381,12 +372,6 @@ def _extract_clip(job: _Job) -> UnitResult:
     return UnitResult(job.clip, "done", shards=len(outputs), frames=stored)
 
 
-def _mark_pending(log: ResumeLog, clip: str, input_hash: str) -> None:
-    """Record that ``clip`` is being redone, so a killed run shows it as pending (see pipeline.status)."""
-    rec = UnitRecord(clip, input_hash, "pending", finished=time.time())
-    write_json_atomic(log.dir / f"{clip.replace('/', '__')}.json", asdict(rec))
-
-
 def _image_of(parser, root: Path, clip: str, manifest) -> Callable | None:
     """The parser's frame -> image file map for image-folder datasets (picklable), else None."""
     image_file = getattr(parser, "image_file", None)
@@ -404,7 +389,7 @@ def _find_clips(parser, root: Path) -> list[str]:
 
 def _is_done(out: Path, clip: str, input_hash: str) -> tuple[str, bool]:
     """A worker's task: whether ``clip`` is done with these inputs and its shards verify."""
-    return clip, ResumeLog(out, STAGE).is_done(clip, input_hash, verify=check_shard)
+    return clip, ResumeLog(out, STAGE).is_done(clip, input_hash, verify=verify_shard)
 
 
 def _frames_setting(config: ExtractConfig, parser, root: Path, all_clips: list[str],
@@ -469,7 +454,7 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
         columns = {g: list(manifest.column_names(g)) for g in GROUPS}
         jobs = []
         for clip in plan.todo:
-            _mark_pending(log, clip, hashes[clip])
+            log.mark_pending(clip, hashes[clip])
             jobs.append((_Job(out=out, dataset=config.dataset, clip=clip, input_hash=hashes[clip], segments=parsed[clip],
                               columns=columns, manifest_version=manifest.version,
                               video=parser.video_path(root, clip) if store_frames else None,

@@ -38,6 +38,16 @@ def hash_inputs(files: Iterable[Path], params: dict) -> str:
     return h.hexdigest()
 
 
+def published_mode() -> int:
+    """File mode for a finished output: what a plain open() would give under the umask.
+
+    mkstemp creates temporaries as 0600; outputs renamed into place get this instead.
+    """
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def write_json_atomic(path: Path, obj) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -47,6 +57,7 @@ def write_json_atomic(path: Path, obj) -> None:
             json.dump(obj, fh, indent=1, sort_keys=True)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, published_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -57,7 +68,7 @@ def write_json_atomic(path: Path, obj) -> None:
 class UnitRecord:
     unit: str
     input_hash: str
-    status: str  # "done" or "failed"
+    status: str  # "done", "failed", or "pending" (being redone; a killed run leaves it so)
     outputs: list[str] = field(default_factory=list)  # paths relative to the output folder
     error: str = ""
     info: dict = field(default_factory=dict)
@@ -112,6 +123,9 @@ class ResumeLog:
 
     def mark_done(self, unit: str, input_hash: str, outputs: list[str], info: dict | None = None) -> None:
         write_json_atomic(self._path(unit), asdict(UnitRecord(unit, input_hash, "done", sorted(outputs), "", info or {}, time.time())))
+
+    def mark_pending(self, unit: str, input_hash: str) -> None:
+        write_json_atomic(self._path(unit), asdict(UnitRecord(unit, input_hash, "pending", finished=time.time())))
 
     def mark_failed(self, unit: str, input_hash: str, error: str) -> None:
         write_json_atomic(self._path(unit), asdict(UnitRecord(unit, input_hash, "failed", [], error, {}, time.time())))

@@ -50,6 +50,7 @@ import h5py
 import numpy as np
 
 from .record import PER_FRAME_GROUPS, TrackSegment
+from .resume import published_mode
 
 SCHEMA_VERSION = 1
 FRAME_HEIGHT, FRAME_WIDTH = 240, 420
@@ -133,6 +134,7 @@ def atomic_shard(path: Path, *, copy_from: Path | None = None):
             f.attrs["checksum"] = content_checksum(f)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
+        os.chmod(tmp, published_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -270,20 +272,26 @@ def read_record(path: Path) -> TrackSegment:
 
 
 def verify_shard(path: Path) -> None:
-    """Raise :class:`ShardError` unless the shard opens, has every field and matches its checksum."""
-    with open_shard(path) as f:
-        missing = [n for n in _ANNOTATION_DATASETS if n not in f]
-        if missing:
-            raise ShardError(path, f"missing datasets {missing}")
-        stored = f.attrs.get("checksum")
-        if stored is None:
-            raise ShardError(path, "no checksum attribute")
-        try:
+    """Raise :class:`ShardError` unless the shard opens, has every field and matches its checksum.
+
+    A corrupt HDF5 header surfaces from h5py as KeyError, OSError or RuntimeError
+    depending on where the damage is; all of them are reported as ShardError.
+    """
+    try:
+        with open_shard(path) as f:
+            missing = [n for n in _ANNOTATION_DATASETS if n not in f]
+            if missing:
+                raise ShardError(path, f"missing datasets {missing}")
+            stored = f.attrs.get("checksum")
+            if stored is None:
+                raise ShardError(path, "no checksum attribute")
             actual = content_checksum(f)
-        except (OSError, ValueError) as e:
-            raise ShardError(path, f"unreadable content ({e})") from None
-        if actual != stored:
-            raise ShardError(path, "checksum mismatch: the shard is corrupt")
+    except (KeyError, OSError, RuntimeError, ValueError) as e:
+        if isinstance(e, ShardError):
+            raise
+        raise ShardError(path, f"unreadable content ({e})") from None
+    if actual != stored:
+        raise ShardError(path, "checksum mismatch: the shard is corrupt")
 
 
 def list_shards(out: Path) -> list[Path]:

@@ -15,8 +15,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .resume import STATE_DIR, ResumeLog
-from .extract import check_shard
-from .schema import ShardError, list_shards, open_shard
+from .schema import ShardError, list_shards, open_shard, verify_shard
 
 SPLIT_SCHEME = "default"
 
@@ -112,7 +111,7 @@ class VerifyReport:
 
 
 def verify_shards(out: Path, *, progress: bool = True) -> VerifyReport:
-    """Check every shard under ``out`` with :func:`pipeline.extract.check_shard` (opens, complete, checksum)."""
+    """Check every shard under ``out`` with :func:`pipeline.schema.verify_shard` (opens, complete, checksum)."""
     out = Path(out)
     if not out.is_dir():
         raise FileNotFoundError(f"{out}: no such folder (expected the output of `ptinet-prep extract`)")
@@ -120,7 +119,7 @@ def verify_shards(out: Path, *, progress: bool = True) -> VerifyReport:
     bad = []
     for path in tqdm(shards, desc="verify", unit="shard", disable=not progress, file=sys.stderr):
         try:
-            check_shard(path)
+            verify_shard(path)
         except ShardError as e:
             bad.append((path.relative_to(out).as_posix(), e.reason))
     return VerifyReport(out=out, checked=len(shards), bad=tuple(bad))

@@ -36,6 +36,11 @@ def resize_frame(bgr: np.ndarray) -> np.ndarray:
     """A decoded BGR frame (H, W, 3) uint8 -> RGB (240, 420, 3) uint8, area-averaged."""
     if bgr.ndim != 3 or bgr.shape[2] != 3:
         raise ValueError(f"expected a BGR frame of shape (H, W, 3), got {bgr.shape}")
+    # INTER_AREA is ~5x faster for whole-number factors, so halve first while the
+    # halved frame stays at least twice the target (1920x1080: 14.6 -> 3.2 ms a
+    # frame; the result differs from one-step area averaging by ~0.55 grey levels).
+    while bgr.shape[0] >= 4 * FRAME_HEIGHT and bgr.shape[1] >= 4 * FRAME_WIDTH:
+        bgr = cv2.resize(bgr, (bgr.shape[1] // 2, bgr.shape[0] // 2), interpolation=cv2.INTER_AREA)
     small = cv2.resize(bgr, (FRAME_WIDTH, FRAME_HEIGHT), interpolation=cv2.INTER_AREA)
     return cv2.cvtColor(small, cv2.COLOR_BGR2RGB)
 

@@ -140,3 +140,11 @@ def test_clip_identity_follows_content_not_mtime(tmp_path):
     folder.mkdir()
     cv2.imwrite(str(folder / "000001.png"), np.zeros((4, 4, 3), np.uint8))
     assert clip_identity(folder) == {"present": True, "images": [("000001.png", (folder / "000001.png").stat().st_size)]}
+
+
+def test_large_frames_are_area_averaged_within_a_grey_level_of_one_step_resize():
+    rng = np.random.default_rng(0)
+    bgr = cv2.GaussianBlur(rng.integers(0, 255, (1080, 1920, 3), dtype=np.uint8), (7, 7), 2)
+    one_step = cv2.cvtColor(cv2.resize(bgr, (420, 240), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
+    diff = np.abs(resize_frame(bgr).astype(int) - one_step.astype(int))
+    assert diff.mean() < 1.0 and diff.max() <= 8
