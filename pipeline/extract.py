@@ -35,7 +35,7 @@ import sys
 import time
 from collections import Counter
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -51,7 +51,7 @@ from data_manifest import DATASETS, GROUPS, SPLITS
 
 from . import datasets
 from .record import TrackSegment
-from .resume import ResumeLog, hash_inputs, stage_lock, write_json_atomic
+from .resume import ResumeLog, hash_inputs, stage_lock
 from .schema import (FRAME_HEIGHT, FRAME_WIDTH, SCHEMA_VERSION, SHARD_SUFFIX, ShardError, shard_relpath,
                      verify_shard, write_shard)
 from .video import VideoError, clip_identity, iter_frames
