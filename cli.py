@@ -57,6 +57,9 @@ def _part(ctx, param, value: str) -> tuple[int, int]:
 @click.option("--clips", multiple=True, help="Only these clips (repeatable or comma-separated).")
 @click.option("--all-pedestrians/--behavioural-only", default=False, show_default=True,
               help="Also write bystanders (JAAD 'ped'), with unknown behaviour codes.")
+@click.option("--titan-crossing-rule", type=click.Choice(["simple_context", "ptinet"]), default=None,
+              help="TITAN only: crossing from 'Simple Context' (default) or the PTINet code's reading "
+                   "(walking or running counts as crossing). See data_manifest/titan.json.")
 @click.option("--frames/--no-frames", default=True, show_default=True,
               help="Store the 240x420 RGB frames when videos are present.")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Parallel workers, one video each.")
@@ -66,8 +69,8 @@ def _part(ctx, param, value: str) -> tuple[int, int]:
               help="Do part K of N: clip i of the sorted selection goes to part i % N + 1.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Plan summary and progress bars.")
 @click.option("--shard-delay", type=float, default=0.0, hidden=True)  # test aid: sleep after each shard
-def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians, frames, jobs, backend, part,
-                progress, shard_delay):
+def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians, titan_crossing_rule, frames, jobs,
+                backend, part, progress, shard_delay):
     """Write one HDF5 shard per track segment, with frames when videos are present.
 
     Resumable: a rerun skips clips whose inputs are unchanged and whose shards
@@ -80,7 +83,8 @@ def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians
     clip_list = tuple(c for item in clips for c in item.split(",") if c)
     try:
         config = ExtractConfig(dataset=dataset, root=root, out=out, splits=splits, split_scheme=split_scheme,
-                               clips=clip_list, all_pedestrians=all_pedestrians, frames=frames, jobs=jobs,
+                               clips=clip_list, all_pedestrians=all_pedestrians,
+                               crossing_rule=titan_crossing_rule, frames=frames, jobs=jobs,
                                backend=backend, part=part, verbose=progress, shard_delay_s=shard_delay)
         result = run_extract(config)
     except (DatasetNotFound, StageBusy, ValueError) as e:

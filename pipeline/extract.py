@@ -78,6 +78,9 @@ class ExtractConfig:
     ``part=(K, N)`` keeps the K-th of N round-robin parts. ``frames=False``
     writes annotation-only shards even when videos are present. ``backend`` is a
     joblib backend name (``loky``, ``threading``, ``multiprocessing``, ``dask``).
+    ``crossing_rule`` picks TITAN's crossing reading (``data_manifest/titan.json``:
+    ``simple_context`` by default, or ``ptinet``, the PTINet code's reading);
+    None means the manifest's default.
     ``shard_delay_s`` sleeps after each shard: a test aid so that a kill lands
     mid-clip; it is not part of the resume hash.
     """
@@ -89,6 +92,7 @@ class ExtractConfig:
     split_scheme: str = "default"
     clips: tuple[str, ...] = ()
     all_pedestrians: bool = False
+    crossing_rule: str | None = None
     frames: bool = True
     jobs: int = 1
     backend: str = "loky"
@@ -104,6 +108,8 @@ class ExtractConfig:
             object.__setattr__(self, "root", Path(self.root))
         object.__setattr__(self, "splits", tuple(self.splits))
         object.__setattr__(self, "clips", tuple(self.clips))
+        if self.crossing_rule is not None and self.dataset != "titan":
+            raise ValueError(f"crossing_rule applies to TITAN only ({self.dataset} has its own crossing label)")
         bad = [s for s in self.splits if s not in (*SPLITS, "none")]
         if bad:
             raise ValueError(f"splits must be among {(*SPLITS, 'none')}, got {bad}")
@@ -255,10 +261,10 @@ def select_clips(clips: list[str], config: ExtractConfig, manifest, split_lists:
     return [c for i, c in enumerate(chosen) if i % n == k - 1]
 
 
-def _parse_one(dataset: str, root: Path, clip: str, manifest, all_pedestrians: bool):
+def _parse_one(dataset: str, root: Path, clip: str, manifest, all_pedestrians: bool, options: dict):
     """A worker's task: one clip's segments, or the error that stops them (the message names the file)."""
     try:
-        segs = datasets.parser(dataset).parse_clip(root, clip, manifest, all_pedestrians=all_pedestrians)
+        segs = datasets.parser(dataset).parse_clip(root, clip, manifest, all_pedestrians=all_pedestrians, **options)
         return clip, tuple(segs), ""
     except UNIT_ERRORS as e:
         return clip, (), str(e)
@@ -427,14 +433,15 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
     with stage_lock(out, STAGE if n == 1 else f"{STAGE}.part{k}of{n}"):
         log = ResumeLog(out, STAGE)
         store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips, log)
-        params = {"stage": STAGE, "dataset": config.dataset, "all_pedestrians": config.all_pedestrians,
+        options = {} if config.crossing_rule is None else {"crossing_rule": config.crossing_rule}
+        params = {"stage": STAGE, "dataset": config.dataset, "all_pedestrians": config.all_pedestrians, **options,
                   "store_frames": store_frames, "frame_size": [FRAME_HEIGHT, FRAME_WIDTH],
                   "schema_version": SCHEMA_VERSION, "manifest_version": manifest.version}
         hashes = {c: unit_hash(parser, root, c, params, split_lists) for c in chosen}
         done = {c for c, ok in _map(_is_done, [(out, c, hashes[c]) for c in chosen], config, "check") if ok}
         skipped = [c for c in chosen if c in done]
         parsed, failed = {}, []
-        args = [(config.dataset, root, c, manifest, config.all_pedestrians) for c in chosen if c not in done]
+        args = [(config.dataset, root, c, manifest, config.all_pedestrians, options) for c in chosen if c not in done]
         for clip, segs, error in _map(_parse_one, args, config, "parse"):
             if error:
                 log.mark_failed(clip, hashes[clip], error)

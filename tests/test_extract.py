@@ -207,6 +207,31 @@ def test_titan_image_folders_give_frames_by_the_parsers_numbering(tmp_path):
     assert len(failed) == 1 and "000018.png: missing image for annotated frame 3" in failed[0].error
 
 
+def test_titan_crossing_rule_reaches_the_parser_and_the_resume_hash(tmp_path):
+    # Simple Context says "waiting to cross street" (not crossing); the PTINet
+    # reading counts the Atomic Action "walking" as crossing.
+    root = tmp_path / "TITAN"
+    rows = [f"{n:06d}.png,person,1,400.0,{100 + n}.0,120.0,50.0,,,,none of the above,none of the above,walking,"
+            f"waiting to cross street,none of the above,adult" for n in range(6, 31, 6)]
+    csv = root / "dataset" / "titan_0_4" / "clip_1.csv"
+    csv.parent.mkdir(parents=True)
+    csv.write_text("\n".join([TITAN_HEADER, *rows]) + "\n", encoding="utf-8")
+    (root / "dataset" / "train_set.txt").write_text("clip_1\n")
+    out = tmp_path / "s"
+
+    def crossing(rule):
+        result = run_extract(ExtractConfig(dataset="titan", root=root, out=out, crossing_rule=rule, verbose=False))
+        assert result.ok and result.done, result.summary()  # a changed rule redoes the clip
+        (shard,) = list_shards(out)
+        with h5py.File(shard, "r") as f:
+            return f["crossing"][()].tolist()
+
+    assert crossing(None) == [0] * 5
+    assert crossing("ptinet") == [1] * 5
+    with pytest.raises(ValueError, match="TITAN only"):
+        ExtractConfig(dataset="jaad", crossing_rule="ptinet")
+
+
 def test_vanished_videos_do_not_replace_frame_shards(tiny, tmp_path):
     out = tmp_path / "s"
     run_extract(cfg(tiny, out))
