@@ -30,7 +30,11 @@ RAFT_MODEL = "raft_small"
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """The demo's sizes. ``tiny`` shrinks the network further (tests); ``say`` receives progress lines."""
+    """The demo's sizes. ``tiny`` shrinks the network further (tests).
+
+    Training uses learning rate 1e-3 and batch size 8 (the paper: 1e-4 and 4) so
+    that a few epochs on the small sample already show the loss falling.
+    """
 
     out: Path = Path("demo_out")
     epochs: int = 3

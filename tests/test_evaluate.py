@@ -165,3 +165,24 @@ def test_the_checkpoints_training_clips_may_not_be_evaluated():
     assert ok["checkpoint_clips_in_evaluated_split"] == 0 and not ok["evaluated_split_seen_in_training"]
     on_val = audit_checkpoint(ptinet70, index, scheme="ptinet70", split="train", path="best.pt")
     assert on_val["evaluated_split_seen_in_training"]
+
+
+def test_the_command_line(shards, tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from cli import evaluate_cmd, main
+    from model.baselines import BASELINES
+
+    choices = next(p for p in evaluate_cmd.params if p.name == "baselines").type.choices
+    assert tuple(choices) == BASELINES
+    out = tmp_path / "e.json"
+    res = CliRunner().invoke(main, ["evaluate", str(shards), "--baseline", "stationary", "--json", str(out),
+                                    "--markdown", str(tmp_path / "e.md")])
+    assert res.exit_code == 0, res.output
+    assert "| stationary | deterministic | 1.5s |" in res.output
+    assert {r["method"] for r in json.loads(out.read_text())["results"]} == {"stationary"}
+    assert (tmp_path / "e.md").read_text().startswith("# Evaluation")
+    bad = CliRunner().invoke(main, ["evaluate", str(shards), "--split-scheme", "nope"])
+    assert bad.exit_code == 2 and "no split for scheme 'nope'" in bad.output
