@@ -1,0 +1,186 @@
+"""Fault injection: extract, flow and the trainer killed at random moments and at their commit points.
+
+Each fault stops a real CLI run in a subprocess (SIGKILL after a random delay,
+or ``os._exit`` just before/after its n-th ``os.replace``; see
+``tests/faultkit.py``); the rerun must end with exactly the outputs of an
+uninterrupted run: the same shard set with the same content checksums, or for
+the trainer the same parameters in ``last.pt`` and ``best.pt`` and the same
+``metrics.jsonl``. One seed per stage runs by default; ``-m slow`` runs more
+seeds and every commit point. ``python bench/fault_report.py`` prints the
+table of all of them.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import h5py
+import pytest
+import torch
+
+import model.train as train_mod
+from faultkit import (ExtractScenario, FlowScenario, TrainScenario, commit_crash, count_commits, random_kill,
+                      shard_temporaries, snapshot)
+from model.config import TrainConfig
+from model.network import ModelConfig
+from model.train import run_train
+from model_shards import make_shards
+from pipeline.schema import ShardError, list_shards
+
+torch.set_num_threads(1)
+SLOW_SEEDS = [1, 2, 3, 4]
+
+
+@pytest.fixture(scope="module")
+def extract_scn(tmp_path_factory) -> ExtractScenario:
+    return ExtractScenario(tmp_path_factory.mktemp("extract_faults"))
+
+
+@pytest.fixture(scope="module")
+def flow_scn(tmp_path_factory) -> FlowScenario:
+    return FlowScenario(tmp_path_factory.mktemp("flow_faults"))
+
+
+@pytest.fixture(scope="module")
+def train_scn(tmp_path_factory) -> TrainScenario:
+    return TrainScenario(tmp_path_factory.mktemp("train_faults"))
+
+
+def assert_recovered(outcome) -> None:
+    assert outcome.landed, f"{outcome.fault}: the run ended before the fault"
+    assert not outcome.left_bad, f"{outcome.fault}: a half-written output under a final name"
+    assert not outcome.left_foreign, f"{outcome.fault}: an output that is neither old nor final"
+    assert outcome.rerun_ok and outcome.same, f"{outcome.fault}: {outcome.detail}"
+
+
+# --- extract -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in SLOW_SEEDS)])
+def test_extract_killed_at_a_random_moment_reruns_to_the_same_shards(extract_scn, seed):
+    assert_recovered(random_kill(extract_scn, seed))
+
+
+@pytest.mark.parametrize("n, mode", [(3, "before"), (6, "after")])
+def test_extract_killed_at_a_commit_reruns_to_the_same_shards(extract_scn, n, mode):
+    outcome = commit_crash(extract_scn, n, mode=mode)
+    assert_recovered(outcome)
+    assert outcome.temporaries == 0  # the rerun removed the killed run's temporary shard
+
+
+@pytest.mark.slow
+def test_extract_killed_at_every_commit(extract_scn):
+    total = count_commits("prep", extract_scn.args(extract_scn.fresh()))
+    assert total >= 4
+    for n in range(1, total + 1):
+        for mode in ("before", "after"):
+            assert_recovered(commit_crash(extract_scn, n, mode=mode, total=total))
+
+
+# --- flow ----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in SLOW_SEEDS)])
+def test_flow_killed_at_a_random_moment_reruns_to_the_same_shards(flow_scn, seed):
+    assert_recovered(random_kill(flow_scn, seed))
+
+
+@pytest.mark.slow
+def test_flow_killed_at_every_commit(flow_scn):
+    total = count_commits("prep", flow_scn.args(flow_scn.fresh()))
+    assert total >= 2
+    for n in range(1, total + 1):
+        for mode in ("before", "after"):
+            assert_recovered(commit_crash(flow_scn, n, mode=mode, total=total))
+
+
+@pytest.mark.xfail(strict=True, reason="pipeline/flow.py: a rerun does not remove the temporary shard copies "
+                                       "a killed run left (each a whole shard); extract's rerun does")
+def test_flow_rerun_removes_temporaries_a_killed_run_left(flow_scn):
+    out = flow_scn.fresh()
+    shard = list_shards(out)[0]
+    (shard.parent / f".{shard.name}.k1ll3d.tmp").write_bytes(shard.read_bytes()[:4096])  # as adding_flow leaves it
+    assert flow_scn.rerun(out)
+    assert not shard_temporaries(snapshot(out))
+
+
+@pytest.mark.xfail(strict=True, reason="pipeline/flow.py: the flow verifier checks flow_meta but not the "
+                                       "content checksum, so a rerun skips a clip whose flow is corrupt")
+def test_flow_rerun_replaces_a_shard_whose_flow_is_corrupt(flow_scn):
+    out = flow_scn.fresh()
+    assert flow_scn.rerun(out)
+    victim = list_shards(out)[0]
+    with h5py.File(victim, "r") as f:
+        chunk = f["flow"].id.get_chunk_info(len(f["flow"]) // 2)
+    data = bytearray(victim.read_bytes())
+    data[chunk.byte_offset + chunk.size // 2] ^= 0xFF
+    victim.write_bytes(bytes(data))
+    assert victim.relative_to(out).as_posix() in snapshot(out).bad
+    assert flow_scn.rerun(out)
+    assert snapshot(out).checksums == flow_scn.reference.checksums
+
+
+# --- trainer -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in SLOW_SEEDS)])
+def test_train_killed_at_a_random_moment_resumes_to_the_same_parameters(train_scn, seed):
+    assert_recovered(random_kill(train_scn, seed))
+
+
+class _Killed(BaseException):
+    """Stands for SIGKILL in-process: nothing between the raise and the test catches a BaseException."""
+
+
+@pytest.mark.xfail(strict=True, reason="model/train.py commits last.pt before metrics.jsonl and best.pt: "
+                                       "killed between them, the resumed run never writes that epoch's row")
+def test_train_killed_just_after_last_pt_resumes_with_every_log_row(train_scn, monkeypatch):
+    out = train_scn.fresh()
+    real = train_mod.save_checkpoint
+
+    def dying(path, ckpt):
+        real(path, ckpt)
+        if Path(path).name == "last.pt" and ckpt["epoch"] == 2:
+            raise _Killed
+
+    monkeypatch.setattr(train_mod, "save_checkpoint", dying)
+    with pytest.raises(_Killed):
+        train_scn.rerun(out)
+    monkeypatch.setattr(train_mod, "save_checkpoint", real)
+    assert train_scn.rerun(out)
+    same, detail, _ = train_scn.compare(out)
+    assert same, detail
+
+
+@pytest.mark.slow
+def test_train_killed_at_every_commit(train_scn):
+    total = count_commits("main", train_scn.args(train_scn.fresh()))
+    assert total >= 2 * train_scn.epochs
+    failures = []
+    for n in range(1, total + 1):
+        for mode in ("before", "after"):
+            outcome = commit_crash(train_scn, n, mode=mode, total=total)
+            if not outcome.recovered:
+                failures.append(f"{outcome.fault}: {outcome.detail}")
+    assert not failures, failures
+
+
+def _flip_a_frame_byte(path: Path) -> None:
+    with h5py.File(path, "r") as f:
+        chunk = f["frames"].id.get_chunk_info(3)
+    data = bytearray(path.read_bytes())
+    data[chunk.byte_offset + 1000] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.xfail(strict=True, reason="model/train.py does not verify shards: a flipped frame byte is "
+                                       "trained on silently")
+def test_train_refuses_a_corrupt_shard_naming_it_before_any_epoch(tmp_path):
+    paths = make_shards(tmp_path / "shards", tracks=3, length=31, val=1, frames=True)
+    _flip_a_frame_byte(paths[1])
+    tiny = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4, conv_filters=4, frame_feature=8,
+                       frame_downsample=4)
+    config = TrainConfig(shards=str(tmp_path / "shards"), out=str(tmp_path / "run"), epochs=1, batch_size=2,
+                         threads=1, progress=False, horizon_s=0.5, frames=True, model=tiny)
+    with pytest.raises(ShardError, match=f"{paths[1]}: checksum mismatch"):
+        run_train(config)
+    assert not (tmp_path / "run" / "last.pt").exists()
+    paths[1].unlink()
+    assert run_train(replace(config, out=str(tmp_path / "run2"))).epochs_done == 1  # the sound shards train
