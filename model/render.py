@@ -148,7 +148,21 @@ def draw_window(canvas: np.ndarray, *, current_box: np.ndarray, true_future: np.
     _box(img, (np.asarray(current_box if box is None else box) * s), CURRENT, thick)
     if crossing_prob is not None:
         _bar(img, np.asarray(crossing_prob, dtype=np.float64), current_step=current_step)
+    _legend(img, with_bar=crossing_prob is not None)
     return img
+
+
+def _legend(img: np.ndarray, *, with_bar: bool) -> None:
+    """Colour key at the top left; the bar's meaning just above it."""
+    h = img.shape[0]
+    font = max(0.35, h / 1200)
+    step, thick = int(30 * font) + 6, max(1, h // 540)
+    for k, (text, colour) in enumerate((("true future", TRUTH), ("predicted", PREDICTED))):
+        cv2.putText(img, text, (6, step * (k + 1)), cv2.FONT_HERSHEY_SIMPLEX, font, colour, thick, cv2.LINE_AA)
+    if with_bar:
+        top = h - max(12, h // 8)
+        cv2.putText(img, "P(crossing) per future step", (6, top - 6), cv2.FONT_HERSHEY_SIMPLEX, font, BAR, thick,
+                    cv2.LINE_AA)
 
 
 def _select(config: RenderConfig) -> tuple[Windows, int]:
