@@ -248,9 +248,13 @@ class ExtractScenario(_Scenario):
         return lambda pid: lock_held_by(out, "extract", pid)
 
     def rerun(self, out: Path) -> bool:
+        return self.rerun_result(out).ok
+
+    def rerun_result(self, out: Path):
+        """The stage run in this process on ``out``: its :class:`pipeline.extract.ExtractResult`."""
         from pipeline.extract import ExtractConfig, run_extract
 
-        return run_extract(ExtractConfig(dataset="jaad", root=self.root, out=out, verbose=False)).ok
+        return run_extract(ExtractConfig(dataset="jaad", root=self.root, out=out, verbose=False))
 
 
 class FlowScenario(_Scenario):
@@ -284,9 +288,13 @@ class FlowScenario(_Scenario):
         return lambda pid: lock_held_by(out, "flow", pid)
 
     def rerun(self, out: Path) -> bool:
+        return self.rerun_result(out).ok
+
+    def rerun_result(self, out: Path):
+        """The stage run in this process on ``out``: its :class:`pipeline.flow.FlowResult`."""
         from pipeline.flow import FlowConfig, run_flow
 
-        return run_flow(FlowConfig(out=out, method="dis", threads=1, progress=False)).ok
+        return run_flow(FlowConfig(out=out, method="dis", threads=1, progress=False))
 
 
 _TIMING = ("time_s", "samples_per_s")

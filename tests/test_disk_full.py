@@ -1,0 +1,160 @@
+"""Disk full while writing a shard or a checkpoint.
+
+The stage reports it (the clip fails, naming the reason), leaves no partial
+shard under a final name and no temporary behind, and a rerun once space is
+back ends with exactly the shards of an uninterrupted run. The disk fills in
+two ways: ENOSPC raised from h5py's writes in this process (always runs), and
+a real tmpfs too small for the shards, mounted in a private user and mount
+namespace with ``unshare`` and then grown with ``mount -o remount`` (skipped
+where the kernel does not allow unprivileged namespaces).
+"""
+from __future__ import annotations
+
+import errno
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+import torch
+
+import model.checkpoint as checkpoint_mod
+from faultkit import REPO, ExtractScenario, FlowScenario, shard_temporaries, snapshot
+from model.checkpoint import load_checkpoint
+from model.config import TrainConfig
+from model.network import ModelConfig
+from model.train import run_train
+from model_shards import make_shards
+from pipeline.status import stage_status
+
+torch.set_num_threads(1)
+NO_SPACE = "No space left on device"
+
+
+@pytest.fixture(scope="module")
+def extract_scn(tmp_path_factory) -> ExtractScenario:
+    return ExtractScenario(tmp_path_factory.mktemp("extract_full"))
+
+
+@pytest.fixture(scope="module")
+def flow_scn(tmp_path_factory) -> FlowScenario:
+    return FlowScenario(tmp_path_factory.mktemp("flow_full"))
+
+
+def enospc() -> OSError:
+    return OSError(errno.ENOSPC, NO_SPACE)
+
+
+def assert_nothing_partial(out: Path, allowed: dict[str, str]) -> None:
+    """Every shard under a final name verifies and is one the run may leave; no shard temporaries."""
+    snap = snapshot(out)
+    assert not snap.bad, snap.bad
+    assert not shard_temporaries(snap), snap.temporaries
+    assert all(allowed.get(k) == v for k, v in snap.checksums.items())
+
+
+def test_extract_disk_full_mid_shard_fails_the_clip_and_the_rerun_completes(extract_scn, monkeypatch):
+    out = extract_scn.fresh()
+    real, calls = h5py.Group.create_dataset, []
+
+    def filling(self, name, *args, **kw):
+        if name == "frames":
+            calls.append(name)
+            if len(calls) >= 2:  # the second shard with frames finds the disk full, and so does every later one
+                raise enospc()
+        return real(self, name, *args, **kw)
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", filling)
+    result = extract_scn.rerun_result(out)
+    assert len(result.failed) == 2 and all(NO_SPACE in u.error and u.unit in u.error for u in result.failed)
+    assert_nothing_partial(out, extract_scn.reference.checksums)
+    assert sorted(stage_status(out)["stages"]["extract"]["failed"]) == [u.unit for u in result.failed]
+    monkeypatch.setattr(h5py.Group, "create_dataset", real)
+    assert extract_scn.rerun(out)
+    assert snapshot(out) == extract_scn.reference
+
+
+def test_flow_disk_full_mid_shard_leaves_every_shard_as_it_was(flow_scn, monkeypatch):
+    out = flow_scn.fresh()
+    real, calls = h5py.Dataset.__setitem__, []
+
+    def filling(self, index, value):
+        if self.name == "/flow":
+            calls.append(index)
+            if len(calls) == 20:
+                raise enospc()
+        return real(self, index, value)
+
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", filling)
+    result = flow_scn.rerun_result(out)
+    assert not result.ok and NO_SPACE in result.failures[0][1]
+    assert_nothing_partial(out, flow_scn.before)
+    assert snapshot(out).checksums == flow_scn.before  # all or nothing per shard: the clip's shards are untouched
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", real)
+    assert flow_scn.rerun(out)
+    assert snapshot(out) == flow_scn.reference
+
+
+def test_checkpoint_disk_full_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    make_shards(tmp_path / "shards", tracks=3, length=61, val=1)
+    config = TrainConfig(shards=str(tmp_path / "shards"), out=str(tmp_path / "run"), epochs=1, batch_size=2, threads=1,
+                         progress=False, model=ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4))
+    run_train(config)
+    good = (tmp_path / "run" / "last.pt").read_bytes()
+    real = torch.save
+
+    def filling(obj, fh, *args, **kw):
+        fh.write(b"\0" * 1000)
+        raise enospc()
+
+    monkeypatch.setattr(checkpoint_mod.torch, "save", filling)
+    resumed = TrainConfig(**{**config.__dict__, "epochs": 2, "resume": True})
+    with pytest.raises(OSError, match=NO_SPACE):
+        run_train(resumed)
+    assert (tmp_path / "run" / "last.pt").read_bytes() == good
+    assert not list((tmp_path / "run").glob(".*.tmp"))
+    monkeypatch.setattr(checkpoint_mod.torch, "save", real)
+    assert load_checkpoint(run_train(resumed).last)["epoch"] == 2
+
+
+# --- a real full disk ----------------------------------------------------------------------------
+
+def _can_mount_tmpfs(where: Path) -> bool:
+    try:
+        res = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c",
+                              f"mount -t tmpfs -o size=1m tmpfs {shlex.quote(str(where))}"],
+                             capture_output=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return res.returncode == 0
+
+
+@pytest.mark.xfail(strict=True, reason="pipeline/schema.py: when a frame write hits ENOSPC inside HDF5, h5py "
+                                       "cannot close the file (its fd keeps the space), the clip's failure record "
+                                       "cannot be written and the process crashes (traceback, then SIGSEGV)")
+def test_extract_on_a_real_full_disk_reports_it_and_resumes_once_space_is_back(extract_scn, tmp_path):
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    if shutil.which("unshare") is None or not _can_mount_tmpfs(mnt):
+        pytest.skip("cannot mount a tmpfs in a user namespace here (unshare -U -m)")
+    prep = shlex.join([sys.executable, "-c", "import cli; cli.prep()", *extract_scn.args(mnt / "out")])
+    q = {k: shlex.quote(str(v)) for k, v in {"mnt": mnt, "t": tmp_path}.items()}
+    script = f"""
+        mount -t tmpfs -o size=30m tmpfs {q['mnt']}
+        cd {shlex.quote(str(REPO))}
+        {prep} > {q['t']}/full.out 2> {q['t']}/full.err; echo $? > {q['t']}/full.rc
+        cp -a {q['mnt']}/out {q['t']}/after_full
+        mount -o remount,size=400m {q['mnt']}
+        {prep} > {q['t']}/rerun.out 2> {q['t']}/rerun.err; echo $? > {q['t']}/rerun.rc
+        cp -a {q['mnt']}/out {q['t']}/after_rerun
+    """
+    subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-ec", script], check=True, timeout=600)
+    full = {k: (tmp_path / f"full.{k}").read_text() for k in ("rc", "out", "err")}
+    assert int(full["rc"]) == 1, full  # clips failed, reported; not a crash
+    assert "Traceback" not in full["err"] and NO_SPACE in full["out"], full
+    assert_nothing_partial(tmp_path / "after_full", extract_scn.reference.checksums)
+    assert int((tmp_path / "rerun.rc").read_text()) == 0, (tmp_path / "rerun.err").read_text()
+    assert snapshot(tmp_path / "after_rerun") == extract_scn.reference
