@@ -69,8 +69,8 @@ def test_render_on_stored_frames_scales_the_boxes(tmp_path):
     res = run_render(RenderConfig(shards=shards, out=tmp_path / "fig.png"))
     img = cv2.imread(str(res.png))
     assert img.shape == (schema.FRAME_HEIGHT, schema.FRAME_WIDTH, 3) and res.on_frames
-    ys, xs = np.nonzero(img.any(axis=-1)[: schema.FRAME_HEIGHT - 40])
-    cy = 360 * schema.FRAME_HEIGHT / 720
+    ys, xs = np.nonzero(img.any(axis=-1)[40:190])  # below the colour key, above the bar's caption
+    cy = 360 * schema.FRAME_HEIGHT / 720 - 40
     assert abs(np.median(ys) - cy) < 15 and xs.max() < schema.FRAME_WIDTH * 0.4  # scaled, not original pixels
 
 
