@@ -143,15 +143,14 @@ def test_extract_on_a_real_full_disk_reports_it_and_resumes_once_space_is_back(e
     prep = shlex.join([sys.executable, "-c", "import cli; cli.prep()", *extract_scn.args(mnt / "out")])
     q = {k: shlex.quote(str(v)) for k, v in {"mnt": mnt, "t": tmp_path}.items()}
     script = f"""
-        mount -t tmpfs -o size=30m tmpfs {q['mnt']}
-        cd {shlex.quote(str(REPO))}
+        mount -t tmpfs -o size=30m tmpfs {q['mnt']} && cd {shlex.quote(str(REPO))} || exit 99
         {prep} > {q['t']}/full.out 2> {q['t']}/full.err; echo $? > {q['t']}/full.rc
-        cp -a {q['mnt']}/out {q['t']}/after_full
-        mount -o remount,size=400m {q['mnt']}
+        cp -a {q['mnt']}/out {q['t']}/after_full || exit 98
+        mount -o remount,size=400m {q['mnt']} || exit 97
         {prep} > {q['t']}/rerun.out 2> {q['t']}/rerun.err; echo $? > {q['t']}/rerun.rc
         cp -a {q['mnt']}/out {q['t']}/after_rerun
     """
-    subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-ec", script], check=True, timeout=600)
+    subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", script], check=True, timeout=600)
     full = {k: (tmp_path / f"full.{k}").read_text() for k in ("rc", "out", "err")}
     assert int(full["rc"]) == 1, full  # clips failed, reported; not a crash
     assert "Traceback" not in full["err"] and NO_SPACE in full["out"], full
