@@ -33,10 +33,13 @@ method, model, weights hash, parameters) and ``checksum`` (SHA-256 over every
 dataset and attribute above, see :func:`content_checksum`).
 
 Every write goes to a temporary name in the same folder and is renamed into
-place, so a reader never sees a half-written shard under a final name.
+place, so a reader never sees a half-written shard under a final name. A write
+that would not fit in the free space stops with :class:`DiskFull` before it
+starts (:func:`require_space`).
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
@@ -72,6 +75,15 @@ FLOW_COMPRESSION = "gzip"
 FLOW_COMPRESSION_OPTS = 4
 
 _ANNOTATION_DATASETS = ("frame_numbers", "boxes", "occlusion", "crossing", *PER_FRAME_GROUPS, "attributes")
+
+
+# Kept free beyond a shard's own bytes when writing it: its HDF5 metadata and the records written after it.
+DISK_HEADROOM_BYTES = 4 << 20
+
+
+class DiskFull(OSError):
+    """Too little free space for a shard (errno ENOSPC), raised before any of it is written: once HDF5
+    itself meets ENOSPC, h5py cannot close the file and the process crashes on exit."""
 
 
 class ShardError(ValueError):
@@ -115,15 +127,26 @@ def content_checksum(f: h5py.File) -> str:
     return h.hexdigest()
 
 
+def require_space(path: Path, nbytes: int) -> None:
+    """Raise :class:`DiskFull` naming ``path`` unless its folder has ``nbytes`` plus the headroom free."""
+    free = shutil.disk_usage(Path(path).parent).free
+    if free < nbytes + DISK_HEADROOM_BYTES:
+        raise DiskFull(errno.ENOSPC, f"No space left on device for {path}: it needs about {nbytes / 1e6:.1f} MB "
+                                     f"and {free / 1e6:.1f} MB are free; free some space and rerun")
+
+
 @contextmanager
-def atomic_shard(path: Path, *, copy_from: Path | None = None):
+def atomic_shard(path: Path, *, copy_from: Path | None = None, size_hint: int = 0):
     """Yield an open HDF5 file at a temporary name; on success, checksum it and rename to ``path``.
 
     With ``copy_from`` the temporary starts as a copy of that shard (to add flow).
-    On any exception the temporary is removed and ``path`` is untouched.
+    ``size_hint`` (bytes the new datasets take) is checked against the free space
+    first (:func:`require_space`). On any exception the temporary is removed and
+    ``path`` is untouched.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    require_space(path, size_hint + (Path(copy_from).stat().st_size if copy_from is not None else 0))
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
@@ -154,7 +177,9 @@ def write_shard(
     t = len(seg)
     if frames is not None and frames.shape != (t, FRAME_HEIGHT, FRAME_WIDTH, 3):
         raise ValueError(f"{seg.key}: frames have shape {frames.shape}, expected ({t}, {FRAME_HEIGHT}, {FRAME_WIDTH}, 3)")
-    with atomic_shard(path) as f:
+    arrays = [seg.frames, seg.boxes, seg.occlusion, seg.crossing, seg.attributes, *seg.groups.values()]
+    size = sum(np.asarray(a).nbytes for a in arrays) + (frames.nbytes if frames is not None else 0)
+    with atomic_shard(path, size_hint=size) as f:
         f.create_dataset("frame_numbers", data=seg.frames.astype(np.int32))
         f.create_dataset("boxes", data=seg.boxes.astype(np.float32))
         f.create_dataset("occlusion", data=seg.occlusion.astype(np.int8))
@@ -195,6 +220,12 @@ def read_flow(f: h5py.File, index=slice(None)) -> np.ndarray:
     return stored.astype(np.float32)  # an unquantised float flow dataset
 
 
+def _flow_bytes(path: Path, src: h5py.File) -> int:
+    """Bytes a rebuild with flow may take at most: the shard as it is plus its flow uncompressed."""
+    t = len(src["frame_numbers"])
+    return path.stat().st_size + t * 2 * FRAME_HEIGHT * FRAME_WIDTH * np.dtype(FLOW_DTYPE).itemsize
+
+
 @contextmanager
 def adding_flow(path: Path, *, meta: dict):
     """Add or replace a shard's flow all-or-nothing; yield ``put(t, flow)`` taking (2, 240, 420) pixels.
@@ -207,7 +238,7 @@ def adding_flow(path: Path, *, meta: dict):
     untouched.
     """
     path = Path(path)
-    with open_shard(path) as src, atomic_shard(path) as f:
+    with open_shard(path) as src, atomic_shard(path, size_hint=_flow_bytes(path, src)) as f:
         for name in src.keys():
             if name != "flow":
                 src.copy(src[name], f, name=name)

@@ -1,6 +1,8 @@
 """Disk full while writing a shard or a checkpoint.
 
-The stage reports it (the clip fails, naming the reason), leaves no partial
+A shard is written only when its folder has room for it
+(:func:`pipeline.schema.require_space`), since h5py cannot recover from ENOSPC
+inside HDF5. The stage reports it (the clip fails, naming the reason), leaves no partial
 shard under a final name and no temporary behind, and a rerun once space is
 back ends with exactly the shards of an uninterrupted run. The disk fills in
 two ways: ENOSPC raised from h5py's writes in this process (always runs), and
@@ -11,6 +13,7 @@ where the kernel does not allow unprivileged namespaces).
 from __future__ import annotations
 
 import errno
+import re
 import shlex
 import shutil
 import subprocess
@@ -28,6 +31,8 @@ from model.config import TrainConfig
 from model.network import ModelConfig
 from model.train import run_train
 from model_shards import make_shards
+from pipeline import schema
+from pipeline.schema import list_shards
 from pipeline.status import stage_status
 
 torch.set_num_threads(1)
@@ -73,6 +78,21 @@ def test_extract_disk_full_mid_shard_fails_the_clip_and_the_rerun_completes(extr
     assert_nothing_partial(out, extract_scn.reference.checksums)
     assert sorted(stage_status(out)["stages"]["extract"]["failed"]) == [u.unit for u in result.failed]
     monkeypatch.setattr(h5py.Group, "create_dataset", real)
+    assert extract_scn.rerun(out)
+    assert snapshot(out) == extract_scn.reference
+
+
+def test_a_shard_that_does_not_fit_is_refused_before_a_byte_is_written(extract_scn, monkeypatch):
+    out = extract_scn.fresh()
+    real = shutil.disk_usage
+    monkeypatch.setattr(schema.shutil, "disk_usage", lambda p: real(p)._replace(free=10_000_000))
+    result = extract_scn.rerun_result(out)
+    assert len(result.failed) == 2
+    for unit in result.failed:
+        assert re.search(rf"{NO_SPACE} for {re.escape(str(out))}/jaad/{unit.unit}/\S+\.h5: it needs about "
+                         r"\d+\.\d MB and 10\.0 MB are free", unit.error), unit.error
+    assert not list_shards(out) and not snapshot(out).temporaries
+    monkeypatch.setattr(schema.shutil, "disk_usage", real)
     assert extract_scn.rerun(out)
     assert snapshot(out) == extract_scn.reference
 
@@ -132,9 +152,6 @@ def _can_mount_tmpfs(where: Path) -> bool:
     return res.returncode == 0
 
 
-@pytest.mark.xfail(strict=True, reason="pipeline/schema.py: when a frame write hits ENOSPC inside HDF5, h5py "
-                                       "cannot close the file (its fd keeps the space), the clip's failure record "
-                                       "cannot be written and the process crashes (traceback, then SIGSEGV)")
 def test_extract_on_a_real_full_disk_reports_it_and_resumes_once_space_is_back(extract_scn, tmp_path):
     mnt = tmp_path / "mnt"
     mnt.mkdir()
