@@ -353,11 +353,17 @@ def _verifier(signature: str):
             t = len(f["frame_numbers"])
             if "flow" not in f or f["flow"].shape != (t, 2, schema.FRAME_HEIGHT, schema.FRAME_WIDTH):
                 raise schema.ShardError(path, "no flow of the segment's length")
-            if "checksum" not in f.attrs:
-                raise schema.ShardError(path, "no checksum attribute")
         if flow_signature(path) != signature:
             raise schema.ShardError(path, "flow made by another method or parameters")
+        schema.verify_shard(path)  # the content checksum: a corrupt shard makes its clip redone
     return verify
+
+
+def _remove_temporaries(clip: _Clip) -> None:
+    """Delete the temporary shard copies a killed run left beside the clip's shards (``.<name>.*.tmp``)."""
+    for s in clip.shards:
+        for tmp in s.path.parent.glob(f".{s.path.name}.*.tmp"):
+            tmp.unlink(missing_ok=True)
 
 
 def _set_threads(n: int) -> tuple[int, int]:
@@ -409,6 +415,7 @@ def _run(out: Path, config: FlowConfig, estimator, meta: dict, signature: str) -
                     counts["skipped"] += 1
                     bar.update(n_pairs)
                     continue
+                _remove_temporaries(clip)
                 pairs, uses, written = _compute_clip(clip, estimator, meta, config.batch_size, bar)
             except _CLIP_ERRORS as e:
                 log.mark_failed(clip.unit, input_hash, str(e))

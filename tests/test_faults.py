@@ -92,8 +92,6 @@ def test_flow_killed_at_every_commit(flow_scn):
             assert_recovered(commit_crash(flow_scn, n, mode=mode, total=total))
 
 
-@pytest.mark.xfail(strict=True, reason="pipeline/flow.py: a rerun does not remove the temporary shard copies "
-                                       "a killed run left (each a whole shard); extract's rerun does")
 def test_flow_rerun_removes_temporaries_a_killed_run_left(flow_scn):
     out = flow_scn.fresh()
     shard = list_shards(out)[0]
@@ -102,8 +100,6 @@ def test_flow_rerun_removes_temporaries_a_killed_run_left(flow_scn):
     assert not shard_temporaries(snapshot(out))
 
 
-@pytest.mark.xfail(strict=True, reason="pipeline/flow.py: the flow verifier checks flow_meta but not the "
-                                       "content checksum, so a rerun skips a clip whose flow is corrupt")
 def test_flow_rerun_replaces_a_shard_whose_flow_is_corrupt(flow_scn):
     out = flow_scn.fresh()
     assert flow_scn.rerun(out)
