@@ -165,7 +165,11 @@ def snapshot(out: Path) -> Snapshot:
 
 def shard_temporaries(snap: Snapshot) -> list[str]:
     """The temporaries that are shard copies (``.<name>.h5.<random>.tmp``), not records or logs."""
-    return [t for t in snap.temporaries if ".h5." in Path(t).name]
+    return [t for t in snap.temporaries if is_shard_temporary(t)]
+
+
+def is_shard_temporary(path: str) -> bool:
+    return ".h5." in Path(path).name
 
 
 # --- scenarios: one stage (or the trainer) on a small input, its uninterrupted run, and a rerun ---------
@@ -179,7 +183,8 @@ class Outcome:
     right after the fault; ``left_foreign``: outputs that were neither as
     before the run nor as an uninterrupted run leaves them. ``same``: after
     the rerun, exactly the outputs of an uninterrupted run (``detail`` says
-    what differs). ``temporaries``: temporary files left after the rerun.
+    what differs). ``temporaries``: temporary files left after the rerun
+    (relative paths).
     """
 
     stage: str
@@ -189,7 +194,7 @@ class Outcome:
     left_foreign: int
     rerun_ok: bool
     same: bool
-    temporaries: int
+    temporaries: tuple[str, ...]
     detail: str = ""
 
     @property
@@ -216,13 +221,13 @@ class _Scenario:
         allowed = lambda k, v: v == ref.checksums.get(k) or v == self.before.get(k)  # noqa: E731
         return len(snap.bad), sum(not allowed(k, v) for k, v in snap.checksums.items())
 
-    def compare(self, out: Path) -> tuple[bool, str, int]:
+    def compare(self, out: Path) -> tuple[bool, str, tuple[str, ...]]:
         """(same outputs as the uninterrupted run, what differs, temporaries left)."""
         snap = snapshot(out)
         ref = self.reference.checksums
         diff = sorted(set(ref) ^ set(snap.checksums)) + sorted(k for k in ref if snap.checksums.get(k, ref[k]) != ref[k])
         detail = "; ".join(f"{k}: {why}" for k, why in snap.bad.items()) or (f"shards differ: {diff[:3]}" if diff else "")
-        return not diff and not snap.bad, detail, len(snap.temporaries)
+        return not diff and not snap.bad, detail, snap.temporaries
 
 
 class ExtractScenario(_Scenario):
@@ -343,7 +348,7 @@ class TrainScenario(_Scenario):
         state = {}
         for name in ("last.pt", "best.pt"):
             ckpt = load_checkpoint(Path(out) / name)
-            state[name] = (ckpt["epoch"], ckpt["model"], ckpt["optimizer"]["state"])
+            state[name] = (ckpt["epoch"], ckpt["model"])
         rows = [json.loads(line) for line in (Path(out) / "metrics.jsonl").read_text().splitlines()]
         state["metrics"] = [{k: v for k, v in r.items() if k not in _TIMING} for r in rows]
         return state
@@ -360,23 +365,23 @@ class TrainScenario(_Scenario):
                     bad += 1
         return bad, 0
 
-    def compare(self, out: Path) -> tuple[bool, str, int]:
+    def compare(self, out: Path) -> tuple[bool, str, tuple[str, ...]]:
         import torch
 
+        temps = tuple(sorted(p.name for p in Path(out).glob(".*.tmp")))
         try:
             got = self._state(out)
         except (OSError, ValueError) as e:
-            return False, str(e), 0
+            return False, str(e), temps
         ref, diffs = self.reference_run, []
         for name in ("last.pt", "best.pt"):
-            (e1, m1, o1), (e2, m2, o2) = ref[name], got[name]
+            (e1, m1), (e2, m2) = ref[name], got[name]
             if e1 != e2 or any(not torch.equal(m1[k], m2[k]) for k in m1):
                 diffs.append(f"{name} differs (epoch {e2}, expected {e1})")
         if got["metrics"] != ref["metrics"]:
             diffs.append(f"metrics.jsonl epochs {[r['epoch'] for r in got['metrics']]}, expected "
                          f"{[r['epoch'] for r in ref['metrics']]}" + ("" if len(got["metrics"]) != len(ref["metrics"])
                                                                        else " (values differ)"))
-        temps = len(list(Path(out).glob(".*.tmp")))
         return not diffs, "; ".join(diffs), temps
 
 

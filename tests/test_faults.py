@@ -64,7 +64,7 @@ def test_extract_killed_at_a_random_moment_reruns_to_the_same_shards(extract_scn
 def test_extract_killed_at_a_commit_reruns_to_the_same_shards(extract_scn, n, mode):
     outcome = commit_crash(extract_scn, n, mode=mode)
     assert_recovered(outcome)
-    assert outcome.temporaries == 0  # the rerun removed the killed run's temporary shard
+    assert outcome.temporaries == ()  # the rerun removed the killed run's temporary shard
 
 
 @pytest.mark.slow

@@ -1,0 +1,153 @@
+"""Fault report: faults injected into extract, flow and the trainer, corrupt shards, fuzzed parser inputs.
+
+For each stage (``tests/faultkit.py`` scenarios: the built-in sample through
+``ptinet-prep extract`` and ``ptinet-prep flow --method dis``, a tiny model
+through ``ptinet train``) it
+
+- SIGKILLs a CLI run at a random moment of its work, for ``--seeds`` seeds;
+- makes a CLI run exit just before, and just after, each of its commits (every
+  ``os.replace``: shards, resume records, checkpoints, logs), all of them;
+
+then reruns the stage and compares with an uninterrupted run (same shard set
+and content checksums; for the trainer the same parameters in last.pt and
+best.pt and the same metrics.jsonl). It then flips one byte in each extracted
+shard (is it named by ``verify``, and replaced by a rerun?) and runs the parser
+fuzzing campaign of ``tests/test_fuzz_parsers.py`` and ``tests/test_xmlio.py``.
+Prints Markdown tables; asserts nothing.
+
+Run: ``python bench/fault_report.py [--seeds 5] [--stages extract,flow,train] [--fuzz-examples 200]``
+(about 10 minutes on a busy 2-core CPU with the defaults).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(REPO), str(REPO / "tests")]
+
+import h5py  # noqa: E402
+import torch  # noqa: E402
+
+from faultkit import (ExtractScenario, FlowScenario, TrainScenario, commit_crash, count_commits,  # noqa: E402
+                      is_shard_temporary, random_kill, snapshot)
+from pipeline.schema import list_shards  # noqa: E402
+from pipeline.status import verify_shards  # noqa: E402
+
+SCENARIOS = {"extract": ExtractScenario, "flow": FlowScenario, "train": TrainScenario}
+
+
+def _kind(fault: str) -> str:
+    if fault.startswith("SIGKILL"):
+        return "SIGKILL at a random moment"
+    return re.sub(r" \d+(/\d+)?$", "", fault.replace("commit", "each commit"))
+
+
+def inject(stage: str, work: Path, seeds: int) -> tuple[list, float]:
+    scn = SCENARIOS[stage](work)
+    outcomes = [random_kill(scn, seed) for seed in range(seeds)]
+    total = count_commits(scn.group, scn.args(scn.fresh()))
+    for n in range(1, total + 1):
+        for mode in ("before", "after"):
+            outcomes.append(commit_crash(scn, n, mode=mode, total=total))
+    return outcomes, scn.duration_s
+
+
+def fault_table(outcomes: list) -> list[str]:
+    rows = defaultdict(list)
+    for o in outcomes:
+        rows[(o.stage, _kind(o.fault))].append(o)
+    lines = ["| stage | fault | injected | landed mid-run | half-written outputs left | outputs neither old nor "
+             "final | rerun equals an uninterrupted run | temporaries left after the rerun: shards, records/logs |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for (stage, kind), group in rows.items():
+        temps = [t for o in group for t in o.temporaries]
+        shards = sum(map(is_shard_temporary, temps))
+        lines.append(f"| {stage} | {kind} | {len(group)} | {sum(o.landed for o in group)} | "
+                     f"{sum(o.left_bad for o in group)} | {sum(o.left_foreign for o in group)} | "
+                     f"{sum(o.rerun_ok and o.same for o in group)}/{len(group)} | {shards}, {len(temps) - shards} |")
+    return lines
+
+
+def corrupt_shards(work: Path) -> list[str]:
+    """Flip one byte inside a data chunk of each extracted shard; does verify name it, does a rerun fix it?"""
+    scn = ExtractScenario(work)
+    out = scn.fresh()
+    shutil.copytree(scn.work / "reference", out)
+    shards = list_shards(out)
+    for i, p in enumerate(shards):
+        with h5py.File(p, "r") as f:
+            ds = f["frames"] if "frames" in f else f["boxes"]
+            info = ds.id.get_chunk_info(i % ds.id.get_num_chunks()) if ds.chunks else None
+            offset = info.byte_offset + info.size // 2 if info else ds.id.get_offset() + ds.id.get_storage_size() // 2
+        data = bytearray(p.read_bytes())
+        data[offset] ^= 0xFF
+        p.write_bytes(bytes(data))
+    named = {rel for rel, _ in verify_shards(out, progress=False).bad}
+    scn.rerun(out)
+    after = snapshot(out)
+    restored = sum(after.checksums.get(k) == v for k, v in scn.reference.checksums.items())
+    return ["| corrupt shards (one byte flipped in a data chunk) | injected | named by `ptinet-prep verify` | "
+            "replaced by an extract rerun |", "|---|---:|---:|---:|",
+            f"| extract output of the sample | {len(shards)} | {len(named)} | {restored} |"]
+
+
+def fuzz(examples: int) -> list[str]:
+    env = {**os.environ, "PTINET_FUZZ_EXAMPLES": str(examples)}
+    lines = ["| input campaign | tests | examples generated | outcome |", "|---|---:|---:|---|"]
+    for name, path in (("mutated JAAD/PIE/TITAN files, every parser (hypothesis)", "tests/test_fuzz_parsers.py"),
+                       ("XML bombs, XXE, external DTDs, oversize, bad encodings", "tests/test_xmlio.py")):
+        res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", path,
+                              "--hypothesis-show-statistics"], cwd=REPO, env=env, capture_output=True, text=True)
+        passed = re.search(r"(\d+) passed", res.stdout)
+        failed = re.search(r"(\d+) failed", res.stdout)
+        generated = sum(int(n) for n in re.findall(r"(\d+) passing examples", res.stdout))
+        outcome = "all passed" if res.returncode == 0 else f"{failed.group(1) if failed else '?'} failed"
+        tests = int(passed.group(1) if passed else 0) + int(failed.group(1) if failed else 0)
+        lines.append(f"| {name} | {tests} | {generated or '-'} | {outcome} |")
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=5, help="random SIGKILLs per stage")
+    ap.add_argument("--stages", default="extract,flow,train", help="comma-separated, of extract, flow, train")
+    ap.add_argument("--fuzz-examples", type=int, default=200, help="hypothesis examples per fuzz test (0: skip)")
+    args = ap.parse_args()
+    stages = [s for s in args.stages.split(",") if s]
+    unknown = sorted(set(stages) - set(SCENARIOS))
+    if unknown:
+        ap.error(f"--stages: unknown {unknown}, expected some of {sorted(SCENARIOS)}")
+    torch.set_num_threads(1)
+    t0 = time.time()
+    print(f"# Fault report ({os.cpu_count()}-core CPU, torch {torch.__version__}, "
+          f"load average {os.getloadavg()[0]:.1f} at start)\n")
+    outcomes, durations = [], {}
+    with tempfile.TemporaryDirectory(prefix="ptinet_faults_") as tmp:
+        for stage in stages:
+            got, durations[stage] = inject(stage, Path(tmp) / stage, args.seeds)
+            outcomes += got
+        print("\n".join(fault_table(outcomes)))
+        print("\nUninterrupted run (in process): " + ", ".join(f"{s} {d:.1f} s" for s, d in durations.items()))
+        failures = [o for o in outcomes if not o.recovered]
+        print(f"\n{len(outcomes)} faults injected, {len(outcomes) - len(failures)} recovered exactly.")
+        for o in failures:
+            print(f"- not recovered: {o.stage}, {o.fault}: {o.detail or 'outputs left half-written or foreign'}")
+        print()
+        print("\n".join(corrupt_shards(Path(tmp) / "corrupt")))
+    if args.fuzz_examples:
+        print()
+        print("\n".join(fuzz(args.fuzz_examples)))
+    print(f"\n(total {time.time() - t0:.0f} s, load average {os.getloadavg()[0]:.1f} at the end)")
+
+
+if __name__ == "__main__":
+    main()
