@@ -3,7 +3,8 @@
 ``predict_windows(model, config, windows, horizon=n)`` runs the deterministic
 prediction (every VAE latent at its posterior mean) and, with ``samples=K``,
 K more passes with latents drawn from the posterior (for best-of-K metrics),
-seeded so that the same call gives the same samples.
+seeded so that the same call gives the same samples. A model that reads
+frames or flow runs at most :data:`MEDIA_BATCH` windows per forward pass.
 """
 from __future__ import annotations
 
@@ -14,6 +15,10 @@ import torch
 
 from .dataset import WindowDataset, require_media, window_loader
 from .windows import Windows
+
+# Windows per forward pass when the model reads frames or flow: 16 frames of 240x420 through a
+# ResNet-50 take ~1 GB of activations per window even without gradients; results do not depend on it.
+MEDIA_BATCH = 4
 
 
 @dataclass
@@ -52,6 +57,8 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
     was_training = model.training
     model.eval()
     data = WindowDataset(windows, frames=cfg.use_frames, flow=cfg.use_flow)
+    if cfg.use_frames or cfg.use_flow:
+        batch_size = min(batch_size, MEDIA_BATCH)
     loader = window_loader(data, batch_size=batch_size, shuffle=False, workers=getattr(config, "workers", 0))
     devices = [device.index] if device.type == "cuda" else []
     try:

@@ -31,6 +31,7 @@ from . import metrics
 from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
+from .infer import MEDIA_BATCH
 from .network import ModelConfig, PTINet, ptinet_loss
 from .windows import WindowSpec, Windows, horizon_frames, load_windows
 
@@ -141,7 +142,9 @@ def evaluate(model: PTINet, config: TrainConfig, windows: Windows, *, horizon: i
     model.eval()
     data = WindowDataset(windows, frames=model.config.use_frames, flow=model.config.use_flow)
     sums, boxes, prob = {k: 0.0 for k in TERMS}, np.zeros((len(windows), horizon, 4)), np.zeros((len(windows), horizon))
-    for batch in window_loader(data, batch_size=max(config.batch_size, 64), shuffle=False, workers=config.workers):
+    media = model.config.use_frames or model.config.use_flow
+    size = min(config.batch_size, MEDIA_BATCH) if media else max(config.batch_size, 64)
+    for batch in window_loader(data, batch_size=size, shuffle=False, workers=config.workers):
         idx = batch["index"].numpy()
         batch = _batch_to(batch, device)
         out = model(batch, horizon=horizon, sample=False)
