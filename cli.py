@@ -325,8 +325,9 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the model's samples.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write every number here.")
 @click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the window sets.")
 def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, split_scheme, samples, batch_size, seed,
-                 json_out, md_out):
+                 json_out, md_out, progress):
     """Score a checkpoint and/or baselines on SHARDS under a named protocol.
 
     Every method runs on the same windows; every metric is pooled over the
@@ -343,7 +344,7 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
         config = EvaluateConfig(shards=Path(shards), protocol=protocol, split=split, split_scheme=split_scheme,
                                 checkpoint=Path(checkpoint) if checkpoint else None,
                                 baselines=() if no_baselines else (tuple(baselines) or None),
-                                samples=samples, batch_size=batch_size, seed=seed)
+                                samples=samples, batch_size=batch_size, seed=seed, progress=progress)
         result = run_evaluate(config)
     except ValueError as e:
         fail(str(e))
@@ -449,8 +450,9 @@ def render_curves_cmd(log, out):
 @click.option("--clips", type=click.IntRange(min=3), default=6, show_default=True,
               help="Synthetic clips (spread over train, val and test).")
 @click.option("--frames", type=click.IntRange(min=61), default=150, show_default=True, help="Frames per clip (30 fps).")
-@click.option("--samples", type=click.IntRange(min=0), default=3, show_default=True,
-              help="K of the model's best-of-K in the evaluation (0: deterministic only).")
+@click.option("--samples", type=click.IntRange(min=0), default=0, show_default=True,
+              help="K of the model's best-of-K in the evaluation (0: deterministic only; each sample "
+                   "costs one more pass of the network).")
 @click.option("--tiny/--no-tiny", default=False, show_default=True, help="An even smaller network (fastest).")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
               help="Torch/OpenCV threads; 0 = cores available.")

@@ -42,7 +42,7 @@ class DemoConfig:
     frames: int = 150
     width: int = 640
     height: int = 360
-    samples: int = 3
+    samples: int = 0
     tiny: bool = False
     threads: int = 0
     progress: bool = True
@@ -126,7 +126,8 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     trained = run_train(train_config)
     note(f"train: {trained.epochs_done} epochs on {trained.train_windows} windows (val {trained.val_windows}), "
          f"best val loss {trained.best_val_loss:.4f}")
-    result = run_evaluate(EvaluateConfig(shards=shards, checkpoint=trained.best, split="test", samples=config.samples))
+    result = run_evaluate(EvaluateConfig(shards=shards, checkpoint=trained.best, split="test", samples=config.samples,
+                                         progress=config.progress))
     eval_json, eval_md = out / "evaluation.json", out / "evaluation.md"
     write_json(result, eval_json)
     write_markdown(result, eval_md)

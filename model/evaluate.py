@@ -49,6 +49,7 @@ class EvaluateConfig:
     batch_size: int = 256
     seed: int = 0
     threshold: float = 0.5
+    progress: bool = True
 
     def __post_init__(self):
         if self.split not in SPLITS:
@@ -236,7 +237,8 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
                                          seed=config.seed, ckpt=loaded))
     methods.extend(extra_methods or [])
     sets_out, results = [], []
-    for ws in tqdm(window_sets(protocol, fps_values[0]), desc="window sets", unit="set", leave=False):
+    for ws in tqdm(window_sets(protocol, fps_values[0]), desc="window sets", unit="set", leave=False,
+                   disable=not config.progress):
         per_split = {s: load_windows(shards, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
         test, train = per_split[config.split], per_split["train"]
         shared_clips = sorted(set(train.clip) & set(test.clip)) if config.split != "train" else []
