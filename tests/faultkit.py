@@ -174,6 +174,16 @@ def is_shard_temporary(path: str) -> bool:
 
 # --- scenarios: one stage (or the trainer) on a small input, its uninterrupted run, and a rerun ---------
 
+_SHARED: dict = {}
+
+
+def shared(cls, tmp_path_factory):
+    """One ``cls`` scenario per test session (its folders under pytest's temporary root), so the
+    test modules that use it pay for its uninterrupted run once."""
+    if cls not in _SHARED:
+        _SHARED[cls] = cls(tmp_path_factory.mktemp(cls.name))
+    return _SHARED[cls]
+
 @dataclass(frozen=True)
 class Outcome:
     """What one injected fault did and whether the rerun recovered everything.
@@ -275,15 +285,16 @@ class FlowScenario(_Scenario):
         self.base = extracted.work / "reference"
         self.before = extracted.reference.checksums
         self._copy = shutil.copytree
-        ref = self.fresh()
+        self.reference_out = self.fresh()
         t0 = time.perf_counter()
-        assert self.rerun(ref)
+        assert self.rerun(self.reference_out)
         self.duration_s = time.perf_counter() - t0
-        self.reference = snapshot(ref)
+        self.reference = snapshot(self.reference_out)
 
-    def fresh(self) -> Path:
+    def fresh(self, *, done: bool = False) -> Path:
+        """A copy of the extracted shards, or with ``done`` of the uninterrupted flow run's folder."""
         out = super().fresh()
-        self._copy(self.base, out)
+        self._copy(self.reference_out if done else self.base, out)
         return out
 
     def args(self, out: Path) -> list[str]:

@@ -19,17 +19,17 @@ import pytest
 from click.testing import CliRunner
 
 import cli
-from faultkit import REPO, ExtractScenario, FlowScenario, cli_command, lock_held_by, snapshot
+from faultkit import REPO, ExtractScenario, FlowScenario, cli_command, lock_held_by, shared, snapshot
 
 
 @pytest.fixture(scope="module")
 def extract_scn(tmp_path_factory) -> ExtractScenario:
-    return ExtractScenario(tmp_path_factory.mktemp("extract_concurrency"))
+    return shared(ExtractScenario, tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
 def flow_scn(tmp_path_factory) -> FlowScenario:
-    return FlowScenario(tmp_path_factory.mktemp("flow_concurrency"))
+    return shared(FlowScenario, tmp_path_factory)
 
 
 @contextmanager

@@ -25,7 +25,7 @@ import pytest
 import torch
 
 import model.checkpoint as checkpoint_mod
-from faultkit import REPO, ExtractScenario, FlowScenario, shard_temporaries, snapshot
+from faultkit import REPO, ExtractScenario, FlowScenario, shard_temporaries, shared, snapshot
 from model.checkpoint import load_checkpoint
 from model.config import TrainConfig
 from model.network import ModelConfig
@@ -41,12 +41,12 @@ NO_SPACE = "No space left on device"
 
 @pytest.fixture(scope="module")
 def extract_scn(tmp_path_factory) -> ExtractScenario:
-    return ExtractScenario(tmp_path_factory.mktemp("extract_full"))
+    return shared(ExtractScenario, tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
 def flow_scn(tmp_path_factory) -> FlowScenario:
-    return FlowScenario(tmp_path_factory.mktemp("flow_full"))
+    return shared(FlowScenario, tmp_path_factory)
 
 
 def enospc() -> OSError:

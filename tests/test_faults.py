@@ -20,7 +20,7 @@ import torch
 
 import model.train as train_mod
 from faultkit import (ExtractScenario, FlowScenario, TrainScenario, commit_crash, count_commits, random_kill,
-                      shard_temporaries, snapshot)
+                      shard_temporaries, shared, snapshot)
 from model.config import TrainConfig
 from model.network import ModelConfig
 from model.train import run_train
@@ -33,17 +33,17 @@ SLOW_SEEDS = [1, 2, 3, 4]
 
 @pytest.fixture(scope="module")
 def extract_scn(tmp_path_factory) -> ExtractScenario:
-    return ExtractScenario(tmp_path_factory.mktemp("extract_faults"))
+    return shared(ExtractScenario, tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
 def flow_scn(tmp_path_factory) -> FlowScenario:
-    return FlowScenario(tmp_path_factory.mktemp("flow_faults"))
+    return shared(FlowScenario, tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
 def train_scn(tmp_path_factory) -> TrainScenario:
-    return TrainScenario(tmp_path_factory.mktemp("train_faults"))
+    return shared(TrainScenario, tmp_path_factory)
 
 
 def assert_recovered(outcome) -> None:
@@ -101,8 +101,7 @@ def test_flow_rerun_removes_temporaries_a_killed_run_left(flow_scn):
 
 
 def test_flow_rerun_replaces_a_shard_whose_flow_is_corrupt(flow_scn):
-    out = flow_scn.fresh()
-    assert flow_scn.rerun(out)
+    out = flow_scn.fresh(done=True)
     victim = list_shards(out)[0]
     with h5py.File(victim, "r") as f:
         chunk = f["flow"].id.get_chunk_info(len(f["flow"]) // 2)
