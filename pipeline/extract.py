@@ -429,8 +429,7 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
     all_clips = _find_clips(parser, root)
     split_lists = parser.read_split_lists(root)
     chosen = select_clips(all_clips, config, manifest, split_lists, root)
-    k, n = config.part
-    with stage_lock(out, STAGE if n == 1 else f"{STAGE}.part{k}of{n}"):
+    with stage_lock(out, STAGE, part=config.part):
         log = ResumeLog(out, STAGE)
         store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips, log)
         options = {} if config.crossing_rule is None else {"crossing_rule": config.crossing_rule}

@@ -14,10 +14,10 @@ import json
 import os
 import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import IO, Callable, Iterable
 
 STATE_DIR = ".ptinet"
 
@@ -135,28 +135,61 @@ class StageBusy(RuntimeError):
     pass
 
 
-@contextmanager
-def stage_lock(out: Path, stage: str):
-    """Hold an exclusive lock on ``<out>/.ptinet/<stage>.lock`` for the duration of a run.
+def _flock(stack: ExitStack, path: Path, mode: int) -> IO | None:
+    """Take ``flock(mode)`` on ``path`` without waiting, held until ``stack`` closes; None when it is held."""
+    fh = stack.enter_context(open(path, "a+"))
+    try:
+        fcntl.flock(fh.fileno(), mode | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return None
+    return fh
 
-    A second run of the same stage on the same folder stops at once with a
-    message naming the holder, rather than interleaving writes.
+
+def _held(paths: Iterable[Path]) -> list[Path]:
+    """Those of ``paths`` that a live run holds (probed with a passing exclusive lock)."""
+    found = []
+    for path in sorted(paths):
+        with ExitStack() as probe:
+            if _flock(probe, path, fcntl.LOCK_EX) is None:
+                found.append(path)
+    return found
+
+
+@contextmanager
+def stage_lock(out: Path, stage: str, *, part: tuple[int, int] = (1, 1)):
+    """Hold the lock of one run of ``stage`` on ``out`` (``part=(K, N)``: its K-th of N parts) while it runs.
+
+    A run of the whole stage (N = 1) holds ``<out>/.ptinet/<stage>.lock``
+    exclusively; part K of N holds it shared and ``<stage>.partKofN.lock``
+    exclusively, and probes the part locks of every other N. So the N parts of
+    one array job run at once (they touch disjoint units), and a run that
+    could touch the same units as a running one (a second whole run, the same
+    part, a whole run beside parts, parts of another N) stops at once with
+    :class:`StageBusy` naming the holder, rather than interleaving writes.
+    The kernel releases a lock when its holder dies.
     """
+    k, n = part
     d = Path(out) / STATE_DIR
     d.mkdir(parents=True, exist_ok=True)
-    path = d / f"{stage}.lock"
-    fh = open(path, "a+")
-    try:
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            fh.seek(0)
-            holder = fh.read().strip() or "another process"
-            raise StageBusy(f"{path}: another `{stage}` run ({holder}) is working on {out}; wait for it to finish") from None
+    whole = d / f"{stage}.lock"
+    own = whole if n == 1 else d / f"{stage}.part{k}of{n}.lock"
+    parts = list(d.glob(f"{stage}.part*of*.lock"))
+
+    def busy(holders: list[Path]) -> StageBusy:
+        who = " and ".join(f"another `{p.stem}` run ({p.read_text().strip() or 'another process'})" for p in holders)
+        return StageBusy(f"{own}: {who} is working on {out}; wait for it to finish")
+
+    with ExitStack() as stack:
+        if n > 1 and _flock(stack, whole, fcntl.LOCK_SH) is None:
+            raise busy([whole])  # a whole run
+        fh = _flock(stack, own, fcntl.LOCK_EX)
+        if fh is None:  # the same part; for a whole run, a whole run or some parts
+            raise busy([own] if n > 1 else (_held(parts) or [whole]))
+        running = _held(p for p in parts if not p.name.endswith(f"of{n}.lock")) if n > 1 else []
+        if running:
+            raise busy(running)  # parts of another N
         fh.seek(0)
         fh.truncate()
         fh.write(f"pid {os.getpid()}")
         fh.flush()
         yield
-    finally:
-        fh.close()

@@ -89,17 +89,17 @@ def test_two_parts_of_an_array_job_run_at_once_and_together_equal_a_full_run(ext
     assert snapshot(out) == extract_scn.reference
 
 
-@pytest.mark.xfail(strict=True, reason="pipeline/extract.py: a full run locks `extract` and a part run "
-                                       "`extract.partKofN`, so a full run and a part run (or parts of different "
-                                       "N) on one folder do not exclude each other and write the same clips")
-@pytest.mark.parametrize("first, second", [("1/1", "1/2"), ("1/2", "1/3")])
+@pytest.mark.parametrize("first, second", [("1/1", "1/2"), ("1/2", "1/1"), ("1/2", "1/3")])
 def test_overlapping_parts_exclude_each_other(extract_scn, first, second):
     out = extract_scn.fresh()
     k, n = first.split("/")
     lock = "extract" if n == "1" else f"extract.part{k}of{n}"
     with frozen_run(extract_scn.args(out) + ["--part", first], out, lock) as holder:
+        before = state(out)
         res = CliRunner().invoke(cli.prep, extract_scn.args(out) + ["--part", second])
-        assert res.exit_code == 2 and f"pid {holder.pid}" in res.output, res.output
+        assert res.exit_code == 2 and f"another `{lock}` run (pid {holder.pid})" in res.output, res.output
+        assert state(out) == before
+    assert holder.returncode == 0
 
 
 def test_second_flow_stops_with_a_message_and_the_first_finishes_intact(flow_scn):
