@@ -16,7 +16,10 @@ uninterrupted run.
 """
 from __future__ import annotations
 
+import json
 import os
+import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -26,7 +29,15 @@ from pathlib import Path
 from typing import Callable
 
 import h5py
+import torch
+from click.testing import CliRunner
 
+import cli
+from model.checkpoint import CheckpointError, load_checkpoint
+from model_shards import make_shards
+from pipeline.extract import ExtractConfig, run_extract
+from pipeline.flow import FlowConfig, run_flow
+from pipeline.sample import SampleConfig, write_sample
 from pipeline.schema import ShardError, list_shards, verify_shard
 
 REPO = Path(__file__).resolve().parents[1]
@@ -62,10 +73,6 @@ def cli_command(group: str, *args: str) -> list[str]:
     return [sys.executable, "-c", f"import cli; {GROUPS[group]}", *map(str, args)]
 
 
-def run_cli(group: str, *args: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run(cli_command(group, *args), cwd=REPO, capture_output=True, text=True, timeout=timeout_s)
-
-
 def lock_held_by(out: Path, stage: str, pid: int) -> Callable[[], bool]:
     """A predicate: the stage lock file of ``out`` names ``pid`` (the run is inside its stage)."""
     path = Path(out) / ".ptinet" / f"{stage}.lock"
@@ -96,7 +103,8 @@ def sigkill_after(cmd: list[str], *, started: Callable[[int], Callable[[], bool]
         time.sleep(delay_s)
         if proc.poll() is not None:
             if proc.returncode != 0:
-                raise AssertionError(f"{cmd[3:]} failed on its own (rc {proc.returncode}): {proc.stderr.read()[-2000:]}")
+                tail = proc.stderr.read()[-2000:]
+                raise AssertionError(f"{cmd[3:]} failed on its own (rc {proc.returncode}): {tail}")
             return False
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(30)
@@ -108,7 +116,8 @@ def sigkill_after(cmd: list[str], *, started: Callable[[int], Callable[[], bool]
         proc.stderr.close()
 
 
-def sigkill_landing(cmd: list[str], *, started, delay_s: float, tries: int = 4, timeout_s: float = 300) -> tuple[bool, float]:
+def sigkill_landing(cmd: list[str], *, started, delay_s: float, tries: int = 4,
+                    timeout_s: float = 300) -> tuple[bool, float]:
     """:func:`sigkill_after`, halving the delay and rerunning (``cmd`` must be idempotent, as stages
     are) while the run ends before the signal; returns (landed, the delay that was used)."""
     for _ in range(tries):
@@ -184,6 +193,7 @@ def shared(cls, tmp_path_factory):
         _SHARED[cls] = cls(tmp_path_factory.mktemp(cls.name))
     return _SHARED[cls]
 
+
 @dataclass(frozen=True)
 class Outcome:
     """What one injected fault did and whether the rerun recovered everything.
@@ -227,16 +237,18 @@ class _Scenario:
         return self.work / f"run{self._n}"
 
     def left_state(self, out: Path) -> tuple[int, int]:
-        snap, ref = snapshot(out), self.reference
-        allowed = lambda k, v: v == ref.checksums.get(k) or v == self.before.get(k)  # noqa: E731
-        return len(snap.bad), sum(not allowed(k, v) for k, v in snap.checksums.items())
+        snap, ref = snapshot(out), self.reference.checksums
+        foreign = [k for k, v in snap.checksums.items() if v != ref.get(k) and v != self.before.get(k)]
+        return len(snap.bad), len(foreign)
 
     def compare(self, out: Path) -> tuple[bool, str, tuple[str, ...]]:
         """(same outputs as the uninterrupted run, what differs, temporaries left)."""
         snap = snapshot(out)
         ref = self.reference.checksums
-        diff = sorted(set(ref) ^ set(snap.checksums)) + sorted(k for k in ref if snap.checksums.get(k, ref[k]) != ref[k])
-        detail = "; ".join(f"{k}: {why}" for k, why in snap.bad.items()) or (f"shards differ: {diff[:3]}" if diff else "")
+        diff = sorted(set(ref) ^ set(snap.checksums))
+        diff += sorted(k for k in ref if snap.checksums.get(k, ref[k]) != ref[k])
+        detail = "; ".join(f"{k}: {why}" for k, why in snap.bad.items())
+        detail = detail or (f"shards differ: {diff[:3]}" if diff else "")
         return not diff and not snap.bad, detail, snap.temporaries
 
 
@@ -246,8 +258,6 @@ class ExtractScenario(_Scenario):
     name = "extract"
 
     def __init__(self, work: Path, *, clips: int = 2, frames: int = 60, size: tuple[int, int] = (640, 360)):
-        from pipeline.sample import SampleConfig, write_sample
-
         super().__init__(work)
         self.root = write_sample(SampleConfig(out=self.work / "JAAD", clips=clips, frames=frames, width=size[0],
                                               height=size[1]))
@@ -267,8 +277,6 @@ class ExtractScenario(_Scenario):
 
     def rerun_result(self, out: Path):
         """The stage run in this process on ``out``: its :class:`pipeline.extract.ExtractResult`."""
-        from pipeline.extract import ExtractConfig, run_extract
-
         return run_extract(ExtractConfig(dataset="jaad", root=self.root, out=out, verbose=False))
 
 
@@ -278,13 +286,10 @@ class FlowScenario(_Scenario):
     name = "flow"
 
     def __init__(self, work: Path, *, clips: int = 1, frames: int = 48, size: tuple[int, int] = (320, 180)):
-        import shutil
-
         super().__init__(work)
         extracted = ExtractScenario(self.work / "extract", clips=clips, frames=frames, size=size)
         self.base = extracted.work / "reference"
         self.before = extracted.reference.checksums
-        self._copy = shutil.copytree
         self.reference_out = self.fresh()
         t0 = time.perf_counter()
         assert self.rerun(self.reference_out)
@@ -294,7 +299,7 @@ class FlowScenario(_Scenario):
     def fresh(self, *, done: bool = False) -> Path:
         """A copy of the extracted shards, or with ``done`` of the uninterrupted flow run's folder."""
         out = super().fresh()
-        self._copy(self.reference_out if done else self.base, out)
+        shutil.copytree(self.reference_out if done else self.base, out)
         return out
 
     def args(self, out: Path) -> list[str]:
@@ -308,8 +313,6 @@ class FlowScenario(_Scenario):
 
     def rerun_result(self, out: Path):
         """The stage run in this process on ``out``: its :class:`pipeline.flow.FlowResult`."""
-        from pipeline.flow import FlowConfig, run_flow
-
         return run_flow(FlowConfig(out=out, method="dis", threads=1, progress=False))
 
 
@@ -323,8 +326,6 @@ class TrainScenario(_Scenario):
     group = "main"
 
     def __init__(self, work: Path, *, epochs: int = 3, tracks: int = 5, length: int = 120):
-        from model_shards import make_shards
-
         super().__init__(work)
         self.epochs = epochs
         self.shards = self.work / "shards"
@@ -342,20 +343,12 @@ class TrainScenario(_Scenario):
         return lambda pid: (lambda: (Path(out) / "config.json").exists())
 
     def rerun(self, out: Path) -> bool:
-        from click.testing import CliRunner
-
-        import cli
-
         resume = ["--resume"] if (Path(out) / "last.pt").exists() else []
         res = CliRunner().invoke(cli.main, self.args(out) + resume)
         return res.exit_code == 0
 
     @staticmethod
     def _state(out: Path) -> dict:
-        import json
-
-        from model.checkpoint import load_checkpoint
-
         state = {}
         for name in ("last.pt", "best.pt"):
             ckpt = load_checkpoint(Path(out) / name)
@@ -365,8 +358,6 @@ class TrainScenario(_Scenario):
         return state
 
     def left_state(self, out: Path) -> tuple[int, int]:
-        from model.checkpoint import CheckpointError, load_checkpoint
-
         bad = 0
         for name in ("last.pt", "best.pt"):
             if (Path(out) / name).exists():
@@ -377,8 +368,6 @@ class TrainScenario(_Scenario):
         return bad, 0
 
     def compare(self, out: Path) -> tuple[bool, str, tuple[str, ...]]:
-        import torch
-
         temps = tuple(sorted(p.name for p in Path(out).glob(".*.tmp")))
         try:
             got = self._state(out)
@@ -398,8 +387,6 @@ class TrainScenario(_Scenario):
 
 def random_kill(scn: _Scenario, seed: int) -> Outcome:
     """SIGKILL a CLI run of ``scn`` at a random moment of its work, rerun it in-process, compare."""
-    import random
-
     out = scn.fresh()
     delay = random.Random(seed).uniform(0, scn.duration_s)
     landed, used = sigkill_landing(cli_command(scn.group, *scn.args(out)), started=scn.started(out), delay_s=delay)
