@@ -325,9 +325,10 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the model's samples.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write every number here.")
 @click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
+@click.option("--device", default="cpu", show_default=True, help="Where the checkpoint runs: cpu, cuda, cuda:N or auto.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the window sets.")
 def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, split_scheme, samples, batch_size, seed,
-                 json_out, md_out, progress):
+                 json_out, md_out, device, progress):
     """Score a checkpoint and/or baselines on SHARDS under a named protocol.
 
     Every method runs on the same windows; every metric is pooled over the
@@ -344,7 +345,8 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
         config = EvaluateConfig(shards=Path(shards), protocol=protocol, split=split, split_scheme=split_scheme,
                                 checkpoint=Path(checkpoint) if checkpoint else None,
                                 baselines=() if no_baselines else (tuple(baselines) or None),
-                                samples=samples, batch_size=batch_size, seed=seed, progress=progress)
+                                samples=samples, batch_size=batch_size, seed=seed, progress=progress,
+                                device=device)
         result = run_evaluate(config)
     except ValueError as e:
         fail(str(e))
@@ -368,7 +370,8 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
               help="Only windows of this split [default: every window].")
 @click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True)
-def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size):
+@click.option("--device", default="cpu", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
+def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size, device):
     """Predicted boxes (original pixels) and crossing probabilities for every window of SHARDS
     (folders or shard files), keyed by clip, pedestrian id and frame numbers."""
     from pathlib import Path
@@ -377,7 +380,8 @@ def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size
 
     try:
         result = run_predict(PredictConfig(checkpoint=Path(checkpoint), shards=tuple(map(Path, shards)), out=Path(out),
-                                           stride=stride, split=split, split_scheme=split_scheme, batch_size=batch_size))
+                                           stride=stride, split=split, split_scheme=split_scheme, batch_size=batch_size,
+                                           device=device))
     except ValueError as e:
         fail(str(e))
     click.echo(f"{result.windows} windows (observe {result.obs_len}, predict {result.horizon} frames) -> {result.out}")

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from data_manifest import SPLITS
@@ -50,6 +51,7 @@ class EvaluateConfig:
     seed: int = 0
     threshold: float = 0.5
     progress: bool = True
+    device: str = "cpu"
 
     def __post_init__(self):
         if self.split not in SPLITS:
@@ -59,6 +61,7 @@ class EvaluateConfig:
         get_protocol(self.protocol)
         if self.baselines is not None:
             B.check_names(self.baselines or B.BASELINES)
+        resolve_device(self.device)
         if self.checkpoint is None and self.baselines == ():
             raise ValueError("nothing to evaluate: give a checkpoint or at least one baseline")
 
@@ -181,11 +184,24 @@ def baseline_methods(names: tuple[str, ...]) -> list[Method]:
     return methods
 
 
-def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, ckpt: dict | None = None) -> Method:
-    """The model of a checkpoint (``model.checkpoint`` / ``model.infer``) as a scored method.
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA when present) as a torch device."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name != "cpu" and not name.startswith("cuda"):
+        raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {name!r}")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} asked for but CUDA is not available")
+    return torch.device(name)
+
+
+def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, ckpt: dict | None = None,
+                      device: str = "cpu") -> Method:
+    """The model of a checkpoint (``model.checkpoint`` / ``model.infer``) on ``device`` as a scored method.
 
     ``ckpt`` is the already loaded checkpoint of ``path``, if any."""
     model, config = model_from_checkpoint(ckpt if ckpt is not None else load_checkpoint(path))
+    model.to(resolve_device(device))
 
     def predict(w: Windows) -> MethodOutput:
         p = predict_windows(model, config, w, horizon=w.spec.horizon, samples=samples, batch_size=batch_size, seed=seed)
@@ -234,7 +250,7 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         if audit["evaluated_split_seen_in_training"]:
             notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
         methods.append(checkpoint_method(path, samples=config.samples, batch_size=config.batch_size,
-                                         seed=config.seed, ckpt=loaded))
+                                         seed=config.seed, ckpt=loaded, device=config.device))
     methods.extend(extra_methods or [])
     sets_out, results = [], []
     for ws in tqdm(window_sets(protocol, fps_values[0]), desc="window sets", unit="set", leave=False,

@@ -28,7 +28,7 @@ import numpy as np
 from pipeline.schema import list_shards, open_shard
 
 from .checkpoint import load_checkpoint, model_from_checkpoint
-from .evaluate import MethodOutput, sha256_file
+from .evaluate import MethodOutput, resolve_device, sha256_file
 from .infer import predict_windows
 from .windows import WindowSpec, Windows, horizon_frames, load_windows
 
@@ -47,8 +47,10 @@ class PredictConfig:
     split: str | None = None
     split_scheme: str = "default"
     batch_size: int = 256
+    device: str = "cpu"
 
     def __post_init__(self):
+        resolve_device(self.device)
         if Path(self.out).suffix.lower() not in SUFFIXES:
             raise ValueError(f"--out must end in {' or '.join(SUFFIXES)}, got {self.out}")
         if self.stride < 0:
@@ -129,6 +131,7 @@ def run_predict(config: PredictConfig) -> PredictResult:
     shards = collect_shards(config.shards)
     ckpt = load_checkpoint(Path(config.checkpoint))
     model, train_config = model_from_checkpoint(ckpt)
+    model.to(resolve_device(config.device))
     with open_shard(shards[0]) as f:
         fps = float(f.attrs["fps"])
     horizon = int(ckpt.get("horizon") or horizon_frames(train_config.horizon_s, fps))

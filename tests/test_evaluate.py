@@ -186,3 +186,9 @@ def test_the_command_line(shards, tmp_path):
     assert (tmp_path / "e.md").read_text().startswith("# Evaluation")
     bad = CliRunner().invoke(main, ["evaluate", str(shards), "--split-scheme", "nope"])
     assert bad.exit_code == 2 and "no split for scheme 'nope'" in bad.output
+
+
+def test_device_names_are_checked(shards):
+    with pytest.raises(ValueError, match="device must be auto, cpu, cuda or cuda:N, got 'tpu'"):
+        EvaluateConfig(shards=shards, device="tpu")
+    assert EvaluateConfig(shards=shards, device="auto").device == "auto"
