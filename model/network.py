@@ -14,6 +14,12 @@ own normalisation so that a checkpoint alone turns windows into pixels:
   windows' mean and standard deviation (NaN -> 0 after standardising).
 * frames uint8 -> [0, 1]; flow (pixels of the 240x420 frames) / ``flow_scale``.
 
+``media_bf16`` runs only the frame and flow encoders under bf16 autocast (where
+the time goes); the sequence encoders, decoders and the box arithmetic stay
+float32, because bf16's 8-bit mantissa on image-normalised boxes alone is a
+few pixels. ``channels_last`` stores those encoders' convolutions channels-last.
+See ``bench/bench_train.py`` for what each buys.
+
 The normalisation statistics are buffers, so they travel in the state dict.
 """
 from __future__ import annotations
@@ -67,6 +73,8 @@ class ModelConfig:
     flow_temporal: str = "mean"
     flow_downsample: int = 1
     flow_scale: float = 10.0
+    media_bf16: bool = False
+    channels_last: bool = False
 
     def __post_init__(self):
         for f in fields(self):
@@ -188,6 +196,10 @@ class PTINet(nn.Module):
             self.flow = FlowEncoder(backbone=cfg.flow_backbone, out_dim=cfg.flow_feature, temporal=cfg.flow_temporal,
                                     downsample=cfg.flow_downsample)
             feature += cfg.flow_feature
+        if cfg.channels_last:
+            for enc in (self.frames, self.flow):
+                if enc is not None:
+                    enc.to(memory_format=torch.channels_last)
         self.feature_dim = feature
         self.trajectory_decoder = StepDecoder(feature_dim=feature, in_dim=8, out_dim=4, hidden=cfg.decoder_hidden)
         self.intention_decoder = StepDecoder(feature_dim=feature, in_dim=1, out_dim=1, hidden=cfg.decoder_hidden)
@@ -220,11 +232,12 @@ class PTINet(nn.Module):
             kl, recon = kl + klg, recon + recg
         if self.attributes is not None:
             parts.append(self.attributes(self.coders["attributes"](batch["attributes"].float())))
-        if self.frames is not None:
-            frames = batch["frames"].permute(0, 1, 4, 2, 3).float() / 255.0
-            parts.append(self.frames(frames))
-        if self.flow is not None:
-            parts.append(self.flow(batch["flow"].float() / self.config.flow_scale))
+        with torch.autocast(traj.device.type, dtype=torch.bfloat16, enabled=self.config.media_bf16):
+            if self.frames is not None:
+                frames = batch["frames"].permute(0, 1, 4, 2, 3).float() / 255.0
+                parts.append(self.frames(frames).float())
+            if self.flow is not None:
+                parts.append(self.flow(batch["flow"].float() / self.config.flow_scale).float())
         return torch.cat(parts, dim=-1), traj[:, -1], kl, recon
 
     def forward(self, batch: dict, *, horizon: int, sample: bool | None = None) -> dict:

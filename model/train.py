@@ -245,7 +245,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
                 dist.all_reduce(finite, op=dist.ReduceOp.MIN)
             if finite.item() < 1:
                 kept = f"the last good checkpoint ({out / 'last.pt'}, epoch {epoch}) is kept" if epoch else "no checkpoint was written"
-                raise TrainingDiverged(f"non-finite loss ({float(terms['loss']):.4g}) at epoch {epoch + 1} "
+                raise TrainingDiverged(f"non-finite loss ({float(terms['loss'].detach()):.4g}) at epoch {epoch + 1} "
                                        f"step {step + 1}; training stopped, {kept}")
             opt.zero_grad(set_to_none=True)
             terms["loss"].backward()

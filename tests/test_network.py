@@ -197,3 +197,23 @@ def test_paper_default_sizes():
     assert (cfg.hidden, cfg.latent, cfg.layers, cfg.attributes_hidden) == (512, 64, 2, 64)
     assert (cfg.conv_filters, cfg.conv_kernel, cfg.flow_backbone) == (32, 5, "resnet50")
     assert math.isclose(cfg.flow_scale, 10.0)
+
+
+def test_bf16_encoders_and_channels_last_keep_outputs_close():
+    """bf16 only inside the frame/flow encoders: boxes stay float32 and near the fp32 result."""
+    base = dict(**SMALL, use_frames=True, use_flow=True, conv_filters=2, frame_feature=8, frame_downsample=4,
+                flow_backbone="resnet18", flow_feature=8, flow_downsample=8)
+    batch = fake_batch(ModelConfig.for_manifest(data_manifest.load("jaad"), **base), b=1, m=2)
+    batch["frames"] = torch.randint(0, 256, (1, 2, 240, 420, 3), dtype=torch.uint8)
+    batch["flow"] = torch.randn(1, 2, 2, 240, 420)
+    outs = {}
+    for name, kw in {"fp32": {}, "bf16": {"media_bf16": True}, "cl": {"channels_last": True}}.items():
+        torch.manual_seed(0)
+        net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, **kw)).eval()
+        with torch.no_grad():
+            outs[name] = net(batch, horizon=5)["boxes"]
+    assert outs["bf16"].dtype == torch.float32
+    torch.testing.assert_close(outs["cl"], outs["fp32"], rtol=1e-4, atol=1e-2)
+    assert (outs["bf16"] - outs["fp32"]).abs().max() < 2.0  # pixels; the bench states the same tolerance
+    assert PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, channels_last=True)) \
+        .flow.backbone.conv1.weight.is_contiguous(memory_format=torch.channels_last)
