@@ -25,14 +25,14 @@ PUBLISHED_SOURCE = (
 _H = ("0.5s", "1.0s", "1.5s")
 
 
-def _ptinet_row(ade, fde, f1, acc):
-    return {"protocol": "ptinet", "decoding": "deterministic",
+def _ptinet_row(ade, fde, f1, acc, split="ptinet70 (what the PTINet code uses)"):
+    return {"protocol": "ptinet", "decoding": "deterministic", "split": split,
             "metrics": {**{f"ADE {h}": v for h, v in zip(_H, ade)}, **{f"FDE {h}": v for h, v in zip(_H, fde)},
                         "F1": f1, "accuracy": acc}}
 
 
 def _pie_row(mse, cf_mse, decoding="deterministic"):
-    return {"protocol": "pie", "decoding": decoding,
+    return {"protocol": "pie", "decoding": decoding, "split": "not stated in docs/PROTOCOLS.md",
             "metrics": {"MSE@15": mse[0], "MSE@30": mse[1], "MSE@45": mse[2], "CF_MSE": cf_mse}}
 
 
@@ -55,7 +55,8 @@ PUBLISHED: dict[str, dict[str, dict]] = {
         "SGNet": _pie_row((34, 133, 442), 1761, "best_of_20"),
     },
     "titan": {
-        "PTINet": _ptinet_row((16.977, 37.786, 56.412), (28.79, 71.596, 115.924), 0.96, 0.975),
+        "PTINet": _ptinet_row((16.977, 37.786, 56.412), (28.79, 71.596, 115.924), 0.96, 0.975,
+                              split="not stated in docs/PROTOCOLS.md"),
     },
 }
 
@@ -172,7 +173,7 @@ def comparison_table(result: EvaluationResult) -> str:
     for method, pub in PUBLISHED.get(dataset, {}).items():
         if pub["protocol"] != name:
             continue
-        rows.append([f"published: {method}", pub["protocol"], pub["decoding"], "as published",
+        rows.append([f"published: {method}", pub["protocol"], pub["decoding"], pub["split"],
                      *(_fmt(pub["metrics"].get(c)) if c in pub["metrics"] else "-" for c in columns)])
     other = sorted({p["protocol"] for p in PUBLISHED.get(dataset, {}).values()} - {name})
     note = [f"Published figures: {PUBLISHED_SOURCE}"]
