@@ -269,6 +269,8 @@ def plot_training_curves(log: Path, out: Path) -> list[str]:
         rows = [json.loads(ln) for ln in lines]
     except FileNotFoundError:
         raise ValueError(f"{log}: no such metrics log") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{log}: not JSON lines (not UTF-8 text)") from None
     except json.JSONDecodeError as e:
         raise ValueError(f"{log}: not JSON lines ({e})") from None
     if not rows or not all(isinstance(r, dict) and "epoch" in r for r in rows):

@@ -63,3 +63,17 @@ def test_bad_arguments(trained, tmp_path):
     with pytest.raises(ValueError, match="no such shard or folder"):
         run_predict(PredictConfig(checkpoint=ckpt, shards=(tmp_path / "nope",), out=tmp_path / "p.h5"))
     assert not (tmp_path / "p.h5").exists()
+
+
+def test_the_command_line(trained, tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    shards, ckpt = trained
+    res = CliRunner().invoke(main, ["predict", str(ckpt), str(shards), "--out", str(tmp_path / "p.jsonl"), "--split", "val"])
+    assert res.exit_code == 0, res.output
+    assert "2 windows (observe 16, predict 45 frames)" in res.output
+    assert len((tmp_path / "p.jsonl").read_text().splitlines()) == 2
+    bad = CliRunner().invoke(main, ["predict", str(ckpt), str(shards), "--out", str(tmp_path / "p.csv")])
+    assert bad.exit_code == 2 and "must end in .h5 or .jsonl" in bad.output

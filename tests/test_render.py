@@ -96,3 +96,18 @@ def test_training_curves(tmp_path):
     log.write_text("not json\n")
     with pytest.raises(ValueError, match="metrics.jsonl: not JSON lines"):
         plot_training_curves(log, tmp_path / "c.png")
+
+
+def test_the_command_line(tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    shards = write_track(tmp_path / "shards")
+    res = CliRunner().invoke(main, ["render", "window", str(shards), "--out", str(tmp_path / "f.png"),
+                                    "--baseline", "linear_regression", "--horizon", "0.5"])
+    assert res.exit_code == 0, res.output
+    assert "linear_regression: video_0001 pedestrian 1b from frame 0, on the plain canvas" in res.output
+    assert cv2.imread(str(tmp_path / "f.png")).shape == (720, 1280, 3)
+    missing = CliRunner().invoke(main, ["render", "curves", str(tmp_path / "f.png"), "--out", str(tmp_path / "c.png")])
+    assert missing.exit_code == 2 and "not JSON lines" in missing.output
