@@ -247,6 +247,10 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         ckpt = {"path": str(path.resolve()), "sha256": sha256_file(path), "epoch": int(loaded["epoch"]),
                 "trained_windows": loaded.get("windows")}
         audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))
+        trained_obs = loaded["config"].get("obs_len")
+        if trained_obs is not None and int(trained_obs) != protocol.obs_len:
+            notes.append(f"the checkpoint was trained on {trained_obs} observed frames; the {protocol.name!r} "
+                         f"protocol observes {protocol.obs_len}")
         if audit["evaluated_split_seen_in_training"]:
             notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
         methods.append(checkpoint_method(path, samples=config.samples, batch_size=config.batch_size,

@@ -146,6 +146,11 @@ def test_a_trained_checkpoint_is_scored_beside_the_baselines(tmp_path):
     assert result.checkpoint["sha256"] == sha256_file(ckpt)
     rows = {(r["method"], r["decoding"], r["window_set"]) for r in result.results}
     assert ("ptinet[best]", "deterministic", "1.5s") in rows and ("ptinet[best]", "best_of_4", "0.5s") in rows
+    assert any("trained or validated on the 'val' split itself" in n for n in result.notes)
+    pie = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", split="val", checkpoint=ckpt, samples=0,
+                                      protocol="pie", baselines=("stationary",)))
+    assert any("trained on 16 observed frames; the 'pie' protocol observes 15" in n for n in pie.notes)
+    assert [r["decoding"] for r in pie.results if r["source"] == "checkpoint"] == ["deterministic"]
     model_rows = [r for r in result.results if r["method"] == "ptinet[best]"]
     for det, best in zip(model_rows[::2], model_rows[1::2]):
         assert det["decoding"] == "deterministic" and best["decoding"] == "best_of_4"
