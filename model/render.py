@@ -165,7 +165,7 @@ def _legend(img: np.ndarray, *, with_bar: bool) -> None:
                     cv2.LINE_AA)
 
 
-def _select(config: RenderConfig) -> tuple[Windows, int]:
+def _select(config: RenderConfig) -> tuple[Windows, int, float]:
     shards = list_shards(config.shards)
     if not shards:
         raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
@@ -179,7 +179,7 @@ def _select(config: RenderConfig) -> tuple[Windows, int]:
     if config.index >= len(keep):
         raise ValueError(f"{config.shards}: {len(keep)} window(s) of {config.horizon_s} s match clip={config.clip!r} "
                          f"ped_id={config.ped_id!r}; index {config.index} is out of range")
-    return w.subset([keep[config.index]]), spec.obs_len
+    return w.subset([keep[config.index]]), spec.obs_len, fps
 
 
 def _frames_of(shard: str, first: int, count: int) -> np.ndarray | None:
@@ -204,7 +204,7 @@ def _predict(config: RenderConfig, w: Windows) -> tuple[str, MethodOutput]:
 
 def run_render(config: RenderConfig) -> RenderResult:
     """Draw one window's figure to ``config.out`` (and its video to ``config.video``)."""
-    w, m = _select(config)
+    w, m, fps = _select(config)
     name, out = _predict(config, w)
     start, shard = int(w.start[0]), w.shard[0]
     width, height = (int(v) for v in w.image_size[0])
@@ -222,7 +222,7 @@ def run_render(config: RenderConfig) -> RenderResult:
         boxes = np.concatenate([w.obs_boxes[0], w.future_boxes[0]])
         images = [frames[t] if on_frames and t < len(frames) else blank for t in range(m + n)]
         write_mp4(config.video, [draw_window(images[t], box=boxes[t], current_step=t - m if t >= m else None, **kw)
-                                 for t in range(m + n)], fps=30.0)
+                                 for t in range(m + n)], fps=fps)
     return RenderResult(png=Path(config.out), video=config.video, clip=w.clip[0], ped_id=w.ped_id[0],
                         first_frame=int(w.first_frame[0]), on_frames=on_frames, method=name)
 
