@@ -262,6 +262,7 @@ def plot_training_curves(log: Path, out: Path) -> list[str]:
 
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     log = Path(log)
     try:
@@ -286,6 +287,7 @@ def plot_training_curves(log: Path, out: Path) -> list[str]:
             ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", ms=3, label=k)
         ax.set_title(title)
         ax.set_xlabel("epoch")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.legend(fontsize=8)
     fig.tight_layout()
     tmp = _atomic_image_path(out)
