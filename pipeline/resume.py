@@ -9,6 +9,7 @@ write the same file, and their records combine by simply being in one folder.
 from __future__ import annotations
 
 import fcntl
+import glob
 import hashlib
 import json
 import os
@@ -121,14 +122,21 @@ class ResumeLog:
                     return False
         return True
 
+    def _write(self, rec: UnitRecord) -> None:
+        """Write ``rec``, first removing the temporaries of this unit's record that a killed run left."""
+        path = self._path(rec.unit)
+        for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+            tmp.unlink(missing_ok=True)
+        write_json_atomic(path, asdict(rec))
+
     def mark_done(self, unit: str, input_hash: str, outputs: list[str], info: dict | None = None) -> None:
-        write_json_atomic(self._path(unit), asdict(UnitRecord(unit, input_hash, "done", sorted(outputs), "", info or {}, time.time())))
+        self._write(UnitRecord(unit, input_hash, "done", sorted(outputs), "", info or {}, time.time()))
 
     def mark_pending(self, unit: str, input_hash: str) -> None:
-        write_json_atomic(self._path(unit), asdict(UnitRecord(unit, input_hash, "pending", finished=time.time())))
+        self._write(UnitRecord(unit, input_hash, "pending", finished=time.time()))
 
     def mark_failed(self, unit: str, input_hash: str, error: str) -> None:
-        write_json_atomic(self._path(unit), asdict(UnitRecord(unit, input_hash, "failed", [], error, {}, time.time())))
+        self._write(UnitRecord(unit, input_hash, "failed", [], error, {}, time.time()))
 
 
 class StageBusy(RuntimeError):

@@ -60,11 +60,11 @@ def test_extract_killed_at_a_random_moment_reruns_to_the_same_shards(extract_scn
     assert_recovered(random_kill(extract_scn, seed))
 
 
-@pytest.mark.parametrize("n, mode", [(3, "before"), (6, "after")])
+@pytest.mark.parametrize("n, mode", [(1, "before"), (3, "before"), (6, "after")])
 def test_extract_killed_at_a_commit_reruns_to_the_same_shards(extract_scn, n, mode):
-    outcome = commit_crash(extract_scn, n, mode=mode)
+    outcome = commit_crash(extract_scn, n, mode=mode)  # commits 1-2: records "pending"; 3-9: shards
     assert_recovered(outcome)
-    assert outcome.temporaries == ()  # the rerun removed the killed run's temporary shard
+    assert outcome.temporaries == ()  # the rerun removed the killed run's temporary record or shard
 
 
 @pytest.mark.slow
