@@ -5,7 +5,10 @@ or nodes under ``torchrun`` (DistributedDataParallel, NCCL on CUDA, gloo on
 CPU; each rank reads its own part of the windows). In ``<out>`` it writes
 ``config.json``, ``last.pt`` every epoch, ``best.pt`` at the lowest validation
 loss (training loss when the validation split is empty) and ``metrics.jsonl``,
-one JSON line per epoch. ``resume=True`` continues from ``last.pt``.
+one JSON line per epoch. ``resume=True`` continues from ``last.pt``, which is
+written after ``best.pt`` and the log line of its epoch, so a run killed at any
+moment resumes to the same files as an uninterrupted one. Every shard is checked
+against its checksum before the first epoch.
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ from tqdm import tqdm
 import data_manifest
 from pipeline import flow as flow_stage
 from pipeline.resume import write_json_atomic
-from pipeline.schema import list_shards, open_shard
+from pipeline.schema import list_shards, open_shard, verify_shard
 
 from . import metrics
 from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
@@ -108,6 +111,14 @@ def _resolve_model(config: TrainConfig, manifest, train: Windows, val: Windows) 
 def _check_flow_method(shards: list[str]) -> None:
     """Every shard's flow must come from one method, model and parameters (else FlowMismatch naming two)."""
     flow_stage.check_flow_consistent(sorted({Path(p) for p in shards}))
+
+
+def _verify(shards: list[str], *, progress: bool) -> None:
+    """Every shard the windows come from against its checksum, before the first epoch, so a corrupt
+    shard stops the run with a :class:`ShardError` naming it rather than failing (or training on
+    garbage) mid-epoch."""
+    for path in tqdm(sorted(set(shards)), desc="verify shards", unit="shard", disable=not progress, leave=False):
+        verify_shard(Path(path))
 
 
 def _windows(config: TrainConfig) -> tuple[str, int, Windows, Windows]:
@@ -209,6 +220,7 @@ def run_train(config: TrainConfig) -> TrainResult:
 def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     out = Path(config.out)
     name, horizon, train_w, val_w = _windows(config)
+    _verify(train_w.shard + val_w.shard, progress=d.rank == 0 and config.progress)
     config = replace(config, model=_resolve_model(config, data_manifest.load(name), train_w, val_w))
     if config.model.use_flow:
         _check_flow_method(train_w.shard + val_w.shard)
@@ -222,6 +234,8 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     main = d.rank == 0
     if main:
         out.mkdir(parents=True, exist_ok=True)
+        for tmp in out.glob(".*.pt.*.tmp"):  # checkpoint copies a killed run left
+            tmp.unlink(missing_ok=True)
         write_json_atomic(out / "config.json", {"config": config.to_dict(), "dataset": name, "horizon": horizon})
     history = _log(out / "metrics.jsonl", start, None) if main else []
     data = WindowDataset(train_w, frames=config.model.use_frames, flow=config.model.use_flow)
@@ -266,10 +280,10 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
                     "scheduler": {"rule": "poly", "epoch": epoch + 1, "lr": lr, "power": config.lr_power},
                     "epoch": epoch + 1, "best_val_loss": min(best, score), "rng": rng_state(), "dataset": name,
                     "horizon": horizon, "windows": windows_info}
-            save_checkpoint(out / "last.pt", ckpt)
             if score < best:
                 save_checkpoint(out / "best.pt", ckpt)
             history = _log(out / "metrics.jsonl", epoch, row)
+            save_checkpoint(out / "last.pt", ckpt)  # last: a run killed before this redoes the epoch, as it was
         best = min(best, score)
         if d.world > 1:
             dist.barrier()

@@ -124,8 +124,6 @@ class _Killed(BaseException):
     """Stands for SIGKILL in-process: nothing between the raise and the test catches a BaseException."""
 
 
-@pytest.mark.xfail(strict=True, reason="model/train.py commits last.pt before metrics.jsonl and best.pt: "
-                                       "killed between them, the resumed run never writes that epoch's row")
 def test_train_killed_just_after_last_pt_resumes_with_every_log_row(train_scn, monkeypatch):
     out = train_scn.fresh()
     real = train_mod.save_checkpoint
@@ -165,8 +163,6 @@ def _flip_a_frame_byte(path: Path) -> None:
     path.write_bytes(bytes(data))
 
 
-@pytest.mark.xfail(strict=True, reason="model/train.py does not verify shards: a flipped frame byte is "
-                                       "trained on silently")
 def test_train_refuses_a_corrupt_shard_naming_it_before_any_epoch(tmp_path):
     paths = make_shards(tmp_path / "shards", tracks=3, length=31, val=1, frames=True)
     _flip_a_frame_byte(paths[1])
