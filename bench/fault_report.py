@@ -37,8 +37,8 @@ sys.path[:0] = [str(REPO), str(REPO / "tests")]
 import h5py  # noqa: E402
 import torch  # noqa: E402
 
-from faultkit import (ExtractScenario, FlowScenario, TrainScenario, commit_crash, count_commits,  # noqa: E402
-                      is_shard_temporary, random_kill, snapshot)
+from faultkit import (ExtractScenario, FlowScenario, TrainScenario, can_mount_tmpfs, commit_crash,  # noqa: E402
+                      count_commits, is_shard_temporary, random_kill, run_on_full_disk, shard_temporaries, snapshot)
 from pipeline.schema import list_shards  # noqa: E402
 from pipeline.status import verify_shards  # noqa: E402
 
@@ -100,6 +100,33 @@ def corrupt_shards(work: Path) -> list[str]:
             f"| extract output of the sample | {len(shards)} | {len(named)} | {restored} |"]
 
 
+def full_disk(work: Path) -> list[str]:
+    """extract and flow through the CLI on a tmpfs too small for their output, then rerun once it grew."""
+    if not can_mount_tmpfs(work):
+        return ["(no full-disk runs: this kernel does not let a user namespace mount a tmpfs)"]
+    lines = ["| stage on a full tmpfs | tmpfs | exit status | reported as no space, no traceback | half-written "
+             "shards or shard temporaries left | rerun after it grew equals an uninterrupted run |",
+             "|---|---:|---:|---|---:|---|"]
+    extract, flow = ExtractScenario(work / "extract"), FlowScenario(work / "flow")
+    runs = [("extract", extract, size, None) for size in (10, 25, 40, 60, 90)]
+    runs += [("flow", flow, size, flow.base) for size in (60, 80, 95)]
+    for i, (name, scn, size, seed) in enumerate(runs):
+        run = run_on_full_disk(scn, work / f"run{i}", size_mb=size, seed_from=seed)
+        left = snapshot(run.after_full)
+        reported = "No space left on device" in run.stdout and "Traceback" not in run.stderr
+        same = run.rerun_rc == 0 and snapshot(run.after_rerun) == scn.reference
+        lines.append(f"| {name} | {size} MB | {run.rc} | {'yes' if reported else 'no'} | "
+                     f"{len(left.bad) + len(shard_temporaries(left))} | {'yes' if same else 'no'} |")
+    lines.append(f"\n(the uninterrupted extract writes {_mb(extract.work / 'reference'):.0f} MB of shards; flow "
+                 f"turns its clip's {_mb(flow.base):.0f} MB into {_mb(flow.reference_out):.0f} MB and needs room for "
+                 "a shard and its flow uncompressed while it rebuilds it)")
+    return lines
+
+
+def _mb(out: Path) -> float:
+    return sum(p.stat().st_size for p in list_shards(out)) / 1e6
+
+
 def fuzz(examples: int) -> list[str]:
     env = {**os.environ, "PTINET_FUZZ_EXAMPLES": str(examples)}
     lines = ["| input campaign | tests | examples generated | outcome |", "|---|---:|---:|---|"]
@@ -143,6 +170,8 @@ def main() -> None:
             print(f"- not recovered: {o.stage}, {o.fault}: {o.detail or 'outputs left half-written or foreign'}")
         print()
         print("\n".join(corrupt_shards(Path(tmp) / "corrupt")))
+        print()
+        print("\n".join(full_disk(Path(tmp) / "full")))
     if args.fuzz_examples:
         print()
         print("\n".join(fuzz(args.fuzz_examples)))

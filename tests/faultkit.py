@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import shlex
 import shutil
 import signal
 import subprocess
@@ -410,3 +411,60 @@ def _finish(scn: _Scenario, out: Path, fault: str, landed: bool) -> Outcome:
     same, detail, temps = scn.compare(out)
     return Outcome(stage=scn.name, fault=fault, landed=landed, left_bad=bad, left_foreign=foreign, rerun_ok=ok,
                    same=same, temporaries=temps, detail=detail)
+
+
+# --- a real full disk: a small tmpfs in a private user and mount namespace ------------------------
+
+def can_mount_tmpfs(where: Path) -> bool:
+    """Whether ``unshare -U -m`` lets this user mount a tmpfs on ``where`` (an empty folder)."""
+    if shutil.which("unshare") is None:
+        return False
+    try:
+        res = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c",
+                              f"mount -t tmpfs -o size=1m tmpfs {shlex.quote(str(where))}"],
+                             capture_output=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return res.returncode == 0
+
+
+@dataclass(frozen=True)
+class FullDisk:
+    """A stage run on a tmpfs of ``size_mb``, then rerun after the tmpfs grew: exit codes, output, and
+    copies of the output folder after each run (``after_full``, ``after_rerun``)."""
+
+    size_mb: int
+    rc: int
+    stdout: str
+    stderr: str
+    rerun_rc: int
+    rerun_stderr: str
+    after_full: Path
+    after_rerun: Path
+
+
+def run_on_full_disk(scn: _Scenario, work: Path, *, size_mb: int, grown_mb: int = 1000,
+                     seed_from: Path | None = None) -> FullDisk:
+    """Run ``scn``'s CLI with its output on a ``size_mb`` tmpfs (first a copy of ``seed_from`` when
+    given), grow it to ``grown_mb`` (``mount -o remount``), run it again; the tmpfs lives in a
+    namespace that ends with the call."""
+    work = Path(work)
+    mnt = work / "mnt"
+    mnt.mkdir(parents=True)
+    run = shlex.join(cli_command(scn.group, *scn.args(mnt / "out")))
+    q = {k: shlex.quote(str(v)) for k, v in {"mnt": mnt, "w": work, "repo": REPO, "seed": seed_from}.items()}
+    seed = f"cp -a {q['seed']} {q['mnt']}/out || exit 96" if seed_from is not None else ""
+    script = f"""
+        mount -t tmpfs -o size={int(size_mb)}m tmpfs {q['mnt']} && cd {q['repo']} || exit 99
+        {seed}
+        {run} > {q['w']}/full.out 2> {q['w']}/full.err; echo $? > {q['w']}/full.rc
+        cp -a {q['mnt']}/out {q['w']}/after_full || exit 98
+        mount -o remount,size={int(grown_mb)}m {q['mnt']} || exit 97
+        {run} > {q['w']}/rerun.out 2> {q['w']}/rerun.err; echo $? > {q['w']}/rerun.rc
+        cp -a {q['mnt']}/out {q['w']}/after_rerun
+    """
+    subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", script], check=True, timeout=600)
+    text = {name: (work / name).read_text() for name in ("full.rc", "full.out", "full.err", "rerun.rc", "rerun.err")}
+    return FullDisk(size_mb=size_mb, rc=int(text["full.rc"]), stdout=text["full.out"], stderr=text["full.err"],
+                    rerun_rc=int(text["rerun.rc"]), rerun_stderr=text["rerun.err"], after_full=work / "after_full",
+                    after_rerun=work / "after_rerun")

@@ -14,10 +14,7 @@ from __future__ import annotations
 
 import errno
 import re
-import shlex
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
@@ -25,7 +22,8 @@ import pytest
 import torch
 
 import model.checkpoint as checkpoint_mod
-from faultkit import REPO, ExtractScenario, FlowScenario, shard_temporaries, shared, snapshot
+from faultkit import (ExtractScenario, FlowScenario, can_mount_tmpfs, run_on_full_disk, shard_temporaries, shared,
+                      snapshot)
 from model.checkpoint import load_checkpoint
 from model.config import TrainConfig
 from model.network import ModelConfig
@@ -142,35 +140,12 @@ def test_checkpoint_disk_full_keeps_the_last_good_checkpoint(tmp_path, monkeypat
 
 # --- a real full disk ----------------------------------------------------------------------------
 
-def _can_mount_tmpfs(where: Path) -> bool:
-    try:
-        res = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c",
-                              f"mount -t tmpfs -o size=1m tmpfs {shlex.quote(str(where))}"],
-                             capture_output=True, timeout=30)
-    except (OSError, subprocess.TimeoutExpired):
-        return False
-    return res.returncode == 0
-
-
 def test_extract_on_a_real_full_disk_reports_it_and_resumes_once_space_is_back(extract_scn, tmp_path):
-    mnt = tmp_path / "mnt"
-    mnt.mkdir()
-    if shutil.which("unshare") is None or not _can_mount_tmpfs(mnt):
+    if not can_mount_tmpfs(tmp_path):
         pytest.skip("cannot mount a tmpfs in a user namespace here (unshare -U -m)")
-    prep = shlex.join([sys.executable, "-c", "import cli; cli.prep()", *extract_scn.args(mnt / "out")])
-    q = {k: shlex.quote(str(v)) for k, v in {"mnt": mnt, "t": tmp_path}.items()}
-    script = f"""
-        mount -t tmpfs -o size=30m tmpfs {q['mnt']} && cd {shlex.quote(str(REPO))} || exit 99
-        {prep} > {q['t']}/full.out 2> {q['t']}/full.err; echo $? > {q['t']}/full.rc
-        cp -a {q['mnt']}/out {q['t']}/after_full || exit 98
-        mount -o remount,size=400m {q['mnt']} || exit 97
-        {prep} > {q['t']}/rerun.out 2> {q['t']}/rerun.err; echo $? > {q['t']}/rerun.rc
-        cp -a {q['mnt']}/out {q['t']}/after_rerun
-    """
-    subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", script], check=True, timeout=600)
-    full = {k: (tmp_path / f"full.{k}").read_text() for k in ("rc", "out", "err")}
-    assert int(full["rc"]) == 1, full  # clips failed, reported; not a crash
-    assert "Traceback" not in full["err"] and NO_SPACE in full["out"], full
-    assert_nothing_partial(tmp_path / "after_full", extract_scn.reference.checksums)
-    assert int((tmp_path / "rerun.rc").read_text()) == 0, (tmp_path / "rerun.err").read_text()
-    assert snapshot(tmp_path / "after_rerun") == extract_scn.reference
+    run = run_on_full_disk(extract_scn, tmp_path / "run", size_mb=30)
+    assert run.rc == 1, run  # clips failed and were reported; not a crash
+    assert "Traceback" not in run.stderr and NO_SPACE in run.stdout, run
+    assert_nothing_partial(run.after_full, extract_scn.reference.checksums)
+    assert run.rerun_rc == 0, run.rerun_stderr
+    assert snapshot(run.after_rerun) == extract_scn.reference
