@@ -124,19 +124,28 @@ class _Killed(BaseException):
     """Stands for SIGKILL in-process: nothing between the raise and the test catches a BaseException."""
 
 
-def test_train_killed_just_after_last_pt_resumes_with_every_log_row(train_scn, monkeypatch):
+@pytest.mark.parametrize("target", ["best.pt", "metrics.jsonl", "last.pt"])
+def test_train_killed_between_the_writes_of_an_epoch_resumes_to_the_same_files(train_scn, monkeypatch, target):
     out = train_scn.fresh()
-    real = train_mod.save_checkpoint
+    real_save, real_log = train_mod.save_checkpoint, train_mod._log
 
-    def dying(path, ckpt):
-        real(path, ckpt)
-        if Path(path).name == "last.pt" and ckpt["epoch"] == 2:
+    def save(path, ckpt):
+        real_save(path, ckpt)
+        if Path(path).name == target and ckpt["epoch"] == 2:
             raise _Killed
 
-    monkeypatch.setattr(train_mod, "save_checkpoint", dying)
+    def log(path, epoch_done, row):
+        rows = real_log(path, epoch_done, row)
+        if target == "metrics.jsonl" and row is not None and row["epoch"] == 2:
+            raise _Killed
+        return rows
+
+    monkeypatch.setattr(train_mod, "save_checkpoint", save)
+    monkeypatch.setattr(train_mod, "_log", log)
     with pytest.raises(_Killed):
         train_scn.rerun(out)
-    monkeypatch.setattr(train_mod, "save_checkpoint", real)
+    monkeypatch.setattr(train_mod, "save_checkpoint", real_save)
+    monkeypatch.setattr(train_mod, "_log", real_log)
     assert train_scn.rerun(out)
     same, detail, _ = train_scn.compare(out)
     assert same, detail
