@@ -78,11 +78,16 @@ def count_windows(shards: Path) -> dict:
     from model.windows import WindowSpec, load_windows
     from pipeline.schema import list_shards
 
+    import numpy as np
+
     paths, out = list_shards(shards), {}
     for n in (15, 30, 45):
         spec = WindowSpec(obs_len=16, horizon=n, stride=16)
         out[n] = {s: len(load_windows(paths, spec, scheme="default", split=s)) for s in ("train", "val")}
-    return out
+    w = load_windows(paths, WindowSpec(obs_len=16, horizon=45, stride=16), scheme="default", split="train")
+    boxes = np.concatenate([w.obs_boxes, w.future_boxes], 1) / np.tile(w.image_size, 2)[:, None, :]
+    vel_std = float(np.diff(boxes, axis=1).reshape(-1, 4).std(axis=0).mean())  # what fit_normalisation computes
+    return out, vel_std
 
 
 def fake_batch(cfg: ModelConfig, *, b: int, m: int = 16, n: int = 45, media: bool = False) -> dict:
@@ -168,7 +173,9 @@ def case_full(args) -> dict:
 
     def build(**kw):
         torch.manual_seed(0)  # the same initial weights for every variant
-        return PTINet(config=ModelConfig(**{**base.__dict__, **kw}))
+        net = PTINet(config=ModelConfig(**{**base.__dict__, **kw}))
+        net.vel_std.fill_(args.vel_std)  # JAAD's, as fit_normalisation sets it: predicted motion of a realistic scale
+        return net
 
     ref = None
     if args.variant != "fp32":
@@ -198,6 +205,8 @@ def case_full(args) -> dict:
         with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=whole):
             out = net(batch, horizon=45)
         res["box_diff_px"] = float((out["boxes"].float() - ref["boxes"]).abs().max())
+        motion = (ref["boxes"] - batch["obs_boxes"][:, -1:]).abs().max()
+        res["motion_px"] = float(motion)  # the largest predicted displacement from the last observed box
         res["prob_diff"] = float((torch.sigmoid(out["cross_logit"].float()) - torch.sigmoid(ref["cross_logit"])).abs().max())
     return res
 
@@ -224,6 +233,7 @@ def main() -> None:
     ap.add_argument("--shards", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--variant", default="fp32", help=argparse.SUPPRESS)
     ap.add_argument("--profile", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--vel-std", type=float, default=1.0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
         print(json.dumps(case_traj(args) if args.case == "traj" else case_full(args)))
@@ -234,10 +244,11 @@ def main() -> None:
         tmp = Path(tmp)
         t0 = time.time()
         shards = extract(find_jaad(args.jaad_root, tmp), tmp / "shards")
-        counts = count_windows(shards)
+        counts, args.vel_std = count_windows(shards)
         print(f"machine: {os.cpu_count()} CPU cores ({args.threads} torch threads), no GPU; "
               f"load average {load:.1f} at start; torch {torch.__version__}")
-        print(f"annotation-only JAAD shards extracted in {time.time() - t0:.0f} s\n")
+        print(f"annotation-only JAAD shards extracted in {time.time() - t0:.0f} s; velocity std of the train "
+              f"windows {args.vel_std:.5f} (image-normalised, per frame)\n")
         print("| horizon (frames) | train windows | val windows |\n|---|---|---|")
         for n, c in counts.items():
             print(f"| {n} | {c['train']} | {c['val']} |")
@@ -247,7 +258,8 @@ def main() -> None:
             trajs[threads] = run_case("traj", argparse.Namespace(**{**vars(args), "threads": threads}))
         traj = trajs[args.threads]
     variants = ["fp32"] if args.skip_variants else list(VARIANTS)
-    full = {v: run_case("full", args, variant=v, **({"profile": True} if v == "fp32" else {})) for v in variants}
+    extra = {"vel_std": args.vel_std}
+    full = {v: run_case("full", args, variant=v, **extra, **({"profile": True} if v == "fp32" else {})) for v in variants}
 
     print(f"\n| model | batch | samples/s (training) | peak RSS (GB) | params (M) |\n|---|---|---|---|---|")
     for threads, r in trajs.items():
@@ -258,13 +270,15 @@ def main() -> None:
               f"{args.full_batch / r['step_s']:.3f} | {r['peak_gb']:.2f} | {r['params_m']:.1f} |")
     if len(full) > 1:
         base = full["fp32"]["step_s"]
-        print(f"\n| full-model variant | speed-up vs fp32 | max box diff (px) | max prob diff | within {BOX_TOL_PX} px / {PROB_TOL} |")
-        print("|---|---|---|---|---|")
+        print(f"\n| full-model variant | speed-up vs fp32 | max box diff (px) | of max predicted motion (px) | max prob diff "
+              f"| within {BOX_TOL_PX} px / {PROB_TOL} |")
+        print("|---|---|---|---|---|---|")
         for v, r in full.items():
             if v == "fp32":
                 continue
             ok = r["box_diff_px"] <= BOX_TOL_PX and r["prob_diff"] <= PROB_TOL
-            print(f"| {v} | {base / r['step_s']:.2f}x | {r['box_diff_px']:.3f} | {r['prob_diff']:.4f} | {'yes' if ok else 'NO'} |")
+            print(f"| {v} | {base / r['step_s']:.2f}x | {r['box_diff_px']:.3f} | {r['motion_px']:.1f} | {r['prob_diff']:.4f} "
+                  f"| {'yes' if ok else 'NO'} |")
 
     n_train, n_val = counts[45]["train"], counts[45]["val"]
     fastest = max(trajs, key=lambda t: trajs[t]["samples_per_s"])
