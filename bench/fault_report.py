@@ -102,6 +102,7 @@ def corrupt_shards(work: Path) -> list[str]:
 
 def full_disk(work: Path) -> list[str]:
     """extract and flow through the CLI on a tmpfs too small for their output, then rerun once it grew."""
+    work.mkdir(parents=True)
     if not can_mount_tmpfs(work):
         return ["(no full-disk runs: this kernel does not let a user namespace mount a tmpfs)"]
     lines = ["| stage on a full tmpfs | tmpfs | exit status | reported as no space, no traceback | half-written "
