@@ -261,7 +261,7 @@ def main() -> None:
     extra = {"vel_std": args.vel_std}
     full = {v: run_case("full", args, variant=v, **extra, **({"profile": True} if v == "fp32" else {})) for v in variants}
 
-    print(f"\n| model | batch | samples/s (training) | peak RSS (GB) | params (M) |\n|---|---|---|---|---|")
+    print("\n| model | batch | samples/s (training) | peak RSS (GB) | params (M) |\n|---|---|---|---|---|")
     for threads, r in trajs.items():
         print(f"| trajectory+context (run_train, {r['batches']} batches, {threads} thread{'s' * (threads > 1)}) | 4 | "
               f"{r['samples_per_s']:.1f} | {r['peak_gb']:.2f} | {r['params_m']:.1f} |")
