@@ -105,8 +105,8 @@ def full_disk(work: Path) -> list[str]:
     work.mkdir(parents=True)
     if not can_mount_tmpfs(work):
         return ["(no full-disk runs: this kernel does not let a user namespace mount a tmpfs)"]
-    lines = ["| stage on a full tmpfs | tmpfs | exit status | reported as no space, no traceback | half-written "
-             "shards or shard temporaries left | rerun after it grew equals an uninterrupted run |",
+    lines = ["| stage on a full tmpfs | tmpfs | exit status | the run | half-written shards or shard temporaries "
+             "left | rerun after it grew equals an uninterrupted run |",
              "|---|---:|---:|---|---:|---|"]
     extract, flow = ExtractScenario(work / "extract"), FlowScenario(work / "flow")
     runs = [("extract", extract, size, None) for size in (10, 25, 40, 60, 90)]
@@ -114,9 +114,14 @@ def full_disk(work: Path) -> list[str]:
     for i, (name, scn, size, seed) in enumerate(runs):
         run = run_on_full_disk(scn, work / f"run{i}", size_mb=size, seed_from=seed)
         left = snapshot(run.after_full)
-        reported = "No space left on device" in run.stdout and "Traceback" not in run.stderr
+        if "Traceback" in run.stderr or run.rc not in (0, 1):
+            said = "crashed"
+        elif run.rc == 1 and "No space left on device" in run.stdout:
+            said = "clips failed: No space left on device for <shard> ..."
+        else:
+            said = "fitted: done" if run.rc == 0 else "failed otherwise"
         same = run.rerun_rc == 0 and snapshot(run.after_rerun) == scn.reference
-        lines.append(f"| {name} | {size} MB | {run.rc} | {'yes' if reported else 'no'} | "
+        lines.append(f"| {name} | {size} MB | {run.rc} | {said} | "
                      f"{len(left.bad) + len(shard_temporaries(left))} | {'yes' if same else 'no'} |")
     lines.append(f"\n(the uninterrupted extract writes {_mb(extract.work / 'reference'):.0f} MB of shards; flow "
                  f"turns its clip's {_mb(flow.base):.0f} MB into {_mb(flow.reference_out):.0f} MB and needs room for "
