@@ -67,11 +67,12 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
             for batch in loader:
                 idx = batch["index"].numpy()
                 batch = _to(batch, device)
-                out = model(batch, horizon=horizon, sample=False)
+                media = model.media_features(batch)  # frames/flow features: once per batch, not once per sample
+                out = model(batch, horizon=horizon, sample=False, media=media)
                 boxes[idx] = out["boxes"].double().cpu().numpy()
                 prob[idx] = torch.sigmoid(out["cross_logit"]).double().cpu().numpy()
                 for k in range(samples):
-                    sampled[k, idx] = model(batch, horizon=horizon, sample=True)["boxes"].double().cpu().numpy()
+                    sampled[k, idx] = model(batch, horizon=horizon, sample=True, media=media)["boxes"].double().cpu().numpy()
     finally:
         data.close()
         model.train(was_training)

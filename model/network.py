@@ -219,7 +219,22 @@ class PTINet(nn.Module):
     def _scale(self, batch) -> torch.Tensor:
         return batch["image_size"].to(self.vel_std.dtype).repeat(1, 2).unsqueeze(1)  # (B, 1, 4)
 
-    def encode(self, batch: dict, *, sample: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def media_features(self, batch: dict) -> list[torch.Tensor]:
+        """Frame and flow features, (B, frame_feature) and (B, flow_feature), for the encoders in use.
+
+        They are deterministic, so a caller that decodes one batch several times (best-of-K
+        sampling) computes them once and passes them to :meth:`forward` as ``media``.
+        """
+        parts = []
+        with torch.autocast(self.vel_std.device.type, dtype=torch.bfloat16, enabled=self.config.media_bf16):
+            if self.frames is not None:
+                frames = batch["frames"].permute(0, 1, 4, 2, 3).float() / 255.0
+                parts.append(self.frames(frames).float())
+            if self.flow is not None:
+                parts.append(self.flow(batch["flow"].float() / self.config.flow_scale).float())
+        return parts
+
+    def encode(self, batch: dict, *, sample: bool, media: list[torch.Tensor] | None = None):
         """Concatenated features ``F`` (B, D), the last observed input (B, 8), KL (B,) and recon NLL (B,)."""
         boxes = batch["obs_boxes"].float() / self._scale(batch)
         vel = torch.cat([torch.zeros_like(boxes[:, :1]), boxes.diff(dim=1)], dim=1) / self.vel_std
@@ -232,19 +247,15 @@ class PTINet(nn.Module):
             kl, recon = kl + klg, recon + recg
         if self.attributes is not None:
             parts.append(self.attributes(self.coders["attributes"](batch["attributes"].float())))
-        with torch.autocast(traj.device.type, dtype=torch.bfloat16, enabled=self.config.media_bf16):
-            if self.frames is not None:
-                frames = batch["frames"].permute(0, 1, 4, 2, 3).float() / 255.0
-                parts.append(self.frames(frames).float())
-            if self.flow is not None:
-                parts.append(self.flow(batch["flow"].float() / self.config.flow_scale).float())
+        parts += self.media_features(batch) if media is None else media
         return torch.cat(parts, dim=-1), traj[:, -1], kl, recon
 
-    def forward(self, batch: dict, *, horizon: int, sample: bool | None = None) -> dict:
+    def forward(self, batch: dict, *, horizon: int, sample: bool | None = None,
+                media: list[torch.Tensor] | None = None) -> dict:
         if horizon < 1:
             raise ValueError(f"PTINet: horizon must be >= 1, got {horizon}")
         sample = self.training if sample is None else sample
-        feature, last, kl, recon = self.encode(batch, sample=sample)
+        feature, last, kl, recon = self.encode(batch, sample=sample, media=media)
 
         def next_box(x, vel):  # x = [box, vel] normalised; the predicted velocity moves the box
             return torch.cat([x[:, :4] + vel * self.vel_std, vel], dim=-1)

@@ -91,3 +91,24 @@ def test_model_needing_frames_names_the_shard_without_them(setup):
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_frames=True, conv_filters=2, frame_downsample=8)
     with pytest.raises(ShardError, match=r"\.h5: the model uses frames but this shard has none"):
         predict_windows(PTINet(config=cfg), config, windows, horizon=3)
+
+
+def test_frame_and_flow_features_are_computed_once_per_batch(tmp_path):
+    root = tmp_path / "media"
+    make_shards(root, tracks=2, length=31, val=0, frames=True, flow=True)
+    windows = load_windows(sorted(root.rglob("*.h5")), WindowSpec(obs_len=16, horizon=15, stride=16))
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_frames=True, use_flow=True, conv_filters=2,
+                                   frame_feature=4, frame_downsample=8, flow_backbone="resnet18", flow_feature=4,
+                                   flow_downsample=8)
+    torch.manual_seed(0)
+    model = PTINet(config=cfg)
+    calls = []
+    model.frames.register_forward_hook(lambda *a: calls.append("frames"))
+    model.flow.register_forward_hook(lambda *a: calls.append("flow"))
+    pred = predict_windows(model, TrainConfig(shards=str(root), out="unused", model=cfg), windows, horizon=15, samples=3)
+    assert calls == ["frames", "flow"]  # one batch (2 windows), three samples: the encoders ran once
+    assert pred.sampled_boxes.shape == (3, 2, 15, 4)
+    batch = next(iter(window_loader(WindowDataset(windows, frames=True, flow=True), batch_size=2, shuffle=False)))
+    with torch.no_grad():
+        ref = model.eval()(batch, horizon=15, sample=False)["boxes"].double().numpy()
+    np.testing.assert_allclose(pred.boxes, ref, rtol=1e-6, atol=1e-4)
