@@ -10,7 +10,6 @@ during their observation.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ import torch
 from tqdm import tqdm
 
 from data_manifest import SPLITS
+from pipeline.resume import sha256_file
 from pipeline.schema import ShardError, list_shards, open_shard
 
 from . import baselines as B
@@ -104,14 +104,6 @@ class EvaluationResult:
             "created": self.created, "protocol": self.protocol, "data": self.data, "checkpoint": self.checkpoint,
             "window_sets": self.window_sets, "results": self.results, "notes": self.notes,
         }
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def read_shard_index(shards: list[Path], scheme: str) -> list[dict]:

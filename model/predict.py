@@ -25,10 +25,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from pipeline.resume import sha256_file
 from pipeline.schema import list_shards, open_shard
 
 from .checkpoint import load_checkpoint, model_from_checkpoint
-from .evaluate import MethodOutput, resolve_device, sha256_file
+from .evaluate import MethodOutput, resolve_device
 from .infer import predict_windows
 from .windows import WindowSpec, Windows, horizon_frames, load_windows
 

@@ -33,8 +33,8 @@ import torchvision
 from tqdm import tqdm
 
 from . import schema
-from .raft import RAFT_MODELS, RaftFlow, require_weights, sha256_file
-from .resume import ResumeLog, hash_inputs, stage_lock
+from .raft import RAFT_MODELS, RaftFlow, require_weights
+from .resume import ResumeLog, hash_inputs, sha256_file, stage_lock
 
 STAGE = "flow"
 METHODS = ("raft", "farneback", "dis")

@@ -8,7 +8,6 @@ them: ``torch.hub.get_dir()/checkpoints/<file name of the weights' url>``
 """
 from __future__ import annotations
 
-import hashlib
 import pickle
 from pathlib import Path
 from urllib.parse import urlparse
@@ -17,6 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 from torchvision.models import optical_flow
+
 
 RAFT_MODELS = ("raft_large", "raft_small")
 _WEIGHT_ENUMS = {"raft_large": optical_flow.Raft_Large_Weights, "raft_small": optical_flow.Raft_Small_Weights}
@@ -65,14 +65,6 @@ def require_weights(model: str, weights: Path | None = None) -> Path:
             "--method farneback or --method dis need no weights."
         )
     return found
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 class RaftInput(nn.Module):

@@ -23,6 +23,14 @@ from typing import IO, Callable, Iterable
 STATE_DIR = ".ptinet"
 
 
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def hash_inputs(files: Iterable[Path], params: dict) -> str:
     """SHA-256 of the files' names and bytes (a missing file hashes as missing) and the parameters."""
     h = hashlib.sha256()

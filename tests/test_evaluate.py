@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from sklearn.metrics import f1_score
 
-from model.evaluate import EvaluateConfig, LeakageError, Method, MethodOutput, run_evaluate, sha256_file
+from model.evaluate import EvaluateConfig, LeakageError, Method, MethodOutput, run_evaluate
+from pipeline.resume import sha256_file
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 

@@ -180,16 +180,21 @@ TITAN_HEADER = ("frames,label,obj_track_id,top,left,height,width,attributes.Trun
                 "attributes.Atomic Actions,attributes.Simple Context,attributes.Transporting,attributes.Age")
 
 
-def test_titan_image_folders_give_frames_by_the_parsers_numbering(tmp_path):
-    from pipeline import titan
-
-    root, m = tmp_path / "TITAN", data_manifest.load("titan")
+def write_titan_clip(root):
+    """TITAN clip_1 (train): one person walking, 'waiting to cross street', images 6..30."""
     rows = [f"{n:06d}.png,person,1,400.0,{100 + n}.0,120.0,50.0,,,,none of the above,none of the above,walking,"
             f"waiting to cross street,none of the above,adult" for n in range(6, 31, 6)]
     csv = root / "dataset" / "titan_0_4" / "clip_1.csv"
     csv.parent.mkdir(parents=True)
     csv.write_text("\n".join([TITAN_HEADER, *rows]) + "\n", encoding="utf-8")
     (root / "dataset" / "train_set.txt").write_text("clip_1\n")
+
+
+def test_titan_image_folders_give_frames_by_the_parsers_numbering(tmp_path):
+    from pipeline import titan
+
+    root, m = tmp_path / "TITAN", data_manifest.load("titan")
+    write_titan_clip(root)
     folder = titan.video_path(root, "clip_1")
     folder.mkdir(parents=True)
     for i, n in enumerate(range(6, 37, 6)):  # image 000036.png belongs to no track
@@ -211,12 +216,7 @@ def test_titan_crossing_rule_reaches_the_parser_and_the_resume_hash(tmp_path):
     # Simple Context says "waiting to cross street" (not crossing); the PTINet
     # reading counts the Atomic Action "walking" as crossing.
     root = tmp_path / "TITAN"
-    rows = [f"{n:06d}.png,person,1,400.0,{100 + n}.0,120.0,50.0,,,,none of the above,none of the above,walking,"
-            f"waiting to cross street,none of the above,adult" for n in range(6, 31, 6)]
-    csv = root / "dataset" / "titan_0_4" / "clip_1.csv"
-    csv.parent.mkdir(parents=True)
-    csv.write_text("\n".join([TITAN_HEADER, *rows]) + "\n", encoding="utf-8")
-    (root / "dataset" / "train_set.txt").write_text("clip_1\n")
+    write_titan_clip(root)
     out = tmp_path / "s"
 
     def crossing(rule):
