@@ -17,7 +17,6 @@ import torch.nn.functional as F
 from torch import nn
 from torchvision.models import optical_flow
 
-
 RAFT_MODELS = ("raft_large", "raft_small")
 _WEIGHT_ENUMS = {"raft_large": optical_flow.Raft_Large_Weights, "raft_small": optical_flow.Raft_Small_Weights}
 _BUILDERS = {"raft_large": optical_flow.raft_large, "raft_small": optical_flow.raft_small}
