@@ -255,6 +255,8 @@ def sample_cmd(out, clips, frames, size, seed):
               help="bf16 autocast for the frame and flow encoders only (CPUs with AVX512-BF16/AMX, GPUs).")
 @click.option("--channels-last/--no-channels-last", default=False, show_default=True,
               help="Channels-last convolutions in the frame and flow encoders.")
+@click.option("--trajectory-output", type=click.Choice(["velocity", "residual_cv"]), default="velocity",
+              show_default=True, help="Decoder predicts velocities, or a correction to constant velocity (residual_cv).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same parameters.")
 @click.option("--device", default="auto", show_default=True, help="auto (CUDA when present), cpu, cuda or cuda:N.")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help="Torch threads; 0 = cores available.")
@@ -265,8 +267,8 @@ def sample_cmd(out, clips, frames, size, seed):
 def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride, val_stride,
               drop_crossing_obs, epochs, batch_size, lr, lr_power, eps, weight_decay, lambda_traj, lambda_int, beta,
               lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden,
-              flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last, seed,
-              device, threads, workers, max_batches, progress):
+              flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last,
+              trajectory_output, seed, device, threads, workers, max_batches, progress):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
@@ -293,7 +295,8 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
                               use_behaviour=behaviour, use_scene=scene, use_attributes=attributes, use_ego=ego,
                               flow_backbone=flow_backbone, flow_temporal=flow_temporal,
                               frame_downsample=frame_downsample, flow_downsample=flow_downsample,
-                              media_bf16=bf16_encoders, channels_last=channels_last),
+                              media_bf16=bf16_encoders, channels_last=channels_last,
+                              trajectory_output=trajectory_output),
         )
         result = run_train(config)
     except TrainingDiverged as e:

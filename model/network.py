@@ -37,6 +37,7 @@ from .encoders import AttributeMLP, FlowEncoder, FrameEncoder, LSTMEncoder, LSTM
 
 SEQUENCE_GROUPS = ("behaviour", "scene", "ego")
 CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
+TRAJECTORY_OUTPUTS = ("velocity", "residual_cv")
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,12 @@ class ModelConfig:
     flow_scale: float = 10.0
     media_bf16: bool = False
     channels_last: bool = False
+    trajectory_output: str = "velocity"
 
     def __post_init__(self):
+        if self.trajectory_output not in TRAJECTORY_OUTPUTS:
+            raise ValueError(f"ModelConfig.trajectory_output: expected one of {TRAJECTORY_OUTPUTS}, "
+                             f"got {self.trajectory_output!r}")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name.endswith("_columns"):
@@ -203,6 +208,9 @@ class PTINet(nn.Module):
         self.feature_dim = feature
         self.trajectory_decoder = StepDecoder(feature_dim=feature, in_dim=8, out_dim=4, hidden=cfg.decoder_hidden)
         self.intention_decoder = StepDecoder(feature_dim=feature, in_dim=1, out_dim=1, hidden=cfg.decoder_hidden)
+        if cfg.trajectory_output == "residual_cv":  # starts as the constant-velocity extrapolation exactly
+            nn.init.zeros_(self.trajectory_decoder.head.weight)
+            nn.init.zeros_(self.trajectory_decoder.head.bias)
 
     def fit_normalisation(self, windows) -> None:
         """Set ``vel_std`` and the numeric columns' statistics from training windows (a :class:`Windows`)."""
@@ -250,17 +258,29 @@ class PTINet(nn.Module):
         parts += self.media_features(batch) if media is None else media
         return torch.cat(parts, dim=-1), traj[:, -1], kl, recon
 
+    def base_velocity(self, batch: dict) -> torch.Tensor:
+        """What the trajectory decoder's output is added to, (B, 4) in ``vel_std`` units: zeros for
+        ``trajectory_output="velocity"``; for ``"residual_cv"`` the observation's mean velocity
+        (last minus first box over m - 1 frames, as the constant-velocity baseline), so the decoder
+        learns a correction to constant velocity."""
+        boxes = batch["obs_boxes"].float() / self._scale(batch)
+        if self.config.trajectory_output == "velocity" or boxes.shape[1] < 2:
+            return boxes.new_zeros(boxes.shape[0], 4)
+        return (boxes[:, -1] - boxes[:, 0]) / (boxes.shape[1] - 1) / self.vel_std
+
     def forward(self, batch: dict, *, horizon: int, sample: bool | None = None,
                 media: list[torch.Tensor] | None = None) -> dict:
         if horizon < 1:
             raise ValueError(f"PTINet: horizon must be >= 1, got {horizon}")
         sample = self.training if sample is None else sample
         feature, last, kl, recon = self.encode(batch, sample=sample, media=media)
+        base = self.base_velocity(batch)
 
-        def next_box(x, vel):  # x = [box, vel] normalised; the predicted velocity moves the box
+        def next_box(x, out):  # x = [box, vel] normalised; the predicted velocity moves the box
+            vel = out + base
             return torch.cat([x[:, :4] + vel * self.vel_std, vel], dim=-1)
 
-        vel = self.trajectory_decoder(feature, last, horizon, next_box)
+        vel = self.trajectory_decoder(feature, last, horizon, next_box) + base[:, None]
         boxes_norm = last[:, None, :4] + torch.cumsum(vel * self.vel_std, dim=1)
         first_cross = batch["obs_crossing"][:, -1:].float().clamp(min=0)
         logits = self.intention_decoder(feature, first_cross, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)

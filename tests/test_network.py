@@ -98,6 +98,34 @@ def test_constant_velocity_head_extrapolates_in_pixels():
     torch.testing.assert_close(out["boxes"], batch["future_boxes"], rtol=0, atol=1e-3)
 
 
+def test_residual_cv_starts_as_the_constant_velocity_baseline():
+    """trajectory_output="residual_cv": a fresh model (zero head) is the constant-velocity baseline in pixels;
+    a non-zero head moves it away; "velocity" (the paper) is not."""
+    from model.baselines import constant_velocity
+
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, trajectory_output="residual_cv")
+    torch.manual_seed(0)
+    net = PTINet(config=cfg).eval()
+    net.vel_std.fill_(0.01)
+    batch = fake_batch(cfg)
+    t = torch.arange(16, dtype=torch.float32)[None, :, None]
+    batch["obs_boxes"] = batch["obs_boxes"] + torch.tensor([[[0.0, 1.0, 0.0, 1.0]]]) * t * torch.arange(3.0)[:, None, None]
+    with torch.no_grad():
+        out = net(batch, horizon=15)
+    cv = constant_velocity(batch["obs_boxes"].numpy().astype(np.float64), 15)
+    np.testing.assert_allclose(out["boxes"].numpy(), cv, rtol=0, atol=1e-2)
+    with torch.no_grad():
+        net.trajectory_decoder.head.bias.fill_(1.0)
+        assert (net(batch, horizon=15)["boxes"] - torch.as_tensor(cv, dtype=torch.float32)).abs().max() > 1.0
+    plain = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)).eval()
+    assert plain.trajectory_decoder.head.weight.abs().sum() > 0
+
+
+def test_unknown_trajectory_output_is_refused():
+    with pytest.raises(ValueError, match="trajectory_output: expected one of .* got 'positions'"):
+        ModelConfig(trajectory_output="positions")
+
+
 def test_fit_normalisation_sets_velocity_std_and_numeric_stats():
     class W:  # the fields of model.windows.Windows that fit_normalisation reads
         image_size = np.array([[100, 50]] * 2)
