@@ -161,8 +161,9 @@ def main() -> None:
         ap.error(f"--stages: unknown {unknown}, expected some of {sorted(SCENARIOS)}")
     torch.set_num_threads(1)
     t0 = time.time()
-    print(f"# Fault report ({os.cpu_count()}-core CPU, torch {torch.__version__}, "
-          f"load average {os.getloadavg()[0]:.1f} at start)\n")
+    head = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=REPO, capture_output=True, text=True)
+    print(f"# Fault report ({os.cpu_count()}-core CPU, torch {torch.__version__}, commit "
+          f"{head.stdout.strip() or 'unknown'}, load average {os.getloadavg()[0]:.1f} at start)\n")
     outcomes, durations = [], {}
     with tempfile.TemporaryDirectory(prefix="ptinet_faults_") as tmp:
         for stage in stages:
