@@ -1,0 +1,54 @@
+"""Same command + seed -> same numbers: two training runs on a small slice score identically under
+``ptinet evaluate`` (deterministic and sampled decoding); another seed scores differently."""
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+from model.config import TrainConfig
+from model.evaluate import EvaluateConfig, run_evaluate
+from model.network import ModelConfig
+from model.train import run_train
+from model_shards import make_shards
+
+torch.set_num_threads(1)
+TINY = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4, trajectory_output="residual_cv")
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory):
+    root = tmp_path_factory.mktemp("shards")
+    make_shards(root, tracks=4, length=80, val=1)
+    return root
+
+
+def scores(shards, out, *, seed: int) -> list[dict]:
+    """Train 1 epoch (denser training stride, crossing-in-observation windows kept) and evaluate on val."""
+    ckpt = run_train(TrainConfig(shards=str(shards), out=str(out), epochs=1, batch_size=4, lr=1e-3, threads=1,
+                                 progress=False, seed=seed, train_stride=8, drop_crossing_in_obs=False,
+                                 model=TINY)).best
+    result = run_evaluate(EvaluateConfig(shards=shards, split="val", checkpoint=ckpt, samples=2, seed=0,
+                                         baselines=("constant_velocity",), progress=False))
+    return [r for r in result.results if r["source"] == "checkpoint"]
+
+
+def numbers(rows: list[dict]) -> list[float]:
+    out = []
+    for r in rows:
+        out += [float(v) for v in r["trajectory"].values()]
+        if r["intention"]:
+            out += [float(v) for v in r["intention"]["per_step"].values() if isinstance(v, (int, float))]
+    return out
+
+
+def test_same_seed_same_evaluation_numbers(shards, tmp_path):
+    a, b = scores(shards, tmp_path / "a", seed=5), scores(shards, tmp_path / "b", seed=5)
+    assert a and {r["decoding"] for r in a} == {"deterministic", "best_of_2"}
+    assert json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)
+    c = scores(shards, tmp_path / "c", seed=6)
+    na, nc = numbers(a), numbers(c)
+    assert any(math.isfinite(v) and v > 0 for v in na) and len(na) == len(nc)
+    assert na != nc
