@@ -1,0 +1,95 @@
+"""The ablation table: ``python results/jaad/ablation.py EVAL_DIR RUNS_DIR --out ablation.md``.
+
+EVAL_DIR holds one ``ptinet evaluate --json`` file per run (``<run>.json``, the default split's
+validation set, ptinet protocol, deterministic decoding); RUNS_DIR the run folders, whose
+``metrics.jsonl`` give wall time and samples/s. Each row says what changed against the row it
+is compared with; constant velocity is scored on the same windows in each file.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+ROWS = (  # run, what it is, compared with
+    ("abl_velocity", "paper output (velocities), stride 16, crossing-in-obs windows dropped", None),
+    ("abl_residual", "residual on constant velocity", "abl_velocity"),
+    ("abl_residual_novae", "residual, plain LSTM encoders (no VAE)", "abl_residual"),
+    ("abl_residual_noego", "residual, no ego-vehicle input", "abl_residual"),
+    ("abl_residual_nocontext", "residual, no context (trajectory only)", "abl_residual"),
+    ("default", "residual, train stride 8 + crossing-in-obs windows kept (chosen)", "abl_residual"),
+)
+SETS = ("0.5s", "1.0s", "1.5s")
+
+
+def scores(path: Path) -> dict:
+    """{(method, window_set): row} of the deterministic rows of one evaluation."""
+    data = json.loads(path.read_text(encoding="utf-8"))
+    out = {}
+    for r in data["results"]:
+        if r["decoding"] != "deterministic":
+            continue
+        name = "model" if r["source"] == "checkpoint" else r["method"]
+        out[(name, r["window_set"])] = r
+    return out
+
+
+def timing(run: Path) -> tuple[float, float]:
+    """(wall seconds of all epochs, mean samples/s) from a run's metrics.jsonl."""
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text(encoding="utf-8").splitlines()]
+    wall = sum(r["time_s"] for r in rows)
+    return wall, sum(r["samples_per_s"] for r in rows) / len(rows)
+
+
+def fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.2f}"
+
+
+def table(eval_dir: Path, runs: Path) -> str:
+    header = ["run", "change", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS), "F1 step 1.5s",
+              "AUC step 1.5s", "vs compared: ADE 1.5s", "wall s", "samples/s"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    found = {name: scores(eval_dir / f"{name}.json") for name, _, _ in ROWS if (eval_dir / f"{name}.json").exists()}
+    cv = next(iter(found.values()), {})
+    cells = ["constant_velocity", "baseline, same windows"]
+    cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("ade")) for s in SETS]
+    cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("fde")) for s in SETS]
+    lines.append("| " + " | ".join(cells + ["-", "-", "-", "-", "-"]) + " |")
+    for name, what, base in ROWS:
+        if name not in found:
+            lines.append(f"| {name} | {what} | not run |" + " |" * (len(header) - 3))
+            continue
+        s = found[name]
+        ade = [s[("model", w)]["trajectory"]["ade"] for w in SETS]
+        fde = [s[("model", w)]["trajectory"]["fde"] for w in SETS]
+        intent = (s[("model", "1.5s")].get("intention") or {}).get("per_step", {})
+        delta = "-"
+        if base in found:
+            ref = found[base][("model", "1.5s")]["trajectory"]["ade"]
+            delta = f"{100 * (ade[2] - ref) / ref:+.1f} %"
+        wall, sps = timing(runs / name)
+        cells = [name, what, *map(fmt, ade), *map(fmt, fde), fmt(intent.get("f1")), fmt(intent.get("roc_auc")), delta,
+                 f"{wall:.0f}", f"{sps:.0f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("eval_dir", type=Path)
+    parser.add_argument("runs", type=Path)
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    text = ("# Ablations (JAAD default split, validation set, ptinet protocol, deterministic)\n\n"
+            "2-core CPU, no GPU, shared with other work (timings swing); every run 10 epochs, hidden 128, batch 32, "
+            "lr 1e-3, seed 0, 1 thread. Chosen by validation only; the test set is scored once, for the chosen "
+            "configuration.\n\n" + table(args.eval_dir, args.runs) + "\n")
+    tmp = args.out.with_name(f".{args.out.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, args.out)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
