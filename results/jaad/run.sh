@@ -46,16 +46,16 @@ main_runs() {
     train default "${MAIN[@]}" --scheme default
     train ptinet70 "${MAIN[@]}" --scheme ptinet70
     for run in default ptinet70; do
+        python "$RES/slim_checkpoint.py" "$RUNS/$run/best.pt" "$RES/best_${run}.pt"  # no optimiser state: < 25 MB
         for protocol in ptinet pie; do
-            ptinet evaluate "$SHARDS" --checkpoint "$RUNS/$run/best.pt" --split-scheme "$run" --protocol "$protocol" \
+            ptinet evaluate "$SHARDS" --checkpoint "$RES/best_${run}.pt" --split-scheme "$run" --protocol "$protocol" \
                 --samples 0 --no-progress --json "$RES/eval_${run}_${protocol}.json" \
                 --markdown "$RES/eval_${run}_${protocol}.md" > /dev/null
         done
         cp "$RUNS/$run/metrics.jsonl" "$RES/metrics_${run}.jsonl"
         ptinet render curves "$RUNS/$run/metrics.jsonl" --out "$RES/curves_${run}.png"
-        cp "$RUNS/$run/best.pt" "$RES/best_${run}.pt"
     done
-    ptinet render window "$SHARDS" --checkpoint "$RUNS/default/best.pt" --clip "$FIGURE_CLIP" --out "$RES/window_default.png"
+    ptinet render window "$SHARDS" --checkpoint "$RES/best_default.pt" --clip "$FIGURE_CLIP" --out "$RES/window_default.png"
 }
 
 ablations() {  # default split, chosen by validation: each row changes one thing
