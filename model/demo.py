@@ -57,11 +57,12 @@ class DemoConfig:
             raise ValueError(f"DemoConfig.clips must be >= 3 (one each for train, val and test), got {self.clips}")
 
     def model(self) -> ModelConfig:
-        """A small PTINet with every input on: frames and flow pooled 4x, ResNet-18 on the flow."""
+        """A small PTINet with every input on: ResNet-18 on the flow, frames and flow pooled 8x
+        (to 30x52: the flow ResNet is most of the demo's CPU time; 4x made training 40 % slower)."""
         size = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8, frame_feature=16, flow_feature=16,
                     conv_filters=4) if self.tiny else dict(hidden=64, latent=16, decoder_hidden=64, attributes_hidden=16,
                                                             frame_feature=64, flow_feature=64, conv_filters=8)
-        return ModelConfig(**size, flow_backbone="resnet18", frame_downsample=4, flow_downsample=4)
+        return ModelConfig(**size, flow_backbone="resnet18", frame_downsample=8, flow_downsample=8)
 
 
 @dataclass
