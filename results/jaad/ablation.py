@@ -53,20 +53,20 @@ def table(eval_dir: Path, runs: Path) -> str:
     found = {name: scores(eval_dir / f"{name}.json") for name, _, _ in ROWS if (eval_dir / f"{name}.json").exists()}
     cv = next(iter(found.values()), {})
     cells = ["constant_velocity", "baseline, same windows"]
-    cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("ade")) for s in SETS]
-    cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("fde")) for s in SETS]
+    cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("ADE")) for s in SETS]
+    cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("FDE")) for s in SETS]
     lines.append("| " + " | ".join(cells + ["-", "-", "-", "-", "-"]) + " |")
     for name, what, base in ROWS:
         if name not in found:
             lines.append(f"| {name} | {what} | not run |" + " |" * (len(header) - 3))
             continue
         s = found[name]
-        ade = [s[("model", w)]["trajectory"]["ade"] for w in SETS]
-        fde = [s[("model", w)]["trajectory"]["fde"] for w in SETS]
+        ade = [s[("model", w)]["trajectory"]["ADE"] for w in SETS]
+        fde = [s[("model", w)]["trajectory"]["FDE"] for w in SETS]
         intent = (s[("model", "1.5s")].get("intention") or {}).get("per_step", {})
         delta = "-"
         if base in found:
-            ref = found[base][("model", "1.5s")]["trajectory"]["ade"]
+            ref = found[base][("model", "1.5s")]["trajectory"]["ADE"]
             delta = f"{100 * (ade[2] - ref) / ref:+.1f} %"
         wall, sps = timing(runs / name)
         cells = [name, what, *map(fmt, ade), *map(fmt, fde), fmt(intent.get("f1")), fmt(intent.get("roc_auc")), delta,

@@ -56,6 +56,7 @@ main_runs() {
         ptinet render curves "$RUNS/$run/metrics.jsonl" --out "$RES/curves_${run}.png"
     done
     ptinet render window "$SHARDS" --checkpoint "$RES/best_default.pt" --clip "$FIGURE_CLIP" --out "$RES/window_default.png"
+    python "$RES/summary.py" "$RES" > /dev/null
 }
 
 ablations() {  # default split, chosen by validation: each row changes one thing

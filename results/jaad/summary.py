@@ -1,0 +1,101 @@
+"""``python results/jaad/summary.py RESULTS_DIR``: results/jaad/summary.md from the ``ptinet evaluate``
+JSON files (``eval_<split>_ptinet.json``, ``eval_<split>_pie.json``): the model beside constant velocity
+(same windows, same run) and the paper's figures, and the intention metrics beside the baselines."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+SPLITS = ("default", "ptinet70")
+SETS = ("0.5s", "1.0s", "1.5s")
+PAPER = {"ADE": (11.25, 22.26, 42.05), "FDE": (20.60, 46.30, 98.23)}  # PTINet, JAAD, full model
+INTENTION = ("majority_class", "logistic_regression", "model")
+
+
+def rows(path: Path) -> dict:
+    out = {}
+    for r in json.loads(path.read_text(encoding="utf-8"))["results"]:
+        if r["decoding"] == "deterministic":
+            out[("model" if r["source"] == "checkpoint" else r["method"], r["window_set"])] = r
+    return out
+
+
+def f(v, digits=2) -> str:
+    return "n/a" if v is None else f"{v:.{digits}f}"
+
+
+def trajectory(res: Path) -> list[str]:
+    head = ["split", "method", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS)]
+    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for split in SPLITS:
+        p = res / f"eval_{split}_ptinet.json"
+        if not p.exists():
+            continue
+        r = rows(p)
+        for name in ("constant_velocity", "model"):
+            cells = [split, name]
+            for m in ("ADE", "FDE"):
+                for s in SETS:
+                    v, cv = r[(name, s)]["trajectory"][m], r[("constant_velocity", s)]["trajectory"][m]
+                    cells.append(f(v) if name == "constant_velocity" else f"{f(v)} ({100 * (v - cv) / cv:+.1f} %)")
+            out.append("| " + " | ".join(cells) + " |")
+        n = ", ".join(f"{s}: {r[('model', s)]['n_windows']}" for s in SETS)
+        out.append(f"| {split} | windows | {n} |" + " |" * 5)
+    out.append("| ptinet70 (paper) | PTINet full model | " + " | ".join(f(v) for m in ("ADE", "FDE") for v in PAPER[m]) + " |")
+    return out
+
+
+def intention(res: Path) -> list[str]:
+    head = ["split", "horizon", "method", "F1 step", "F1 window", "bal. acc. step", "ROC-AUC step", "AP step",
+            "positive rate step", "positive rate window"]
+    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for split in SPLITS:
+        p = res / f"eval_{split}_ptinet.json"
+        if not p.exists():
+            continue
+        r = rows(p)
+        for s in SETS:
+            for name in INTENTION:
+                i = r[(name, s)]["intention"]
+                st, w = i["per_step"], i["per_window"]
+                out.append("| " + " | ".join([split, s, name, f(st["f1"], 3), f(w["f1"], 3), f(st["balanced_accuracy"], 3),
+                                                f(st["roc_auc"], 3), f(st["average_precision"], 3),
+                                                f(st["positive_rate"], 3), f(w["positive_rate"], 3)]) + " |")
+    return out
+
+
+def pie(res: Path) -> list[str]:
+    head = ["split", "method", "N", "MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
+    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for split in SPLITS:
+        p = res / f"eval_{split}_pie.json"
+        if not p.exists():
+            continue
+        for (name, s), r in rows(p).items():
+            t = r.get("trajectory")
+            if t:
+                out.append("| " + " | ".join([split, name, str(r["n_windows"]), *(f(t[k], 0) for k in
+                                                ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"))]) + " |")
+    return out
+
+
+def main() -> None:
+    res = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("results/jaad")
+    text = "\n".join([
+        "# JAAD, annotations only (trajectory + context, no frames or flow)", "",
+        "Test sets, deterministic decoding; constant velocity on the same windows in the same run "
+        "(percentages: the model against it). Paper figures: PTINet full model (frames + flow), ptinet70 split.", "",
+        "## Trajectory (ptinet protocol, pixels)", "", *trajectory(res), "",
+        "## Intention (ptinet protocol, pooled over the whole test set, threshold 0.5)", "", *intention(res), "",
+        "## pie protocol (obs 15, 45 frames, all pedestrians)", "", *pie(res), ""])
+    out = res / "summary.md"
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, out)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
