@@ -18,7 +18,9 @@ ROWS = (  # run, what it is, compared with
     ("abl_residual_novae", "residual, plain LSTM encoders (no VAE)", "abl_residual"),
     ("abl_residual_noego", "residual, no ego-vehicle input", "abl_residual"),
     ("abl_residual_nocontext", "residual, no context (trajectory only)", "abl_residual"),
-    ("default", "residual, train stride 8 + crossing-in-obs windows kept (chosen)", "abl_residual"),
+    ("main_vae", "residual, train stride 8 + crossing-in-obs windows kept", "abl_residual"),
+    ("default", "main_vae without VAE (plain LSTM encoders): the chosen configuration", "main_vae"),
+    ("main_novae_nocontext", "chosen, no context (trajectory only)", "default"),
 )
 SETS = ("0.5s", "1.0s", "1.5s")
 
@@ -84,7 +86,7 @@ def main() -> None:
     text = ("# Ablations (JAAD default split, validation set, ptinet protocol, deterministic)\n\n"
             "2-core CPU, no GPU, shared with other work (timings swing); every run 10 epochs, hidden 128, batch 32, "
             "lr 1e-3, seed 0, 1 thread. Chosen by validation only; the test set is scored once, for the chosen "
-            "configuration.\n\n" + table(args.eval_dir, args.runs) + "\n")
+            "configuration. \"vs compared\": the change in ADE at 1.5 s against the run named in ROWS (ablation.py).\n\n" + table(args.eval_dir, args.runs) + "\n")
     tmp = args.out.with_name(f".{args.out.name}.tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, args.out)

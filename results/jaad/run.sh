@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Reproduces results/jaad/: real JAAD annotations (no videos: trajectory + local context, no frames or
 # flow) -> shards -> the chosen model on the default and ptinet70 splits -> ptinet and pie protocols ->
-# ablations on the default split's validation set -> figures.
+# ablations on the default split's validation set -> figures. The ablations use the shards and the
+# chosen default run of `main`.
 #
 #   bash results/jaad/run.sh                 # everything (about 1.5 h on a busy 2-core CPU)
 #   bash results/jaad/run.sh main            # only shards + the two chosen runs + their evaluations
@@ -21,7 +22,7 @@ WHAT=${1:-all}
 FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default split's test set
 
 SIZE=(--hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1 --no-progress)
-MAIN=("${SIZE[@]}" --trajectory-output residual_cv --train-stride 8 --keep-crossing-obs)
+MAIN=("${SIZE[@]}" --trajectory-output residual_cv --train-stride 8 --keep-crossing-obs --no-vae)  # chosen on val
 
 shards() {
     if [ ! -d "$SHARDS" ]; then
@@ -67,8 +68,11 @@ ablations() {  # default split, chosen by validation: each row changes one thing
     train abl_residual_noego "${SIZE[@]}" --trajectory-output residual_cv --no-ego
     train abl_residual_nocontext "${SIZE[@]}" --trajectory-output residual_cv --no-behaviour --no-scene \
         --no-attributes --no-ego
+    train main_vae "${SIZE[@]}" --trajectory-output residual_cv --train-stride 8 --keep-crossing-obs
+    train main_novae_nocontext "${MAIN[@]}" --no-behaviour --no-scene --no-attributes --no-ego
     mkdir -p "$WORK/abl"
-    for run in abl_velocity abl_residual abl_residual_novae abl_residual_noego abl_residual_nocontext default; do
+    for run in abl_velocity abl_residual abl_residual_novae abl_residual_noego abl_residual_nocontext main_vae default \
+            main_novae_nocontext; do
         ptinet evaluate "$SHARDS" --checkpoint "$RUNS/$run/best.pt" --split val --samples 0 --no-progress \
             --baseline constant_velocity --json "$WORK/abl/$run.json" > /dev/null
     done
