@@ -9,6 +9,9 @@ own normalisation so that a checkpoint alone turns windows into pixels:
   per-coordinate standard deviation over the training windows. Predicted
   velocities are multiplied back by ``vel_std``, summed from the last observed
   box and multiplied by the image size: predictions come out in pixels.
+  With ``trajectory_output="residual_cv"`` the decoder's output is added to the
+  observation's mean velocity (the constant-velocity baseline's), so it learns
+  a correction to constant velocity; its head starts at zero (exactly CV).
 * categorical group columns are one-hot (width from ``data_manifest``,
   code -1 -> all zeros); numeric columns are standardised with the training
   windows' mean and standard deviation (NaN -> 0 after standardising).
