@@ -34,3 +34,26 @@ def pie_attributes_root(tmp_path_factory) -> Path:
     with zipfile.ZipFile(PIE_ZIP) as z:
         z.extractall(dest)
     return dest
+
+
+# The fault, disk-full and concurrency tests share one scenario of each stage
+# (tests/faultkit.py), built once per session by faultkit.shared.
+@pytest.fixture(scope="module")
+def extract_scn(tmp_path_factory):
+    from faultkit import ExtractScenario, shared
+
+    return shared(ExtractScenario, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def flow_scn(tmp_path_factory):
+    from faultkit import FlowScenario, shared
+
+    return shared(FlowScenario, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def train_scn(tmp_path_factory):
+    from faultkit import TrainScenario, shared
+
+    return shared(TrainScenario, tmp_path_factory)

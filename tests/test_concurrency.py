@@ -19,17 +19,7 @@ import pytest
 from click.testing import CliRunner
 
 import cli
-from faultkit import REPO, ExtractScenario, FlowScenario, cli_command, lock_held_by, shared, snapshot
-
-
-@pytest.fixture(scope="module")
-def extract_scn(tmp_path_factory) -> ExtractScenario:
-    return shared(ExtractScenario, tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def flow_scn(tmp_path_factory) -> FlowScenario:
-    return shared(FlowScenario, tmp_path_factory)
+from faultkit import REPO, cli_command, lock_held_by, snapshot
 
 
 @contextmanager

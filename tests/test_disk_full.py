@@ -22,8 +22,7 @@ import pytest
 import torch
 
 import model.checkpoint as checkpoint_mod
-from faultkit import (ExtractScenario, FlowScenario, can_mount_tmpfs, run_on_full_disk, shard_temporaries, shared,
-                      snapshot)
+from faultkit import can_mount_tmpfs, run_on_full_disk, shard_temporaries, snapshot
 from model.checkpoint import load_checkpoint
 from model.config import TrainConfig
 from model.network import ModelConfig
@@ -35,16 +34,6 @@ from pipeline.status import stage_status
 
 torch.set_num_threads(1)
 NO_SPACE = "No space left on device"
-
-
-@pytest.fixture(scope="module")
-def extract_scn(tmp_path_factory) -> ExtractScenario:
-    return shared(ExtractScenario, tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def flow_scn(tmp_path_factory) -> FlowScenario:
-    return shared(FlowScenario, tmp_path_factory)
 
 
 def enospc() -> OSError:

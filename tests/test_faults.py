@@ -19,8 +19,7 @@ import pytest
 import torch
 
 import model.train as train_mod
-from faultkit import (ExtractScenario, FlowScenario, TrainScenario, commit_crash, count_commits, random_kill,
-                      shard_temporaries, shared, snapshot)
+from faultkit import commit_crash, count_commits, random_kill, shard_temporaries, snapshot
 from model.config import TrainConfig
 from model.network import ModelConfig
 from model.train import run_train
@@ -29,21 +28,6 @@ from pipeline.schema import ShardError, list_shards
 
 torch.set_num_threads(1)
 SLOW_SEEDS = [1, 2, 3, 4]
-
-
-@pytest.fixture(scope="module")
-def extract_scn(tmp_path_factory) -> ExtractScenario:
-    return shared(ExtractScenario, tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def flow_scn(tmp_path_factory) -> FlowScenario:
-    return shared(FlowScenario, tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def train_scn(tmp_path_factory) -> TrainScenario:
-    return shared(TrainScenario, tmp_path_factory)
 
 
 def assert_recovered(outcome) -> None:
