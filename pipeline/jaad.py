@@ -13,7 +13,7 @@ import numpy as np
 from data_manifest import UNKNOWN_CODE, Manifest, UnknownLabel
 
 from .record import AnnotationError, TrackRows, TrackSegment, cut_segments
-from .xmlio import attr_float, attr_int, check_box, read_xml
+from .xmlio import attr_int, cvat_boxes, read_xml
 
 NAME = "jaad"
 DEFAULT_ROOT = "data/JAAD"
@@ -193,23 +193,9 @@ def parse_clip(root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bo
         if label not in labels:
             continue
         rows = None
-        for box in tr.iter("box"):
-            f = attr_int(path, box, "frame", f"{label} box")
-            attrs = {a.get("name"): (a.text or "").strip() for a in box.iter("attribute")}
-            pid = attrs.get("id")
-            if not pid:
-                raise AnnotationError(path, f"frame {f}: {label} box without an id attribute")
+        for pid, f, attrs, xyxy, where, _ in cvat_boxes(path, tr, n_frames):
             if rows is None:
                 rows = TrackRows(ped_id=pid, label=label)
-            elif pid != rows.ped_id:
-                raise AnnotationError(path, f"frame {f}: track {rows.ped_id!r} changes id to {pid!r}")
-            where = f"track {pid!r} frame {f}"
-            if box.get("outside", "0") == "1":
-                continue  # no box in this frame: a gap, cut into segments below
-            if not 0 <= f < n_frames:
-                raise AnnotationError(path, f"{where}: frame outside the clip's {n_frames} frames")
-            xyxy = [attr_float(path, box, k, where) for k in ("xtl", "ytl", "xbr", "ybr")]
-            check_box(path, xyxy, where)
             rows.frames.append(f)
             rows.boxes.append(xyxy)
             rows.occlusion.append(_encode(path, occl, attrs.get("occlusion", "none"), where))

@@ -18,7 +18,7 @@ import numpy as np
 from data_manifest import Manifest, UnknownLabel
 
 from .record import AnnotationError, TrackRows, TrackSegment, cut_segments
-from .xmlio import attr_float, attr_int, check_box, read_xml
+from .xmlio import attr_float, attr_int, box_attributes, cvat_boxes, read_xml
 
 NAME = "pie"
 DEFAULT_ROOT = "data/PIE"
@@ -123,10 +123,6 @@ def parse_obd_file(path: Path, manifest: Manifest) -> dict[int, list[float]]:
     return table
 
 
-def _box_attrs(box) -> dict[str, str]:
-    return {a.get("name"): (a.text or "").strip() for a in box.iter("attribute")}
-
-
 class _Scene:
     """Accumulates the scene objects seen per frame, then encodes the manifest's scene columns."""
 
@@ -149,7 +145,7 @@ class _Scene:
         obj_type = None
         for box in track.iter("box"):
             f = attr_int(self.path, box, "frame", f"{label} box")
-            attrs = _box_attrs(box)
+            attrs = box_attributes(box)
             obj_type = attrs.get("type", obj_type)
             if box.get("outside", "0") == "1":
                 continue
@@ -204,23 +200,9 @@ def _pedestrian_rows(path: Path, track, manifest: Manifest, n_frames: int) -> Tr
     cross_col, values = manifest.crossing["column"], manifest.crossing["values"]
     occl = manifest.occlusion
     rows = None
-    for box in track.iter("box"):
-        f = attr_int(path, box, "frame", "pedestrian box")
-        attrs = _box_attrs(box)
-        pid = attrs.get("id")
-        if not pid:
-            raise AnnotationError(path, f"frame {f}: pedestrian box without an id attribute")
+    for pid, f, attrs, xyxy, where, box in cvat_boxes(path, track, n_frames):
         if rows is None:
             rows = TrackRows(ped_id=pid, label=PEDESTRIAN_LABEL)
-        elif pid != rows.ped_id:
-            raise AnnotationError(path, f"frame {f}: track {rows.ped_id!r} changes id to {pid!r}")
-        if box.get("outside", "0") == "1":
-            continue  # not a box: a gap, cut into segments later
-        where = f"track {pid!r} frame {f}"
-        if not 0 <= f < n_frames:
-            raise AnnotationError(path, f"{where}: frame outside the clip's {n_frames} frames")
-        xyxy = [attr_float(path, box, k, where) for k in ("xtl", "ytl", "xbr", "ybr")]
-        check_box(path, xyxy, where)
         occlusion = attrs.get("occlusion", "part" if box.get("occluded", "0") == "1" else "none")
         behaviour = []
         for c in cols:

@@ -75,3 +75,38 @@ def check_box(path: Path, box: list[float], where: str) -> None:
         raise AnnotationError(path, f"{where}: box {box} is empty or inverted (need x2 > x1 and y2 > y1)")
     if max(abs(v) for v in box) > 1e5:
         raise AnnotationError(path, f"{where}: box {box} is implausibly far outside the image")
+
+
+def box_attributes(box: ET.Element) -> dict[str, str]:
+    """A CVAT ``<box>``'s child ``<attribute name=...>`` elements as name -> stripped text."""
+    return {a.get("name"): (a.text or "").strip() for a in box.iter("attribute")}
+
+
+def cvat_boxes(path: Path, track: ET.Element, n_frames: int):
+    """Yield ``(ped_id, frame, attrs, xyxy, where, box)`` for each box of a CVAT ``<track>``.
+
+    Checks what JAAD's and PIE's dumps share: every box has an integer frame and
+    an ``id`` attribute that stays the same along the track; a box that is a box
+    lies in the clip's ``n_frames`` and has finite, non-inverted corners. Boxes
+    with ``outside="1"`` are gaps and are not yielded (segments are cut there).
+    """
+    label = track.get("label")
+    track_id = None
+    for box in track.iter("box"):
+        f = attr_int(path, box, "frame", f"{label} box")
+        attrs = box_attributes(box)
+        pid = attrs.get("id")
+        if not pid:
+            raise AnnotationError(path, f"frame {f}: {label} box without an id attribute")
+        if track_id is None:
+            track_id = pid
+        elif pid != track_id:
+            raise AnnotationError(path, f"frame {f}: track {track_id!r} changes id to {pid!r}")
+        if box.get("outside", "0") == "1":
+            continue
+        where = f"track {pid!r} frame {f}"
+        if not 0 <= f < n_frames:
+            raise AnnotationError(path, f"{where}: frame outside the clip's {n_frames} frames")
+        xyxy = [attr_float(path, box, k, where) for k in ("xtl", "ytl", "xbr", "ybr")]
+        check_box(path, xyxy, where)
+        yield pid, f, attrs, xyxy, where, box
