@@ -23,7 +23,7 @@ import numpy as np
 from data_manifest import Manifest, UnknownLabel, load
 
 from .record import AnnotationError, TrackRows, TrackSegment, cut_segments
-from .xmlio import check_box
+from .xmlio import check_box, finite_float
 
 NAME = "titan"
 DEFAULT_ROOT = "data/TITAN"
@@ -140,16 +140,6 @@ def _column_index(path: Path, header: list[str], manifest: Manifest) -> dict[str
     return {key: names.index(c) for key, c in wanted.items()}
 
 
-def _number(path: Path, raw: str, name: str, where: str) -> float:
-    try:
-        value = float(raw)
-    except ValueError:
-        raise AnnotationError(path, f"{where}: {name} is not a number: {raw!r}") from None
-    if not math.isfinite(value):
-        raise AnnotationError(path, f"{where}: {name} is not finite: {raw!r}")
-    return value
-
-
 def _frame_index(path: Path, raw: str, step: int, where: str) -> int:
     m = FRAME_RE.fullmatch(raw.strip())
     if m is None:
@@ -191,7 +181,7 @@ class _Layout:
 def _person(path: Path, row: list[str], lay: _Layout, where: str):
     """One person row -> (box, behaviour codes, age, crossing 0/1), or an AnnotationError naming ``where``."""
     idx = lay.index
-    top, left, h, w = (_number(path, row[idx[k]], k, where) for k in ("top", "left", "height", "width"))
+    top, left, h, w = (finite_float(path, row[idx[k]], k, where) for k in ("top", "left", "height", "width"))
     box = [left, top, left + w, top + h]
     check_box(path, box, where)
     age = row[idx["age"]].strip()

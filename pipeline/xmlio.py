@@ -42,18 +42,23 @@ def read_xml(path: Path, *, max_bytes: int = MAX_XML_BYTES) -> ET.Element:
         raise AnnotationError(path, f"cannot parse: {e}") from None
 
 
+def finite_float(path: Path, raw: str, what: str, where: str) -> float:
+    """``raw`` as a finite float, or an :class:`AnnotationError` naming ``where`` and ``what``."""
+    try:
+        value = float(raw)
+    except ValueError:
+        raise AnnotationError(path, f"{where}: {what} is not a number: {raw!r}") from None
+    if not math.isfinite(value):
+        raise AnnotationError(path, f"{where}: {what} is not finite: {raw!r}")
+    return value
+
+
 def attr_float(path: Path, elem: ET.Element, name: str, where: str) -> float:
     """A finite float attribute of ``elem``, or an :class:`AnnotationError` naming ``where``."""
     raw = elem.get(name)
     if raw is None:
         raise AnnotationError(path, f"{where}: missing attribute {name!r}")
-    try:
-        value = float(raw)
-    except ValueError:
-        raise AnnotationError(path, f"{where}: attribute {name!r} is not a number: {raw!r}") from None
-    if not math.isfinite(value):
-        raise AnnotationError(path, f"{where}: attribute {name!r} is not finite: {raw!r}")
-    return value
+    return finite_float(path, raw, f"attribute {name!r}", where)
 
 
 def attr_int(path: Path, elem: ET.Element, name: str, where: str) -> int:
