@@ -8,6 +8,11 @@ from pathlib import Path
 
 import pytest
 
+# Two cores are shared by the whole suite: torch (imported later by the test
+# modules, and by the CLI subprocesses they start) uses one thread unless a
+# test or the trainer's `--threads` asks for more.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("PTINET_SHARED", REPO.parent / "shared"))
 JAAD_TAR = SHARED / "data" / "jaad" / "JAAD-annotations.tar.xz"

@@ -15,7 +15,6 @@ from model.train import run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import make_shards
 
-torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="module")

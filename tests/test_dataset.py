@@ -13,7 +13,6 @@ from model.windows import WindowSpec, load_windows
 from model_shards import make_shards
 from pipeline.schema import FLOW_SCALE, ShardError
 
-torch.set_num_threads(1)
 SPEC = WindowSpec(obs_len=16, horizon=15, stride=16)
 
 

@@ -32,7 +32,6 @@ from pipeline import schema
 from pipeline.schema import list_shards
 from pipeline.status import stage_status
 
-torch.set_num_threads(1)
 NO_SPACE = "No space left on device"
 
 

@@ -11,7 +11,6 @@ from model.encoders import (
     AttributeMLP, ConvLSTMCell, FlowEncoder, FrameEncoder, LSTMEncoder, LSTMVAE, gaussian_kl, gaussian_nll,
 )
 
-torch.set_num_threads(1)
 
 
 def test_kl_closed_form_known_cases():

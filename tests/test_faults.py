@@ -16,7 +16,6 @@ from pathlib import Path
 
 import h5py
 import pytest
-import torch
 
 import model.train as train_mod
 from faultkit import commit_crash, count_commits, random_kill, shard_temporaries, snapshot
@@ -26,7 +25,6 @@ from model.train import run_train
 from model_shards import make_shards
 from pipeline.schema import ShardError, list_shards
 
-torch.set_num_threads(1)
 SLOW_SEEDS = [1, 2, 3, 4]
 
 

@@ -21,14 +21,6 @@ SHIFT = (3, -2)  # content moves by +3 px in x and -2 px in y per frame
 MARGIN = 32
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def textured(seed=0) -> np.ndarray:
     """A smooth random RGB texture larger than a frame, so shifted crops stay inside it."""
     rng = np.random.default_rng(seed)

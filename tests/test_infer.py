@@ -14,7 +14,6 @@ from model.windows import WindowSpec, load_windows
 from model_shards import make_shards
 from pipeline.schema import ShardError
 
-torch.set_num_threads(1)
 SMALL = dict(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
 
 

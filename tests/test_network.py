@@ -10,7 +10,6 @@ import torch
 import data_manifest
 from model.network import GroupCoder, LossWeights, ModelConfig, PTINet, StepDecoder, ptinet_loss
 
-torch.set_num_threads(1)
 SMALL = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
 
 

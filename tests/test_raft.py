@@ -7,14 +7,6 @@ from pipeline import raft
 from pipeline.raft import MissingWeights, RaftFlow, RaftInput
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def test_input_scaling_and_padding():
     frames = torch.zeros(2, 240, 420, 3, dtype=torch.uint8)
     frames[:, :, -1] = 255  # last column white

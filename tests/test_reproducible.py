@@ -6,7 +6,6 @@ import json
 import math
 
 import pytest
-import torch
 
 from model.config import TrainConfig
 from model.evaluate import EvaluateConfig, run_evaluate
@@ -14,7 +13,6 @@ from model.network import ModelConfig
 from model.train import run_train
 from model_shards import make_shards
 
-torch.set_num_threads(1)
 TINY = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4, trajectory_output="residual_cv")
 
 

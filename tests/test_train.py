@@ -19,7 +19,6 @@ from model.train import TrainingDiverged, run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import make_shards
 
-torch.set_num_threads(1)
 TINY = ModelConfig(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
 
 
