@@ -8,6 +8,8 @@ Each module (``pipeline.jaad``, ``pipeline.pie``, ``pipeline.titan``) provides:
 * ``video_path(root, clip) -> Path``: where the clip's video (or frame folder) would be;
 * ``read_split_lists(root) -> dict[scheme, dict[clip, split]]``: the dataset's own split files;
 * ``parse_clip(root, clip, manifest, *, all_pedestrians=False, **options) -> list[TrackSegment]``.
+* optionally ``image_file(root, clip, frame, manifest) -> Path``, for datasets whose
+  ``video_path`` is a folder of images (TITAN): the image of an annotated frame.
 """
 from __future__ import annotations
 
