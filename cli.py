@@ -230,8 +230,17 @@ def sample_cmd(out, clips, frames, size, seed):
 @click.option("--lr-power", type=float, default=0.9, show_default=True, help="Power of the polynomial decay.")
 @click.option("--eps", type=float, default=1e-9, show_default=True, help="Adam epsilon.")
 @click.option("--weight-decay", type=float, default=1e-4, show_default=True)
-@click.option("--lambda-traj", type=float, default=1.0, show_default=True, help="Weight of beta*KL + RMSE + recon.")
+@click.option("--lambda-traj", type=float, default=1.0, show_default=True,
+              help="Weight of beta*KL + trajectory loss + recon.")
+@click.option("--trajectory-loss", type=click.Choice(["rmse", "displacement"]), default="rmse", show_default=True,
+              help="RMSE of image-normalised boxes (the paper's), or mean centre + size displacement "
+                   "in image heights (what ADE scores).")
 @click.option("--lambda-int", type=float, default=1.0, show_default=True, help="Weight of the intention BCE.")
+@click.option("--pos-weight", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="BCE weight of crossing targets (e.g. negatives/positives of the training steps).")
+@click.option("--onset-only/--all-windows-bce", default=False, show_default=True,
+              help="Leave windows already crossing during observation out of the intention BCE "
+                   "(the protocols score crossing onset only).")
 @click.option("--beta", type=float, default=1.0, show_default=True, help="Weight of the VAE KL terms.")
 @click.option("--lambda-recon", type=float, default=1.0, show_default=True, help="Weight of the VAE reconstruction NLL.")
 @click.option("--frames/--no-frames", default=None, help="Use the frame ConvLSTM [default: when every shard has frames].")
@@ -265,8 +274,8 @@ def sample_cmd(out, clips, frames, size, seed):
               help="Stop each epoch after this many batches (smoke runs); 0 = all.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
 def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride, val_stride,
-              drop_crossing_obs, epochs, batch_size, lr, lr_power, eps, weight_decay, lambda_traj, lambda_int, beta,
-              lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden,
+              drop_crossing_obs, epochs, batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss,
+              lambda_int, pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden,
               flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last,
               trajectory_output, seed, device, threads, workers, max_batches, progress):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
@@ -279,7 +288,7 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
     """
     from model.checkpoint import CheckpointError
     from model.config import TrainConfig
-    from model.network import LossWeights, ModelConfig
+    from model.network import LossConfig, ModelConfig
     from model.train import TrainingDiverged, run_train
     from pipeline.schema import ShardError
 
@@ -290,7 +299,8 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
             drop_crossing_in_obs=drop_crossing_obs, epochs=epochs, batch_size=batch_size, lr=lr, eps=eps,
             weight_decay=weight_decay, lr_power=lr_power, seed=seed, device=device, threads=threads, workers=workers,
             frames=frames, flow=flow, max_batches=max_batches, resume=resume, progress=progress,
-            loss=LossWeights(lambda_traj=lambda_traj, lambda_int=lambda_int, beta=beta, lambda_recon=lambda_recon),
+            loss=LossConfig(lambda_traj=lambda_traj, lambda_int=lambda_int, beta=beta, lambda_recon=lambda_recon,
+                            trajectory=trajectory_loss, pos_weight=pos_weight, onset_only=onset_only),
             model=ModelConfig(hidden=hidden, latent=latent, decoder_hidden=decoder_hidden, use_vae=vae,
                               use_behaviour=behaviour, use_scene=scene, use_attributes=attributes, use_ego=ego,
                               flow_backbone=flow_backbone, flow_temporal=flow_temporal,
@@ -313,6 +323,16 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
 
 # --- ptinet: evaluate --------------------------------------------------------------------------
 
+def _threshold(text: str) -> float | None:
+    """``--threshold``: a probability, or ``val`` (None: chosen on the val split)."""
+    if text == "val":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise click.BadParameter(f"expected a probability in (0, 1) or 'val', got {text!r}", param_hint="--threshold") from None
+
+
 @main.command("evaluate")
 @click.argument("shards", type=click.Path(file_okay=False, exists=True))
 @click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
@@ -331,12 +351,15 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
               help="K for the model's best-of-K (0: deterministic only).")
 @click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the model's samples.")
+@click.option("--threshold", default="0.5", show_default=True, metavar="P|val",
+              help="Crossing probability at which a step counts as crossing, or `val`: each method's "
+                   "threshold of best per-step F1 on the val split (same window set), then applied as is.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write every number here.")
 @click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
 @click.option("--device", default="cpu", show_default=True, help="Where the checkpoint runs: cpu, cuda, cuda:N or auto.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the window sets.")
 def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, split_scheme, samples, batch_size, seed,
-                 json_out, md_out, device, progress):
+                 threshold, json_out, md_out, device, progress):
     """Score a checkpoint and/or baselines on SHARDS under a named protocol.
 
     Every method runs on the same windows; every metric is pooled over the
@@ -354,7 +377,7 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
                                 checkpoint=Path(checkpoint) if checkpoint else None,
                                 baselines=() if no_baselines else (tuple(baselines) or None),
                                 samples=samples, batch_size=batch_size, seed=seed, progress=progress,
-                                device=device)
+                                device=device, threshold=_threshold(threshold))
         result = run_evaluate(config)
     except ValueError as e:
         fail(str(e))

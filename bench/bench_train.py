@@ -45,7 +45,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import data_manifest  # noqa: E402
-from model.network import LossWeights, ModelConfig, PTINet, ptinet_loss  # noqa: E402
+from model.network import LossConfig, ModelConfig, PTINet, ptinet_loss  # noqa: E402
 
 BOX_TOL_PX, PROB_TOL = 2.0, 0.01  # bf16 / channels_last outputs must stay this close to fp32
 
@@ -145,7 +145,7 @@ def case_traj(args) -> dict:
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
 
     def step():
-        loss = ptinet_loss(model(batch, horizon=45), batch, LossWeights())["loss"]
+        loss = ptinet_loss(model(batch, horizon=45), batch, LossConfig())["loss"]
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -186,7 +186,7 @@ def case_full(args) -> dict:
 
     def step():
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=whole):
-            loss = ptinet_loss(net(batch, horizon=45), batch, LossWeights())["loss"]
+            loss = ptinet_loss(net(batch, horizon=45), batch, LossConfig())["loss"]
         opt.zero_grad()
         loss.float().backward()
         opt.step()

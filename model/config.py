@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
 
-from .network import LossWeights, ModelConfig
+from .network import LossConfig, ModelConfig
 
 # Fields that may differ between a run and its --resume (where and how fast, not what is learnt).
 RESUMABLE_CHANGES = frozenset({"epochs", "device", "threads", "workers", "resume", "progress"})
@@ -50,7 +50,7 @@ class TrainConfig:
     max_batches: int = 0
     resume: bool = False
     progress: bool = True
-    loss: LossWeights = field(default_factory=LossWeights)
+    loss: LossConfig = field(default_factory=LossConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self):
@@ -80,7 +80,7 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"TrainConfig: unknown fields {unknown}")
         d = dict(d)
-        d["loss"] = LossWeights(**d.get("loss", {}))
+        d["loss"] = LossConfig(**d.get("loss", {}))
         d["model"] = ModelConfig(**d.get("model", {}))
         return cls(**d)
 

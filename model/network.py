@@ -290,32 +290,70 @@ class PTINet(nn.Module):
         return {"boxes": boxes_norm * self._scale(batch), "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
 
 
+TRAJECTORY_LOSSES = ("rmse", "displacement")
+
+
 @dataclass(frozen=True)
-class LossWeights:
-    """``loss = lambda_traj * (beta * KL + RMSE + lambda_recon * recon) + lambda_int * BCE``."""
+class LossConfig:
+    """``loss = lambda_traj * (beta * KL + traj + lambda_recon * recon) + lambda_int * BCE``.
+
+    ``trajectory`` picks ``traj``: ``"rmse"`` (the paper's) is the root mean
+    squared error of the image-normalised future boxes; ``"displacement"`` is
+    the mean Euclidean distance between predicted and true box centres plus
+    that between box sizes (w, h), in units of the image height: the ADE the
+    protocols score, made independent of the image size.
+    ``pos_weight`` multiplies the BCE of crossing targets (the class balance).
+    ``onset_only`` leaves windows whose observation already contains crossing
+    out of the BCE: the protocols drop those windows, so what the intention
+    head is scored on is the onset of crossing, not its continuation.
+    """
 
     lambda_traj: float = 1.0
     lambda_int: float = 1.0
     beta: float = 1.0
     lambda_recon: float = 1.0
+    trajectory: str = "rmse"
+    pos_weight: float = 1.0
+    onset_only: bool = False
+
+    def __post_init__(self):
+        if self.trajectory not in TRAJECTORY_LOSSES:
+            raise ValueError(f"LossConfig.trajectory: expected one of {TRAJECTORY_LOSSES}, got {self.trajectory!r}")
+        if not self.pos_weight > 0:
+            raise ValueError(f"LossConfig.pos_weight must be > 0, got {self.pos_weight}")
 
 
-def ptinet_loss(out: dict, batch: dict, weights: LossWeights) -> dict[str, torch.Tensor]:
-    """Loss terms of one batch (each a scalar tensor), ``loss`` their weighted sum.
-
-    RMSE is over the image-normalised future boxes; BCE is over future steps
-    whose crossing code is 0 or 1 (code -1, unknown, is masked out); KL and the
-    reconstruction NLL are averaged over the batch.
-    """
+def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str) -> torch.Tensor:
+    """``kind`` (see :class:`LossConfig`) of predicted image-normalised boxes (B, n, 4) against the batch's."""
     scale = batch["image_size"].float().repeat(1, 2).unsqueeze(1)
     target = batch["future_boxes"].float() / scale
-    rmse = torch.sqrt(F.mse_loss(out["boxes_norm"], target) + 1e-12)
+    if kind == "rmse":
+        return torch.sqrt(F.mse_loss(boxes_norm, target) + 1e-12)
+    error = (boxes_norm - target) * scale / scale[..., 3:]  # pixels / image height
+    centre = (error[..., :2] + error[..., 2:]) / 2
+    size = error[..., 2:] - error[..., :2]
+    return (torch.sqrt((centre ** 2).sum(-1) + 1e-12) + torch.sqrt((size ** 2).sum(-1) + 1e-12)).mean()
+
+
+def ptinet_loss(out: dict, batch: dict, config: LossConfig) -> dict[str, torch.Tensor]:
+    """Loss terms of one batch (each a scalar tensor), ``loss`` their weighted sum.
+
+    BCE is over future steps whose crossing code is 0 or 1 (code -1, unknown,
+    is masked out; so are windows crossing during observation with
+    ``onset_only``), positives weighted by ``pos_weight``; KL and the
+    reconstruction NLL are averaged over the batch.
+    """
+    traj = trajectory_loss(out["boxes_norm"], batch, config.trajectory)
     cross = batch["future_crossing"]
     mask = cross >= 0
+    if config.onset_only:
+        mask = mask & ~(batch["obs_crossing"] == 1).any(dim=1, keepdim=True)
     if mask.any():
-        bce = F.binary_cross_entropy_with_logits(out["cross_logit"][mask], cross[mask].float())
+        target = cross[mask].float()
+        bce = F.binary_cross_entropy_with_logits(out["cross_logit"][mask], target,
+                                                 weight=1.0 + (config.pos_weight - 1.0) * target)
     else:
         bce = out["cross_logit"].sum() * 0.0
     kl, recon = out["kl"].mean(), out["recon"].mean()
-    loss = weights.lambda_traj * (weights.beta * kl + rmse + weights.lambda_recon * recon) + weights.lambda_int * bce
-    return {"loss": loss, "rmse": rmse, "bce": bce, "kl": kl, "recon": recon}
+    loss = config.lambda_traj * (config.beta * kl + traj + config.lambda_recon * recon) + config.lambda_int * bce
+    return {"loss": loss, "traj": traj, "bce": bce, "kl": kl, "recon": recon}

@@ -38,7 +38,7 @@ from .infer import MEDIA_BATCH
 from .network import ModelConfig, PTINet, ptinet_loss
 from .windows import WindowSpec, Windows, horizon_frames, load_windows
 
-TERMS = ("loss", "rmse", "bce", "kl", "recon")
+TERMS = ("loss", "traj", "bce", "kl", "recon")
 
 
 class TrainingDiverged(RuntimeError):
@@ -132,8 +132,10 @@ def _windows(config: TrainConfig) -> tuple[str, int, Windows, Windows]:
     spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
                       drop_crossing_in_obs=config.drop_crossing_in_obs)
     train = load_windows(shards, spec, scheme=config.scheme, split=config.train_split)
-    val = load_windows(shards, replace(spec, stride=config.val_stride or config.obs_len), scheme=config.scheme,
-                       split=config.val_split)
+    # Validation windows are cut as the protocols cut test windows, whatever the training windows are,
+    # so that best.pt is chosen on the task it is scored on.
+    val = load_windows(shards, replace(spec, stride=config.val_stride or config.obs_len, drop_crossing_in_obs=True),
+                       scheme=config.scheme, split=config.val_split)
     if len(train) == 0:
         raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "
                          f"(obs {config.obs_len} + horizon {horizon} frames)")

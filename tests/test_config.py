@@ -4,14 +4,14 @@ from __future__ import annotations
 import pytest
 
 from model.config import TrainConfig
-from model.network import LossWeights
+from model.network import LossConfig
 
 
 def test_paper_defaults():
     c = TrainConfig(shards="s", out="o")
     assert (c.lr, c.eps, c.weight_decay, c.lr_power, c.epochs, c.batch_size) == (1e-4, 1e-9, 1e-4, 0.9, 200, 4)
     assert (c.obs_len, c.horizon_s, c.train_stride, c.drop_crossing_in_obs, c.scheme) == (16, 1.5, 16, True, "default")
-    assert c.loss == LossWeights(1.0, 1.0, 1.0, 1.0)
+    assert c.loss == LossConfig(1.0, 1.0, 1.0, 1.0)
 
 
 def test_polynomial_decay():

@@ -6,9 +6,10 @@ import math
 import numpy as np
 import pytest
 import torch
+from torch.nn import functional as F
 
 import data_manifest
-from model.network import GroupCoder, LossWeights, ModelConfig, PTINet, StepDecoder, ptinet_loss
+from model.network import GroupCoder, LossConfig, ModelConfig, PTINet, StepDecoder, ptinet_loss
 
 SMALL = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
 
@@ -149,15 +150,15 @@ def test_loss_masks_unknown_intention_and_weights_terms():
     batch = fake_batch(cfg)
     out = net(batch, horizon=15)
     batch["future_crossing"] = torch.full((3, 15), -1)
-    terms = ptinet_loss(out, batch, LossWeights())
+    terms = ptinet_loss(out, batch, LossConfig())
     assert terms["bce"].item() == 0.0
     batch["future_crossing"][0, 0] = 1
-    one = ptinet_loss(out, batch, LossWeights())
+    one = ptinet_loss(out, batch, LossConfig())
     expect = torch.nn.functional.softplus(-out["cross_logit"][0, 0])  # BCE of one positive target
     assert one["bce"].item() == pytest.approx(expect.item(), rel=1e-5)
-    w = LossWeights(lambda_traj=2.0, lambda_int=3.0, beta=0.5, lambda_recon=0.25)
+    w = LossConfig(lambda_traj=2.0, lambda_int=3.0, beta=0.5, lambda_recon=0.25)
     t = ptinet_loss(out, batch, w)
-    manual = 2.0 * (0.5 * t["kl"] + t["rmse"] + 0.25 * t["recon"]) + 3.0 * t["bce"]
+    manual = 2.0 * (0.5 * t["kl"] + t["traj"] + 0.25 * t["recon"]) + 3.0 * t["bce"]
     assert t["loss"].item() == pytest.approx(manual.item(), rel=1e-6)
 
 
@@ -167,7 +168,40 @@ def test_rmse_is_over_image_normalised_boxes():
     out = {"boxes_norm": batch["future_boxes"] / torch.tensor([1920.0, 1080, 1920, 1080]) + 0.1,
            "cross_logit": torch.zeros(1, 2), "kl": torch.zeros(1), "recon": torch.zeros(1)}
     out["boxes"] = out["boxes_norm"]
-    assert ptinet_loss(out, batch, LossWeights())["rmse"].item() == pytest.approx(0.1, rel=1e-4)
+    assert ptinet_loss(out, batch, LossConfig())["traj"].item() == pytest.approx(0.1, rel=1e-4)
+
+
+def test_displacement_loss_is_centre_plus_size_error_in_image_heights():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    batch = fake_batch(cfg, b=2, n=3)
+    scale = torch.tensor([1920.0, 1080, 1920, 1080])
+    # centre moved by (30, 40) px = 50 px, size unchanged; then size grown by (0, 108) px around the same centre
+    shift = torch.tensor([30.0, 40, 30, 40])
+    grow = torch.tensor([0.0, -54, 0, 54])
+    out = {"boxes_norm": (batch["future_boxes"] + shift) / scale, "cross_logit": torch.zeros(2, 3),
+           "kl": torch.zeros(2), "recon": torch.zeros(2)}
+    traj = ptinet_loss(out, batch, LossConfig(trajectory="displacement"))["traj"].item()
+    assert traj == pytest.approx(50 / 1080, rel=1e-4)
+    out["boxes_norm"] = (batch["future_boxes"] + grow) / scale
+    traj = ptinet_loss(out, batch, LossConfig(trajectory="displacement"))["traj"].item()
+    assert traj == pytest.approx(108 / 1080, rel=1e-4)
+
+
+def test_pos_weight_and_onset_only_change_the_bce_as_documented():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    batch = fake_batch(cfg, b=2, n=2)
+    batch["future_crossing"] = torch.tensor([[1, 0], [1, 1]])
+    batch["obs_crossing"] = torch.zeros_like(batch["obs_crossing"])
+    batch["obs_crossing"][1, -1] = 1  # window 1 is already crossing
+    logits = torch.tensor([[0.3, -0.2], [1.0, 2.0]])
+    out = {"boxes_norm": batch["future_boxes"] / 1000, "cross_logit": logits, "kl": torch.zeros(2), "recon": torch.zeros(2)}
+    pos, neg = F.softplus(-logits), F.softplus(logits)
+    weighted = ptinet_loss(out, batch, LossConfig(pos_weight=4.0))["bce"].item()
+    assert weighted == pytest.approx(((4 * pos[0, 0] + neg[0, 1] + 4 * pos[1, 0] + 4 * pos[1, 1]) / 4).item(), rel=1e-5)
+    onset = ptinet_loss(out, batch, LossConfig(onset_only=True))["bce"].item()
+    assert onset == pytest.approx(((pos[0, 0] + neg[0, 1]) / 2).item(), rel=1e-5)
+    with pytest.raises(ValueError, match="trajectory"):
+        LossConfig(trajectory="huber")
 
 
 @pytest.mark.parametrize("switch", ["use_vae", "use_behaviour", "use_scene", "use_attributes", "use_ego"])

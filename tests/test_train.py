@@ -14,7 +14,7 @@ import model.train as train_mod
 from model.checkpoint import CheckpointError, load_checkpoint
 from model.config import TrainConfig
 from model.dataset import WindowDataset, window_loader
-from model.network import LossWeights, ModelConfig, PTINet, ptinet_loss
+from model.network import LossConfig, ModelConfig, PTINet, ptinet_loss
 from model.train import TrainingDiverged, run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import make_shards
@@ -48,14 +48,14 @@ def test_loss_falls_when_overfitting_a_few_windows(shards):
     opt = torch.optim.Adam(net.parameters(), lr=1e-2)
     history = []
     for _ in range(50):
-        terms = ptinet_loss(net(batch, horizon=15), batch, LossWeights())
+        terms = ptinet_loss(net(batch, horizon=15), batch, LossConfig())
         opt.zero_grad()
         terms["loss"].backward()
         opt.step()
         history.append({k: float(v.detach()) for k, v in terms.items()})
     first, last = history[0], history[-1]
     assert last["loss"] < 0.5 * first["loss"], (first, last)
-    assert last["rmse"] < 0.5 * first["rmse"], (first, last)
+    assert last["traj"] < 0.5 * first["traj"], (first, last)
     assert last["bce"] < first["bce"] and last["kl"] < first["kl"], (first, last)
 
 
