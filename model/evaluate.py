@@ -38,7 +38,12 @@ class LeakageError(ValueError):
 
 @dataclass(frozen=True)
 class EvaluateConfig:
-    """What to evaluate. ``baselines`` None means every baseline; ``()`` none."""
+    """What to evaluate. ``baselines`` None means every baseline; ``()`` none.
+
+    ``threshold`` turns crossing probabilities into decisions (F1, accuracy);
+    None means each method's own, the one with the best per-step F1 on the
+    ``val`` split's windows of the same window set (:func:`model.metrics.f1_threshold`).
+    """
 
     shards: Path
     protocol: str = "ptinet"
@@ -49,7 +54,7 @@ class EvaluateConfig:
     samples: int = 20
     batch_size: int = 256
     seed: int = 0
-    threshold: float = 0.5
+    threshold: float | None = 0.5
     progress: bool = True
     device: str = "cpu"
 
@@ -62,6 +67,8 @@ class EvaluateConfig:
         if self.baselines is not None:
             B.check_names(self.baselines or B.BASELINES)
         resolve_device(self.device)
+        if self.threshold is not None and not 0.0 < self.threshold < 1.0:
+            raise ValueError(f"threshold must be in (0, 1) or None (chosen on val), got {self.threshold}")
         if self.checkpoint is None and self.baselines == ():
             raise ValueError("nothing to evaluate: give a checkpoint or at least one baseline")
 
@@ -207,7 +214,7 @@ def score(method: Method, out: MethodOutput, windows: Windows, ws: WindowSet, *,
     base = {"method": method.name, "source": method.source, "window_set": ws.label,
             "horizon_frames": ws.spec.horizon, "n_windows": len(windows)}
     truth = windows.future_boxes.astype(np.float64)
-    rows = [{**base, "decoding": "deterministic",
+    rows = [{**base, "decoding": "deterministic", "threshold": threshold,
              "trajectory": M.trajectory_metrics(out.boxes, truth, ws.trajectory_metrics) if out.boxes is not None else None,
              "intention": (M.intention_metrics(windows.future_crossing, out.crossing_prob, threshold=threshold)
                            if ws.intention and out.crossing_prob is not None else None)}]
@@ -248,6 +255,8 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         methods.append(checkpoint_method(path, samples=config.samples, batch_size=config.batch_size,
                                          seed=config.seed, ckpt=loaded, device=config.device))
     methods.extend(extra_methods or [])
+    if config.threshold is None and config.split == "val":
+        notes.append("crossing thresholds were chosen on the val split they are scored on (optimistic)")
     sets_out, results = [], []
     for ws in tqdm(window_sets(protocol, fps_values[0]), desc="window sets", unit="set", leave=False,
                    disable=not config.progress):
@@ -273,7 +282,14 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
             except ValueError as e:
                 notes.append(f"{ws.label}: {method.name} skipped: {e}")
                 continue
-            results.extend(score(method, method.predict(test), test, ws, samples=config.samples, threshold=config.threshold))
+            out = method.predict(test)
+            threshold = config.threshold
+            if threshold is None and ws.intention and out.crossing_prob is not None:
+                val = per_split["val"]
+                if len(val) == 0:
+                    notes.append(f"{ws.label}: {method.name}: no val window to choose a threshold on; 0.5 used")
+                threshold = M.f1_threshold(val.future_crossing, method.predict(val).crossing_prob) if len(val) else 0.5
+            results.extend(score(method, out, test, ws, samples=config.samples, threshold=threshold))
     return EvaluationResult(
         protocol=protocol.to_dict(),
         data={"shards": str(Path(config.shards).resolve()), "n_shards": len(shards), "dataset": datasets[0],

@@ -208,6 +208,29 @@ def binary_metrics(target: np.ndarray, prob: np.ndarray, *, threshold: float = 0
     }
 
 
+def f1_threshold(target: np.ndarray, prob: np.ndarray) -> float:
+    """The threshold ``t`` at which ``prob >= t`` has the highest F1 against targets 1/0/-1
+    (-1 left out), the larger ``t`` on ties; 0.5 when there is no positive target.
+
+    Meant for a validation split: the threshold is then applied to the test split.
+    """
+    target = np.asarray(target).reshape(-1)
+    prob = np.asarray(prob, dtype=np.float64).reshape(-1)
+    if target.shape != prob.shape:
+        raise ValueError(f"targets and probabilities must have the same size, got {target.size} and {prob.size}")
+    known = target != -1
+    y, p = target[known] == 1, prob[known]
+    if not y.any():
+        return 0.5
+    order = np.argsort(-p, kind="stable")
+    p, y = p[order], y[order]
+    last = np.r_[p[1:] != p[:-1], True]  # cut only between distinct scores
+    tp = np.cumsum(y)[last]
+    predicted = np.flatnonzero(last) + 1
+    f1 = 2.0 * tp / (predicted + y.sum())
+    return float(p[last][int(np.argmax(f1))])
+
+
 def window_targets(future_crossing: np.ndarray) -> np.ndarray:
     """Per-window target (N,) from per-step targets (N, n): 1 if any step crosses,
     0 if every step is known and not crossing, else -1 (unknown)."""

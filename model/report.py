@@ -127,12 +127,13 @@ def results_table(result: EvaluationResult) -> str:
     intention = bool(result.protocol["intention"])
     header = ["method", "decoding", "window set", "N", *metrics]
     if intention:
-        header += [f"{name} ({'step' if level == 'per_step' else 'window'})" for level, name in INTENTION_COLUMNS]
+        header += ["threshold"] + [f"{name} ({'step' if level == 'per_step' else 'window'})" for level, name in INTENTION_COLUMNS]
     rows = []
     for r in result.results:
         row = [r["method"], r["decoding"], r["window_set"], str(r["n_windows"])]
         row += [_fmt(r["trajectory"][m]) if r["trajectory"] else "-" for m in metrics]
         if intention:
+            row += [_fmt(r.get("threshold")) if r["intention"] else "-"]
             row += [_fmt(r["intention"][lvl][k]) if r["intention"] else "-" for lvl, k in INTENTION_COLUMNS]
         rows.append(row)
     d = result.data

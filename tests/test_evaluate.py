@@ -198,3 +198,31 @@ def test_device_names_are_checked(shards):
     with pytest.raises(ValueError, match="device must be auto, cpu, cuda or cuda:N, got 'tpu'"):
         EvaluateConfig(shards=shards, device="tpu")
     assert EvaluateConfig(shards=shards, device="auto").device == "auto"
+
+
+def test_a_threshold_chosen_on_val_is_applied_to_test(shards):
+    def predict(w):  # crossing steps score 0.3, the others 0.1: only a threshold in (0.1, 0.3] separates them
+        return MethodOutput(crossing_prob=np.where(w.future_crossing == 1, 0.3, 0.1))
+
+    fixed = run_evaluate(EvaluateConfig(shards=shards, baselines=("stationary",)),
+                         extra_methods=[Method("fake", "checkpoint", predict)])
+    chosen = run_evaluate(EvaluateConfig(shards=shards, baselines=("stationary",), threshold=None),
+                          extra_methods=[Method("fake", "checkpoint", predict)])
+    at = {r["window_set"]: r for r in fixed.results if r["method"] == "fake"}
+    val = {r["window_set"]: r for r in chosen.results if r["method"] == "fake"}
+    assert at["1.5s"]["threshold"] == 0.5 and at["1.5s"]["intention"]["per_step"]["f1"] == 0.0
+    assert val["1.5s"]["threshold"] == pytest.approx(0.3)
+    assert val["1.5s"]["intention"]["per_step"]["f1"] == 1.0
+    with pytest.raises(ValueError, match="threshold must be in"):
+        EvaluateConfig(shards=shards, threshold=1.5)
+
+
+def test_the_command_line_takes_a_val_threshold(shards):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    res = CliRunner().invoke(main, ["evaluate", str(shards), "--baseline", "logistic_regression", "--threshold", "val"])
+    assert res.exit_code == 0, res.output
+    bad = CliRunner().invoke(main, ["evaluate", str(shards), "--threshold", "high"])
+    assert bad.exit_code == 2 and "expected a probability in (0, 1) or 'val'" in bad.output

@@ -120,3 +120,12 @@ def test_window_targets_and_scores():
     got = M.intention_metrics(fc, prob)
     assert got["per_window"]["n"] == 2 and got["per_window"]["accuracy"] == 1.0
     assert got["per_step"]["n"] == 8 and got["per_step"]["positives"] == 1
+
+
+def test_f1_threshold_is_the_best_cut_between_distinct_scores():
+    y = np.array([1, 0, 1, 0, 0, -1])
+    p = np.array([0.9, 0.8, 0.7, 0.2, 0.2, 0.95])
+    t = M.f1_threshold(y, p)
+    assert t == 0.7  # predicts 0.9, 0.8, 0.7: F1 = 4/5, better than 0.9 alone (2/3) or everything (4/6)
+    assert skm.f1_score(y[y != -1], p[y != -1] >= t) == pytest.approx(0.8)
+    assert M.f1_threshold(np.zeros(3), np.array([0.1, 0.2, 0.3])) == 0.5

@@ -53,7 +53,7 @@ def test_json_is_strict_and_carries_provenance(result, tmp_path):
 def test_markdown_tables(result, tmp_path):
     table = results_table(result)
     header = table.splitlines()[2]
-    assert header.startswith("| method | decoding | window set | N | ADE | FDE | f1 (step)")
+    assert header.startswith("| method | decoding | window set | N | ADE | FDE | threshold | f1 (step)")
     assert sum(line.startswith("| stationary |") for line in table.splitlines()) == 3
     comparison = comparison_table(result)
     assert "| published: PTINet | ptinet |" in comparison and "11.25" in comparison
