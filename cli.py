@@ -222,6 +222,11 @@ def sample_cmd(out, clips, frames, size, seed):
 @click.option("--train-stride", type=click.IntRange(min=1), default=16, show_default=True,
               help="Frames between training window starts (evaluation uses stride = obs-len).")
 @click.option("--val-stride", type=click.IntRange(min=0), default=0, show_default=True, help="Validation stride; 0 = obs-len.")
+@click.option("--train-min-horizon", "train_min_horizon_s", type=click.FloatRange(min=0), default=0.0,
+              show_default=True, help="Multi-horizon training: also train on windows with only this many seconds "
+                                      "of future left (scored on the steps they have); 0 = --horizon.")
+@click.option("--best-by", type=click.Choice(["val_loss", "val_traj", "val_bce", "val_ade", "val_fde"]),
+              default="val_loss", show_default=True, help="Validation metric (lower is better) that picks best.pt.")
 @click.option("--drop-crossing-obs/--keep-crossing-obs", default=True, show_default=True,
               help="Drop windows whose observation already contains crossing (the paper's protocol).")
 @click.option("--epochs", type=click.IntRange(min=1), default=200, show_default=True)
@@ -273,7 +278,8 @@ def sample_cmd(out, clips, frames, size, seed):
 @click.option("--max-batches", type=click.IntRange(min=0), default=0, show_default=True,
               help="Stop each epoch after this many batches (smoke runs); 0 = all.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
-def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride, val_stride,
+def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride, train_min_horizon_s,
+              val_stride, best_by,
               drop_crossing_obs, epochs, batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss,
               lambda_int, pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden,
               flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last,
@@ -295,7 +301,8 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
     try:
         config = TrainConfig(
             shards=shards, out=out, scheme=scheme, train_split=train_split, val_split=val_split, obs_len=obs_len,
-            horizon_s=horizon_s, train_stride=train_stride, val_stride=val_stride,
+            horizon_s=horizon_s, train_stride=train_stride, train_min_horizon_s=train_min_horizon_s,
+            val_stride=val_stride, best_by=best_by,
             drop_crossing_in_obs=drop_crossing_obs, epochs=epochs, batch_size=batch_size, lr=lr, eps=eps,
             weight_decay=weight_decay, lr_power=lr_power, seed=seed, device=device, threads=threads, workers=workers,
             frames=frames, flow=flow, max_batches=max_batches, resume=resume, progress=progress,
@@ -315,7 +322,7 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
         fail(str(e))
     last = result.history[-1] if result.history else {}
     click.echo(f"trained {result.epochs_done} epochs on {result.train_windows} windows "
-               f"(val {result.val_windows}); best val loss {result.best_val_loss:.4f}")
+               f"(val {result.val_windows}); best {result.best_by} {result.best_score:.4f}")
     if last:
         click.echo("last epoch: " + ", ".join(f"{k} {v:.4g}" for k, v in sorted(last.items()) if isinstance(v, float)))
     click.echo(f"checkpoints: {result.last}, {result.best}")

@@ -4,7 +4,7 @@ Keys: ``format`` (``"ptinet-checkpoint"``), ``version``, ``config`` (the full
 :class:`model.config.TrainConfig` as plain data), ``model`` (state dict,
 normalisation statistics included), ``optimizer``, ``scheduler`` (the epoch
 and learning rate; the rate is a pure function of the epoch),
-``epoch`` (epochs completed), ``best_val_loss``, ``rng`` (python, numpy and
+``epoch`` (epochs completed), ``best_score``, ``rng`` (python, numpy and
 torch generator states as lists and tensors), ``dataset``, ``horizon``
 (frames) and ``windows`` (counts and index hashes of the train/val windows).
 Files are written to a temporary name and renamed into place.

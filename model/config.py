@@ -11,6 +11,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 from .network import LossConfig, ModelConfig
 
+BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
+
 # Fields that may differ between a run and its --resume (where and how fast, not what is learnt).
 RESUMABLE_CHANGES = frozenset({"epochs", "device", "threads", "workers", "resume", "progress"})
 
@@ -22,7 +24,11 @@ class TrainConfig:
     ``frames`` / ``flow``: None = use them when every shard has them, True =
     required (a shard without them is an error naming it), False = never.
     ``max_batches`` > 0 cuts each epoch short (smoke runs and benchmarks).
+    ``best_by`` is the validation metric (lower is better) that picks ``best.pt``.
     ``val_stride`` 0 means ``obs_len`` (the evaluation protocols' stride).
+    ``train_min_horizon_s`` > 0 (multi-horizon training) also trains on windows
+    whose future has only that many seconds left, scored on the steps they have;
+    0 means ``horizon_s``. Validation windows always have the whole horizon.
     """
 
     shards: str
@@ -33,7 +39,9 @@ class TrainConfig:
     obs_len: int = 16
     horizon_s: float = 1.5
     train_stride: int = 16
+    train_min_horizon_s: float = 0.0
     val_stride: int = 0
+    best_by: str = "val_loss"
     drop_crossing_in_obs: bool = True
     epochs: int = 200
     batch_size: int = 4
@@ -60,10 +68,15 @@ class TrainConfig:
         for name in ("val_stride", "threads", "workers", "max_batches"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.best_by not in BEST_BY:
+            raise ValueError(f"TrainConfig.best_by: expected one of {BEST_BY}, got {self.best_by!r}")
         if not self.lr > 0:
             raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
         if self.horizon_s <= 0:
             raise ValueError(f"TrainConfig.horizon_s must be > 0, got {self.horizon_s}")
+        if not 0 <= self.train_min_horizon_s <= self.horizon_s:
+            raise ValueError(f"TrainConfig.train_min_horizon_s must be in [0, horizon_s={self.horizon_s}], "
+                             f"got {self.train_min_horizon_s}")
 
     def lr_at(self, epoch: int) -> float:
         """Polynomial decay: ``lr * (1 - epoch / epochs) ** lr_power``."""

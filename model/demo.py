@@ -126,7 +126,7 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
                                resume=(run / "last.pt").exists(), model=config.model())
     trained = run_train(train_config)
     note(f"train: {trained.epochs_done} epochs on {trained.train_windows} windows (val {trained.val_windows}), "
-         f"best val loss {trained.best_val_loss:.4f}")
+         f"best {trained.best_by} {trained.best_score:.4f}")
     result = run_evaluate(EvaluateConfig(shards=shards, checkpoint=trained.best, split="test", samples=config.samples,
                                          progress=config.progress))
     eval_json, eval_md = out / "evaluation.json", out / "evaluation.md"

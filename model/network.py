@@ -222,7 +222,7 @@ class PTINet(nn.Module):
         scale = np.tile(windows.image_size.astype(np.float64), 2)[:, None, :]
         boxes = np.concatenate([windows.obs_boxes, windows.future_boxes], axis=1) / scale
         vel = np.diff(boxes, axis=1).reshape(-1, 4)
-        std = vel.std(axis=0)
+        std = vel[np.isfinite(vel).all(axis=1)].std(axis=0)  # futures may end early (multi-horizon windows)
         self.vel_std.copy_(torch.as_tensor(np.where(std > 1e-8, std, 1.0), dtype=torch.float32))
         for g, coder in self.coders.items():
             coder.fit(windows.attributes if g == "attributes" else windows.groups[g])
@@ -324,12 +324,17 @@ class LossConfig:
 
 
 def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str) -> torch.Tensor:
-    """``kind`` (see :class:`LossConfig`) of predicted image-normalised boxes (B, n, 4) against the batch's."""
-    scale = batch["image_size"].float().repeat(1, 2).unsqueeze(1)
+    """``kind`` (see :class:`LossConfig`) of predicted image-normalised boxes (B, n, 4) against the
+    batch's, over the future steps it knows (NaN past a track's end is left out)."""
+    scale = batch["image_size"].float().repeat(1, 2).unsqueeze(1).expand_as(boxes_norm)
     target = batch["future_boxes"].float() / scale
+    known = torch.isfinite(target).all(dim=-1)
+    if not known.any():
+        return boxes_norm.sum() * 0.0
+    pred, target, scale = boxes_norm[known], target[known], scale[known]  # (K, 4): steps with a target
     if kind == "rmse":
-        return torch.sqrt(F.mse_loss(boxes_norm, target) + 1e-12)
-    error = (boxes_norm - target) * scale / scale[..., 3:]  # pixels / image height
+        return torch.sqrt(F.mse_loss(pred, target) + 1e-12)
+    error = (pred - target) * scale / scale[..., 3:]  # pixels / image height
     centre = (error[..., :2] + error[..., 2:]) / 2
     size = error[..., 2:] - error[..., :2]
     return (torch.sqrt((centre ** 2).sum(-1) + 1e-12) + torch.sqrt((size ** 2).sum(-1) + 1e-12)).mean()

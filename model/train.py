@@ -3,9 +3,9 @@
 One process on CPU (torch threads = cores available) or one GPU; several GPUs
 or nodes under ``torchrun`` (DistributedDataParallel, NCCL on CUDA, gloo on
 CPU; each rank reads its own part of the windows). In ``<out>`` it writes
-``config.json``, ``last.pt`` every epoch, ``best.pt`` at the lowest validation
-loss (training loss when the validation split is empty) and ``metrics.jsonl``,
-one JSON line per epoch. ``resume=True`` continues from ``last.pt``, which is
+``config.json``, ``last.pt`` every epoch, ``best.pt`` at the lowest ``best_by``
+validation metric (training loss when the validation split is empty) and
+``metrics.jsonl``, one JSON line per epoch. ``resume=True`` continues from ``last.pt``, which is
 written after ``best.pt`` and the log line of its epoch, so a run killed at any
 moment resumes to the same files as an uninterrupted one. Every shard is checked
 against its checksum before the first epoch.
@@ -51,7 +51,8 @@ class TrainResult:
     last: Path
     best: Path
     epochs_done: int
-    best_val_loss: float
+    best_by: str
+    best_score: float
     train_windows: int
     val_windows: int
     history: list[dict] = field(default_factory=list)
@@ -129,12 +130,14 @@ def _windows(config: TrainConfig) -> tuple[str, int, Windows, Windows]:
         name = str(f.attrs["dataset"])
     manifest = data_manifest.load(name)
     horizon = horizon_frames(config.horizon_s, manifest.fps)
+    shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
     spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
-                      drop_crossing_in_obs=config.drop_crossing_in_obs)
+                      drop_crossing_in_obs=config.drop_crossing_in_obs, min_horizon=shortest)
     train = load_windows(shards, spec, scheme=config.scheme, split=config.train_split)
     # Validation windows are cut as the protocols cut test windows, whatever the training windows are,
     # so that best.pt is chosen on the task it is scored on.
-    val = load_windows(shards, replace(spec, stride=config.val_stride or config.obs_len, drop_crossing_in_obs=True),
+    val = load_windows(shards, replace(spec, stride=config.val_stride or config.obs_len, drop_crossing_in_obs=True,
+                                       min_horizon=0),
                        scheme=config.scheme, split=config.val_split)
     if len(train) == 0:
         raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "
@@ -189,7 +192,7 @@ def _start(config: TrainConfig, out: Path, model: PTINet, opt) -> tuple[int, flo
     model.load_state_dict(ckpt["model"])
     opt.load_state_dict(ckpt["optimizer"])
     set_rng_state(ckpt["rng"])
-    return int(ckpt["epoch"]), float(ckpt["best_val_loss"])
+    return int(ckpt["epoch"]), float(ckpt["best_score"])
 
 
 def _log(path: Path, epoch_done: int, row: dict | None) -> list[dict]:
@@ -276,11 +279,11 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
         row = {"epoch": epoch + 1, "lr": lr, "time_s": elapsed, "samples_per_s": seen * d.world / max(elapsed, 1e-9),
                **{f"train_{k}": v / max(seen, 1) for k, v in sums.items()},
                **evaluate(model, config, val_w, horizon=horizon, device=d.device)}
-        score = row.get("val_loss", row["train_loss"])
+        score = row.get(config.best_by, row["train_loss"])
         if main:
             ckpt = {"config": config.to_dict(), "model": model.state_dict(), "optimizer": opt.state_dict(),
                     "scheduler": {"rule": "poly", "epoch": epoch + 1, "lr": lr, "power": config.lr_power},
-                    "epoch": epoch + 1, "best_val_loss": min(best, score), "rng": rng_state(), "dataset": name,
+                    "epoch": epoch + 1, "best_score": min(best, score), "rng": rng_state(), "dataset": name,
                     "horizon": horizon, "windows": windows_info}
             if score < best:
                 save_checkpoint(out / "best.pt", ckpt)
@@ -290,6 +293,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
         if d.world > 1:
             dist.barrier()
     data.close()
-    return TrainResult(out=out, last=out / "last.pt", best=out / "best.pt", epochs_done=config.epochs, best_val_loss=best,
+    return TrainResult(out=out, last=out / "last.pt", best=out / "best.pt", epochs_done=config.epochs,
+                       best_by=config.best_by if len(val_w) else "train_loss", best_score=best,
                        train_windows=len(train_w), val_windows=len(val_w), history=history, model_config=config.model,
                        model=model)

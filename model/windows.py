@@ -7,6 +7,11 @@ with ``stride == obs_len`` (the ``ptinet`` protocol) observations do not
 overlap, and with ``stride = 7, obs_len = 15, horizon = 45`` this is exactly
 PIEPredict's ``range(0, len(track) - 60 + 1, 7)``.
 
+With ``min_horizon`` below ``horizon`` (multi-horizon training) windows run on
+while ``min_horizon`` future frames remain; the missing end of such a future is
+NaN in ``future_boxes`` and -1 (unknown) in ``future_crossing``, which the loss
+leaves out.
+
 The annotation arrays of every window are small, so :func:`load_windows`
 reads them all into memory at once; frames and flow stay in the shards and
 are read per window by the trainer's dataset.
@@ -26,7 +31,7 @@ from pipeline.schema import ShardError, open_shard
 
 @dataclass(frozen=True)
 class WindowSpec:
-    """How windows are cut. Lengths in frames."""
+    """How windows are cut. Lengths in frames; ``min_horizon`` 0 means ``horizon``."""
 
     obs_len: int = 16
     horizon: int = 45
@@ -34,16 +39,19 @@ class WindowSpec:
     min_track_len: int = 0
     drop_crossing_in_obs: bool = True
     behavioural_only: bool = True
+    min_horizon: int = 0
 
     def __post_init__(self):
         for name in ("obs_len", "horizon", "stride"):
             if getattr(self, name) < 1:
                 raise ValueError(f"WindowSpec.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.min_horizon <= self.horizon:
+            raise ValueError(f"WindowSpec.min_horizon must be in [0, horizon={self.horizon}], got {self.min_horizon}")
 
     def starts(self, n_frames: int) -> range:
         if n_frames < self.min_track_len:
             return range(0)
-        return range(0, n_frames - self.obs_len - self.horizon + 1, self.stride)
+        return range(0, n_frames - self.obs_len - (self.min_horizon or self.horizon) + 1, self.stride)
 
 
 def horizon_frames(seconds: float, fps: float) -> int:
@@ -58,7 +66,8 @@ def horizon_frames(seconds: float, fps: float) -> int:
 class Windows:
     """Every window of a set of shards, annotation arrays stacked along axis 0 (N windows).
 
-    ``obs_boxes`` (N, m, 4) and ``future_boxes`` (N, n, 4) in original pixels;
+    ``obs_boxes`` (N, m, 4) and ``future_boxes`` (N, n, 4) in original pixels
+    (NaN past a track's end, with ``spec.min_horizon``);
     ``groups[g]`` (N, m, C_g) observed per-frame features; ``attributes``
     (N, C_a); ``future_crossing`` (N, n) int8 (1/0/-1); ``obs_crossing`` (N, m);
     ``image_size`` (N, 2) (width, height); ``intention`` (N,) float (NaN = none).
@@ -132,10 +141,12 @@ def load_windows(shards: list[Path], spec: WindowSpec, *, scheme: str | None = N
             if spec.drop_crossing_in_obs and np.any(crossing[s : s + m] == 1):
                 dropped += 1
                 continue
+            short = max(0, s + m + n - len(boxes))  # future frames past the track's end
             cols["obs"].append(boxes[s : s + m])
-            cols["fut"].append(boxes[s + m : s + m + n])
+            cols["fut"].append(np.pad(boxes[s + m : s + m + n].astype(np.float32), ((0, short), (0, 0)),
+                                      constant_values=np.nan))
             cols["oc"].append(crossing[s : s + m])
-            cols["fc"].append(crossing[s + m : s + m + n])
+            cols["fc"].append(np.pad(crossing[s + m : s + m + n], (0, short), constant_values=-1))
             for g in PER_FRAME_GROUPS:
                 grp[g].append(groups[g][s : s + m])
             cols["attr"].append(attributes)

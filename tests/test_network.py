@@ -278,3 +278,18 @@ def test_bf16_encoders_and_channels_last_keep_outputs_close():
     assert (outs["bf16"] - outs["fp32"]).abs().max() < 2.0  # pixels; the bench states the same tolerance
     assert PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, channels_last=True)) \
         .flow.backbone.conv1.weight.is_contiguous(memory_format=torch.channels_last)
+
+
+@pytest.mark.parametrize("kind", ["rmse", "displacement"])
+def test_trajectory_loss_leaves_out_steps_past_the_tracks_end(kind):
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    batch = fake_batch(cfg, b=2, n=4)
+    pred = (batch["future_boxes"] / torch.tensor([1920.0, 1080, 1920, 1080]) + 0.01).requires_grad_()
+    out = {"boxes_norm": pred, "cross_logit": torch.zeros(2, 4), "kl": torch.zeros(2), "recon": torch.zeros(2)}
+    full = ptinet_loss(out, batch, LossConfig(trajectory=kind))["traj"]
+    batch["future_boxes"] = batch["future_boxes"].clone()
+    batch["future_boxes"][1, 2:] = float("nan")  # window 1 ends two steps early
+    cut = ptinet_loss(out, batch, LossConfig(trajectory=kind))["traj"]
+    assert cut.item() == pytest.approx(full.item(), rel=1e-5)  # the same error on every known step
+    cut.backward()
+    assert torch.isfinite(pred.grad).all() and pred.grad[1, 2:].abs().sum() == 0

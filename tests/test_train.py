@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
@@ -162,3 +163,25 @@ def test_cli_help_explains_the_switches():
     for flag in ("--no-frames", "--no-flow", "--no-vae", "--no-behaviour", "--no-scene", "--no-attributes",
                  "--no-ego", "--resume", "--train-stride", "--horizon", "--trajectory-output", "residual_cv"):
         assert flag in out
+
+
+def test_multi_horizon_training_adds_windows_and_best_by_picks_the_metric(shards, tmp_path):
+    result = run_train(replace(tiny(shards, tmp_path / "run", train_min_horizon_s=0.5, best_by="val_ade"), epochs=2))
+    shorter = load_windows(sorted(shards.rglob("*.h5")), WindowSpec(obs_len=16, horizon=45, stride=16, min_horizon=15),
+                           scheme="default", split="train")
+    assert result.train_windows == len(shorter) > 6 and result.val_windows == 2  # 6 with whole horizons only
+    assert result.best_by == "val_ade"
+    ades = [r["val_ade"] for r in result.history]
+    assert result.best_score == pytest.approx(min(ades))
+    assert load_checkpoint(result.best)["epoch"] == 1 + int(np.argmin(ades))
+    with pytest.raises(ValueError, match="best_by"):
+        tiny(shards, tmp_path / "x", best_by="val_f1")  # higher is better: not a choice
+    with pytest.raises(ValueError, match="train_min_horizon_s"):
+        tiny(shards, tmp_path / "x", train_min_horizon_s=2.0)
+
+
+def test_cli_best_by_choices_are_the_configs():
+    from cli import train_cmd
+    from model.config import BEST_BY
+
+    assert tuple(next(p for p in train_cmd.params if p.name == "best_by").type.choices) == BEST_BY

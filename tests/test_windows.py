@@ -58,3 +58,17 @@ def test_load_windows_contents_split_and_crossing_drop(tmp_path):
     # order does not change the index hash; a different window set does
     assert w.index_hash() == w.subset(np.arange(len(w))[::-1]).index_hash()
     assert w.index_hash() != w.subset([0, 1]).index_hash()
+
+
+def test_multi_horizon_windows_pad_the_missing_future(tmp_path):
+    a = write(tmp_path, "a", 60)  # 16 observed + 44 future frames: one frame short of a 45-frame horizon
+    assert len(load_windows([a], WindowSpec(obs_len=16, horizon=45, stride=8))) == 0
+    w = load_windows([a], WindowSpec(obs_len=16, horizon=45, stride=8, min_horizon=15))
+    assert list(w.start) == [0, 8, 16, 24]  # while 15 future frames remain: starts <= 60 - 16 - 15
+    assert w.future_boxes.shape == (4, 45, 4)
+    known = np.isfinite(w.future_boxes).all(axis=2).sum(axis=1)
+    assert list(known) == [44, 36, 28, 20]
+    assert np.all(w.future_crossing[1, 36:] == -1) and np.all(w.future_crossing[1, :36] == 0)
+    np.testing.assert_array_equal(w.future_boxes[1, :36, 0], np.arange(24, 60))
+    with pytest.raises(ValueError, match="min_horizon"):
+        WindowSpec(horizon=15, min_horizon=30)
