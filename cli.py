@@ -227,6 +227,8 @@ def sample_cmd(out, clips, frames, size, seed):
                                       "of future left (scored on the steps they have); 0 = --horizon.")
 @click.option("--best-by", type=click.Choice(["val_loss", "val_traj", "val_bce", "val_ade", "val_fde"]),
               default="val_loss", show_default=True, help="Validation metric (lower is better) that picks best.pt.")
+@click.option("--mirror/--no-mirror", default=False, show_default=True,
+              help="Mirror half of the training windows left to right (each batch drawn anew).")
 @click.option("--drop-crossing-obs/--keep-crossing-obs", default=True, show_default=True,
               help="Drop windows whose observation already contains crossing (the paper's protocol).")
 @click.option("--epochs", type=click.IntRange(min=1), default=200, show_default=True)
@@ -269,6 +271,8 @@ def sample_cmd(out, clips, frames, size, seed):
               help="bf16 autocast for the frame and flow encoders only (CPUs with AVX512-BF16/AMX, GPUs).")
 @click.option("--channels-last/--no-channels-last", default=False, show_default=True,
               help="Channels-last convolutions in the frame and flow encoders.")
+@click.option("--dropout", type=click.FloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
+              help="Dropout on the concatenated features before the decoders (training only).")
 @click.option("--trajectory-output", type=click.Choice(["velocity", "residual_cv"]), default="velocity",
               show_default=True, help="Decoder predicts velocities, or a correction to constant velocity (residual_cv).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same parameters.")
@@ -279,11 +283,11 @@ def sample_cmd(out, clips, frames, size, seed):
               help="Stop each epoch after this many batches (smoke runs); 0 = all.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
 def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride, train_min_horizon_s,
-              val_stride, best_by,
+              val_stride, best_by, mirror,
               drop_crossing_obs, epochs, batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss,
               lambda_int, pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden,
               flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last,
-              trajectory_output, seed, device, threads, workers, max_batches, progress):
+              dropout, trajectory_output, seed, device, threads, workers, max_batches, progress):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
@@ -302,7 +306,7 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
         config = TrainConfig(
             shards=shards, out=out, scheme=scheme, train_split=train_split, val_split=val_split, obs_len=obs_len,
             horizon_s=horizon_s, train_stride=train_stride, train_min_horizon_s=train_min_horizon_s,
-            val_stride=val_stride, best_by=best_by,
+            val_stride=val_stride, best_by=best_by, mirror=mirror,
             drop_crossing_in_obs=drop_crossing_obs, epochs=epochs, batch_size=batch_size, lr=lr, eps=eps,
             weight_decay=weight_decay, lr_power=lr_power, seed=seed, device=device, threads=threads, workers=workers,
             frames=frames, flow=flow, max_batches=max_batches, resume=resume, progress=progress,
@@ -313,7 +317,7 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
                               flow_backbone=flow_backbone, flow_temporal=flow_temporal,
                               frame_downsample=frame_downsample, flow_downsample=flow_downsample,
                               media_bf16=bf16_encoders, channels_last=channels_last,
-                              trajectory_output=trajectory_output),
+                              trajectory_output=trajectory_output, dropout=dropout),
         )
         result = run_train(config)
     except TrainingDiverged as e:

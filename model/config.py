@@ -43,6 +43,7 @@ class TrainConfig:
     val_stride: int = 0
     best_by: str = "val_loss"
     drop_crossing_in_obs: bool = True
+    mirror: bool = False
     epochs: int = 200
     batch_size: int = 4
     lr: float = 1e-4

@@ -80,6 +80,7 @@ class ModelConfig:
     media_bf16: bool = False
     channels_last: bool = False
     trajectory_output: str = "velocity"
+    dropout: float = 0.0
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:
@@ -89,6 +90,8 @@ class ModelConfig:
             v = getattr(self, f.name)
             if f.name.endswith("_columns"):
                 object.__setattr__(self, f.name, tuple(int(w) for w in v))  # lists from a checkpoint
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
         for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample", "flow_downsample"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ModelConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -209,6 +212,7 @@ class PTINet(nn.Module):
                 if enc is not None:
                     enc.to(memory_format=torch.channels_last)
         self.feature_dim = feature
+        self.dropout = nn.Dropout(cfg.dropout)  # on F, before both decoders: a regulariser beyond the paper
         self.trajectory_decoder = StepDecoder(feature_dim=feature, in_dim=8, out_dim=4, hidden=cfg.decoder_hidden)
         self.intention_decoder = StepDecoder(feature_dim=feature, in_dim=1, out_dim=1, hidden=cfg.decoder_hidden)
         if cfg.trajectory_output == "residual_cv":  # starts as the constant-velocity extrapolation exactly
@@ -259,7 +263,7 @@ class PTINet(nn.Module):
         if self.attributes is not None:
             parts.append(self.attributes(self.coders["attributes"](batch["attributes"].float())))
         parts += self.media_features(batch) if media is None else media
-        return torch.cat(parts, dim=-1), traj[:, -1], kl, recon
+        return self.dropout(torch.cat(parts, dim=-1)), traj[:, -1], kl, recon
 
     def base_velocity(self, batch: dict) -> torch.Tensor:
         """What the trajectory decoder's output is added to, (B, 4) in ``vel_std`` units: zeros for

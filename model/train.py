@@ -31,6 +31,7 @@ from pipeline.resume import write_json_atomic
 from pipeline.schema import list_shards, open_shard, verify_shard
 
 from . import metrics
+from .augment import check_mirrorable, mirror
 from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
@@ -229,6 +230,8 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     config = replace(config, model=_resolve_model(config, data_manifest.load(name), train_w, val_w))
     if config.model.use_flow:
         _check_flow_method(train_w.shard + val_w.shard)
+    if config.mirror:
+        check_mirrorable(config.model, data_manifest.load(name))
     torch.manual_seed(config.seed)
     model = PTINet(config=config.model)
     model.fit_normalisation(train_w)
@@ -258,6 +261,8 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
             if config.max_batches and step >= config.max_batches:
                 break
             batch = _batch_to(batch, d.device)
+            if config.mirror:
+                batch = mirror(batch, torch.rand(len(batch["index"])) < 0.5)
             terms = ptinet_loss(net(batch, horizon=horizon), batch, config.loss)
             finite = torch.isfinite(terms["loss"].detach()).float()
             if d.world > 1:

@@ -293,3 +293,18 @@ def test_trajectory_loss_leaves_out_steps_past_the_tracks_end(kind):
     assert cut.item() == pytest.approx(full.item(), rel=1e-5)  # the same error on every known step
     cut.backward()
     assert torch.isfinite(pred.grad).all() and pred.grad[1, 2:].abs().sum() == 0
+
+
+def test_dropout_acts_in_training_only():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, dropout=0.5)
+    net = PTINet(config=cfg)
+    batch = fake_batch(cfg)
+    net.eval()
+    a, b = (net(batch, horizon=5)["cross_logit"] for _ in range(2))
+    assert torch.equal(a, b)
+    net.train()
+    torch.manual_seed(0)
+    feature = net.encode(batch, sample=False)[0]
+    assert (feature == 0).float().mean() > 0.3  # about half the features dropped
+    with pytest.raises(ValueError, match="dropout"):
+        ModelConfig(dropout=1.0)

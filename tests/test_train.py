@@ -185,3 +185,12 @@ def test_cli_best_by_choices_are_the_configs():
     from model.config import BEST_BY
 
     assert tuple(next(p for p in train_cmd.params if p.name == "best_by").type.choices) == BEST_BY
+
+
+def test_mirror_augmentation_trains_reproducibly(shards, tmp_path):
+    a = run_train(tiny(shards, tmp_path / "a", mirror=True))
+    b = run_train(tiny(shards, tmp_path / "b", mirror=True))
+    plain = run_train(tiny(shards, tmp_path / "plain"))
+    pa, pb, pp = params(a.last), params(b.last), params(plain.last)
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    assert any(not torch.equal(pa[k], pp[k]) for k in pa)

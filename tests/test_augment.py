@@ -1,0 +1,49 @@
+"""Mirror augmentation: boxes, frames and flow of the chosen windows only."""
+import pytest
+import torch
+
+from model.augment import mirror
+
+
+def batch():
+    g = torch.Generator().manual_seed(0)
+    return {
+        "obs_boxes": torch.tensor([[[10.0, 5, 30, 50]], [[100.0, 5, 140, 60]]]),
+        "future_boxes": torch.tensor([[[12.0, 5, 32, 50]], [[float("nan")] * 4]]),
+        "image_size": torch.tensor([[200.0, 100], [400.0, 300]]),
+        "frames": torch.randint(0, 255, (2, 1, 3, 4, 3), generator=g, dtype=torch.uint8),
+        "flow": torch.randn(2, 1, 2, 3, 4, generator=g),
+        "index": torch.tensor([0, 1]),
+    }
+
+
+def test_mirror_flips_only_the_chosen_windows():
+    b = batch()
+    out = mirror(b, torch.tensor([True, False]))
+    assert out["obs_boxes"][0, 0].tolist() == [170.0, 5, 190, 50]  # x -> 200 - x, x1 and x2 swapped
+    assert out["future_boxes"][0, 0].tolist() == [168.0, 5, 188, 50]
+    assert torch.equal(out["obs_boxes"][1], b["obs_boxes"][1]) and torch.isnan(out["future_boxes"][1]).all()
+    assert torch.equal(out["frames"][0], b["frames"][0].flip(2)) and torch.equal(out["frames"][1], b["frames"][1])
+    assert torch.equal(out["flow"][0, :, 0], -b["flow"][0, :, 0].flip(-1))
+    assert torch.equal(out["flow"][0, :, 1], b["flow"][0, :, 1].flip(-1))
+    assert torch.equal(out["flow"][1], b["flow"][1])
+    twice = mirror(out, torch.tensor([True, False]))
+    for key in ("obs_boxes", "frames", "flow"):
+        assert torch.allclose(twice[key].float(), b[key].float())
+
+
+def test_mirror_wants_one_flag_per_window():
+    with pytest.raises(ValueError, match=r"expected one flag per window, shape \(2,\), got \(3,\)"):
+        mirror(batch(), torch.tensor([True, False, True]))
+
+
+def test_mirroring_is_refused_where_ego_columns_have_a_side():
+    import data_manifest
+    from model.augment import check_mirrorable
+    from model.network import ModelConfig
+
+    check_mirrorable(ModelConfig.for_manifest(data_manifest.load("jaad")), data_manifest.load("jaad"))
+    pie = data_manifest.load("pie")
+    with pytest.raises(ValueError, match="pie ego-vehicle group has numeric columns .*yaw"):
+        check_mirrorable(ModelConfig.for_manifest(pie), pie)
+    check_mirrorable(ModelConfig.for_manifest(pie, use_ego=False), pie)
