@@ -273,6 +273,8 @@ def sample_cmd(out, clips, frames, size, seed):
               help="Channels-last convolutions in the frame and flow encoders.")
 @click.option("--dropout", type=click.FloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
               help="Dropout on the concatenated features before the decoders (training only).")
+@click.option("--box-input", type=click.Choice(["image", "last"]), default="image", show_default=True,
+              help="Encoder sees boxes in image-normalised coordinates, or relative to the last observed box.")
 @click.option("--trajectory-output", type=click.Choice(["velocity", "residual_cv"]), default="velocity",
               show_default=True, help="Decoder predicts velocities, or a correction to constant velocity (residual_cv).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same parameters.")
@@ -287,7 +289,7 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
               drop_crossing_obs, epochs, batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss,
               lambda_int, pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden,
               flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last,
-              dropout, trajectory_output, seed, device, threads, workers, max_batches, progress):
+              dropout, box_input, trajectory_output, seed, device, threads, workers, max_batches, progress):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
@@ -317,7 +319,8 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
                               flow_backbone=flow_backbone, flow_temporal=flow_temporal,
                               frame_downsample=frame_downsample, flow_downsample=flow_downsample,
                               media_bf16=bf16_encoders, channels_last=channels_last,
-                              trajectory_output=trajectory_output, dropout=dropout),
+                              trajectory_output=trajectory_output, dropout=dropout,
+                              box_input=box_input),
         )
         result = run_train(config)
     except TrainingDiverged as e:

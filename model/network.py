@@ -4,7 +4,8 @@ Inputs are the raw window arrays (see :mod:`model.dataset`); the model does its
 own normalisation so that a checkpoint alone turns windows into pixels:
 
 * boxes ``[x1, y1, x2, y2]`` are divided by the clip's image size
-  ``[w, h, w, h]``; velocities are frame-to-frame differences of those
+  ``[w, h, w, h]`` (``box_input="last"``: the trajectory encoder sees them
+  minus the last observed box, and so not where in the image they are); velocities are frame-to-frame differences of those
   normalised boxes (0 at the first observed step) divided by ``vel_std``, their
   per-coordinate standard deviation over the training windows. Predicted
   velocities are multiplied back by ``vel_std``, summed from the last observed
@@ -41,6 +42,7 @@ from .encoders import AttributeMLP, FlowEncoder, FrameEncoder, LSTMEncoder, LSTM
 SEQUENCE_GROUPS = ("behaviour", "scene", "ego")
 CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
 TRAJECTORY_OUTPUTS = ("velocity", "residual_cv")
+BOX_INPUTS = ("image", "last")
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,7 @@ class ModelConfig:
     channels_last: bool = False
     trajectory_output: str = "velocity"
     dropout: float = 0.0
+    box_input: str = "image"
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:
@@ -90,6 +93,8 @@ class ModelConfig:
             v = getattr(self, f.name)
             if f.name.endswith("_columns"):
                 object.__setattr__(self, f.name, tuple(int(w) for w in v))  # lists from a checkpoint
+        if self.box_input not in BOX_INPUTS:
+            raise ValueError(f"ModelConfig.box_input: expected one of {BOX_INPUTS}, got {self.box_input!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
         for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample", "flow_downsample"):
@@ -254,7 +259,8 @@ class PTINet(nn.Module):
         boxes = batch["obs_boxes"].float() / self._scale(batch)
         vel = torch.cat([torch.zeros_like(boxes[:, :1]), boxes.diff(dim=1)], dim=1) / self.vel_std
         traj = torch.cat([boxes, vel], dim=-1)
-        z, _, kl, recon = self.trajectory(traj, sample=sample)
+        seen = traj if self.config.box_input == "image" else torch.cat([boxes - boxes[:, -1:], vel], dim=-1)
+        z, _, kl, recon = self.trajectory(seen, sample=sample)
         parts = [z]
         for g, enc in self.context.items():
             zg, _, klg, recg = enc(self.coders[g](batch[g].float()), sample=sample)

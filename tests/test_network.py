@@ -308,3 +308,15 @@ def test_dropout_acts_in_training_only():
     assert (feature == 0).float().mean() > 0.3  # about half the features dropped
     with pytest.raises(ValueError, match="dropout"):
         ModelConfig(dropout=1.0)
+
+
+@pytest.mark.parametrize("box_input, invariant", [("image", False), ("last", True)])
+def test_box_input_last_hides_the_position_from_the_encoder(box_input, invariant):
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, box_input=box_input)
+    net = PTINet(config=cfg).eval()
+    batch = fake_batch(cfg)
+    moved = {**batch, "obs_boxes": batch["obs_boxes"] + torch.tensor([300.0, 100, 300, 100])}
+    a, b = net.encode(batch, sample=False)[0], net.encode(moved, sample=False)[0]
+    assert torch.allclose(a, b, atol=1e-6) == invariant
+    with pytest.raises(ValueError, match="box_input"):
+        ModelConfig(box_input="centre")
