@@ -13,14 +13,29 @@ import os
 from pathlib import Path
 
 ROWS = (  # run, what it is, compared with
-    ("abl_velocity", "paper output (velocities), stride 16, crossing-in-obs windows dropped", None),
-    ("abl_residual", "residual on constant velocity", "abl_velocity"),
-    ("abl_residual_novae", "residual, plain LSTM encoders (no VAE)", "abl_residual"),
-    ("abl_residual_noego", "residual, no ego-vehicle input", "abl_residual"),
-    ("abl_residual_nocontext", "residual, no context (trajectory only)", "abl_residual"),
-    ("main_vae", "residual, train stride 8 + crossing-in-obs windows kept", "abl_residual"),
-    ("default", "main_vae without VAE (plain LSTM encoders): the chosen configuration", "main_vae"),
-    ("main_novae_nocontext", "chosen, no context (trajectory only)", "default"),
+    ("p0_paper", "the paper's set-up at CPU size: VAE encoders, velocity output, RMSE, stride 16, "
+                 "crossing-in-obs windows dropped", None),
+    ("p1_residual", "+ output = correction to constant velocity", "p0_paper"),
+    ("p2_novae", "+ plain LSTM encoders (no VAE)", "p1_residual"),
+    ("p3_dense", "+ train stride 8, crossing-in-obs windows kept", "p2_novae"),
+    ("p4_displacement", "+ displacement loss instead of RMSE", "p3_dense"),
+    ("p5_onset", "+ intention BCE on onset windows only, positives x4", "p4_displacement"),
+    ("p6_mirror", "+ mirror augmentation", "p5_onset"),
+    ("p7_weight", "+ trajectory loss weight 10", "p6_mirror"),
+    ("default", "+ best.pt by val ADE: **the chosen configuration**", "p7_weight"),
+    ("c_vae", "chosen, VAE encoders", "default"),
+    ("c_stride2", "chosen, train stride 2", "default"),
+    ("c_multihorizon", "chosen, multi-horizon training (futures down to 0.5 s)", "default"),
+    ("c_box_last", "chosen, encoder boxes relative to the last observed box", "default"),
+    ("c_velocity", "chosen, velocity output (no constant-velocity base)", "default"),
+    ("c_dropout", "chosen, dropout 0.2 on the features", "default"),
+    ("c_noego", "chosen, no ego-vehicle input", "default"),
+    ("c_nobehaviour", "chosen, no behaviour input", "default"),
+    ("c_noscene", "chosen, no scene input", "default"),
+    ("c_noattributes", "chosen, no attributes input", "default"),
+    ("c_nocontext", "chosen, no context at all (trajectory only)", "default"),
+    ("c_seed1", "chosen, seed 1 (run-to-run spread)", "default"),
+    ("c_seed2", "chosen, seed 2 (run-to-run spread)", "default"),
 )
 SETS = ("0.5s", "1.0s", "1.5s")
 
@@ -50,14 +65,14 @@ def fmt(v) -> str:
 
 def table(eval_dir: Path, runs: Path) -> str:
     header = ["run", "change", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS), "F1 step 1.5s",
-              "AUC step 1.5s", "vs compared: ADE 1.5s", "wall s", "samples/s"]
+              "AUC step 1.5s", "vs compared: ADE 1.0s", "vs compared: ADE 1.5s", "wall s", "samples/s"]
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     found = {name: scores(eval_dir / f"{name}.json") for name, _, _ in ROWS if (eval_dir / f"{name}.json").exists()}
     cv = next(iter(found.values()), {})
     cells = ["constant_velocity", "baseline, same windows"]
     cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("ADE")) for s in SETS]
     cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("FDE")) for s in SETS]
-    lines.append("| " + " | ".join(cells + ["-", "-", "-", "-", "-"]) + " |")
+    lines.append("| " + " | ".join(cells + ["-"] * 6) + " |")
     for name, what, base in ROWS:
         if name not in found:
             lines.append(f"| {name} | {what} | not run |" + " |" * (len(header) - 3))
@@ -66,12 +81,13 @@ def table(eval_dir: Path, runs: Path) -> str:
         ade = [s[("model", w)]["trajectory"]["ADE"] for w in SETS]
         fde = [s[("model", w)]["trajectory"]["FDE"] for w in SETS]
         intent = (s[("model", "1.5s")].get("intention") or {}).get("per_step", {})
-        delta = "-"
+        delta = ["-", "-"]
         if base in found:
-            ref = found[base][("model", "1.5s")]["trajectory"]["ADE"]
-            delta = f"{100 * (ade[2] - ref) / ref:+.1f} %"
+            for j, w in enumerate(("1.0s", "1.5s")):
+                ref = found[base][("model", w)]["trajectory"]["ADE"]
+                delta[j] = f"{100 * (ade[j + 1] - ref) / ref:+.1f} %"
         wall, sps = timing(runs / name)
-        cells = [name, what, *map(fmt, ade), *map(fmt, fde), fmt(intent.get("f1")), fmt(intent.get("roc_auc")), delta,
+        cells = [name, what, *map(fmt, ade), *map(fmt, fde), fmt(intent.get("f1")), fmt(intent.get("roc_auc")), *delta,
                  f"{wall:.0f}", f"{sps:.0f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -84,9 +100,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     text = ("# Ablations (JAAD default split, validation set, ptinet protocol, deterministic)\n\n"
-            "2-core CPU, no GPU, shared with other work (timings swing); every run 10 epochs, hidden 128, batch 32, "
-            "lr 1e-3, seed 0, 1 thread. Chosen by validation only; the test set is scored once, for the chosen "
-            "configuration. \"vs compared\": the change in ADE at 1.5 s against the run named in ROWS (ablation.py).\n\n" + table(args.eval_dir, args.runs) + "\n")
+            "2-core CPU, no GPU, two runs at a time (timings swing); every run 10 epochs, hidden 128, batch 32, "
+            "lr 1e-3, seed 0 unless named, 1 thread. Chosen by validation only; the test set is scored once, for the "
+            "chosen configuration. Intention F1 at each run's own threshold of best F1 on this same val set "
+            "(optimistic; test uses the val threshold). \"vs compared\": the change in ADE against the run named "
+            "in ROWS (ablation.py); the seed rows show how much of a change is run-to-run spread.\n\n" + table(args.eval_dir, args.runs) + "\n")
     tmp = args.out.with_name(f".{args.out.name}.tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, args.out)

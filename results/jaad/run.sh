@@ -22,7 +22,13 @@ WHAT=${1:-all}
 FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default split's test set
 
 SIZE=(--hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1 --no-progress)
-MAIN=("${SIZE[@]}" --trajectory-output residual_cv --train-stride 8 --keep-crossing-obs --no-vae)  # chosen on val
+# What validation chose, step by step (ablation.md): each group of switches is one row of the path there.
+RESIDUAL=(--trajectory-output residual_cv)
+DENSE=(--train-stride 8 --keep-crossing-obs)
+INTENT=(--onset-only --pos-weight 4)
+MAIN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae "${DENSE[@]}" --trajectory-loss displacement "${INTENT[@]}" --mirror
+      --lambda-traj 10 --best-by val_ade)
+JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
 shards() {
     if [ ! -d "$SHARDS" ]; then
@@ -38,20 +44,38 @@ train() {  # train NAME ARGS...: a fresh run, a killed one resumed, a finished o
     [ -f "$RUNS/$name/done" ] && return
     local resume=()
     [ -f "$RUNS/$name/last.pt" ] && resume=(--resume)
-    ptinet train "$SHARDS" --out "$RUNS/$name" "$@" "${resume[@]}"
+    ptinet train "$SHARDS" --out "$RUNS/$name" "$@" "${resume[@]}" > "$RUNS/$name.log" 2>&1 \
+        || { echo "training $name failed: see $RUNS/$name.log" >&2; return 1; }
     touch "$RUNS/$name/done"
+}
+
+spawn() {  # train in the background, at most $JOBS at once
+    while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
+    train "$@" &
+}
+
+wait_all() {  # wait for every spawned training; fail if one failed
+    while [ -n "$(jobs -rp)" ]; do wait -n; done
+    wait
+}
+
+evaluate() {  # evaluate CHECKPOINT SCHEME PROTOCOL SPLIT JSON [MARKDOWN]
+    local md=()
+    [ -n "${6:-}" ] && md=(--markdown "$6")
+    ptinet evaluate "$SHARDS" --checkpoint "$1" --split-scheme "$2" --protocol "$3" --split "$4" --samples 0 \
+        --threshold val --no-progress --json "$5" "${md[@]}" > /dev/null
 }
 
 main_runs() {
     mkdir -p "$RUNS"
-    train default "${MAIN[@]}" --scheme default
-    train ptinet70 "${MAIN[@]}" --scheme ptinet70
+    spawn default "${MAIN[@]}" --scheme default
+    spawn ptinet70 "${MAIN[@]}" --scheme ptinet70
+    wait_all
     for run in default ptinet70; do
         python "$RES/slim_checkpoint.py" "$RUNS/$run/best.pt" "$RES/best_${run}.pt"  # no optimiser state: < 25 MB
         for protocol in ptinet pie; do
-            ptinet evaluate "$SHARDS" --checkpoint "$RES/best_${run}.pt" --split-scheme "$run" --protocol "$protocol" \
-                --samples 0 --no-progress --json "$RES/eval_${run}_${protocol}.json" \
-                --markdown "$RES/eval_${run}_${protocol}.md" > /dev/null
+            evaluate "$RES/best_${run}.pt" "$run" "$protocol" test "$RES/eval_${run}_${protocol}.json" \
+                "$RES/eval_${run}_${protocol}.md"
         done
         cp "$RUNS/$run/metrics.jsonl" "$RES/metrics_${run}.jsonl"
         ptinet render curves "$RUNS/$run/metrics.jsonl" --out "$RES/curves_${run}.png"
@@ -60,21 +84,48 @@ main_runs() {
     python "$RES/summary.py" "$RES" > /dev/null
 }
 
-ablations() {  # default split, chosen by validation: each row changes one thing
-    mkdir -p "$RUNS"
-    train abl_velocity "${SIZE[@]}"                                       # the paper's output: velocities
-    train abl_residual "${SIZE[@]}" --trajectory-output residual_cv       # + residual on constant velocity
-    train abl_residual_novae "${SIZE[@]}" --trajectory-output residual_cv --no-vae
-    train abl_residual_noego "${SIZE[@]}" --trajectory-output residual_cv --no-ego
-    train abl_residual_nocontext "${SIZE[@]}" --trajectory-output residual_cv --no-behaviour --no-scene \
-        --no-attributes --no-ego
-    train main_vae "${SIZE[@]}" --trajectory-output residual_cv --train-stride 8 --keep-crossing-obs
-    train main_novae_nocontext "${MAIN[@]}" --no-behaviour --no-scene --no-attributes --no-ego
-    mkdir -p "$WORK/abl"
-    for run in abl_velocity abl_residual abl_residual_novae abl_residual_noego abl_residual_nocontext main_vae default \
-            main_novae_nocontext; do
-        ptinet evaluate "$SHARDS" --checkpoint "$RUNS/$run/best.pt" --split val --samples 0 --no-progress \
-            --baseline constant_velocity --json "$WORK/abl/$run.json" > /dev/null
+# name|switches: the ablations, all on the default split and scored on its val set (ROWS in ablation.py
+# says what each is compared with). The path from the paper's set-up to the chosen one, then one change
+# each from the chosen one, then the chosen one again with other seeds.
+ABLATIONS=(
+    "p0_paper|"
+    "p1_residual|${RESIDUAL[*]}"
+    "p2_novae|${RESIDUAL[*]} --no-vae"
+    "p3_dense|${RESIDUAL[*]} --no-vae ${DENSE[*]}"
+    "p4_displacement|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement"
+    "p5_onset|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]}"
+    "p6_mirror|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]} --mirror"
+    "p7_weight|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]} --mirror --lambda-traj 10"
+    "c_vae|--vae"
+    "c_stride2|--train-stride 2"
+    "c_multihorizon|--train-min-horizon 0.5"
+    "c_box_last|--box-input last"
+    "c_velocity|--trajectory-output velocity"
+    "c_dropout|--dropout 0.2"
+    "c_noego|--no-ego"
+    "c_nobehaviour|--no-behaviour"
+    "c_noscene|--no-scene"
+    "c_noattributes|--no-attributes"
+    "c_nocontext|--no-behaviour --no-scene --no-attributes --no-ego"
+    "c_seed1|--seed 1"
+    "c_seed2|--seed 2"
+)
+
+ablations() {
+    mkdir -p "$RUNS" "$WORK/abl"
+    local row name switches
+    for row in "${ABLATIONS[@]}"; do
+        name=${row%%|*}; switches=${row#*|}
+        if [[ $name == p* ]]; then
+            spawn "$name" "${SIZE[@]}" $switches                # the path: the paper's set-up plus these
+        else
+            spawn "$name" "${MAIN[@]}" $switches                # the chosen set-up, one thing changed
+        fi
+    done
+    wait_all
+    for row in default "${ABLATIONS[@]}"; do
+        name=${row%%|*}
+        [ -f "$WORK/abl/$name.json" ] || evaluate "$RUNS/$name/best.pt" default ptinet val "$WORK/abl/$name.json"
     done
     python "$RES/ablation.py" "$WORK/abl" "$RUNS" --out "$RES/ablation.md"
 }

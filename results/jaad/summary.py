@@ -48,7 +48,7 @@ def trajectory(res: Path) -> list[str]:
 
 
 def intention(res: Path) -> list[str]:
-    head = ["split", "horizon", "method", "F1 step", "F1 window", "bal. acc. step", "ROC-AUC step", "AP step",
+    head = ["split", "horizon", "method", "threshold", "F1 step", "F1 window", "bal. acc. step", "ROC-AUC step", "AP step",
             "positive rate step", "positive rate window"]
     out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for split in SPLITS:
@@ -60,7 +60,8 @@ def intention(res: Path) -> list[str]:
             for name in INTENTION:
                 i = r[(name, s)]["intention"]
                 st, w = i["per_step"], i["per_window"]
-                out.append("| " + " | ".join([split, s, name, f(st["f1"], 3), f(w["f1"], 3), f(st["balanced_accuracy"], 3),
+                threshold = r[(name, s)].get("threshold")
+                out.append("| " + " | ".join([split, s, name, f(threshold, 3), f(st["f1"], 3), f(w["f1"], 3), f(st["balanced_accuracy"], 3),
                                                 f(st["roc_auc"], 3), f(st["average_precision"], 3),
                                                 f(st["positive_rate"], 3), f(w["positive_rate"], 3)]) + " |")
     return out
@@ -88,7 +89,9 @@ def main() -> None:
         "Test sets, deterministic decoding; constant velocity on the same windows in the same run "
         "(percentages: the model against it). Paper figures: PTINet full model (frames + flow), ptinet70 split.", "",
         "## Trajectory (ptinet protocol, pixels)", "", *trajectory(res), "",
-        "## Intention (ptinet protocol, pooled over the whole test set, threshold 0.5)", "", *intention(res), "",
+        "## Intention (ptinet protocol, pooled over the whole test set)", "",
+        "Each method's crossing threshold is the one of best per-step F1 on the val split "
+        "(`ptinet evaluate --threshold val`), then applied to test unchanged.", "", *intention(res), "",
         "## pie protocol (obs 15, 45 frames, all pedestrians)", "", *pie(res), ""])
     out = res / "summary.md"
     tmp = out.with_name(f".{out.name}.tmp")
