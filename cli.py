@@ -284,12 +284,12 @@ def sample_cmd(out, clips, frames, size, seed):
 @click.option("--max-batches", type=click.IntRange(min=0), default=0, show_default=True,
               help="Stop each epoch after this many batches (smoke runs); 0 = all.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
-def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride, train_min_horizon_s,
-              val_stride, best_by, mirror,
-              drop_crossing_obs, epochs, batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss,
-              lambda_int, pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden,
-              flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last,
-              dropout, box_input, trajectory_output, seed, device, threads, workers, max_batches, progress):
+def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride,
+              train_min_horizon_s, val_stride, best_by, mirror, drop_crossing_obs, epochs, batch_size, lr, lr_power,
+              eps, weight_decay, lambda_traj, trajectory_loss, lambda_int, pos_weight, onset_only, beta, lambda_recon,
+              frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden, flow_backbone,
+              flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last, dropout, box_input,
+              trajectory_output, seed, device, threads, workers, max_batches, progress):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
@@ -319,8 +319,7 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
                               flow_backbone=flow_backbone, flow_temporal=flow_temporal,
                               frame_downsample=frame_downsample, flow_downsample=flow_downsample,
                               media_bf16=bf16_encoders, channels_last=channels_last,
-                              trajectory_output=trajectory_output, dropout=dropout,
-                              box_input=box_input),
+                              trajectory_output=trajectory_output, dropout=dropout, box_input=box_input),
         )
         result = run_train(config)
     except TrainingDiverged as e:
@@ -344,7 +343,8 @@ def _threshold(text: str) -> float | None:
     try:
         return float(text)
     except ValueError:
-        raise click.BadParameter(f"expected a probability in (0, 1) or 'val', got {text!r}", param_hint="--threshold") from None
+        raise click.BadParameter(f"expected a probability in (0, 1) or 'val', got {text!r}",
+                                 param_hint="--threshold") from None
 
 
 @main.command("evaluate")

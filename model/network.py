@@ -5,7 +5,8 @@ own normalisation so that a checkpoint alone turns windows into pixels:
 
 * boxes ``[x1, y1, x2, y2]`` are divided by the clip's image size
   ``[w, h, w, h]`` (``box_input="last"``: the trajectory encoder sees them
-  minus the last observed box, and so not where in the image they are); velocities are frame-to-frame differences of those
+  minus the last observed box, and so not where in the image they are);
+  velocities are frame-to-frame differences of those
   normalised boxes (0 at the first observed step) divided by ``vel_std``, their
   per-coordinate standard deviation over the training windows. Predicted
   velocities are multiplied back by ``vel_std``, summed from the last observed

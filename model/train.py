@@ -5,7 +5,8 @@ or nodes under ``torchrun`` (DistributedDataParallel, NCCL on CUDA, gloo on
 CPU; each rank reads its own part of the windows). In ``<out>`` it writes
 ``config.json``, ``last.pt`` every epoch, ``best.pt`` at the lowest ``best_by``
 validation metric (training loss when the validation split is empty) and
-``metrics.jsonl``, one JSON line per epoch. ``resume=True`` continues from ``last.pt``, which is
+``metrics.jsonl``, one JSON line per epoch. ``resume=True`` continues from
+``last.pt``, which is
 written after ``best.pt`` and the log line of its epoch, so a run killed at any
 moment resumes to the same files as an uninterrupted one. Every shard is checked
 against its checksum before the first epoch.
@@ -193,7 +194,7 @@ def _start(config: TrainConfig, out: Path, model: PTINet, opt) -> tuple[int, flo
     model.load_state_dict(ckpt["model"])
     opt.load_state_dict(ckpt["optimizer"])
     set_rng_state(ckpt["rng"])
-    return int(ckpt["epoch"]), float(ckpt["best_score"])
+    return int(ckpt["epoch"]), float(ckpt["best_score"] if "best_score" in ckpt else ckpt["best_val_loss"])  # older runs
 
 
 def _log(path: Path, epoch_done: int, row: dict | None) -> list[dict]:
