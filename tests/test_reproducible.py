@@ -9,7 +9,7 @@ import pytest
 
 from model.config import TrainConfig
 from model.evaluate import EvaluateConfig, run_evaluate
-from model.network import ModelConfig
+from model.network import LossConfig, ModelConfig
 from model.train import run_train
 from model_shards import make_shards
 
@@ -24,12 +24,14 @@ def shards(tmp_path_factory):
 
 
 def scores(shards, out, *, seed: int) -> list[dict]:
-    """Train 1 epoch (denser training stride, crossing-in-observation windows kept) and evaluate on val."""
-    ckpt = run_train(TrainConfig(shards=str(shards), out=str(out), epochs=1, batch_size=4, lr=1e-3, threads=1,
-                                 progress=False, seed=seed, train_stride=8, drop_crossing_in_obs=False,
-                                 model=TINY)).best
+    """Train 2 epochs with the switches of results/jaad's chosen run (denser stride, crossing-in-observation
+    windows kept, displacement loss, onset-only weighted BCE, mirror, best.pt by val ADE) and evaluate on val."""
+    loss = LossConfig(trajectory="displacement", onset_only=True, pos_weight=4.0, lambda_traj=10.0)
+    ckpt = run_train(TrainConfig(shards=str(shards), out=str(out), epochs=2, batch_size=4, lr=1e-3, threads=1,
+                                 progress=False, seed=seed, train_stride=8, drop_crossing_in_obs=False, mirror=True,
+                                 best_by="val_ade", loss=loss, model=TINY)).best
     result = run_evaluate(EvaluateConfig(shards=shards, split="val", checkpoint=ckpt, samples=2, seed=0,
-                                         baselines=("constant_velocity",), progress=False))
+                                         baselines=("constant_velocity",), threshold=None, progress=False))
     return [r for r in result.results if r["source"] == "checkpoint"]
 
 
