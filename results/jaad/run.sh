@@ -4,13 +4,13 @@
 # ablations on the default split's validation set -> figures. The ablations use the shards and the
 # chosen default run of `main`.
 #
-#   bash results/jaad/run.sh                 # everything (about 1.5 h on a busy 2-core CPU)
+#   bash results/jaad/run.sh                 # everything (about 1.5 h with JOBS=2 on a 2-core CPU)
 #   bash results/jaad/run.sh main            # only shards + the two chosen runs + their evaluations
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
 # Sizes depart from the paper's (512 hidden, batch 4, lr 1e-4, 200 epochs: ~10 h a run on this CPU):
-# 128 hidden, batch 32, lr 1e-3, 10 epochs, so that a run fits in ~20 min on one core.
+# 128 hidden, batch 32, lr 1e-3, 10 epochs, so that a run fits in ~12 min on one core.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RES=results/jaad
@@ -26,8 +26,9 @@ SIZE=(--hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --
 RESIDUAL=(--trajectory-output residual_cv)
 DENSE=(--train-stride 8 --keep-crossing-obs)
 INTENT=(--onset-only --pos-weight 4)
-MAIN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae "${DENSE[@]}" --trajectory-loss displacement "${INTENT[@]}" --mirror
-      --lambda-traj 10 --best-by val_ade)
+REFERENCE=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae "${DENSE[@]}" --trajectory-loss displacement "${INTENT[@]}" --mirror
+           --lambda-traj 10 --best-by val_ade)      # the one-change ablations are measured around this one
+MAIN=("${REFERENCE[@]}" --train-stride 2)             # chosen: the reference with 4x the training windows
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
 shards() {
@@ -85,8 +86,9 @@ main_runs() {
 }
 
 # name|switches: the ablations, all on the default split and scored on its val set (ROWS in ablation.py
-# says what each is compared with). The path from the paper's set-up to the chosen one, then one change
-# each from the chosen one, then the chosen one again with other seeds.
+# says what each is compared with). The path from the paper's set-up to the reference (then `default`,
+# the chosen run of main_runs, is the reference at stride 2), then one change each from the reference
+# (a stride-2 run takes 4x as long), then the reference again with other seeds.
 ABLATIONS=(
     "p0_paper|"
     "p1_residual|${RESIDUAL[*]}"
@@ -96,8 +98,8 @@ ABLATIONS=(
     "p5_onset|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]}"
     "p6_mirror|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]} --mirror"
     "p7_weight|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]} --mirror --lambda-traj 10"
+    "reference|"
     "c_vae|--vae"
-    "c_stride2|--train-stride 2"
     "c_multihorizon|--train-min-horizon 0.5"
     "c_box_last|--box-input last"
     "c_velocity|--trajectory-output velocity"
@@ -119,7 +121,7 @@ ablations() {
         if [[ $name == p* ]]; then
             spawn "$name" "${SIZE[@]}" $switches                # the path: the paper's set-up plus these
         else
-            spawn "$name" "${MAIN[@]}" $switches                # the chosen set-up, one thing changed
+            spawn "$name" "${REFERENCE[@]}" $switches           # the reference, one thing changed
         fi
     done
     wait_all
