@@ -4,13 +4,13 @@
 # ablations on the default split's validation set -> figures. The ablations use the shards and the
 # chosen default run of `main`.
 #
-#   bash results/jaad/run.sh                 # everything (about 1.5 h with JOBS=2 on a 2-core CPU)
+#   JOBS=2 bash results/jaad/run.sh          # everything (about an hour on a 2-core CPU; JOBS=1: twice that)
 #   bash results/jaad/run.sh main            # only shards + the two chosen runs + their evaluations
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
 # Sizes depart from the paper's (512 hidden, batch 4, lr 1e-4, 200 epochs: ~10 h a run on this CPU):
-# 128 hidden, batch 32, lr 1e-3, 10 epochs, so that a run fits in ~12 min on one core.
+# 128 hidden, batch 32, lr 1e-3, 10 epochs, so that a run fits in 11-16 min on one core (stride 2).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RES=results/jaad
