@@ -124,7 +124,7 @@ def _verify(shards: list[str], *, progress: bool) -> None:
         verify_shard(Path(path))
 
 
-def _windows(config: TrainConfig) -> tuple[str, int, Windows, Windows]:
+def _windows(config: TrainConfig) -> tuple[data_manifest.Manifest, int, Windows, Windows]:
     shards = list_shards(Path(config.shards))
     if not shards:
         raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
@@ -145,7 +145,7 @@ def _windows(config: TrainConfig) -> tuple[str, int, Windows, Windows]:
         raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "
                          f"(obs {config.obs_len} + horizon {horizon} frames)")
     dataset_of(train)
-    return name, horizon, train, val
+    return manifest, horizon, train, val
 
 
 def _batch_to(batch: dict, device: torch.device) -> dict:
@@ -226,13 +226,14 @@ def run_train(config: TrainConfig) -> TrainResult:
 
 def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     out = Path(config.out)
-    name, horizon, train_w, val_w = _windows(config)
+    manifest, horizon, train_w, val_w = _windows(config)
+    name = manifest.dataset
     _verify(train_w.shard + val_w.shard, progress=d.rank == 0 and config.progress)
-    config = replace(config, model=_resolve_model(config, data_manifest.load(name), train_w, val_w))
+    config = replace(config, model=_resolve_model(config, manifest, train_w, val_w))
     if config.model.use_flow:
         _check_flow_method(train_w.shard + val_w.shard)
     if config.mirror:
-        check_mirrorable(config.model, data_manifest.load(name))
+        check_mirrorable(config.model, manifest)
     torch.manual_seed(config.seed)
     model = PTINet(config=config.model)
     model.fit_normalisation(train_w)
