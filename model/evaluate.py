@@ -286,9 +286,11 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
             threshold = config.threshold
             if threshold is None and ws.intention and out.crossing_prob is not None:
                 val = per_split["val"]
-                if len(val) == 0:
+                if len(val):
+                    threshold = M.f1_threshold(val.future_crossing, method.predict(val).crossing_prob)
+                else:
+                    threshold = 0.5
                     notes.append(f"{ws.label}: {method.name}: no val window to choose a threshold on; 0.5 used")
-                threshold = M.f1_threshold(val.future_crossing, method.predict(val).crossing_prob) if len(val) else 0.5
             results.extend(score(method, out, test, ws, samples=config.samples, threshold=threshold))
     return EvaluationResult(
         protocol=protocol.to_dict(),
