@@ -180,11 +180,16 @@ def test_multi_horizon_training_adds_windows_and_best_by_picks_the_metric(shards
         tiny(shards, tmp_path / "x", train_min_horizon_s=2.0)
 
 
-def test_cli_best_by_choices_are_the_configs():
+def test_cli_choices_are_the_configs():
     from cli import train_cmd
     from model.config import BEST_BY
+    from model.network import BOX_INPUTS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS
 
-    assert tuple(next(p for p in train_cmd.params if p.name == "best_by").type.choices) == BEST_BY
+    choices = {p.name: tuple(p.type.choices) for p in train_cmd.params if hasattr(p.type, "choices")}
+    assert choices["best_by"] == BEST_BY
+    assert choices["trajectory_loss"] == TRAJECTORY_LOSSES
+    assert choices["box_input"] == BOX_INPUTS
+    assert choices["trajectory_output"] == TRAJECTORY_OUTPUTS
 
 
 def test_mirror_augmentation_trains_reproducibly(shards, tmp_path):
