@@ -22,18 +22,26 @@ def rows(path: Path) -> dict:
     return out
 
 
+def evaluations(res: Path, protocol: str):
+    """(split, rows) of each split's ``eval_<split>_<protocol>.json`` that exists."""
+    for split in SPLITS:
+        p = res / f"eval_{split}_{protocol}.json"
+        if p.exists():
+            yield split, rows(p)
+
+
+def table_head(head: list[str]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+
+
 def f(v, digits=2) -> str:
     return "n/a" if v is None else f"{v:.{digits}f}"
 
 
 def trajectory(res: Path) -> list[str]:
     head = ["split", "method", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS)]
-    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    for split in SPLITS:
-        p = res / f"eval_{split}_ptinet.json"
-        if not p.exists():
-            continue
-        r = rows(p)
+    out = table_head(head)
+    for split, r in evaluations(res, "ptinet"):
         for name in ("constant_velocity", "model"):
             cells = [split, name]
             for m in ("ADE", "FDE"):
@@ -50,12 +58,8 @@ def trajectory(res: Path) -> list[str]:
 def intention(res: Path) -> list[str]:
     head = ["split", "horizon", "method", "threshold", "F1 step", "F1 window", "bal. acc. step", "ROC-AUC step", "AP step",
             "positive rate step", "positive rate window"]
-    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    for split in SPLITS:
-        p = res / f"eval_{split}_ptinet.json"
-        if not p.exists():
-            continue
-        r = rows(p)
+    out = table_head(head)
+    for split, r in evaluations(res, "ptinet"):
         for s in SETS:
             for name in INTENTION:
                 i = r[(name, s)]["intention"]
@@ -69,12 +73,9 @@ def intention(res: Path) -> list[str]:
 
 def pie(res: Path) -> list[str]:
     head = ["split", "method", "N", "MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
-    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    for split in SPLITS:
-        p = res / f"eval_{split}_pie.json"
-        if not p.exists():
-            continue
-        for (name, s), r in rows(p).items():
+    out = table_head(head)
+    for split, by_method in evaluations(res, "pie"):
+        for (name, s), r in by_method.items():
             t = r.get("trajectory")
             if t:
                 out.append("| " + " | ".join([split, name, str(r["n_windows"]), *(f(t[k], 0) for k in
