@@ -29,6 +29,10 @@ class TrainConfig:
     ``train_min_horizon_s`` > 0 (multi-horizon training) also trains on windows
     whose future has only that many seconds left, scored on the steps they have;
     0 means ``horizon_s``. Validation windows always have the whole horizon.
+    ``train_all_pedestrians`` also trains on the shards' bystanders (JAAD
+    ``ped``, written by ``ptinet-prep extract --all-pedestrians``): their
+    trajectories, with unknown context and no crossing labels. Validation
+    windows are always the behavioural pedestrians the ``ptinet`` protocol scores.
     """
 
     shards: str
@@ -43,6 +47,7 @@ class TrainConfig:
     val_stride: int = 0
     best_by: str = "val_loss"
     drop_crossing_in_obs: bool = True
+    train_all_pedestrians: bool = False
     mirror: bool = False
     epochs: int = 200
     batch_size: int = 4

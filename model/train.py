@@ -134,12 +134,13 @@ def _windows(config: TrainConfig) -> tuple[data_manifest.Manifest, int, Windows,
     horizon = horizon_frames(config.horizon_s, manifest.fps)
     shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
     spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
-                      drop_crossing_in_obs=config.drop_crossing_in_obs, min_horizon=shortest)
+                      drop_crossing_in_obs=config.drop_crossing_in_obs, min_horizon=shortest,
+                      behavioural_only=not config.train_all_pedestrians)
     train = load_windows(shards, spec, scheme=config.scheme, split=config.train_split)
     # Validation windows are cut as the protocols cut test windows, whatever the training windows are,
     # so that best.pt is chosen on the task it is scored on.
     val = load_windows(shards, replace(spec, stride=config.val_stride or config.obs_len, drop_crossing_in_obs=True,
-                                       min_horizon=0),
+                                       min_horizon=0, behavioural_only=True),
                        scheme=config.scheme, split=config.val_split)
     if len(train) == 0:
         raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "

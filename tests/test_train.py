@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -18,7 +19,9 @@ from model.dataset import WindowDataset, window_loader
 from model.network import LossConfig, ModelConfig, PTINet, ptinet_loss
 from model.train import TrainingDiverged, run_train
 from model.windows import WindowSpec, load_windows
-from model_shards import make_shards
+from model_shards import make_segment, make_shards
+from pipeline.record import PER_FRAME_GROUPS
+from pipeline.schema import shard_relpath, write_shard
 
 TINY = ModelConfig(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
 
@@ -199,3 +202,24 @@ def test_mirror_augmentation_trains_reproducibly(shards, tmp_path):
     pa, pb, pp = params(a.last), params(b.last), params(plain.last)
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
     assert any(not torch.equal(pa[k], pp[k]) for k in pa)
+
+
+def test_bystanders_join_the_training_windows_only_when_asked(tmp_path):
+    manifest = data_manifest.load("jaad")
+    root = tmp_path / "shards"
+    make_shards(root, tracks=4, length=80, val=1)
+    rng = np.random.default_rng(7)
+    columns = {g: list(manifest.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")}
+    for clip, split in (("video_0001", "train"), ("video_0004", "val")):  # one bystander in each split
+        seg = make_segment(rng, manifest, clip=clip, ped=f"0_9_{split}", length=80, split=split)
+        seg = replace(seg, label="ped", behavioural=False, crossing=np.full(80, -1, np.int8), intention=math.nan,
+                      attributes=np.full_like(seg.attributes, -1),
+                      groups={**seg.groups, "behaviour": np.full_like(seg.groups["behaviour"], -1)})
+        write_shard(root / shard_relpath(seg.dataset, seg.clip, seg.ped_id, 0), seg, columns=columns,
+                    manifest_version=manifest.version)
+    behavioural = run_train(tiny(root, tmp_path / "behavioural"))
+    everyone = run_train(tiny(root, tmp_path / "everyone", train_all_pedestrians=True))
+    assert behavioural.train_windows == 6  # 3 tracks of 80 frames: 2 windows each
+    assert everyone.train_windows == 8  # + the train bystander's 2; its crossing (-1) is left out of the BCE
+    assert everyone.val_windows == behavioural.val_windows == 2  # validation stays the protocol's pedestrians
+    assert all(np.isfinite(r["train_loss"]) for r in everyone.history)
