@@ -245,6 +245,10 @@ def sample_cmd(out, clips, frames, size, seed):
 @click.option("--trajectory-loss", type=click.Choice(["rmse", "displacement"]), default="rmse", show_default=True,
               help="RMSE of image-normalised boxes (the paper's), or mean centre + size displacement "
                    "in image heights (what ADE scores).")
+@click.option("--loss-horizon", "loss_horizons_s", type=click.FloatRange(min=0, min_open=True), multiple=True,
+              help="Seconds (repeatable, each < --horizon): the trajectory loss becomes the mean of its values "
+                   "over the first steps up to each of these and up to --horizon, weighing short horizons as "
+                   "the results table does (e.g. --loss-horizon 0.5 --loss-horizon 1.0).")
 @click.option("--lambda-int", type=float, default=1.0, show_default=True, help="Weight of the intention BCE.")
 @click.option("--pos-weight", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="BCE weight of crossing targets (e.g. negatives/positives of the training steps).")
@@ -289,7 +293,7 @@ def sample_cmd(out, clips, frames, size, seed):
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
 def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride,
               train_min_horizon_s, val_stride, best_by, mirror, drop_crossing_obs, train_all_pedestrians, epochs, batch_size, lr, lr_power,
-              eps, weight_decay, lambda_traj, trajectory_loss, lambda_int, pos_weight, onset_only, beta, lambda_recon,
+              eps, weight_decay, lambda_traj, trajectory_loss, loss_horizons_s, lambda_int, pos_weight, onset_only, beta, lambda_recon,
               frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden, flow_backbone,
               flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last, dropout, box_input,
               trajectory_output, seed, device, threads, workers, max_batches, progress):
@@ -316,7 +320,8 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
             weight_decay=weight_decay, lr_power=lr_power, seed=seed, device=device, threads=threads, workers=workers,
             frames=frames, flow=flow, max_batches=max_batches, resume=resume, progress=progress,
             loss=LossConfig(lambda_traj=lambda_traj, lambda_int=lambda_int, beta=beta, lambda_recon=lambda_recon,
-                            trajectory=trajectory_loss, pos_weight=pos_weight, onset_only=onset_only),
+                            trajectory=trajectory_loss, pos_weight=pos_weight, onset_only=onset_only,
+                            horizons_s=loss_horizons_s),
             model=ModelConfig(hidden=hidden, latent=latent, decoder_hidden=decoder_hidden, use_vae=vae,
                               use_behaviour=behaviour, use_scene=scene, use_attributes=attributes, use_ego=ego,
                               flow_backbone=flow_backbone, flow_temporal=flow_temporal,

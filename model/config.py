@@ -83,6 +83,9 @@ class TrainConfig:
         if not 0 <= self.train_min_horizon_s <= self.horizon_s:
             raise ValueError(f"TrainConfig.train_min_horizon_s must be in [0, horizon_s={self.horizon_s}], "
                              f"got {self.train_min_horizon_s}")
+        if any(h >= self.horizon_s for h in self.loss.horizons_s):
+            raise ValueError(f"TrainConfig.loss.horizons_s must be shorter than horizon_s={self.horizon_s}, "
+                             f"got {self.loss.horizons_s}")
 
     def lr_at(self, epoch: int) -> float:
         """Polynomial decay: ``lr * (1 - epoch / epochs) ** lr_power``."""

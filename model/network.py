@@ -317,6 +317,10 @@ class LossConfig:
     ``onset_only`` leaves windows whose observation already contains crossing
     out of the BCE: the protocols drop those windows, so what the intention
     head is scored on is the onset of crossing, not its continuation.
+    ``horizons_s`` (seconds, each shorter than the training horizon): ``traj``
+    becomes the mean of the trajectory loss over the first steps up to each
+    of these horizons and up to the whole one, the way the results table
+    weighs ADE at 0.5, 1.0 and 1.5 s equally; () scores the whole horizon only.
     """
 
     lambda_traj: float = 1.0
@@ -326,23 +330,36 @@ class LossConfig:
     trajectory: str = "rmse"
     pos_weight: float = 1.0
     onset_only: bool = False
+    horizons_s: tuple[float, ...] = ()
 
     def __post_init__(self):
+        object.__setattr__(self, "horizons_s", tuple(float(h) for h in self.horizons_s))  # lists from JSON
+        if any(not h > 0 for h in self.horizons_s):
+            raise ValueError(f"LossConfig.horizons_s must all be > 0 s, got {self.horizons_s}")
         if self.trajectory not in TRAJECTORY_LOSSES:
             raise ValueError(f"LossConfig.trajectory: expected one of {TRAJECTORY_LOSSES}, got {self.trajectory!r}")
         if not self.pos_weight > 0:
             raise ValueError(f"LossConfig.pos_weight must be > 0, got {self.pos_weight}")
 
 
-def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str) -> torch.Tensor:
+def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str, *, prefixes: tuple[int, ...] = ()) -> torch.Tensor:
     """``kind`` (see :class:`LossConfig`) of predicted image-normalised boxes (B, n, 4) against the
-    batch's, over the future steps it knows (NaN past a track's end is left out)."""
+    batch's, over the future steps it knows (NaN past a track's end is left out). With ``prefixes``
+    (steps, each < n): the mean of that loss over the first k steps for each k and for all n."""
+    n = boxes_norm.shape[1]
+    if any(not 1 <= k < n for k in prefixes):
+        raise ValueError(f"trajectory_loss: prefixes must be in [1, {n}) steps, got {prefixes}")
     scale = batch["image_size"].float().repeat(1, 2).unsqueeze(1).expand_as(boxes_norm)
     target = batch["future_boxes"].float() / scale
+    return torch.stack([_trajectory_loss(boxes_norm[:, :k], target[:, :k], scale[:, :k], kind)
+                        for k in sorted({*prefixes, n})]).mean()
+
+
+def _trajectory_loss(pred: torch.Tensor, target: torch.Tensor, scale: torch.Tensor, kind: str) -> torch.Tensor:
     known = torch.isfinite(target).all(dim=-1)
     if not known.any():
-        return boxes_norm.sum() * 0.0
-    pred, target, scale = boxes_norm[known], target[known], scale[known]  # (K, 4): steps with a target
+        return pred.sum() * 0.0
+    pred, target, scale = pred[known], target[known], scale[known]  # (K, 4): steps with a target
     if kind == "rmse":
         return torch.sqrt(F.mse_loss(pred, target) + 1e-12)
     error = (pred - target) * scale / scale[..., 3:]  # pixels / image height
@@ -351,15 +368,16 @@ def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str) -> torch.T
     return (torch.sqrt((centre ** 2).sum(-1) + 1e-12) + torch.sqrt((size ** 2).sum(-1) + 1e-12)).mean()
 
 
-def ptinet_loss(out: dict, batch: dict, config: LossConfig) -> dict[str, torch.Tensor]:
+def ptinet_loss(out: dict, batch: dict, config: LossConfig, *, prefixes: tuple[int, ...] = ()) -> dict[str, torch.Tensor]:
     """Loss terms of one batch (each a scalar tensor), ``loss`` their weighted sum.
 
     BCE is over future steps whose crossing code is 0 or 1 (code -1, unknown,
     is masked out; so are windows crossing during observation with
     ``onset_only``), positives weighted by ``pos_weight``; KL and the
-    reconstruction NLL are averaged over the batch.
+    reconstruction NLL are averaged over the batch. ``prefixes``: ``config.horizons_s`` in steps
+    (see :func:`trajectory_loss`).
     """
-    traj = trajectory_loss(out["boxes_norm"], batch, config.trajectory)
+    traj = trajectory_loss(out["boxes_norm"], batch, config.trajectory, prefixes=prefixes)
     cross = batch["future_crossing"]
     mask = cross >= 0
     if config.onset_only:

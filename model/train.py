@@ -154,7 +154,8 @@ def _batch_to(batch: dict, device: torch.device) -> dict:
 
 
 @torch.no_grad()
-def evaluate(model: PTINet, config: TrainConfig, windows: Windows, *, horizon: int, device: torch.device) -> dict:
+def evaluate(model: PTINet, config: TrainConfig, windows: Windows, *, horizon: int, device: torch.device,
+             prefixes: tuple[int, ...] = ()) -> dict:
     """Validation loss terms (latent means) and pooled ADE/FDE (pixels, box centres) and per-step F1."""
     if len(windows) == 0:
         return {}
@@ -167,7 +168,7 @@ def evaluate(model: PTINet, config: TrainConfig, windows: Windows, *, horizon: i
         idx = batch["index"].numpy()
         batch = _batch_to(batch, device)
         out = model(batch, horizon=horizon, sample=False)
-        for k, v in ptinet_loss(out, batch, config.loss).items():
+        for k, v in ptinet_loss(out, batch, config.loss, prefixes=prefixes).items():
             sums[k] += float(v) * len(idx)
         boxes[idx] = out["boxes"].double().cpu().numpy()
         prob[idx] = torch.sigmoid(out["cross_logit"]).double().cpu().numpy()
@@ -229,6 +230,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     out = Path(config.out)
     manifest, horizon, train_w, val_w = _windows(config)
     name = manifest.dataset
+    prefixes = tuple(horizon_frames(h, manifest.fps) for h in config.loss.horizons_s)
     _verify(train_w.shard + val_w.shard, progress=d.rank == 0 and config.progress)
     config = replace(config, model=_resolve_model(config, manifest, train_w, val_w))
     if config.model.use_flow:
@@ -266,7 +268,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
             batch = _batch_to(batch, d.device)
             if config.mirror:
                 batch = mirror(batch, torch.rand(len(batch["index"])) < 0.5)
-            terms = ptinet_loss(net(batch, horizon=horizon), batch, config.loss)
+            terms = ptinet_loss(net(batch, horizon=horizon), batch, config.loss, prefixes=prefixes)
             finite = torch.isfinite(terms["loss"].detach()).float()
             if d.world > 1:
                 dist.all_reduce(finite, op=dist.ReduceOp.MIN)
@@ -286,7 +288,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
         elapsed = time.time() - t0
         row = {"epoch": epoch + 1, "lr": lr, "time_s": elapsed, "samples_per_s": seen * d.world / max(elapsed, 1e-9),
                **{f"train_{k}": v / max(seen, 1) for k, v in sums.items()},
-               **evaluate(model, config, val_w, horizon=horizon, device=d.device)}
+               **evaluate(model, config, val_w, horizon=horizon, device=d.device, prefixes=prefixes)}
         score = row.get(config.best_by, row["train_loss"])
         if main:
             ckpt = {"config": config.to_dict(), "model": model.state_dict(), "optimizer": opt.state_dict(),

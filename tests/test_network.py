@@ -187,6 +187,26 @@ def test_displacement_loss_is_centre_plus_size_error_in_image_heights():
     assert traj == pytest.approx(108 / 1080, rel=1e-4)
 
 
+def test_loss_horizons_average_the_loss_over_each_prefix():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    batch = fake_batch(cfg, b=2, n=4)
+    scale = torch.tensor([1920.0, 1080, 1920, 1080])
+    shift = torch.zeros(2, 4, 4)
+    shift[:, 3] = torch.tensor([0.0, 108, 0, 108])  # only the last step is off, by 108 px = 0.1 image heights
+    out = {"boxes_norm": (batch["future_boxes"] + shift) / scale, "cross_logit": torch.zeros(2, 4),
+           "kl": torch.zeros(2), "recon": torch.zeros(2)}
+    whole = ptinet_loss(out, batch, LossConfig(trajectory="displacement"))["traj"].item()
+    assert whole == pytest.approx(0.1 / 4, rel=1e-4)
+    # prefixes 1 and 2 steps see no error; the mean over the 3 prefixes (1, 2, 4 steps) is a third of it
+    short = ptinet_loss(out, batch, LossConfig(trajectory="displacement"), prefixes=(2, 1))["traj"].item()
+    assert short == pytest.approx(whole / 3, abs=1e-5)  # (the loss adds 1e-6 per term for a finite gradient at 0)
+    with pytest.raises(ValueError, match="prefixes"):
+        ptinet_loss(out, batch, LossConfig(), prefixes=(4,))
+    assert LossConfig(horizons_s=[0.5, 1]).horizons_s == (0.5, 1.0)  # lists from a checkpoint's JSON
+    with pytest.raises(ValueError, match="horizons_s"):
+        LossConfig(horizons_s=(0.0,))
+
+
 def test_pos_weight_and_onset_only_change_the_bce_as_documented():
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
     batch = fake_batch(cfg, b=2, n=2)

@@ -112,8 +112,8 @@ def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(shards, tmp_path, mon
     run_train(tiny(shards, tmp_path / "run"))
     good = params(tmp_path / "run" / "last.pt")
 
-    def poisoned(out, batch, weights):
-        terms = ptinet_loss(out, batch, weights)
+    def poisoned(out, batch, weights, **kw):
+        terms = ptinet_loss(out, batch, weights, **kw)
         terms["loss"] = terms["loss"] * float("nan")
         return terms
 
@@ -181,6 +181,17 @@ def test_multi_horizon_training_adds_windows_and_best_by_picks_the_metric(shards
         tiny(shards, tmp_path / "x", best_by="val_f1")  # higher is better: not a choice
     with pytest.raises(ValueError, match="train_min_horizon_s"):
         tiny(shards, tmp_path / "x", train_min_horizon_s=2.0)
+
+
+def test_loss_horizons_train_and_must_be_shorter_than_the_horizon(shards, tmp_path):
+    plain = run_train(tiny(shards, tmp_path / "plain", loss=LossConfig(trajectory="displacement")))
+    short = run_train(tiny(shards, tmp_path / "short", loss=LossConfig(trajectory="displacement", horizons_s=(0.5, 1.0))))
+    assert short.history[0]["val_traj"] != pytest.approx(plain.history[0]["val_traj"])
+    assert load_checkpoint(short.best)["config"]["loss"]["horizons_s"] == (0.5, 1.0)
+    with pytest.raises(ValueError, match="horizons_s"):
+        tiny(shards, tmp_path / "x", loss=LossConfig(horizons_s=(1.5,)))
+    with pytest.raises(ValueError, match="whole number of frames"):
+        run_train(tiny(shards, tmp_path / "y", loss=LossConfig(horizons_s=(0.51,))))
 
 
 def test_cli_choices_are_the_configs():
