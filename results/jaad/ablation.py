@@ -34,6 +34,7 @@ ROWS = (  # run, what it is, compared with
     ("c_noscene", "reference, no scene input", "reference"),
     ("c_noattributes", "reference, no attributes input", "reference"),
     ("c_nocontext", "reference, no context at all (trajectory only)", "reference"),
+    ("c_all_pedestrians", "reference, bystanders added to the training windows (2.7x the windows)", "reference"),
     ("c_seed1", "reference, seed 1 (run-to-run spread)", "reference"),
     ("c_seed2", "reference, seed 2 (run-to-run spread)", "reference"),
 )
@@ -65,14 +66,14 @@ def fmt(v) -> str:
 
 def table(eval_dir: Path, runs: Path) -> str:
     header = ["run", "change", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS), "F1 step 1.5s",
-              "AUC step 1.5s", "vs compared: ADE 1.0s", "vs compared: ADE 1.5s", "wall s", "samples/s"]
+              "AUC step 1.5s", *(f"vs compared: ADE {s}" for s in SETS), "wall s", "samples/s"]
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     found = {name: scores(eval_dir / f"{name}.json") for name, _, _ in ROWS if (eval_dir / f"{name}.json").exists()}
     cv = next(iter(found.values()), {})
     cells = ["constant_velocity", "baseline, same windows"]
     cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("ADE")) for s in SETS]
     cells += [fmt(cv.get(("constant_velocity", s), {}).get("trajectory", {}).get("FDE")) for s in SETS]
-    lines.append("| " + " | ".join(cells + ["-"] * 6) + " |")
+    lines.append("| " + " | ".join(cells + ["-"] * 7) + " |")
     for name, what, base in ROWS:
         if name not in found:
             lines.append(f"| {name} | {what} | not run |" + " |" * (len(header) - 3))
@@ -81,11 +82,11 @@ def table(eval_dir: Path, runs: Path) -> str:
         ade = [s[("model", w)]["trajectory"]["ADE"] for w in SETS]
         fde = [s[("model", w)]["trajectory"]["FDE"] for w in SETS]
         intent = (s[("model", "1.5s")].get("intention") or {}).get("per_step", {})
-        delta = ["-", "-"]
+        delta = ["-"] * len(SETS)
         if base in found:
-            for j, w in enumerate(("1.0s", "1.5s")):
+            for j, w in enumerate(SETS):
                 ref = found[base][("model", w)]["trajectory"]["ADE"]
-                delta[j] = f"{100 * (ade[j + 1] - ref) / ref:+.1f} %"
+                delta[j] = f"{100 * (ade[j] - ref) / ref:+.1f} %"
         wall, sps = timing(runs / name)
         cells = [name, what, *map(fmt, ade), *map(fmt, fde), fmt(intent.get("f1")), fmt(intent.get("roc_auc")), *delta,
                  f"{wall:.0f}", f"{sps:.0f}"]

@@ -16,7 +16,7 @@ cd "$(dirname "$0")/../.."
 RES=results/jaad
 WORK=${WORK:-$RES/work}                         # git-ignored (results/jaad/.gitignore)
 JAAD_TAR=${JAAD_TAR:-../shared/data/jaad/JAAD-annotations.tar.xz}
-SHARDS=$WORK/shards
+SHARDS=$WORK/shards_all                         # every pedestrian: the pie protocol's; ptinet scores behavioural ones
 RUNS=$WORK/runs
 WHAT=${1:-all}
 FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default split's test set
@@ -35,7 +35,7 @@ shards() {
     if [ ! -d "$SHARDS" ]; then
         mkdir -p "$WORK/src"
         tar -xJf "$JAAD_TAR" -C "$WORK/src"
-        ptinet-prep extract --dataset jaad --root "$WORK/src/JAAD" --out "$SHARDS" --no-frames --jobs 1
+        ptinet-prep extract --dataset jaad --root "$WORK/src/JAAD" --out "$SHARDS" --no-frames --all-pedestrians --jobs 1
     fi
     ptinet-prep verify "$SHARDS"
 }
@@ -109,6 +109,7 @@ ABLATIONS=(
     "c_noscene|--no-scene"
     "c_noattributes|--no-attributes"
     "c_nocontext|--no-behaviour --no-scene --no-attributes --no-ego"
+    "c_all_pedestrians|--train-all-pedestrians"
     "c_seed1|--seed 1"
     "c_seed2|--seed 2"
 )
