@@ -35,8 +35,15 @@ ROWS = (  # run, what it is, compared with
     ("c_noattributes", "reference, no attributes input", "reference"),
     ("c_nocontext", "reference, no context at all (trajectory only)", "reference"),
     ("c_all_pedestrians", "reference, bystanders added to the training windows (2.7x the windows)", "reference"),
+    ("c_lr2", "reference, Adam lr 2e-3", "reference"),
+    ("c_weight_decay0", "reference, no weight decay (1e-4 otherwise)", "reference"),
+    ("c_batch64", "reference, batch 64 at lr 2e-3", "reference"),
+    ("c_hidden64", "reference, hidden 64 (encoders and decoders)", "reference"),
     ("c_seed1", "reference, seed 1 (run-to-run spread)", "reference"),
     ("c_seed2", "reference, seed 2 (run-to-run spread)", "reference"),
+    ("c_loss_horizons", "reference, trajectory loss averaged over the first 0.5 s, 1.0 s and 1.5 s", "reference"),
+    ("c_loss_horizons_seed1", "the same, seed 1", "c_seed1"),
+    ("c_loss_horizons_seed2", "the same, seed 2", "c_seed2"),
 )
 SETS = ("0.5s", "1.0s", "1.5s")
 

@@ -37,7 +37,7 @@ shards() {
         tar -xJf "$JAAD_TAR" -C "$WORK/src"
         ptinet-prep extract --dataset jaad --root "$WORK/src/JAAD" --out "$SHARDS" --no-frames --all-pedestrians --jobs 1
     fi
-    ptinet-prep verify "$SHARDS"
+    ptinet-prep verify "$SHARDS" --no-progress
 }
 
 train() {  # train NAME ARGS...: a fresh run, a killed one resumed, a finished one (marked done) left as it is
@@ -110,8 +110,15 @@ ABLATIONS=(
     "c_noattributes|--no-attributes"
     "c_nocontext|--no-behaviour --no-scene --no-attributes --no-ego"
     "c_all_pedestrians|--train-all-pedestrians"
+    "c_lr2|--lr 2e-3"
+    "c_weight_decay0|--weight-decay 0"
+    "c_batch64|--batch-size 64 --lr 2e-3"
+    "c_hidden64|--hidden 64 --decoder-hidden 64"
     "c_seed1|--seed 1"
     "c_seed2|--seed 2"
+    "c_loss_horizons|--loss-horizon 0.5 --loss-horizon 1.0"
+    "c_loss_horizons_seed1|--loss-horizon 0.5 --loss-horizon 1.0 --seed 1"
+    "c_loss_horizons_seed2|--loss-horizon 0.5 --loss-horizon 1.0 --seed 2"
 )
 
 ablations() {
@@ -131,6 +138,7 @@ ablations() {
         [ -f "$WORK/abl/$name.json" ] || evaluate "$RUNS/$name/best.pt" default ptinet val "$WORK/abl/$name.json"
     done
     python "$RES/ablation.py" "$WORK/abl" "$RUNS" --out "$RES/ablation.md"
+    python "$RES/seed_ensemble.py" "$SHARDS" "$RUNS"/{reference,c_seed1,c_seed2}/best.pt --out "$RES/seed_ensemble.md" > /dev/null
 }
 
 shards
