@@ -292,11 +292,12 @@ def sample_cmd(out, clips, frames, size, seed):
               help="Stop each epoch after this many batches (smoke runs); 0 = all.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
 def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride,
-              train_min_horizon_s, val_stride, best_by, mirror, drop_crossing_obs, train_all_pedestrians, epochs, batch_size, lr, lr_power,
-              eps, weight_decay, lambda_traj, trajectory_loss, loss_horizons_s, lambda_int, pos_weight, onset_only, beta, lambda_recon,
-              frames, flow, vae, behaviour, scene, attributes, ego, hidden, latent, decoder_hidden, flow_backbone,
-              flow_temporal, frame_downsample, flow_downsample, bf16_encoders, channels_last, dropout, box_input,
-              trajectory_output, seed, device, threads, workers, max_batches, progress):
+              train_min_horizon_s, val_stride, best_by, mirror, drop_crossing_obs, train_all_pedestrians, epochs,
+              batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss, loss_horizons_s, lambda_int,
+              pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden,
+              latent, decoder_hidden, flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders,
+              channels_last, dropout, box_input, trajectory_output, seed, device, threads, workers, max_batches,
+              progress):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
@@ -315,8 +316,8 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
         config = TrainConfig(
             shards=shards, out=out, scheme=scheme, train_split=train_split, val_split=val_split, obs_len=obs_len,
             horizon_s=horizon_s, train_stride=train_stride, train_min_horizon_s=train_min_horizon_s,
-            val_stride=val_stride, best_by=best_by, mirror=mirror,
-            drop_crossing_in_obs=drop_crossing_obs, train_all_pedestrians=train_all_pedestrians, epochs=epochs, batch_size=batch_size, lr=lr, eps=eps,
+            val_stride=val_stride, best_by=best_by, mirror=mirror, drop_crossing_in_obs=drop_crossing_obs,
+            train_all_pedestrians=train_all_pedestrians, epochs=epochs, batch_size=batch_size, lr=lr, eps=eps,
             weight_decay=weight_decay, lr_power=lr_power, seed=seed, device=device, threads=threads, workers=workers,
             frames=frames, flow=flow, max_batches=max_batches, resume=resume, progress=progress,
             loss=LossConfig(lambda_traj=lambda_traj, lambda_int=lambda_int, beta=beta, lambda_recon=lambda_recon,
