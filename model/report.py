@@ -76,7 +76,8 @@ def _clean(obj):
     return obj
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary name beside ``path``, then rename it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -94,7 +95,7 @@ def to_json(result: EvaluationResult) -> str:
 
 
 def write_json(result: EvaluationResult, path: Path) -> None:
-    _write_text_atomic(path, to_json(result) + "\n")
+    write_text_atomic(path, to_json(result) + "\n")
 
 
 def _fmt(value) -> str:
@@ -212,4 +213,4 @@ def markdown(result: EvaluationResult) -> str:
 
 
 def write_markdown(result: EvaluationResult, path: Path) -> None:
-    _write_text_atomic(path, markdown(result))
+    write_text_atomic(path, markdown(result))

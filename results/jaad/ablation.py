@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
+
+from model.report import write_text_atomic
 
 ROWS = (  # run, what it is, compared with
     ("p0_paper", "the paper's set-up at CPU size: VAE encoders, velocity output, RMSE, stride 16, "
@@ -113,9 +114,7 @@ def main() -> None:
             "(it was scored for the reference while that was the chosen run, then for the final choice). Intention F1 at each run's own threshold of best F1 on this same val set "
             "(optimistic; test uses the val threshold). \"vs compared\": the change in ADE against the run named "
             "in ROWS (ablation.py); the seed rows show how much of a change is run-to-run spread.\n\n" + table(args.eval_dir, args.runs) + "\n")
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, args.out)
+    write_text_atomic(args.out, text)
     print(text)
 
 

@@ -8,7 +8,6 @@ each; if it is not, what is left is error the runs share (what the inputs cannot
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ from model.checkpoint import load_checkpoint, model_from_checkpoint
 from model.infer import predict_windows
 from model.metrics import ade, fde
 from model.protocols import PTINET, window_sets
+from model.report import write_text_atomic
 from model.windows import load_windows
 from pipeline.schema import list_shards, open_shard
 
@@ -41,9 +41,7 @@ def main() -> None:
         lines.append(f"| {ws.label} | {len(w)} | " + " | ".join(cells) + " |")
     text = ("# Averaging runs (JAAD default split, val set, ptinet protocol)\n\n" + __doc__.split("\n\n")[1].strip() + "\n\n"
             + "\n".join(lines) + "\n")
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, args.out)
+    write_text_atomic(args.out, text)
     print(text)
 
 

@@ -4,9 +4,10 @@ JSON files (``eval_<split>_ptinet.json``, ``eval_<split>_pie.json``): the model 
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
+
+from model.report import write_text_atomic
 
 SPLITS = ("default", "ptinet70")
 SETS = ("0.5s", "1.0s", "1.5s")
@@ -95,9 +96,7 @@ def main() -> None:
         "(`ptinet evaluate --threshold val`), then applied to test unchanged.", "", *intention(res), "",
         "## pie protocol (obs 15, 45 frames, all pedestrians)", "", *pie(res), ""])
     out = res / "summary.md"
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, out)
+    write_text_atomic(out, text)
     print(text)
 
 
