@@ -231,6 +231,6 @@ def test_bystanders_join_the_training_windows_only_when_asked(tmp_path):
     behavioural = run_train(tiny(root, tmp_path / "behavioural"))
     everyone = run_train(tiny(root, tmp_path / "everyone", train_all_pedestrians=True))
     assert behavioural.train_windows == 6  # 3 tracks of 80 frames: 2 windows each
-    assert everyone.train_windows == 8  # + the train bystander's 2; its crossing (-1) is left out of the BCE
+    assert everyone.train_windows == 8  # + the train bystander's 2
     assert everyone.val_windows == behavioural.val_windows == 2  # validation stays the protocol's pedestrians
     assert all(np.isfinite(r["train_loss"]) for r in everyone.history)

@@ -4,7 +4,7 @@
 # ablations on the default split's validation set -> figures. The ablations use the shards and the
 # chosen default run of `main`.
 #
-#   JOBS=2 bash results/jaad/run.sh          # everything (about an hour on a 2-core CPU; JOBS=1: twice that)
+#   JOBS=2 bash results/jaad/run.sh          # everything (about 70 min on a 2-core CPU: ~110 min of one-core training; JOBS=1: twice that)
 #   bash results/jaad/run.sh main            # only shards + the two chosen runs + their evaluations
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
