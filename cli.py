@@ -264,6 +264,9 @@ def sample_cmd(out, clips, frames, size, seed):
 @click.option("--scene/--no-scene", default=True, show_default=True, help="Per-frame scene context.")
 @click.option("--attributes/--no-attributes", default=True, show_default=True, help="Static pedestrian attributes.")
 @click.option("--ego/--no-ego", default=True, show_default=True, help="Per-frame ego-vehicle state (beyond the paper).")
+@click.option("--appearance/--no-appearance", default=False, show_default=True,
+              help="JAAD's per-frame appearance flags: facing left/right/front/back, clothes, bags, phone "
+                   "(beyond the paper; --mirror swaps the left and right ones).")
 @click.option("--hidden", type=click.IntRange(min=1), default=512, show_default=True, help="Encoder LSTM units.")
 @click.option("--latent", type=click.IntRange(min=1), default=64, show_default=True, help="VAE latent size.")
 @click.option("--decoder-hidden", type=click.IntRange(min=1), default=512, show_default=True, help="Decoder LSTM units.")
@@ -294,7 +297,7 @@ def sample_cmd(out, clips, frames, size, seed):
 def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride,
               train_min_horizon_s, val_stride, best_by, mirror, drop_crossing_obs, train_all_pedestrians, epochs,
               batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss, loss_horizons_s, lambda_int,
-              pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, hidden,
+              pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, appearance, hidden,
               latent, decoder_hidden, flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders,
               channels_last, dropout, box_input, trajectory_output, seed, device, threads, workers, max_batches,
               progress):
@@ -325,6 +328,7 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
                             horizons_s=loss_horizons_s),
             model=ModelConfig(hidden=hidden, latent=latent, decoder_hidden=decoder_hidden, use_vae=vae,
                               use_behaviour=behaviour, use_scene=scene, use_attributes=attributes, use_ego=ego,
+                              use_appearance=appearance,
                               flow_backbone=flow_backbone, flow_temporal=flow_temporal,
                               frame_downsample=frame_downsample, flow_downsample=flow_downsample,
                               media_bf16=bf16_encoders, channels_last=channels_last,

@@ -40,7 +40,7 @@ from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH
 
 from .encoders import AttributeMLP, FlowEncoder, FrameEncoder, LSTMEncoder, LSTMVAE
 
-SEQUENCE_GROUPS = ("behaviour", "scene", "ego")
+SEQUENCE_GROUPS = ("behaviour", "scene", "ego", "appearance")
 CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
 TRAJECTORY_OUTPUTS = ("velocity", "residual_cv")
 BOX_INPUTS = ("image", "last")
@@ -52,13 +52,16 @@ class ModelConfig:
 
     ``<group>_columns`` give each column's one-hot width (its vocabulary size)
     or 0 for a numeric column; an empty tuple means the dataset lacks the group.
-    Build them from a manifest with :meth:`for_manifest`.
+    Build them from a manifest with :meth:`for_manifest`. ``use_appearance``
+    (JAAD's per-frame pose and clothing flags: facing left/right/front/back,
+    bags, phone...) is off by default: the paper does not read the group.
     """
 
     behaviour_columns: tuple[int, ...] = ()
     scene_columns: tuple[int, ...] = ()
     ego_columns: tuple[int, ...] = ()
     attributes_columns: tuple[int, ...] = ()
+    appearance_columns: tuple[int, ...] = ()
     hidden: int = 512
     latent: int = 64
     layers: int = 2
@@ -69,6 +72,7 @@ class ModelConfig:
     use_scene: bool = True
     use_attributes: bool = True
     use_ego: bool = True
+    use_appearance: bool = False
     use_frames: bool = False
     use_flow: bool = False
     conv_filters: int = 32
@@ -186,7 +190,7 @@ class PTINet(nn.Module):
 
     ``batch`` holds ``obs_boxes`` (B, m, 4) pixels, ``image_size`` (B, 2)
     (width, height), ``obs_crossing`` (B, m) int, the raw codes ``behaviour``
-    / ``scene`` / ``ego`` (B, m, C_g) and ``attributes`` (B, C_a), and when
+    / ``scene`` / ``ego`` / ``appearance`` (B, m, C_g) and ``attributes`` (B, C_a), and when
     used ``frames`` (B, m, 240, 420, 3) uint8 and ``flow`` (B, m, 2, 240, 420).
     """
 

@@ -32,7 +32,7 @@ from pipeline.resume import write_json_atomic
 from pipeline.schema import list_shards, open_shard, verify_shard
 
 from . import metrics
-from .augment import check_mirrorable, mirror
+from .augment import check_mirrorable, mirror, side_swaps
 from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
@@ -235,8 +235,10 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     config = replace(config, model=_resolve_model(config, manifest, train_w, val_w))
     if config.model.use_flow:
         _check_flow_method(train_w.shard + val_w.shard)
+    swaps = {}
     if config.mirror:
         check_mirrorable(config.model, manifest)
+        swaps = side_swaps(config.model, manifest)
     torch.manual_seed(config.seed)
     model = PTINet(config=config.model)
     model.fit_normalisation(train_w)
@@ -267,7 +269,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
                 break
             batch = _batch_to(batch, d.device)
             if config.mirror:
-                batch = mirror(batch, torch.rand(len(batch["index"])) < 0.5)
+                batch = mirror(batch, torch.rand(len(batch["index"])) < 0.5, swaps=swaps)
             terms = ptinet_loss(net(batch, horizon=horizon), batch, config.loss, prefixes=prefixes)
             finite = torch.isfinite(terms["loss"].detach()).float()
             if d.world > 1:

@@ -1,4 +1,4 @@
-"""Mirror augmentation: boxes, frames and flow of the chosen windows only."""
+"""Mirror augmentation: boxes, frames, flow and side-named context columns of the chosen windows only."""
 import pytest
 import torch
 
@@ -47,3 +47,23 @@ def test_mirroring_is_refused_where_ego_columns_have_a_side():
     with pytest.raises(ValueError, match="pie ego-vehicle group has numeric columns .*yaw"):
         check_mirrorable(ModelConfig.for_manifest(pie), pie)
     check_mirrorable(ModelConfig.for_manifest(pie, use_ego=False), pie)
+
+
+def test_mirror_swaps_the_columns_named_for_a_side():
+    import data_manifest
+    from model.augment import side_swaps
+    from model.network import ModelConfig
+
+    jaad = data_manifest.load("jaad")
+    assert side_swaps(ModelConfig.for_manifest(jaad), jaad) == {}  # the model reads no side-named column
+    swaps = side_swaps(ModelConfig.for_manifest(jaad, use_appearance=True), jaad)
+    names = jaad.column_names("appearance")
+    assert {(names[i], names[j]) for i, j in swaps["appearance"]} == {("pose_left", "pose_right"),
+                                                                      ("bag_left_side", "bag_right_side")}
+    b = batch()
+    b["appearance"] = torch.zeros(2, 1, len(names))
+    left = names.index("pose_left")
+    b["appearance"][:, 0, left] = 1  # both windows face left
+    out = mirror(b, torch.tensor([True, False]), swaps=swaps)
+    assert out["appearance"][0, 0, names.index("pose_right")] == 1 and out["appearance"][0, 0, left] == 0
+    assert torch.equal(out["appearance"][1], b["appearance"][1])  # not chosen: unchanged

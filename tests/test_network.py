@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -30,7 +31,8 @@ def fake_batch(cfg: ModelConfig, *, b: int = 3, m: int = 16, n: int = 15, size=(
         "obs_boxes": boxes[:, :m], "future_boxes": boxes[:, m:], "image_size": torch.tensor([size] * b, dtype=torch.float32),
         "obs_crossing": torch.zeros(b, m, dtype=torch.long), "future_crossing": torch.randint(-1, 2, (b, n), generator=g),
         "behaviour": codes(cfg.behaviour_columns, (b, m)), "scene": codes(cfg.scene_columns, (b, m)),
-        "ego": codes(cfg.ego_columns, (b, m)), "attributes": codes(cfg.attributes_columns, (b,)),
+        "ego": codes(cfg.ego_columns, (b, m)), "appearance": codes(cfg.appearance_columns, (b, m)),
+        "attributes": codes(cfg.attributes_columns, (b,)),
     }
 
 
@@ -142,6 +144,18 @@ def test_fit_normalisation_sets_velocity_std_and_numeric_stats():
     net.fit_normalisation(W())
     assert net.vel_std.tolist() == [1.0] * 4  # constant steps have zero spread: falls back to 1
     assert net.coders["attributes"].mean[2].item() == pytest.approx(2.0)  # group_size column
+
+
+def test_appearance_is_read_only_when_asked():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    assert "appearance" not in PTINet(config=cfg).context  # the paper's inputs by default
+    torch.manual_seed(0)
+    net = PTINet(config=replace(cfg, use_appearance=True)).eval()
+    assert net.context["appearance"].encoder.input_size == 48  # 24 binary flags, one-hot
+    batch = fake_batch(cfg)
+    before = net(batch, horizon=15, sample=False)["cross_logit"]
+    batch["appearance"] = 1 - batch["appearance"].clamp(min=0)  # every flag flipped
+    assert not torch.allclose(before, net(batch, horizon=15, sample=False)["cross_logit"])
 
 
 def test_loss_masks_unknown_intention_and_weights_terms():

@@ -164,7 +164,7 @@ def test_cli_train_runs_and_reports(shards, tmp_path):
 def test_cli_help_explains_the_switches():
     out = CliRunner().invoke(cli.main, ["train", "--help"]).output
     for flag in ("--no-frames", "--no-flow", "--no-vae", "--no-behaviour", "--no-scene", "--no-attributes",
-                 "--no-ego", "--resume", "--train-stride", "--horizon", "--trajectory-output", "residual_cv"):
+                 "--no-ego", "--appearance", "--resume", "--train-stride", "--horizon", "--trajectory-output", "residual_cv"):
         assert flag in out
 
 
