@@ -35,6 +35,7 @@ ROWS = (  # run, what it is, compared with
     ("c_noscene", "reference, no scene input", "reference"),
     ("c_noattributes", "reference, no attributes input", "reference"),
     ("c_nocontext", "reference, no context at all (trajectory only)", "reference"),
+    ("c_appearance", "reference, appearance input (facing left/right/front/back, clothes, bags)", "reference"),
     ("c_all_pedestrians", "reference, bystanders added to the training windows (2.7x the windows)", "reference"),
     ("c_lr2", "reference, Adam lr 2e-3", "reference"),
     ("c_weight_decay0", "reference, no weight decay (1e-4 otherwise)", "reference"),

@@ -109,6 +109,7 @@ ABLATIONS=(
     "c_noscene|--no-scene"
     "c_noattributes|--no-attributes"
     "c_nocontext|--no-behaviour --no-scene --no-attributes --no-ego"
+    "c_appearance|--appearance"
     "c_all_pedestrians|--train-all-pedestrians"
     "c_lr2|--lr 2e-3"
     "c_weight_decay0|--weight-decay 0"
