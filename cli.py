@@ -297,10 +297,10 @@ def sample_cmd(out, clips, frames, size, seed):
 def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride,
               train_min_horizon_s, val_stride, best_by, mirror, drop_crossing_obs, train_all_pedestrians, epochs,
               batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss, loss_horizons_s, lambda_int,
-              pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego, appearance, hidden,
-              latent, decoder_hidden, flow_backbone, flow_temporal, frame_downsample, flow_downsample, bf16_encoders,
-              channels_last, dropout, box_input, trajectory_output, seed, device, threads, workers, max_batches,
-              progress):
+              pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego,
+              appearance, hidden, latent, decoder_hidden, flow_backbone, flow_temporal, frame_downsample,
+              flow_downsample, bf16_encoders, channels_last, dropout, box_input, trajectory_output, seed, device,
+              threads, workers, max_batches, progress):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
