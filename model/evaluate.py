@@ -250,6 +250,12 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         if trained_obs is not None and int(trained_obs) != protocol.obs_len:
             notes.append(f"the checkpoint was trained on {trained_obs} observed frames; the {protocol.name!r} "
                          f"protocol observes {protocol.obs_len}")
+        trained_horizon = int(loaded["horizon"])
+        for ws in window_sets(protocol, fps_values[0]):
+            if ws.spec.horizon > trained_horizon:
+                # An autoregressive decoder runs on past the steps it was trained for; say so beside its figures.
+                notes.append(f"{ws.label}: the checkpoint was trained for {trained_horizon} future frames; "
+                             f"its decoder runs on to {ws.spec.horizon} here")
         if audit["evaluated_split_seen_in_training"]:
             notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
         methods.append(checkpoint_method(path, samples=config.samples, batch_size=config.batch_size,

@@ -129,7 +129,8 @@ def test_a_baseline_that_cannot_fit_is_noted_not_fatal(tmp_path):
     assert sum("logistic_regression skipped: " in n and "one class only" in n for n in result.notes) == 3
 
 
-def test_a_trained_checkpoint_is_scored_beside_the_baselines(tmp_path):
+def tiny_checkpoint(tmp_path, **train):
+    """best.pt of a one-epoch run of a tiny model on shards written to ``tmp_path / "shards"``."""
     import torch
 
     from model.config import TrainConfig
@@ -140,8 +141,12 @@ def test_a_trained_checkpoint_is_scored_beside_the_baselines(tmp_path):
     torch.set_num_threads(1)
     make_shards(tmp_path / "shards", tracks=4, length=80)
     tiny = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
-    ckpt = run_train(TrainConfig(shards=str(tmp_path / "shards"), out=str(tmp_path / "run"), epochs=1, threads=1,
-                                 progress=False, model=tiny)).best
+    return run_train(TrainConfig(shards=str(tmp_path / "shards"), out=str(tmp_path / "run"), epochs=1, threads=1,
+                                 progress=False, model=tiny, **train)).best
+
+
+def test_a_trained_checkpoint_is_scored_beside_the_baselines(tmp_path):
+    ckpt = tiny_checkpoint(tmp_path)
     result = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", split="val", checkpoint=ckpt, samples=4,
                                          baselines=("constant_velocity",)))
     assert result.checkpoint["sha256"] == sha256_file(ckpt)
@@ -151,12 +156,23 @@ def test_a_trained_checkpoint_is_scored_beside_the_baselines(tmp_path):
     pie = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", split="val", checkpoint=ckpt, samples=0,
                                       protocol="pie", baselines=("stationary",)))
     assert any("trained on 16 observed frames; the 'pie' protocol observes 15" in n for n in pie.notes)
+    assert not any("its decoder runs on" in n for n in result.notes)  # trained for 1.5 s, scored up to 1.5 s
     assert [r["decoding"] for r in pie.results if r["source"] == "checkpoint"] == ["deterministic"]
     model_rows = [r for r in result.results if r["method"] == "ptinet[best]"]
     for det, best in zip(model_rows[::2], model_rows[1::2]):
         assert det["decoding"] == "deterministic" and best["decoding"] == "best_of_4"
         assert det["n_windows"] == best["n_windows"] > 0 and det["intention"]["per_step"]["n"] > 0
         assert all(np.isfinite(v) and v > 0 for v in (*det["trajectory"].values(), *best["trajectory"].values()))
+
+
+def test_horizons_past_the_trained_one_are_noted(tmp_path):
+    ckpt = tiny_checkpoint(tmp_path, horizon_s=0.5)
+    result = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", split="val", checkpoint=ckpt, samples=0,
+                                         baselines=("constant_velocity",)))
+    past = [n for n in result.notes if "its decoder runs on" in n]
+    assert past == ["1.0s: the checkpoint was trained for 15 future frames; its decoder runs on to 30 here",
+                    "1.5s: the checkpoint was trained for 15 future frames; its decoder runs on to 45 here"]
+    assert {r["window_set"] for r in result.results if r["source"] == "checkpoint"} == {"0.5s", "1.0s", "1.5s"}
 
 
 def test_the_checkpoints_training_clips_may_not_be_evaluated():
