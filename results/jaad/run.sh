@@ -29,6 +29,7 @@ INTENT=(--onset-only --pos-weight 4)
 REFERENCE=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae "${DENSE[@]}" --trajectory-loss displacement "${INTENT[@]}" --mirror
            --lambda-traj 10 --best-by val_ade)      # the one-change ablations are measured around this one
 MAIN=("${REFERENCE[@]}" --train-stride 2)             # chosen: the reference with 4x the training windows
+SHORT=("${MAIN[@]}" --horizon 0.5)                   # the 0.5 s figures: the same, trained for 0.5 s (better on val)
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
 shards() {
@@ -71,7 +72,14 @@ main_runs() {
     mkdir -p "$RUNS"
     spawn default "${MAIN[@]}" --scheme default
     spawn ptinet70 "${MAIN[@]}" --scheme ptinet70
+    spawn default_h05 "${SHORT[@]}" --scheme default
+    spawn ptinet70_h05 "${SHORT[@]}" --scheme ptinet70
     wait_all
+    for run in default ptinet70; do  # the 0.5 s models: the ptinet protocol only (pie predicts 45 frames)
+        python "$RES/slim_checkpoint.py" "$RUNS/${run}_h05/best.pt" "$RES/best_${run}_h05.pt"
+        evaluate "$RES/best_${run}_h05.pt" "$run" ptinet test "$RES/eval_${run}_h05_ptinet.json" \
+            "$RES/eval_${run}_h05_ptinet.md"
+    done
     for run in default ptinet70; do
         python "$RES/slim_checkpoint.py" "$RUNS/$run/best.pt" "$RES/best_${run}.pt"  # no optimiser state: < 25 MB
         for protocol in ptinet pie; do
@@ -88,7 +96,8 @@ main_runs() {
 # name|switches: the ablations, all on the default split and scored on its val set (ROWS in ablation.py
 # says what each is compared with). The path from the paper's set-up to the reference (then `default`,
 # the chosen run of main_runs, is the reference at stride 2), then one change each from the reference
-# (a stride-2 run takes 4x as long), then the reference again with other seeds.
+# (a stride-2 run takes 4x as long), then the reference again with other seeds, then changes to `default`
+# itself (d_*: stride 2 again).
 ABLATIONS=(
     "p0_paper|"
     "p1_residual|${RESIDUAL[*]}"
@@ -120,6 +129,8 @@ ABLATIONS=(
     "c_loss_horizons|--loss-horizon 0.5 --loss-horizon 1.0"
     "c_loss_horizons_seed1|--loss-horizon 0.5 --loss-horizon 1.0 --seed 1"
     "c_loss_horizons_seed2|--loss-horizon 0.5 --loss-horizon 1.0 --seed 2"
+    "d_horizon10|--train-stride 2 --horizon 1.0"
+    "d_epochs15|--train-stride 2 --epochs 15"
 )
 
 ablations() {
@@ -134,7 +145,7 @@ ablations() {
         fi
     done
     wait_all
-    for row in default "${ABLATIONS[@]}"; do
+    for row in default default_h05 "${ABLATIONS[@]}"; do
         name=${row%%|*}
         [ -f "$WORK/abl/$name.json" ] || evaluate "$RUNS/$name/best.pt" default ptinet val "$WORK/abl/$name.json"
     done

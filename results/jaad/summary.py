@@ -13,6 +13,7 @@ SPLITS = ("default", "ptinet70")
 SETS = ("0.5s", "1.0s", "1.5s")
 PAPER = {"ADE": (11.25, 22.26, 42.05), "FDE": (20.60, 46.30, 98.23)}  # PTINet, JAAD, full model
 INTENTION = ("majority_class", "logistic_regression", "model")
+SHORT_RUN = "h05"  # eval_<split>_h05_ptinet.json: the model trained for 0.5 s (`ptinet train --horizon 0.5`)
 
 
 def rows(path: Path) -> dict:
@@ -31,25 +32,36 @@ def evaluations(res: Path, protocol: str):
             yield split, rows(p)
 
 
+def table_row(cells) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
 def table_head(head: list[str]) -> list[str]:
-    return ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    return [table_row(head), "|" + "|".join("---" for _ in head) + "|"]
 
 
 def f(v, digits=2) -> str:
     return "n/a" if v is None else f"{v:.{digits}f}"
 
 
+def against_cv(r: dict, metric: str, s: str) -> str:
+    """The model's ``metric`` at window set ``s`` and its change against constant velocity in the same file."""
+    v, cv = r[("model", s)]["trajectory"][metric], r[("constant_velocity", s)]["trajectory"][metric]
+    return f"{f(v)} ({100 * (v - cv) / cv:+.1f} %)"
+
+
 def trajectory(res: Path) -> list[str]:
     head = ["split", "method", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS)]
     out = table_head(head)
     for split, r in evaluations(res, "ptinet"):
-        for name in ("constant_velocity", "model"):
-            cells = [split, name]
-            for m in ("ADE", "FDE"):
-                for s in SETS:
-                    v, cv = r[(name, s)]["trajectory"][m], r[("constant_velocity", s)]["trajectory"][m]
-                    cells.append(f(v) if name == "constant_velocity" else f"{f(v)} ({100 * (v - cv) / cv:+.1f} %)")
-            out.append("| " + " | ".join(cells) + " |")
+        out.append(table_row([split, "constant_velocity", *(f(r[("constant_velocity", s)]["trajectory"][m])
+                                                            for m in ("ADE", "FDE") for s in SETS)]))
+        out.append(table_row([split, "model", *(against_cv(r, m, s) for m in ("ADE", "FDE") for s in SETS)]))
+        short = res / f"eval_{split}_{SHORT_RUN}_ptinet.json"
+        if short.exists():  # scored only where it was trained: past 0.5 s its decoder runs beyond its training
+            r_short = rows(short)
+            out.append(table_row([split, "model trained for 0.5 s", *(
+                against_cv(r_short, m, s) if s == "0.5s" else "-" for m in ("ADE", "FDE") for s in SETS)]))
         n = ", ".join(f"{s}: {r[('model', s)]['n_windows']}" for s in SETS)
         out.append(f"| {split} | windows | {n} |" + " |" * 5)
     out.append("| ptinet70 (paper) | PTINet full model | " + " | ".join(f(v) for m in ("ADE", "FDE") for v in PAPER[m]) + " |")
@@ -66,9 +78,9 @@ def intention(res: Path) -> list[str]:
                 i = r[(name, s)]["intention"]
                 st, w = i["per_step"], i["per_window"]
                 threshold = r[(name, s)].get("threshold")
-                out.append("| " + " | ".join([split, s, name, f(threshold, 3), f(st["f1"], 3), f(w["f1"], 3), f(st["balanced_accuracy"], 3),
-                                                f(st["roc_auc"], 3), f(st["average_precision"], 3),
-                                                f(st["positive_rate"], 3), f(w["positive_rate"], 3)]) + " |")
+                out.append(table_row([split, s, name, f(threshold, 3), f(st["f1"], 3), f(w["f1"], 3),
+                                      f(st["balanced_accuracy"], 3), f(st["roc_auc"], 3), f(st["average_precision"], 3),
+                                      f(st["positive_rate"], 3), f(w["positive_rate"], 3)]))
     return out
 
 
@@ -79,8 +91,8 @@ def pie(res: Path) -> list[str]:
         for (name, s), r in by_method.items():
             t = r.get("trajectory")
             if t:
-                out.append("| " + " | ".join([split, name, str(r["n_windows"]), *(f(t[k], 0) for k in
-                                                ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"))]) + " |")
+                out.append(table_row([split, name, str(r["n_windows"]),
+                                      *(f(t[k], 0) for k in ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"))]))
     return out
 
 
