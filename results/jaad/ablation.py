@@ -46,6 +46,10 @@ ROWS = (  # run, what it is, compared with
     ("c_loss_horizons", "reference, trajectory loss averaged over the first 0.5 s, 1.0 s and 1.5 s", "reference"),
     ("c_loss_horizons_seed1", "the same, seed 1", "c_seed1"),
     ("c_loss_horizons_seed2", "the same, seed 2", "c_seed2"),
+    ("default_h05", "default, trained for 0.5 s (`--horizon 0.5`): **the 0.5 s figures**; past 0.5 s its decoder "
+                    "runs beyond its training", "default"),
+    ("d_horizon10", "default, trained for 1.0 s; past 1.0 s beyond its training", "default"),
+    ("d_epochs15", "default, 15 epochs", "default"),
 )
 SETS = ("0.5s", "1.0s", "1.5s")
 
@@ -110,7 +114,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     text = ("# Ablations (JAAD default split, validation set, ptinet protocol, deterministic)\n\n"
-            "2-core CPU, no GPU, two runs at a time (timings swing); every run 10 epochs, hidden 128, batch 32, "
+            "2-core CPU, no GPU, two runs at a time (timings swing); every run 10 epochs unless named, hidden 128, batch 32, "
             "lr 1e-3, seed 0 unless named, 1 thread. Chosen by validation only; the test set never chose anything "
             "(it was scored for the reference while that was the chosen run, then for the final choice). "
             "Intention F1 at each run's own threshold of best F1 on this same val set "
