@@ -50,6 +50,10 @@ ROWS = (  # run, what it is, compared with
                     "runs beyond its training", "default"),
     ("d_horizon10", "default, trained for 1.0 s; past 1.0 s beyond its training", "default"),
     ("d_epochs15", "default, 15 epochs", "default"),
+    ("d_seed1", "default, seed 1 (run-to-run spread)", "default"),
+    ("d_horizon10_seed1", "d_horizon10, seed 1", "d_seed1"),
+    ("d_loss_horizons", "default, trajectory loss averaged over the first 0.5 s, 1.0 s and 1.5 s", "default"),
+    ("d_loss_horizons_seed1", "the same, seed 1", "d_seed1"),
 )
 SETS = ("0.5s", "1.0s", "1.5s")
 

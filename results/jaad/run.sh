@@ -4,8 +4,8 @@
 # ablations on the default split's validation set -> figures. The ablations use the shards and the
 # chosen default run of `main`.
 #
-#   JOBS=2 bash results/jaad/run.sh          # everything (about 70 min on a 2-core CPU: ~110 min of one-core training; JOBS=1: twice that)
-#   bash results/jaad/run.sh main            # only shards + the two chosen runs + their evaluations
+#   JOBS=2 bash results/jaad/run.sh          # everything (about 2 h on a 2-core CPU: ~200 min of one-core training; JOBS=1: twice that)
+#   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s and 0.5 s, two splits) + their evaluations
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
@@ -131,6 +131,10 @@ ABLATIONS=(
     "c_loss_horizons_seed2|--loss-horizon 0.5 --loss-horizon 1.0 --seed 2"
     "d_horizon10|--train-stride 2 --horizon 1.0"
     "d_epochs15|--train-stride 2 --epochs 15"
+    "d_seed1|--train-stride 2 --seed 1"
+    "d_horizon10_seed1|--train-stride 2 --horizon 1.0 --seed 1"
+    "d_loss_horizons|--train-stride 2 --loss-horizon 0.5 --loss-horizon 1.0"
+    "d_loss_horizons_seed1|--train-stride 2 --loss-horizon 0.5 --loss-horizon 1.0 --seed 1"
 )
 
 ablations() {
