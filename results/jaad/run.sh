@@ -79,6 +79,9 @@ main_runs() {
         python "$RES/slim_checkpoint.py" "$RUNS/${run}_h05/best.pt" "$RES/best_${run}_h05.pt"
         evaluate "$RES/best_${run}_h05.pt" "$run" ptinet test "$RES/eval_${run}_h05_ptinet.json" \
             "$RES/eval_${run}_h05_ptinet.md"
+        for model in "$run" "${run}_h05"; do  # what chose the 0.5 s model: both on the val split
+            evaluate "$RUNS/$model/best.pt" "$run" ptinet val "$RES/val_${model}_ptinet.json"
+        done
     done
     for run in default ptinet70; do
         python "$RES/slim_checkpoint.py" "$RUNS/$run/best.pt" "$RES/best_${run}.pt"  # no optimiser state: < 25 MB

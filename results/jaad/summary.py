@@ -68,6 +68,25 @@ def trajectory(res: Path) -> list[str]:
     return out
 
 
+def validation(res: Path) -> list[str]:
+    """What chose the 0.5 s model: ``val_<run>_ptinet.json`` of the 1.5 s and the 0.5 s model, at 0.5 s."""
+    out = table_head(["split", "model", "val ADE 0.5s (vs the 1.5 s model)", "val FDE 0.5s (vs the 1.5 s model)"])
+    for split in SPLITS:
+        paths = {"trained for 1.5 s": res / f"val_{split}_ptinet.json",
+                 "trained for 0.5 s": res / f"val_{split}_{SHORT_RUN}_ptinet.json"}
+        if not all(p.exists() for p in paths.values()):
+            continue
+        base = rows(paths["trained for 1.5 s"])
+        for name, path in paths.items():
+            r = rows(path)
+            cells = [split, name]
+            for m in ("ADE", "FDE"):
+                v, ref = r[("model", "0.5s")]["trajectory"][m], base[("model", "0.5s")]["trajectory"][m]
+                cells.append(f"{f(v)} ({100 * (v - ref) / ref:+.1f} %)")
+            out.append(table_row(cells))
+    return out
+
+
 def intention(res: Path) -> list[str]:
     head = ["split", "horizon", "method", "threshold", "F1 step", "F1 window", "bal. acc. step", "ROC-AUC step", "AP step",
             "positive rate step", "positive rate window"]
@@ -103,6 +122,8 @@ def main() -> None:
         "Test sets, deterministic decoding; constant velocity on the same windows in the same run "
         "(percentages: the model against it). Paper figures: PTINet full model (frames + flow), ptinet70 split.", "",
         "## Trajectory (ptinet protocol, pixels)", "", *trajectory(res), "",
+        "The 0.5 s model was chosen for the 0.5 s figures on the val split (ptinet protocol):", "",
+        *validation(res), "",
         "## Intention (ptinet protocol, pooled over the whole test set)", "",
         "Each method's crossing threshold is the one of best per-step F1 on the val split "
         "(`ptinet evaluate --threshold val`), then applied to test unchanged.", "", *intention(res), "",
