@@ -10,7 +10,7 @@
 #
 # Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
 # Sizes depart from the paper's (512 hidden, batch 4, lr 1e-4, 200 epochs: ~10 h a run on this CPU):
-# 128 hidden, batch 32, lr 1e-3, 10 epochs, so that a run fits in 11-16 min on one core (stride 2).
+# 128 hidden, batch 32, lr 1e-3, 10 epochs, so that a run fits in 9-17 min on one core (stride 2).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RES=results/jaad
