@@ -118,8 +118,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     text = ("# Ablations (JAAD default split, validation set, ptinet protocol, deterministic)\n\n"
-            "2-core CPU, no GPU, two runs at a time (timings swing); every run 10 epochs unless named, hidden 128, batch 32, "
-            "lr 1e-3, seed 0 unless named, 1 thread. Chosen by validation only; the test set never chose anything "
+            "2-core CPU, no GPU, two runs at a time (timings swing); every run 10 epochs unless named, hidden 128, "
+            "batch 32, lr 1e-3, seed 0 unless named, 1 thread. Chosen by validation only; the test set never chose anything "
             "(it was scored for the reference while that was the chosen run, then for the final choice). "
             "Intention F1 at each run's own threshold of best F1 on this same val set "
             "(optimistic; test uses the val threshold). \"vs compared\": the change in ADE against the run named "
