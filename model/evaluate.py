@@ -237,6 +237,7 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         raise ValueError(f"{config.shards}: shards of one dataset at one fps expected, got datasets {datasets} at fps {fps_values}")
     audit = audit_splits(index, config.split_scheme)
     notes: list[str] = []
+    sets = window_sets(protocol, fps_values[0])
     ckpt = None
     names = B.BASELINES if config.baselines is None else tuple(config.baselines)
     methods = baseline_methods(names)
@@ -251,7 +252,7 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
             notes.append(f"the checkpoint was trained on {trained_obs} observed frames; the {protocol.name!r} "
                          f"protocol observes {protocol.obs_len}")
         trained_horizon = int(loaded["horizon"])
-        for ws in window_sets(protocol, fps_values[0]):
+        for ws in sets:
             if ws.spec.horizon > trained_horizon:
                 # An autoregressive decoder runs on past the steps it was trained for; say so beside its figures.
                 notes.append(f"{ws.label}: the checkpoint was trained for {trained_horizon} future frames; "
@@ -264,7 +265,7 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
     if config.threshold is None and config.split == "val":
         notes.append("crossing thresholds were chosen on the val split they are scored on (optimistic)")
     sets_out, results = [], []
-    for ws in tqdm(window_sets(protocol, fps_values[0]), desc="window sets", unit="set", leave=False,
+    for ws in tqdm(sets, desc="window sets", unit="set", leave=False,
                    disable=not config.progress):
         per_split = {s: load_windows(shards, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
         test, train = per_split[config.split], per_split["train"]
