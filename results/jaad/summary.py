@@ -44,10 +44,14 @@ def f(v, digits=2) -> str:
     return "n/a" if v is None else f"{v:.{digits}f}"
 
 
+def with_change(v: float, ref: float) -> str:
+    """``v`` and its change against ``ref`` in per cent."""
+    return f"{f(v)} ({100 * (v - ref) / ref:+.1f} %)"
+
+
 def against_cv(r: dict, metric: str, s: str) -> str:
     """The model's ``metric`` at window set ``s`` and its change against constant velocity in the same file."""
-    v, cv = r[("model", s)]["trajectory"][metric], r[("constant_velocity", s)]["trajectory"][metric]
-    return f"{f(v)} ({100 * (v - cv) / cv:+.1f} %)"
+    return with_change(r[("model", s)]["trajectory"][metric], r[("constant_velocity", s)]["trajectory"][metric])
 
 
 def trajectory(res: Path) -> list[str]:
@@ -76,14 +80,10 @@ def validation(res: Path) -> list[str]:
                  "trained for 0.5 s": res / f"val_{split}_{SHORT_RUN}_ptinet.json"}
         if not all(p.exists() for p in paths.values()):
             continue
-        base = rows(paths["trained for 1.5 s"])
-        for name, path in paths.items():
-            r = rows(path)
-            cells = [split, name]
-            for m in ("ADE", "FDE"):
-                v, ref = r[("model", "0.5s")]["trajectory"][m], base[("model", "0.5s")]["trajectory"][m]
-                cells.append(f"{f(v)} ({100 * (v - ref) / ref:+.1f} %)")
-            out.append(table_row(cells))
+        at_05 = {name: rows(path)[("model", "0.5s")]["trajectory"] for name, path in paths.items()}
+        for name, t in at_05.items():
+            out.append(table_row([split, name, *(with_change(t[m], at_05["trained for 1.5 s"][m])
+                                                 for m in ("ADE", "FDE"))]))
     return out
 
 
