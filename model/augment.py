@@ -5,30 +5,48 @@ filmed in a mirror: box x coordinates become ``width - x`` (x1 and x2 swap so
 that x1 <= x2 still holds), frames flip along their width, flow's horizontal
 component changes sign, and context columns named for a side swap with their
 other side (JAAD's appearance group: pose_left/pose_right,
-bag_left_side/bag_right_side; :func:`side_swaps` finds them by name). No other
-group the model reads names a side of the image; PIE's numeric ego-vehicle
-columns (heading, yaw, gyro...) would change sign, so :func:`check_mirrorable`
-refuses them.
+bag_left_side/bag_right_side), and so do categorical values named for a side
+(PIE's intersection T-left/T-right); :func:`side_swaps` finds both by name.
+PIE's numeric ego-vehicle columns (heading, yaw, gyro...) would change sign,
+so :func:`check_mirrorable` refuses them.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 
 from .network import CONTEXT_GROUPS
 
 
-def side_swaps(model_config, manifest) -> dict[str, tuple[tuple[int, int], ...]]:
-    """Per context group the model reads, the column index pairs whose names differ only by
-    ``left`` <-> ``right`` (a mirror swaps their values); groups without such pairs are left out."""
+@dataclass(frozen=True)
+class SideSwaps:
+    """What a mirror exchanges in one context group: ``columns``, index pairs of columns whose names
+    differ only by ``left`` <-> ``right`` (their values trade places); ``values``, per categorical
+    column index the code pairs of vocabulary words that differ so (the codes trade places)."""
+
+    columns: tuple[tuple[int, int], ...] = ()
+    values: tuple[tuple[int, tuple[tuple[int, int], ...]], ...] = ()
+
+
+def _side_pairs(words) -> tuple[tuple[int, int], ...]:
+    words = list(words)
+    return tuple((i, words.index(w.replace("left", "right"))) for i, w in enumerate(words)
+                 if "left" in w and w.replace("left", "right") in words)
+
+
+def side_swaps(model_config, manifest) -> dict[str, SideSwaps]:
+    """Per context group the model reads, the :class:`SideSwaps` found in ``manifest``'s column
+    names and vocabularies; groups with nothing named for a side are left out."""
     out = {}
     for g in CONTEXT_GROUPS:
         if not model_config.active(g):
             continue
-        names = list(manifest.column_names(g))
-        pairs = tuple((i, names.index(n.replace("left", "right"))) for i, n in enumerate(names)
-                      if "left" in n and n.replace("left", "right") in names)
-        if pairs:
-            out[g] = pairs
+        columns = manifest.group(g)
+        values = tuple((j, pairs) for j, c in enumerate(columns) if c.categorical and (pairs := _side_pairs(c.vocab)))
+        swaps = SideSwaps(columns=_side_pairs(c.name for c in columns), values=values)
+        if swaps.columns or swaps.values:
+            out[g] = swaps
     return out
 
 
@@ -47,9 +65,24 @@ def _mirror_boxes(boxes: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
     return torch.stack([w - boxes[..., 2], boxes[..., 1], w - boxes[..., 0], boxes[..., 3]], dim=-1)
 
 
-def mirror(batch: dict, chosen: torch.Tensor, *, swaps: dict[str, tuple[tuple[int, int], ...]] | None = None) -> dict:
+def _swap_sides(codes: torch.Tensor, swaps: SideSwaps) -> torch.Tensor:
+    """Raw codes (..., C) with ``swaps`` applied everywhere."""
+    order = list(range(codes.shape[-1]))
+    for i, j in swaps.columns:
+        order[i], order[j] = j, i
+    out = codes[..., order]
+    for col, pairs in swaps.values:
+        x = codes[..., col]
+        for a, b in pairs:
+            for old, new in ((a, b), (b, a)):
+                new = torch.tensor(new, dtype=codes.dtype, device=codes.device)
+                out[..., col] = torch.where(x == old, new, out[..., col])
+    return out
+
+
+def mirror(batch: dict, chosen: torch.Tensor, *, swaps: dict[str, SideSwaps] | None = None) -> dict:
     """A copy of ``batch`` whose windows where ``chosen`` (B,) bool is True are mirrored left to right;
-    ``swaps`` (from :func:`side_swaps`): the context columns that trade places in those windows."""
+    ``swaps`` (from :func:`side_swaps`): the context columns and codes that trade places in those windows."""
     if chosen.shape != (len(batch["obs_boxes"]),):
         raise ValueError(f"mirror: expected one flag per window, shape ({len(batch['obs_boxes'])},), "
                          f"got {tuple(chosen.shape)}")
@@ -64,11 +97,8 @@ def mirror(batch: dict, chosen: torch.Tensor, *, swaps: dict[str, tuple[tuple[in
         flipped = batch["flow"].flip(4) * torch.tensor([-1.0, 1.0], dtype=batch["flow"].dtype,
                                                        device=batch["flow"].device).view(1, 1, 2, 1, 1)
         out["flow"] = torch.where(chosen.view(-1, 1, 1, 1, 1), flipped, batch["flow"])
-    for group, pairs in (swaps or {}).items():
+    for group, group_swaps in (swaps or {}).items():
         codes = batch[group]
-        order = list(range(codes.shape[-1]))
-        for i, j in pairs:
-            order[i], order[j] = j, i
         flip = chosen.view(-1, *[1] * (codes.dim() - 1)).to(codes.device)
-        out[group] = torch.where(flip, codes[..., order], codes)
+        out[group] = torch.where(flip, _swap_sides(codes, group_swaps), codes)
     return out

@@ -58,7 +58,7 @@ def test_mirror_swaps_the_columns_named_for_a_side():
     assert side_swaps(ModelConfig.for_manifest(jaad), jaad) == {}  # the model reads no side-named column
     swaps = side_swaps(ModelConfig.for_manifest(jaad, use_appearance=True), jaad)
     names = jaad.column_names("appearance")
-    assert {(names[i], names[j]) for i, j in swaps["appearance"]} == {("pose_left", "pose_right"),
+    assert {(names[i], names[j]) for i, j in swaps["appearance"].columns} == {("pose_left", "pose_right"),
                                                                       ("bag_left_side", "bag_right_side")}
     b = batch()
     b["appearance"] = torch.zeros(2, 1, len(names))
@@ -67,3 +67,26 @@ def test_mirror_swaps_the_columns_named_for_a_side():
     out = mirror(b, torch.tensor([True, False]), swaps=swaps)
     assert out["appearance"][0, 0, names.index("pose_right")] == 1 and out["appearance"][0, 0, left] == 0
     assert torch.equal(out["appearance"][1], b["appearance"][1])  # not chosen: unchanged
+
+
+def test_mirror_swaps_the_codes_of_values_named_for_a_side():
+    import data_manifest
+    from model.augment import SideSwaps, side_swaps
+    from model.network import ModelConfig
+
+    pie = data_manifest.load("pie")
+    swaps = side_swaps(ModelConfig.for_manifest(pie, use_ego=False), pie)
+    names = pie.column_names("attributes")
+    col = names.index("intersection")
+    vocab = pie.column("attributes", "intersection").vocab
+    left, right, t = vocab.index("T-left"), vocab.index("T-right"), vocab.index("T")
+    assert swaps == {"attributes": SideSwaps(values=((col, ((left, right),)),))}  # not gesture's 'rightofway'
+    b = batch()
+    b["attributes"] = torch.zeros(2, len(names))
+    b["attributes"][:, col] = torch.tensor([left, right])
+    out = mirror(b, torch.tensor([True, True]), swaps=swaps)
+    assert out["attributes"][:, col].tolist() == [right, left]
+    b["attributes"][:, col] = torch.tensor([t, float("nan")])  # neither side, and unknown: unchanged
+    out = mirror(b, torch.tensor([True, True]), swaps=swaps)
+    assert out["attributes"][0, col] == t and torch.isnan(out["attributes"][1, col])
+    assert torch.equal(out["attributes"][:, :col], b["attributes"][:, :col])
