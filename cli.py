@@ -306,10 +306,11 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
     Several GPUs or nodes: run under torchrun (one process per GPU, each
     reading its own part of the windows), e.g.
     `torchrun --nproc_per_node 4 -m cli train shards --out runs/x`.
-    Exit code 1 when the loss became NaN/infinite (the last good checkpoint
-    is kept), 2 on bad usage or bad input.
+    Exit code 1 when the loss became NaN/infinite or a checkpoint could not
+    be written, e.g. on a full disk (the last good checkpoint is kept), 2 on
+    bad usage or bad input.
     """
-    from model.checkpoint import CheckpointError
+    from model.checkpoint import CheckpointError, CheckpointWriteError
     from model.config import TrainConfig
     from model.network import LossConfig, ModelConfig
     from model.train import TrainingDiverged, run_train
@@ -335,7 +336,7 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
                               trajectory_output=trajectory_output, dropout=dropout, box_input=box_input),
         )
         result = run_train(config)
-    except TrainingDiverged as e:
+    except (TrainingDiverged, CheckpointWriteError) as e:
         fail(str(e), code=1)
     except (CheckpointError, ShardError, ValueError) as e:
         fail(str(e))

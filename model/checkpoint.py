@@ -35,19 +35,34 @@ class CheckpointError(ValueError):
         self.path, self.reason = str(path), reason
 
 
+class CheckpointWriteError(OSError):
+    """A checkpoint that could not be written (disk full, folder not writable...); the message
+    names the file, and the file that was there before, if any, is unchanged."""
+
+    def __init__(self, path, error: OSError):
+        super().__init__(f"{path}: cannot write the checkpoint ({error.strerror or error}); "
+                         "the previous file, if any, is unchanged")
+        self.path, self.errno = str(path), error.errno
+
+
 def save_checkpoint(path: Path, ckpt: dict) -> None:
-    """Write ``ckpt`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+    """Write ``ckpt`` to ``path`` atomically (temporary file in the same folder, fsync, rename);
+    an operating-system failure is a :class:`CheckpointWriteError` naming ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as fh:
             torch.save({"format": FORMAT, "version": VERSION, **ckpt}, fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as e:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise CheckpointWriteError(path, e) from e
         raise
 
 

@@ -20,10 +20,12 @@ from pathlib import Path
 import h5py
 import pytest
 import torch
+from click.testing import CliRunner
 
+import cli
 import model.checkpoint as checkpoint_mod
 from faultkit import can_mount_tmpfs, run_on_full_disk, shard_temporaries, snapshot
-from model.checkpoint import load_checkpoint
+from model.checkpoint import CheckpointWriteError, load_checkpoint
 from model.config import TrainConfig
 from model.network import ModelConfig
 from model.train import run_train
@@ -118,12 +120,26 @@ def test_checkpoint_disk_full_keeps_the_last_good_checkpoint(tmp_path, monkeypat
 
     monkeypatch.setattr(checkpoint_mod.torch, "save", filling)
     resumed = TrainConfig(**{**config.__dict__, "epochs": 2, "resume": True})
-    with pytest.raises(OSError, match=NO_SPACE):
+    with pytest.raises(CheckpointWriteError, match=rf"best\.pt: cannot write the checkpoint \({NO_SPACE}\)"):
         run_train(resumed)
     assert (tmp_path / "run" / "last.pt").read_bytes() == good
     assert not list((tmp_path / "run").glob(".*.tmp"))
     monkeypatch.setattr(checkpoint_mod.torch, "save", real)
     assert load_checkpoint(run_train(resumed).last)["epoch"] == 2
+
+
+def test_cli_train_on_a_full_disk_exits_1_naming_the_checkpoint(tmp_path, monkeypatch):
+    make_shards(tmp_path / "shards", tracks=3, length=61, val=1)
+
+    def full(obj, fh, *args, **kw):
+        raise enospc()
+
+    monkeypatch.setattr(checkpoint_mod.torch, "save", full)
+    r = CliRunner().invoke(cli.main, ["train", str(tmp_path / "shards"), "--out", str(tmp_path / "run"), "--epochs", "1",
+                                      "--batch-size", "2", "--hidden", "8", "--latent", "4", "--decoder-hidden", "8",
+                                      "--threads", "1", "--no-progress"])
+    assert r.exit_code == 1, r.output
+    assert re.search(rf"error: \S*best\.pt: cannot write the checkpoint \({NO_SPACE}\)", r.output), r.output
 
 
 # --- a real full disk ----------------------------------------------------------------------------
