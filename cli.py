@@ -287,6 +287,9 @@ def sample_cmd(out, clips, frames, size, seed):
               help="Encoder sees boxes in image-normalised coordinates, or relative to the last observed box.")
 @click.option("--trajectory-output", type=click.Choice(["velocity", "residual_cv"]), default="velocity",
               show_default=True, help="Decoder predicts velocities, or a correction to constant velocity (residual_cv).")
+@click.option("--decoder-feature", type=click.Choice(["start", "every_step"]), default="start", show_default=True,
+              help="The encoders' features set the decoders' initial state (the paper's), or also join "
+                   "their input at every step.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same parameters.")
 @click.option("--device", default="auto", show_default=True, help="auto (CUDA when present), cpu, cuda or cuda:N.")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help="Torch threads; 0 = cores available.")
@@ -299,8 +302,8 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
               batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss, loss_horizons_s, lambda_int,
               pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego,
               appearance, hidden, latent, decoder_hidden, flow_backbone, flow_temporal, frame_downsample,
-              flow_downsample, bf16_encoders, channels_last, dropout, box_input, trajectory_output, seed, device,
-              threads, workers, max_batches, progress):
+              flow_downsample, bf16_encoders, channels_last, dropout, box_input, trajectory_output, decoder_feature,
+              seed, device, threads, workers, max_batches, progress):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
@@ -333,7 +336,8 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
                               flow_backbone=flow_backbone, flow_temporal=flow_temporal,
                               frame_downsample=frame_downsample, flow_downsample=flow_downsample,
                               media_bf16=bf16_encoders, channels_last=channels_last,
-                              trajectory_output=trajectory_output, dropout=dropout, box_input=box_input),
+                              trajectory_output=trajectory_output, dropout=dropout, box_input=box_input,
+                              decoder_feature=decoder_feature),
         )
         result = run_train(config)
     except (TrainingDiverged, CheckpointWriteError) as e:

@@ -44,6 +44,7 @@ SEQUENCE_GROUPS = ("behaviour", "scene", "ego", "appearance")
 CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
 TRAJECTORY_OUTPUTS = ("velocity", "residual_cv")
 BOX_INPUTS = ("image", "last")
+DECODER_FEATURES = ("start", "every_step")
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,7 @@ class ModelConfig:
     trajectory_output: str = "velocity"
     dropout: float = 0.0
     box_input: str = "image"
+    decoder_feature: str = "start"
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:
@@ -100,6 +102,9 @@ class ModelConfig:
                 object.__setattr__(self, f.name, tuple(int(w) for w in v))  # lists from a checkpoint
         if self.box_input not in BOX_INPUTS:
             raise ValueError(f"ModelConfig.box_input: expected one of {BOX_INPUTS}, got {self.box_input!r}")
+        if self.decoder_feature not in DECODER_FEATURES:
+            raise ValueError(f"ModelConfig.decoder_feature: expected one of {DECODER_FEATURES}, "
+                             f"got {self.decoder_feature!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
         for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample", "flow_downsample"):
@@ -157,24 +162,27 @@ class GroupCoder(nn.Module):
 
 
 class StepDecoder(nn.Module):
-    """LSTM decoder whose initial state comes from F, fed its own output back step by step.
+    """LSTM decoder whose initial state comes from F, fed its own output back step by step
+    (``every_step``: F joins that input at every step too, so the context need not survive in the
+    state alone over the horizon, as in Rasouli et al.'s PIE trajectory decoder).
 
     ``forward(feature (B, D), first (B, in_dim), horizon, step) -> (B, horizon, out_dim)``
     where ``step(prev_input, output) -> next_input`` closes the loop.
     """
 
-    def __init__(self, *, feature_dim: int, in_dim: int, out_dim: int, hidden: int = 512):
+    def __init__(self, *, feature_dim: int, in_dim: int, out_dim: int, hidden: int = 512, every_step: bool = False):
         super().__init__()
+        self.every_step = every_step
         self.init_h = nn.Linear(feature_dim, hidden)
         self.init_c = nn.Linear(feature_dim, hidden)
-        self.cell = nn.LSTMCell(in_dim, hidden)
+        self.cell = nn.LSTMCell(in_dim + (feature_dim if every_step else 0), hidden)
         self.head = nn.Linear(hidden, out_dim)
 
     def forward(self, feature: torch.Tensor, first: torch.Tensor, horizon: int, step) -> torch.Tensor:
         h, c = torch.tanh(self.init_h(feature)), self.init_c(feature)
         x, outs = first, []
         for _ in range(horizon):
-            h, c = self.cell(x, (h, c))
+            h, c = self.cell(torch.cat([x, feature], dim=-1) if self.every_step else x, (h, c))
             y = self.head(h)
             outs.append(y)
             x = step(x, y)
@@ -223,8 +231,9 @@ class PTINet(nn.Module):
                     enc.to(memory_format=torch.channels_last)
         self.feature_dim = feature
         self.dropout = nn.Dropout(cfg.dropout)  # on F, before both decoders: a regulariser beyond the paper
-        self.trajectory_decoder = StepDecoder(feature_dim=feature, in_dim=8, out_dim=4, hidden=cfg.decoder_hidden)
-        self.intention_decoder = StepDecoder(feature_dim=feature, in_dim=1, out_dim=1, hidden=cfg.decoder_hidden)
+        decoder = dict(feature_dim=feature, hidden=cfg.decoder_hidden, every_step=cfg.decoder_feature == "every_step")
+        self.trajectory_decoder = StepDecoder(in_dim=8, out_dim=4, **decoder)
+        self.intention_decoder = StepDecoder(in_dim=1, out_dim=1, **decoder)
         if cfg.trajectory_output == "residual_cv":  # starts as the constant-velocity extrapolation exactly
             nn.init.zeros_(self.trajectory_decoder.head.weight)
             nn.init.zeros_(self.trajectory_decoder.head.bias)

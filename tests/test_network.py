@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from torch import nn
 from torch.nn import functional as F
 
 import data_manifest
@@ -277,6 +278,25 @@ def test_step_decoder_feeds_its_output_back():
     ys = dec(torch.randn(2, 4), torch.zeros(2, 1), 4, step)
     assert ys.shape == (2, 4, 1)
     torch.testing.assert_close(seen[1], ys[:, 0])
+
+
+def test_every_step_decoder_reads_the_feature_at_every_step():
+    """decoder_feature="every_step": the decoder's input is [its last output, F] at each step, so
+    changing F changes a step's output even with the initial state held fixed."""
+    torch.manual_seed(0)
+    dec = StepDecoder(feature_dim=4, in_dim=1, out_dim=1, hidden=8, every_step=True)
+    assert dec.cell.input_size == 5
+    for layer in (dec.init_h, dec.init_c):  # the state no longer depends on F
+        nn.init.zeros_(layer.weight)
+    f = torch.randn(2, 4)
+    a, b = (dec(x, torch.zeros(2, 1), 3, lambda x, y: y) for x in (f, f + 1))
+    assert (a - b).abs().min() > 0
+    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, decoder_feature="every_step"))
+    assert net.trajectory_decoder.cell.input_size == 8 + net.feature_dim
+    assert net.intention_decoder.cell.input_size == 1 + net.feature_dim
+    assert net(fake_batch(net.config), horizon=5)["boxes"].shape == (3, 5, 4)
+    with pytest.raises(ValueError, match="decoder_feature: expected one of .* got 'never'"):
+        ModelConfig(decoder_feature="never")
 
 
 def test_bad_config_and_horizon():

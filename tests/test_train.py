@@ -197,13 +197,14 @@ def test_loss_horizons_train_and_must_be_shorter_than_the_horizon(shards, tmp_pa
 def test_cli_choices_are_the_configs():
     from cli import train_cmd
     from model.config import BEST_BY
-    from model.network import BOX_INPUTS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS
+    from model.network import BOX_INPUTS, DECODER_FEATURES, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS
 
     choices = {p.name: tuple(p.type.choices) for p in train_cmd.params if hasattr(p.type, "choices")}
     assert choices["best_by"] == BEST_BY
     assert choices["trajectory_loss"] == TRAJECTORY_LOSSES
     assert choices["box_input"] == BOX_INPUTS
     assert choices["trajectory_output"] == TRAJECTORY_OUTPUTS
+    assert choices["decoder_feature"] == DECODER_FEATURES
 
 
 def test_mirror_augmentation_trains_reproducibly(shards, tmp_path):
