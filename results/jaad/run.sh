@@ -152,7 +152,10 @@ ablations() {
         fi
     done
     wait_all
-    for row in default default_h05 "${ABLATIONS[@]}"; do
+    for name in default default_h05; do  # main_runs scored these on val already, with the same command
+        [ -f "$WORK/abl/$name.json" ] || cp "$RES/val_${name}_ptinet.json" "$WORK/abl/$name.json"
+    done
+    for row in "${ABLATIONS[@]}"; do
         name=${row%%|*}
         [ -f "$WORK/abl/$name.json" ] || evaluate "$RUNS/$name/best.pt" default ptinet val "$WORK/abl/$name.json"
     done
