@@ -17,7 +17,8 @@ work is one clip. A run
 whole selection, and each is a fixed set for a fixed selection. A run holds
 the lock ``<out>/.ptinet/extract.lock`` (``extract.partKofN.lock`` for a part),
 so the N parts of an array job may run at once on one output folder: they
-touch disjoint clips, clip folders and records.
+touch disjoint clips, clip folders and records. It does not start while
+``ptinet-prep flow`` runs on the folder, nor flow while it runs.
 
 Kill safety: every shard is written to a temporary name and renamed; a clip's
 record is marked done only after all its shards are in place and the shards it
@@ -429,7 +430,7 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
     all_clips = _find_clips(parser, root)
     split_lists = parser.read_split_lists(root)
     chosen = select_clips(all_clips, config, manifest, split_lists, root)
-    with stage_lock(out, STAGE, part=config.part):
+    with stage_lock(out, STAGE, part=config.part, excludes=("flow",)):  # flow rewrites the shards extract writes
         log = ResumeLog(out, STAGE)
         store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips, log)
         options = {} if config.crossing_rule is None else {"crossing_rule": config.crossing_rule}

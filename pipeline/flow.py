@@ -391,7 +391,7 @@ def run_flow(config: FlowConfig) -> FlowResult:
         signature = _signature(estimator.meta)
         meta = {**estimator.meta, "versions": {"torch": torch.__version__, "torchvision": torchvision.__version__,
                                                "opencv": cv2.__version__}}
-        with stage_lock(out, STAGE):
+        with stage_lock(out, STAGE, excludes=("extract",)):  # extract rewrites the shards flow adds to
             return _run(out, config, estimator, meta, signature)
     finally:
         torch.set_num_threads(threads_before[0])

@@ -172,7 +172,7 @@ def _held(paths: Iterable[Path]) -> list[Path]:
 
 
 @contextmanager
-def stage_lock(out: Path, stage: str, *, part: tuple[int, int] = (1, 1)):
+def stage_lock(out: Path, stage: str, *, part: tuple[int, int] = (1, 1), excludes: tuple[str, ...] = ()):
     """Hold the lock of one run of ``stage`` on ``out`` (``part=(K, N)``: its K-th of N parts) while it runs.
 
     A run of the whole stage (N = 1) holds ``<out>/.ptinet/<stage>.lock``
@@ -182,6 +182,8 @@ def stage_lock(out: Path, stage: str, *, part: tuple[int, int] = (1, 1)):
     could touch the same units as a running one (a second whole run, the same
     part, a whole run beside parts, parts of another N) stops at once with
     :class:`StageBusy` naming the holder, rather than interleaving writes.
+    A run of any of the stages in ``excludes`` (whole or a part) on ``out``
+    stops this one the same way: extract and flow rewrite the same shards.
     The kernel releases a lock when its holder dies.
     """
     k, n = part
@@ -204,6 +206,9 @@ def stage_lock(out: Path, stage: str, *, part: tuple[int, int] = (1, 1)):
         running = _held(p for p in parts if not p.name.endswith(f"of{n}.lock")) if n > 1 else []
         if running:
             raise busy(running)  # parts of another N
+        others = _held(p for other in excludes for p in (d / f"{other}.lock", *d.glob(f"{other}.part*of*.lock")))
+        if others:
+            raise busy(others)  # another stage that writes the same files
         fh.seek(0)
         fh.truncate()
         fh.write(f"pid {os.getpid()}")

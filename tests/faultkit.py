@@ -288,9 +288,9 @@ class FlowScenario(_Scenario):
 
     def __init__(self, work: Path, *, clips: int = 1, frames: int = 48, size: tuple[int, int] = (320, 180)):
         super().__init__(work)
-        extracted = ExtractScenario(self.work / "extract", clips=clips, frames=frames, size=size)
-        self.base = extracted.work / "reference"
-        self.before = extracted.reference.checksums
+        self.extract = ExtractScenario(self.work / "extract", clips=clips, frames=frames, size=size)
+        self.base = self.extract.work / "reference"
+        self.before = self.extract.reference.checksums
         self.reference_out = self.fresh()
         t0 = time.perf_counter()
         assert self.rerun(self.reference_out)

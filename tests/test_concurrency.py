@@ -99,3 +99,16 @@ def test_second_flow_stops_with_a_message_and_the_first_finishes_intact(flow_scn
         assert_refused(args, out, first, "flow")
     assert first.returncode == 0, first.stderr.read()
     assert snapshot(out) == flow_scn.reference
+
+
+def test_extract_and_flow_on_one_folder_exclude_each_other(flow_scn):
+    out = flow_scn.fresh()
+    with frozen_run(flow_scn.args(out), out, "flow") as first:
+        assert_refused(flow_scn.extract.args(out), out, first, "flow")
+    assert first.returncode == 0, first.stderr.read()
+    assert snapshot(out) == flow_scn.reference
+    out = flow_scn.work / "extract_beside_flow"
+    with frozen_run(flow_scn.extract.args(out), out, "extract") as first:
+        assert_refused(flow_scn.args(out), out, first, "extract")
+    assert first.returncode == 0, first.stderr.read()
+    assert snapshot(out) == flow_scn.extract.reference
