@@ -61,13 +61,15 @@ def assert_refused(args: list[str], out: Path, holder: subprocess.Popen, stage: 
     assert state(out) == before, "the refused run wrote something"
 
 
-def test_second_extract_stops_with_a_message_and_the_first_finishes_intact(extract_scn):
-    out = extract_scn.fresh()
-    args = extract_scn.args(out)
-    with frozen_run(args, out, "extract") as first:
-        assert_refused(args, out, first, "extract")
+@pytest.mark.parametrize("scenario", ["extract_scn", "flow_scn"])
+def test_second_run_of_a_stage_stops_with_a_message_and_the_first_finishes_intact(request, scenario):
+    scn = request.getfixturevalue(scenario)
+    out = scn.fresh()
+    args = scn.args(out)
+    with frozen_run(args, out, scn.name) as first:
+        assert_refused(args, out, first, scn.name)
     assert first.returncode == 0, first.stderr.read()
-    assert snapshot(out) == extract_scn.reference
+    assert snapshot(out) == scn.reference
 
 
 def test_two_parts_of_an_array_job_run_at_once_and_together_equal_a_full_run(extract_scn):
@@ -90,15 +92,6 @@ def test_overlapping_parts_exclude_each_other(extract_scn, first, second):
         assert res.exit_code == 2 and f"another `{lock}` run (pid {holder.pid})" in res.output, res.output
         assert state(out) == before
     assert holder.returncode == 0
-
-
-def test_second_flow_stops_with_a_message_and_the_first_finishes_intact(flow_scn):
-    out = flow_scn.fresh()
-    args = flow_scn.args(out)
-    with frozen_run(args, out, "flow") as first:
-        assert_refused(args, out, first, "flow")
-    assert first.returncode == 0, first.stderr.read()
-    assert snapshot(out) == flow_scn.reference
 
 
 def test_extract_and_flow_on_one_folder_exclude_each_other(flow_scn):

@@ -35,12 +35,32 @@ def assert_recovered(outcome) -> None:
     assert outcome.rerun_ok and outcome.same, f"{outcome.fault}: {outcome.detail}"
 
 
-# --- extract -------------------------------------------------------------------------------------
+# --- every stage ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in SLOW_SEEDS)])
-def test_extract_killed_at_a_random_moment_reruns_to_the_same_shards(extract_scn, seed):
-    assert_recovered(random_kill(extract_scn, seed))
+@pytest.mark.parametrize("scenario", ["extract_scn", "flow_scn", "train_scn"])
+def test_killed_at_a_random_moment_reruns_to_the_same_outputs(request, scenario, seed):
+    assert_recovered(random_kill(request.getfixturevalue(scenario), seed))
 
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario, fewest", [("extract_scn", 4),  # 2 records "pending", then shards
+                                              ("flow_scn", 2),
+                                              ("train_scn", 6)])  # metrics.jsonl and last.pt each epoch, 3 epochs
+def test_killed_at_every_commit(request, scenario, fewest):
+    scn = request.getfixturevalue(scenario)
+    total = count_commits(scn.group, scn.args(scn.fresh()))
+    assert total >= fewest
+    failures = []
+    for n in range(1, total + 1):
+        for mode in ("before", "after"):
+            outcome = commit_crash(scn, n, mode=mode, total=total)
+            if not outcome.recovered:
+                failures.append(f"{outcome.fault}: {outcome.detail}")
+    assert not failures, failures
+
+
+# --- extract -------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("n, mode", [(1, "before"), (3, "before"), (6, "after")])
 def test_extract_killed_at_a_commit_reruns_to_the_same_shards(extract_scn, n, mode):
@@ -49,30 +69,7 @@ def test_extract_killed_at_a_commit_reruns_to_the_same_shards(extract_scn, n, mo
     assert outcome.temporaries == ()  # the rerun removed the killed run's temporary record or shard
 
 
-@pytest.mark.slow
-def test_extract_killed_at_every_commit(extract_scn):
-    total = count_commits("prep", extract_scn.args(extract_scn.fresh()))
-    assert total >= 4
-    for n in range(1, total + 1):
-        for mode in ("before", "after"):
-            assert_recovered(commit_crash(extract_scn, n, mode=mode, total=total))
-
-
 # --- flow ----------------------------------------------------------------------------------------
-
-@pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in SLOW_SEEDS)])
-def test_flow_killed_at_a_random_moment_reruns_to_the_same_shards(flow_scn, seed):
-    assert_recovered(random_kill(flow_scn, seed))
-
-
-@pytest.mark.slow
-def test_flow_killed_at_every_commit(flow_scn):
-    total = count_commits("prep", flow_scn.args(flow_scn.fresh()))
-    assert total >= 2
-    for n in range(1, total + 1):
-        for mode in ("before", "after"):
-            assert_recovered(commit_crash(flow_scn, n, mode=mode, total=total))
-
 
 def test_flow_rerun_removes_temporaries_a_killed_run_left(flow_scn):
     out = flow_scn.fresh()
@@ -96,11 +93,6 @@ def test_flow_rerun_replaces_a_shard_whose_flow_is_corrupt(flow_scn):
 
 
 # --- trainer -------------------------------------------------------------------------------------
-
-@pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in SLOW_SEEDS)])
-def test_train_killed_at_a_random_moment_resumes_to_the_same_parameters(train_scn, seed):
-    assert_recovered(random_kill(train_scn, seed))
-
 
 class _Killed(BaseException):
     """Stands for SIGKILL in-process: nothing between the raise and the test catches a BaseException."""
@@ -131,19 +123,6 @@ def test_train_killed_between_the_writes_of_an_epoch_resumes_to_the_same_files(t
     assert train_scn.rerun(out)
     same, detail, _ = train_scn.compare(out)
     assert same, detail
-
-
-@pytest.mark.slow
-def test_train_killed_at_every_commit(train_scn):
-    total = count_commits("main", train_scn.args(train_scn.fresh()))
-    assert total >= 2 * train_scn.epochs
-    failures = []
-    for n in range(1, total + 1):
-        for mode in ("before", "after"):
-            outcome = commit_crash(train_scn, n, mode=mode, total=total)
-            if not outcome.recovered:
-                failures.append(f"{outcome.fault}: {outcome.detail}")
-    assert not failures, failures
 
 
 def _flip_a_frame_byte(path: Path) -> None:
