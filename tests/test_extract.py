@@ -359,8 +359,10 @@ def test_parts_lock_separately_so_array_jobs_can_share_a_folder(tiny, tmp_path):
             run_extract(cfg(tiny, out))
 
 
-@pytest.mark.parametrize("backend", ["loky", "threading"])
+@pytest.mark.parametrize("backend", ["loky", "threading", "dask"])
 def test_two_jobs_equal_one(tiny, tmp_path, backend):
+    if backend == "dask":
+        pytest.importorskip("distributed", reason="the dask backend needs dask.distributed: pip install 'ptinet[dask]'")
     run_extract(cfg(tiny, tmp_path / "one"))
     result = run_extract(cfg(tiny, tmp_path / "two", jobs=2, backend=backend))
     assert result.ok and len(result.done) == 3
