@@ -75,8 +75,7 @@ def _swap_sides(codes: torch.Tensor, swaps: SideSwaps) -> torch.Tensor:
         x = codes[..., col]
         for a, b in pairs:
             for old, new in ((a, b), (b, a)):
-                new = torch.tensor(new, dtype=codes.dtype, device=codes.device)
-                out[..., col] = torch.where(x == old, new, out[..., col])
+                out[..., col] = torch.where(x == old, torch.full_like(x, new), out[..., col])
     return out
 
 
