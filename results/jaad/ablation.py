@@ -54,6 +54,14 @@ ROWS = (  # run, what it is, compared with
     ("d_horizon10_seed1", "d_horizon10, seed 1", "d_seed1"),
     ("d_loss_horizons", "default, trajectory loss averaged over the first 0.5 s, 1.0 s and 1.5 s", "default"),
     ("d_loss_horizons_seed1", "the same, seed 1", "d_seed1"),
+    ("d_noscene", "default, no scene input", "default"),
+    ("d_noscene_seed1", "the same, seed 1", "d_seed1"),
+    ("d_every_step", "default, F fed to the decoders at every step (`--decoder-feature every_step`)", "default"),
+    ("d_every_step_seed1", "the same, seed 1", "d_seed1"),
+    ("d_lambda30", "default, trajectory loss weight 30", "default"),
+    ("d_lambda30_seed1", "the same, seed 1", "d_seed1"),
+    ("d_every_step_epochs5", "d_every_step in 5 epochs, as its val ADE rose after epoch 4 of 10", "default"),
+    ("d_every_step_epochs5_seed1", "the same, seed 1", "d_seed1"),
 )
 SETS = ("0.5s", "1.0s", "1.5s")
 

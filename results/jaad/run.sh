@@ -138,6 +138,14 @@ ABLATIONS=(
     "d_horizon10_seed1|--train-stride 2 --horizon 1.0 --seed 1"
     "d_loss_horizons|--train-stride 2 --loss-horizon 0.5 --loss-horizon 1.0"
     "d_loss_horizons_seed1|--train-stride 2 --loss-horizon 0.5 --loss-horizon 1.0 --seed 1"
+    "d_noscene|--train-stride 2 --no-scene"
+    "d_noscene_seed1|--train-stride 2 --no-scene --seed 1"
+    "d_every_step|--train-stride 2 --decoder-feature every_step"
+    "d_every_step_seed1|--train-stride 2 --decoder-feature every_step --seed 1"
+    "d_lambda30|--train-stride 2 --lambda-traj 30"
+    "d_lambda30_seed1|--train-stride 2 --lambda-traj 30 --seed 1"
+    "d_every_step_epochs5|--train-stride 2 --decoder-feature every_step --epochs 5"
+    "d_every_step_epochs5_seed1|--train-stride 2 --decoder-feature every_step --epochs 5 --seed 1"
 )
 
 ablations() {
