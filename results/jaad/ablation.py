@@ -52,7 +52,8 @@ ROWS = (  # run, what it is, compared with
     ("d_epochs15", "default, 15 epochs", "default"),
     ("d_seed1", "default, seed 1 (run-to-run spread)", "default"),
     ("d_horizon10_seed1", "d_horizon10, seed 1", "d_seed1"),
-    ("d_loss_horizons", "default, trajectory loss averaged over the first 0.5 s, 1.0 s and 1.5 s", "default"),
+    ("default_lh", "default, trajectory loss averaged over the first 0.5 s, 1.0 s and 1.5 s (`--loss-horizon 0.5 "
+                   "--loss-horizon 1.0`): **the 1.0 s figures** where val chose it (summary.md)", "default"),
     ("d_loss_horizons_seed1", "the same, seed 1", "d_seed1"),
     ("d_noscene", "default, no scene input", "default"),
     ("d_noscene_seed1", "the same, seed 1", "d_seed1"),

@@ -4,8 +4,8 @@
 # ablations on the default split's validation set -> figures. The ablations use the shards and the
 # chosen default run of `main`.
 #
-#   JOBS=2 bash results/jaad/run.sh          # everything (about 2 h on a 2-core CPU: ~200 min of one-core training; JOBS=1: twice that)
-#   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s and 0.5 s, two splits) + their evaluations
+#   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training; JOBS=1: twice that)
+#   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
@@ -30,6 +30,7 @@ REFERENCE=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae "${DENSE[@]}" --trajectory-los
            --lambda-traj 10 --best-by val_ade)      # the one-change ablations are measured around this one
 MAIN=("${REFERENCE[@]}" --train-stride 2)             # chosen: the reference with 4x the training windows
 SHORT=("${MAIN[@]}" --horizon 0.5)                   # the 0.5 s figures: the same, trained for 0.5 s (better on val)
+MIDDLE=("${MAIN[@]}" --loss-horizon 0.5 --loss-horizon 1.0)  # the 1.0 s figures where it is better on val (summary.py)
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
 shards() {
@@ -74,12 +75,16 @@ main_runs() {
     spawn ptinet70 "${MAIN[@]}" --scheme ptinet70
     spawn default_h05 "${SHORT[@]}" --scheme default
     spawn ptinet70_h05 "${SHORT[@]}" --scheme ptinet70
+    spawn default_lh "${MIDDLE[@]}" --scheme default
+    spawn ptinet70_lh "${MIDDLE[@]}" --scheme ptinet70
     wait_all
-    for run in default ptinet70; do  # the 0.5 s models: the ptinet protocol only (pie predicts 45 frames)
-        python "$RES/slim_checkpoint.py" "$RUNS/${run}_h05/best.pt" "$RES/best_${run}_h05.pt"
-        evaluate "$RES/best_${run}_h05.pt" "$run" ptinet test "$RES/eval_${run}_h05_ptinet.json" \
-            "$RES/eval_${run}_h05_ptinet.md"
-        for model in "$run" "${run}_h05"; do  # what chose the 0.5 s model: both on the val split
+    for run in default ptinet70; do  # the one-horizon alternatives: the ptinet protocol only
+        for alt in h05 lh; do
+            python "$RES/slim_checkpoint.py" "$RUNS/${run}_$alt/best.pt" "$RES/best_${run}_$alt.pt"
+            evaluate "$RES/best_${run}_$alt.pt" "$run" ptinet test "$RES/eval_${run}_${alt}_ptinet.json" \
+                "$RES/eval_${run}_${alt}_ptinet.md"
+        done
+        for model in "$run" "${run}_h05" "${run}_lh"; do  # what chooses between them (summary.py): the val split
             evaluate "$RUNS/$model/best.pt" "$run" ptinet val "$RES/val_${model}_ptinet.json"
         done
     done
@@ -136,7 +141,6 @@ ABLATIONS=(
     "d_epochs15|--train-stride 2 --epochs 15"
     "d_seed1|--train-stride 2 --seed 1"
     "d_horizon10_seed1|--train-stride 2 --horizon 1.0 --seed 1"
-    "d_loss_horizons|--train-stride 2 --loss-horizon 0.5 --loss-horizon 1.0"
     "d_loss_horizons_seed1|--train-stride 2 --loss-horizon 0.5 --loss-horizon 1.0 --seed 1"
     "d_noscene|--train-stride 2 --no-scene"
     "d_noscene_seed1|--train-stride 2 --no-scene --seed 1"
@@ -160,7 +164,7 @@ ablations() {
         fi
     done
     wait_all
-    for name in default default_h05; do  # main_runs scored these on val already, with the same command
+    for name in default default_h05 default_lh; do  # main_runs scored these on val already, with the same command
         [ -f "$WORK/abl/$name.json" ] || cp "$RES/val_${name}_ptinet.json" "$WORK/abl/$name.json"
     done
     for row in "${ABLATIONS[@]}"; do

@@ -1,6 +1,11 @@
 """``python results/jaad/summary.py RESULTS_DIR``: results/jaad/summary.md from the ``ptinet evaluate``
 JSON files (``eval_<split>_ptinet.json``, ``eval_<split>_pie.json``): the model beside constant velocity
-(same windows, same run) and the paper's figures, and the intention metrics beside the baselines."""
+(same windows, same run) and the paper's figures, and the intention metrics beside the baselines.
+
+The model is the one trained for 1.5 s; an alternative trained for one horizon (ALTERNATIVES:
+``eval_<split>_<run>_ptinet.json`` on test, ``val_<split>_<run>_ptinet.json`` on val) gives that
+horizon's figures of a split where its val ADE there is lower than the 1.5 s model's
+(``val_<split>_ptinet.json``): validation chooses, by this rule, and the table of val figures says how."""
 from __future__ import annotations
 
 import json
@@ -13,7 +18,10 @@ SPLITS = ("default", "ptinet70")
 SETS = ("0.5s", "1.0s", "1.5s")
 PAPER = {"ADE": (11.25, 22.26, 42.05), "FDE": (20.60, 46.30, 98.23)}  # PTINet, JAAD, full model
 INTENTION = ("majority_class", "logistic_regression", "model")
-SHORT_RUN = "h05"  # eval_<split>_h05_ptinet.json: the model trained for 0.5 s (`ptinet train --horizon 0.5`)
+ALTERNATIVES = (  # run suffix, what it is, the window set it is for
+    ("h05", "trained for 0.5 s", "0.5s"),  # `ptinet train --horizon 0.5`
+    ("lh", "trained on the loss over 0.5, 1.0 and 1.5 s", "1.0s"),  # `--loss-horizon 0.5 --loss-horizon 1.0`
+)
 
 
 def rows(path: Path) -> dict:
@@ -61,29 +69,46 @@ def trajectory(res: Path) -> list[str]:
         out.append(table_row([split, "constant_velocity", *(f(r[("constant_velocity", s)]["trajectory"][m])
                                                             for m in ("ADE", "FDE") for s in SETS)]))
         out.append(table_row([split, "model", *(against_cv(r, m, s) for m in ("ADE", "FDE") for s in SETS)]))
-        short = res / f"eval_{split}_{SHORT_RUN}_ptinet.json"
-        if short.exists():  # scored only where it was trained: past 0.5 s its decoder runs beyond its training
-            r_short = rows(short)
-            out.append(table_row([split, "model trained for 0.5 s", *(
-                against_cv(r_short, m, s) if s == "0.5s" else "-" for m in ("ADE", "FDE") for s in SETS)]))
+        for run, what, chosen_at in chosen(res, split):  # only where validation chose it
+            r_alt = rows(res / f"eval_{split}_{run}_ptinet.json")
+            out.append(table_row([split, f"model {what}", *(
+                against_cv(r_alt, m, s) if s == chosen_at else "-" for m in ("ADE", "FDE") for s in SETS)]))
         n = ", ".join(f"{s}: {r[('model', s)]['n_windows']}" for s in SETS)
         out.append(f"| {split} | windows | {n} |" + " |" * 5)
     out.append("| ptinet70 (paper) | PTINet full model | " + " | ".join(f(v) for m in ("ADE", "FDE") for v in PAPER[m]) + " |")
     return out
 
 
+def val_at(res: Path, split: str, run: str, s: str) -> dict | None:
+    """The val trajectory figures at window set ``s`` of ``split``'s run ``run`` ("" = the 1.5 s model)."""
+    path = res / f"val_{split}{'_' + run if run else ''}_ptinet.json"
+    return rows(path)[("model", s)]["trajectory"] if path.exists() else None
+
+
+def compared(res: Path, split: str):
+    """(run, what, window set, its val figures there, the 1.5 s model's) for each alternative with both val files
+    and a test file."""
+    for run, what, s in ALTERNATIVES:
+        alt, main = val_at(res, split, run, s), val_at(res, split, "", s)
+        if alt is not None and main is not None and (res / f"eval_{split}_{run}_ptinet.json").exists():
+            yield run, what, s, alt, main
+
+
+def chosen(res: Path, split: str):
+    """(run, what, window set) of the alternatives validation chose: lower val ADE at their window set."""
+    return [(run, what, s) for run, what, s, alt, main in compared(res, split) if alt["ADE"] < main["ADE"]]
+
+
 def validation(res: Path) -> list[str]:
-    """What chose the 0.5 s model: ``val_<run>_ptinet.json`` of the 1.5 s and the 0.5 s model, at 0.5 s."""
-    out = table_head(["split", "model", "val ADE 0.5s (vs the 1.5 s model)", "val FDE 0.5s (vs the 1.5 s model)"])
+    """What chose each alternative, or not: its val figures and the 1.5 s model's at its window set."""
+    out = table_head(["split", "horizon", "model", "val ADE (vs the 1.5 s model)", "val FDE (vs the 1.5 s model)",
+                      "chosen"])
     for split in SPLITS:
-        paths = {"trained for 1.5 s": res / f"val_{split}_ptinet.json",
-                 "trained for 0.5 s": res / f"val_{split}_{SHORT_RUN}_ptinet.json"}
-        if not all(p.exists() for p in paths.values()):
-            continue
-        at_05 = {name: rows(path)[("model", "0.5s")]["trajectory"] for name, path in paths.items()}
-        for name, t in at_05.items():
-            out.append(table_row([split, name, *(with_change(t[m], at_05["trained for 1.5 s"][m])
-                                                 for m in ("ADE", "FDE"))]))
+        for run, what, s, alt, main in compared(res, split):
+            alt_chosen = alt["ADE"] < main["ADE"]
+            for name, t, is_chosen in (("trained for 1.5 s", main, not alt_chosen), (what, alt, alt_chosen)):
+                out.append(table_row([split, s, name, *(with_change(t[m], main[m]) for m in ("ADE", "FDE")),
+                                      "yes" if is_chosen else "no"]))
     return out
 
 
@@ -122,7 +147,7 @@ def main() -> None:
         "Test sets, deterministic decoding; constant velocity on the same windows in the same run "
         "(percentages: the model against it). Paper figures: PTINet full model (frames + flow), ptinet70 split.", "",
         "## Trajectory (ptinet protocol, pixels)", "", *trajectory(res), "",
-        "The 0.5 s model was chosen for the 0.5 s figures on the val split (ptinet protocol):", "",
+        "Each horizon's model is the one of lower ADE there on the val split (ptinet protocol):", "",
         *validation(res), "",
         "## Intention (ptinet protocol, pooled over the whole test set)", "",
         "Each method's crossing threshold is the one of best per-step F1 on the val split "
