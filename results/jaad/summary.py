@@ -86,17 +86,17 @@ def val_at(res: Path, split: str, run: str, s: str) -> dict | None:
 
 
 def compared(res: Path, split: str):
-    """(run, what, window set, its val figures there, the 1.5 s model's) for each alternative with both val files
-    and a test file."""
+    """(run, what, window set, its val figures there, the 1.5 s model's, whether validation chose it: lower val ADE)
+    for each alternative with both val files and a test file."""
     for run, what, s in ALTERNATIVES:
-        alt, main = val_at(res, split, run, s), val_at(res, split, "", s)
-        if alt is not None and main is not None and (res / f"eval_{split}_{run}_ptinet.json").exists():
-            yield run, what, s, alt, main
+        alt, base = val_at(res, split, run, s), val_at(res, split, "", s)
+        if alt is not None and base is not None and (res / f"eval_{split}_{run}_ptinet.json").exists():
+            yield run, what, s, alt, base, alt["ADE"] < base["ADE"]
 
 
 def chosen(res: Path, split: str):
-    """(run, what, window set) of the alternatives validation chose: lower val ADE at their window set."""
-    return [(run, what, s) for run, what, s, alt, main in compared(res, split) if alt["ADE"] < main["ADE"]]
+    """(run, what, window set) of the alternatives validation chose."""
+    return [(run, what, s) for run, what, s, _, _, is_chosen in compared(res, split) if is_chosen]
 
 
 def validation(res: Path) -> list[str]:
@@ -104,10 +104,9 @@ def validation(res: Path) -> list[str]:
     out = table_head(["split", "horizon", "model", "val ADE (vs the 1.5 s model)", "val FDE (vs the 1.5 s model)",
                       "chosen"])
     for split in SPLITS:
-        for run, what, s, alt, main in compared(res, split):
-            alt_chosen = alt["ADE"] < main["ADE"]
-            for name, t, is_chosen in (("trained for 1.5 s", main, not alt_chosen), (what, alt, alt_chosen)):
-                out.append(table_row([split, s, name, *(with_change(t[m], main[m]) for m in ("ADE", "FDE")),
+        for run, what, s, alt, base, alt_chosen in compared(res, split):
+            for name, t, is_chosen in (("trained for 1.5 s", base, not alt_chosen), (what, alt, alt_chosen)):
+                out.append(table_row([split, s, name, *(with_change(t[m], base[m]) for m in ("ADE", "FDE")),
                                       "yes" if is_chosen else "no"]))
     return out
 
