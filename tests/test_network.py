@@ -289,7 +289,7 @@ def test_every_step_decoder_reads_the_feature_at_every_step():
     for layer in (dec.init_h, dec.init_c):  # the state no longer depends on F
         nn.init.zeros_(layer.weight)
     f = torch.randn(2, 4)
-    a, b = (dec(x, torch.zeros(2, 1), 3, lambda x, y: y) for x in (f, f + 1))
+    a, b = (dec(feature, torch.zeros(2, 1), 3, lambda x, y: y) for feature in (f, f + 1))
     assert (a - b).abs().min() > 0
     net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, decoder_feature="every_step"))
     assert net.trajectory_decoder.cell.input_size == 8 + net.feature_dim
