@@ -44,7 +44,7 @@ def side_swaps(model_config, manifest) -> dict[str, SideSwaps]:
             continue
         columns = manifest.group(g)
         values = tuple((j, pairs) for j, c in enumerate(columns) if c.categorical and (pairs := _side_pairs(c.vocab)))
-        swaps = SideSwaps(columns=_side_pairs(c.name for c in columns), values=values)
+        swaps = SideSwaps(columns=_side_pairs(manifest.column_names(g)), values=values)
         if swaps.columns or swaps.values:
             out[g] = swaps
     return out
