@@ -79,9 +79,8 @@ def trajectory(res: Path) -> list[str]:
     return out
 
 
-def val_at(res: Path, split: str, run: str, s: str) -> dict | None:
-    """The val trajectory figures at window set ``s`` of ``split``'s run ``run`` ("" = the 1.5 s model)."""
-    path = res / f"val_{split}{'_' + run if run else ''}_ptinet.json"
+def val_at(path: Path, s: str) -> dict | None:
+    """The model's val trajectory figures at window set ``s`` in ``path``, or None when it is absent."""
     return rows(path)[("model", s)]["trajectory"] if path.exists() else None
 
 
@@ -89,7 +88,7 @@ def compared(res: Path, split: str):
     """(run, what, window set, its val figures there, the 1.5 s model's, whether validation chose it: lower val ADE)
     for each alternative with both val files and a test file."""
     for run, what, s in ALTERNATIVES:
-        alt, base = val_at(res, split, run, s), val_at(res, split, "", s)
+        alt, base = val_at(res / f"val_{split}_{run}_ptinet.json", s), val_at(res / f"val_{split}_ptinet.json", s)
         if alt is not None and base is not None and (res / f"eval_{split}_{run}_ptinet.json").exists():
             yield run, what, s, alt, base, alt["ADE"] < base["ADE"]
 
