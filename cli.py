@@ -6,9 +6,14 @@ prints their results; the stages know nothing of click.
 from __future__ import annotations
 
 import sys
+from dataclasses import MISSING
+from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
 import click
+
+from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
+                          TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -209,101 +214,154 @@ def sample_cmd(out, clips, frames, size, seed):
     click.echo(describe(root))
 
 
+# --- ptinet: train -----------------------------------------------------------------------------
+# Every `ptinet train` option is one field of TrainConfig, LossConfig or ModelConfig (model/config.py):
+# the parameter is named as the field and takes the field's default, so the two cannot disagree
+# (tests/test_cli.py checks it). An option is spelt as its field (`use_` dropped, `-` for `_`) unless
+# TRAIN_OPTION_NAMES spells it otherwise; fields with no option are in TRAIN_FIELDS_NOT_OPTIONS.
+
+TRAIN_OPTION_NAMES = {
+    "horizon_s": "--horizon",  # seconds, as every horizon on the command line
+    "train_min_horizon_s": "--train-min-horizon",
+    "horizons_s": "--loss-horizon",  # repeatable: one horizon per use
+    "trajectory": "--trajectory-loss",  # LossConfig.trajectory alone would not say it is a loss
+}
+TRAIN_FIELDS_NOT_OPTIONS = {
+    "shards": "the SHARDS argument",
+    "use_frames": "set from --frames/--no-frames and what the shards hold",
+    "use_flow": "set from --flow/--no-flow and what the shards hold",
+    **{f"{g}_columns": "from the data manifest" for g in CONTEXT_GROUPS},
+    **{name: "the paper's size, kept fixed" for name in ("layers", "attributes_hidden", "conv_filters", "conv_kernel",
+                                                           "frame_feature", "flow_feature", "flow_scale")},
+}
+_TRAIN_CLASSES = (TrainConfig, LossConfig, ModelConfig)
+
+
+def _field(name: str):
+    for cls in _TRAIN_CLASSES:
+        for f in dataclass_fields(cls):
+            if f.name == name:
+                return f
+    raise KeyError(f"no config field {name!r}")
+
+
+def _field_default(name: str):
+    f = _field(name)
+    return f.default_factory() if f.default is MISSING else f.default
+
+
+def train_option_name(name: str) -> str:
+    """The option that sets config field ``name``: ``--hidden``, ``--vae`` (for ``use_vae``), or as renamed."""
+    return TRAIN_OPTION_NAMES.get(name, "--" + name.removeprefix("use_").replace("_", "-"))
+
+
+def field_option(name: str, *aliases: str, off: str | None = None, **kwargs):
+    """``click.option`` for config field ``name``: named as the field, with its default. A bool
+    field is an on/off pair, ``--x/--no-x`` unless ``off`` names the off switch; ``aliases`` are
+    older spellings that still work."""
+    flag = train_option_name(name)
+    default = _field_default(name)
+    if "bool" in str(_field(name).type) and not kwargs.get("is_flag"):  # bool | None: None (neither) = decide
+        flag = f"{flag}/{off or '--no-' + flag[2:]}"
+    if default == () and "multiple" not in kwargs:
+        kwargs["multiple"] = True
+    if not isinstance(default, bool) and default is not None and "type" not in kwargs:
+        kwargs["type"] = type(default if default != () else 0.0)
+    return click.option(flag, *aliases, name, default=default, show_default=default not in (None, ()), **kwargs)
+
+
+def _choice(values) -> click.Choice:
+    return click.Choice(list(values))
+
+
+def _configs_from_options(values: dict) -> TrainConfig:
+    """Sort the options (named as fields) into TrainConfig, LossConfig and ModelConfig."""
+    parts = [{f.name: values[f.name] for f in dataclass_fields(cls) if f.name in values} for cls in _TRAIN_CLASSES]
+    train, loss, model = parts
+    return TrainConfig(**train, loss=LossConfig(**loss), model=ModelConfig(**model))
+
+
 @main.command("train")
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
-@click.option("--out", type=click.Path(file_okay=False), required=True, help="Run folder, e.g. runs/NAME.")
-@click.option("--resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")
-@click.option("--scheme", default="default", show_default=True, help="Split scheme of the data manifest.")
-@click.option("--train-split", default="train", show_default=True, help="Split to train on.")
-@click.option("--val-split", default="val", show_default=True, help="Split for validation loss, best.pt and metrics.")
-@click.option("--horizon", "horizon_s", type=float, default=1.5, show_default=True,
-              help="Prediction horizon in seconds (0.5/1.0/1.5), turned into frames by the dataset's fps.")
-@click.option("--obs-len", type=click.IntRange(min=1), default=16, show_default=True, help="Observed frames per window.")
-@click.option("--train-stride", type=click.IntRange(min=1), default=16, show_default=True,
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Run folder, e.g. runs/NAME.")
+@field_option("resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")
+@field_option("scheme", help="Split scheme of the data manifest.")
+@field_option("train_split", help="Split to train on.")
+@field_option("val_split", help="Split for validation loss, best.pt and metrics.")
+@field_option("horizon_s", help="Prediction horizon in seconds (0.5/1.0/1.5), turned into frames by the dataset's fps.")
+@field_option("obs_len", type=click.IntRange(min=1), help="Observed frames per window.")
+@field_option("train_stride", type=click.IntRange(min=1),
               help="Frames between training window starts (evaluation uses stride = obs-len).")
-@click.option("--val-stride", type=click.IntRange(min=0), default=0, show_default=True, help="Validation stride; 0 = obs-len.")
-@click.option("--train-min-horizon", "train_min_horizon_s", type=click.FloatRange(min=0), default=0.0,
-              show_default=True, help="Multi-horizon training: also train on windows with only this many seconds "
-                                      "of future left (scored on the steps they have); 0 = --horizon.")
-@click.option("--best-by", type=click.Choice(["val_loss", "val_traj", "val_bce", "val_ade", "val_fde"]),
-              default="val_loss", show_default=True, help="Validation metric (lower is better) that picks best.pt.")
-@click.option("--mirror/--no-mirror", default=False, show_default=True,
-              help="Mirror half of the training windows left to right (each batch drawn anew).")
-@click.option("--drop-crossing-obs/--keep-crossing-obs", default=True, show_default=True,
+@field_option("val_stride", type=click.IntRange(min=0), help="Validation stride; 0 = obs-len.")
+@field_option("train_min_horizon_s", type=click.FloatRange(min=0),
+              help="Multi-horizon training: also train on windows with only this many seconds "
+                   "of future left (scored on the steps they have); 0 = --horizon.")
+@field_option("best_by", type=_choice(BEST_BY), help="Validation metric (lower is better) that picks best.pt.")
+@field_option("mirror", help="Mirror half of the training windows left to right (each batch drawn anew).")
+@field_option("drop_crossing_in_obs", "--drop-crossing-obs/--keep-crossing-obs", off="--keep-crossing-in-obs",
               help="Drop windows whose observation already contains crossing (the paper's protocol).")
-@click.option("--train-all-pedestrians/--train-behavioural-only", default=False, show_default=True,
-              help="Also train on bystanders (shards from `ptinet-prep extract --all-pedestrians`): their "
-                   "trajectories, unknown context, no crossing labels. Validation stays behavioural.")
-@click.option("--epochs", type=click.IntRange(min=1), default=200, show_default=True)
-@click.option("--batch-size", type=click.IntRange(min=1), default=4, show_default=True)
-@click.option("--lr", type=float, default=1e-4, show_default=True, help="Adam learning rate, decayed lr*(1-epoch/epochs)^power.")
-@click.option("--lr-power", type=float, default=0.9, show_default=True, help="Power of the polynomial decay.")
-@click.option("--eps", type=float, default=1e-9, show_default=True, help="Adam epsilon.")
-@click.option("--weight-decay", type=float, default=1e-4, show_default=True)
-@click.option("--lambda-traj", type=float, default=1.0, show_default=True,
-              help="Weight of beta*KL + trajectory loss + recon.")
-@click.option("--trajectory-loss", type=click.Choice(["rmse", "displacement"]), default="rmse", show_default=True,
+@field_option("train_all_pedestrians", help="Also train on bystanders (shards from `ptinet-prep extract "
+              "--all-pedestrians`): their trajectories, unknown context, no crossing labels. Validation stays "
+              "behavioural.")
+@field_option("epochs", type=click.IntRange(min=1))
+@field_option("batch_size", type=click.IntRange(min=1))
+@field_option("lr", help="Adam learning rate, decayed lr*(1-epoch/epochs)^power.")
+@field_option("lr_power", help="Power of the polynomial decay.")
+@field_option("eps", help="Adam epsilon.")
+@field_option("weight_decay")
+@field_option("lambda_traj", help="Weight of beta*KL + trajectory loss + recon.")
+@field_option("trajectory", type=_choice(TRAJECTORY_LOSSES),
               help="RMSE of image-normalised boxes (the paper's), or mean centre + size displacement "
                    "in image heights (what ADE scores).")
-@click.option("--loss-horizon", "loss_horizons_s", type=click.FloatRange(min=0, min_open=True), multiple=True,
+@field_option("horizons_s", type=click.FloatRange(min=0, min_open=True),
               help="Seconds (repeatable, each < --horizon): the trajectory loss becomes the mean of its values "
                    "over the first steps up to each of these and up to --horizon, weighing short horizons as "
                    "the results table does (e.g. --loss-horizon 0.5 --loss-horizon 1.0).")
-@click.option("--lambda-int", type=float, default=1.0, show_default=True, help="Weight of the intention BCE.")
-@click.option("--pos-weight", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+@field_option("lambda_int", help="Weight of the intention BCE.")
+@field_option("pos_weight", type=click.FloatRange(min=0, min_open=True),
               help="BCE weight of crossing targets (e.g. negatives/positives of the training steps).")
-@click.option("--onset-only/--all-windows-bce", default=False, show_default=True,
+@field_option("onset_only", off="--all-windows-bce",
               help="Leave windows already crossing during observation out of the intention BCE "
                    "(the protocols score crossing onset only).")
-@click.option("--beta", type=float, default=1.0, show_default=True, help="Weight of the VAE KL terms.")
-@click.option("--lambda-recon", type=float, default=1.0, show_default=True, help="Weight of the VAE reconstruction NLL.")
-@click.option("--frames/--no-frames", default=None, help="Use the frame ConvLSTM [default: when every shard has frames].")
-@click.option("--flow/--no-flow", default=None, help="Use the flow ResNet [default: when every shard has flow].")
-@click.option("--vae/--no-vae", default=True, show_default=True, help="LSTM-VAE encoders, or plain LSTMs (ablation).")
-@click.option("--behaviour/--no-behaviour", default=True, show_default=True, help="Per-frame behaviour context.")
-@click.option("--scene/--no-scene", default=True, show_default=True, help="Per-frame scene context.")
-@click.option("--attributes/--no-attributes", default=True, show_default=True, help="Static pedestrian attributes.")
-@click.option("--ego/--no-ego", default=True, show_default=True, help="Per-frame ego-vehicle state (beyond the paper).")
-@click.option("--appearance/--no-appearance", default=False, show_default=True,
-              help="JAAD's per-frame appearance flags: facing left/right/front/back, clothes, bags, phone "
-                   "(beyond the paper; --mirror swaps the left and right ones).")
-@click.option("--hidden", type=click.IntRange(min=1), default=512, show_default=True, help="Encoder LSTM units.")
-@click.option("--latent", type=click.IntRange(min=1), default=64, show_default=True, help="VAE latent size.")
-@click.option("--decoder-hidden", type=click.IntRange(min=1), default=512, show_default=True, help="Decoder LSTM units.")
-@click.option("--flow-backbone", type=click.Choice(["resnet50", "resnet18"]), default="resnet50", show_default=True)
-@click.option("--flow-temporal", type=click.Choice(["mean", "lstm"]), default="mean", show_default=True,
-              help="How per-frame flow features are aggregated over time.")
-@click.option("--frame-downsample", type=click.IntRange(min=1), default=1, show_default=True,
+@field_option("beta", help="Weight of the VAE KL terms.")
+@field_option("lambda_recon", help="Weight of the VAE reconstruction NLL.")
+@field_option("frames", help="Use the frame ConvLSTM [default: when every shard has frames].")
+@field_option("flow", help="Use the flow ResNet [default: when every shard has flow].")
+@field_option("use_vae", help="LSTM-VAE encoders, or plain LSTMs (ablation).")
+@field_option("use_behaviour", help="Per-frame behaviour context.")
+@field_option("use_scene", help="Per-frame scene context.")
+@field_option("use_attributes", help="Static pedestrian attributes.")
+@field_option("use_ego", help="Per-frame ego-vehicle state (beyond the paper).")
+@field_option("use_appearance", help="JAAD's per-frame appearance flags: facing left/right/front/back, clothes, "
+              "bags, phone (beyond the paper; --mirror swaps the left and right ones).")
+@field_option("hidden", type=click.IntRange(min=1), help="Encoder LSTM units.")
+@field_option("latent", type=click.IntRange(min=1), help="VAE latent size.")
+@field_option("decoder_hidden", type=click.IntRange(min=1), help="Decoder LSTM units.")
+@field_option("flow_backbone", type=_choice(FLOW_BACKBONES))
+@field_option("flow_temporal", type=_choice(FLOW_TEMPORALS), help="How per-frame flow features are aggregated over time.")
+@field_option("frame_downsample", type=click.IntRange(min=1),
               help="Average-pool frames by this factor before the ConvLSTM (1 = full 240x420).")
-@click.option("--flow-downsample", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Average-pool flow by this factor before the ResNet.")
-@click.option("--bf16-encoders/--fp32-encoders", default=False, show_default=True,
+@field_option("flow_downsample", type=click.IntRange(min=1), help="Average-pool flow by this factor before the ResNet.")
+@field_option("media_bf16", "--bf16-encoders/--fp32-encoders", off="--media-fp32",
               help="bf16 autocast for the frame and flow encoders only (CPUs with AVX512-BF16/AMX, GPUs).")
-@click.option("--channels-last/--no-channels-last", default=False, show_default=True,
-              help="Channels-last convolutions in the frame and flow encoders.")
-@click.option("--dropout", type=click.FloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
+@field_option("channels_last", help="Channels-last convolutions in the frame and flow encoders.")
+@field_option("dropout", type=click.FloatRange(min=0, max=1, max_open=True),
               help="Dropout on the concatenated features before the decoders (training only).")
-@click.option("--box-input", type=click.Choice(["image", "last"]), default="image", show_default=True,
+@field_option("box_input", type=_choice(BOX_INPUTS),
               help="Encoder sees boxes in image-normalised coordinates, or relative to the last observed box.")
-@click.option("--trajectory-output", type=click.Choice(["velocity", "residual_cv"]), default="velocity",
-              show_default=True, help="Decoder predicts velocities, or a correction to constant velocity (residual_cv).")
-@click.option("--decoder-feature", type=click.Choice(["start", "every_step"]), default="start", show_default=True,
+@field_option("trajectory_output", type=_choice(TRAJECTORY_OUTPUTS),
+              help="Decoder predicts velocities, or a correction to constant velocity (residual_cv).")
+@field_option("decoder_feature", type=_choice(DECODER_FEATURES),
               help="The encoders' features set the decoders' initial state (the paper's), or also join "
                    "their input at every step.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same parameters.")
-@click.option("--device", default="auto", show_default=True, help="auto (CUDA when present), cpu, cuda or cuda:N.")
-@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help="Torch threads; 0 = cores available.")
-@click.option("--workers", type=click.IntRange(min=0), default=0, show_default=True, help="DataLoader worker processes.")
-@click.option("--max-batches", type=click.IntRange(min=0), default=0, show_default=True,
+@field_option("seed", help="Same seed, same parameters.")
+@field_option("device", help="auto (CUDA when present), cpu, cuda or cuda:N.")
+@field_option("threads", type=click.IntRange(min=0), help="Torch threads; 0 = cores available.")
+@field_option("workers", type=click.IntRange(min=0), help="DataLoader worker processes.")
+@field_option("max_batches", type=click.IntRange(min=0),
               help="Stop each epoch after this many batches (smoke runs); 0 = all.")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
-def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, obs_len, train_stride,
-              train_min_horizon_s, val_stride, best_by, mirror, drop_crossing_obs, train_all_pedestrians, epochs,
-              batch_size, lr, lr_power, eps, weight_decay, lambda_traj, trajectory_loss, loss_horizons_s, lambda_int,
-              pos_weight, onset_only, beta, lambda_recon, frames, flow, vae, behaviour, scene, attributes, ego,
-              appearance, hidden, latent, decoder_hidden, flow_backbone, flow_temporal, frame_downsample,
-              flow_downsample, bf16_encoders, channels_last, dropout, box_input, trajectory_output, decoder_feature,
-              seed, device, threads, workers, max_batches, progress):
+@field_option("progress", help="Progress bar.")
+def train_cmd(**options):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
@@ -314,32 +372,11 @@ def train_cmd(shards, out, resume, scheme, train_split, val_split, horizon_s, ob
     bad usage or bad input.
     """
     from model.checkpoint import CheckpointError, CheckpointWriteError
-    from model.config import TrainConfig
-    from model.network import LossConfig, ModelConfig
     from model.train import TrainingDiverged, run_train
     from pipeline.schema import ShardError
 
     try:
-        config = TrainConfig(
-            shards=shards, out=out, scheme=scheme, train_split=train_split, val_split=val_split, obs_len=obs_len,
-            horizon_s=horizon_s, train_stride=train_stride, train_min_horizon_s=train_min_horizon_s,
-            val_stride=val_stride, best_by=best_by, mirror=mirror, drop_crossing_in_obs=drop_crossing_obs,
-            train_all_pedestrians=train_all_pedestrians, epochs=epochs, batch_size=batch_size, lr=lr, eps=eps,
-            weight_decay=weight_decay, lr_power=lr_power, seed=seed, device=device, threads=threads, workers=workers,
-            frames=frames, flow=flow, max_batches=max_batches, resume=resume, progress=progress,
-            loss=LossConfig(lambda_traj=lambda_traj, lambda_int=lambda_int, beta=beta, lambda_recon=lambda_recon,
-                            trajectory=trajectory_loss, pos_weight=pos_weight, onset_only=onset_only,
-                            horizons_s=loss_horizons_s),
-            model=ModelConfig(hidden=hidden, latent=latent, decoder_hidden=decoder_hidden, use_vae=vae,
-                              use_behaviour=behaviour, use_scene=scene, use_attributes=attributes, use_ego=ego,
-                              use_appearance=appearance,
-                              flow_backbone=flow_backbone, flow_temporal=flow_temporal,
-                              frame_downsample=frame_downsample, flow_downsample=flow_downsample,
-                              media_bf16=bf16_encoders, channels_last=channels_last,
-                              trajectory_output=trajectory_output, dropout=dropout, box_input=box_input,
-                              decoder_feature=decoder_feature),
-        )
-        result = run_train(config)
+        result = run_train(_configs_from_options(options))
     except (TrainingDiverged, CheckpointWriteError) as e:
         fail(str(e), code=1)
     except (CheckpointError, ShardError, ValueError) as e:

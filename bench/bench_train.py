@@ -45,7 +45,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import data_manifest  # noqa: E402
-from model.network import LossConfig, ModelConfig, PTINet, ptinet_loss  # noqa: E402
+from model.config import LossConfig, ModelConfig
+from model.network import PTINet, ptinet_loss  # noqa: E402
 
 BOX_TOL_PX, PROB_TOL = 2.0, 0.01  # bf16 / channels_last outputs must stay this close to fp32
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .network import CONTEXT_GROUPS
+from .config import CONTEXT_GROUPS
 
 
 @dataclass(frozen=True)

@@ -18,9 +18,8 @@ from pipeline.flow import FlowConfig, run_flow
 from pipeline.raft import find_weights
 from pipeline.sample import SampleConfig, write_sample
 
-from .config import TrainConfig
+from .config import ModelConfig, TrainConfig
 from .evaluate import EvaluateConfig, run_evaluate
-from .network import ModelConfig
 from .render import RenderConfig, plot_training_curves, run_render
 from .report import write_json, write_markdown
 from .train import run_train

@@ -29,8 +29,6 @@ The normalisation statistics are buffers, so they travel in the state dict.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-
 import numpy as np
 import torch
 from torch import nn
@@ -38,94 +36,8 @@ from torch.nn import functional as F
 
 from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH
 
+from .config import CONTEXT_GROUPS, SEQUENCE_GROUPS, LossConfig, ModelConfig
 from .encoders import AttributeMLP, FlowEncoder, FrameEncoder, LSTMEncoder, LSTMVAE
-
-SEQUENCE_GROUPS = ("behaviour", "scene", "ego", "appearance")
-CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
-TRAJECTORY_OUTPUTS = ("velocity", "residual_cv")
-BOX_INPUTS = ("image", "last")
-DECODER_FEATURES = ("start", "every_step")
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """Architecture and input layout. Defaults are the paper's sizes.
-
-    ``<group>_columns`` give each column's one-hot width (its vocabulary size)
-    or 0 for a numeric column; an empty tuple means the dataset lacks the group.
-    Build them from a manifest with :meth:`for_manifest`. ``use_appearance``
-    (JAAD's per-frame pose and clothing flags: facing left/right/front/back,
-    bags, phone...) is off by default: the paper does not read the group.
-    """
-
-    behaviour_columns: tuple[int, ...] = ()
-    scene_columns: tuple[int, ...] = ()
-    ego_columns: tuple[int, ...] = ()
-    attributes_columns: tuple[int, ...] = ()
-    appearance_columns: tuple[int, ...] = ()
-    hidden: int = 512
-    latent: int = 64
-    layers: int = 2
-    attributes_hidden: int = 64
-    decoder_hidden: int = 512
-    use_vae: bool = True
-    use_behaviour: bool = True
-    use_scene: bool = True
-    use_attributes: bool = True
-    use_ego: bool = True
-    use_appearance: bool = False
-    use_frames: bool = False
-    use_flow: bool = False
-    conv_filters: int = 32
-    conv_kernel: int = 5
-    frame_feature: int = 256
-    frame_downsample: int = 1
-    flow_backbone: str = "resnet50"
-    flow_feature: int = 256
-    flow_temporal: str = "mean"
-    flow_downsample: int = 1
-    flow_scale: float = 10.0
-    media_bf16: bool = False
-    channels_last: bool = False
-    trajectory_output: str = "velocity"
-    dropout: float = 0.0
-    box_input: str = "image"
-    decoder_feature: str = "start"
-
-    def __post_init__(self):
-        if self.trajectory_output not in TRAJECTORY_OUTPUTS:
-            raise ValueError(f"ModelConfig.trajectory_output: expected one of {TRAJECTORY_OUTPUTS}, "
-                             f"got {self.trajectory_output!r}")
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name.endswith("_columns"):
-                object.__setattr__(self, f.name, tuple(int(w) for w in v))  # lists from a checkpoint
-        if self.box_input not in BOX_INPUTS:
-            raise ValueError(f"ModelConfig.box_input: expected one of {BOX_INPUTS}, got {self.box_input!r}")
-        if self.decoder_feature not in DECODER_FEATURES:
-            raise ValueError(f"ModelConfig.decoder_feature: expected one of {DECODER_FEATURES}, "
-                             f"got {self.decoder_feature!r}")
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
-        for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample", "flow_downsample"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"ModelConfig.{name} must be >= 1, got {getattr(self, name)}")
-
-    @classmethod
-    def for_manifest(cls, manifest, **overrides) -> "ModelConfig":
-        """Column layouts of ``manifest`` (a :class:`data_manifest.Manifest`) plus ``overrides``."""
-        cols = {
-            f"{g}_columns": tuple(c.width if c.categorical else 0 for c in manifest.group(g)) for g in CONTEXT_GROUPS
-        }
-        return cls(**{**cols, **overrides})
-
-    def width(self, group: str) -> int:
-        """Input width of a context group after one-hot expansion (0 = absent)."""
-        return sum(max(w, 1) for w in getattr(self, f"{group}_columns"))
-
-    def active(self, group: str) -> bool:
-        return getattr(self, f"use_{group}") and self.width(group) > 0
-
 
 class GroupCoder(nn.Module):
     """Raw codes (..., C) -> model inputs (..., width): one-hot categorical, standardised numeric."""
@@ -312,47 +224,6 @@ class PTINet(nn.Module):
         first_cross = batch["obs_crossing"][:, -1:].float().clamp(min=0)
         logits = self.intention_decoder(feature, first_cross, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)
         return {"boxes": boxes_norm * self._scale(batch), "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
-
-
-TRAJECTORY_LOSSES = ("rmse", "displacement")
-
-
-@dataclass(frozen=True)
-class LossConfig:
-    """``loss = lambda_traj * (beta * KL + traj + lambda_recon * recon) + lambda_int * BCE``.
-
-    ``trajectory`` picks ``traj``: ``"rmse"`` (the paper's) is the root mean
-    squared error of the image-normalised future boxes; ``"displacement"`` is
-    the mean Euclidean distance between predicted and true box centres plus
-    that between box sizes (w, h), in units of the image height: the ADE the
-    protocols score, made independent of the image size.
-    ``pos_weight`` multiplies the BCE of crossing targets (the class balance).
-    ``onset_only`` leaves windows whose observation already contains crossing
-    out of the BCE: the protocols drop those windows, so what the intention
-    head is scored on is the onset of crossing, not its continuation.
-    ``horizons_s`` (seconds, each shorter than the training horizon): ``traj``
-    becomes the mean of the trajectory loss over the first steps up to each
-    of these horizons and up to the whole one, the way the results table
-    weighs ADE at 0.5, 1.0 and 1.5 s equally; () scores the whole horizon only.
-    """
-
-    lambda_traj: float = 1.0
-    lambda_int: float = 1.0
-    beta: float = 1.0
-    lambda_recon: float = 1.0
-    trajectory: str = "rmse"
-    pos_weight: float = 1.0
-    onset_only: bool = False
-    horizons_s: tuple[float, ...] = ()
-
-    def __post_init__(self):
-        object.__setattr__(self, "horizons_s", tuple(float(h) for h in self.horizons_s))  # lists from JSON
-        if any(not h > 0 for h in self.horizons_s):
-            raise ValueError(f"LossConfig.horizons_s must all be > 0 s, got {self.horizons_s}")
-        if self.trajectory not in TRAJECTORY_LOSSES:
-            raise ValueError(f"LossConfig.trajectory: expected one of {TRAJECTORY_LOSSES}, got {self.trajectory!r}")
-        if not self.pos_weight > 0:
-            raise ValueError(f"LossConfig.pos_weight must be > 0, got {self.pos_weight}")
 
 
 def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str, *, prefixes: tuple[int, ...] = ()) -> torch.Tensor:

@@ -34,10 +34,10 @@ from pipeline.schema import list_shards, open_shard, verify_shard
 from . import metrics
 from .augment import check_mirrorable, mirror, side_swaps
 from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from .config import TrainConfig
+from .config import ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
 from .infer import MEDIA_BATCH
-from .network import ModelConfig, PTINet, ptinet_loss
+from .network import PTINet, ptinet_loss
 from .windows import WindowSpec, Windows, horizon_frames, load_windows
 
 TERMS = ("loss", "traj", "bce", "kl", "recon")

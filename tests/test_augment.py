@@ -40,7 +40,7 @@ def test_mirror_wants_one_flag_per_window():
 def test_mirroring_is_refused_where_ego_columns_have_a_side():
     import data_manifest
     from model.augment import check_mirrorable
-    from model.network import ModelConfig
+    from model.config import ModelConfig
 
     check_mirrorable(ModelConfig.for_manifest(data_manifest.load("jaad")), data_manifest.load("jaad"))
     pie = data_manifest.load("pie")
@@ -52,7 +52,7 @@ def test_mirroring_is_refused_where_ego_columns_have_a_side():
 def test_mirror_swaps_the_columns_named_for_a_side():
     import data_manifest
     from model.augment import side_swaps
-    from model.network import ModelConfig
+    from model.config import ModelConfig
 
     jaad = data_manifest.load("jaad")
     assert side_swaps(ModelConfig.for_manifest(jaad), jaad) == {}  # the model reads no side-named column
@@ -72,7 +72,7 @@ def test_mirror_swaps_the_columns_named_for_a_side():
 def test_mirror_swaps_the_codes_of_values_named_for_a_side():
     import data_manifest
     from model.augment import SideSwaps, side_swaps
-    from model.network import ModelConfig
+    from model.config import ModelConfig
 
     pie = data_manifest.load("pie")
     swaps = side_swaps(ModelConfig.for_manifest(pie, use_ego=False), pie)

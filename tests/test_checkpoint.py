@@ -8,9 +8,8 @@ import pytest
 import torch
 
 from model.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint, rng_state, save_checkpoint, set_rng_state
-from model.config import TrainConfig
+from model.config import ModelConfig, TrainConfig
 from model.infer import predict_windows
-from model.network import ModelConfig
 from model.train import run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import make_shards

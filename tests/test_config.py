@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from model.config import TrainConfig
-from model.network import LossConfig
+from model.config import LossConfig, TrainConfig
 
 
 def test_paper_defaults():

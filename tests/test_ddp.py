@@ -8,8 +8,7 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from model.config import TrainConfig
-from model.network import ModelConfig
+from model.config import ModelConfig, TrainConfig
 from model.train import run_train
 from model_shards import make_shards
 

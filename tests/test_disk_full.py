@@ -26,8 +26,7 @@ import cli
 import model.checkpoint as checkpoint_mod
 from faultkit import can_mount_tmpfs, run_on_full_disk, shard_temporaries, snapshot
 from model.checkpoint import CheckpointWriteError, load_checkpoint
-from model.config import TrainConfig
-from model.network import ModelConfig
+from model.config import ModelConfig, TrainConfig
 from model.train import run_train
 from model_shards import make_shards
 from pipeline import schema

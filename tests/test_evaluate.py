@@ -133,8 +133,7 @@ def tiny_checkpoint(tmp_path, **train):
     """best.pt of a one-epoch run of a tiny model on shards written to ``tmp_path / "shards"``."""
     import torch
 
-    from model.config import TrainConfig
-    from model.network import ModelConfig
+    from model.config import ModelConfig, TrainConfig
     from model.train import run_train
     from model_shards import make_shards
 

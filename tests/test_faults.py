@@ -19,8 +19,7 @@ import pytest
 
 import model.train as train_mod
 from faultkit import commit_crash, count_commits, random_kill, shard_temporaries, snapshot
-from model.config import TrainConfig
-from model.network import ModelConfig
+from model.config import ModelConfig, TrainConfig
 from model.train import run_train
 from model_shards import make_shards
 from pipeline.schema import ShardError, list_shards

@@ -11,7 +11,8 @@ from torch import nn
 from torch.nn import functional as F
 
 import data_manifest
-from model.network import GroupCoder, LossConfig, ModelConfig, PTINet, StepDecoder, ptinet_loss
+from model.config import LossConfig, ModelConfig
+from model.network import GroupCoder, PTINet, StepDecoder, ptinet_loss
 
 SMALL = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
 

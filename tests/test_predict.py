@@ -7,9 +7,8 @@ import pytest
 import torch
 
 from model.checkpoint import load_checkpoint, model_from_checkpoint
-from model.config import TrainConfig
+from model.config import ModelConfig, TrainConfig
 from model.infer import predict_windows
-from model.network import ModelConfig
 from model.predict import PredictConfig, run_predict
 from model.train import run_train
 from model.windows import WindowSpec, load_windows

@@ -7,9 +7,8 @@ import math
 
 import pytest
 
-from model.config import TrainConfig
+from model.config import LossConfig, ModelConfig, TrainConfig
 from model.evaluate import EvaluateConfig, run_evaluate
-from model.network import LossConfig, ModelConfig
 from model.train import run_train
 from model_shards import make_shards
 

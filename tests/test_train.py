@@ -14,9 +14,9 @@ import cli
 import data_manifest
 import model.train as train_mod
 from model.checkpoint import CheckpointError, load_checkpoint
-from model.config import TrainConfig
+from model.config import LossConfig, ModelConfig, TrainConfig
 from model.dataset import WindowDataset, window_loader
-from model.network import LossConfig, ModelConfig, PTINet, ptinet_loss
+from model.network import PTINet, ptinet_loss
 from model.train import TrainingDiverged, run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import make_segment, make_shards
@@ -192,19 +192,6 @@ def test_loss_horizons_train_and_must_be_shorter_than_the_horizon(shards, tmp_pa
         tiny(shards, tmp_path / "x", loss=LossConfig(horizons_s=(1.5,)))
     with pytest.raises(ValueError, match="whole number of frames"):
         run_train(tiny(shards, tmp_path / "y", loss=LossConfig(horizons_s=(0.51,))))
-
-
-def test_cli_choices_are_the_configs():
-    from cli import train_cmd
-    from model.config import BEST_BY
-    from model.network import BOX_INPUTS, DECODER_FEATURES, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS
-
-    choices = {p.name: tuple(p.type.choices) for p in train_cmd.params if hasattr(p.type, "choices")}
-    assert choices["best_by"] == BEST_BY
-    assert choices["trajectory_loss"] == TRAJECTORY_LOSSES
-    assert choices["box_input"] == BOX_INPUTS
-    assert choices["trajectory_output"] == TRAJECTORY_OUTPUTS
-    assert choices["decoder_feature"] == DECODER_FEATURES
 
 
 def test_mirror_augmentation_trains_reproducibly(shards, tmp_path):

@@ -1,0 +1,87 @@
+"""cli.py: every `ptinet train` option is a config field, named and defaulted as the field."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import MISSING, fields
+
+import click
+import pytest
+
+import cli
+from model.config import (BEST_BY, BOX_INPUTS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS, TRAJECTORY_LOSSES,
+                          TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
+
+CLASSES = (TrainConfig, LossConfig, ModelConfig)
+FIELDS = {f.name: f for cls in CLASSES for f in fields(cls) if f.name not in ("loss", "model")}
+
+
+def default(f):
+    return f.default_factory() if f.default is MISSING else f.default
+
+
+def options():
+    return [p for p in cli.train_cmd.params if isinstance(p, click.Option)]
+
+
+@pytest.fixture
+def parse(tmp_path):
+    def parse(*args: str) -> TrainConfig:
+        ctx = cli.train_cmd.make_context("train", [str(tmp_path), "--out", "run", *args])
+        return cli._configs_from_options(ctx.params)
+    return parse
+
+
+def test_config_module_imports_no_torch():
+    code = "import sys, cli, model.config; assert 'torch' not in sys.modules, 'torch was imported'"
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_every_option_is_a_field_with_its_name_and_default():
+    for p in options():
+        assert p.name in FIELDS, f"--{p.name}: no config field of that name"
+        f = FIELDS[p.name]
+        expected = cli.TRAIN_OPTION_NAMES.get(p.name, "--" + p.name.removeprefix("use_").replace("_", "-"))
+        assert p.opts[0] == expected, f"{p.name}: option {p.opts[0]}, expected {expected}"
+        if p.name == "out":
+            assert p.required and f.default is MISSING
+            continue
+        want = default(f)
+        got = tuple(p.default) if p.multiple else p.default
+        assert got == want, f"{p.opts[0]}: default {got!r}, field {p.name} has {want!r}"
+
+
+def test_every_field_is_an_option_or_says_why_not():
+    names = {p.name for p in cli.train_cmd.params}
+    missing = sorted(set(FIELDS) - names - set(cli.TRAIN_FIELDS_NOT_OPTIONS))
+    assert not missing, f"fields without an option: {missing}"
+    assert set(cli.TRAIN_FIELDS_NOT_OPTIONS) <= set(FIELDS)
+    assert not set(cli.TRAIN_FIELDS_NOT_OPTIONS) & {p.name for p in options()}
+
+
+def test_no_options_give_the_default_config(parse, tmp_path):
+    assert parse() == TrainConfig(shards=str(tmp_path), out="run")
+
+
+def test_choices_are_the_configs():
+    choices = {p.name: tuple(p.type.choices) for p in options() if isinstance(p.type, click.Choice)}
+    assert choices == {"best_by": BEST_BY, "trajectory": TRAJECTORY_LOSSES, "box_input": BOX_INPUTS,
+                       "trajectory_output": TRAJECTORY_OUTPUTS, "decoder_feature": DECODER_FEATURES,
+                       "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS}
+
+
+@pytest.mark.parametrize("args, field, value", [
+    (("--keep-crossing-obs",), "drop_crossing_in_obs", False),
+    (("--keep-crossing-in-obs",), "drop_crossing_in_obs", False),
+    (("--bf16-encoders",), "media_bf16", True),
+    (("--media-bf16",), "media_bf16", True),
+    (("--no-vae",), "use_vae", False),
+    (("--no-frames",), "frames", False),
+    (("--loss-horizon", "0.5", "--loss-horizon", "1.0"), "horizons_s", (0.5, 1.0)),
+    (("--trajectory-loss", "displacement"), "trajectory", "displacement"),
+    (("--hidden", "128"), "hidden", 128),
+])
+def test_options_reach_their_field(parse, args, field, value):
+    config = parse(*args)
+    owner = config.model if hasattr(config.model, field) else config.loss if hasattr(config.loss, field) else config
+    assert getattr(owner, field) == value
