@@ -11,14 +11,14 @@ Files are written to a temporary name and renamed into place.
 """
 from __future__ import annotations
 
-import os
 import pickle
 import random
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from pipeline.atomic import atomic_path
 
 from .config import TrainConfig
 from .network import PTINet
@@ -48,22 +48,11 @@ class CheckpointWriteError(OSError):
 def save_checkpoint(path: Path, ckpt: dict) -> None:
     """Write ``ckpt`` to ``path`` atomically (temporary file in the same folder, fsync, rename);
     an operating-system failure is a :class:`CheckpointWriteError` naming ``path``."""
-    path = Path(path)
-    tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             torch.save({"format": FORMAT, "version": VERSION, **ckpt}, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
-        if isinstance(e, OSError):
-            raise CheckpointWriteError(path, e) from e
-        raise
+    except OSError as e:
+        raise CheckpointWriteError(path, e) from e
 
 
 def load_checkpoint(path: Path) -> dict:

@@ -17,14 +17,13 @@ Entry point: :func:`run_predict`.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from pipeline.atomic import atomic_path
 from pipeline.resume import sha256_file
 from pipeline.schema import list_shards, open_shard
 
@@ -83,14 +82,6 @@ def collect_shards(paths: tuple[Path, ...]) -> list[Path]:
     return sorted(found)
 
 
-def _atomic(path: Path):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
-
-
 def write_predictions(path: Path, windows: Windows, out: MethodOutput, *, meta: dict) -> None:
     """Write predictions keyed by clip, pedestrian and frame (format by the suffix of ``path``)."""
     m = windows.spec.obs_len
@@ -102,8 +93,7 @@ def write_predictions(path: Path, windows: Windows, out: MethodOutput, *, meta: 
     }
     boxes = np.asarray(out.boxes, dtype=np.float64)
     prob = np.asarray(out.crossing_prob, dtype=np.float64)
-    tmp = _atomic(path)
-    try:
+    with atomic_path(path) as tmp:
         if Path(path).suffix.lower() == ".h5":
             with h5py.File(tmp, "w") as f:
                 text = h5py.string_dtype()
@@ -122,9 +112,6 @@ def write_predictions(path: Path, windows: Windows, out: MethodOutput, *, meta: 
                            **{k: int(keys[k][i]) for k in ("obs_first_frame", "current_frame", "first_future_frame")},
                            "boxes": boxes[i].round(3).tolist(), "crossing_prob": prob[i].round(6).tolist()}
                     fh.write(json.dumps(row) + "\n")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def run_predict(config: PredictConfig) -> PredictResult:

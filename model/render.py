@@ -11,14 +11,13 @@ the original image size. Entry points: :func:`run_render` (a
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from pipeline.atomic import atomic_path
 from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH, list_shards, open_shard
 
 from .evaluate import MethodOutput, baseline_methods, checkpoint_method
@@ -73,24 +72,16 @@ class RenderResult:
     method: str
 
 
-def _atomic_image_path(path: Path):
-    """A temporary path beside ``path`` with the same suffix (OpenCV and matplotlib pick the format by it)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
+def _image_temporary(path: Path):
+    """:func:`atomic_path` whose temporary ends as ``path`` does (OpenCV and matplotlib pick the format by it)."""
+    return atomic_path(path, suffix=".tmp" + Path(path).suffix)
 
 
 def write_png(path: Path, rgb: np.ndarray) -> None:
     """Write an RGB uint8 image (H, W, 3) as PNG, atomically."""
-    tmp = _atomic_image_path(path)
-    try:
+    with _image_temporary(path) as tmp:
         if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
             raise OSError(f"{path}: OpenCV could not write the PNG")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _dotted(img: np.ndarray, points: np.ndarray, colour, *, spacing: float, radius: int) -> None:
@@ -232,17 +223,13 @@ def write_mp4(path: Path, images: list[np.ndarray], *, fps: float) -> None:
     if not images:
         raise ValueError(f"{path}: no frames to write")
     h, w = images[0].shape[:2]
-    tmp = _atomic_image_path(path)
-    try:
+    with _image_temporary(path) as tmp:
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
         if not writer.isOpened():
             raise OSError(f"{path}: OpenCV cannot write MP4 (mp4v) here")
         for img in images:
             writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         writer.release()
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 CURVE_PANELS = (
@@ -290,11 +277,9 @@ def plot_training_curves(log: Path, out: Path) -> list[str]:
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = _atomic_image_path(out)
     try:
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, out)
+        with _image_temporary(out) as tmp:
+            fig.savefig(tmp, dpi=100)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return [k for _, ks in panels for k in ks]

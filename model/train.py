@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 import data_manifest
 from pipeline import flow as flow_stage
-from pipeline.resume import write_json_atomic
+from pipeline.atomic import write_json_atomic, write_text_atomic
 from pipeline.schema import list_shards, open_shard, verify_shard
 
 from . import metrics
@@ -209,10 +209,7 @@ def _log(path: Path, epoch_done: int, row: dict | None) -> list[dict]:
     def plain(v):  # NaN/inf (e.g. F1 without positives) as null: strict JSON
         return None if isinstance(v, float) and not math.isfinite(v) else v
 
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("".join(json.dumps({k: plain(v) for k, v in r.items()}, sort_keys=True) + "\n" for r in rows),
-                   encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, "".join(json.dumps({k: plain(v) for k, v in r.items()}, sort_keys=True) + "\n" for r in rows))
     return rows
 
 

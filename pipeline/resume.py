@@ -13,12 +13,13 @@ import glob
 import hashlib
 import json
 import os
-import tempfile
 import time
 from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Callable, Iterable
+
+from .atomic import write_json_atomic
 
 STATE_DIR = ".ptinet"
 
@@ -45,32 +46,6 @@ def hash_inputs(files: Iterable[Path], params: dict) -> str:
             h.update(b"<missing>")
     h.update(json.dumps(params, sort_keys=True, default=str).encode())
     return h.hexdigest()
-
-
-def published_mode() -> int:
-    """File mode for a finished output: what a plain open() would give under the umask.
-
-    mkstemp creates temporaries as 0600; outputs renamed into place get this instead.
-    """
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-def write_json_atomic(path: Path, obj) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=1, sort_keys=True)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, published_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 @dataclass

@@ -22,8 +22,6 @@ config: the same seed gives byte-identical annotation files.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -35,6 +33,7 @@ from tqdm import tqdm
 import data_manifest
 from data_manifest import SPLITS, Manifest
 
+from .atomic import atomic_path, write_bytes_atomic
 from .jaad import ANNOTATION_DIRS, BEHAVIOURAL_LABEL, BYSTANDER_LABEL, video_path
 
 INFO_FILE = "ptinet_sample.json"
@@ -478,25 +477,10 @@ XML_WRITERS = {
 }
 
 
-def _write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_video(path: Path, plan: ClipPlan) -> None:
     """Render every frame of ``plan`` into an mp4v MP4 at 30 fps, via a temporary name."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.mp4", dir=path.parent)
-    os.close(fd)
-    try:
-        writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), 30.0, plan.size)
+    with atomic_path(path, suffix=".tmp.mp4") as tmp:
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, plan.size)
         if not writer.isOpened():
             raise OSError(f"{path}: OpenCV cannot open an mp4v video writer (no FFmpeg backend?)")
         background = render_background(plan)
@@ -505,10 +489,6 @@ def write_video(path: Path, plan: ClipPlan) -> None:
                 writer.write(render_frame(plan, f, background))
         finally:
             writer.release()
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _check_target(out: Path) -> dict:
@@ -537,7 +517,7 @@ def write_sample(config: SampleConfig) -> Path:
         plan = plan_clip(config, clip, index)
         for folder, pattern in ANNOTATION_DIRS.items():
             rel = Path(folder) / pattern.format(clip=clip)
-            _write_bytes(out / rel, ET.tostring(XML_WRITERS[folder](plan), encoding="utf-8"))
+            write_bytes_atomic(out / rel, ET.tostring(XML_WRITERS[folder](plan), encoding="utf-8"))
             written.append(rel.as_posix())
         video = video_path(out, clip)
         write_video(video, plan)
@@ -553,13 +533,13 @@ def write_sample(config: SampleConfig) -> Path:
         for split in SPLITS:
             rel = Path("split_ids") / scheme / f"{split}.txt"
             listed = [c for c in sorted(clips) if manifest.split_of(c, scheme) == split]
-            _write_bytes(out / rel, "".join(f"{c}\n" for c in listed).encode())
+            write_bytes_atomic(out / rel, "".join(f"{c}\n" for c in listed).encode())
             written.append(rel.as_posix())
     for stale in set(previous.get("files", ())) - set(written):
         (out / stale).unlink(missing_ok=True)
     info = {"config": {**asdict(config), "out": None}, "manifest_version": manifest.version,
             "clips": summary, "files": sorted(written)}
-    _write_bytes(out / INFO_FILE, json.dumps(info, indent=1, sort_keys=True).encode())
+    write_bytes_atomic(out / INFO_FILE, json.dumps(info, indent=1, sort_keys=True).encode())
     return out
 
 

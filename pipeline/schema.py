@@ -42,10 +42,8 @@ from __future__ import annotations
 import errno
 import hashlib
 import json
-import os
 import re
 import shutil
-import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -53,7 +51,7 @@ import h5py
 import numpy as np
 
 from .record import PER_FRAME_GROUPS, TrackSegment
-from .resume import published_mode
+from .atomic import atomic_path
 
 SCHEMA_VERSION = 1
 FRAME_HEIGHT, FRAME_WIDTH = 240, 420
@@ -147,21 +145,12 @@ def atomic_shard(path: Path, *, copy_from: Path | None = None, size_hint: int = 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     require_space(path, size_hint + (Path(copy_from).stat().st_size if copy_from is not None else 0))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         if copy_from is not None:
             shutil.copyfile(copy_from, tmp)
         with h5py.File(tmp, "r+" if copy_from is not None else "w") as f:
             yield f
             f.attrs["checksum"] = content_checksum(f)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.chmod(tmp, published_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_shard(

@@ -13,7 +13,8 @@ import data_manifest
 from cli import prep
 from pipeline import jaad
 from pipeline.extract import ExtractConfig, run_extract
-from pipeline.resume import ResumeLog, UnitRecord, write_json_atomic
+from pipeline.atomic import write_json_atomic
+from pipeline.resume import ResumeLog, UnitRecord
 from pipeline.schema import list_shards
 from pipeline.status import format_status, stage_status, verify_shards
 

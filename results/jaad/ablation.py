@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from model.report import write_text_atomic
+from pipeline.atomic import write_text_atomic
 
 ROWS = (  # run, what it is, compared with
     ("p0_paper", "the paper's set-up at CPU size: VAE encoders, velocity output, RMSE, stride 16, "

@@ -16,7 +16,7 @@ from model.checkpoint import load_checkpoint, model_from_checkpoint
 from model.infer import predict_windows
 from model.metrics import ade, fde
 from model.protocols import PTINET, window_sets
-from model.report import write_text_atomic
+from pipeline.atomic import write_text_atomic
 from model.windows import load_windows
 from pipeline.schema import list_shards, open_shard
 

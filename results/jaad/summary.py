@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from model.report import write_text_atomic
+from pipeline.atomic import write_text_atomic
 
 SPLITS = ("default", "ptinet70")
 SETS = ("0.5s", "1.0s", "1.5s")
