@@ -31,6 +31,7 @@ ANNOTATION_DIRS = {
 BEHAVIOURAL_LABEL = "pedestrian"
 BYSTANDER_LABEL = "ped"
 FLOAT32_MAX = float(np.finfo(np.float32).max)
+image_file = None  # JAAD ships videos, not image folders (see pipeline.datasets.DatasetParser)
 
 
 def list_clips(root: Path) -> list[str]:

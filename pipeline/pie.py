@@ -33,6 +33,7 @@ ANNOTATION_DIRS = {
 }
 PEDESTRIAN_LABEL = "pedestrian"
 FLOAT32_MAX = float(np.finfo(np.float32).max)
+image_file = None  # PIE ships videos, not image folders (see pipeline.datasets.DatasetParser)
 
 
 class PedAttributes(NamedTuple):
