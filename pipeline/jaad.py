@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from data_manifest import UNKNOWN_CODE, Manifest, UnknownLabel
+from data_manifest import UNKNOWN_CODE, Manifest, UnknownLabel, load
 
 from .record import AnnotationError, TrackRows, TrackSegment, cut_segments
 from .xmlio import attr_int, cvat_boxes, read_xml
@@ -48,8 +48,8 @@ def video_path(root: Path, clip: str) -> Path:
     return Path(root) / "JAAD_clips" / f"{clip}.mp4"
 
 
-def read_split_lists(root: Path) -> dict[str, dict[str, str]]:
-    """``split_ids/<scheme>/<split>.txt`` as scheme -> clip -> split."""
+def _read_split_files(root: Path) -> dict[str, dict[str, str]]:
+    """``split_ids/<scheme>/<split>.txt`` as scheme -> clip -> split, unchecked."""
     out: dict[str, dict[str, str]] = {}
     base = Path(root) / "split_ids"
     for scheme_dir in sorted(p for p in base.glob("*") if p.is_dir()):
@@ -66,9 +66,13 @@ def read_split_lists(root: Path) -> dict[str, dict[str, str]]:
     return out
 
 
-def check_split_lists(root: Path, manifest: Manifest) -> None:
-    """The dataset's own split files must agree with the manifest's copy (one source of truth)."""
-    for scheme, clips in read_split_lists(root).items():
+def _check_against_manifest(root: Path, lists: dict[str, dict[str, str]], manifest: Manifest) -> None:
+    """Every clip in a split file of a ``lists`` scheme is in the same split in the manifest.
+
+    The segments' splits come from the manifest's copy of the lists while the
+    resume hash covers the files, so a disagreement would go unnoticed.
+    """
+    for scheme, clips in lists.items():
         s = manifest.split_schemes.get(scheme)
         if s is None or s.kind != "lists":
             continue
@@ -79,6 +83,20 @@ def check_split_lists(root: Path, manifest: Manifest) -> None:
                 raise AnnotationError(
                     f, f"clip {clip!r} is in {split!r} here but in {expected!r} in data_manifest/jaad.json"
                 )
+
+
+def read_split_lists(root: Path) -> dict[str, dict[str, str]]:
+    """``split_ids/<scheme>/<split>.txt`` as scheme -> clip -> split, checked against
+    ``data_manifest/jaad.json`` (:func:`check_split_lists`): a clip listed in another
+    split than the manifest's is an :class:`AnnotationError` naming the split file."""
+    lists = _read_split_files(root)
+    _check_against_manifest(root, lists, load(NAME))
+    return lists
+
+
+def check_split_lists(root: Path, manifest: Manifest) -> None:
+    """The dataset's own split files must agree with ``manifest``'s copy (one source of truth)."""
+    _check_against_manifest(root, _read_split_files(root), manifest)
 
 
 def _encode(path, col, value, where):

@@ -136,3 +136,50 @@ def test_behavioural_box_without_a_behaviour_attribute(clip):
     edit_line(files["annotations"], 'frame="8"', '<attribute name="nod">__undefined__</attribute>', "")
     with pytest.raises(AnnotationError, match=r"track '0_1_1b' frame 8: missing attribute\(s\) \['nod'\]"):
         parse(root)
+
+
+def _write_split(root, scheme, split, clips):
+    path = root / "split_ids" / scheme / f"{split}.txt"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(c + "\n" for c in clips), encoding="utf-8")
+    return path
+
+
+def _other_split(split):
+    return "val" if split == "train" else "train"
+
+
+def test_split_files_that_agree_with_the_manifest_are_read(tmp_path):
+    m = data_manifest.load("jaad")
+    first = m.split_of(CLIP, "default")
+    other = next(c for c in m.clips if m.split_of(c, "default") not in (first, "none"))
+    second = m.split_of(other, "default")
+    _write_split(tmp_path, "default", first, [CLIP])
+    _write_split(tmp_path, "default", second, [other])
+    _write_split(tmp_path, "my_scheme", "val", [CLIP])  # a scheme the manifest lacks is not checked
+    assert jaad.read_split_lists(tmp_path) == {"default": {CLIP: first, other: second}, "my_scheme": {CLIP: "val"}}
+
+
+def test_split_file_that_disagrees_with_the_manifest_names_the_file(tmp_path):
+    m = data_manifest.load("jaad")
+    listed, wrong = m.split_of(CLIP, "default"), _other_split(m.split_of(CLIP, "default"))
+    path = _write_split(tmp_path, "default", wrong, [CLIP])
+    expect = f"clip {CLIP!r} is in {wrong!r} here but in {listed!r} in data_manifest/jaad.json"
+    with pytest.raises(AnnotationError, match=re.escape(expect)) as e:
+        jaad.read_split_lists(tmp_path)
+    assert e.value.path == str(path)
+    with pytest.raises(AnnotationError, match=re.escape(expect)):
+        jaad.check_split_lists(tmp_path, m)
+
+
+def test_extract_stops_on_split_files_that_disagree_with_the_manifest(clip, tmp_path):
+    from pipeline.extract import ExtractConfig, run_extract
+
+    root, _ = clip
+    wrong = _other_split(data_manifest.load("jaad").split_of(CLIP, "high_visibility"))
+    path = _write_split(root, "high_visibility", wrong, [CLIP])
+    config = ExtractConfig(dataset="jaad", root=root, out=tmp_path / "shards", frames=False, verbose=False)
+    with pytest.raises(AnnotationError, match=f"{CLIP!r} is in {wrong!r} here") as e:
+        run_extract(config)
+    assert e.value.path == str(path)
+    assert not (tmp_path / "shards" / "jaad").exists()
