@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -178,17 +179,15 @@ def _parse_appearance(root: Path, clip: str, manifest: Manifest) -> dict[str, di
     return out
 
 
-def parse_clip(root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bool = False) -> list[TrackSegment]:
-    """All track segments of one clip.
+class _ClipMeta(NamedTuple):
+    """The main file's ``meta/task``: ``n_frames``, ``size`` (width, height) and the video attributes."""
 
-    Behavioural pedestrians (label ``pedestrian``) by default; with
-    ``all_pedestrians`` the bystanders (``ped``) too, with unknown codes for the
-    behaviour, attributes and crossing labels they lack. Groups (``people``)
-    are never pedestrians.
-    """
-    root = Path(root)
-    path = root / "annotations" / f"{clip}.xml"
-    el = read_xml(path)
+    n_frames: int
+    size: tuple[int, int]
+    video_attrs: dict[str, str]
+
+
+def _clip_meta(path: Path, el) -> _ClipMeta:
     task = el.find("meta/task")
     if task is None:
         raise AnnotationError(path, "no meta/task element (not a CVAT dump?)")
@@ -198,66 +197,123 @@ def parse_clip(root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bo
     except (TypeError, ValueError):
         raise AnnotationError(path, "meta/task/size or original_size is missing or not an integer") from None
     video_attrs = {k: (task.findtext(f"video_attributes/{k}") or "").strip() for k in ("time_of_day", "weather", "location")}
+    return _ClipMeta(n_frames, size, video_attrs)
 
-    labels = {BEHAVIOURAL_LABEL, BYSTANDER_LABEL} if all_pedestrians else {BEHAVIOURAL_LABEL}
+
+def _behaviour_row(path: Path, attrs: dict[str, str], where: str, manifest: Manifest) -> tuple[list[float], int]:
+    """A behavioural pedestrian box's behaviour codes and crossing state (1 crossing, 0 not)."""
     behaviour_cols = manifest.group("behaviour")
-    cross_col = manifest.crossing["column"]
-    cross_vocab = manifest.crossing["vocab"]
-    positive = manifest.crossing["positive"]
-    occl = manifest.occlusion
+    lacking = [c.name for c in behaviour_cols if c.name not in attrs]
+    if lacking:  # only bystanders have unknown behaviour; every real pedestrian box has all five
+        raise AnnotationError(path, f"{where}: missing attribute(s) {lacking}")
+    codes = [_encode(path, c, attrs[c.name], where) for c in behaviour_cols]
+    cross_col, cross_vocab = manifest.crossing["column"], manifest.crossing["vocab"]
+    cross = attrs.get(cross_col)
+    if cross not in cross_vocab:
+        raise AnnotationError(path, f"{where}: unknown value {cross!r} for {cross_col!r} (allowed: {', '.join(cross_vocab)})")
+    return codes, 1 if cross == manifest.crossing["positive"] else 0
 
+
+def _track_rows(path: Path, track, label: str, n_frames: int, manifest: Manifest) -> TrackRows | None:
+    """One pedestrian ``<track>``'s rows; bystanders get unknown behaviour codes and crossing -1.
+    None when the track has no box inside the clip."""
+    n_behaviour = len(manifest.group("behaviour"))
+    rows = None
+    for pid, f, attrs, xyxy, where, _ in cvat_boxes(path, track, n_frames):
+        if rows is None:
+            rows = TrackRows(ped_id=pid, label=label)
+        rows.frames.append(f)
+        rows.boxes.append(xyxy)
+        rows.occlusion.append(_encode(path, manifest.occlusion, attrs.get("occlusion", "none"), where))
+        if label == BEHAVIOURAL_LABEL:
+            codes, crossing = _behaviour_row(path, attrs, where, manifest)
+        else:
+            codes, crossing = [UNKNOWN_CODE] * n_behaviour, -1
+        rows.behaviour.append(codes)
+        rows.crossing.append(crossing)
+    return rows
+
+
+def _pedestrian_tracks(path: Path, el, n_frames: int, manifest: Manifest, all_pedestrians: bool) -> list[TrackRows]:
+    """The rows of every pedestrian track of the main file that has a box, in file order."""
+    labels = {BEHAVIOURAL_LABEL, BYSTANDER_LABEL} if all_pedestrians else {BEHAVIOURAL_LABEL}
     tracks: list[TrackRows] = []
     for tr in el.iter("track"):
         label = tr.get("label")
         if label not in labels:
             continue
-        rows = None
-        for pid, f, attrs, xyxy, where, _ in cvat_boxes(path, tr, n_frames):
-            if rows is None:
-                rows = TrackRows(ped_id=pid, label=label)
-            rows.frames.append(f)
-            rows.boxes.append(xyxy)
-            rows.occlusion.append(_encode(path, occl, attrs.get("occlusion", "none"), where))
-            if label == BEHAVIOURAL_LABEL:
-                lacking = [c.name for c in behaviour_cols if c.name not in attrs]
-                if lacking:  # only bystanders have unknown behaviour; every real pedestrian box has all five
-                    raise AnnotationError(path, f"{where}: missing attribute(s) {lacking}")
-                rows.behaviour.append([_encode(path, c, attrs[c.name], where) for c in behaviour_cols])
-                cross = attrs.get(cross_col)
-                if cross not in cross_vocab:
-                    raise AnnotationError(path, f"{where}: unknown value {cross!r} for {cross_col!r} (allowed: {', '.join(cross_vocab)})")
-                rows.crossing.append(1 if cross == positive else 0)
-            else:
-                rows.behaviour.append([UNKNOWN_CODE] * len(behaviour_cols))
-                rows.crossing.append(-1)
+        rows = _track_rows(path, tr, label, n_frames, manifest)
         if rows is not None and rows.frames:
             tracks.append(rows)
+    return tracks
 
+
+class _SideTables(NamedTuple):
+    """The side files of a clip: per-frame ``scene`` and ``ego`` codes (with their widths),
+    per-pedestrian ``attributes`` (codes, intention) and per-pedestrian per-frame ``appearance``."""
+
+    scene: dict[int, list[float]]
+    n_scene: int
+    ego: dict[int, list[float]]
+    n_ego: int
+    attributes: dict[str, tuple[np.ndarray, float]]
+    appearance: dict[str, dict[int, list[float]]]
+
+
+def _side_tables(root: Path, clip: str, manifest: Manifest, video_attrs: dict[str, str]) -> _SideTables:
     scene, n_scene = _parse_scene(root, clip, manifest)
     ego, n_ego = _parse_ego(root, clip, manifest)
     attributes = _parse_attributes(root, clip, manifest, video_attrs)
     appearance = _parse_appearance(root, clip, manifest)
-    n_app = len(manifest.group("appearance"))
-    unknown_attr = np.array([c.encode(None) for c in manifest.group("attributes")], np.float32)
-    splits = {s: manifest.split_of(clip, s) for s in manifest.split_schemes}
+    return _SideTables(scene, n_scene, ego, n_ego, attributes, appearance)
 
+
+def _per_frame_groups(rows: TrackRows, side: _SideTables, manifest: Manifest) -> dict[str, np.ndarray]:
+    """The track's per-frame groups, (T, C) each, unknown codes where a side file lacks its frame."""
+    n_beh, n_app = len(manifest.group("behaviour")), len(manifest.group("appearance"))
+    app = side.appearance.get(rows.ped_id, {})
+    unknown_scene, unknown_ego, unknown_app = ([UNKNOWN_CODE] * n for n in (side.n_scene, side.n_ego, n_app))
+    return {
+        "behaviour": np.asarray(rows.behaviour, np.float32).reshape(-1, n_beh),
+        "scene": np.asarray([side.scene.get(f, unknown_scene) for f in rows.frames], np.float32).reshape(-1, side.n_scene),
+        "ego": np.asarray([side.ego.get(f, unknown_ego) for f in rows.frames], np.float32).reshape(-1, side.n_ego),
+        "appearance": np.asarray([app.get(f, unknown_app) for f in rows.frames], np.float32).reshape(-1, n_app),
+    }
+
+
+def _static_attributes(attr_path: Path, rows: TrackRows, side: _SideTables, manifest: Manifest) -> tuple[np.ndarray, float]:
+    """A track's attribute codes (C_a,) and intention; a behavioural pedestrian must have them,
+    a bystander gets unknown codes and NaN."""
+    if rows.label == BEHAVIOURAL_LABEL and rows.ped_id not in side.attributes:
+        raise AnnotationError(attr_path, f"no attributes for behavioural pedestrian {rows.ped_id!r}")
+    unknown = np.array([c.encode(None) for c in manifest.group("attributes")], np.float32)
+    return side.attributes.get(rows.ped_id, (unknown, math.nan))
+
+
+def parse_clip(root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bool = False) -> list[TrackSegment]:
+    """All track segments of one clip.
+
+    Behavioural pedestrians (label ``pedestrian``) by default; with
+    ``all_pedestrians`` the bystanders (``ped``) too, with unknown codes for the
+    behaviour, attributes and crossing labels they lack. Groups (``people``)
+    are never pedestrians. The main file is checked before the side files are read.
+    """
+    root = Path(root)
+    path = root / "annotations" / f"{clip}.xml"
+    el = read_xml(path)
+    meta = _clip_meta(path, el)
+    tracks = _pedestrian_tracks(path, el, meta.n_frames, manifest, all_pedestrians)
+    side = _side_tables(root, clip, manifest, meta.video_attrs)
+    attr_path = root / "annotations_attributes" / f"{clip}_attributes.xml"
+    splits = {s: manifest.split_of(clip, s) for s in manifest.split_schemes}
     segments: list[TrackSegment] = []
     for rows in tracks:
-        if rows.label == BEHAVIOURAL_LABEL and rows.ped_id not in attributes:
-            raise AnnotationError(root / "annotations_attributes" / f"{clip}_attributes.xml",
-                                  f"no attributes for behavioural pedestrian {rows.ped_id!r}")
-        vec, intention = attributes.get(rows.ped_id, (unknown_attr, math.nan))
-        app = appearance.get(rows.ped_id, {})
-        per_frame = {
-            "behaviour": np.asarray(rows.behaviour, np.float32).reshape(-1, len(behaviour_cols)),
-            "scene": np.asarray([scene.get(f, [UNKNOWN_CODE] * n_scene) for f in rows.frames], np.float32).reshape(-1, n_scene),
-            "ego": np.asarray([ego.get(f, [UNKNOWN_CODE] * n_ego) for f in rows.frames], np.float32).reshape(-1, n_ego),
-            "appearance": np.asarray([app.get(f, [UNKNOWN_CODE] * n_app) for f in rows.frames], np.float32).reshape(-1, n_app),
-        }
+        vec, intention = _static_attributes(attr_path, rows, side, manifest)
+        per_frame = _per_frame_groups(rows, side, manifest)
         try:
             segments += cut_segments(
                 dataset=NAME, clip=clip, rows=rows, behavioural=rows.label == BEHAVIOURAL_LABEL,
-                fps=manifest.fps, image_size=size, per_frame=per_frame, attributes=vec,
+                fps=manifest.fps, image_size=meta.size, per_frame=per_frame, attributes=vec,
                 intention=intention, splits=splits,
             )
         except ValueError as e:
