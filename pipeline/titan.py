@@ -200,30 +200,30 @@ def _person(path: Path, row: list[str], lay: _Layout, where: str):
     return box, codes, age, crossing
 
 
-def parse_clip(
-    root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bool = False, crossing_rule: str | None = None
-) -> list[TrackSegment]:
-    """All person track segments of one clip.
-
-    Every TITAN person has the same labels, so ``all_pedestrians`` changes
-    nothing. ``crossing_rule`` picks the per-frame crossing state
-    (``manifest.crossing['rules']``; default ``simple_context``). Per-frame
-    groups: ``behaviour`` (T, 4); ``scene``, ``ego``, ``appearance`` (T, 0).
-    ``attributes`` is (1,): the track's Age, its most frequent value over the rows.
-    """
+def _rule(manifest: Manifest, crossing_rule: str | None) -> dict:
+    """The crossing rule named ``crossing_rule`` (None: the manifest's default), or a ValueError."""
     rules = manifest.crossing["rules"]
     crossing_rule = crossing_rule or manifest.crossing["default_rule"]
     if crossing_rule not in rules:
         raise ValueError(f"unknown TITAN crossing_rule {crossing_rule!r}; expected one of {sorted(rules)}")
-    root = Path(root)
-    path = annotation_files(root, clip)[0]
-    header, table = read_csv(path)
-    lay = _Layout(
+    return rules[crossing_rule]
+
+
+def _layout(path: Path, header: list[str], manifest: Manifest, rule: dict) -> _Layout:
+    return _Layout(
         index=_column_index(path, header, manifest), checks=_vocab_checker(manifest),
         behaviour=manifest.group("behaviour"), age=manifest.column("attributes", "age"),
-        step=int(manifest.facts["frame_step"]), rule=rules[crossing_rule],
+        step=int(manifest.facts["frame_step"]), rule=rule,
     )
-    person = manifest.facts["person_label"]
+
+
+def _person_tracks(path: Path, header: list[str], table: list[list[str]], lay: _Layout,
+                   person: str) -> tuple[dict[str, TrackRows], dict[str, Counter]]:
+    """The person rows of a clip CSV as track id -> rows (in first-seen order) and track id -> Age counts.
+
+    Row numbers in errors count the header as row 1. Blank lines are skipped,
+    rows of other labels are not checked beyond their field count.
+    """
     tracks: dict[str, TrackRows] = {}
     ages: dict[str, Counter] = {}
     seen: dict[tuple[str, int], int] = {}
@@ -250,17 +250,41 @@ def parse_clip(
         rows.occlusion.append(-1)
         rows.crossing.append(crossing)
         rows.behaviour.append(codes)
+    return tracks, ages
 
+
+def _per_frame_groups(rows: TrackRows, lay: _Layout) -> dict[str, np.ndarray]:
+    """``behaviour`` (T, 4) codes; TITAN has no scene, ego or appearance annotations, so (T, 0)."""
+    t = len(rows.frames)
+    return {
+        "behaviour": np.asarray(rows.behaviour, np.float32).reshape(t, len(lay.behaviour)),
+        **{g: np.zeros((t, 0), np.float32) for g in ("scene", "ego", "appearance")},
+    }
+
+
+def parse_clip(
+    root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bool = False, crossing_rule: str | None = None
+) -> list[TrackSegment]:
+    """All person track segments of one clip.
+
+    Every TITAN person has the same labels, so ``all_pedestrians`` changes
+    nothing. ``crossing_rule`` picks the per-frame crossing state
+    (``manifest.crossing['rules']``; default ``simple_context``). Per-frame
+    groups: ``behaviour`` (T, 4); ``scene``, ``ego``, ``appearance`` (T, 0).
+    ``attributes`` is (1,): the track's Age, its most frequent value over the rows.
+    """
+    rule = _rule(manifest, crossing_rule)
+    root = Path(root)
+    path = annotation_files(root, clip)[0]
+    header, table = read_csv(path)
+    lay = _layout(path, header, manifest, rule)
+    tracks, ages = _person_tracks(path, header, table, lay, manifest.facts["person_label"])
     listed = read_split_lists(root)
     splits = {s: manifest.split_of(clip, s, listed.get(s)) for s in manifest.split_schemes}
     segments: list[TrackSegment] = []
     for tid, rows in tracks.items():
-        t = len(rows.frames)
         age = ages[tid].most_common(1)[0][0]
-        per_frame = {
-            "behaviour": np.asarray(rows.behaviour, np.float32).reshape(t, len(lay.behaviour)),
-            **{g: np.zeros((t, 0), np.float32) for g in ("scene", "ego", "appearance")},
-        }
+        per_frame = _per_frame_groups(rows, lay)
         try:
             segments += cut_segments(
                 dataset=NAME, clip=clip, rows=rows, behavioural=True, fps=manifest.fps,
