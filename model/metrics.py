@@ -88,21 +88,6 @@ def fde(pred: np.ndarray, true: np.ndarray) -> float:
     return _pooled(per_window(pred, true, "FDE"))
 
 
-def mse_at(pred: np.ndarray, true: np.ndarray, k: int) -> float:
-    """Mean squared error over the first ``k`` steps and the 4 coordinates (pixels^2)."""
-    return _pooled(per_window(pred, true, f"MSE@{int(k)}"))
-
-
-def c_mse(pred: np.ndarray, true: np.ndarray) -> float:
-    """Mean squared centre error over all steps and the 2 coordinates (pixels^2)."""
-    return _pooled(per_window(pred, true, "C_MSE"))
-
-
-def cf_mse(pred: np.ndarray, true: np.ndarray) -> float:
-    """Mean squared centre error at the last step over the 2 coordinates (pixels^2)."""
-    return _pooled(per_window(pred, true, "CF_MSE"))
-
-
 def trajectory_metrics(pred: np.ndarray, true: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
     """Each named metric (see :data:`TRAJECTORY_METRICS`) pooled over the split."""
     pred, true = _check_boxes(pred, true)

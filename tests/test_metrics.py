@@ -30,15 +30,16 @@ def test_known_offset_scores_exactly_that():
     assert got["C_MSE"] == pytest.approx(12.5) and got["CF_MSE"] == pytest.approx(12.5)
 
 
-def test_fde_and_mse_at_use_their_steps_only():
+def test_fde_and_mse_at_k_use_their_steps_only():
     t = np.zeros((2, 45, 4))
     p = t.copy()
     p[:, 30:, :] = 2.0  # error only after step 30
     p[:, -1, [0, 2]] = 6.0  # last step: centre x off by 6, y off by 2
-    assert M.mse_at(p, t, 15) == 0.0 and M.mse_at(p, t, 30) == 0.0
-    assert M.mse_at(p, t, 45) == pytest.approx((14 * 4 * 4 + (36 + 4 + 36 + 4)) / (45 * 4))
+    got = M.trajectory_metrics(p, t, ("MSE@15", "MSE@30", "MSE@45", "CF_MSE"))
+    assert got["MSE@15"] == 0.0 and got["MSE@30"] == 0.0
+    assert got["MSE@45"] == pytest.approx((14 * 4 * 4 + (36 + 4 + 36 + 4)) / (45 * 4))
     assert M.fde(p, t) == pytest.approx(math.hypot(6, 2))
-    assert M.cf_mse(p, t) == pytest.approx((36 + 4) / 2)
+    assert got["CF_MSE"] == pytest.approx((36 + 4) / 2)
 
 
 def test_ade_pools_over_windows_and_steps():
@@ -52,7 +53,7 @@ def test_shape_mismatch_names_both_shapes():
     with pytest.raises(ValueError, match=r"\(2, 5, 4\)"):
         M.ade(np.zeros((2, 4, 4)), np.zeros((2, 5, 4)))
     with pytest.raises(ValueError, match="MSE@45 needs at least 45"):
-        M.mse_at(np.zeros((1, 15, 4)), np.zeros((1, 15, 4)), 45)
+        M.trajectory_metrics(np.zeros((1, 15, 4)), np.zeros((1, 15, 4)), ("MSE@45",))
     with pytest.raises(ValueError, match="unknown trajectory metric"):
         M.trajectory_metrics(np.zeros((1, 2, 4)), np.zeros((1, 2, 4)), ("RMSE",))
 
