@@ -381,8 +381,7 @@ def _extract_clip(job: _Job) -> UnitResult:
 
 def _image_of(parser, root: Path, clip: str, manifest) -> Callable | None:
     """The parser's frame -> image file map for image-folder datasets (picklable), else None."""
-    image_file = getattr(parser, "image_file", None)
-    return None if image_file is None else partial(image_file, root, clip, manifest=manifest)
+    return None if parser.image_file is None else partial(parser.image_file, root, clip, manifest=manifest)
 
 
 def _find_clips(parser, root: Path) -> list[str]:
