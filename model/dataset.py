@@ -17,40 +17,35 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from pipeline.schema import ShardError, open_shard, read_flow
+from pipeline.shard_index import ShardHeader
 
 from .windows import Windows
 
 MEDIA = ("frames", "flow")
 
 
-def shards_lacking(shards: Iterable[str], name: str) -> list[str]:
-    """The shards (paths, e.g. ``windows.shard``) that have no dataset ``name`` (``frames`` or ``flow``), sorted."""
-    lacking = []
-    for path in sorted(set(shards)):
-        with open_shard(Path(path)) as f:
-            if name not in f:
-                lacking.append(path)
-    return lacking
+def shards_lacking(headers: Iterable[ShardHeader], name: str) -> list[str]:
+    """The shards (paths) among ``headers`` (e.g. ``windows.headers.values()``) without ``name``
+    (``frames`` or ``flow``), sorted."""
+    return sorted(str(h.path) for h in headers if not h.has(name))
 
 
-def require_media(shards: Iterable[str], name: str) -> None:
-    """Raise :class:`ShardError` naming the first of ``shards`` without ``name``."""
-    shards = set(shards)
-    lacking = shards_lacking(shards, name)
+def require_media(headers: Iterable[ShardHeader], name: str) -> None:
+    """Raise :class:`ShardError` naming the first shard of ``headers`` without ``name``."""
+    headers = list(headers)
+    lacking = sorted((h for h in headers if not h.has(name)), key=lambda h: str(h.path))
     if lacking:
-        with open_shard(Path(lacking[0])) as f:
-            note = str(f.attrs.get("frames_note", "")) if name == "frames" else ""
+        note = lacking[0].frames_note() if name == "frames" else ""
         why = f" ({note})" if note else ""
-        raise ShardError(lacking[0], f"the model uses {name} but this shard has none{why}; "
-                         f"{len(lacking)} of {len(shards)} shards lack them (train with --no-{name})")
+        raise ShardError(lacking[0].path, f"the model uses {name} but this shard has none{why}; "
+                         f"{len(lacking)} of {len(headers)} shards lack them (train with --no-{name})")
 
 
 def dataset_of(windows: Windows) -> str:
-    """The one dataset name that every shard of ``windows`` carries."""
+    """The one dataset that every shard of ``windows`` carries."""
     names = {}
-    for path in sorted(set(windows.shard)):
-        with open_shard(Path(path)) as f:
-            names.setdefault(str(f.attrs["dataset"]), path)
+    for path, h in sorted(windows.headers.items()):
+        names.setdefault(h.dataset, path)
     if len(names) != 1:
         raise ValueError(f"windows come from {len(names)} datasets {sorted(names)}, expected exactly one "
                          f"(e.g. {names})")

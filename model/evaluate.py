@@ -10,26 +10,24 @@ during their observation.
 """
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from data_manifest import SPLITS
 from pipeline.resume import sha256_file
-from pipeline.schema import ShardError, list_shards, open_shard
+from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
 
 from . import baselines as B
 from . import metrics as M
 from .checkpoint import load_checkpoint, model_from_checkpoint
-from .infer import predict_windows
+from .infer import predict_windows, resolve_device
 from .protocols import DEFAULT_SPLIT_SCHEME, WindowSet, get_protocol, window_sets
-from .windows import Windows, load_windows
+from .windows import Windows, cut_windows
 
 
 class LeakageError(ValueError):
@@ -113,28 +111,14 @@ class EvaluationResult:
         }
 
 
-def read_shard_index(shards: list[Path], scheme: str) -> list[dict]:
-    """Per shard: path, dataset, fps, clip, behavioural and its split under ``scheme``."""
-    rows = []
-    for path in shards:
-        with open_shard(path) as f:
-            a = f.attrs
-            splits = json.loads(a["splits"])
-            if scheme not in splits:
-                raise ShardError(path, f"no split for scheme {scheme!r} (has {sorted(splits)})")
-            rows.append({"path": str(path), "dataset": str(a["dataset"]), "fps": float(a["fps"]),
-                         "clip": str(a["clip"]), "behavioural": bool(a["behavioural"]), "split": splits[scheme],
-                         "splits": splits})
-    return rows
-
-
-def audit_splits(index: list[dict], scheme: str) -> dict:
+def audit_splits(index: ShardIndex, scheme: str) -> dict:
     """Clips and shards per split; raises :class:`LeakageError` when a clip is in two splits."""
     seen: dict[str, set[str]] = {}
     shards_per: dict[str, int] = {}
-    for row in index:
-        seen.setdefault(row["clip"], set()).add(row["split"])
-        shards_per[row["split"]] = shards_per.get(row["split"], 0) + 1
+    for h in index:
+        split = h.split(scheme)
+        seen.setdefault(h.clip, set()).add(split)
+        shards_per[split] = shards_per.get(split, 0) + 1
     shared = sorted(c for c, s in seen.items() if len(s) > 1)
     if shared:
         raise LeakageError(
@@ -146,7 +130,7 @@ def audit_splits(index: list[dict], scheme: str) -> dict:
             "clips_in_two_splits": 0}
 
 
-def audit_checkpoint(ckpt: dict, index: list[dict], *, scheme: str, split: str, path: Path) -> dict:
+def audit_checkpoint(ckpt: dict, index: ShardIndex, *, scheme: str, split: str, path: Path) -> dict:
     """The clips the checkpoint trained or validated on (by its own scheme) must not be in the evaluated split.
 
     Raises :class:`LeakageError` naming a clip that is; returns what was checked.
@@ -154,8 +138,8 @@ def audit_checkpoint(ckpt: dict, index: list[dict], *, scheme: str, split: str, 
     cfg = ckpt.get("config", {})
     own = cfg.get("scheme", scheme)
     used = {cfg.get("train_split", "train"), cfg.get("val_split", "val")}
-    evaluated = {r["clip"] for r in index if r["splits"].get(scheme) == split}
-    seen_in_training = {r["clip"] for r in index if r["splits"].get(own) in used}
+    evaluated = {h.clip for h in index if h.splits.get(scheme) == split}
+    seen_in_training = {h.clip for h in index if h.splits.get(own) in used}
     overlap = sorted(evaluated & seen_in_training)
     if split in used and own == scheme:
         overlap = []  # evaluating on the training or validation split itself is allowed, and says so
@@ -181,17 +165,6 @@ def baseline_methods(names: tuple[str, ...]) -> list[Method]:
             methods.append(Method(name, "baseline", lambda w, m=model: MethodOutput(crossing_prob=m.predict(w)),
                                   fit=lambda train, m=model: m.fit(train), needs_train=True))
     return methods
-
-
-def resolve_device(name: str) -> torch.device:
-    """``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA when present) as a torch device."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name != "cpu" and not name.startswith("cuda"):
-        raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {name!r}")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device {name!r} asked for but CUDA is not available")
-    return torch.device(name)
 
 
 def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, ckpt: dict | None = None,
@@ -224,85 +197,125 @@ def score(method: Method, out: MethodOutput, windows: Windows, ws: WindowSet, *,
     return rows
 
 
+def _index(config: EvaluateConfig) -> ShardIndex:
+    """The shards' headers, of one dataset at one fps."""
+    index = index_shards(config.shards)
+    if not len(index):
+        raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
+    datasets, fps = sorted({h.dataset for h in index}), sorted({h.fps for h in index})
+    if len(datasets) != 1 or len(fps) != 1:
+        raise ValueError(f"{config.shards}: shards of one dataset at one fps expected, got datasets {datasets} at fps {fps}")
+    return index
+
+
+def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: ShardIndex, audit: dict,
+                notes: list[str]) -> tuple[dict, Method]:
+    """The checkpoint as a method, what the report says of it, its leakage audit (into ``audit``) and notes."""
+    path = Path(config.checkpoint)
+    loaded = load_checkpoint(path)
+    about = {"path": portable_path(path), "sha256": sha256_file(path), "epoch": int(loaded["epoch"]),
+             "trained_windows": loaded.get("windows")}
+    audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))
+    trained_obs = loaded["config"].get("obs_len")
+    if trained_obs is not None and int(trained_obs) != protocol.obs_len:
+        notes.append(f"the checkpoint was trained on {trained_obs} observed frames; the {protocol.name!r} "
+                     f"protocol observes {protocol.obs_len}")
+    trained_horizon = int(loaded["horizon"])
+    for ws in sets:
+        if ws.spec.horizon > trained_horizon:
+            # An autoregressive decoder runs on past the steps it was trained for; say so beside its figures.
+            notes.append(f"{ws.label}: the checkpoint was trained for {trained_horizon} future frames; "
+                         f"its decoder runs on to {ws.spec.horizon} here")
+    if audit["evaluated_split_seen_in_training"]:
+        notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
+    method = checkpoint_method(path, samples=config.samples, batch_size=config.batch_size, seed=config.seed,
+                               ckpt=loaded, device=config.device)
+    return about, method
+
+
+def _cut_splits(tracks: list[ShardTrack], ws: WindowSet, config: EvaluateConfig) -> dict[str, Windows]:
+    """The window set's windows of every split; :class:`LeakageError` when train and the evaluated split share a clip."""
+    per_split = {s: cut_windows(tracks, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
+    if config.split != "train":
+        shared = sorted(set(per_split["train"].clip) & set(per_split[config.split].clip))
+        if shared:
+            raise LeakageError(f"train and {config.split} windows share clip {shared[0]!r}")
+    return per_split
+
+
+def _window_set_summary(ws: WindowSet, per_split: dict[str, Windows]) -> dict:
+    return {
+        "label": ws.label, "spec": ws.spec.__dict__.copy(),
+        "n_windows": {s: len(w) for s, w in per_split.items()},
+        "index_hash": {s: w.index_hash() for s, w in per_split.items()},
+        "dropped_crossing_in_obs": {s: w.dropped_crossing_in_obs for s, w in per_split.items()},
+        "kept_with_crossing_in_obs": {s: int((w.obs_crossing == 1).any(axis=1).sum()) for s, w in per_split.items()},
+    }
+
+
+def _threshold(method: Method, out: MethodOutput, ws: WindowSet, val: Windows, config: EvaluateConfig,
+               notes: list[str]) -> float | None:
+    """The configured threshold, or (None configured) the method's best per-step F1 threshold on val."""
+    if config.threshold is not None or not ws.intention or out.crossing_prob is None:
+        return config.threshold
+    if not len(val):
+        notes.append(f"{ws.label}: {method.name}: no val window to choose a threshold on; 0.5 used")
+        return 0.5
+    return M.f1_threshold(val.future_crossing, method.predict(val).crossing_prob)
+
+
+def _score_methods(methods: list[Method], ws: WindowSet, per_split: dict[str, Windows], config: EvaluateConfig,
+                   notes: list[str]) -> list[dict]:
+    """Every method fitted on the window set's train windows and scored on the evaluated split's."""
+    test, rows = per_split[config.split], []
+    for method in methods:
+        if not ws.intention and method.needs_train:
+            continue  # an intention-only baseline has nothing to score under a trajectory-only protocol
+        try:
+            method.fit(per_split["train"])
+        except ValueError as e:
+            notes.append(f"{ws.label}: {method.name} skipped: {e}")
+            continue
+        out = method.predict(test)
+        threshold = _threshold(method, out, ws, per_split["val"], config, notes)
+        rows.extend(score(method, out, test, ws, samples=config.samples, threshold=threshold))
+    return rows
+
+
+def portable_path(path: Path) -> str:
+    """``path`` as a report stores it, with no machine's absolute paths: relative to the working
+    directory when it is below it, else its name alone (the report's hashes say which file it was)."""
+    path = Path(path).resolve()
+    return str(path.relative_to(Path.cwd().resolve())) if path.is_relative_to(Path.cwd().resolve()) else path.name
+
+
 def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None = None) -> EvaluationResult:
     """Score the checkpoint, the baselines and ``extra_methods`` on ``config.split`` of the protocol."""
     protocol = get_protocol(config.protocol)
-    shards = list_shards(config.shards)
-    if not shards:
-        raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
-    index = read_shard_index(shards, config.split_scheme)
-    datasets = sorted({r["dataset"] for r in index})
-    fps_values = sorted({r["fps"] for r in index})
-    if len(datasets) != 1 or len(fps_values) != 1:
-        raise ValueError(f"{config.shards}: shards of one dataset at one fps expected, got datasets {datasets} at fps {fps_values}")
+    index = _index(config)
     audit = audit_splits(index, config.split_scheme)
     notes: list[str] = []
-    sets = window_sets(protocol, fps_values[0])
+    sets = window_sets(protocol, index.fps())
+    methods = baseline_methods(B.BASELINES if config.baselines is None else tuple(config.baselines))
     ckpt = None
-    names = B.BASELINES if config.baselines is None else tuple(config.baselines)
-    methods = baseline_methods(names)
     if config.checkpoint is not None:
-        path = Path(config.checkpoint)
-        loaded = load_checkpoint(path)
-        ckpt = {"path": str(path.resolve()), "sha256": sha256_file(path), "epoch": int(loaded["epoch"]),
-                "trained_windows": loaded.get("windows")}
-        audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))
-        trained_obs = loaded["config"].get("obs_len")
-        if trained_obs is not None and int(trained_obs) != protocol.obs_len:
-            notes.append(f"the checkpoint was trained on {trained_obs} observed frames; the {protocol.name!r} "
-                         f"protocol observes {protocol.obs_len}")
-        trained_horizon = int(loaded["horizon"])
-        for ws in sets:
-            if ws.spec.horizon > trained_horizon:
-                # An autoregressive decoder runs on past the steps it was trained for; say so beside its figures.
-                notes.append(f"{ws.label}: the checkpoint was trained for {trained_horizon} future frames; "
-                             f"its decoder runs on to {ws.spec.horizon} here")
-        if audit["evaluated_split_seen_in_training"]:
-            notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
-        methods.append(checkpoint_method(path, samples=config.samples, batch_size=config.batch_size,
-                                         seed=config.seed, ckpt=loaded, device=config.device))
+        ckpt, model_method = _checkpoint(config, protocol, sets, index, audit, notes)
+        methods.append(model_method)
     methods.extend(extra_methods or [])
     if config.threshold is None and config.split == "val":
         notes.append("crossing thresholds were chosen on the val split they are scored on (optimistic)")
+    tracks = read_tracks(h for h in index if h.behavioural or not protocol.behavioural_only)
     sets_out, results = [], []
-    for ws in tqdm(sets, desc="window sets", unit="set", leave=False,
-                   disable=not config.progress):
-        per_split = {s: load_windows(shards, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
-        test, train = per_split[config.split], per_split["train"]
-        shared_clips = sorted(set(train.clip) & set(test.clip)) if config.split != "train" else []
-        if shared_clips:
-            raise LeakageError(f"train and {config.split} windows share clip {shared_clips[0]!r}")
-        sets_out.append({
-            "label": ws.label, "spec": ws.spec.__dict__.copy(),
-            "n_windows": {s: len(w) for s, w in per_split.items()},
-            "index_hash": {s: w.index_hash() for s, w in per_split.items()},
-            "dropped_crossing_in_obs": {s: w.dropped_crossing_in_obs for s, w in per_split.items()},
-            "kept_with_crossing_in_obs": {s: int((w.obs_crossing == 1).any(axis=1).sum()) for s, w in per_split.items()},
-        })
-        if len(test) == 0:
+    for ws in tqdm(sets, desc="window sets", unit="set", leave=False, disable=not config.progress):
+        per_split = _cut_splits(tracks, ws, config)
+        sets_out.append(_window_set_summary(ws, per_split))
+        if len(per_split[config.split]) == 0:
             notes.append(f"{ws.label}: the {config.split} split has no window; its metrics are undefined")
-        for method in methods:
-            if not ws.intention and method.needs_train:
-                continue  # an intention-only baseline has nothing to score under a trajectory-only protocol
-            try:
-                method.fit(train)
-            except ValueError as e:
-                notes.append(f"{ws.label}: {method.name} skipped: {e}")
-                continue
-            out = method.predict(test)
-            threshold = config.threshold
-            if threshold is None and ws.intention and out.crossing_prob is not None:
-                val = per_split["val"]
-                if len(val):
-                    threshold = M.f1_threshold(val.future_crossing, method.predict(val).crossing_prob)
-                else:
-                    threshold = 0.5
-                    notes.append(f"{ws.label}: {method.name}: no val window to choose a threshold on; 0.5 used")
-            results.extend(score(method, out, test, ws, samples=config.samples, threshold=threshold))
+        results.extend(_score_methods(methods, ws, per_split, config, notes))
     return EvaluationResult(
         protocol=protocol.to_dict(),
-        data={"shards": str(Path(config.shards).resolve()), "n_shards": len(shards), "dataset": datasets[0],
-              "fps": fps_values[0], "split": config.split, "split_scheme": config.split_scheme, "audit": audit},
+        data={"shards": portable_path(config.shards), "n_shards": len(index), "dataset": index.dataset(),
+              "fps": index.fps(), "split": config.split, "split_scheme": config.split_scheme, "audit": audit},
         checkpoint=ckpt, window_sets=sets_out, results=results, notes=notes,
         created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     )

@@ -9,6 +9,7 @@ frames or flow runs at most :data:`MEDIA_BATCH` windows per forward pass.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 import torch
@@ -31,8 +32,34 @@ class Prediction:
     sampled_boxes: np.ndarray | None = None
 
 
-def _to(batch: dict, device: torch.device) -> dict:
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA when present) as a torch device."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name != "cpu" and not name.startswith("cuda"):
+        raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {name!r}")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} asked for but CUDA is not available")
+    return torch.device(name)
+
+
+def batch_to(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def batches(model, windows: Windows, *, batch_size: int, workers: int = 0) -> Iterator[tuple[np.ndarray, dict]]:
+    """``windows`` in order as ``(index, batch)``: the windows' positions (B,) and their arrays on the
+    model's device, at most :data:`MEDIA_BATCH` windows a batch when the model reads frames or flow."""
+    cfg = model.config
+    device = next(model.parameters()).device
+    if cfg.use_frames or cfg.use_flow:
+        batch_size = min(batch_size, MEDIA_BATCH)
+    data = WindowDataset(windows, frames=cfg.use_frames, flow=cfg.use_flow)
+    try:
+        for batch in window_loader(data, batch_size=batch_size, shuffle=False, workers=workers):
+            yield batch["index"].numpy(), batch_to(batch, device)
+    finally:
+        data.close()
 
 
 @torch.no_grad()
@@ -46,7 +73,7 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
     cfg = model.config
     for name in ("frames", "flow"):
         if getattr(cfg, f"use_{name}") and len(windows):
-            require_media(windows.shard, name)
+            require_media(windows.headers.values(), name)
     n = len(windows)
     boxes = np.zeros((n, horizon, 4))
     prob = np.zeros((n, horizon))
@@ -56,17 +83,11 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
     device = next(model.parameters()).device
     was_training = model.training
     model.eval()
-    data = WindowDataset(windows, frames=cfg.use_frames, flow=cfg.use_flow)
-    if cfg.use_frames or cfg.use_flow:
-        batch_size = min(batch_size, MEDIA_BATCH)
-    loader = window_loader(data, batch_size=batch_size, shuffle=False, workers=getattr(config, "workers", 0))
     devices = [device.index] if device.type == "cuda" else []
     try:
         with torch.random.fork_rng(devices=devices):
             torch.manual_seed(seed)
-            for batch in loader:
-                idx = batch["index"].numpy()
-                batch = _to(batch, device)
+            for idx, batch in batches(model, windows, batch_size=batch_size, workers=getattr(config, "workers", 0)):
                 media = model.media_features(batch)  # frames/flow features: once per batch, not once per sample
                 out = model(batch, horizon=horizon, sample=False, media=media)
                 boxes[idx] = out["boxes"].double().cpu().numpy()
@@ -74,6 +95,5 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
                 for k in range(samples):
                     sampled[k, idx] = model(batch, horizon=horizon, sample=True, media=media)["boxes"].double().cpu().numpy()
     finally:
-        data.close()
         model.train(was_training)
     return Prediction(boxes, prob, sampled)

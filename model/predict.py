@@ -25,12 +25,13 @@ import numpy as np
 
 from pipeline.atomic import atomic_path
 from pipeline.resume import sha256_file
-from pipeline.schema import list_shards, open_shard
+from pipeline.schema import list_shards
+from pipeline.shard_index import index_shards, read_tracks
 
 from .checkpoint import load_checkpoint, model_from_checkpoint
-from .evaluate import MethodOutput, resolve_device
-from .infer import predict_windows
-from .windows import WindowSpec, Windows, horizon_frames, load_windows
+from .evaluate import MethodOutput, portable_path
+from .infer import predict_windows, resolve_device
+from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")
 
@@ -120,15 +121,16 @@ def run_predict(config: PredictConfig) -> PredictResult:
     ckpt = load_checkpoint(Path(config.checkpoint))
     model, train_config = model_from_checkpoint(ckpt)
     model.to(resolve_device(config.device))
-    with open_shard(shards[0]) as f:
-        fps = float(f.attrs["fps"])
+    index = index_shards(shards)
+    fps = index.fps()
     horizon = int(ckpt.get("horizon") or horizon_frames(train_config.horizon_s, fps))
     spec = WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=config.stride or train_config.obs_len,
                       drop_crossing_in_obs=train_config.drop_crossing_in_obs)
-    windows = load_windows(shards, spec, scheme=config.split_scheme if config.split else None, split=config.split)
+    windows = cut_windows(read_tracks(index), spec, scheme=config.split_scheme if config.split else None,
+                          split=config.split)
     p = predict_windows(model, train_config, windows, horizon=horizon, batch_size=config.batch_size)
     out = MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob)
-    meta = {"checkpoint": str(Path(config.checkpoint).resolve()), "checkpoint_sha256": sha256_file(Path(config.checkpoint)),
+    meta = {"checkpoint": portable_path(config.checkpoint), "checkpoint_sha256": sha256_file(Path(config.checkpoint)),
             "obs_len": spec.obs_len, "horizon": horizon, "fps": fps, "stride": spec.stride,
             "units": "boxes [x1, y1, x2, y2] in original-image pixels; crossing_prob per future step"}
     write_predictions(config.out, windows, out, meta=meta)

@@ -18,12 +18,13 @@ import cv2
 import numpy as np
 
 from pipeline.atomic import atomic_path
-from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH, list_shards, open_shard
+from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH, open_shard
+from pipeline.shard_index import index_shards, read_tracks
 
 from .evaluate import MethodOutput, baseline_methods, checkpoint_method
 from .metrics import centres
 from .protocols import PTINET
-from .windows import WindowSpec, Windows, horizon_frames, load_windows
+from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 
 # RGB colours
 CURRENT = (255, 255, 255)
@@ -157,14 +158,13 @@ def _legend(img: np.ndarray, *, with_bar: bool) -> None:
 
 
 def _select(config: RenderConfig) -> tuple[Windows, int, float]:
-    shards = list_shards(config.shards)
-    if not shards:
+    index = index_shards(config.shards)
+    if not len(index):
         raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
-    with open_shard(shards[0]) as f:
-        fps = float(f.attrs["fps"])
+    fps = index.fps()
     spec = WindowSpec(obs_len=PTINET.obs_len, horizon=horizon_frames(config.horizon_s, fps), stride=PTINET.stride,
                       drop_crossing_in_obs=PTINET.drop_crossing_in_obs, behavioural_only=PTINET.behavioural_only)
-    w = load_windows(shards, spec)
+    w = cut_windows(read_tracks(index), spec)
     keep = [i for i in range(len(w)) if (config.clip is None or w.clip[i] == config.clip)
             and (config.ped_id is None or w.ped_id[i] == config.ped_id)]
     if config.index >= len(keep):

@@ -27,18 +27,17 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 import data_manifest
-from pipeline import flow as flow_stage
 from pipeline.atomic import write_json_atomic, write_text_atomic
-from pipeline.schema import list_shards, open_shard, verify_shard
+from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 
 from . import metrics
 from .augment import check_mirrorable, mirror, side_swaps
 from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
-from .infer import MEDIA_BATCH
+from .infer import batch_to, batches, resolve_device
 from .network import PTINet, ptinet_loss
-from .windows import WindowSpec, Windows, horizon_frames, load_windows
+from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 
 TERMS = ("loss", "traj", "bce", "kl", "recon")
 
@@ -75,17 +74,13 @@ def _setup(config: TrainConfig) -> _Dist:
     """Process group (under torchrun), device and torch threads."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     d = _Dist(rank=int(os.environ.get("RANK", "0")), world=world, local_rank=int(os.environ.get("LOCAL_RANK", "0")))
-    want = config.device
-    cuda = want.startswith("cuda") or (want == "auto" and torch.cuda.is_available())
-    if cuda and not torch.cuda.is_available():
-        raise ValueError(f"device {want!r} asked for but CUDA is not available")
-    if cuda:
-        d.device = torch.device("cuda", d.local_rank) if world > 1 or want in ("auto", "cuda") else torch.device(want)
+    d.device = resolve_device(config.device)
+    if d.device.type == "cuda":
+        if world > 1 or config.device in ("auto", "cuda"):  # one GPU per process: the local rank's
+            d.device = torch.device("cuda", d.local_rank)
         torch.cuda.set_device(d.device)
-    elif want not in ("auto", "cpu"):
-        raise ValueError(f"device must be auto, cpu or cuda[:N], got {want!r}")
     if world > 1 and not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if cuda else "gloo")
+        dist.init_process_group(backend="nccl" if d.device.type == "cuda" else "gloo")
         d.owns_group = True
     cores = len(os.sched_getaffinity(0))
     local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
@@ -93,86 +88,89 @@ def _setup(config: TrainConfig) -> _Dist:
     return d
 
 
-def _resolve_model(config: TrainConfig, manifest, train: Windows, val: Windows) -> ModelConfig:
-    """Column layouts from the manifest; frames/flow on when asked for or (auto) when every shard has them."""
-    both = train.shard + val.shard
-    use = {}
-    for name in ("frames", "flow"):
-        want = getattr(config, name)
-        if want is None:
-            use[name] = len(both) > 0 and not shards_lacking(both, name)
-        elif want:
-            require_media(both, name)
-            use[name] = True
-        else:
-            use[name] = False
-    arch = {k: v for k, v in config.model.__dict__.items() if not k.endswith("_columns")}
-    arch.update(use_frames=use["frames"], use_flow=use["flow"])
-    return ModelConfig.for_manifest(manifest, **arch)
+@dataclass
+class _Data:
+    """The run's windows and what they are measured in: ``horizon`` and the loss's ``prefixes`` in frames."""
+
+    manifest: data_manifest.Manifest
+    horizon: int
+    prefixes: tuple[int, ...]
+    train: Windows
+    val: Windows
+
+    @property
+    def headers(self) -> list:
+        """The headers of every shard that gives a training or validation window."""
+        return [h for _, h in sorted({**self.train.headers, **self.val.headers}.items())]
 
 
-def _check_flow_method(shards: list[str]) -> None:
-    """Every shard's flow must come from one method, model and parameters (else FlowMismatch naming two)."""
-    flow_stage.check_flow_consistent(sorted({Path(p) for p in shards}))
-
-
-def _verify(shards: list[str], *, progress: bool) -> None:
-    """Every shard the windows come from against its checksum, before the first epoch, so a corrupt
-    shard stops the run with a :class:`ShardError` naming it rather than failing (or training on
-    garbage) mid-epoch."""
-    for path in tqdm(sorted(set(shards)), desc="verify shards", unit="shard", disable=not progress, leave=False):
-        verify_shard(Path(path))
-
-
-def _windows(config: TrainConfig) -> tuple[data_manifest.Manifest, int, Windows, Windows]:
-    shards = list_shards(Path(config.shards))
-    if not shards:
+def _data(config: TrainConfig, *, progress: bool) -> _Data:
+    """Index the shards, read (and verify against their checksums) those of the train and val splits,
+    and cut the windows. A corrupt shard stops the run here with a :class:`ShardError` naming it,
+    rather than failing (or training on garbage) mid-epoch. Each shard is opened twice."""
+    index = index_shards(config.shards)
+    if not len(index):
         raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
-    with open_shard(shards[0]) as f:
-        name = str(f.attrs["dataset"])
-    manifest = data_manifest.load(name)
+    manifest = data_manifest.load(index.headers[0].dataset)
     horizon = horizon_frames(config.horizon_s, manifest.fps)
     shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
     spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
                       drop_crossing_in_obs=config.drop_crossing_in_obs, min_horizon=shortest,
                       behavioural_only=not config.train_all_pedestrians)
-    train = load_windows(shards, spec, scheme=config.scheme, split=config.train_split)
+    used = (config.train_split, config.val_split)
+    wanted = [h for h in index if (h.behavioural or config.train_all_pedestrians) and h.split(config.scheme) in used]
+    tracks = read_tracks(wanted, verify=True, progress=progress)
+    train = cut_windows(tracks, spec, scheme=config.scheme, split=config.train_split)
     # Validation windows are cut as the protocols cut test windows, whatever the training windows are,
     # so that best.pt is chosen on the task it is scored on.
-    val = load_windows(shards, replace(spec, stride=config.val_stride or config.obs_len, drop_crossing_in_obs=True,
-                                       min_horizon=0, behavioural_only=True),
-                       scheme=config.scheme, split=config.val_split)
+    val = cut_windows(tracks, replace(spec, stride=config.val_stride or config.obs_len, drop_crossing_in_obs=True,
+                                      min_horizon=0, behavioural_only=True),
+                      scheme=config.scheme, split=config.val_split)
     if len(train) == 0:
         raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "
                          f"(obs {config.obs_len} + horizon {horizon} frames)")
     dataset_of(train)
-    return manifest, horizon, train, val
+    prefixes = tuple(horizon_frames(h, manifest.fps) for h in config.loss.horizons_s)
+    return _Data(manifest=manifest, horizon=horizon, prefixes=prefixes, train=train, val=val)
 
 
-def _batch_to(batch: dict, device: torch.device) -> dict:
-    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+def _resolve_model(config: TrainConfig, data: _Data) -> ModelConfig:
+    """Column layouts from the manifest; frames/flow on when asked for or (auto) when every shard has them.
+    Flow must come from one method, model and parameters in every shard (else FlowMismatch naming two)."""
+    headers = data.headers
+    use = {}
+    for name in ("frames", "flow"):
+        want = getattr(config, name)
+        if want is None:
+            use[name] = len(headers) > 0 and not shards_lacking(headers, name)
+        elif want:
+            require_media(headers, name)
+            use[name] = True
+        else:
+            use[name] = False
+    if use["flow"]:
+        ShardIndex(tuple(headers)).flow_signature()
+    arch = {k: v for k, v in config.model.__dict__.items() if not k.endswith("_columns")}
+    arch.update(use_frames=use["frames"], use_flow=use["flow"])
+    return ModelConfig.for_manifest(data.manifest, **arch)
 
 
 @torch.no_grad()
-def evaluate(model: PTINet, config: TrainConfig, windows: Windows, *, horizon: int, device: torch.device,
+def evaluate(model: PTINet, config: TrainConfig, windows: Windows, *, horizon: int,
              prefixes: tuple[int, ...] = ()) -> dict:
     """Validation loss terms (latent means) and pooled ADE/FDE (pixels, box centres) and per-step F1."""
     if len(windows) == 0:
         return {}
     model.eval()
-    data = WindowDataset(windows, frames=model.config.use_frames, flow=model.config.use_flow)
     sums, boxes, prob = {k: 0.0 for k in TERMS}, np.zeros((len(windows), horizon, 4)), np.zeros((len(windows), horizon))
     media = model.config.use_frames or model.config.use_flow
-    size = min(config.batch_size, MEDIA_BATCH) if media else max(config.batch_size, 64)
-    for batch in window_loader(data, batch_size=size, shuffle=False, workers=config.workers):
-        idx = batch["index"].numpy()
-        batch = _batch_to(batch, device)
+    for idx, batch in batches(model, windows, batch_size=config.batch_size if media else max(config.batch_size, 64),
+                              workers=config.workers):
         out = model(batch, horizon=horizon, sample=False)
         for k, v in ptinet_loss(out, batch, config.loss, prefixes=prefixes).items():
             sums[k] += float(v) * len(idx)
         boxes[idx] = out["boxes"].double().cpu().numpy()
         prob[idx] = torch.sigmoid(out["cross_logit"]).double().cpu().numpy()
-    data.close()
     model.train()
     res = {f"val_{k}": v / len(windows) for k, v in sums.items()}
     res["val_ade"] = metrics.ade(boxes, windows.future_boxes)
@@ -223,77 +221,85 @@ def run_train(config: TrainConfig) -> TrainResult:
             dist.destroy_process_group()
 
 
+def _prepare_out(config: TrainConfig, out: Path, data: _Data, start: int) -> list[dict]:
+    """The run folder with its config.json, without the checkpoint copies a killed run left; the log so far."""
+    out.mkdir(parents=True, exist_ok=True)
+    for tmp in out.glob(".*.pt.*.tmp"):
+        tmp.unlink(missing_ok=True)
+    write_json_atomic(out / "config.json", {"config": config.to_dict(), "dataset": data.manifest.dataset,
+                                            "horizon": data.horizon})
+    return _log(out / "metrics.jsonl", start, None)
+
+
+def _train_epoch(net, opt, loader, config: TrainConfig, data: _Data, d: _Dist, *, epoch: int, swaps: dict,
+                 out: Path, show: bool) -> tuple[dict, int]:
+    """One pass over ``loader``; the sum of each loss term over the windows seen, and how many were seen."""
+    sums, seen = {k: 0.0 for k in TERMS}, 0
+    bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show, leave=False)
+    for step, batch in enumerate(bar):
+        if config.max_batches and step >= config.max_batches:
+            break
+        batch = batch_to(batch, d.device)
+        if config.mirror:
+            batch = mirror(batch, torch.rand(len(batch["index"])) < 0.5, swaps=swaps)
+        terms = ptinet_loss(net(batch, horizon=data.horizon), batch, config.loss, prefixes=data.prefixes)
+        finite = torch.isfinite(terms["loss"].detach()).float()
+        if d.world > 1:
+            dist.all_reduce(finite, op=dist.ReduceOp.MIN)
+        if finite.item() < 1:
+            kept = f"the last good checkpoint ({out / 'last.pt'}, epoch {epoch}) is kept" if epoch else "no checkpoint was written"
+            raise TrainingDiverged(f"non-finite loss ({float(terms['loss'].detach()):.4g}) at epoch {epoch + 1} "
+                                   f"step {step + 1}; training stopped, {kept}")
+        opt.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        opt.step()
+        n = len(batch["index"])
+        for k, v in terms.items():
+            sums[k] += float(v.detach()) * n
+        seen += n
+        bar.set_postfix(loss=f"{sums['loss'] / seen:.4f}")
+    bar.close()
+    return sums, seen
+
+
 def _train(config: TrainConfig, d: _Dist) -> TrainResult:
-    out = Path(config.out)
-    manifest, horizon, train_w, val_w = _windows(config)
-    name = manifest.dataset
-    prefixes = tuple(horizon_frames(h, manifest.fps) for h in config.loss.horizons_s)
-    _verify(train_w.shard + val_w.shard, progress=d.rank == 0 and config.progress)
-    config = replace(config, model=_resolve_model(config, manifest, train_w, val_w))
-    if config.model.use_flow:
-        _check_flow_method(train_w.shard + val_w.shard)
+    out, main = Path(config.out), d.rank == 0
+    data = _data(config, progress=main and config.progress)
+    config = replace(config, model=_resolve_model(config, data))
     swaps = {}
     if config.mirror:
-        check_mirrorable(config.model, manifest)
-        swaps = side_swaps(config.model, manifest)
+        check_mirrorable(config.model, data.manifest)
+        swaps = side_swaps(config.model, data.manifest)
     torch.manual_seed(config.seed)
     model = PTINet(config=config.model)
-    model.fit_normalisation(train_w)
+    model.fit_normalisation(data.train)
     model.to(d.device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, eps=config.eps, weight_decay=config.weight_decay)
     start, best = _start(config, out, model, opt)
     net = DistributedDataParallel(model, device_ids=[d.device.index] if d.device.type == "cuda" else None) if d.world > 1 else model
-    main = d.rank == 0
-    if main:
-        out.mkdir(parents=True, exist_ok=True)
-        for tmp in out.glob(".*.pt.*.tmp"):  # checkpoint copies a killed run left
-            tmp.unlink(missing_ok=True)
-        write_json_atomic(out / "config.json", {"config": config.to_dict(), "dataset": name, "horizon": horizon})
-    history = _log(out / "metrics.jsonl", start, None) if main else []
-    data = WindowDataset(train_w, frames=config.model.use_frames, flow=config.model.use_flow)
-    windows_info = {"train": len(train_w), "val": len(val_w), "train_hash": train_w.index_hash(), "val_hash": val_w.index_hash()}
+    history = _prepare_out(config, out, data, start) if main else []
+    train_data = WindowDataset(data.train, frames=config.model.use_frames, flow=config.model.use_flow)
+    windows_info = {"train": len(data.train), "val": len(data.val), "train_hash": data.train.index_hash(),
+                    "val_hash": data.val.index_hash()}
     for epoch in range(start, config.epochs):
         t0, lr = time.time(), config.lr_at(epoch)
         for group in opt.param_groups:
             group["lr"] = lr
         torch.manual_seed(config.seed * 1_000_003 + epoch * 1009 + d.rank)  # VAE noise: a function of (seed, epoch, rank)
-        loader = window_loader(data, batch_size=config.batch_size, shuffle=True, seed=config.seed, epoch=epoch,
+        loader = window_loader(train_data, batch_size=config.batch_size, shuffle=True, seed=config.seed, epoch=epoch,
                                workers=config.workers, rank=d.rank, world_size=d.world)
-        sums, seen = {k: 0.0 for k in TERMS}, 0
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not (main and config.progress), leave=False)
-        for step, batch in enumerate(bar):
-            if config.max_batches and step >= config.max_batches:
-                break
-            batch = _batch_to(batch, d.device)
-            if config.mirror:
-                batch = mirror(batch, torch.rand(len(batch["index"])) < 0.5, swaps=swaps)
-            terms = ptinet_loss(net(batch, horizon=horizon), batch, config.loss, prefixes=prefixes)
-            finite = torch.isfinite(terms["loss"].detach()).float()
-            if d.world > 1:
-                dist.all_reduce(finite, op=dist.ReduceOp.MIN)
-            if finite.item() < 1:
-                kept = f"the last good checkpoint ({out / 'last.pt'}, epoch {epoch}) is kept" if epoch else "no checkpoint was written"
-                raise TrainingDiverged(f"non-finite loss ({float(terms['loss'].detach()):.4g}) at epoch {epoch + 1} "
-                                       f"step {step + 1}; training stopped, {kept}")
-            opt.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            opt.step()
-            n = len(batch["index"])
-            for k, v in terms.items():
-                sums[k] += float(v.detach()) * n
-            seen += n
-            bar.set_postfix(loss=f"{sums['loss'] / seen:.4f}")
-        bar.close()
+        sums, seen = _train_epoch(net, opt, loader, config, data, d, epoch=epoch, swaps=swaps, out=out,
+                                  show=main and config.progress)
         elapsed = time.time() - t0
         row = {"epoch": epoch + 1, "lr": lr, "time_s": elapsed, "samples_per_s": seen * d.world / max(elapsed, 1e-9),
                **{f"train_{k}": v / max(seen, 1) for k, v in sums.items()},
-               **evaluate(model, config, val_w, horizon=horizon, device=d.device, prefixes=prefixes)}
+               **evaluate(model, config, data.val, horizon=data.horizon, prefixes=data.prefixes)}
         score = row.get(config.best_by, row["train_loss"])
         if main:
             ckpt = {"config": config.to_dict(), "model": model.state_dict(), "optimizer": opt.state_dict(),
                     "scheduler": {"rule": "poly", "epoch": epoch + 1, "lr": lr, "power": config.lr_power},
-                    "epoch": epoch + 1, "best_score": min(best, score), "rng": rng_state(), "dataset": name,
-                    "horizon": horizon, "windows": windows_info}
+                    "epoch": epoch + 1, "best_score": min(best, score), "rng": rng_state(),
+                    "dataset": data.manifest.dataset, "horizon": data.horizon, "windows": windows_info}
             if score < best:
                 save_checkpoint(out / "best.pt", ckpt)
             history = _log(out / "metrics.jsonl", epoch, row)
@@ -301,8 +307,8 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
         best = min(best, score)
         if d.world > 1:
             dist.barrier()
-    data.close()
+    train_data.close()
     return TrainResult(out=out, last=out / "last.pt", best=out / "best.pt", epochs_done=config.epochs,
-                       best_by=config.best_by if len(val_w) else "train_loss", best_score=best,
-                       train_windows=len(train_w), val_windows=len(val_w), history=history, model_config=config.model,
-                       model=model)
+                       best_by=config.best_by if len(data.val) else "train_loss", best_score=best,
+                       train_windows=len(data.train), val_windows=len(data.val), history=history,
+                       model_config=config.model, model=model)

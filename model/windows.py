@@ -19,14 +19,13 @@ are read per window by the trainer's dataset.
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.record import PER_FRAME_GROUPS
-from pipeline.schema import ShardError, open_shard
+from pipeline.shard_index import ShardHeader, ShardTrack, index_shards, read_tracks
 
 
 @dataclass(frozen=True)
@@ -71,7 +70,8 @@ class Windows:
     ``groups[g]`` (N, m, C_g) observed per-frame features; ``attributes``
     (N, C_a); ``future_crossing`` (N, n) int8 (1/0/-1); ``obs_crossing`` (N, m);
     ``image_size`` (N, 2) (width, height); ``intention`` (N,) float (NaN = none).
-    ``shard``, ``clip``, ``ped_id``, ``start``, ``first_frame`` identify each window.
+    ``shard``, ``clip``, ``ped_id``, ``start``, ``first_frame`` identify each window;
+    ``headers`` maps each of those shards to its :class:`pipeline.shard_index.ShardHeader`.
     """
 
     spec: WindowSpec
@@ -89,6 +89,7 @@ class Windows:
     start: np.ndarray = None
     first_frame: np.ndarray = None
     dropped_crossing_in_obs: int = 0
+    headers: dict[str, ShardHeader] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.obs_boxes)
@@ -107,72 +108,92 @@ class Windows:
             image_size=self.image_size[idx], intention=self.intention[idx],
             shard=[self.shard[i] for i in idx], clip=[self.clip[i] for i in idx],
             ped_id=[self.ped_id[i] for i in idx], start=self.start[idx], first_frame=self.first_frame[idx],
-            dropped_crossing_in_obs=self.dropped_crossing_in_obs,
+            dropped_crossing_in_obs=self.dropped_crossing_in_obs, headers=self.headers,
         )
 
 
-def load_windows(shards: list[Path], spec: WindowSpec, *, scheme: str | None = None, split: str | None = None) -> Windows:
-    """Cut every window of ``spec`` from ``shards``, keeping those in ``split`` of ``scheme``."""
-    m, n = spec.obs_len, spec.horizon
-    cols: dict[str, list] = {k: [] for k in ("obs", "fut", "attr", "oc", "fc", "size", "int", "shard", "clip", "ped", "start", "first")}
-    grp: dict[str, list] = {g: [] for g in PER_FRAME_GROUPS}
-    dropped = 0
-    for path in shards:
-        with open_shard(path) as f:
-            a = f.attrs
-            if spec.behavioural_only and not bool(a["behavioural"]):
-                continue
-            if scheme is not None and split is not None:
-                splits = json.loads(a["splits"])
-                if scheme not in splits:
-                    raise ShardError(path, f"no split for scheme {scheme!r} (has {sorted(splits)})")
-                if splits[scheme] != split:
-                    continue
-            starts = spec.starts(int(f["frame_numbers"].shape[0]))
-            if not len(starts):
-                continue
-            boxes, crossing, frames = f["boxes"][()], f["crossing"][()], f["frame_numbers"][()]
-            groups = {g: f[g][()] for g in PER_FRAME_GROUPS}
-            attributes = f["attributes"][()]
-            size = (int(a["image_width"]), int(a["image_height"]))
-            intention = float(a["intention"])
-            clip, ped = str(a["clip"]), str(a["ped_id"])
-        for s in starts:
-            if spec.drop_crossing_in_obs and np.any(crossing[s : s + m] == 1):
+@dataclass
+class _Columns:
+    """Per-window pieces gathered while cutting, stacked into a :class:`Windows` at the end."""
+
+    obs_boxes: list = field(default_factory=list)
+    future_boxes: list = field(default_factory=list)
+    groups: dict = field(default_factory=lambda: {g: [] for g in PER_FRAME_GROUPS})
+    attributes: list = field(default_factory=list)
+    obs_crossing: list = field(default_factory=list)
+    future_crossing: list = field(default_factory=list)
+    image_size: list = field(default_factory=list)
+    intention: list = field(default_factory=list)
+    shard: list = field(default_factory=list)
+    clip: list = field(default_factory=list)
+    ped_id: list = field(default_factory=list)
+    start: list = field(default_factory=list)
+    first_frame: list = field(default_factory=list)
+
+    def add(self, track: ShardTrack, s: int, spec: WindowSpec) -> None:
+        """The window of ``track`` starting at index ``s``; a future past the track's end is padded
+        with NaN boxes and unknown (-1) crossing."""
+        seg, m, n = track.segment, spec.obs_len, spec.horizon
+        short = max(0, s + m + n - len(seg.boxes))
+        self.obs_boxes.append(seg.boxes[s : s + m])
+        self.future_boxes.append(np.pad(seg.boxes[s + m : s + m + n].astype(np.float32), ((0, short), (0, 0)),
+                                        constant_values=np.nan))
+        self.obs_crossing.append(seg.crossing[s : s + m])
+        self.future_crossing.append(np.pad(seg.crossing[s + m : s + m + n], (0, short), constant_values=-1))
+        for g in PER_FRAME_GROUPS:
+            self.groups[g].append(seg.groups[g][s : s + m])
+        self.attributes.append(seg.attributes)
+        self.image_size.append(seg.image_size)
+        self.intention.append(seg.intention)
+        self.shard.append(str(track.header.path))
+        self.clip.append(seg.clip)
+        self.ped_id.append(seg.ped_id)
+        self.start.append(s)
+        self.first_frame.append(int(seg.frames[s]))
+
+    def stack(self, spec: WindowSpec, *, dropped: int, headers: dict) -> "Windows":
+        m, n = spec.obs_len, spec.horizon
+
+        def stacked(rows, shape, dtype):
+            return np.stack(rows).astype(dtype) if rows else np.zeros((0, *shape), dtype)
+
+        n_attr = len(self.attributes[0]) if self.attributes else 0
+        return Windows(
+            spec=spec,
+            obs_boxes=stacked(self.obs_boxes, (m, 4), np.float32),
+            future_boxes=stacked(self.future_boxes, (n, 4), np.float32),
+            groups={g: stacked(v, (m, 0), np.float32) for g, v in self.groups.items()},
+            attributes=stacked(self.attributes, (n_attr,), np.float32),
+            obs_crossing=stacked(self.obs_crossing, (m,), np.int8),
+            future_crossing=stacked(self.future_crossing, (n,), np.int8),
+            image_size=stacked(self.image_size, (2,), np.int32),
+            intention=np.asarray(self.intention, np.float32),
+            shard=self.shard, clip=self.clip, ped_id=self.ped_id,
+            start=np.asarray(self.start, np.int64), first_frame=np.asarray(self.first_frame, np.int64),
+            dropped_crossing_in_obs=dropped, headers=headers,
+        )
+
+
+def cut_windows(tracks: list[ShardTrack], spec: WindowSpec, *, scheme: str | None = None,
+                split: str | None = None) -> Windows:
+    """Cut every window of ``spec`` from ``tracks`` (:func:`pipeline.shard_index.read_tracks`),
+    keeping the tracks in ``split`` of ``scheme`` (both None: every track)."""
+    cols, dropped, headers = _Columns(), 0, {}
+    for track in tracks:
+        h = track.header
+        if spec.behavioural_only and not h.behavioural:
+            continue
+        if scheme is not None and split is not None and h.split(scheme) != split:
+            continue
+        for s in spec.starts(h.n_frames):
+            if spec.drop_crossing_in_obs and np.any(track.segment.crossing[s : s + spec.obs_len] == 1):
                 dropped += 1
                 continue
-            short = max(0, s + m + n - len(boxes))  # future frames past the track's end
-            cols["obs"].append(boxes[s : s + m])
-            cols["fut"].append(np.pad(boxes[s + m : s + m + n].astype(np.float32), ((0, short), (0, 0)),
-                                      constant_values=np.nan))
-            cols["oc"].append(crossing[s : s + m])
-            cols["fc"].append(np.pad(crossing[s + m : s + m + n], (0, short), constant_values=-1))
-            for g in PER_FRAME_GROUPS:
-                grp[g].append(groups[g][s : s + m])
-            cols["attr"].append(attributes)
-            cols["size"].append(size)
-            cols["int"].append(intention)
-            cols["shard"].append(str(path))
-            cols["clip"].append(clip)
-            cols["ped"].append(ped)
-            cols["start"].append(s)
-            cols["first"].append(int(frames[s]))
+            cols.add(track, s, spec)
+            headers[str(h.path)] = h
+    return cols.stack(spec, dropped=dropped, headers=headers)
 
-    def stack(key, shape, dtype):
-        return np.stack(cols[key]).astype(dtype) if cols[key] else np.zeros((0, *shape), dtype)
 
-    n_attr = len(cols["attr"][0]) if cols["attr"] else 0
-    return Windows(
-        spec=spec,
-        obs_boxes=stack("obs", (m, 4), np.float32),
-        future_boxes=stack("fut", (n, 4), np.float32),
-        groups={g: (np.stack(v).astype(np.float32) if v else np.zeros((0, m, 0), np.float32)) for g, v in grp.items()},
-        attributes=stack("attr", (n_attr,), np.float32),
-        obs_crossing=stack("oc", (m,), np.int8),
-        future_crossing=stack("fc", (n,), np.int8),
-        image_size=stack("size", (2,), np.int32),
-        intention=np.asarray(cols["int"], np.float32),
-        shard=cols["shard"], clip=cols["clip"], ped_id=cols["ped"],
-        start=np.asarray(cols["start"], np.int64), first_frame=np.asarray(cols["first"], np.int64),
-        dropped_crossing_in_obs=dropped,
-    )
+def load_windows(shards: list[Path], spec: WindowSpec, *, scheme: str | None = None, split: str | None = None) -> Windows:
+    """:func:`cut_windows` of the shards at ``shards`` (paths), read for this call alone."""
+    return cut_windows(read_tracks(index_shards(shards)), spec, scheme=scheme, split=split)

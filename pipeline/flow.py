@@ -19,7 +19,6 @@ signature (method, model, weights hash, parameters).
 from __future__ import annotations
 
 import hashlib
-import json
 import sys
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -35,6 +34,7 @@ from tqdm import tqdm
 from . import schema
 from .raft import RAFT_MODELS, RaftFlow, require_weights
 from .resume import ResumeLog, hash_inputs, sha256_file, stage_lock
+from .shard_index import flow_signature_for, read_header
 
 STAGE = "flow"
 METHODS = ("raft", "farneback", "dis")
@@ -102,45 +102,6 @@ class FlowResult:
             lines.append(f"{self.shards_without_frames} shards have no frames; run extract with videos")
         lines += [f"failed: {unit}: {reason}" for unit, reason in self.failures]
         return "\n".join(lines)
-
-
-class FlowMismatch(ValueError):
-    """Shards whose flow came from different methods, models, weights or parameters."""
-
-
-def flow_signature(path: Path) -> str | None:
-    """Canonical JSON of what made a shard's flow (method, model, weights hash, parameters); None without flow."""
-    with schema.open_shard(path) as f:
-        if "flow" not in f:
-            return None
-        try:
-            meta = json.loads(f.attrs["flow_meta"])
-            return _signature({k: meta[k] for k in ("method", "model", "weights_sha256", "params")})
-        except (KeyError, ValueError) as e:
-            raise schema.ShardError(path, f"flow present but flow_meta unreadable ({e})") from None
-
-
-def check_flow_consistent(paths) -> str | None:
-    """The one flow signature shared by every shard in ``paths`` (None: none has flow).
-
-    Raises :class:`FlowMismatch` naming two shards that disagree, including
-    one with flow and one without.
-    """
-    first: tuple[Path, str | None] | None = None
-    for p in paths:
-        sig = flow_signature(p)
-        if first is None:
-            first = (Path(p), sig)
-        elif sig != first[1]:
-            raise FlowMismatch(
-                f"shards disagree on their flow: {first[0]} has {first[1] or 'no flow'}, {p} has "
-                f"{sig or 'no flow'}; rerun `ptinet-prep flow` with one method on all of them"
-            )
-    return None if first is None else first[1]
-
-
-def _signature(meta: dict) -> str:
-    return json.dumps(meta, sort_keys=True)
 
 
 class FarnebackFlow:
@@ -353,7 +314,7 @@ def _verifier(signature: str):
             t = len(f["frame_numbers"])
             if "flow" not in f or f["flow"].shape != (t, 2, schema.FRAME_HEIGHT, schema.FRAME_WIDTH):
                 raise schema.ShardError(path, "no flow of the segment's length")
-        if flow_signature(path) != signature:
+        if read_header(path).flow_signature != signature:
             raise schema.ShardError(path, "flow made by another method or parameters")
         schema.verify_shard(path)  # the content checksum: a corrupt shard makes its clip redone
     return verify
@@ -388,7 +349,7 @@ def run_flow(config: FlowConfig) -> FlowResult:
     threads_before = _set_threads(config.threads)
     try:
         estimator = build_estimator(config)
-        signature = _signature(estimator.meta)
+        signature = flow_signature_for(estimator.meta)
         meta = {**estimator.meta, "versions": {"torch": torch.__version__, "torchvision": torchvision.__version__,
                                                "opencv": cv2.__version__}}
         with stage_lock(out, STAGE, excludes=("extract",)):  # extract rewrites the shards flow adds to

@@ -274,21 +274,70 @@ def open_shard(path: Path) -> h5py.File:
     return f
 
 
+def _reading(path: Path, read):
+    """``read(f)`` of the open shard; what h5py raises on a damaged file is a :class:`ShardError` naming it."""
+    try:
+        with open_shard(path) as f:
+            return read(f)
+    except (KeyError, OSError, RuntimeError, ValueError) as e:
+        if isinstance(e, ShardError):
+            raise
+        raise ShardError(path, f"missing or unreadable field: {e}") from None
+
+
+RECORD_ATTRS = ("dataset", "clip", "ped_id", "segment", "label", "behavioural", "fps", "image_width", "image_height",
+                "intention", "splits")
+
+
+def read_annotations(path: Path, *, attrs: tuple[str, ...] = RECORD_ATTRS,
+                     verify: bool = False) -> tuple[dict, dict[str, np.ndarray]]:
+    """The attributes ``attrs`` (``splits`` decoded) and the annotation datasets (``frame_numbers``,
+    ``boxes``, ..., ``attributes``) of a shard, in one open; with ``verify`` the shard is first
+    checked as :func:`verify_shard` checks it."""
+    def read(f):
+        if verify:
+            _verify_open(path, f)
+        values = {name: f.attrs[name] for name in attrs}
+        if "splits" in values:
+            values["splits"] = json.loads(values["splits"])
+        return values, {name: f[name][()] for name in _ANNOTATION_DATASETS}
+    return _reading(path, read)
+
+
+def segment_from(path: Path, attrs, arrays: dict[str, np.ndarray]) -> TrackSegment:
+    """A :class:`TrackSegment` from :func:`read_annotations` (``attrs``: a mapping of :data:`RECORD_ATTRS`)."""
+    a = attrs
+    try:
+        return TrackSegment(
+            dataset=str(a["dataset"]), clip=str(a["clip"]), ped_id=str(a["ped_id"]), segment=int(a["segment"]),
+            label=str(a["label"]), behavioural=bool(a["behavioural"]), fps=float(a["fps"]),
+            image_size=(int(a["image_width"]), int(a["image_height"])),
+            frames=arrays["frame_numbers"], boxes=arrays["boxes"], occlusion=arrays["occlusion"],
+            crossing=arrays["crossing"], groups={g: arrays[g] for g in PER_FRAME_GROUPS},
+            attributes=arrays["attributes"], intention=float(a["intention"]), splits=dict(a["splits"]),
+        )
+    except (KeyError, ValueError) as e:
+        raise ShardError(path, f"missing or unreadable field: {e}") from None
+
+
 def read_record(path: Path) -> TrackSegment:
     """The annotation part of a shard as a :class:`TrackSegment` (no frames or flow)."""
-    with open_shard(path) as f:
-        try:
-            a = f.attrs
-            return TrackSegment(
-                dataset=str(a["dataset"]), clip=str(a["clip"]), ped_id=str(a["ped_id"]), segment=int(a["segment"]),
-                label=str(a["label"]), behavioural=bool(a["behavioural"]), fps=float(a["fps"]),
-                image_size=(int(a["image_width"]), int(a["image_height"])),
-                frames=f["frame_numbers"][()], boxes=f["boxes"][()], occlusion=f["occlusion"][()],
-                crossing=f["crossing"][()], groups={g: f[g][()] for g in PER_FRAME_GROUPS},
-                attributes=f["attributes"][()], intention=float(a["intention"]), splits=json.loads(a["splits"]),
-            )
-        except (KeyError, OSError, ValueError) as e:
-            raise ShardError(path, f"missing or unreadable field: {e}") from None
+    return segment_from(path, *read_annotations(path))
+
+
+def _verify_open(path: Path, f: h5py.File) -> None:
+    missing = [n for n in _ANNOTATION_DATASETS if n not in f]
+    if missing:
+        raise ShardError(path, f"missing datasets {missing}")
+    stored = f.attrs.get("checksum")
+    if stored is None:
+        raise ShardError(path, "no checksum attribute")
+    try:
+        actual = content_checksum(f)
+    except (KeyError, OSError, RuntimeError, ValueError) as e:
+        raise ShardError(path, f"unreadable content ({e})") from None
+    if actual != stored:
+        raise ShardError(path, "checksum mismatch: the shard is corrupt")
 
 
 def verify_shard(path: Path) -> None:
@@ -299,19 +348,11 @@ def verify_shard(path: Path) -> None:
     """
     try:
         with open_shard(path) as f:
-            missing = [n for n in _ANNOTATION_DATASETS if n not in f]
-            if missing:
-                raise ShardError(path, f"missing datasets {missing}")
-            stored = f.attrs.get("checksum")
-            if stored is None:
-                raise ShardError(path, "no checksum attribute")
-            actual = content_checksum(f)
+            _verify_open(path, f)
     except (KeyError, OSError, RuntimeError, ValueError) as e:
         if isinstance(e, ShardError):
             raise
         raise ShardError(path, f"unreadable content ({e})") from None
-    if actual != stored:
-        raise ShardError(path, "checksum mismatch: the shard is corrupt")
 
 
 def list_shards(out: Path) -> list[Path]:

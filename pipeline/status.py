@@ -6,7 +6,6 @@ every shard's content against its checksum. Neither writes anything.
 """
 from __future__ import annotations
 
-import json
 import sys
 from collections import defaultdict
 from dataclasses import dataclass
@@ -15,7 +14,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .resume import STATE_DIR, ResumeLog
-from .schema import ShardError, list_shards, open_shard, verify_shard
+from .schema import ShardError, list_shards, verify_shard
+from .shard_index import index_shards
 
 SPLIT_SCHEME = "default"
 
@@ -33,24 +33,15 @@ def _split_counts(out: Path) -> tuple[dict, list[str]]:
     """dataset -> split (default scheme) -> counts, read from the shards' headers; and unreadable shards."""
     acc: dict = defaultdict(lambda: defaultdict(lambda: {"clips": set(), "pedestrians": set(), "segments": 0,
                                                           "frames": 0, "frames_stored": 0}))
-    unreadable = []
-    for path in list_shards(out):
-        try:
-            with open_shard(path) as f:
-                a = f.attrs
-                dataset, clip, ped = str(a["dataset"]), str(a["clip"]), str(a["ped_id"])
-                split = json.loads(a["splits"]).get(SPLIT_SCHEME, "none")
-                t = int(f["frame_numbers"].shape[0])
-                stored = int(f["frames"].shape[0]) if "frames" in f else 0
-        except (ShardError, KeyError, OSError, ValueError) as e:
-            unreadable.append(f"{path.relative_to(out)}: {getattr(e, 'reason', e)}")
-            continue
-        c = acc[dataset][split]
-        c["clips"].add(clip)
-        c["pedestrians"].add((clip, ped))
+    index = index_shards(out, skip_unreadable=True)
+    unreadable = [f"{path.relative_to(out)}: {reason}" for path, reason in index.unreadable]
+    for h in index:
+        c = acc[h.dataset][h.splits.get(SPLIT_SCHEME, "none")]
+        c["clips"].add(h.clip)
+        c["pedestrians"].add((h.clip, h.ped_id))
         c["segments"] += 1
-        c["frames"] += t
-        c["frames_stored"] += stored
+        c["frames"] += h.n_frames
+        c["frames_stored"] += h.n_frames if h.has_frames else 0  # frames are stored for the whole segment or not at all
     splits = {
         d: {s: {**c, "clips": len(c["clips"]), "pedestrians": len(c["pedestrians"])} for s, c in sorted(by.items())}
         for d, by in sorted(acc.items())

@@ -71,9 +71,9 @@ def test_dataset_pickles_without_open_handles(media_shards):
 
 def test_missing_media_is_an_error_naming_the_shard(plain_shards):
     w = load_windows(plain_shards, SPEC)
-    assert shards_lacking(w.shard, "frames") == sorted(set(w.shard))
+    assert shards_lacking(w.headers.values(), "frames") == sorted(set(w.shard))
     with pytest.raises(ShardError, match=r"_s0\.h5: the model uses frames but this shard has none \(no frames\)"):
-        require_media(w.shard, "frames")
+        require_media(w.headers.values(), "frames")
     with pytest.raises(ShardError, match="the model uses flow"):
         WindowDataset(w, flow=True)[0]
 

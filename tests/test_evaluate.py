@@ -1,5 +1,6 @@
 """The evaluate stage on synthetic shards: baselines, a fake model, the leakage audit."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -176,9 +177,15 @@ def test_horizons_past_the_trained_one_are_noted(tmp_path):
 
 def test_the_checkpoints_training_clips_may_not_be_evaluated():
     from model.evaluate import audit_checkpoint
+    from pipeline.shard_index import ShardHeader, ShardIndex
 
-    index = [{"clip": "video_0001", "split": "test", "splits": {"default": "test", "ptinet70": "train"}},
-             {"clip": "video_0002", "split": "train", "splits": {"default": "train", "ptinet70": "test"}}]
+    def header(clip, splits):
+        return ShardHeader(path=Path(f"{clip}.h5"), dataset="jaad", clip=clip, ped_id="0_1_1b",
+                           behavioural=True, fps=30.0, image_size=(1920, 1080),
+                           n_frames=60, splits=splits, has_frames=False, flow_signature=None, has_checksum=True)
+
+    index = ShardIndex((header("video_0001", {"default": "test", "ptinet70": "train"}),
+                        header("video_0002", {"default": "train", "ptinet70": "test"})))
     ptinet70 = {"config": {"scheme": "ptinet70", "train_split": "train", "val_split": "val"}}
     with pytest.raises(LeakageError, match="trained with scheme 'ptinet70'.*'video_0001'"):
         audit_checkpoint(ptinet70, index, scheme="default", split="test", path="best.pt")
@@ -241,3 +248,13 @@ def test_the_command_line_takes_a_val_threshold(shards):
     assert res.exit_code == 0, res.output
     bad = CliRunner().invoke(main, ["evaluate", str(shards), "--threshold", "high"])
     assert bad.exit_code == 2 and "expected a probability in (0, 1) or 'val'" in bad.output
+
+
+def test_reports_hold_no_absolute_paths(tmp_path, monkeypatch):
+    from model.evaluate import portable_path
+
+    (tmp_path / "work" / "runs").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path / "work")
+    assert portable_path(tmp_path / "work" / "runs" / "best.pt") == "runs/best.pt"
+    assert portable_path("runs") == "runs"
+    assert portable_path(tmp_path / "elsewhere" / "shards") == "shards"  # outside: the name; the hashes say the rest

@@ -12,7 +12,8 @@ from torchvision.models import optical_flow
 
 from pipeline import flow as flowmod
 from pipeline import schema
-from pipeline.flow import FlowConfig, check_flow_consistent, flow_signature, run_flow
+from pipeline.flow import FlowConfig, run_flow
+from pipeline.shard_index import FlowMismatch, index_shards, read_header
 from pipeline.raft import MissingWeights
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 
@@ -128,7 +129,7 @@ def test_shards_without_frames_are_counted_not_failed(tmp_path):
     res = run_flow(cfg(tmp_path))
     assert res.ok and res.shards_without_frames == 1 and res.clips_done == 1
     assert "1 shards have no frames; run extract with videos" in res.summary().splitlines()
-    assert flow_signature(bare) is None
+    assert read_header(bare).flow_signature is None
 
 
 def test_rerun_skips_and_changed_parameter_recomputes(tmp_path):
@@ -136,11 +137,11 @@ def test_rerun_skips_and_changed_parameter_recomputes(tmp_path):
     first = run_flow(cfg(tmp_path))
     again = run_flow(cfg(tmp_path))
     assert (again.clips_skipped, again.clips_done, again.pairs_computed) == (1, 0, 0)
-    sig_f = flow_signature(p)
+    sig_f = read_header(p).flow_signature
     changed = run_flow(cfg(tmp_path, method="dis"))
     assert (changed.clips_done, changed.pairs_computed) == (1, 2)
-    assert flow_signature(p) != sig_f and json.loads(flow_signature(p))["method"] == "dis"
-    assert first.signature == sig_f and changed.signature == flow_signature(p)
+    assert read_header(p).flow_signature != sig_f and json.loads(read_header(p).flow_signature)["method"] == "dis"
+    assert first.signature == sig_f and changed.signature == read_header(p).flow_signature
 
 
 def test_changed_frames_recompute(tmp_path):
@@ -193,17 +194,17 @@ def test_killed_mid_write_leaves_shards_as_they_were(tmp_path, monkeypatch):
     assert res.ok and res.clips_done == 1 and res.shards_written == 2
 
 
-def test_check_flow_consistent_names_two_disagreeing_shards(tmp_path):
+def test_the_index_names_two_shards_whose_flow_disagrees(tmp_path):
     a = write_track(tmp_path / "x", "video_0001", "a", 0, 3)
     b = write_track(tmp_path / "y", "video_0001", "b", 0, 3)
     c = write_track(tmp_path / "z", "video_0001", "c", 0, 3)
-    assert check_flow_consistent([a, b]) is None
+    assert index_shards([a, b]).flow_signature() is None
     run_flow(cfg(tmp_path / "x"))
     run_flow(cfg(tmp_path / "y"))
     run_flow(cfg(tmp_path / "z", method="dis"))
-    assert check_flow_consistent([a, b]) == flow_signature(a)
-    with pytest.raises(flowmod.FlowMismatch) as e:
-        check_flow_consistent([a, b, c])
+    assert index_shards([a, b]).flow_signature() == read_header(a).flow_signature
+    with pytest.raises(FlowMismatch) as e:
+        index_shards([a, b, c]).flow_signature()
     assert str(a) in str(e.value) and str(c) in str(e.value) and "dis" in str(e.value)
 
 
@@ -336,7 +337,7 @@ def test_sigkill_mid_run_leaves_each_shard_as_it_was_or_complete(tmp_path):
             states.append("as it was")
         else:
             schema.verify_shard(p)
-            assert flow_signature(p) is not None
+            assert read_header(p).flow_signature is not None
             states.append("complete")
     assert "complete" in states and "as it was" in states, states
     res = run_flow(cfg(tmp_path))

@@ -16,9 +16,9 @@ from model.checkpoint import load_checkpoint, model_from_checkpoint
 from model.infer import predict_windows
 from model.metrics import ade, fde
 from model.protocols import PTINET, window_sets
+from model.windows import cut_windows
 from pipeline.atomic import write_text_atomic
-from model.windows import load_windows
-from pipeline.schema import list_shards, open_shard
+from pipeline.shard_index import index_shards, read_tracks
 
 
 def main() -> None:
@@ -27,15 +27,14 @@ def main() -> None:
     parser.add_argument("checkpoints", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
-    shards = list_shards(args.shards)
-    with open_shard(shards[0]) as f:
-        fps = float(f.attrs["fps"])
+    index = index_shards(args.shards)
+    tracks, fps = read_tracks(index), index.fps()
     models = [model_from_checkpoint(load_checkpoint(c)) for c in args.checkpoints]
     names = [c.parent.name for c in args.checkpoints]
     lines = ["| horizon | windows | " + " | ".join(f"{n} ADE / FDE" for n in names) + " | mean of the boxes ADE / FDE |",
              "|---|---|" + "---|" * (len(names) + 1)]
     for ws in window_sets(PTINET, fps):
-        w = load_windows(shards, ws.spec, scheme="default", split="val")
+        w = cut_windows(tracks, ws.spec, scheme="default", split="val")
         preds = [predict_windows(m, cfg, w, horizon=ws.spec.horizon).boxes for m, cfg in models]
         cells = [f"{ade(p, w.future_boxes):.2f} / {fde(p, w.future_boxes):.2f}" for p in (*preds, np.mean(preds, axis=0))]
         lines.append(f"| {ws.label} | {len(w)} | " + " | ".join(cells) + " |")
