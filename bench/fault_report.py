@@ -4,7 +4,9 @@ For each stage (``tests/faultkit.py`` scenarios: the built-in sample through
 ``ptinet-prep extract`` and ``ptinet-prep flow --method dis``, a tiny model
 through ``ptinet train``) it
 
-- SIGKILLs a CLI run at a random moment of its work, for ``--seeds`` seeds;
+- SIGKILLs a CLI run at ``--moments`` random moments of its work for each of
+  ``--seeds`` seeds (each a delay drawn uniformly over the uninterrupted run's
+  duration, ``random.Random(f"{seed}/{moment}")``);
 - makes a CLI run exit just before, and just after, each of its commits (every
   ``os.replace``: shards, resume records, checkpoints, logs), all of them;
 
@@ -15,8 +17,8 @@ shard (is it named by ``verify``, and replaced by a rerun?) and runs the parser
 fuzzing campaign of ``tests/test_fuzz_parsers.py`` and ``tests/test_xmlio.py``.
 Prints Markdown tables; asserts nothing.
 
-Run: ``python bench/fault_report.py [--seeds 5] [--stages extract,flow,train] [--fuzz-examples 200]``
-(about 10 minutes on a busy 2-core CPU with the defaults).
+Run: ``python bench/fault_report.py [--seeds 3] [--moments 20] [--stages extract,flow,train] [--fuzz-examples 200]``
+(about 40 minutes on a busy 2-core CPU with the defaults); one line per fault goes to stderr.
 """
 from __future__ import annotations
 
@@ -51,13 +53,19 @@ def _kind(fault: str) -> str:
     return re.sub(r" \d+(/\d+)?$", "", fault.replace("commit", "each commit"))
 
 
-def inject(stage: str, work: Path, seeds: int) -> tuple[list, float]:
+def _logged(outcome):
+    """``outcome``, after a progress line on stderr."""
+    print(f"{outcome.stage}: {outcome.fault}: {'recovered' if outcome.recovered else 'NOT RECOVERED'}",
+          file=sys.stderr, flush=True)
+    return outcome
+
+
+def inject(stage: str, work: Path, seeds: int, moments: int) -> tuple[list, float]:
     scn = SCENARIOS[stage](work)
-    outcomes = [random_kill(scn, seed) for seed in range(seeds)]
+    outcomes = [_logged(random_kill(scn, seed, moment)) for seed in range(seeds) for moment in range(moments)]
     total = count_commits(scn.group, scn.args(scn.fresh()))
-    for n in range(1, total + 1):
-        for mode in ("before", "after"):
-            outcomes.append(commit_crash(scn, n, mode=mode, total=total))
+    outcomes += [_logged(commit_crash(scn, n, mode=mode, total=total))
+                 for n in range(1, total + 1) for mode in ("before", "after")]
     return outcomes, scn.duration_s
 
 
@@ -151,7 +159,8 @@ def fuzz(examples: int) -> list[str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=5, help="random SIGKILLs per stage")
+    ap.add_argument("--seeds", type=int, default=3, help="seeds of the random SIGKILLs")
+    ap.add_argument("--moments", type=int, default=20, help="random SIGKILLs per seed and stage")
     ap.add_argument("--stages", default="extract,flow,train", help="comma-separated, of extract, flow, train")
     ap.add_argument("--fuzz-examples", type=int, default=200, help="hypothesis examples per fuzz test (0: skip)")
     args = ap.parse_args()
@@ -164,10 +173,13 @@ def main() -> None:
     head = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=REPO, capture_output=True, text=True)
     print(f"# Fault report ({os.cpu_count()}-core CPU, torch {torch.__version__}, commit "
           f"{head.stdout.strip() or 'unknown'}, load average {os.getloadavg()[0]:.1f} at start)\n")
+    print(f"SIGKILL at a random moment: {args.moments} moments x {args.seeds} seeds = "
+          f"{args.moments * args.seeds} per stage (`--seeds {args.seeds} --moments {args.moments}`); "
+          f"exit before/after each commit: every commit of the stage.\n")
     outcomes, durations = [], {}
     with tempfile.TemporaryDirectory(prefix="ptinet_faults_") as tmp:
         for stage in stages:
-            got, durations[stage] = inject(stage, Path(tmp) / stage, args.seeds)
+            got, durations[stage] = inject(stage, Path(tmp) / stage, args.seeds, args.moments)
             outcomes += got
         print("\n".join(fault_table(outcomes)))
         print("\nUninterrupted run (in process): " + ", ".join(f"{s} {d:.1f} s" for s, d in durations.items()))

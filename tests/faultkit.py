@@ -386,12 +386,16 @@ class TrainScenario(_Scenario):
         return not diffs, "; ".join(diffs), temps
 
 
-def random_kill(scn: _Scenario, seed: int) -> Outcome:
-    """SIGKILL a CLI run of ``scn`` at a random moment of its work, rerun it in-process, compare."""
+def random_kill(scn: _Scenario, seed: int, moment: int = 0) -> Outcome:
+    """SIGKILL a CLI run of ``scn`` at a random moment of its work, rerun it in-process, compare.
+
+    The delay is uniform over the uninterrupted run's duration, drawn from
+    ``random.Random(f"{seed}/{moment}")``: moments 0, 1, ... of one seed are
+    independent draws, the same on every run."""
     out = scn.fresh()
-    delay = random.Random(seed).uniform(0, scn.duration_s)
+    delay = random.Random(f"{seed}/{moment}").uniform(0, scn.duration_s)
     landed, used = sigkill_landing(cli_command(scn.group, *scn.args(out)), started=scn.started(out), delay_s=delay)
-    return _finish(scn, out, f"SIGKILL {used:.2f} s into the work (seed {seed})", landed)
+    return _finish(scn, out, f"SIGKILL {used:.2f} s into the work (seed {seed}, moment {moment})", landed)
 
 
 def commit_crash(scn: _Scenario, n: int, *, mode: str, only: str = "", total: int | None = None) -> Outcome:

@@ -5,9 +5,10 @@ or ``os._exit`` just before/after its n-th ``os.replace``; see
 ``tests/faultkit.py``); the rerun must end with exactly the outputs of an
 uninterrupted run: the same shard set with the same content checksums, or for
 the trainer the same parameters in ``last.pt`` and ``best.pt`` and the same
-``metrics.jsonl``. One seed per stage runs by default; ``-m slow`` runs more
-seeds and every commit point. ``python bench/fault_report.py`` prints the
-table of all of them.
+``metrics.jsonl``. One random moment per stage runs by default; ``-m slow``
+runs four more (seeds 0-2, moments 0-1) and every commit point.
+``python bench/fault_report.py`` prints the table of all of them, with 20
+moments for each of 3 seeds.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from model.train import run_train
 from model_shards import make_shards
 from pipeline.schema import ShardError, list_shards
 
-SLOW_SEEDS = [1, 2, 3, 4]
+SLOW_KILLS = [(1, 0), (2, 0), (0, 1), (1, 1)]  # (seed, moment) beyond the default (0, 0)
 
 
 def assert_recovered(outcome) -> None:
@@ -36,10 +37,10 @@ def assert_recovered(outcome) -> None:
 
 # --- every stage ---------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in SLOW_SEEDS)])
+@pytest.mark.parametrize("seed, moment", [(0, 0), *(pytest.param(*k, marks=pytest.mark.slow) for k in SLOW_KILLS)])
 @pytest.mark.parametrize("scenario", ["extract_scn", "flow_scn", "train_scn"])
-def test_killed_at_a_random_moment_reruns_to_the_same_outputs(request, scenario, seed):
-    assert_recovered(random_kill(request.getfixturevalue(scenario), seed))
+def test_killed_at_a_random_moment_reruns_to_the_same_outputs(request, scenario, seed, moment):
+    assert_recovered(random_kill(request.getfixturevalue(scenario), seed, moment))
 
 
 @pytest.mark.slow
