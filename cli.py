@@ -150,7 +150,7 @@ def verify_cmd(out, progress):
 @click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="A torchvision RAFT state dict [default: torchvision's cached file under $TORCH_HOME/hub/"
                    "checkpoints]. Nothing is downloaded.")
-@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--device", default="cpu", show_default=True, help="Where RAFT runs: cpu, cuda, cuda:N or auto.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=4, show_default=True, help="Frame pairs per RAFT call.")
 @click.option("--num-flow-updates", type=click.IntRange(min=1), default=12, show_default=True,
               help="RAFT refinement iterations (12 as in torchvision; fewer is faster and coarser).")

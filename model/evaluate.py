@@ -19,13 +19,14 @@ import numpy as np
 from tqdm import tqdm
 
 from data_manifest import SPLITS
+from pipeline.device import resolve_device
 from pipeline.resume import sha256_file
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
 
 from . import baselines as B
 from . import metrics as M
 from .checkpoint import load_checkpoint, model_from_checkpoint
-from .infer import predict_windows, resolve_device
+from .infer import predict_windows
 from .protocols import DEFAULT_SPLIT_SCHEME, WindowSet, get_protocol, window_sets
 from .windows import Windows, cut_windows
 

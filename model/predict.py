@@ -24,13 +24,14 @@ import h5py
 import numpy as np
 
 from pipeline.atomic import atomic_path
+from pipeline.device import resolve_device
 from pipeline.resume import sha256_file
 from pipeline.schema import list_shards
 from pipeline.shard_index import index_shards, read_tracks
 
 from .checkpoint import load_checkpoint, model_from_checkpoint
 from .evaluate import MethodOutput, portable_path
-from .infer import predict_windows, resolve_device
+from .infer import predict_windows
 from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")

@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 import data_manifest
 from pipeline.atomic import write_json_atomic, write_text_atomic
+from pipeline.device import resolve_device
 from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 
 from . import metrics
@@ -35,7 +36,7 @@ from .augment import check_mirrorable, mirror, side_swaps
 from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
-from .infer import batch_to, batches, resolve_device
+from .infer import batch_to, batches
 from .network import PTINet, ptinet_loss
 from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 

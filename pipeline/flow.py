@@ -32,13 +32,13 @@ import torchvision
 from tqdm import tqdm
 
 from . import schema
+from .device import resolve_device
 from .raft import RAFT_MODELS, RaftFlow, require_weights
 from .resume import ResumeLog, hash_inputs, sha256_file, stage_lock
 from .shard_index import flow_signature_for, read_header
 
 STAGE = "flow"
 METHODS = ("raft", "farneback", "dis")
-DEVICES = ("cpu", "cuda")
 FARNEBACK_PARAMS = {"pyr_scale": 0.5, "levels": 3, "winsize": 15, "iterations": 3, "poly_n": 5, "poly_sigma": 1.2}
 DIS_PRESET = "medium"
 _DIS_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
@@ -68,8 +68,7 @@ class FlowConfig:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.model not in RAFT_MODELS:
             raise ValueError(f"model must be one of {', '.join(RAFT_MODELS)}, got {self.model!r}")
-        if self.device not in DEVICES:
-            raise ValueError(f"device must be one of {', '.join(DEVICES)}, got {self.device!r}")
+        resolve_device(self.device)
         for name in ("batch_size", "num_flow_updates"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -148,15 +147,13 @@ def _gray(rgb: np.ndarray) -> np.ndarray:
 
 def build_estimator(config: FlowConfig):
     """The estimator for ``config``; for RAFT this finds and loads the weights or raises MissingWeights."""
-    if config.device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device cuda requested but torch sees no CUDA device; use --device cpu")
     if config.method == "farneback":
         return FarnebackFlow()
     if config.method == "dis":
         return DISFlow()
     weights = require_weights(config.model, config.weights)
     return TorchRaftFlow(model=config.model, weights=weights, num_flow_updates=config.num_flow_updates,
-                         device=config.device)
+                         device=resolve_device(config.device))
 
 
 @dataclass

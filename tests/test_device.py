@@ -1,0 +1,27 @@
+"""pipeline/device.py: one parser of device names, with one message, for every command."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from pipeline.device import resolve_device
+from pipeline.flow import FlowConfig
+
+
+def test_names():
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+
+
+@pytest.mark.parametrize("bad", ["tpu", "gpu", "mps"])
+def test_bad_names_say_what_is_expected(bad):
+    with pytest.raises(ValueError, match=f"device must be auto, cpu, cuda or cuda:N, got '{bad}'"):
+        resolve_device(bad)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal on a machine without CUDA")
+def test_cuda_without_a_gpu_is_refused_by_every_stage():
+    with pytest.raises(ValueError, match="'cuda' asked for but CUDA is not available"):
+        resolve_device("cuda")
+    with pytest.raises(ValueError, match="'cuda:1' asked for but CUDA is not available"):
+        FlowConfig(device="cuda:1")
