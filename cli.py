@@ -13,7 +13,7 @@ from pathlib import Path
 import click
 
 from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
-                          TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
+                          INPUT_SETS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -300,6 +300,10 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("mirror", help="Mirror half of the training windows left to right (each batch drawn anew).")
 @field_option("drop_crossing_in_obs", "--drop-crossing-obs/--keep-crossing-obs", off="--keep-crossing-in-obs",
               help="Drop windows whose observation already contains crossing (the paper's protocol).")
+@field_option("inputs", type=_choice(INPUT_SETS),
+              help="Input set. observable: boxes, the ego vehicle's motion, frames/flow when the shards have them "
+                   "(what a car has online); annotated: also the annotated behaviour, scene, attributes and "
+                   "appearance groups (which --behaviour/--scene/... then select). Labels are in neither.")
 @field_option("train_all_pedestrians", help="Also train on bystanders (shards from `ptinet-prep extract "
               "--all-pedestrians`): their trajectories, unknown context, no crossing labels. Validation stays "
               "behavioural.")
@@ -471,9 +475,35 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
 @click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True)
 @click.option("--device", default="cpu", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
-def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size, device):
+@click.option("--windows", "windows_file", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Predict the windows this .jsonl lists (row format above), in its order, instead of cutting "
+                   "every window; not with --stride or --split.")
+@click.option("--skip-bad", is_flag=True,
+              help="With --windows: report each bad row (line and reason) on stderr and predict the good rows, "
+                   "instead of stopping at the first bad row.")
+def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size, device, windows_file, skip_bad):
     """Predicted boxes (original pixels) and crossing probabilities for every window of SHARDS
-    (folders or shard files), keyed by clip, pedestrian id and frame numbers."""
+    (folders or shard files), keyed by clip, pedestrian id and frame numbers.
+
+    With --windows FILE.jsonl, only the windows that FILE lists: one JSON
+    object a line with exactly these keys (blank lines are skipped):
+
+    \b
+      {"clip": "video_0001", "ped_id": "0_1_3b", "current_frame": 120}
+
+    clip and ped_id are the dataset's own ids (strings); current_frame is the
+    dataset's own number of the last observed frame. The model observes its
+    own obs_len frames ending there (inclusive) and predicts its horizon after
+    it; the future may run past the end of the track. Any pedestrian in SHARDS
+    may be named (behavioural or not, crossing during the observation or not).
+    The output has one row per input row, in input order, duplicates included:
+    the row's three keys, obs_first_frame, first_future_frame, boxes and
+    crossing_prob. A row that is not such an object (malformed JSON, other or
+    missing keys, other types), or names a clip, pedestrian or frame not
+    in SHARDS, or has fewer than obs_len contiguous annotated frames ending at
+    current_frame, stops the run (exit 2, naming the file, line and reason)
+    unless --skip-bad is given.
+    """
     from pathlib import Path
 
     from model.predict import PredictConfig, run_predict
@@ -481,10 +511,15 @@ def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size
     try:
         result = run_predict(PredictConfig(checkpoint=Path(checkpoint), shards=tuple(map(Path, shards)), out=Path(out),
                                            stride=stride, split=split, split_scheme=split_scheme, batch_size=batch_size,
-                                           device=device))
+                                           device=device, windows=Path(windows_file) if windows_file else None,
+                                           skip_bad=skip_bad))
     except ValueError as e:
         fail(str(e))
-    click.echo(f"{result.windows} windows (observe {result.obs_len}, predict {result.horizon} frames) -> {result.out}")
+    for b in result.skipped:
+        click.echo(f"skipped {windows_file} line {b.line}: {b.reason}", err=True)
+    skipped = f"; {len(result.skipped)} bad row(s) skipped" if windows_file else ""
+    click.echo(f"{result.windows} windows (observe {result.obs_len}, predict {result.horizon} frames) -> {result.out}"
+               f"{skipped}")
 
 
 @main.group("render", context_settings={"help_option_names": ["-h", "--help"]})

@@ -13,11 +13,29 @@ Output by suffix: ``.h5`` (datasets ``clip``, ``ped_id``, ``obs_first_frame``,
 ``checkpoint_sha256``, ``obs_len``, ``horizon``, ``fps``) or ``.jsonl`` (one
 object per window with the same keys). Written to a temporary name, then renamed.
 Entry point: :func:`run_predict`.
+
+With ``windows`` (``ptinet predict --windows FILE.jsonl``) the windows are not
+cut at a stride but read from a list, one JSON object a line with exactly the
+keys :data:`WINDOW_KEYS`: ``clip`` and ``ped_id`` (strings, the dataset's own
+ids) and ``current_frame`` (integer, the dataset's own frame number of the last
+observed frame). The window observes the checkpoint's ``obs_len`` frames ending
+at ``current_frame`` (inclusive) and predicts the horizon after it, so it needs
+``obs_len`` contiguous annotated frames ending there in one segment of that
+pedestrian; its future may run past the track's end (nothing after
+``current_frame`` is read). Any pedestrian in the shards may be named,
+behavioural or not, and a window crossing during its observation is predicted
+like any other. The output has one row per input row in input order
+(duplicates included), with the same keys as above; blank lines are not rows.
+A bad row (malformed JSON, other or missing keys, wrong types, a clip,
+pedestrian or frame not in the shards, too little history) is a ``ValueError``
+naming the file, the line and the reason, or with ``skip_bad`` is listed in
+:attr:`PredictResult.skipped` and left out (:func:`read_window_rows`,
+:func:`listed_windows`).
 """
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
@@ -27,20 +45,23 @@ from pipeline.atomic import atomic_path
 from pipeline.device import resolve_device
 from pipeline.resume import sha256_file
 from pipeline.schema import list_shards
-from pipeline.shard_index import index_shards, read_tracks
+from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
 
 from .checkpoint import load_checkpoint, model_from_checkpoint
 from .evaluate import MethodOutput, portable_path
 from .infer import predict_windows
-from .windows import WindowSpec, Windows, cut_windows, horizon_frames
+from .windows import WindowSpec, Windows, _Columns, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")
+WINDOW_KEYS = ("clip", "ped_id", "current_frame")  # the keys of a --windows row, all required, no others
 
 
 @dataclass(frozen=True)
 class PredictConfig:
     """``shards``: folders of shards and/or shard files. ``stride`` 0 means the checkpoint's ``obs_len``.
-    ``split`` None predicts every window; else only those in ``split`` of ``split_scheme``."""
+    ``split`` None predicts every window; else only those in ``split`` of ``split_scheme``.
+    ``windows``: a .jsonl list of windows to predict instead (see the module docstring; neither
+    ``stride`` nor ``split`` with it); ``skip_bad`` leaves its bad rows out instead of stopping."""
 
     checkpoint: Path
     shards: tuple[Path, ...]
@@ -50,6 +71,8 @@ class PredictConfig:
     split_scheme: str = "default"
     batch_size: int = 256
     device: str = "cpu"
+    windows: Path | None = None
+    skip_bad: bool = False
 
     def __post_init__(self):
         resolve_device(self.device)
@@ -59,14 +82,127 @@ class PredictConfig:
             raise ValueError(f"stride must be >= 0, got {self.stride}")
         if not self.shards:
             raise ValueError("no shards given")
+        if self.windows is None and self.skip_bad:
+            raise ValueError("--skip-bad applies to the rows of --windows only")
+        if self.windows is not None and (self.stride or self.split is not None):
+            raise ValueError("--windows names its windows itself: give neither --stride nor --split with it")
 
 
 @dataclass
 class PredictResult:
+    """``skipped``: the bad rows of ``windows`` left out with ``skip_bad``, by line."""
+
     out: Path
     windows: int
     obs_len: int
     horizon: int
+    skipped: list["BadRow"] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class WindowRow:
+    """One row of a ``--windows`` file: ``line`` (1-based) and the window it names."""
+
+    line: int
+    clip: str
+    ped_id: str
+    current_frame: int
+
+
+@dataclass(frozen=True)
+class BadRow:
+    line: int
+    reason: str
+
+
+def _parse_row(text: str) -> dict:
+    """The row's values by :data:`WINDOW_KEYS`, or ValueError with the reason it is bad."""
+    try:
+        row = json.loads(text)
+    except ValueError as e:
+        raise ValueError(f"malformed JSON ({e})") from None
+    if not isinstance(row, dict):
+        raise ValueError(f"expected a JSON object with keys {', '.join(WINDOW_KEYS)}, got {type(row).__name__}")
+    missing = [k for k in WINDOW_KEYS if k not in row]
+    other = sorted(k for k in row if k not in WINDOW_KEYS)
+    if missing or other:
+        raise ValueError(f"expected exactly the keys {', '.join(WINDOW_KEYS)}"
+                         + (f"; missing {', '.join(missing)}" if missing else "")
+                         + (f"; unexpected {', '.join(map(repr, other))}" if other else ""))
+    for k in ("clip", "ped_id"):
+        if not isinstance(row[k], str) or not row[k]:
+            raise ValueError(f"{k} must be a non-empty string (the dataset's own id), got {row[k]!r}")
+    frame = row["current_frame"]
+    if isinstance(frame, bool) or not isinstance(frame, int):
+        raise ValueError(f"current_frame must be an integer frame number, got {frame!r}")
+    return row
+
+
+def read_window_rows(path: Path) -> tuple[list[WindowRow], list[BadRow]]:
+    """The rows of a ``--windows`` file in order, and its malformed rows (line, reason); blank lines are not rows."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read the windows file ({e.strerror or e})") from None
+    rows, bad = [], []
+    for line, raw in enumerate(data.splitlines(), start=1):
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            bad.append(BadRow(line, f"not UTF-8 text ({e.reason} at byte {e.start})"))
+            continue
+        if not text.strip():
+            continue
+        try:
+            r = _parse_row(text)
+        except ValueError as e:
+            bad.append(BadRow(line, str(e)))
+            continue
+        rows.append(WindowRow(line, r["clip"], r["ped_id"], r["current_frame"]))
+    return rows, bad
+
+
+def _ranges(tracks: list[ShardTrack]) -> str:
+    return ", ".join(f"{int(t.segment.frames[0])}-{int(t.segment.frames[-1])}" for t in tracks)
+
+
+def listed_windows(index: ShardIndex, rows: list[WindowRow], spec: WindowSpec) -> tuple[Windows, list[BadRow]]:
+    """The window of every row (in order, duplicates included) from the shards of ``index``, and the rows
+    that name no window there (line, reason). Only the named pedestrians' shards are read."""
+    peds: dict[str, set[str]] = {}
+    for h in index:
+        peds.setdefault(h.clip, set()).add(h.ped_id)
+    wanted = {(r.clip, r.ped_id) for r in rows}
+    segments: dict[tuple[str, str], list[ShardTrack]] = {}
+    for t in read_tracks([h for h in index if (h.clip, h.ped_id) in wanted]):
+        segments.setdefault((t.header.clip, t.header.ped_id), []).append(t)
+    for ts in segments.values():
+        ts.sort(key=lambda t: int(t.segment.frames[0]) if len(t.segment.frames) else 0)
+    m = spec.obs_len
+    cols, headers, bad = _Columns(), {}, []
+    for r in rows:
+        if r.clip not in peds:
+            bad.append(BadRow(r.line, f"no clip {r.clip!r} in the shards"))
+            continue
+        if r.ped_id not in peds[r.clip]:
+            bad.append(BadRow(r.line, f"no pedestrian {r.ped_id!r} in clip {r.clip!r} in the shards"))
+            continue
+        ts = segments[(r.clip, r.ped_id)]
+        track = next((t for t in ts if len(t.segment.frames)
+                      and int(t.segment.frames[0]) <= r.current_frame <= int(t.segment.frames[-1])), None)
+        if track is None:
+            bad.append(BadRow(r.line, f"frame {r.current_frame} is not annotated for pedestrian {r.ped_id!r} of clip "
+                                      f"{r.clip!r} (annotated frames: {_ranges(ts)})"))
+            continue
+        i = r.current_frame - int(track.segment.frames[0])  # a segment's frame numbers are consecutive
+        if i + 1 < m:
+            bad.append(BadRow(r.line, f"too little history: pedestrian {r.ped_id!r} of clip {r.clip!r} has {i + 1} "
+                                      f"contiguous annotated frame(s) up to frame {r.current_frame} (its segment "
+                                      f"starts at frame {int(track.segment.frames[0])}); the model observes {m}"))
+            continue
+        cols.add(track, i - m + 1, spec)
+        headers[str(track.header.path)] = track.header
+    return cols.stack(spec, dropped=0, headers=headers), bad
 
 
 def collect_shards(paths: tuple[Path, ...]) -> list[Path]:
@@ -127,12 +263,36 @@ def run_predict(config: PredictConfig) -> PredictResult:
     horizon = int(ckpt.get("horizon") or horizon_frames(train_config.horizon_s, fps))
     spec = WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=config.stride or train_config.obs_len,
                       drop_crossing_in_obs=train_config.drop_crossing_in_obs)
-    windows = cut_windows(read_tracks(index), spec, scheme=config.split_scheme if config.split else None,
-                          split=config.split)
+    skipped: list[BadRow] = []
+    if config.windows is None:
+        windows = cut_windows(read_tracks(index), spec, scheme=config.split_scheme if config.split else None,
+                              split=config.split)
+    else:
+        windows, skipped = _windows_of_file(config, index, spec)
     p = predict_windows(model, train_config, windows, horizon=horizon, batch_size=config.batch_size)
     out = MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob)
     meta = {"checkpoint": portable_path(config.checkpoint), "checkpoint_sha256": sha256_file(Path(config.checkpoint)),
             "obs_len": spec.obs_len, "horizon": horizon, "fps": fps, "stride": spec.stride,
             "units": "boxes [x1, y1, x2, y2] in original-image pixels; crossing_prob per future step"}
+    if config.windows is not None:
+        meta.update(windows_file=portable_path(config.windows), skipped_rows=len(skipped))
+        del meta["stride"]
     write_predictions(config.out, windows, out, meta=meta)
-    return PredictResult(out=Path(config.out), windows=len(windows), obs_len=spec.obs_len, horizon=horizon)
+    return PredictResult(out=Path(config.out), windows=len(windows), obs_len=spec.obs_len, horizon=horizon,
+                         skipped=skipped)
+
+
+def _windows_of_file(config: PredictConfig, index: ShardIndex, spec: WindowSpec) -> tuple[Windows, list[BadRow]]:
+    """The windows of ``config.windows`` and its bad rows by line; a bad row is a ValueError unless ``skip_bad``."""
+    rows, bad = read_window_rows(config.windows)
+    windows, unknown = listed_windows(index, rows, spec)
+    bad = sorted(bad + unknown, key=lambda b: b.line)
+    if bad and not config.skip_bad:
+        more = f" (and {len(bad) - 1} more bad row(s))" if len(bad) > 1 else ""
+        raise ValueError(f"{config.windows} line {bad[0].line}: {bad[0].reason}{more}; "
+                         "--skip-bad predicts the good rows and lists the bad")
+    if not len(windows):
+        raise ValueError(f"{config.windows}: no window to predict"
+                         + (f" ({len(bad)} bad row(s), first at line {bad[0].line}: {bad[0].reason})" if bad else
+                            " (the file has no rows)"))
+    return windows, bad

@@ -1,5 +1,6 @@
 """Predictions of a tiny trained checkpoint, keyed by clip, pedestrian and frame, in .h5 and .jsonl."""
 import json
+import re
 
 import h5py
 import numpy as np
@@ -76,3 +77,165 @@ def test_the_command_line(trained, tmp_path):
     assert len((tmp_path / "p.jsonl").read_text().splitlines()) == 2
     bad = CliRunner().invoke(main, ["predict", str(ckpt), str(shards), "--out", str(tmp_path / "p.csv")])
     assert bad.exit_code == 2 and "must end in .h5 or .jsonl" in bad.output
+
+
+# --- --windows: the windows a .jsonl lists, in its order -----------------------------------------
+
+def _write_rows(path, rows):
+    """``rows``: dicts (written as JSON) or strings (written as they are), one a line."""
+    path.write_text("".join((r if isinstance(r, str) else json.dumps(r)) + "\n" for r in rows))
+    return path
+
+
+def _row(i, frame):
+    return {"clip": f"video_{i + 1:04d}", "ped_id": f"0_{i}_{i}b", "current_frame": frame}
+
+
+def test_windows_rows_in_equal_rows_out(trained, tmp_path):
+    shards, ckpt = trained
+    rows = [_row(2, 40), _row(0, 25), _row(3, 89), _row(0, 25), _row(1, 44), _row(2, 40)]
+    src = _write_rows(tmp_path / "w.jsonl", [*rows[:3], "", *rows[3:]])  # a blank line is not a row
+    res = run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "p.jsonl", windows=src))
+    assert res.windows == len(rows) and res.skipped == []
+    out = [json.loads(line) for line in (tmp_path / "p.jsonl").read_text().splitlines()]
+    assert [{k: r[k] for k in ("clip", "ped_id", "current_frame")} for r in out] == rows
+    assert all(r["obs_first_frame"] == r["current_frame"] - 15 and r["first_future_frame"] == r["current_frame"] + 1
+               for r in out)
+    assert out[0] == out[5] and out[1] == out[3]  # equal rows in, equal rows out
+    # frame 89 is the track's last: no future is annotated, the history is, so it is predicted
+    assert np.isfinite(out[2]["boxes"]).all() and len(out[2]["boxes"]) == 45 and len(out[2]["crossing_prob"]) == 45
+
+    # the same windows as `ptinet predict` without --windows cuts them (stride 1: every start)
+    run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "every.h5", stride=1))
+    run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "listed.h5", windows=src))
+    with h5py.File(tmp_path / "every.h5") as e, h5py.File(tmp_path / "listed.h5") as w:
+        key = list(zip([c.decode() for c in e["clip"][()]], [p.decode() for p in e["ped_id"][()]],
+                       e["obs_first_frame"][()].tolist()))
+        assert [c.decode() for c in w["clip"][()]] == [r["clip"] for r in rows]
+        np.testing.assert_array_equal(w["current_frame"][()], [r["current_frame"] for r in rows])
+        assert w.attrs["skipped_rows"] == 0 and w.attrs["obs_len"] == 16
+        compared = 0
+        for i, r in enumerate(rows):
+            k = (r["clip"], r["ped_id"], r["current_frame"] - 15)
+            if k not in key:  # frame 89: its future runs past the track's end, and cut_windows never cuts it
+                continue
+            j = key.index(k)
+            np.testing.assert_allclose(w["boxes"][i], e["boxes"][j], rtol=0, atol=1e-6)
+            np.testing.assert_allclose(w["crossing_prob"][i], e["crossing_prob"][j], rtol=0, atol=1e-6)
+            compared += 1
+        assert compared == 5
+
+
+BAD_ROWS = [
+    ({"clip": "video_0099", "ped_id": "0_0_0b", "current_frame": 40}, "no clip 'video_0099' in the shards"),
+    ({"clip": "video_0001", "ped_id": "0_9_9b", "current_frame": 40}, "no pedestrian '0_9_9b' in clip 'video_0001'"),
+    (_row(0, 90), r"frame 90 is not annotated for pedestrian '0_0_0b' of clip 'video_0001' "
+                  r"\(annotated frames: 10-89\)"),
+    (_row(0, 5), "frame 5 is not annotated"),
+    (_row(0, 20), r"too little history: .* has 11 contiguous annotated frame\(s\) up to frame 20 .* observes 16"),
+    ('{"clip": "video_0001", "ped_id": "0_0_0b", "current_frame": 40', "malformed JSON"),
+    ('[1, 2, 3]', "expected a JSON object"),
+    ({"clip": "video_0001", "ped_id": "0_0_0b"},
+     "expected exactly the keys clip, ped_id, current_frame; missing current_frame"),
+    ({**_row(0, 40), "frame": 40}, "expected exactly the keys clip, ped_id, current_frame; unexpected 'frame'"),
+    ({"clip": "video_0001", "ped_id": 0, "current_frame": 40}, "ped_id must be a non-empty string"),
+    ({**_row(0, 40), "current_frame": 40.5}, "current_frame must be an integer"),
+    ({**_row(0, 40), "current_frame": True}, "current_frame must be an integer"),
+]
+
+
+@pytest.mark.parametrize("bad,reason", BAD_ROWS)
+def test_a_bad_row_stops_the_run_naming_file_line_and_reason(trained, tmp_path, bad, reason):
+    shards, ckpt = trained
+    src = _write_rows(tmp_path / "w.jsonl", [_row(0, 40), bad, _row(1, 40)])
+    with pytest.raises(ValueError, match=rf"w\.jsonl line 2: {reason}.*--skip-bad") as e:
+        run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "p.jsonl", windows=src))
+    assert "more bad row" not in str(e.value)
+    assert not (tmp_path / "p.jsonl").exists()
+
+
+def test_skip_bad_lists_every_bad_row_and_predicts_the_good(trained, tmp_path):
+    shards, ckpt = trained
+    bad = [b for b, _ in BAD_ROWS]
+    good = [_row(1, 30), _row(3, 60)]
+    src = _write_rows(tmp_path / "w.jsonl", [good[0], *bad, good[1]])
+    with pytest.raises(ValueError, match=rf"line 2: {BAD_ROWS[0][1]} \(and {len(bad) - 1} more bad row\(s\)\)"):
+        run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "p.jsonl", windows=src))
+    res = run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "p.jsonl", windows=src,
+                                    skip_bad=True))
+    assert res.windows == 2
+    assert [b.line for b in res.skipped] == list(range(2, 2 + len(bad)))
+    for b, (_, reason) in zip(res.skipped, BAD_ROWS):
+        assert re.search(reason, b.reason), (b.reason, reason)
+    out = [json.loads(line) for line in (tmp_path / "p.jsonl").read_text().splitlines()]
+    assert [{k: r[k] for k in ("clip", "ped_id", "current_frame")} for r in out] == good
+    # nothing good left: an error, not an empty file
+    only_bad = _write_rows(tmp_path / "bad.jsonl", bad[:2])
+    with pytest.raises(ValueError, match=r"bad\.jsonl: no window to predict \(2 bad row\(s\), first at line 1"):
+        run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "q.jsonl", windows=only_bad,
+                                  skip_bad=True))
+    with pytest.raises(ValueError, match="the file has no rows"):
+        run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "q.jsonl",
+                                  windows=_write_rows(tmp_path / "empty.jsonl", ["", " "])))
+    assert not (tmp_path / "q.jsonl").exists()
+
+
+def test_history_is_counted_within_one_segment(trained, tmp_path):
+    """A pedestrian annotated in frames 10-49 and 60-99 (two segments, two shards): frame 55 is in the gap,
+    frame 65 has only 6 frames of its own segment behind it, frame 75 has 16."""
+    import dataclasses
+
+    import data_manifest
+    from model_shards import make_segment
+    from pipeline.record import PER_FRAME_GROUPS
+    from pipeline.schema import shard_relpath, write_shard
+
+    shards, ckpt = trained
+    manifest = data_manifest.load("jaad")
+    columns = {g: list(manifest.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")}
+    rng = np.random.default_rng(1)
+    paths = []
+    for k, first in enumerate((10, 60)):
+        seg = make_segment(rng, manifest, clip="video_0100", ped="0_100_9b", length=40, split="test")
+        seg = dataclasses.replace(seg, segment=k, frames=np.arange(first, first + 40, dtype=np.int32))
+        path = tmp_path / "gap" / shard_relpath(seg.dataset, seg.clip, seg.ped_id, seg.segment)
+        write_shard(path, seg, columns=columns, manifest_version=manifest.version)
+        paths.append(path)
+    row = {"clip": "video_0100", "ped_id": "0_100_9b"}
+    src = _write_rows(tmp_path / "w.jsonl", [{**row, "current_frame": f} for f in (55, 65, 75, 49)])
+    res = run_predict(PredictConfig(checkpoint=ckpt, shards=(tmp_path / "gap", shards), out=tmp_path / "p.jsonl",
+                                    windows=src, skip_bad=True))
+    assert res.windows == 2
+    assert [(b.line, b.reason) for b in res.skipped] == [
+        (1, "frame 55 is not annotated for pedestrian '0_100_9b' of clip 'video_0100' "
+            "(annotated frames: 10-49, 60-99)"),
+        (2, "too little history: pedestrian '0_100_9b' of clip 'video_0100' has 6 contiguous annotated frame(s) up to "
+            "frame 65 (its segment starts at frame 60); the model observes 16")]
+    out = [json.loads(line) for line in (tmp_path / "p.jsonl").read_text().splitlines()]
+    assert [(r["current_frame"], r["obs_first_frame"]) for r in out] == [(75, 60), (49, 34)]
+
+
+def test_windows_on_the_command_line(trained, tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    shards, ckpt = trained
+    src = _write_rows(tmp_path / "w.jsonl", [_row(0, 40), _row(0, 20), "not json", _row(1, 40)])
+    args = ["predict", str(ckpt), str(shards), "--out", str(tmp_path / "p.jsonl"), "--windows", str(src)]
+    bad = CliRunner().invoke(main, args)
+    assert bad.exit_code == 2, bad.output
+    assert "w.jsonl line 2: too little history" in bad.stderr and "(and 1 more bad row(s))" in bad.stderr
+    assert not (tmp_path / "p.jsonl").exists()
+    ok = CliRunner().invoke(main, [*args, "--skip-bad"])
+    assert ok.exit_code == 0, ok.output
+    assert "w.jsonl line 2: too little history" in ok.stderr and "w.jsonl line 3: malformed JSON" in ok.stderr
+    assert "2 windows (observe 16, predict 45 frames)" in ok.stdout and "2 bad row(s) skipped" in ok.stdout
+    assert len((tmp_path / "p.jsonl").read_text().splitlines()) == 2
+    both = CliRunner().invoke(main, [*args, "--stride", "4"])
+    assert both.exit_code == 2 and "neither --stride nor --split" in both.output
+    alone = CliRunner().invoke(main, ["predict", str(ckpt), str(shards), "--out", str(tmp_path / "q.jsonl"),
+                                      "--skip-bad"])
+    assert alone.exit_code == 2 and "--skip-bad applies to the rows of --windows only" in alone.output
+    helptext = CliRunner().invoke(main, ["predict", "--help"]).output
+    assert '"current_frame"' in helptext and "--skip-bad" in helptext and "--windows" in helptext
