@@ -233,6 +233,9 @@ class LogisticIntention:
 
 
 INTENTION = {"majority_class": MajorityClass, "logistic_regression": LogisticIntention}
+# The input set each intention baseline needs (the trajectory ones read boxes alone: observable).
+# The majority class reads nothing but the training labels' prior; the regression reads every observed group.
+INTENTION_INPUTS = {"majority_class": "observable", "logistic_regression": "annotated"}
 BASELINES = (*TRAJECTORY, *INTENTION)
 
 

@@ -22,6 +22,13 @@ DECODER_FEATURES = ("start", "every_step")
 FLOW_BACKBONES = ("resnet50", "resnet18")
 FLOW_TEMPORALS = ("mean", "lstm")
 TRAJECTORY_LOSSES = ("rmse", "displacement")
+# Which inputs a model may read. Every set reads the tracked boxes (and their velocities) and, where the
+# shards have them, frames and flow. `observable` adds only what a vehicle has online: its own motion
+# (JAAD's vehicle actions, PIE's OBD). `annotated` adds the annotated behaviour, scene, attributes and
+# appearance groups. A label, or anything derived from one (crossing, crossing point, intention), is in
+# neither: the data manifests keep them out of every group (tests/test_config.py checks it).
+INPUT_SETS = {"observable": ("ego",), "annotated": ("ego", "behaviour", "scene", "attributes", "appearance")}
+ANNOTATED_GROUPS = tuple(g for g in INPUT_SETS["annotated"] if g not in INPUT_SETS["observable"])
 
 
 @dataclass(frozen=True)
@@ -106,6 +113,11 @@ class ModelConfig:
     def active(self, group: str) -> bool:
         return getattr(self, f"use_{group}") and self.width(group) > 0
 
+    @property
+    def input_set(self) -> str:
+        """The smallest of :data:`INPUT_SETS` holding every group this model reads: what it needs to run."""
+        return "annotated" if any(self.active(g) for g in ANNOTATED_GROUPS) else "observable"
+
 @dataclass(frozen=True)
 class LossConfig:
     """``loss = lambda_traj * (beta * KL + traj + lambda_recon * recon) + lambda_int * BCE``.
@@ -162,6 +174,9 @@ class TrainConfig:
     ``train_min_horizon_s`` > 0 (multi-horizon training) also trains on windows
     whose future has only that many seconds left, scored on the steps they have;
     0 means ``horizon_s``. Validation windows always have the whole horizon.
+    ``inputs`` names the input set (:data:`INPUT_SETS`): ``observable``
+    turns every annotated group off whatever ``model.use_*`` say;
+    ``annotated`` leaves them to ``model.use_*``.
     ``train_all_pedestrians`` also trains on the shards' bystanders (JAAD
     ``ped``, written by ``ptinet-prep extract --all-pedestrians``): their
     trajectories, with unknown context and no crossing labels. Validation
@@ -180,6 +195,7 @@ class TrainConfig:
     val_stride: int = 0
     best_by: str = "val_loss"
     drop_crossing_in_obs: bool = True
+    inputs: str = "annotated"
     train_all_pedestrians: bool = False
     mirror: bool = False
     epochs: int = 200
@@ -207,6 +223,8 @@ class TrainConfig:
         for name in ("val_stride", "threads", "workers", "max_batches"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.inputs not in INPUT_SETS:
+            raise ValueError(f"TrainConfig.inputs: expected one of {tuple(INPUT_SETS)}, got {self.inputs!r}")
         if self.best_by not in BEST_BY:
             raise ValueError(f"TrainConfig.best_by: expected one of {BEST_BY}, got {self.best_by!r}")
         if not self.lr > 0:

@@ -93,6 +93,7 @@ class Method:
     predict: Callable[[Windows], MethodOutput]
     fit: Callable[[Windows], None] = lambda train: None
     needs_train: bool = False
+    inputs: str = "observable"  # the input set (model.config.INPUT_SETS) the method needs
 
 
 @dataclass
@@ -164,7 +165,8 @@ def baseline_methods(names: tuple[str, ...]) -> list[Method]:
         else:
             model = B.INTENTION[name]()
             methods.append(Method(name, "baseline", lambda w, m=model: MethodOutput(crossing_prob=m.predict(w)),
-                                  fit=lambda train, m=model: m.fit(train), needs_train=True))
+                                  fit=lambda train, m=model: m.fit(train), needs_train=True,
+                                  inputs=B.INTENTION_INPUTS[name]))
     return methods
 
 
@@ -180,12 +182,12 @@ def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, c
         p = predict_windows(model, config, w, horizon=w.spec.horizon, samples=samples, batch_size=batch_size, seed=seed)
         return MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob, sampled_boxes=p.sampled_boxes)
 
-    return Method(f"ptinet[{Path(path).stem}]", "checkpoint", predict)
+    return Method(f"ptinet[{Path(path).stem}]", "checkpoint", predict, inputs=model.config.input_set)
 
 
 def score(method: Method, out: MethodOutput, windows: Windows, ws: WindowSet, *, samples: int, threshold: float) -> list[dict]:
     """Result rows of one method on one window set: deterministic, and best-of-K when sampled."""
-    base = {"method": method.name, "source": method.source, "window_set": ws.label,
+    base = {"method": method.name, "source": method.source, "inputs": method.inputs, "window_set": ws.label,
             "horizon_frames": ws.spec.horizon, "n_windows": len(windows)}
     truth = windows.future_boxes.astype(np.float64)
     rows = [{**base, "decoding": "deterministic", "threshold": threshold,

@@ -221,8 +221,12 @@ class PTINet(nn.Module):
 
         vel = self.trajectory_decoder(feature, last, horizon, next_box) + base[:, None]
         boxes_norm = last[:, None, :4] + torch.cumsum(vel * self.vel_std, dim=1)
-        first_cross = batch["obs_crossing"][:, -1:].float().clamp(min=0)
-        logits = self.intention_decoder(feature, first_cross, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)
+        # The intention decoder starts from "not crossing", never from the observed crossing label: a
+        # vehicle is not told whether someone is crossing. (Earlier versions fed the last observed label:
+        # always 0 on the ptinet protocol's windows, which drop observations containing crossing, but
+        # not on the pie protocol's.)
+        start = feature.new_zeros(len(feature), 1)
+        logits = self.intention_decoder(feature, start, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)
         return {"boxes": boxes_norm * self._scale(batch), "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
 
 

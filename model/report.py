@@ -18,22 +18,31 @@ from .evaluate import EvaluationResult
 
 PUBLISHED_SOURCE = (
     "Munir & Kucner, 'Context-aware Multi-task Learning for Pedestrian Intent and Trajectory Prediction' "
-    "(PTINet), results tables; the `pie`-protocol rows are other papers' figures as the PTINet paper quotes them "
-    "(BiTraP and SGNet publish best-of-20)."
+    "(PTINet), results tables; the `pie`-protocol rows are other papers' figures as the PTINet paper quotes them. "
+    "BiTraP-NP's are best-of-20; BiTraP-D and SGNet-ED are deterministic (SGNet-ED's JAAD C_MSE of 996 from "
+    "Wang et al., 'Stepwise Goal-Driven Networks for Trajectory Prediction', RA-L 2022)."
 )
 
 _H = ("0.5s", "1.0s", "1.5s")
 
 
+# Input sets of the published methods (model.config.INPUT_SETS): PTINet reads the annotated behaviour,
+# scene and attributes besides frames and optical flow; the trajectory peers read the tracked boxes alone.
+PTINET_INPUTS = "annotated + frames + flow"
+
+
 def _ptinet_row(ade, fde, f1, acc, split="ptinet70 (what the PTINet code uses)"):
-    return {"protocol": "ptinet", "decoding": "deterministic", "split": split,
+    return {"protocol": "ptinet", "decoding": "deterministic", "split": split, "inputs": PTINET_INPUTS,
             "metrics": {**{f"ADE {h}": v for h, v in zip(_H, ade)}, **{f"FDE {h}": v for h, v in zip(_H, fde)},
                         "F1": f1, "accuracy": acc}}
 
 
-def _pie_row(mse, cf_mse, decoding="deterministic"):
+def _pie_row(mse, cf_mse, decoding="deterministic", c_mse=None):
+    metrics = {"MSE@15": mse[0], "MSE@30": mse[1], "MSE@45": mse[2], "CF_MSE": cf_mse}
+    if c_mse is not None:
+        metrics["C_MSE"] = c_mse
     return {"protocol": "pie", "decoding": decoding, "split": "not stated in docs/PROTOCOLS.md",
-            "metrics": {"MSE@15": mse[0], "MSE@30": mse[1], "MSE@45": mse[2], "CF_MSE": cf_mse}}
+            "inputs": "observable (boxes)", "metrics": metrics}
 
 
 # dataset -> method -> row. Numbers as printed in the PTINet paper (see PUBLISHED_SOURCE).
@@ -42,17 +51,17 @@ PUBLISHED: dict[str, dict[str, dict]] = {
         "PTINet": _ptinet_row((11.25, 22.26, 42.05), (20.60, 46.30, 98.23), 0.92, 0.96),
         "Linear": _pie_row((233, 857, 2303), 6111),
         "PIEPredict": _pie_row((110, 399, 1248), 4780),
-        "BiTraP-D": _pie_row((93, 378, 1206), 4565, "best_of_20"),
+        "BiTraP-D": _pie_row((93, 378, 1206), 4565),
         "BiTraP-NP": _pie_row((38, 94, 222), 565, "best_of_20"),
-        "SGNet": _pie_row((82, 328, 1049), 4076, "best_of_20"),
+        "SGNet-ED": _pie_row((82, 328, 1049), 4076, c_mse=996),
     },
     "pie": {
         "PTINet": _ptinet_row((4.246, 9.495, 16.942), (9.012, 23.154, 49.025), 0.965, 0.98),
         "Linear": _pie_row((123, 477, 1365), 3983),
         "PIEPredict": _pie_row((58, 200, 636), 2477),
-        "BiTraP-D": _pie_row((41, 161, 511), 1949, "best_of_20"),
+        "BiTraP-D": _pie_row((41, 161, 511), 1949),
         "BiTraP-NP": _pie_row((23, 48, 102), 261, "best_of_20"),
-        "SGNet": _pie_row((34, 133, 442), 1761, "best_of_20"),
+        "SGNet-ED": _pie_row((34, 133, 442), 1761),
     },
     "titan": {
         "PTINet": _ptinet_row((16.977, 37.786, 56.412), (28.79, 71.596, 115.924), 0.96, 0.975,
@@ -112,12 +121,12 @@ def results_table(result: EvaluationResult) -> str:
     """Our numbers: one row per method, decoding and window set."""
     metrics = list(result.protocol["trajectory_metrics"])
     intention = bool(result.protocol["intention"])
-    header = ["method", "decoding", "window set", "N", *metrics]
+    header = ["method", "inputs", "decoding", "window set", "N", *metrics]
     if intention:
         header += ["threshold"] + [f"{name} ({'step' if level == 'per_step' else 'window'})" for level, name in INTENTION_COLUMNS]
     rows = []
     for r in result.results:
-        row = [r["method"], r["decoding"], r["window_set"], str(r["n_windows"])]
+        row = [r["method"], r.get("inputs", "-"), r["decoding"], r["window_set"], str(r["n_windows"])]
         row += [_fmt(r["trajectory"][m]) if r["trajectory"] else "-" for m in metrics]
         if intention:
             row += [_fmt(r.get("threshold")) if r["intention"] else "-"]
@@ -130,11 +139,11 @@ def results_table(result: EvaluationResult) -> str:
     return title + "\n\n" + _table(header, rows)
 
 
-def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str], dict]:
-    """(method, decoding) -> flat metric dict in the published rows' naming."""
-    out: dict[tuple[str, str], dict] = {}
+def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str, str], dict]:
+    """(method, input set, decoding) -> flat metric dict in the published rows' naming."""
+    out: dict[tuple[str, str, str], dict] = {}
     for r in result.results:
-        flat = out.setdefault((r["method"], r["decoding"]), {})
+        flat = out.setdefault((r["method"], r.get("inputs", "-"), r["decoding"]), {})
         if result.protocol["name"] == "ptinet":
             if r["trajectory"]:
                 for k, v in r["trajectory"].items():
@@ -153,15 +162,16 @@ def comparison_table(result: EvaluationResult) -> str:
     if name == "ptinet":
         columns = [f"ADE {h}" for h in _H] + [f"FDE {h}" for h in _H] + ["F1", "accuracy"]
     else:
-        columns = ["MSE@15", "MSE@30", "MSE@45", "CF_MSE"]
+        columns = ["MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
     split = f"{result.data['split']} of `{result.data['split_scheme']}`"
     rows = []
-    for (method, decoding), flat in _ours_by_method(result).items():
-        rows.append([f"ours: {method}", name, decoding, split, *(_fmt(flat.get(c)) if c in flat else "-" for c in columns)])
+    for (method, inputs, decoding), flat in _ours_by_method(result).items():
+        rows.append([f"ours: {method}", inputs, name, decoding, split,
+                     *(_fmt(flat.get(c)) if c in flat else "-" for c in columns)])
     for method, pub in PUBLISHED.get(dataset, {}).items():
         if pub["protocol"] != name:
             continue
-        rows.append([f"published: {method}", pub["protocol"], pub["decoding"], pub["split"],
+        rows.append([f"published: {method}", pub["inputs"], pub["protocol"], pub["decoding"], pub["split"],
                      *(_fmt(pub["metrics"].get(c)) if c in pub["metrics"] else "-" for c in columns)])
     other = sorted({p["protocol"] for p in PUBLISHED.get(dataset, {}).values()} - {name})
     note = [f"Published figures: {PUBLISHED_SOURCE}"]
@@ -171,7 +181,7 @@ def comparison_table(result: EvaluationResult) -> str:
     if other:
         note.append(f"Published {dataset} rows under the {', '.join(other)} protocol are not comparable with these "
                     f"and are left out; run with `--protocol {other[0]}` to compare with them.")
-    return _table(["method", "protocol", "decoding", "split", *columns], rows) + "\n\n" + "\n".join(f"- {n}" for n in note)
+    return _table(["method", "inputs", "protocol", "decoding", "split", *columns], rows) + "\n\n" + "\n".join(f"- {n}" for n in note)
 
 
 def markdown(result: EvaluationResult) -> str:

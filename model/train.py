@@ -34,7 +34,7 @@ from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 from . import metrics
 from .augment import check_mirrorable, mirror, side_swaps
 from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from .config import ModelConfig, TrainConfig
+from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
 from .infer import batch_to, batches
 from .network import PTINet, ptinet_loss
@@ -153,6 +153,8 @@ def _resolve_model(config: TrainConfig, data: _Data) -> ModelConfig:
         ShardIndex(tuple(headers)).flow_signature()
     arch = {k: v for k, v in config.model.__dict__.items() if not k.endswith("_columns")}
     arch.update(use_frames=use["frames"], use_flow=use["flow"])
+    if config.inputs == "observable":
+        arch.update({f"use_{g}": False for g in ANNOTATED_GROUPS})
     return ModelConfig.for_manifest(data.manifest, **arch)
 
 

@@ -9,8 +9,8 @@ import click
 import pytest
 
 import cli
-from model.config import (BEST_BY, BOX_INPUTS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS, TRAJECTORY_LOSSES,
-                          TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
+from model.config import (BEST_BY, BOX_INPUTS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS, INPUT_SETS,
+                          TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
 
 CLASSES = (TrainConfig, LossConfig, ModelConfig)
 FIELDS = {f.name: f for cls in CLASSES for f in fields(cls) if f.name not in ("loss", "model")}
@@ -67,7 +67,7 @@ def test_choices_are_the_configs():
     choices = {p.name: tuple(p.type.choices) for p in options() if isinstance(p.type, click.Choice)}
     assert choices == {"best_by": BEST_BY, "trajectory": TRAJECTORY_LOSSES, "box_input": BOX_INPUTS,
                        "trajectory_output": TRAJECTORY_OUTPUTS, "decoder_feature": DECODER_FEATURES,
-                       "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS}
+                       "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS, "inputs": tuple(INPUT_SETS)}
 
 
 @pytest.mark.parametrize("args, field, value", [
@@ -80,6 +80,7 @@ def test_choices_are_the_configs():
     (("--loss-horizon", "0.5", "--loss-horizon", "1.0"), "horizons_s", (0.5, 1.0)),
     (("--trajectory-loss", "displacement"), "trajectory", "displacement"),
     (("--hidden", "128"), "hidden", 128),
+    (("--inputs", "observable"), "inputs", "observable"),
 ])
 def test_options_reach_their_field(parse, args, field, value):
     config = parse(*args)

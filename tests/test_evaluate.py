@@ -209,7 +209,7 @@ def test_the_command_line(shards, tmp_path):
     res = CliRunner().invoke(main, ["evaluate", str(shards), "--baseline", "stationary", "--json", str(out),
                                     "--markdown", str(tmp_path / "e.md")])
     assert res.exit_code == 0, res.output
-    assert "| stationary | deterministic | 1.5s |" in res.output
+    assert "| stationary | observable | deterministic | 1.5s |" in res.output
     assert {r["method"] for r in json.loads(out.read_text())["results"]} == {"stationary"}
     assert (tmp_path / "e.md").read_text().startswith("# Evaluation")
     bad = CliRunner().invoke(main, ["evaluate", str(shards), "--split-scheme", "nope"])

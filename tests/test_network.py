@@ -375,3 +375,36 @@ def test_box_input_last_hides_the_position_from_the_encoder(box_input, invariant
     assert torch.allclose(a, b, atol=1e-6) == invariant
     with pytest.raises(ValueError, match="box_input"):
         ModelConfig(box_input="centre")
+
+
+# Labels, and what is derived from them, that no input set may read (issue: input sets).
+LABELS = ("crossing", "cross", "crossing_point", "decision_point", "critical_point", "exp_start_point", "intention",
+          "intention_prob")
+
+
+@pytest.mark.parametrize("dataset", ["jaad", "pie", "titan"])
+def test_no_group_of_any_dataset_holds_a_label(dataset):
+    manifest = data_manifest.load(dataset)
+    for group in ("behaviour", "scene", "ego", "attributes", "appearance"):
+        assert not set(manifest.column_names(group)) & set(LABELS), (dataset, group)
+
+
+@pytest.mark.parametrize("dataset", ["jaad", "pie", "titan"])
+@pytest.mark.parametrize("inputs", ["observable", "annotated"])
+def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs):
+    from model.config import ANNOTATED_GROUPS
+
+    cfg = ModelConfig.for_manifest(data_manifest.load(dataset), **SMALL, use_appearance=True)
+    if inputs == "observable":
+        cfg = replace(cfg, **{f"use_{g}": False for g in ANNOTATED_GROUPS})
+    assert cfg.input_set == inputs
+    torch.manual_seed(0)
+    net = PTINet(config=cfg).eval()
+    batch = fake_batch(cfg)
+    before = net(batch, horizon=15, sample=False)
+    changed = dict(batch, obs_crossing=torch.ones_like(batch["obs_crossing"]),
+                   future_crossing=1 - batch["future_crossing"].clamp(min=0), future_boxes=batch["future_boxes"] * 0)
+    if inputs == "observable":  # every annotated group scrambled: JAAD's motion_direction attribute among them
+        changed.update({g: torch.randn_like(batch[g]) for g in ANNOTATED_GROUPS})
+    after = net(changed, horizon=15, sample=False)
+    assert torch.equal(before["boxes"], after["boxes"]) and torch.equal(before["cross_logit"], after["cross_logit"])

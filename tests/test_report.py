@@ -46,6 +46,8 @@ def test_json_is_strict_and_carries_provenance(result, tmp_path):
     # stationary has no intention; majority on a mostly non-crossing train split predicts 0: recall 0
     rows = {(r["method"], r["window_set"]): r for r in d["results"]}
     assert rows[("stationary", "0.5s")]["intention"] is None
+    assert rows[("stationary", "0.5s")]["inputs"] == "observable"
+    assert rows[("majority_class", "1.5s")]["inputs"] == "observable"
     assert rows[("majority_class", "1.5s")]["intention"]["per_step"]["recall"] == 0.0
     assert not list(tmp_path.glob("out/.*"))  # no temporary left behind
 
@@ -53,12 +55,12 @@ def test_json_is_strict_and_carries_provenance(result, tmp_path):
 def test_markdown_tables(result, tmp_path):
     table = results_table(result)
     header = table.splitlines()[2]
-    assert header.startswith("| method | decoding | window set | N | ADE | FDE | threshold | f1 (step)")
+    assert header.startswith("| method | inputs | decoding | window set | N | ADE | FDE | threshold | f1 (step)")
     assert sum(line.startswith("| stationary |") for line in table.splitlines()) == 3
     comparison = comparison_table(result)
-    assert "| published: PTINet | ptinet |" in comparison and "11.25" in comparison
+    assert "| published: PTINet | annotated + frames + flow | ptinet |" in comparison and "11.25" in comparison
     assert "published: SGNet" not in comparison  # a `pie`-protocol figure is never placed beside `ptinet` numbers
-    assert "| ours: stationary | ptinet | deterministic | test of `default` |" in comparison
+    assert "| ours: stationary | observable | ptinet | deterministic | test of `default` |" in comparison
     write_markdown(result, tmp_path / "eval.md")
     text = (tmp_path / "eval.md").read_text()
     assert text == markdown(result) and "no clip is in two splits" in text
@@ -68,6 +70,6 @@ def test_published_figures_name_their_protocol():
     for dataset, rows in PUBLISHED.items():
         for method, row in rows.items():
             assert row["protocol"] in ("ptinet", "pie"), (dataset, method)
-            if method.startswith(("BiTraP", "SGNet")):
-                assert row["decoding"] == "best_of_20"
+            assert row["inputs"], (dataset, method)
+            assert row["decoding"] == ("best_of_20" if method == "BiTraP-NP" else "deterministic"), (dataset, method)
     assert PUBLISHED["pie"]["BiTraP-NP"]["metrics"] == {"MSE@15": 23, "MSE@30": 48, "MSE@45": 102, "CF_MSE": 261}

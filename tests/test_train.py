@@ -222,3 +222,15 @@ def test_bystanders_join_the_training_windows_only_when_asked(tmp_path):
     assert everyone.train_windows == 8  # + the train bystander's 2
     assert everyone.val_windows == behavioural.val_windows == 2  # validation stays the protocol's pedestrians
     assert all(np.isfinite(r["train_loss"]) for r in everyone.history)
+
+
+def test_observable_inputs_turn_every_annotated_group_off_and_are_recorded(shards, tmp_path):
+    from model.config import ANNOTATED_GROUPS
+
+    result = run_train(tiny(shards, tmp_path / "obs", inputs="observable"))
+    assert result.model_config.input_set == "observable"
+    assert not any(result.model_config.active(g) for g in ANNOTATED_GROUPS) and result.model_config.active("ego")
+    stored = load_checkpoint(result.best)["config"]
+    assert stored["inputs"] == "observable" and not stored["model"]["use_behaviour"]
+    annotated = run_train(tiny(shards, tmp_path / "ann"))
+    assert annotated.model_config.input_set == "annotated"
