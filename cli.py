@@ -14,6 +14,7 @@ import click
 
 from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
                           INPUT_SETS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
+from model.protocols import PROTOCOLS
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -288,25 +289,30 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("scheme", help="Split scheme of the data manifest.")
 @field_option("train_split", help="Split to train on.")
 @field_option("val_split", help="Split for validation loss, best.pt and metrics.")
+@field_option("protocol", type=_choice(PROTOCOLS),
+              help="The benchmark to train for (docs/PROTOCOLS.md): its windows cut the validation set, and "
+                   "--obs-len, --train-stride, --drop-crossing-in-obs and --train-all-pedestrians default to its "
+                   "(ptinet: 16, 16, drop, behavioural only; pie: 15, 7, keep, all pedestrians).")
 @field_option("horizon_s", help="Prediction horizon in seconds (0.5/1.0/1.5), turned into frames by the dataset's fps.")
-@field_option("obs_len", type=click.IntRange(min=1), help="Observed frames per window.")
-@field_option("train_stride", type=click.IntRange(min=1),
-              help="Frames between training window starts (evaluation uses stride = obs-len).")
-@field_option("val_stride", type=click.IntRange(min=0), help="Validation stride; 0 = obs-len.")
+@field_option("obs_len", type=click.IntRange(min=0), help="Observed frames per window; 0 = the protocol's.")
+@field_option("train_stride", type=click.IntRange(min=0),
+              help="Frames between training window starts; 0 = the protocol's.")
+@field_option("val_stride", type=click.IntRange(min=0), help="Validation stride; 0 = the protocol's.")
 @field_option("train_min_horizon_s", type=click.FloatRange(min=0),
               help="Multi-horizon training: also train on windows with only this many seconds "
                    "of future left (scored on the steps they have); 0 = --horizon.")
 @field_option("best_by", type=_choice(BEST_BY), help="Validation metric (lower is better) that picks best.pt.")
 @field_option("mirror", help="Mirror half of the training windows left to right (each batch drawn anew).")
 @field_option("drop_crossing_in_obs", "--drop-crossing-obs/--keep-crossing-obs", off="--keep-crossing-in-obs",
-              help="Drop windows whose observation already contains crossing (the paper's protocol).")
+              help="Drop training windows whose observation already contains crossing [default: as the "
+                   "protocol does: ptinet drops them, pie keeps them].")
 @field_option("inputs", type=_choice(INPUT_SETS),
               help="Input set. observable: boxes, the ego vehicle's motion, frames/flow when the shards have them "
                    "(what a car has online); annotated: also the annotated behaviour, scene, attributes and "
                    "appearance groups (which --behaviour/--scene/... then select). Labels are in neither.")
 @field_option("train_all_pedestrians", help="Also train on bystanders (shards from `ptinet-prep extract "
-              "--all-pedestrians`): their trajectories, unknown context, no crossing labels. Validation stays "
-              "behavioural.")
+              "--all-pedestrians`): their trajectories, unknown context, no crossing labels [default: as the "
+              "protocol scores: ptinet behavioural only, pie everyone].")
 @field_option("epochs", type=click.IntRange(min=1))
 @field_option("batch_size", type=click.IntRange(min=1))
 @field_option("lr", help="Adam learning rate, decayed lr*(1-epoch/epochs)^power.")
@@ -415,7 +421,7 @@ def _threshold(text: str) -> float | None:
                                  "logistic_regression"]),
               help="Baselines to score beside the model (repeatable) [default: all].")
 @click.option("--no-baselines", is_flag=True, help="Score the checkpoint alone.")
-@click.option("--protocol", type=click.Choice(["ptinet", "pie"]), default="ptinet", show_default=True,
+@click.option("--protocol", type=click.Choice(list(PROTOCOLS)), default="ptinet", show_default=True,
               help="ptinet: obs 16, 0.5/1.0/1.5 s, ADE/FDE + intention; pie: obs 15, 45 frames, MSE (docs/PROTOCOLS.md).")
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default="test", show_default=True)
 @click.option("--split-scheme", default="default", show_default=True,

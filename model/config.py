@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from .protocols import get_protocol
+
 SEQUENCE_GROUPS = ("behaviour", "scene", "ego", "appearance")
 CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
 TRAJECTORY_OUTPUTS = ("velocity", "residual_cv")
@@ -170,7 +172,11 @@ class TrainConfig:
     required (a shard without them is an error naming it), False = never.
     ``max_batches`` > 0 cuts each epoch short (smoke runs and benchmarks).
     ``best_by`` is the validation metric (lower is better) that picks ``best.pt``.
-    ``val_stride`` 0 means ``obs_len`` (the evaluation protocols' stride).
+    ``protocol`` (:data:`model.protocols.PROTOCOLS`) is the benchmark the run
+    trains for: its windows cut the validation set (at the training horizon),
+    and ``obs_len`` 0, ``train_stride`` 0, ``drop_crossing_in_obs`` None and
+    ``train_all_pedestrians`` None take its values (``ptinet``: 16, 16, True,
+    False; ``pie``: 15, 7, False, True). ``val_stride`` 0 means the protocol's stride.
     ``train_min_horizon_s`` > 0 (multi-horizon training) also trains on windows
     whose future has only that many seconds left, scored on the steps they have;
     0 means ``horizon_s``. Validation windows always have the whole horizon.
@@ -180,7 +186,7 @@ class TrainConfig:
     ``train_all_pedestrians`` also trains on the shards' bystanders (JAAD
     ``ped``, written by ``ptinet-prep extract --all-pedestrians``): their
     trajectories, with unknown context and no crossing labels. Validation
-    windows are always the behavioural pedestrians the ``ptinet`` protocol scores.
+    windows are always the pedestrians the protocol scores.
     """
 
     shards: str
@@ -188,15 +194,16 @@ class TrainConfig:
     scheme: str = "default"
     train_split: str = "train"
     val_split: str = "val"
-    obs_len: int = 16
+    protocol: str = "ptinet"
+    obs_len: int = 0
     horizon_s: float = 1.5
-    train_stride: int = 16
+    train_stride: int = 0
     train_min_horizon_s: float = 0.0
     val_stride: int = 0
     best_by: str = "val_loss"
-    drop_crossing_in_obs: bool = True
+    drop_crossing_in_obs: bool | None = None
     inputs: str = "annotated"
-    train_all_pedestrians: bool = False
+    train_all_pedestrians: bool | None = None
     mirror: bool = False
     epochs: int = 200
     batch_size: int = 4
@@ -217,6 +224,7 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self):
+        self._take_the_protocols_windows()
         for name in ("obs_len", "train_stride", "epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -237,6 +245,17 @@ class TrainConfig:
         if any(h >= self.horizon_s for h in self.loss.horizons_s):
             raise ValueError(f"TrainConfig.loss.horizons_s must be shorter than horizon_s={self.horizon_s}, "
                              f"got {self.loss.horizons_s}")
+
+    def _take_the_protocols_windows(self) -> None:
+        """Fill the window fields left to the protocol (0 / None) with its values: the stored config is explicit."""
+        p = get_protocol(self.protocol)
+        for name, value in (("obs_len", p.obs_len), ("train_stride", p.stride)):
+            if getattr(self, name) == 0:
+                object.__setattr__(self, name, value)
+        for name, value in (("drop_crossing_in_obs", p.drop_crossing_in_obs),
+                            ("train_all_pedestrians", not p.behavioural_only)):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
 
     def lr_at(self, epoch: int) -> float:
         """Polynomial decay: ``lr * (1 - epoch / epochs) ** lr_power``."""

@@ -38,6 +38,7 @@ from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
 from .infer import batch_to, batches
 from .network import PTINet, ptinet_loss
+from .protocols import get_protocol
 from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 
 TERMS = ("loss", "traj", "bce", "kl", "recon")
@@ -115,17 +116,20 @@ def _data(config: TrainConfig, *, progress: bool) -> _Data:
     manifest = data_manifest.load(index.headers[0].dataset)
     horizon = horizon_frames(config.horizon_s, manifest.fps)
     shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
+    protocol = get_protocol(config.protocol)
     spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
-                      drop_crossing_in_obs=config.drop_crossing_in_obs, min_horizon=shortest,
-                      behavioural_only=not config.train_all_pedestrians)
+                      min_track_len=protocol.min_track_len, drop_crossing_in_obs=config.drop_crossing_in_obs,
+                      min_horizon=shortest, behavioural_only=not config.train_all_pedestrians)
     used = (config.train_split, config.val_split)
-    wanted = [h for h in index if (h.behavioural or config.train_all_pedestrians) and h.split(config.scheme) in used]
+    everyone = config.train_all_pedestrians or not protocol.behavioural_only
+    wanted = [h for h in index if (h.behavioural or everyone) and h.split(config.scheme) in used]
     tracks = read_tracks(wanted, verify=True, progress=progress)
     train = cut_windows(tracks, spec, scheme=config.scheme, split=config.train_split)
-    # Validation windows are cut as the protocols cut test windows, whatever the training windows are,
+    # Validation windows are cut as the protocol cuts test windows, whatever the training windows are,
     # so that best.pt is chosen on the task it is scored on.
-    val = cut_windows(tracks, replace(spec, stride=config.val_stride or config.obs_len, drop_crossing_in_obs=True,
-                                      min_horizon=0, behavioural_only=True),
+    val = cut_windows(tracks, replace(spec, stride=config.val_stride or protocol.stride, min_horizon=0,
+                                      drop_crossing_in_obs=protocol.drop_crossing_in_obs,
+                                      behavioural_only=protocol.behavioural_only),
                       scheme=config.scheme, split=config.val_split)
     if len(train) == 0:
         raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "

@@ -9,6 +9,7 @@ import click
 import pytest
 
 import cli
+from model.protocols import PROTOCOLS
 from model.config import (BEST_BY, BOX_INPUTS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS, INPUT_SETS,
                           TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
 
@@ -67,7 +68,8 @@ def test_choices_are_the_configs():
     choices = {p.name: tuple(p.type.choices) for p in options() if isinstance(p.type, click.Choice)}
     assert choices == {"best_by": BEST_BY, "trajectory": TRAJECTORY_LOSSES, "box_input": BOX_INPUTS,
                        "trajectory_output": TRAJECTORY_OUTPUTS, "decoder_feature": DECODER_FEATURES,
-                       "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS, "inputs": tuple(INPUT_SETS)}
+                       "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS, "inputs": tuple(INPUT_SETS),
+                       "protocol": tuple(PROTOCOLS)}
 
 
 @pytest.mark.parametrize("args, field, value", [
@@ -81,6 +83,10 @@ def test_choices_are_the_configs():
     (("--trajectory-loss", "displacement"), "trajectory", "displacement"),
     (("--hidden", "128"), "hidden", 128),
     (("--inputs", "observable"), "inputs", "observable"),
+    (("--protocol", "pie"), "obs_len", 15),
+    (("--protocol", "pie"), "train_all_pedestrians", True),
+    (("--protocol", "pie", "--obs-len", "12"), "obs_len", 12),
+    (("--protocol", "pie", "--drop-crossing-in-obs"), "drop_crossing_in_obs", True),
 ])
 def test_options_reach_their_field(parse, args, field, value):
     config = parse(*args)

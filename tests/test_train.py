@@ -234,3 +234,18 @@ def test_observable_inputs_turn_every_annotated_group_off_and_are_recorded(shard
     assert stored["inputs"] == "observable" and not stored["model"]["use_behaviour"]
     annotated = run_train(tiny(shards, tmp_path / "ann"))
     assert annotated.model_config.input_set == "annotated"
+
+
+def test_the_pie_protocol_trains_and_validates_on_its_own_windows(tmp_path):
+    root = tmp_path / "shards"
+    make_shards(root, tracks=4, length=80, val=1)
+    result = run_train(tiny(root, tmp_path / "pie", protocol="pie"))
+    # obs 15 + 45 future, starts every 7 frames: range(0, 80 - 60 + 1, 7) -> 3 windows per 80-frame track
+    assert (result.train_windows, result.val_windows) == (9, 3)
+    stored = load_checkpoint(result.best)["config"]
+    assert (stored["protocol"], stored["obs_len"], stored["train_stride"]) == ("pie", 15, 7)
+    assert not stored["drop_crossing_in_obs"] and stored["train_all_pedestrians"]
+    short = tmp_path / "short"
+    make_shards(short, tracks=4, length=60, val=1)  # the pie protocol skips tracks shorter than 61 frames
+    with pytest.raises(ValueError, match="no 'train' windows"):
+        run_train(tiny(short, tmp_path / "pie_short", protocol="pie"))
