@@ -13,7 +13,7 @@ from pathlib import Path
 import click
 
 from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
-                          INPUT_SETS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
+                          INPUT_SETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
 from model.protocols import PROTOCOLS
 
 
@@ -289,7 +289,7 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("scheme", help="Split scheme of the data manifest.")
 @field_option("train_split", help="Split to train on.")
 @field_option("val_split", help="Split for validation loss, best.pt and metrics.")
-@field_option("protocol", type=_choice(PROTOCOLS),
+@field_option("protocol", type=_choice(TRAIN_PROTOCOLS),
               help="The benchmark to train for (docs/PROTOCOLS.md): its windows cut the validation set, and "
                    "--obs-len, --train-stride, --drop-crossing-in-obs and --train-all-pedestrians default to its "
                    "(ptinet: 16, 16, drop, behavioural only; pie: 15, 7, keep, all pedestrians).")

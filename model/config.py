@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 from .protocols import get_protocol
 
+TRAIN_PROTOCOLS = ("ptinet", "pie")  # whose windows a run can train on (pcpa: evaluate only)
+
 SEQUENCE_GROUPS = ("behaviour", "scene", "ego", "appearance")
 CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
 TRAJECTORY_OUTPUTS = ("velocity", "residual_cv")
@@ -224,6 +226,9 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self):
+        if self.protocol not in TRAIN_PROTOCOLS:
+            raise ValueError(f"TrainConfig.protocol: expected one of {TRAIN_PROTOCOLS}, got {self.protocol!r} "
+                             "(train on ptinet windows and score with `ptinet evaluate --protocol pcpa`)")
         self._take_the_protocols_windows()
         for name in ("obs_len", "train_stride", "epochs", "batch_size"):
             if getattr(self, name) < 1:

@@ -26,8 +26,9 @@ from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_trac
 from . import baselines as B
 from . import metrics as M
 from .checkpoint import load_checkpoint, model_from_checkpoint
+from . import pcpa
 from .infer import predict_windows
-from .protocols import DEFAULT_SPLIT_SCHEME, WindowSet, get_protocol, window_sets
+from .protocols import DEFAULT_SPLIT_SCHEME, PCPA, WindowSet, get_protocol, window_sets
 from .windows import Windows, cut_windows
 
 
@@ -236,9 +237,14 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
     return about, method
 
 
-def _cut_splits(tracks: list[ShardTrack], ws: WindowSet, config: EvaluateConfig) -> dict[str, Windows]:
-    """The window set's windows of every split; :class:`LeakageError` when train and the evaluated split share a clip."""
-    per_split = {s: cut_windows(tracks, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
+def _cut_splits(tracks: list[ShardTrack], ws: WindowSet, config: EvaluateConfig, dataset: str) -> dict[str, Windows]:
+    """The window set's windows (PCPA: samples) of every split; :class:`LeakageError` when train and the
+    evaluated split share a clip."""
+    if config.protocol == PCPA.name:
+        per_split = {s: pcpa.cut_samples(tracks, dataset=dataset, behavioural_only=ws.spec.behavioural_only,
+                                         scheme=config.split_scheme, split=s) for s in SPLITS}
+    else:
+        per_split = {s: cut_windows(tracks, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
     if config.split != "train":
         shared = sorted(set(per_split["train"].clip) & set(per_split[config.split].clip))
         if shared:
@@ -310,7 +316,7 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
     tracks = read_tracks(h for h in index if h.behavioural or not protocol.behavioural_only)
     sets_out, results = [], []
     for ws in tqdm(sets, desc="window sets", unit="set", leave=False, disable=not config.progress):
-        per_split = _cut_splits(tracks, ws, config)
+        per_split = _cut_splits(tracks, ws, config, index.dataset())
         sets_out.append(_window_set_summary(ws, per_split))
         if len(per_split[config.split]) == 0:
             notes.append(f"{ws.label}: the {config.split} split has no window; its metrics are undefined")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from . import pcpa
 from .windows import WindowSpec, horizon_frames
 
 DEFAULT_SPLIT_SCHEME = "default"
@@ -106,7 +107,29 @@ PIE = Protocol(
     ),
 )
 
-PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (PTINET, PIE)}
+PCPA = Protocol(
+    name="pcpa",
+    description=(
+        "PCPA crossing-action benchmark (Kotseruba et al., WACV 2021): 16 observed frames ending 30-60 frames "
+        "before the pedestrian's crossing point (or, without one, 2 frames before the track's end); starts every "
+        "int((1 - overlap) * 16) frames, overlap 0.8 on JAAD; one label per pedestrian, JAAD's crossing "
+        "attribute. Two sets: JAAD_beh (behavioural pedestrians) and JAAD_all (and the bystanders). Accuracy, "
+        "ROC-AUC, F1, precision and recall over all samples; a sample's score is the model's highest crossing "
+        "probability over the next 60 frames (see model/pcpa.py)."
+    ),
+    obs_len=pcpa.OBS_LEN,
+    stride=0,
+    min_track_len=pcpa.MIN_TRACK_LEN,
+    behavioural_only=False,
+    drop_crossing_in_obs=False,
+    trajectory_metrics=(),
+    intention=True,
+    horizon_frames=pcpa.HORIZON,
+    defined_at_fps=30.0,
+    peers=(("PCPA", "JAAD_beh and JAAD_all of the default split, as defined here"),),
+)
+
+PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (PTINET, PIE, PCPA)}
 
 
 def get_protocol(name: str) -> Protocol:
@@ -116,16 +139,22 @@ def get_protocol(name: str) -> Protocol:
         raise ValueError(f"unknown protocol {name!r}; expected one of {sorted(PROTOCOLS)}") from None
 
 
+def _check_fps(protocol: Protocol, fps: float) -> None:
+    if protocol.defined_at_fps and abs(fps - protocol.defined_at_fps) > 1e-6:
+        raise ValueError(f"protocol {protocol.name!r} is defined in frames at {protocol.defined_at_fps:g} fps, "
+                         f"the shards are at {fps:g} fps")
+
+
 def window_sets(protocol: Protocol, fps: float) -> list[WindowSet]:
     """The window sets of ``protocol`` on a dataset recorded at ``fps``."""
+    if protocol is PCPA:
+        _check_fps(protocol, fps)
+        return [WindowSet(label=name, spec=pcpa.spec(behavioural_only=beh), trajectory_metrics=(), intention=True)
+                for name, beh in pcpa.SUBSETS.items()]
     if protocol.horizons_s:
         horizons = [(f"{s:.1f}s", horizon_frames(s, fps)) for s in protocol.horizons_s]
     else:
-        if protocol.defined_at_fps and abs(fps - protocol.defined_at_fps) > 1e-6:
-            raise ValueError(
-                f"protocol {protocol.name!r} is defined in frames at {protocol.defined_at_fps:g} fps, "
-                f"the shards are at {fps:g} fps"
-            )
+        _check_fps(protocol, fps)
         horizons = [(f"{protocol.horizon_frames}f", protocol.horizon_frames)]
     return [
         WindowSet(

@@ -20,7 +20,9 @@ PUBLISHED_SOURCE = (
     "Munir & Kucner, 'Context-aware Multi-task Learning for Pedestrian Intent and Trajectory Prediction' "
     "(PTINet), results tables; the `pie`-protocol rows are other papers' figures as the PTINet paper quotes them. "
     "BiTraP-NP's are best-of-20; BiTraP-D and SGNet-ED are deterministic (SGNet-ED's JAAD C_MSE of 996 from "
-    "Wang et al., 'Stepwise Goal-Driven Networks for Trajectory Prediction', RA-L 2022)."
+    "Wang et al., 'Stepwise Goal-Driven Networks for Trajectory Prediction', RA-L 2022). The `pcpa` rows are "
+    "Kotseruba et al., 'Benchmark for Evaluating Pedestrian Action Prediction', WACV 2021: PCPA's own JAAD_all "
+    "figures and the best of its JAAD_beh table."
 )
 
 _H = ("0.5s", "1.0s", "1.5s")
@@ -45,6 +47,12 @@ def _pie_row(mse, cf_mse, decoding="deterministic", c_mse=None):
             "inputs": "observable (boxes)", "metrics": metrics}
 
 
+def _pcpa_row(metrics: dict) -> dict:
+    """A figure of the PCPA benchmark's paper (Kotseruba et al., WACV 2021), JAAD's default split."""
+    return {"protocol": "pcpa", "decoding": "deterministic", "split": "test of `default`",
+            "inputs": "observable + frames + poses", "metrics": metrics}
+
+
 # dataset -> method -> row. Numbers as printed in the PTINet paper (see PUBLISHED_SOURCE).
 PUBLISHED: dict[str, dict[str, dict]] = {
     "jaad": {
@@ -54,6 +62,8 @@ PUBLISHED: dict[str, dict[str, dict]] = {
         "BiTraP-D": _pie_row((93, 378, 1206), 4565),
         "BiTraP-NP": _pie_row((38, 94, 222), 565, "best_of_20"),
         "SGNet-ED": _pie_row((82, 328, 1049), 4076, c_mse=996),
+        "PCPA (JAAD_all)": _pcpa_row({"AUC JAAD_all": 0.86, "F1 JAAD_all": 0.68}),
+        "best of PCPA's table (JAAD_beh)": _pcpa_row({"AUC JAAD_beh": 0.60, "F1 JAAD_beh": 0.75}),
     },
     "pie": {
         "PTINet": _ptinet_row((4.246, 9.495, 16.942), (9.012, 23.154, 49.025), 0.965, 0.98),
@@ -68,6 +78,9 @@ PUBLISHED: dict[str, dict[str, dict]] = {
                               split="not stated in docs/PROTOCOLS.md"),
     },
 }
+
+
+PCPA_COLUMNS = ("accuracy", "roc_auc", "f1", "precision", "recall")  # per sample (the per-window metrics)
 
 
 def _clean(obj):
@@ -122,15 +135,16 @@ def results_table(result: EvaluationResult) -> str:
     metrics = list(result.protocol["trajectory_metrics"])
     intention = bool(result.protocol["intention"])
     header = ["method", "inputs", "decoding", "window set", "N", *metrics]
+    columns = [("per_window", c) for c in PCPA_COLUMNS] if result.protocol["name"] == "pcpa" else INTENTION_COLUMNS
     if intention:
-        header += ["threshold"] + [f"{name} ({'step' if level == 'per_step' else 'window'})" for level, name in INTENTION_COLUMNS]
+        header += ["threshold"] + [f"{name} ({'step' if level == 'per_step' else 'window'})" for level, name in columns]
     rows = []
     for r in result.results:
         row = [r["method"], r.get("inputs", "-"), r["decoding"], r["window_set"], str(r["n_windows"])]
         row += [_fmt(r["trajectory"][m]) if r["trajectory"] else "-" for m in metrics]
         if intention:
             row += [_fmt(r.get("threshold")) if r["intention"] else "-"]
-            row += [_fmt(r["intention"][lvl][k]) if r["intention"] else "-" for lvl, k in INTENTION_COLUMNS]
+            row += [_fmt(r["intention"][lvl][k]) if r["intention"] else "-" for lvl, k in columns]
         rows.append(row)
     d = result.data
     counts = ", ".join(f"{w['label']}: {w['n_windows'][d['split']]} ({w['index_hash'][d['split']]})" for w in result.window_sets)
@@ -144,7 +158,11 @@ def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str, str], dict
     out: dict[tuple[str, str, str], dict] = {}
     for r in result.results:
         flat = out.setdefault((r["method"], r.get("inputs", "-"), r["decoding"]), {})
-        if result.protocol["name"] == "ptinet":
+        if result.protocol["name"] == "pcpa":
+            if r["intention"]:
+                flat[f"AUC {r['window_set']}"] = r["intention"]["per_window"]["roc_auc"]
+                flat[f"F1 {r['window_set']}"] = r["intention"]["per_window"]["f1"]
+        elif result.protocol["name"] == "ptinet":
             if r["trajectory"]:
                 for k, v in r["trajectory"].items():
                     flat[f"{k} {r['window_set']}"] = v
@@ -161,6 +179,8 @@ def comparison_table(result: EvaluationResult) -> str:
     name, dataset = result.protocol["name"], result.data["dataset"]
     if name == "ptinet":
         columns = [f"ADE {h}" for h in _H] + [f"FDE {h}" for h in _H] + ["F1", "accuracy"]
+    elif name == "pcpa":
+        columns = [f"{m} {s}" for s in ("JAAD_beh", "JAAD_all") for m in ("AUC", "F1")]
     else:
         columns = ["MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
     split = f"{result.data['split']} of `{result.data['split_scheme']}`"

@@ -53,7 +53,7 @@ from data_manifest import DATASETS, GROUPS, SPLITS
 from . import datasets
 from .record import TrackSegment
 from .resume import ResumeLog, hash_inputs, stage_lock
-from .schema import (FRAME_HEIGHT, FRAME_WIDTH, SCHEMA_VERSION, SHARD_SUFFIX, ShardError, shard_relpath,
+from .schema import (FRAME_HEIGHT, FRAME_WIDTH, OPTIONAL_ATTRS, SCHEMA_VERSION, SHARD_SUFFIX, ShardError, shard_relpath,
                      verify_shard, write_shard)
 from .video import VideoError, clip_identity, iter_frames
 
@@ -435,7 +435,8 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
         options = {} if config.crossing_rule is None else {"crossing_rule": config.crossing_rule}
         params = {"stage": STAGE, "dataset": config.dataset, "all_pedestrians": config.all_pedestrians, **options,
                   "store_frames": store_frames, "frame_size": [FRAME_HEIGHT, FRAME_WIDTH],
-                  "schema_version": SCHEMA_VERSION, "manifest_version": manifest.version}
+                  "schema_version": SCHEMA_VERSION, "manifest_version": manifest.version,
+                  "optional_attrs": list(OPTIONAL_ATTRS)}  # shards without one this version writes are redone
         hashes = {c: unit_hash(parser, root, c, params, split_lists) for c in chosen}
         done = {c for c, ok in _map(_is_done, [(out, c, hashes[c]) for c in chosen], config, "check") if ok}
         skipped = [c for c in chosen if c in done]

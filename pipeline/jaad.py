@@ -161,7 +161,8 @@ def _parse_attributes(root: Path, clip: str, manifest: Manifest, video_attrs: di
         if label not in intention_values:
             raise AnnotationError(path, f"pedestrian {pid!r}: crossing={label!r}, expected one of {list(intention_values)}")
         intention = intention_values[label]
-        out[pid] = (np.asarray(vec, np.float32), math.nan if intention is None else float(intention))
+        point = attr_int(path, ped, "crossing_point", f"pedestrian {pid!r}") if ped.get("crossing_point") else -1
+        out[pid] = (np.asarray(vec, np.float32), math.nan if intention is None else float(intention), point)
     return out
 
 
@@ -282,12 +283,12 @@ def _per_frame_groups(rows: TrackRows, side: _SideTables, manifest: Manifest) ->
 
 
 def _static_attributes(attr_path: Path, rows: TrackRows, side: _SideTables, manifest: Manifest) -> tuple[np.ndarray, float]:
-    """A track's attribute codes (C_a,) and intention; a behavioural pedestrian must have them,
-    a bystander gets unknown codes and NaN."""
+    """A track's attribute codes (C_a,), intention and crossing point; a behavioural pedestrian must
+    have them, a bystander gets unknown codes, NaN and -1."""
     if rows.label == BEHAVIOURAL_LABEL and rows.ped_id not in side.attributes:
         raise AnnotationError(attr_path, f"no attributes for behavioural pedestrian {rows.ped_id!r}")
     unknown = np.array([c.encode(None) for c in manifest.group("attributes")], np.float32)
-    return side.attributes.get(rows.ped_id, (unknown, math.nan))
+    return side.attributes.get(rows.ped_id, (unknown, math.nan, -1))
 
 
 def parse_clip(root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bool = False) -> list[TrackSegment]:
@@ -308,13 +309,13 @@ def parse_clip(root: Path, clip: str, manifest: Manifest, *, all_pedestrians: bo
     splits = {s: manifest.split_of(clip, s) for s in manifest.split_schemes}
     segments: list[TrackSegment] = []
     for rows in tracks:
-        vec, intention = _static_attributes(attr_path, rows, side, manifest)
+        vec, intention, crossing_point = _static_attributes(attr_path, rows, side, manifest)
         per_frame = _per_frame_groups(rows, side, manifest)
         try:
             segments += cut_segments(
                 dataset=NAME, clip=clip, rows=rows, behavioural=rows.label == BEHAVIOURAL_LABEL,
                 fps=manifest.fps, image_size=meta.size, per_frame=per_frame, attributes=vec,
-                intention=intention, splits=splits,
+                intention=intention, splits=splits, crossing_point=crossing_point,
             )
         except ValueError as e:
             raise AnnotationError(path, str(e)) from None

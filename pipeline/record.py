@@ -38,6 +38,10 @@ class TrackSegment:
     ``attributes`` (C_a,) float32 for the static pedestrian attributes.
     ``intention`` is the track-level label in [0, 1] (JAAD's ``crossing``
     attribute, PIE's ``intention_prob``) or NaN where the dataset has none.
+    ``crossing_point`` is the frame number at which the dataset's annotators
+    say the crossing starts (JAAD's ``crossing_point`` attribute; the PCPA
+    benchmark's event), -1 where it has none, None where a shard written before
+    it was stored is read. Both are labels, never inputs.
     """
 
     dataset: str
@@ -56,6 +60,7 @@ class TrackSegment:
     attributes: np.ndarray
     intention: float = math.nan
     splits: dict[str, str] = field(default_factory=dict)
+    crossing_point: int | None = -1
 
     def __post_init__(self):
         t = len(self.frames)
@@ -114,6 +119,7 @@ def cut_segments(
     attributes: np.ndarray,
     intention: float,
     splits: dict[str, str],
+    crossing_point: int = -1,
 ) -> list[TrackSegment]:
     """Sort a track's rows by frame and cut it where frame numbers jump.
 
@@ -153,6 +159,7 @@ def cut_segments(
                 attributes=np.asarray(attributes, dtype=np.float32),
                 intention=float(intention),
                 splits=dict(splits),
+                crossing_point=int(crossing_point),
             )
         )
     return out

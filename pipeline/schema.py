@@ -26,7 +26,9 @@ flow (opt.)        int16      (T, 2, 240, 420)     optical flow (dx, dy) in pixe
 
 Attributes: ``schema_version``, ``manifest_version``, ``dataset``, ``clip``,
 ``ped_id``, ``segment``, ``label``, ``behavioural``, ``fps``, ``image_width``,
-``image_height``, ``intention`` (NaN = none), ``splits`` (JSON: scheme ->
+``image_height``, ``intention`` (NaN = none), ``crossing_point`` (frame
+number where the annotated crossing starts, -1 none; absent from shards
+written before it was stored, which read as None), ``splits`` (JSON: scheme ->
 split), ``columns`` (JSON: group -> column names), ``frames_note`` (why frames
 are absent, empty when stored), ``flow_meta`` (JSON, when flow is present:
 method, model, weights hash, parameters) and ``checksum`` (SHA-256 over every
@@ -185,6 +187,7 @@ def write_shard(
         a["label"], a["behavioural"], a["fps"] = seg.label, bool(seg.behavioural), float(seg.fps)
         a["image_width"], a["image_height"] = int(seg.image_size[0]), int(seg.image_size[1])
         a["intention"] = float(seg.intention)
+        a["crossing_point"] = int(seg.crossing_point)
         a["splits"] = json.dumps(seg.splits, sort_keys=True)
         a["columns"] = json.dumps(columns, sort_keys=True)
         a["frames_note"] = "" if frames is not None else (frames_note or "no frames")
@@ -287,6 +290,7 @@ def _reading(path: Path, read):
 
 RECORD_ATTRS = ("dataset", "clip", "ped_id", "segment", "label", "behavioural", "fps", "image_width", "image_height",
                 "intention", "splits")
+OPTIONAL_ATTRS = ("crossing_point",)  # read when present: older shards lack them
 
 
 def read_annotations(path: Path, *, attrs: tuple[str, ...] = RECORD_ATTRS,
@@ -298,6 +302,7 @@ def read_annotations(path: Path, *, attrs: tuple[str, ...] = RECORD_ATTRS,
         if verify:
             _verify_open(path, f)
         values = {name: f.attrs[name] for name in attrs}
+        values.update({name: f.attrs[name] for name in OPTIONAL_ATTRS if name in f.attrs})
         if "splits" in values:
             values["splits"] = json.loads(values["splits"])
         return values, {name: f[name][()] for name in _ANNOTATION_DATASETS}
@@ -315,6 +320,7 @@ def segment_from(path: Path, attrs, arrays: dict[str, np.ndarray]) -> TrackSegme
             frames=arrays["frame_numbers"], boxes=arrays["boxes"], occlusion=arrays["occlusion"],
             crossing=arrays["crossing"], groups={g: arrays[g] for g in PER_FRAME_GROUPS},
             attributes=arrays["attributes"], intention=float(a["intention"]), splits=dict(a["splits"]),
+            crossing_point=int(a["crossing_point"]) if "crossing_point" in a else None,
         )
     except (KeyError, ValueError) as e:
         raise ShardError(path, f"missing or unreadable field: {e}") from None

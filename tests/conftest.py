@@ -31,6 +31,16 @@ def jaad_root(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def jaad_all_segments(jaad_root) -> list:
+    """Every pedestrian's track segments of the real JAAD annotations, bystanders too (parsed once)."""
+    import data_manifest
+    from pipeline import jaad
+
+    m = data_manifest.load("jaad")
+    return [s for clip in jaad.list_clips(jaad_root) for s in jaad.parse_clip(jaad_root, clip, m, all_pedestrians=True)]
+
+
+@pytest.fixture(scope="session")
 def pie_attributes_root(tmp_path_factory) -> Path:
     """The real PIE attribute files, unpacked: ROOT/annotations_attributes/setXX/..."""
     if not PIE_ZIP.exists():

@@ -9,9 +9,8 @@ import click
 import pytest
 
 import cli
-from model.protocols import PROTOCOLS
 from model.config import (BEST_BY, BOX_INPUTS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS, INPUT_SETS,
-                          TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
+                          TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
 
 CLASSES = (TrainConfig, LossConfig, ModelConfig)
 FIELDS = {f.name: f for cls in CLASSES for f in fields(cls) if f.name not in ("loss", "model")}
@@ -69,7 +68,7 @@ def test_choices_are_the_configs():
     assert choices == {"best_by": BEST_BY, "trajectory": TRAJECTORY_LOSSES, "box_input": BOX_INPUTS,
                        "trajectory_output": TRAJECTORY_OUTPUTS, "decoder_feature": DECODER_FEATURES,
                        "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS, "inputs": tuple(INPUT_SETS),
-                       "protocol": tuple(PROTOCOLS)}
+                       "protocol": TRAIN_PROTOCOLS}
 
 
 @pytest.mark.parametrize("args, field, value", [

@@ -9,12 +9,9 @@ from pipeline import jaad
 
 
 @pytest.fixture(scope="module")
-def real_segments(jaad_root):
-    m = data_manifest.load("jaad")
-    segs = []
-    for clip in jaad.list_clips(jaad_root):
-        segs += jaad.parse_clip(jaad_root, clip, m)
-    return segs
+def real_segments(jaad_all_segments):
+    """The behavioural pedestrians' segments: what parse_clip gives without all_pedestrians."""
+    return [s for s in jaad_all_segments if s.label == jaad.BEHAVIOURAL_LABEL]
 
 
 def test_real_counts(jaad_root, real_segments):
@@ -25,6 +22,10 @@ def test_real_counts(jaad_root, real_segments):
     per_split = Counter(m.split_of(c, "default") for c, _ in peds)
     assert (per_split["train"], per_split["val"], per_split["test"], per_split["none"]) == (324, 48, 276, 38)
     assert all(s.behavioural and s.label == "pedestrian" for s in real_segments)
+    for clip in ("video_0001", "video_0100", "video_0300"):  # without all_pedestrians: the behavioural ones alone
+        direct = jaad.parse_clip(jaad_root, clip, m)
+        assert [s.key for s in direct] == [s.key for s in real_segments if s.clip == clip]
+        assert all(s.behavioural and s.label == "pedestrian" for s in direct)
 
 
 def test_real_intention_counts(real_segments):

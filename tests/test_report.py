@@ -69,7 +69,7 @@ def test_markdown_tables(result, tmp_path):
 def test_published_figures_name_their_protocol():
     for dataset, rows in PUBLISHED.items():
         for method, row in rows.items():
-            assert row["protocol"] in ("ptinet", "pie"), (dataset, method)
+            assert row["protocol"] in ("ptinet", "pie", "pcpa"), (dataset, method)
             assert row["inputs"], (dataset, method)
             assert row["decoding"] == ("best_of_20" if method == "BiTraP-NP" else "deterministic"), (dataset, method)
     assert PUBLISHED["pie"]["BiTraP-NP"]["metrics"] == {"MSE@15": 23, "MSE@30": 48, "MSE@45": 102, "CF_MSE": 261}

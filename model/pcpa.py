@@ -1,0 +1,120 @@
+"""The PCPA crossing-action benchmark: samples cut before a pedestrian's crossing event.
+
+Kotseruba, Rasouli & Tsotsos, "Benchmark for Evaluating Pedestrian Action
+Prediction", WACV 2021 (code: ykotseruba/PedestrianActionBenchmark; JAAD's
+sequences from ``jaad_data.py``'s crossing sequences). As its code defines it:
+
+* Pedestrians: JAAD_beh, the behavioural ones (track label ``pedestrian``), or
+  JAAD_all, those and the bystanders (``ped``; groups, ``people``, never).
+* Event: the behavioural pedestrian's ``crossing_point`` attribute; with none
+  (-1, and for every bystander) the track is cut two frames before its last
+  annotated frame (the code keeps ``frames[:-2]``). The track ends at the event.
+* Tracks shorter than 16 frames (after that cut) are skipped.
+* Samples: 16 observed frames ending 30 to 60 frames before the event, starts
+  ``range(n - 16 - 60, n - 16 - 30 + 1, step)`` for a track of n frames up to
+  the event, ``step = int((1 - overlap) * 16)``: overlap 0.8 on JAAD (step 3)
+  and 0.6 on PIE (step 6).
+* Label, one per pedestrian: JAAD's ``crossing`` attribute (1 crosses; 0 and
+  -1 do not; bystanders 0), given to every sample of the track.
+* Metrics over all samples: accuracy, ROC-AUC, F1, precision, recall.
+
+Where this departs from the code (docs/PROTOCOLS.md says so too): a start the
+code computes as negative (a track shorter than 76 frames) slices from the end
+of the track in Python there, an observation that does not end 30-60 frames
+before the event; here such starts are left out. And a pedestrian's track is
+its segment (a run of consecutive frames) that holds the event, where the code
+joins the runs across gaps (12 JAAD behavioural tracks have gaps).
+
+A sample is a :class:`model.windows.Windows` row whose ``future_crossing`` is
+the label at every one of :data:`HORIZON` future steps: the per-window
+intention metrics (crossing anywhere in the horizon, scored by the highest
+step probability) are then the benchmark's per-sample metrics.
+"""
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+
+import numpy as np
+
+from pipeline.record import TrackSegment
+from pipeline.shard_index import ShardTrack
+from pipeline.schema import ShardError
+
+from .windows import WindowSpec, Windows, _Columns
+
+OBS_LEN = 16
+TIME_TO_EVENT = (30, 60)  # frames from the end of the observation to the event
+OVERLAP = {"jaad": 0.8, "pie": 0.6}
+MIN_TRACK_LEN = 16
+HORIZON = TIME_TO_EVENT[1]  # the model's crossing probability is read over 2 s: the event is within them
+SUBSETS = {"JAAD_beh": True, "JAAD_all": False}  # name -> behavioural pedestrians only
+
+
+def step(dataset: str) -> int:
+    """Frames between sample starts on ``dataset`` (ValueError for a dataset the benchmark does not define)."""
+    if dataset not in OVERLAP:
+        raise ValueError(f"the PCPA benchmark is defined for {sorted(OVERLAP)}, not {dataset!r}")
+    return max(1, int((1 - OVERLAP[dataset]) * OBS_LEN))
+
+
+def spec(*, behavioural_only: bool) -> WindowSpec:
+    return WindowSpec(obs_len=OBS_LEN, horizon=HORIZON, stride=1, drop_crossing_in_obs=False,
+                      behavioural_only=behavioural_only)
+
+
+def _up_to_event(segments: list[ShardTrack]) -> tuple[ShardTrack, int] | None:
+    """The segment that ends at the pedestrian's event and its frames up to and including the event;
+    None when the crossing point is not one of the pedestrian's annotated frames (the code fails there)."""
+    first = segments[0].segment
+    if first.crossing_point is None:
+        raise ShardError(segments[0].header.path, "no crossing_point attribute (written before ptinet stored "
+                         "it); rerun `ptinet-prep extract` to score the PCPA benchmark")
+    if not first.behavioural or first.crossing_point == -1:
+        return segments[-1], len(segments[-1].segment) - 2
+    for t in segments:
+        hit = np.flatnonzero(t.segment.frames == first.crossing_point)
+        if len(hit):
+            return t, int(hit[0]) + 1
+    return None
+
+
+def label(track: ShardTrack) -> int:
+    """The pedestrian's label: 1 when JAAD's ``crossing`` attribute says they cross (intention 1)."""
+    return int(track.segment.behavioural and track.segment.intention == 1.0)
+
+
+def sample_starts(n: int, dataset: str) -> range:
+    """Starts of the 16-frame observations of a track of ``n`` frames up to its event."""
+    if n < MIN_TRACK_LEN:
+        return range(0)
+    first, last = n - OBS_LEN - TIME_TO_EVENT[1], n - OBS_LEN - TIME_TO_EVENT[0]
+    return range(max(first, 0), last + 1, step(dataset))
+
+
+def pedestrians(segments: list[TrackSegment], *, behavioural_only: bool, scheme: str) -> Counter:
+    """Pedestrians per split of ``scheme``, before any is skipped: the counts the benchmark's code prints."""
+    seen = {(s.clip, s.ped_id): s.splits[scheme] for s in segments if s.behavioural or not behavioural_only}
+    return Counter(seen.values())
+
+
+def cut_samples(tracks: list[ShardTrack], *, dataset: str, behavioural_only: bool, scheme: str,
+                split: str) -> Windows:
+    """The benchmark's samples of ``split``, each labelled with its pedestrian's label at every future step."""
+    window_spec = spec(behavioural_only=behavioural_only)
+    cols, labels, headers = _Columns(), [], {}
+    by_ped = defaultdict(list)
+    for t in tracks:
+        if (t.segment.behavioural or not behavioural_only) and t.header.split(scheme) == split:
+            by_ped[(t.segment.clip, t.segment.ped_id)].append(t)
+    for key in sorted(by_ped):
+        cut = _up_to_event(sorted(by_ped[key], key=lambda t: t.segment.segment))
+        if cut is None:
+            continue
+        track, n = cut
+        for s in sample_starts(n, dataset):
+            cols.add(track, s, window_spec)
+            labels.append(label(track))
+            headers[str(track.header.path)] = track.header
+    windows = cols.stack(window_spec, dropped=0, headers=headers)
+    windows.future_crossing[:] = np.asarray(labels, np.int8)[:, None]
+    return windows

@@ -1,0 +1,92 @@
+"""model/pcpa.py: the PCPA benchmark's samples, on tracks written in code and on the real JAAD annotations."""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import replace
+
+import h5py
+import numpy as np
+import pytest
+
+import data_manifest
+from model import pcpa
+from model.windows import WindowSpec, cut_windows
+from model_shards import make_segment
+from pipeline.record import PER_FRAME_GROUPS
+from pipeline.schema import ShardError, shard_relpath, write_shard
+from pipeline.shard_index import index_shards, read_tracks
+
+MANIFEST = data_manifest.load("jaad")
+
+
+def write(root, *, ped, length, crossing_point, behavioural=True, intention=1.0, split="test", frames_from=10):
+    seg = make_segment(np.random.default_rng(0), MANIFEST, clip="video_0001", ped=ped, length=length, split=split)
+    seg = replace(seg, behavioural=behavioural, label="pedestrian" if behavioural else "ped", intention=intention,
+                  crossing_point=crossing_point, frames=np.arange(frames_from, frames_from + length, dtype=np.int32))
+    path = root / shard_relpath("jaad", seg.clip, seg.ped_id, 0)
+    write_shard(path, seg, columns={g: list(MANIFEST.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")},
+                manifest_version=MANIFEST.version)
+    return path
+
+
+def samples(root, *, behavioural_only=True):
+    return pcpa.cut_samples(read_tracks(index_shards(root)), dataset="jaad", behavioural_only=behavioural_only,
+                            scheme="default", split="test")
+
+
+def test_samples_end_30_to_60_frames_before_the_crossing_point(tmp_path):
+    write(tmp_path, ped="0_1_1b", length=200, crossing_point=10 + 150)  # the event is index 150: n = 151
+    w = samples(tmp_path)
+    assert list(w.start) == list(range(151 - 16 - 60, 151 - 16 - 30 + 1, 3))  # overlap 0.8: every 3 frames
+    event = 150
+    assert all(30 <= event + 1 - (s + 16) <= 60 for s in w.start)
+    assert (w.future_crossing == 1).all() and w.future_crossing.shape == (len(w), pcpa.HORIZON)
+
+
+def test_without_a_crossing_point_the_track_ends_two_frames_early_and_bystanders_join_all(tmp_path):
+    write(tmp_path, ped="0_1_2b", length=100, crossing_point=-1, intention=0.0)
+    write(tmp_path, ped="0_1_3", length=100, crossing_point=-1, behavioural=False, intention=float("nan"))
+    beh, everyone = samples(tmp_path), samples(tmp_path, behavioural_only=False)
+    assert list(beh.start) == list(range(98 - 76, 98 - 46 + 1, 3)) and (beh.future_crossing == 0).all()
+    assert len(everyone) == 2 * len(beh) and sorted(set(everyone.ped_id)) == ["0_1_2b", "0_1_3"]
+
+
+def test_short_tracks_give_only_observations_that_end_before_the_window(tmp_path):
+    write(tmp_path, ped="0_1_4b", length=60, crossing_point=10 + 59)  # n = 60: starts -16..-2+... only >= 0 kept
+    assert list(samples(tmp_path).start) == list(range(0, 60 - 16 - 30 + 1, 3))
+    write(tmp_path, ped="0_1_5b", length=40, crossing_point=10 + 39)  # n = 40 < 46: no observation ends early enough
+    assert "0_1_5b" not in samples(tmp_path).ped_id
+
+
+def test_a_shard_without_the_crossing_point_is_named(tmp_path):
+    path = write(tmp_path, ped="0_1_6b", length=100, crossing_point=50)
+    with h5py.File(path, "r+") as f:  # as a shard written before the attribute existed
+        del f.attrs["crossing_point"]
+    with pytest.raises(ShardError, match="no crossing_point attribute.*rerun `ptinet-prep extract`"):
+        samples(tmp_path)
+
+
+def test_other_protocols_are_unchanged_by_the_attribute(tmp_path):
+    write(tmp_path, ped="0_1_7b", length=80, crossing_point=50)
+    assert len(cut_windows(read_tracks(index_shards(tmp_path)), WindowSpec(obs_len=16, horizon=45, stride=16))) == 2
+
+
+def test_real_jaad_pedestrians_per_split_are_the_benchmarks(jaad_all_segments):
+    beh = pcpa.pedestrians(jaad_all_segments, behavioural_only=True, scheme="default")
+    everyone = pcpa.pedestrians(jaad_all_segments, behavioural_only=False, scheme="default")
+    assert (beh["train"], beh["val"], beh["test"]) == (324, 48, 276)
+    assert (everyone["train"], everyone["val"], everyone["test"]) == (1355, 202, 1023)
+
+
+def test_real_jaad_crossing_points_are_annotated_frames(jaad_all_segments):
+    by_ped = {}
+    for s in jaad_all_segments:
+        by_ped.setdefault((s.clip, s.ped_id), []).append(s)
+    points = Counter()
+    for segs in by_ped.values():
+        cp = segs[0].crossing_point
+        if not segs[0].behavioural:
+            assert cp == -1
+        elif cp != -1:
+            points["in a segment" if any(cp in s.frames for s in segs) else "elsewhere"] += 1
+    assert points["elsewhere"] == 0 and points["in a segment"] > 300
