@@ -229,9 +229,10 @@ def run_train(config: TrainConfig) -> TrainResult:
 
 
 def _prepare_out(config: TrainConfig, out: Path, data: _Data, start: int) -> list[dict]:
-    """The run folder with its config.json, without the checkpoint copies a killed run left; the log so far."""
+    """The run folder with its config.json, without the temporaries a killed run left (checkpoints,
+    config.json, metrics.jsonl: see pipeline.atomic); the log so far."""
     out.mkdir(parents=True, exist_ok=True)
-    for tmp in out.glob(".*.pt.*.tmp"):
+    for tmp in out.glob(".*.tmp"):
         tmp.unlink(missing_ok=True)
     write_json_atomic(out / "config.json", {"config": config.to_dict(), "dataset": data.manifest.dataset,
                                             "horizon": data.horizon})

@@ -77,6 +77,15 @@ def test_one_epoch_writes_checkpoints_and_log(shards, tmp_path):
     assert not result.model_config.use_frames and not result.model_config.use_flow  # the shards have none
 
 
+def test_a_rerun_deletes_the_temporaries_a_killed_run_left(shards, tmp_path):
+    run_train(tiny(shards, tmp_path / "run"))
+    left = [tmp_path / "run" / name for name in (".config.json.x1.tmp", ".metrics.jsonl.x2.tmp", ".best.pt.x3.tmp")]
+    for p in left:
+        p.write_text("half")
+    run_train(replace(tiny(shards, tmp_path / "run"), epochs=2, resume=True))
+    assert not any(p.exists() for p in left)
+
+
 def test_resume_continues_exactly(shards, tmp_path):
     straight = run_train(replace(tiny(shards, tmp_path / "a"), epochs=2))
     run_train(tiny(shards, tmp_path / "b"))
