@@ -40,7 +40,7 @@ from pipeline.record import TrackSegment
 from pipeline.shard_index import ShardTrack
 from pipeline.schema import ShardError
 
-from .windows import WindowSpec, Windows, _Columns
+from .windows import WindowColumns, WindowSpec, Windows
 
 OBS_LEN = 16
 TIME_TO_EVENT = (30, 60)  # frames from the end of the observation to the event
@@ -101,7 +101,7 @@ def cut_samples(tracks: list[ShardTrack], *, dataset: str, behavioural_only: boo
                 split: str) -> Windows:
     """The benchmark's samples of ``split``, each labelled with its pedestrian's label at every future step."""
     window_spec = spec(behavioural_only=behavioural_only)
-    cols, labels, headers = _Columns(), [], {}
+    cols, labels, headers = WindowColumns(), [], {}
     by_ped = defaultdict(list)
     for t in tracks:
         if (t.segment.behavioural or not behavioural_only) and t.header.split(scheme) == split:

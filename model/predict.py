@@ -50,7 +50,7 @@ from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_trac
 from .checkpoint import load_checkpoint, model_from_checkpoint
 from .evaluate import MethodOutput, portable_path
 from .infer import predict_windows
-from .windows import WindowSpec, Windows, _Columns, cut_windows, horizon_frames
+from .windows import WindowColumns, WindowSpec, Windows, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")
 WINDOW_KEYS = ("clip", "ped_id", "current_frame")  # the keys of a --windows row, all required, no others
@@ -179,7 +179,7 @@ def listed_windows(index: ShardIndex, rows: list[WindowRow], spec: WindowSpec) -
     for ts in segments.values():
         ts.sort(key=lambda t: int(t.segment.frames[0]) if len(t.segment.frames) else 0)
     m = spec.obs_len
-    cols, headers, bad = _Columns(), {}, []
+    cols, headers, bad = WindowColumns(), {}, []
     for r in rows:
         if r.clip not in peds:
             bad.append(BadRow(r.line, f"no clip {r.clip!r} in the shards"))

@@ -113,7 +113,7 @@ class Windows:
 
 
 @dataclass
-class _Columns:
+class WindowColumns:
     """Per-window pieces gathered while cutting, stacked into a :class:`Windows` at the end."""
 
     obs_boxes: list = field(default_factory=list)
@@ -178,7 +178,7 @@ def cut_windows(tracks: list[ShardTrack], spec: WindowSpec, *, scheme: str | Non
                 split: str | None = None) -> Windows:
     """Cut every window of ``spec`` from ``tracks`` (:func:`pipeline.shard_index.read_tracks`),
     keeping the tracks in ``split`` of ``scheme`` (both None: every track)."""
-    cols, dropped, headers = _Columns(), 0, {}
+    cols, dropped, headers = WindowColumns(), 0, {}
     for track in tracks:
         h = track.header
         if spec.behavioural_only and not h.behavioural:
