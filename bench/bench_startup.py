@@ -85,8 +85,9 @@ def _evaluate_startup(shards: Path) -> None:
 
 
 def measure(what: str, shards: Path, repeat: int) -> dict:
+    """``repeat`` timed runs after one untimed one (which pays for importing torch and warms the file cache)."""
     times, opens = [], collections.Counter()
-    for r in range(repeat):
+    for r in range(repeat + 1):
         counter = collections.Counter()
         restore = _count_opens(counter)
         t0 = time.perf_counter()
@@ -94,7 +95,8 @@ def measure(what: str, shards: Path, repeat: int) -> dict:
             (_train_startup if what == "train" else _evaluate_startup)(shards)
         finally:
             restore()
-        times.append(time.perf_counter() - t0)
+        if r:
+            times.append(time.perf_counter() - t0)
         opens = counter
     per_shard = list(opens.values()) or [0]
     return {"what": what, "median_s": statistics.median(times), "min_s": min(times), "shards": len(opens),
@@ -112,7 +114,7 @@ def main() -> None:
     sys.path.insert(0, str(args.tree.resolve()))
     args.label = args.label or args.tree.resolve().name
     rows = [measure(w, args.shards, args.repeat) for w in ("train", "evaluate")]
-    print(f"| code | command | start-up s (median of {args.repeat}) | min s | shards opened | opens per shard (max / mean) |")
+    print(f"| code | command | start-up s (median of {args.repeat}, warm) | min s | shards opened | opens per shard (max / mean) |")
     print("|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {args.label} | {r['what']} | {r['median_s']:.2f} | {r['min_s']:.2f} | {r['shards']} | "
