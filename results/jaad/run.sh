@@ -6,6 +6,8 @@
 #
 #   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training; JOBS=1: twice that)
 #   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
+#   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
+#   bash results/jaad/run.sh benchmarks      # the pie protocol's benchmark, both input sets, two seeds (benchmarks.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
@@ -31,14 +33,21 @@ REFERENCE=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae "${DENSE[@]}" --trajectory-los
 MAIN=("${REFERENCE[@]}" --train-stride 2)             # chosen: the reference with 4x the training windows
 SHORT=("${MAIN[@]}" --horizon 0.5)                   # the 0.5 s figures: the same, trained for 0.5 s (better on val)
 MIDDLE=("${MAIN[@]}" --loss-horizon 0.5 --loss-horizon 1.0)  # the 1.0 s figures where it is better on val (summary.py)
+# The pie protocol's benchmark (benchmarks.md): the chosen set-up trained on the protocol's own windows
+# (obs 15, 45 future frames, every pedestrian, starts every 7 frames: 16923 windows) for 8 epochs, with
+# each input set and two seeds (SEEDS="0 1").
+PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --lambda-traj 10
+         --best-by val_ade --protocol pie --epochs 8 --scheme default)
+SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
-shards() {
-    if [ ! -d "$SHARDS" ]; then
+shards() {  # extract resumes: a rerun redoes only clips whose inputs or the shards' contents changed
+    if [ ! -d "$WORK/src/JAAD" ]; then
         mkdir -p "$WORK/src"
         tar -xJf "$JAAD_TAR" -C "$WORK/src"
-        ptinet-prep extract --dataset jaad --root "$WORK/src/JAAD" --out "$SHARDS" --no-frames --all-pedestrians --jobs 1
     fi
+    ptinet-prep extract --dataset jaad --root "$WORK/src/JAAD" --out "$SHARDS" --no-frames --all-pedestrians --jobs 1 \
+        --no-progress > /dev/null
     ptinet-prep verify "$SHARDS" --no-progress
 }
 
@@ -78,27 +87,53 @@ main_runs() {
     spawn default_lh "${MIDDLE[@]}" --scheme default
     spawn ptinet70_lh "${MIDDLE[@]}" --scheme ptinet70
     wait_all
-    for run in default ptinet70; do  # the one-horizon alternatives: the ptinet protocol only
-        for alt in h05 lh; do
-            python "$RES/slim_checkpoint.py" "$RUNS/${run}_$alt/best.pt" "$RES/best_${run}_$alt.pt"
-            evaluate "$RES/best_${run}_$alt.pt" "$run" ptinet test "$RES/eval_${run}_${alt}_ptinet.json" \
-                "$RES/eval_${run}_${alt}_ptinet.md"
-        done
-        for model in "$run" "${run}_h05" "${run}_lh"; do  # what chooses between them (summary.py): the val split
-            evaluate "$RUNS/$model/best.pt" "$run" ptinet val "$RES/val_${model}_ptinet.json"
-        done
+    for model in default ptinet70 default_h05 ptinet70_h05 default_lh ptinet70_lh; do
+        python "$RES/slim_checkpoint.py" "$RUNS/$model/best.pt" "$RES/best_$model.pt"  # no optimiser state: < 25 MB
     done
+    evaluations
     for run in default ptinet70; do
-        python "$RES/slim_checkpoint.py" "$RUNS/$run/best.pt" "$RES/best_${run}.pt"  # no optimiser state: < 25 MB
-        for protocol in ptinet pie; do
-            evaluate "$RES/best_${run}.pt" "$run" "$protocol" test "$RES/eval_${run}_${protocol}.json" \
-                "$RES/eval_${run}_${protocol}.md"
-        done
         cp "$RUNS/$run/metrics.jsonl" "$RES/metrics_${run}.jsonl"
         ptinet render curves "$RUNS/$run/metrics.jsonl" --out "$RES/curves_${run}.png"
     done
     ptinet render window "$SHARDS" --checkpoint "$RES/best_default.pt" --clip "$FIGURE_CLIP" --out "$RES/window_default.png"
+}
+
+evaluations() {  # the committed checkpoints scored as the results report them (alone: `run.sh evaluate`)
+    for run in default ptinet70; do
+        for model in "$run" "${run}_h05" "${run}_lh"; do  # what chooses between them (summary.py): the val split
+            evaluate "$RES/best_$model.pt" "$run" ptinet val "$RES/val_${model}_ptinet.json"
+        done
+        for alt in h05 lh; do  # the one-horizon alternatives: the ptinet protocol only
+            evaluate "$RES/best_${run}_$alt.pt" "$run" ptinet test "$RES/eval_${run}_${alt}_ptinet.json" \
+                "$RES/eval_${run}_${alt}_ptinet.md"
+        done
+        for protocol in ptinet pie; do
+            evaluate "$RES/best_${run}.pt" "$run" "$protocol" test "$RES/eval_${run}_${protocol}.json" \
+                "$RES/eval_${run}_${protocol}.md"
+        done
+    done
     python "$RES/summary.py" "$RES" > /dev/null
+}
+
+benchmarks() {  # the pie and pcpa protocols on the default split's test set, both input sets -> benchmarks.md
+    mkdir -p "$RUNS" "$RES/benchmarks"
+    local seed inputs
+    for seed in $SEEDS; do
+        for inputs in observable annotated; do
+            spawn "pie_${inputs}_s$seed" "${PIE_RUN[@]}" --inputs "$inputs" --seed "$seed"
+        done
+    done
+    wait_all
+    for seed in $SEEDS; do
+        for inputs in observable annotated; do
+            python "$RES/slim_checkpoint.py" "$RUNS/pie_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_pie_${inputs}_s$seed.pt"
+            for protocol in pie pcpa; do
+                evaluate "$RES/benchmarks/best_pie_${inputs}_s$seed.pt" default "$protocol" test \
+                    "$RES/benchmarks/eval_${protocol}_${inputs}_s$seed.json"
+            done
+        done
+    done
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
 }
 
 # name|switches: the ablations, all on the default split and scored on its val set (ROWS in ablation.py
@@ -178,7 +213,9 @@ ablations() {
 shards
 case "$WHAT" in
     main) main_runs ;;
+    evaluate) evaluations ;;
+    benchmarks) benchmarks ;;
     ablations) ablations ;;
     all) main_runs; ablations ;;
-    *) echo "usage: run.sh [all|main|ablations]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|evaluate|benchmarks|ablations]" >&2; exit 2 ;;
 esac

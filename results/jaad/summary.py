@@ -62,20 +62,27 @@ def against_cv(r: dict, metric: str, s: str) -> str:
     return with_change(r[("model", s)]["trajectory"][metric], r[("constant_velocity", s)]["trajectory"][metric])
 
 
+def inputs(r: dict, name: str) -> str:
+    """The input set a method's rows name (``model.config.INPUT_SETS``)."""
+    return next((row.get("inputs", "n/a") for (n, _), row in r.items() if n == name), "n/a")
+
+
 def trajectory(res: Path) -> list[str]:
-    head = ["split", "method", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS)]
+    head = ["split", "method", "inputs", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS)]
     out = table_head(head)
     for split, r in evaluations(res, "ptinet"):
-        out.append(table_row([split, "constant_velocity", *(f(r[("constant_velocity", s)]["trajectory"][m])
-                                                            for m in ("ADE", "FDE") for s in SETS)]))
-        out.append(table_row([split, "model", *(against_cv(r, m, s) for m in ("ADE", "FDE") for s in SETS)]))
+        out.append(table_row([split, "constant_velocity", inputs(r, "constant_velocity"),
+                              *(f(r[("constant_velocity", s)]["trajectory"][m]) for m in ("ADE", "FDE") for s in SETS)]))
+        out.append(table_row([split, "model", inputs(r, "model"),
+                              *(against_cv(r, m, s) for m in ("ADE", "FDE") for s in SETS)]))
         for run, what, chosen_at in chosen(res, split):  # only where validation chose it
             r_alt = rows(res / f"eval_{split}_{run}_ptinet.json")
-            out.append(table_row([split, f"model {what}", *(
+            out.append(table_row([split, f"model {what}", inputs(r_alt, "model"), *(
                 against_cv(r_alt, m, s) if s == chosen_at else "-" for m in ("ADE", "FDE") for s in SETS)]))
         n = ", ".join(f"{s}: {r[('model', s)]['n_windows']}" for s in SETS)
-        out.append(f"| {split} | windows | {n} |" + " |" * 5)
-    out.append("| ptinet70 (paper) | PTINet full model | " + " | ".join(f(v) for m in ("ADE", "FDE") for v in PAPER[m]) + " |")
+        out.append(f"| {split} | windows | | {n} |" + " |" * 5)
+    out.append("| ptinet70 (paper) | PTINet full model | annotated + frames + flow | "
+               + " | ".join(f(v) for m in ("ADE", "FDE") for v in PAPER[m]) + " |")
     return out
 
 
@@ -111,7 +118,7 @@ def validation(res: Path) -> list[str]:
 
 
 def intention(res: Path) -> list[str]:
-    head = ["split", "horizon", "method", "threshold", "F1 step", "F1 window", "bal. acc. step", "ROC-AUC step", "AP step",
+    head = ["split", "horizon", "method", "inputs", "threshold", "F1 step", "F1 window", "bal. acc. step", "ROC-AUC step", "AP step",
             "positive rate step", "positive rate window"]
     out = table_head(head)
     for split, r in evaluations(res, "ptinet"):
@@ -120,20 +127,20 @@ def intention(res: Path) -> list[str]:
                 i = r[(name, s)]["intention"]
                 st, w = i["per_step"], i["per_window"]
                 threshold = r[(name, s)].get("threshold")
-                out.append(table_row([split, s, name, f(threshold, 3), f(st["f1"], 3), f(w["f1"], 3),
+                out.append(table_row([split, s, name, inputs(r, name), f(threshold, 3), f(st["f1"], 3), f(w["f1"], 3),
                                       f(st["balanced_accuracy"], 3), f(st["roc_auc"], 3), f(st["average_precision"], 3),
                                       f(st["positive_rate"], 3), f(w["positive_rate"], 3)]))
     return out
 
 
 def pie(res: Path) -> list[str]:
-    head = ["split", "method", "N", "MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
+    head = ["split", "method", "inputs", "N", "MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
     out = table_head(head)
     for split, by_method in evaluations(res, "pie"):
         for (name, s), r in by_method.items():
             t = r.get("trajectory")
             if t:
-                out.append(table_row([split, name, str(r["n_windows"]),
+                out.append(table_row([split, name, r.get("inputs", "n/a"), str(r["n_windows"]),
                                       *(f(t[k], 0) for k in ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"))]))
     return out
 

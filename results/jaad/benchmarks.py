@@ -1,0 +1,120 @@
+"""``python results/jaad/benchmarks.py DIR --out benchmarks.md``: the standard benchmarks' table from the
+``ptinet evaluate`` JSON files in DIR (``eval_<protocol>_<inputs>_s<seed>.json``, written by
+``results/jaad/run.sh benchmarks``): each input set's mean over its seeds with the smallest and largest
+beside it, the baselines of the same run, and the published rows with their input sets."""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+
+from model.report import PUBLISHED
+from pipeline.atomic import write_text_atomic
+
+PIE_METRICS = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
+PCPA_METRICS = ("accuracy", "roc_auc", "f1", "precision", "recall")
+PCPA_SETS = ("JAAD_beh", "JAAD_all")
+NAME = re.compile(r"eval_(?P<protocol>pie|pcpa)_(?P<inputs>observable|annotated)_s(?P<seed>\d+)\.json")
+
+
+def runs(folder: Path) -> dict[str, dict[str, dict[int, dict]]]:
+    """protocol -> input set -> seed -> the evaluation's JSON."""
+    out: dict = defaultdict(lambda: defaultdict(dict))
+    for path in sorted(folder.glob("eval_*.json")):
+        m = NAME.fullmatch(path.name)
+        if m:
+            out[m["protocol"]][m["inputs"]][int(m["seed"])] = json.loads(path.read_text(encoding="utf-8"))
+    return out
+
+
+def spread(values: list[float], digits: int) -> str:
+    """The mean, with min and max beside it when there is more than one value."""
+    mean = sum(values) / len(values)
+    if len(values) == 1:
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} [{min(values):.{digits}f}, {max(values):.{digits}f}]"
+
+
+def table(head: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def model_rows(evaluations: dict[int, dict], window_set: str) -> list[dict]:
+    return [next(r for r in e["results"] if r["source"] == "checkpoint" and r["window_set"] == window_set
+                 and r["decoding"] == "deterministic") for _, e in sorted(evaluations.items())]
+
+
+def windows_line(e: dict) -> str:
+    split = e["data"]["split"]
+    return "; ".join(f"{w['label']}: {w['n_windows'][split]} windows (index hash {w['index_hash'][split]})"
+                     for w in e["window_sets"])
+
+
+def pie_section(by_inputs: dict) -> list[str]:
+    rows, first = [], None
+    for inputs, evaluations in sorted(by_inputs.items(), reverse=True):
+        first = first or next(iter(evaluations.values()))
+        found = model_rows(evaluations, "45f")
+        rows.append([f"ours ({len(found)} seeds)", inputs, "deterministic",
+                     *(spread([r["trajectory"][m] for r in found], 0) for m in PIE_METRICS)])
+    for r in first["results"]:
+        if r["source"] == "baseline" and r["trajectory"] and r["method"] != "stationary":
+            rows.append([r["method"], r["inputs"], r["decoding"], *(f"{r['trajectory'][m]:.0f}" for m in PIE_METRICS)])
+    for method, pub in PUBLISHED["jaad"].items():
+        if pub["protocol"] == "pie":
+            rows.append([f"published: {method}", pub["inputs"], pub["decoding"],
+                         *(f"{pub['metrics'][m]:.0f}" if m in pub["metrics"] else "-" for m in PIE_METRICS)])
+    return ["## pie protocol: JAAD test (default split), every pedestrian, px²", "",
+            f"Windows: {windows_line(first)}. Ours: mean over the seeds [min, max].", "",
+            *table(["method", "inputs", "decoding", *PIE_METRICS], rows), ""]
+
+
+def pcpa_section(by_inputs: dict) -> list[str]:
+    rows, first = [], None
+    for inputs, evaluations in sorted(by_inputs.items(), reverse=True):
+        first = first or next(iter(evaluations.values()))
+        cells = []
+        for s in PCPA_SETS:
+            found = model_rows(evaluations, s)
+            cells += [spread([r["intention"]["per_window"][m] for r in found], 2) for m in ("roc_auc", "f1")]
+        rows.append([f"ours ({len(evaluations)} seeds)", inputs, *cells])
+    for name in ("majority_class", "logistic_regression"):
+        found = {r["window_set"]: r for r in first["results"] if r["method"] == name and r["intention"]}
+        if found:
+            rows.append([name, found[PCPA_SETS[0]]["inputs"], *(f"{found[s]['intention']['per_window'][m]:.2f}"
+                                                                for s in PCPA_SETS for m in ("roc_auc", "f1"))])
+    for method, pub in PUBLISHED["jaad"].items():
+        if pub["protocol"] == "pcpa":
+            rows.append([f"published: {method}", pub["inputs"], *(
+                f"{pub['metrics'][k]:.2f}" if k in pub["metrics"] else "-"
+                for s in PCPA_SETS for k in (f"AUC {s}", f"F1 {s}"))])
+    head = ["method", "inputs", *(f"{m} {s}" for s in PCPA_SETS for m in ("AUC", "F1"))]
+    return ["## PCPA crossing benchmark: JAAD test (default split)", "",
+            f"Samples: {windows_line(first)}. A sample's score is the highest crossing probability over the next "
+            "60 frames; F1 at each method's threshold of best F1 on val. Ours: mean over the seeds [min, max].", "",
+            *table(head, rows), ""]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("folder", type=Path)
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args()
+    found = runs(args.folder)
+    parts = ["# Standard benchmarks on JAAD", "",
+             "Produced by `results/jaad/run.sh benchmarks` (2-core CPU). Every row names the inputs its method "
+             "needs: `observable` is what a vehicle has online (boxes, its own motion), `annotated` adds the "
+             "annotated behaviour, scene and attributes.", ""]
+    if "pie" in found:
+        parts += pie_section(found["pie"])
+    if "pcpa" in found:
+        parts += pcpa_section(found["pcpa"])
+    text = "\n".join(parts)
+    write_text_atomic(args.out, text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
