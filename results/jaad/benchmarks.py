@@ -1,7 +1,9 @@
 """``python results/jaad/benchmarks.py DIR --out benchmarks.md``: the standard benchmarks' table from the
-``ptinet evaluate`` JSON files in DIR (``eval_<protocol>_<inputs>_s<seed>.json``, written by
-``results/jaad/run.sh benchmarks``): each input set's mean over its seeds with the smallest and largest
-beside it, the baselines of the same run, and the published rows with their input sets."""
+``ptinet evaluate`` JSON files in DIR (``eval_<protocol>_<inputs>_<run>.json``, written by
+``results/jaad/run.sh benchmarks``; ``<run>`` is ``s<seed>`` for the runs trained on the pie protocol's
+windows, or a name such as ``ptinet-windows`` for another model): each model's mean over its seeds with
+the smallest and largest beside it, the baselines of the same run, and the published rows with their
+input sets."""
 from __future__ import annotations
 
 import argparse
@@ -16,16 +18,17 @@ from pipeline.atomic import write_text_atomic
 PIE_METRICS = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA_METRICS = ("accuracy", "roc_auc", "f1", "precision", "recall")
 PCPA_SETS = ("JAAD_beh", "JAAD_all")
-NAME = re.compile(r"eval_(?P<protocol>pie|pcpa)_(?P<inputs>observable|annotated)_s(?P<seed>\d+)\.json")
+NAME = re.compile(r"eval_(?P<protocol>pie|pcpa)_(?P<inputs>observable|annotated)_(?P<run>s\d+|[a-z0-9-]+)\.json")
 
 
-def runs(folder: Path) -> dict[str, dict[str, dict[int, dict]]]:
-    """protocol -> input set -> seed -> the evaluation's JSON."""
+def runs(folder: Path) -> dict[str, dict[tuple[str, str], dict[str, dict]]]:
+    """protocol -> (input set, trained on) -> run -> the evaluation's JSON."""
     out: dict = defaultdict(lambda: defaultdict(dict))
     for path in sorted(folder.glob("eval_*.json")):
         m = NAME.fullmatch(path.name)
         if m:
-            out[m["protocol"]][m["inputs"]][int(m["seed"])] = json.loads(path.read_text(encoding="utf-8"))
+            trained_on = "pie windows" if re.fullmatch(r"s\d+", m["run"]) else m["run"].replace("-", " ")
+            out[m["protocol"]][(m["inputs"], trained_on)][m["run"]] = json.loads(path.read_text(encoding="utf-8"))
     return out
 
 
@@ -41,7 +44,7 @@ def table(head: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
 
 
-def model_rows(evaluations: dict[int, dict], window_set: str) -> list[dict]:
+def model_rows(evaluations: dict[str, dict], window_set: str) -> list[dict]:
     return [next(r for r in e["results"] if r["source"] == "checkpoint" and r["window_set"] == window_set
                  and r["decoding"] == "deterministic") for _, e in sorted(evaluations.items())]
 
@@ -54,11 +57,11 @@ def windows_line(e: dict) -> str:
 
 def pie_section(by_inputs: dict) -> list[str]:
     rows, first = [], None
-    for inputs, evaluations in sorted(by_inputs.items(), reverse=True):
+    for (inputs, trained_on), evaluations in sorted(by_inputs.items(), reverse=True):
         first = first or next(iter(evaluations.values()))
         found = model_rows(evaluations, "45f")
-        rows.append([f"ours ({len(found)} seeds)", inputs, "deterministic",
-                     *(spread([r["trajectory"][m] for r in found], 0) for m in PIE_METRICS)])
+        rows.append([f"ours, trained on {trained_on} ({len(found)} run{'s' * (len(found) > 1)})", inputs,
+                     "deterministic", *(spread([r["trajectory"][m] for r in found], 0) for m in PIE_METRICS)])
     for r in first["results"]:
         if r["source"] == "baseline" and r["trajectory"] and r["method"] != "stationary":
             rows.append([r["method"], r["inputs"], r["decoding"], *(f"{r['trajectory'][m]:.0f}" for m in PIE_METRICS)])
@@ -73,13 +76,14 @@ def pie_section(by_inputs: dict) -> list[str]:
 
 def pcpa_section(by_inputs: dict) -> list[str]:
     rows, first = [], None
-    for inputs, evaluations in sorted(by_inputs.items(), reverse=True):
+    for (inputs, trained_on), evaluations in sorted(by_inputs.items(), reverse=True):
         first = first or next(iter(evaluations.values()))
         cells = []
         for s in PCPA_SETS:
             found = model_rows(evaluations, s)
             cells += [spread([r["intention"]["per_window"][m] for r in found], 2) for m in ("roc_auc", "f1")]
-        rows.append([f"ours ({len(evaluations)} seeds)", inputs, *cells])
+        n = len(evaluations)
+        rows.append([f"ours, trained on {trained_on} ({n} run{'s' * (n > 1)})", inputs, *cells])
     for name in ("majority_class", "logistic_regression"):
         found = {r["window_set"]: r for r in first["results"] if r["method"] == name and r["intention"]}
         if found:

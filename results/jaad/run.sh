@@ -34,10 +34,10 @@ MAIN=("${REFERENCE[@]}" --train-stride 2)             # chosen: the reference wi
 SHORT=("${MAIN[@]}" --horizon 0.5)                   # the 0.5 s figures: the same, trained for 0.5 s (better on val)
 MIDDLE=("${MAIN[@]}" --loss-horizon 0.5 --loss-horizon 1.0)  # the 1.0 s figures where it is better on val (summary.py)
 # The pie protocol's benchmark (benchmarks.md): the chosen set-up trained on the protocol's own windows
-# (obs 15, 45 future frames, every pedestrian, starts every 7 frames: 16923 windows) for 8 epochs, with
+# (obs 15, 45 future frames, every pedestrian, starts every 7 frames: 16923 windows) for 3 epochs, with
 # each input set and two seeds (SEEDS="0 1").
 PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --lambda-traj 10
-         --best-by val_ade --protocol pie --epochs 8 --scheme default)
+         --best-by val_ade --protocol pie --epochs 3 --scheme default)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
@@ -132,6 +132,9 @@ benchmarks() {  # the pie and pcpa protocols on the default split's test set, bo
                     "$RES/benchmarks/eval_${protocol}_${inputs}_s$seed.json"
             done
         done
+    done
+    for protocol in pie pcpa; do  # beside them: the chosen ptinet-protocol model (annotated inputs)
+        evaluate "$RES/best_default.pt" default "$protocol" test "$RES/benchmarks/eval_${protocol}_annotated_ptinet-windows.json"
     done
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
 }
