@@ -1,6 +1,6 @@
 """A torch Dataset over :class:`model.windows.Windows`, reading frames and flow per window.
 
-Annotation arrays are already in memory (``load_windows``); frames and flow
+Annotation arrays are already in memory (:func:`model.windows.cut_windows`); frames and flow
 stay in the shards and are sliced per window (``frames[start:start + m]``),
 through HDF5 handles that each DataLoader worker opens lazily for itself.
 Videos are never decoded here. Items are dicts of numpy arrays, raw as the

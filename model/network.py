@@ -109,9 +109,10 @@ class PTINet(nn.Module):
     blocks; zeros without VAE).
 
     ``batch`` holds ``obs_boxes`` (B, m, 4) pixels, ``image_size`` (B, 2)
-    (width, height), ``obs_crossing`` (B, m) int, the raw codes ``behaviour``
+    (width, height), the raw codes ``behaviour``
     / ``scene`` / ``ego`` / ``appearance`` (B, m, C_g) and ``attributes`` (B, C_a), and when
-    used ``frames`` (B, m, 240, 420, 3) uint8 and ``flow`` (B, m, 2, 240, 420).
+    used ``frames`` (B, m, 240, 420, 3) uint8 and ``flow`` (B, m, 2, 240, 420). The crossing
+    labels (``obs_crossing``, ``future_crossing``) are read by the loss alone, never by the model.
     """
 
     def __init__(self, *, config: ModelConfig):

@@ -12,9 +12,10 @@ while ``min_horizon`` future frames remain; the missing end of such a future is
 NaN in ``future_boxes`` and -1 (unknown) in ``future_crossing``, which the loss
 leaves out.
 
-The annotation arrays of every window are small, so :func:`load_windows`
-reads them all into memory at once; frames and flow stay in the shards and
-are read per window by the trainer's dataset.
+The annotation arrays of every window are small, so they are cut in memory
+(:func:`cut_windows`) from the tracks :func:`pipeline.shard_index.read_tracks`
+read, one open per shard; frames and flow stay in the shards and are read per
+window by the trainer's dataset. :func:`load_windows` does both for a list of shards.
 """
 from __future__ import annotations
 
