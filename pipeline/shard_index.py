@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
@@ -111,19 +111,12 @@ class ShardIndex:
 
     headers: tuple[ShardHeader, ...]
     unreadable: tuple[tuple[Path, str], ...] = ()
-    _by_path: dict = field(default=None, repr=False, compare=False)
-
-    def __post_init__(self):
-        object.__setattr__(self, "_by_path", {str(h.path): h for h in self.headers})
 
     def __len__(self) -> int:
         return len(self.headers)
 
     def __iter__(self):
         return iter(self.headers)
-
-    def header(self, path) -> ShardHeader:
-        return self._by_path[str(path)]
 
     def dataset(self) -> str:
         """The one dataset every shard belongs to (ValueError naming two shards when they disagree)."""
@@ -141,14 +134,6 @@ class ShardIndex:
                 raise ValueError(f"shards of one {name} expected: {first.path} has {getattr(first, name)!r}, "
                                  f"{h.path} has {getattr(h, name)!r}")
         return getattr(first, name)
-
-    def in_split(self, scheme: str, split: str) -> "ShardIndex":
-        """The shards of ``split`` under ``scheme`` (ShardError naming a shard without that scheme)."""
-        return ShardIndex(tuple(h for h in self.headers if h.split(scheme) == split))
-
-    def lacking(self, media: str) -> list[ShardHeader]:
-        """The shards without ``media`` (``frames`` or ``flow``)."""
-        return [h for h in self.headers if not h.has(media)]
 
     def flow_signature(self) -> str | None:
         """The one flow signature shared by every shard (None: none has flow); :class:`FlowMismatch`

@@ -41,15 +41,15 @@ def test_headers_say_what_each_shard_holds(media_shards, plain_shards):
     p = plain.headers[0]
     assert not p.has_frames and not p.has_flow and p.flow_signature is None
     assert p.frames_note() == "no frames"
-    assert [x.path for x in plain.lacking("frames")] == [x.path for x in plain]
+    assert not any(x.has("frames") or x.has("flow") for x in plain) and all(x.has("flow") for x in media)
     assert media.dataset() == "jaad" and media.fps() == 30.0
 
 
 def test_split_selection(plain_shards):
     index = index_shards(plain_shards)
-    assert [len(index.in_split("default", s)) for s in ("train", "val", "test")] == [3, 1, 0]
+    assert [sum(h.split("default") == s for h in index) for s in ("train", "val", "test")] == [3, 1, 0]
     with pytest.raises(ShardError, match="no split for scheme 'nope'"):
-        index.in_split("nope", "train")
+        index.headers[0].split("nope")
 
 
 def test_tracks_are_the_records(plain_shards):
