@@ -19,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from data_manifest import SPLITS
-from pipeline.device import resolve_device
+from pipeline.device import model_device, resolve_device
 from pipeline.resume import sha256_file
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
 
@@ -177,7 +177,7 @@ def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, c
 
     ``ckpt`` is the already loaded checkpoint of ``path``, if any."""
     model, config = model_from_checkpoint(ckpt if ckpt is not None else load_checkpoint(path))
-    model.to(resolve_device(device))
+    model.to(model_device(device))
 
     def predict(w: Windows) -> MethodOutput:
         p = predict_windows(model, config, w, horizon=w.spec.horizon, samples=samples, batch_size=batch_size, seed=seed)

@@ -42,7 +42,7 @@ import h5py
 import numpy as np
 
 from pipeline.atomic import atomic_path
-from pipeline.device import resolve_device
+from pipeline.device import model_device, resolve_device
 from pipeline.resume import sha256_file
 from pipeline.schema import list_shards
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
@@ -257,7 +257,7 @@ def run_predict(config: PredictConfig) -> PredictResult:
     shards = collect_shards(config.shards)
     ckpt = load_checkpoint(Path(config.checkpoint))
     model, train_config = model_from_checkpoint(ckpt)
-    model.to(resolve_device(config.device))
+    model.to(model_device(config.device))
     index = index_shards(shards)
     fps = index.fps()
     horizon = int(ckpt.get("horizon") or horizon_frames(train_config.horizon_s, fps))

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 import data_manifest
 from pipeline.atomic import write_json_atomic, write_text_atomic
-from pipeline.device import resolve_device
+from pipeline.device import model_device
 from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 
 from . import metrics
@@ -76,7 +76,7 @@ def _setup(config: TrainConfig) -> _Dist:
     """Process group (under torchrun), device and torch threads."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     d = _Dist(rank=int(os.environ.get("RANK", "0")), world=world, local_rank=int(os.environ.get("LOCAL_RANK", "0")))
-    d.device = resolve_device(config.device)
+    d.device = model_device(config.device)
     if d.device.type == "cuda":
         if world > 1 or config.device in ("auto", "cuda"):  # one GPU per process: the local rank's
             d.device = torch.device("cuda", d.local_rank)

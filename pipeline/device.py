@@ -19,3 +19,15 @@ def resolve_device(name: str) -> torch.device:
         return torch.device(name)
     except RuntimeError:
         raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {name!r}") from None
+
+
+def model_device(name: str) -> torch.device:
+    """``resolve_device`` for a command that runs the network, with subnormal floats flushed to zero.
+
+    Weight decay drives some weights (mostly the ego and scene LSTMs' recurrent ones) into the
+    subnormal range; on x86 CPUs every multiply that touches one takes a slow microcode path, which
+    made epochs about 6x slower (issue 20). Flushing changes outputs by float noise only
+    (``bench/bench_denormal.py`` measures both). The setting is process-wide and harmless on CUDA.
+    """
+    torch.set_flush_denormal(True)
+    return resolve_device(name)

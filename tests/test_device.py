@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from pipeline.device import resolve_device
+from pipeline.device import model_device, resolve_device
 from pipeline.flow import FlowConfig
 
 
@@ -25,3 +25,13 @@ def test_cuda_without_a_gpu_is_refused_by_every_stage():
         resolve_device("cuda")
     with pytest.raises(ValueError, match="'cuda:1' asked for but CUDA is not available"):
         FlowConfig(device="cuda:1")
+
+
+def test_model_device_flushes_subnormals():
+    torch.set_flush_denormal(False)
+    try:
+        assert model_device("cpu") == torch.device("cpu")
+        tiny = torch.tensor([1e-40], dtype=torch.float32)  # subnormal in float32
+        assert (tiny * 1.0).item() == 0.0
+    finally:
+        torch.set_flush_denormal(False)
