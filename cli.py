@@ -291,9 +291,12 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("val_split", help="Split for validation loss, best.pt and metrics.")
 @field_option("protocol", type=_choice(TRAIN_PROTOCOLS),
               help="The benchmark to train for (docs/PROTOCOLS.md): its windows cut the validation set, and "
-                   "--obs-len, --train-stride, --drop-crossing-in-obs and --train-all-pedestrians default to its "
-                   "(ptinet: 16, 16, drop, behavioural only; pie: 15, 7, keep, all pedestrians).")
-@field_option("horizon_s", help="Prediction horizon in seconds (0.5/1.0/1.5), turned into frames by the dataset's fps.")
+                   "--horizon, --obs-len, --train-stride, --drop-crossing-in-obs, --train-all-pedestrians and "
+                   "--class-weights default to its (ptinet: 1.5 s, 16, 16, drop, behavioural only, no; pie: 1.5 s, "
+                   "15, 7, keep, all pedestrians, no). pcpa trains and validates on the benchmark's own samples "
+                   "(2 s, 16 frames, JAAD_all; --no-train-all-pedestrians for JAAD_beh) with class weights.")
+@field_option("horizon_s", help="Prediction horizon in seconds (e.g. 0.5/1.0/1.5), turned into frames by the "
+                                "dataset's fps; 0 = the protocol's.")
 @field_option("obs_len", type=click.IntRange(min=0), help="Observed frames per window; 0 = the protocol's.")
 @field_option("train_stride", type=click.IntRange(min=0),
               help="Frames between training window starts; 0 = the protocol's.")
@@ -328,6 +331,8 @@ def _configs_from_options(values: dict) -> TrainConfig:
                    "over the first steps up to each of these and up to --horizon, weighing short horizons as "
                    "the results table does (e.g. --loss-horizon 0.5 --loss-horizon 1.0).")
 @field_option("lambda_int", help="Weight of the intention BCE.")
+@field_option("class_weights", help="Weigh crossing targets by the training windows' negatives/positives "
+              "(replaces --pos-weight) [default: as the protocol does: pcpa yes, ptinet and pie no].")
 @field_option("pos_weight", type=click.FloatRange(min=0, min_open=True),
               help="BCE weight of crossing targets (e.g. negatives/positives of the training steps).")
 @field_option("onset_only", off="--all-windows-bce",

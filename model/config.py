@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 from .protocols import get_protocol
 
-TRAIN_PROTOCOLS = ("ptinet", "pie")  # whose windows a run can train on (pcpa: evaluate only)
+TRAIN_PROTOCOLS = ("ptinet", "pie", "pcpa")  # whose windows a run can train on
 
 SEQUENCE_GROUPS = ("behaviour", "scene", "ego", "appearance")
 CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
@@ -178,7 +178,18 @@ class TrainConfig:
     trains for: its windows cut the validation set (at the training horizon),
     and ``obs_len`` 0, ``train_stride`` 0, ``drop_crossing_in_obs`` None and
     ``train_all_pedestrians`` None take its values (``ptinet``: 16, 16, True,
-    False; ``pie``: 15, 7, False, True). ``val_stride`` 0 means the protocol's stride.
+    False; ``pie``: 15, 7, False, True). ``horizon_s`` 0 is the protocol's
+    horizon (``ptinet`` and ``pie`` 1.5 s, ``pcpa`` 2 s). Under ``pcpa`` the
+    windows are the benchmark's own samples (:mod:`model.pcpa`: 16 frames
+    ending 30-60 frames before the event, each labelled with its pedestrian's
+    ``crossing`` attribute at every step), training and validation alike;
+    ``train_stride`` and ``drop_crossing_in_obs`` do not apply and
+    ``train_all_pedestrians`` picks the subset (True: JAAD_all, False:
+    JAAD_beh). ``val_stride`` 0 means the protocol's stride.
+    ``class_weights`` (None: the protocol's, on under ``pcpa`` only) sets
+    ``loss.pos_weight`` to the training windows' negatives / positives before
+    the first step, as the benchmark's code weighs its classes; the stored
+    config then holds the weight used.
     ``train_min_horizon_s`` > 0 (multi-horizon training) also trains on windows
     whose future has only that many seconds left, scored on the steps they have;
     0 means ``horizon_s``. Validation windows always have the whole horizon.
@@ -198,7 +209,7 @@ class TrainConfig:
     val_split: str = "val"
     protocol: str = "ptinet"
     obs_len: int = 0
-    horizon_s: float = 1.5
+    horizon_s: float = 0.0
     train_stride: int = 0
     train_min_horizon_s: float = 0.0
     val_stride: int = 0
@@ -206,6 +217,7 @@ class TrainConfig:
     drop_crossing_in_obs: bool | None = None
     inputs: str = "annotated"
     train_all_pedestrians: bool | None = None
+    class_weights: bool | None = None
     mirror: bool = False
     epochs: int = 200
     batch_size: int = 4
@@ -231,6 +243,8 @@ class TrainConfig:
                              "(train on ptinet windows and score with `ptinet evaluate --protocol pcpa`)")
         self._take_the_protocols_windows()
         for name in ("obs_len", "train_stride", "epochs", "batch_size"):
+            if name == "train_stride" and self.protocol == "pcpa":
+                continue
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("val_stride", "threads", "workers", "max_batches"):
@@ -254,9 +268,17 @@ class TrainConfig:
     def _take_the_protocols_windows(self) -> None:
         """Fill the window fields left to the protocol (0 / None) with its values: the stored config is explicit."""
         p = get_protocol(self.protocol)
-        for name, value in (("obs_len", p.obs_len), ("train_stride", p.stride)):
+        for name, value in (("obs_len", p.obs_len), ("train_stride", p.stride), ("horizon_s", p.horizon_s)):
             if getattr(self, name) == 0:
                 object.__setattr__(self, name, value)
+        if self.class_weights is None:
+            object.__setattr__(self, "class_weights", p.name == "pcpa")
+        if p.name == "pcpa":
+            fixed = {"obs_len": p.obs_len, "train_stride": 0, "horizon_s": p.horizon_s, "train_min_horizon_s": 0.0}
+            wrong = [f"{k} {getattr(self, k)!r} (its samples have {v!r})" for k, v in fixed.items() if getattr(self, k) != v]
+            if wrong:
+                raise ValueError("TrainConfig: protocol pcpa trains on the benchmark's own samples (model/pcpa.py); "
+                                 "leave these unset: " + ", ".join(wrong))
         for name, value in (("drop_crossing_in_obs", p.drop_crossing_in_obs),
                             ("train_all_pedestrians", not p.behavioural_only)):
             if getattr(self, name) is None:

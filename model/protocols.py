@@ -49,6 +49,11 @@ class Protocol:
     defined_at_fps: float = 0.0
     peers: tuple[tuple[str, str], ...] = ()
 
+    @property
+    def horizon_s(self) -> float:
+        """The horizon a run trains for by default, in seconds: the longest scored one."""
+        return max(self.horizons_s) if self.horizons_s else self.horizon_frames / self.defined_at_fps
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["peers"] = dict(self.peers)

@@ -38,7 +38,8 @@ from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
 from .infer import batch_to, batches
 from .network import PTINet, ptinet_loss
-from .protocols import get_protocol
+from . import pcpa
+from .protocols import PCPA, get_protocol
 from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 
 TERMS = ("loss", "traj", "bce", "kl", "recon")
@@ -114,29 +115,47 @@ def _data(config: TrainConfig, *, progress: bool) -> _Data:
     if not len(index):
         raise ValueError(f"{config.shards}: no shards (*.h5) found; run `ptinet-prep extract` first")
     manifest = data_manifest.load(index.headers[0].dataset)
-    horizon = horizon_frames(config.horizon_s, manifest.fps)
-    shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
     protocol = get_protocol(config.protocol)
-    spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
-                      min_track_len=protocol.min_track_len, drop_crossing_in_obs=config.drop_crossing_in_obs,
-                      min_horizon=shortest, behavioural_only=not config.train_all_pedestrians)
     used = (config.train_split, config.val_split)
     everyone = config.train_all_pedestrians or not protocol.behavioural_only
     wanted = [h for h in index if (h.behavioural or everyone) and h.split(config.scheme) in used]
     tracks = read_tracks(wanted, verify=True, progress=progress)
-    train = cut_windows(tracks, spec, scheme=config.scheme, split=config.train_split)
-    # Validation windows are cut as the protocol cuts test windows, whatever the training windows are,
-    # so that best.pt is chosen on the task it is scored on.
-    val = cut_windows(tracks, replace(spec, stride=config.val_stride or protocol.stride, min_horizon=0,
-                                      drop_crossing_in_obs=protocol.drop_crossing_in_obs,
-                                      behavioural_only=protocol.behavioural_only),
-                      scheme=config.scheme, split=config.val_split)
+    if protocol is PCPA:  # the benchmark's samples, for training and validation alike, at its horizon
+        horizon = pcpa.HORIZON
+        train, val = (pcpa.cut_samples(tracks, dataset=manifest.dataset, behavioural_only=not config.train_all_pedestrians,
+                                       scheme=config.scheme, split=split) for split in used)
+    else:
+        horizon = horizon_frames(config.horizon_s, manifest.fps)
+        shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
+        spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
+                          min_track_len=protocol.min_track_len, drop_crossing_in_obs=config.drop_crossing_in_obs,
+                          min_horizon=shortest, behavioural_only=not config.train_all_pedestrians)
+        train = cut_windows(tracks, spec, scheme=config.scheme, split=config.train_split)
+        # Validation windows are cut as the protocol cuts test windows, whatever the training windows are,
+        # so that best.pt is chosen on the task it is scored on.
+        val = cut_windows(tracks, replace(spec, stride=config.val_stride or protocol.stride, min_horizon=0,
+                                          drop_crossing_in_obs=protocol.drop_crossing_in_obs,
+                                          behavioural_only=protocol.behavioural_only),
+                          scheme=config.scheme, split=config.val_split)
     if len(train) == 0:
         raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "
                          f"(obs {config.obs_len} + horizon {horizon} frames)")
     dataset_of(train)
     prefixes = tuple(horizon_frames(h, manifest.fps) for h in config.loss.horizons_s)
     return _Data(manifest=manifest, horizon=horizon, prefixes=prefixes, train=train, val=val)
+
+
+def _class_weight(config: TrainConfig, data: _Data) -> float:
+    """``loss.pos_weight``: as configured, or with ``class_weights`` the training windows' negatives /
+    positives over their labelled future steps (under pcpa, one label per sample)."""
+    if not config.class_weights:
+        return config.loss.pos_weight
+    labels = data.train.future_crossing
+    positives, negatives = int((labels == 1).sum()), int((labels == 0).sum())
+    if positives == 0 or negatives == 0:
+        raise ValueError(f"{config.shards}: class weights need both classes, but the {config.train_split!r} "
+                         f"windows hold {positives} crossing and {negatives} not-crossing steps")
+    return negatives / positives
 
 
 def _resolve_model(config: TrainConfig, data: _Data) -> ModelConfig:
@@ -273,7 +292,8 @@ def _train_epoch(net, opt, loader, config: TrainConfig, data: _Data, d: _Dist, *
 def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     out, main = Path(config.out), d.rank == 0
     data = _data(config, progress=main and config.progress)
-    config = replace(config, model=_resolve_model(config, data))
+    config = replace(config, model=_resolve_model(config, data),
+                     loss=replace(config.loss, pos_weight=_class_weight(config, data)))
     swaps = {}
     if config.mirror:
         check_mirrorable(config.model, data.manifest)

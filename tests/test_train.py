@@ -258,3 +258,28 @@ def test_the_pie_protocol_trains_and_validates_on_its_own_windows(tmp_path):
     make_shards(short, tracks=4, length=60, val=1)  # the pie protocol skips tracks shorter than 61 frames
     with pytest.raises(ValueError, match="no 'train' windows"):
         run_train(tiny(short, tmp_path / "pie_short", protocol="pie"))
+
+
+def test_the_pcpa_protocol_trains_on_its_samples_with_class_weights(tmp_path):
+    manifest = data_manifest.load("jaad")
+    root = tmp_path / "shards"
+    rng = np.random.default_rng(3)
+    columns = {g: list(manifest.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")}
+    tracks = (("video_0001", "0_1_1b", "train", 1.0, 10 + 150), ("video_0002", "0_2_2b", "train", 0.0, -1),
+              ("video_0003", "0_3_3b", "train", 0.0, -1), ("video_0004", "0_4_4b", "val", 1.0, 10 + 150))
+    for clip, ped, split, intention, crossing_point in tracks:
+        seg = replace(make_segment(rng, manifest, clip=clip, ped=ped, length=200, split=split),
+                      intention=intention, crossing_point=crossing_point)
+        write_shard(root / shard_relpath(seg.dataset, seg.clip, seg.ped_id, 0), seg, columns=columns,
+                    manifest_version=manifest.version)
+    result = run_train(tiny(root, tmp_path / "pcpa", protocol="pcpa"))
+    # 11 samples per pedestrian (starts n-76 .. n-46, every 3 frames): 1 crosser and 2 not in train, 1 in val
+    assert (result.train_windows, result.val_windows) == (33, 11)
+    stored = load_checkpoint(result.best)["config"]
+    assert (stored["protocol"], stored["obs_len"], stored["horizon_s"], stored["class_weights"]) == ("pcpa", 16, 2.0, True)
+    assert stored["loss"]["pos_weight"] == pytest.approx(2.0)  # 22 not-crossing samples / 11 crossing, per step
+    assert load_checkpoint(result.best)["horizon"] == 60
+    with pytest.raises(ValueError, match="leave these unset: obs_len 15"):
+        tiny(root, tmp_path / "x", protocol="pcpa", obs_len=15)
+    plain = run_train(tiny(root, tmp_path / "plain", protocol="pcpa", class_weights=False, loss=LossConfig(pos_weight=3.0)))
+    assert load_checkpoint(plain.best)["config"]["loss"]["pos_weight"] == 3.0
