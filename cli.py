@@ -442,8 +442,11 @@ def _threshold(text: str) -> float | None:
 @click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
 @click.option("--device", default="cpu", show_default=True, help="Where the checkpoint runs: cpu, cuda, cuda:N or auto.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the window sets.")
+@click.option("--unknown", "unknown_columns", multiple=True, metavar="GROUP.COLUMN",
+              help="Ablation: set this input column to unknown in every window before any method sees it "
+                   "(repeatable), e.g. attributes.motion_direction; the report's notes name it.")
 def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, split_scheme, samples, batch_size, seed,
-                 threshold, json_out, md_out, device, progress):
+                 threshold, json_out, md_out, device, progress, unknown_columns):
     """Score a checkpoint and/or baselines on SHARDS under a named protocol.
 
     Every method runs on the same windows; every metric is pooled over the
@@ -461,7 +464,7 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
                                 checkpoint=Path(checkpoint) if checkpoint else None,
                                 baselines=() if no_baselines else (tuple(baselines) or None),
                                 samples=samples, batch_size=batch_size, seed=seed, progress=progress,
-                                device=device, threshold=_threshold(threshold))
+                                device=device, threshold=_threshold(threshold), unknown_columns=unknown_columns)
         result = run_evaluate(config)
     except ValueError as e:
         fail(str(e))

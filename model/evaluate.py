@@ -11,14 +11,15 @@ during their observation.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
 
-from data_manifest import SPLITS
+import data_manifest
+from data_manifest import GROUPS, SPLITS, UNKNOWN_CODE
 from pipeline.device import model_device, resolve_device
 from pipeline.resume import sha256_file
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
@@ -43,6 +44,9 @@ class EvaluateConfig:
     ``threshold`` turns crossing probabilities into decisions (F1, accuracy);
     None means each method's own, the one with the best per-step F1 on the
     ``val`` split's windows of the same window set (:func:`model.metrics.f1_threshold`).
+    ``unknown_columns`` (``GROUP.COLUMN``, e.g. ``attributes.motion_direction``) are set to
+    unknown in every window of every split before any method sees them: an input ablation at
+    test time, reported in the notes.
     """
 
     shards: Path
@@ -57,6 +61,7 @@ class EvaluateConfig:
     threshold: float | None = 0.5
     progress: bool = True
     device: str = "cpu"
+    unknown_columns: tuple[str, ...] = ()
 
     def __post_init__(self):
         if self.split not in SPLITS:
@@ -69,6 +74,10 @@ class EvaluateConfig:
         resolve_device(self.device)
         if self.threshold is not None and not 0.0 < self.threshold < 1.0:
             raise ValueError(f"threshold must be in (0, 1) or None (chosen on val), got {self.threshold}")
+        for name in self.unknown_columns:
+            group, _, column = name.partition(".")
+            if group not in GROUPS or not column:
+                raise ValueError(f"unknown_columns: expected GROUP.COLUMN with GROUP one of {GROUPS}, got {name!r}")
         if self.checkpoint is None and self.baselines == ():
             raise ValueError("nothing to evaluate: give a checkpoint or at least one baseline")
 
@@ -252,6 +261,27 @@ def _cut_splits(tracks: list[ShardTrack], ws: WindowSet, config: EvaluateConfig,
     return per_split
 
 
+def set_unknown(windows: Windows, manifest: data_manifest.Manifest, names: tuple[str, ...]) -> Windows:
+    """``windows`` with each ``GROUP.COLUMN`` of ``names`` unknown (code -1, or NaN for a numeric column)
+    in every window and observed frame; a column the manifest lacks is a ValueError listing the group's."""
+    if not len(windows):  # no window: no columns to blank (an empty set's arrays have width 0)
+        return windows
+    attributes, groups = windows.attributes.copy(), {g: a.copy() for g, a in windows.groups.items()}
+    for name in names:
+        group, _, column = name.partition(".")
+        columns = manifest.column_names(group)
+        if column not in columns:
+            raise ValueError(f"unknown_columns: {manifest.dataset} has no {group} column {column!r} "
+                             f"(its {group} columns: {', '.join(columns) or 'none'})")
+        i = columns.index(column)
+        value = UNKNOWN_CODE if manifest.column(group, column).categorical else np.nan
+        if group == "attributes":
+            attributes[:, i] = value
+        else:
+            groups[group][:, :, i] = value
+    return replace(windows, attributes=attributes, groups=groups)
+
+
 def _window_set_summary(ws: WindowSet, per_split: dict[str, Windows]) -> dict:
     return {
         "label": ws.label, "spec": ws.spec.__dict__.copy(),
@@ -311,12 +341,17 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         ckpt, model_method = _checkpoint(config, protocol, sets, index, audit, notes)
         methods.append(model_method)
     methods.extend(extra_methods or [])
+    if config.unknown_columns:
+        notes.append(f"ablation: {', '.join(config.unknown_columns)} set to unknown in every window of every split")
     if config.threshold is None and config.split == "val":
         notes.append("crossing thresholds were chosen on the val split they are scored on (optimistic)")
     tracks = read_tracks(h for h in index if h.behavioural or not protocol.behavioural_only)
     sets_out, results = [], []
     for ws in tqdm(sets, desc="window sets", unit="set", leave=False, disable=not config.progress):
         per_split = _cut_splits(tracks, ws, config, index.dataset())
+        if config.unknown_columns:
+            manifest = data_manifest.load(index.dataset())
+            per_split = {s: set_unknown(w, manifest, config.unknown_columns) for s, w in per_split.items()}
         sets_out.append(_window_set_summary(ws, per_split))
         if len(per_split[config.split]) == 0:
             notes.append(f"{ws.label}: the {config.split} split has no window; its metrics are undefined")

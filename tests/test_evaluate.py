@@ -258,3 +258,34 @@ def test_reports_hold_no_absolute_paths(tmp_path, monkeypatch):
     assert portable_path(tmp_path / "work" / "runs" / "best.pt") == "runs/best.pt"
     assert portable_path("runs") == "runs"
     assert portable_path(tmp_path / "elsewhere" / "shards") == "shards"  # outside: the name; the hashes say the rest
+
+
+def test_unknown_columns_blank_one_input_for_every_method(tmp_path):
+    import data_manifest
+    from model.evaluate import set_unknown
+    from model.windows import WindowSpec, load_windows
+    from model_shards import make_shards
+
+    manifest = data_manifest.load("jaad")
+    paths = make_shards(tmp_path / "s", tracks=3, length=80, val=1)
+    w = load_windows(paths, WindowSpec(obs_len=16, horizon=15, stride=16))
+    i = manifest.column_names("attributes").index("motion_direction")
+    j = manifest.column_names("behaviour").index(manifest.column_names("behaviour")[0])
+    blank = set_unknown(w, manifest, ("attributes.motion_direction", f"behaviour.{manifest.column_names('behaviour')[0]}"))
+    assert (blank.attributes[:, i] == -1).all() and (w.attributes[:, i] >= 0).all()  # the input is left as it was
+    assert (blank.groups["behaviour"][:, :, j] == -1).all()
+    others = np.delete(np.arange(w.attributes.shape[1]), i)
+    assert np.array_equal(blank.attributes[:, others], w.attributes[:, others])
+    with pytest.raises(ValueError, match="jaad has no attributes column 'heading'"):
+        set_unknown(w, manifest, ("attributes.heading",))
+    with pytest.raises(ValueError, match="expected GROUP.COLUMN"):
+        EvaluateConfig(shards=tmp_path, unknown_columns=("motion_direction",))
+
+    seen = []
+    probe = Method("probe", "baseline", lambda x: seen.append(x.attributes[:, i].copy()) or
+                   MethodOutput(boxes=np.repeat(x.obs_boxes[:, -1:], x.spec.horizon, 1).astype(np.float64)))
+    result = run_evaluate(EvaluateConfig(shards=tmp_path / "s", split="val", baselines=("constant_velocity",),
+                                         unknown_columns=("attributes.motion_direction",), progress=False),
+                          extra_methods=[probe])
+    assert seen and all((a == -1).all() for a in seen)
+    assert any("attributes.motion_direction set to unknown" in n for n in result.notes)
