@@ -76,6 +76,11 @@ evaluate() {  # evaluate CHECKPOINT SCHEME PROTOCOL SPLIT JSON [MARKDOWN]
     [ -n "${6:-}" ] && md=(--markdown "$6")
     ptinet evaluate "$SHARDS" --checkpoint "$1" --split-scheme "$2" --protocol "$3" --split "$4" --samples 0 \
         --threshold val --no-progress --json "$5" "${md[@]}" > /dev/null
+    if [ "$4" = test ]; then  # every look at test is counted (test_evaluations.py lists them)
+        printf '{"when": "%s", "report": "%s", "protocol": "%s", "scheme": "%s", "checkpoint": "%s", "sha256": "%s"}\n' \
+            "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$5" "$3" "$2" "$(basename "$1")" "$(sha256sum "$1" | cut -c1-12)" \
+            >> "$RES/test_log.jsonl"
+    fi
 }
 
 main_runs() {
