@@ -8,6 +8,7 @@
 #   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
 #   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
 #   bash results/jaad/run.sh benchmarks      # the pie protocol's benchmark, both input sets, two seeds (benchmarks.md)
+#   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
@@ -218,12 +219,24 @@ ablations() {
     python "$RES/seed_ensemble.py" "$SHARDS" "$RUNS"/{reference,c_seed1,c_seed2}/best.pt --out "$RES/seed_ensemble.md" > /dev/null
 }
 
+unknown() {  # the chosen model (annotated inputs) scored on val with JAAD's motion_direction unknown -> ablation_unknown.md
+    # motion_direction (LAT/LONG) is one annotation for the whole track, so it describes the future (issue 20).
+    mkdir -p "$WORK/abl"
+    local args=(--checkpoint "$RES/best_default.pt" --split-scheme default --protocol ptinet --split val --samples 0
+                --threshold val --no-progress)
+    ptinet evaluate "$SHARDS" "${args[@]}" --json "$WORK/abl/unknown_full.json" > /dev/null
+    ptinet evaluate "$SHARDS" "${args[@]}" --unknown attributes.motion_direction --json "$WORK/abl/unknown_blanked.json" > /dev/null
+    python "$RES/unknown_ablation.py" "$WORK/abl/unknown_full.json" "$WORK/abl/unknown_blanked.json" \
+        --out "$RES/ablation_unknown.md" > /dev/null
+}
+
 shards
 case "$WHAT" in
     main) main_runs ;;
     evaluate) evaluations ;;
     benchmarks) benchmarks ;;
     ablations) ablations ;;
-    all) main_runs; ablations ;;
-    *) echo "usage: run.sh [all|main|evaluate|benchmarks|ablations]" >&2; exit 2 ;;
+    unknown) unknown ;;
+    all) main_runs; ablations; unknown ;;
+    *) echo "usage: run.sh [all|main|evaluate|benchmarks|ablations|unknown]" >&2; exit 2 ;;
 esac
