@@ -1,7 +1,8 @@
 """``python results/jaad/benchmarks.py DIR --out benchmarks.md``: the standard benchmarks' table from the
 ``ptinet evaluate`` JSON files in DIR (``eval_<protocol>_<inputs>_<run>.json``, written by
 ``results/jaad/run.sh benchmarks``; ``<run>`` is ``s<seed>`` for the runs trained on the pie protocol's
-windows, or a name such as ``ptinet-windows`` for another model): each model's mean over its seeds with
+windows, ``pcpa-all-s<seed>`` / ``pcpa-beh-s<seed>`` for those trained on the PCPA samples of JAAD_all /
+JAAD_beh, or a name such as ``ptinet-windows`` for another model): each model's mean over its seeds with
 the smallest and largest beside it, the baselines of the same run, and the published rows with their
 input sets."""
 from __future__ import annotations
@@ -18,7 +19,9 @@ from pipeline.atomic import write_text_atomic
 PIE_METRICS = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA_METRICS = ("accuracy", "roc_auc", "f1", "precision", "recall")
 PCPA_SETS = ("JAAD_beh", "JAAD_all")
-NAME = re.compile(r"eval_(?P<protocol>pie|pcpa)_(?P<inputs>observable|annotated)_(?P<run>s\d+|[a-z0-9-]+)\.json")
+NAME = re.compile(r"eval_(?P<protocol>ptinet|pie|pcpa)_(?P<inputs>observable|annotated)_"
+                  r"(?:(?:(?P<on>[a-z-]+)-)?(?P<seed>s\d+)|(?P<name>[a-z0-9-]+))\.json")
+TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA samples of JAAD_all", "pcpa-beh": "PCPA samples of JAAD_beh"}
 
 
 def runs(folder: Path) -> dict[str, dict[tuple[str, str], dict[str, dict]]]:
@@ -27,8 +30,8 @@ def runs(folder: Path) -> dict[str, dict[tuple[str, str], dict[str, dict]]]:
     for path in sorted(folder.glob("eval_*.json")):
         m = NAME.fullmatch(path.name)
         if m:
-            trained_on = "pie windows" if re.fullmatch(r"s\d+", m["run"]) else m["run"].replace("-", " ")
-            out[m["protocol"]][(m["inputs"], trained_on)][m["run"]] = json.loads(path.read_text(encoding="utf-8"))
+            trained_on = TRAINED_ON.get(m["on"], str(m["on"])) if m["seed"] else m["name"].replace("-", " ")
+            out[m["protocol"]][(m["inputs"], trained_on)][m["seed"] or m["name"]] = json.loads(path.read_text(encoding="utf-8"))
     return out
 
 
@@ -74,6 +77,26 @@ def pie_section(by_inputs: dict) -> list[str]:
             *table(["method", "inputs", "decoding", *PIE_METRICS], rows), ""]
 
 
+def ptinet_section(by_inputs: dict) -> list[str]:
+    sets, rows, first = ("0.5s", "1.0s", "1.5s"), [], None
+    for (inputs, trained_on), evaluations in sorted(by_inputs.items(), reverse=True):
+        first = first or next(iter(evaluations.values()))
+        found = {s: model_rows(evaluations, s) for s in sets}
+        rows.append([f"ours, trained on {trained_on} ({len(evaluations)} run{'s' * (len(evaluations) > 1)})", inputs,
+                     *(spread([r["trajectory"][m] for r in found[s]], 2) for m in ("ADE", "FDE") for s in sets),
+                     spread([r["intention"]["per_window"]["roc_auc"] for r in found["1.5s"]], 2)])
+    for name in ("constant_velocity", "logistic_regression"):
+        found = {r["window_set"]: r for r in first["results"] if r["method"] == name}
+        rows.append([name, found["1.5s"]["inputs"], *(
+            f"{found[s]['trajectory'][m]:.2f}" if found[s]["trajectory"] else "-" for m in ("ADE", "FDE") for s in sets),
+            f"{found['1.5s']['intention']['per_window']['roc_auc']:.2f}" if found["1.5s"]["intention"] else "-"])
+    head = ["method", "inputs", *(f"{m} {s}" for m in ("ADE", "FDE") for s in sets), "AUC window 1.5s"]
+    return ["## ptinet protocol: JAAD test (default split), behavioural pedestrians, px", "",
+            f"Windows: {windows_line(first)}. The project's own protocol (docs/PROTOCOLS.md); the paper's PTINet "
+            "figures are on ptinet70 (README). Ours: mean over the seeds [min, max].", "",
+            *table(head, rows), ""]
+
+
 def pcpa_section(by_inputs: dict) -> list[str]:
     rows, first = [], None
     for (inputs, trained_on), evaluations in sorted(by_inputs.items(), reverse=True):
@@ -113,6 +136,8 @@ def main() -> None:
              "annotated behaviour, scene and attributes.", ""]
     if "pie" in found:
         parts += pie_section(found["pie"])
+    if "ptinet" in found:
+        parts += ptinet_section(found["ptinet"])
     if "pcpa" in found:
         parts += pcpa_section(found["pcpa"])
     text = "\n".join(parts)

@@ -39,6 +39,10 @@ MIDDLE=("${MAIN[@]}" --loss-horizon 0.5 --loss-horizon 1.0)  # the 1.0 s figures
 # each input set and two seeds (SEEDS="0 1").
 PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --lambda-traj 10
          --best-by val_ade --protocol pie --epochs 3 --scheme default)
+# The PCPA benchmark's own samples (16 frames ending 1-2 s before the event, class-weighted BCE), one model per
+# subset as the benchmark trains them: JAAD_all (every pedestrian) and JAAD_beh (--no-train-all-pedestrians).
+PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --best-by val_bce
+          --protocol pcpa --epochs 6 --scheme default)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
@@ -121,7 +125,7 @@ evaluations() {  # the committed checkpoints scored as the results report them (
     python "$RES/summary.py" "$RES" > /dev/null
 }
 
-benchmarks() {  # the pie and pcpa protocols on the default split's test set, both input sets -> benchmarks.md
+benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test set, both input sets -> benchmarks.md
     mkdir -p "$RUNS" "$RES/benchmarks"
     local seed inputs
     for seed in $SEEDS; do
@@ -129,7 +133,17 @@ benchmarks() {  # the pie and pcpa protocols on the default split's test set, bo
             spawn "pie_${inputs}_s$seed" "${PIE_RUN[@]}" --inputs "$inputs" --seed "$seed"
         done
     done
+    for seed in $SEEDS; do
+        for inputs in observable annotated; do
+            if [ "$inputs" = observable ]; then  # the ptinet protocol's observable row (annotated: main's)
+                spawn "ptinet_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable --seed "$seed"
+            fi
+            spawn "pcpa-all_${inputs}_s$seed" "${PCPA_RUN[@]}" --inputs "$inputs" --seed "$seed"
+            spawn "pcpa-beh_${inputs}_s$seed" "${PCPA_RUN[@]}" --no-train-all-pedestrians --inputs "$inputs" --seed "$seed"
+        done
+    done
     wait_all
+    local run
     for seed in $SEEDS; do
         for inputs in observable annotated; do
             python "$RES/slim_checkpoint.py" "$RUNS/pie_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_pie_${inputs}_s$seed.pt"
@@ -137,11 +151,22 @@ benchmarks() {  # the pie and pcpa protocols on the default split's test set, bo
                 evaluate "$RES/benchmarks/best_pie_${inputs}_s$seed.pt" default "$protocol" test \
                     "$RES/benchmarks/eval_${protocol}_${inputs}_s$seed.json"
             done
+            if [ "$inputs" = observable ]; then  # the annotated model on ptinet windows is best_default.pt (main)
+                python "$RES/slim_checkpoint.py" "$RUNS/ptinet_observable_s$seed/best.pt" "$RES/benchmarks/best_ptinet_observable_s$seed.pt"
+                evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
+                    "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
+            fi
+            for run in pcpa-all pcpa-beh; do
+                python "$RES/slim_checkpoint.py" "$RUNS/${run}_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt"
+                evaluate "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt" default pcpa test \
+                    "$RES/benchmarks/eval_pcpa_${inputs}_${run}-s$seed.json"
+            done
         done
     done
     for protocol in pie pcpa; do  # beside them: the chosen ptinet-protocol model (annotated inputs)
         evaluate "$RES/best_default.pt" default "$protocol" test "$RES/benchmarks/eval_${protocol}_annotated_ptinet-windows.json"
     done
+    cp "$RES/eval_default_ptinet.json" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s0.json"  # scored by main
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
 }
 

@@ -40,7 +40,8 @@ def markdown(full: dict, blanked: dict) -> str:
     ckpt = Path(full["checkpoint"]["path"]).name
     lines = [f"# Input ablation: {ckpt}, {unknown[0].removeprefix('ablation: ') if unknown else 'nothing blanked'}", "",
              f"`{full['protocol']['name']}` protocol, {full['data']['split']} split of "
-             f"`{full['data']['split_scheme']}`, deterministic, threshold {next(iter(a.values()))['threshold']}. "
+             f"`{full['data']['split_scheme']}`, deterministic; F1 at each run's own threshold (run.sh: "
+             "`--threshold val`, chosen on this same split, so optimistic alike for both). "
              "The same trained model scores the same windows twice: as it is, and with the named input "
              "set to unknown in every window (`ptinet evaluate --unknown`). Made by `bash results/jaad/run.sh unknown`.", ""]
     for ws in a:
