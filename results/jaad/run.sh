@@ -42,7 +42,7 @@ PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement -
 # The PCPA benchmark's own samples (16 frames ending 1-2 s before the event, class-weighted BCE), one model per
 # subset as the benchmark trains them: JAAD_all (every pedestrian) and JAAD_beh (--no-train-all-pedestrians).
 PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --best-by val_bce
-          --protocol pcpa --epochs 6 --scheme default)
+          --protocol pcpa --epochs 3 --scheme default)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
