@@ -41,8 +41,12 @@ PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement -
          --best-by val_ade --protocol pie --epochs 3 --scheme default)
 # The PCPA benchmark's own samples (16 frames ending 1-2 s before the event, class-weighted BCE), one model per
 # subset as the benchmark trains them: JAAD_all (every pedestrian) and JAAD_beh (--no-train-all-pedestrians).
+# F joins the decoders' input at every step: over the 60-step horizon the intention decoder otherwise forgets
+# F and its highest probability (the sample's score) drifts to one value for every sample (AUC 0.50 for the
+# observable pie-window model); on JAAD_all observable samples this lifted a 512-sample probe's AUC after
+# 100 steps from 0.62 to 0.77 (a check on train samples, not on val or test).
 PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --best-by val_bce
-          --protocol pcpa --epochs 3 --scheme default)
+          --decoder-feature every_step --protocol pcpa --epochs 3 --scheme default)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
