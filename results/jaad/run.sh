@@ -6,6 +6,7 @@
 #
 #   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training; JOBS=1: twice that)
 #   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
+#   bash results/jaad/run.sh seeds           # MAIN again with seeds 1 and 2 (SEEDS="1 2"), both splits: summary.py's mean [min, max]
 #   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
 #   bash results/jaad/run.sh benchmarks      # the pie protocol's benchmark, both input sets, two seeds (benchmarks.md)
 #   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
@@ -39,6 +40,7 @@ MIDDLE=("${MAIN[@]}" --loss-horizon 0.5 --loss-horizon 1.0)  # the 1.0 s figures
 # each input set and two seeds (SEEDS="0 1").
 PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --lambda-traj 10
          --best-by val_ade --protocol pie --epochs 3 --scheme default)
+MAIN_SEEDS=${SEEDS:-1 2}                            # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
@@ -116,6 +118,27 @@ evaluations() {  # the committed checkpoints scored as the results report them (
         for protocol in ptinet pie; do
             evaluate "$RES/best_${run}.pt" "$run" "$protocol" test "$RES/eval_${run}_${protocol}.json" \
                 "$RES/eval_${run}_${protocol}.md"
+        done
+    done
+    python "$RES/summary.py" "$RES" > /dev/null
+}
+
+seeds() {  # MAIN with the seeds of MAIN_SEEDS on both splits: one run is one draw (issue 20), summary.py averages them
+    mkdir -p "$RUNS"
+    local seed run
+    for seed in $MAIN_SEEDS; do
+        for run in default ptinet70; do
+            spawn "${run}_s$seed" "${MAIN[@]}" --scheme "$run" --seed "$seed"
+        done
+    done
+    wait_all
+    for seed in $MAIN_SEEDS; do
+        for run in default ptinet70; do
+            python "$RES/slim_checkpoint.py" "$RUNS/${run}_s$seed/best.pt" "$RES/best_${run}_s$seed.pt"
+            evaluate "$RES/best_${run}_s$seed.pt" "$run" ptinet val "$RES/val_${run}_s${seed}_ptinet.json"
+            for protocol in ptinet pie; do
+                evaluate "$RES/best_${run}_s$seed.pt" "$run" "$protocol" test "$RES/eval_${run}_s${seed}_${protocol}.json"
+            done
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
@@ -233,10 +256,11 @@ unknown() {  # the chosen model (annotated inputs) scored on val with JAAD's mot
 shards
 case "$WHAT" in
     main) main_runs ;;
+    seeds) seeds ;;
     evaluate) evaluations ;;
     benchmarks) benchmarks ;;
     ablations) ablations ;;
     unknown) unknown ;;
-    all) main_runs; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|evaluate|benchmarks|ablations|unknown]" >&2; exit 2 ;;
+    all) main_runs; seeds; ablations; unknown ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown]" >&2; exit 2 ;;
 esac
