@@ -2,13 +2,20 @@
 JSON files (``eval_<split>_ptinet.json``, ``eval_<split>_pie.json``): the model beside constant velocity
 (same windows, same run) and the paper's figures, and the intention metrics beside the baselines.
 
+One training run is one draw (issue 20), so the 1.5 s model's figures are the mean [min, max] over its
+seeds: seed 0 is ``eval_<split>_<protocol>.json`` / ``val_<split>_ptinet.json``, seed k (``run.sh seeds``)
+``eval_<split>_s<k>_<protocol>.json`` / ``val_<split>_s<k>_ptinet.json``; every table says how many
+seeds a row has, and changes against constant velocity are those of the mean.
+
 The model is the one trained for 1.5 s; an alternative trained for one horizon (ALTERNATIVES:
 ``eval_<split>_<run>_ptinet.json`` on test, ``val_<split>_<run>_ptinet.json`` on val) gives that
 horizon's figures of a split where its val ADE there is lower than the 1.5 s model's
-(``val_<split>_ptinet.json``): validation chooses, by this rule, and the table of val figures says how."""
+(the mean over the seeds of ``val_<split>[_s<k>]_ptinet.json``; the alternatives have one seed each):
+validation chooses, by this rule, and the table of val figures says how and on how many seeds."""
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -32,12 +39,52 @@ def rows(path: Path) -> dict:
     return out
 
 
+def seed_files(res: Path, stem: str, split: str, protocol: str) -> list[tuple[int, Path]]:
+    """(seed, path) of the 1.5 s model's ``<stem>_<split>[_s<k>]_<protocol>.json``, by seed; [] without seed 0's."""
+    first = res / f"{stem}_{split}_{protocol}.json"
+    if not first.exists():
+        return []
+    pattern = re.compile(rf"{stem}_{split}_s(\d+)_{protocol}\.json")
+    more = [(int(m[1]), p) for p in res.glob(f"{stem}_{split}_s*_{protocol}.json") if (m := pattern.fullmatch(p.name))]
+    return [(0, first), *sorted(more)]
+
+
+def seed_rows(res: Path, stem: str, split: str, protocol: str) -> tuple[list[int], list[dict]]:
+    """The seeds and their ``rows``; every seed's file must hold the same windows as seed 0's."""
+    files = seed_files(res, stem, split, protocol)
+    out = [rows(p) for _, p in files]
+    for (_, p), r in zip(files[1:], out[1:]):
+        for key, row in out[0].items():
+            if key not in r or r[key]["n_windows"] != row["n_windows"]:
+                got = r[key]["n_windows"] if key in r else "no row"
+                raise ValueError(f"{p}: {key[0]} at {key[1]}: expected {row['n_windows']} windows as in "
+                                 f"{files[0][1].name}, got {got}")
+    return [seed for seed, _ in files], out
+
+
 def evaluations(res: Path, protocol: str):
-    """(split, rows) of each split's ``eval_<split>_<protocol>.json`` that exists."""
+    """(split, seeds, their rows) of each split whose seed-0 ``eval_<split>_<protocol>.json`` exists."""
     for split in SPLITS:
-        p = res / f"eval_{split}_{protocol}.json"
-        if p.exists():
-            yield split, rows(p)
+        seeds, rs = seed_rows(res, "eval", split, protocol)
+        if seeds:
+            yield split, seeds, rs
+
+
+def seeds_text(seeds: list[int]) -> str:
+    return f"{len(seeds)} seed{'s' if len(seeds) > 1 else ''}: {', '.join(map(str, seeds))}"
+
+
+def mean(vs: list[float]) -> float:
+    return sum(vs) / len(vs)
+
+
+def spread(vs: list, digits=2) -> str:
+    """One value where all seeds agree (or there is one), else mean [min, max]."""
+    if any(v is None for v in vs):
+        return "n/a"
+    if len(set(vs)) == 1:
+        return f(vs[0], digits)
+    return f"{f(mean(vs), digits)} [{f(min(vs), digits)}, {f(max(vs), digits)}]"
 
 
 def table_row(cells) -> str:
@@ -57,9 +104,15 @@ def with_change(v: float, ref: float) -> str:
     return f"{f(v)} ({100 * (v - ref) / ref:+.1f} %)"
 
 
-def against_cv(r: dict, metric: str, s: str) -> str:
-    """The model's ``metric`` at window set ``s`` and its change against constant velocity in the same file."""
-    return with_change(r[("model", s)]["trajectory"][metric], r[("constant_velocity", s)]["trajectory"][metric])
+def trajectory_of(rs: list[dict], name: str, metric: str, s: str) -> list[float]:
+    return [r[(name, s)]["trajectory"][metric] for r in rs]
+
+
+def against_cv(rs: list[dict], metric: str, s: str) -> str:
+    """The model's ``metric`` at window set ``s`` over the seeds, and the change of its mean against the mean
+    of constant velocity in the same files."""
+    model, cv = trajectory_of(rs, "model", metric, s), trajectory_of(rs, "constant_velocity", metric, s)
+    return f"{spread(model)} ({100 * (mean(model) - mean(cv)) / mean(cv):+.1f} %)"
 
 
 def inputs(r: dict, name: str) -> str:
@@ -68,20 +121,21 @@ def inputs(r: dict, name: str) -> str:
 
 
 def trajectory(res: Path) -> list[str]:
-    head = ["split", "method", "inputs", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS)]
+    head = ["split", "method", "inputs", "seeds", *(f"ADE {s}" for s in SETS), *(f"FDE {s}" for s in SETS)]
     out = table_head(head)
-    for split, r in evaluations(res, "ptinet"):
-        out.append(table_row([split, "constant_velocity", inputs(r, "constant_velocity"),
-                              *(f(r[("constant_velocity", s)]["trajectory"][m]) for m in ("ADE", "FDE") for s in SETS)]))
-        out.append(table_row([split, "model", inputs(r, "model"),
-                              *(against_cv(r, m, s) for m in ("ADE", "FDE") for s in SETS)]))
+    for split, seeds, rs in evaluations(res, "ptinet"):
+        out.append(table_row([split, "constant_velocity", inputs(rs[0], "constant_velocity"), "",
+                              *(spread(trajectory_of(rs, "constant_velocity", m, s)) for m in ("ADE", "FDE")
+                                for s in SETS)]))
+        out.append(table_row([split, "model", inputs(rs[0], "model"), seeds_text(seeds),
+                              *(against_cv(rs, m, s) for m in ("ADE", "FDE") for s in SETS)]))
         for run, what, chosen_at in chosen(res, split):  # only where validation chose it
-            r_alt = rows(res / f"eval_{split}_{run}_ptinet.json")
-            out.append(table_row([split, f"model {what}", inputs(r_alt, "model"), *(
+            r_alt = [rows(res / f"eval_{split}_{run}_ptinet.json")]
+            out.append(table_row([split, f"model {what}", inputs(r_alt[0], "model"), seeds_text([0]), *(
                 against_cv(r_alt, m, s) if s == chosen_at else "-" for m in ("ADE", "FDE") for s in SETS)]))
-        n = ", ".join(f"{s}: {r[('model', s)]['n_windows']}" for s in SETS)
-        out.append(f"| {split} | windows | | {n} |" + " |" * 5)
-    out.append("| ptinet70 (paper) | PTINet full model | annotated + frames + flow | "
+        n = ", ".join(f"{s}: {rs[0][('model', s)]['n_windows']}" for s in SETS)
+        out.append(f"| {split} | windows | | | {n} |" + " |" * 5)
+    out.append("| ptinet70 (paper) | PTINet full model | annotated + frames + flow | | "
                + " | ".join(f(v) for m in ("ADE", "FDE") for v in PAPER[m]) + " |")
     return out
 
@@ -92,56 +146,62 @@ def val_at(path: Path, s: str) -> dict | None:
 
 
 def compared(res: Path, split: str):
-    """(run, what, window set, its val figures there, the 1.5 s model's, whether validation chose it: lower val ADE)
-    for each alternative with both val files and a test file."""
+    """(run, what, window set, its val figures there, the 1.5 s model's mean over its seeds, those seeds, whether
+    validation chose it: val ADE below that mean) for each alternative with a val file and a test file."""
+    seeds, base_rows = seed_rows(res, "val", split, "ptinet")
     for run, what, s in ALTERNATIVES:
-        alt, base = val_at(res / f"val_{split}_{run}_ptinet.json", s), val_at(res / f"val_{split}_ptinet.json", s)
-        if alt is not None and base is not None and (res / f"eval_{split}_{run}_ptinet.json").exists():
-            yield run, what, s, alt, base, alt["ADE"] < base["ADE"]
+        alt = val_at(res / f"val_{split}_{run}_ptinet.json", s)
+        if alt is not None and seeds and (res / f"eval_{split}_{run}_ptinet.json").exists():
+            base = {m: trajectory_of(base_rows, "model", m, s) for m in ("ADE", "FDE")}
+            yield run, what, s, alt, base, seeds, alt["ADE"] < mean(base["ADE"])
 
 
 def chosen(res: Path, split: str):
     """(run, what, window set) of the alternatives validation chose."""
-    return [(run, what, s) for run, what, s, _, _, is_chosen in compared(res, split) if is_chosen]
+    return [(run, what, s) for run, what, s, *_, is_chosen in compared(res, split) if is_chosen]
 
 
 def validation(res: Path) -> list[str]:
     """What chose each alternative, or not: its val figures and the 1.5 s model's at its window set."""
-    out = table_head(["split", "horizon", "model", "val ADE (vs the 1.5 s model)", "val FDE (vs the 1.5 s model)",
-                      "chosen"])
+    out = table_head(["split", "horizon", "model", "seeds", "val ADE (vs the 1.5 s model's mean)",
+                      "val FDE (vs the 1.5 s model's mean)", "chosen", "judged on"])
     for split in SPLITS:
-        for run, what, s, alt, base, alt_chosen in compared(res, split):
-            for name, t, is_chosen in (("trained for 1.5 s", base, not alt_chosen), (what, alt, alt_chosen)):
-                out.append(table_row([split, s, name, *(with_change(t[m], base[m]) for m in ("ADE", "FDE")),
-                                      "yes" if is_chosen else "no"]))
+        for run, what, s, alt, base, seeds, alt_chosen in compared(res, split):
+            judged = f"val ADE at {s}: 1 seed against the mean of {len(seeds)}"
+            out.append(table_row([split, s, "trained for 1.5 s", seeds_text(seeds), *(
+                f"{spread(base[m])} (+0.0 %)" for m in ("ADE", "FDE")), "no" if alt_chosen else "yes", judged]))
+            out.append(table_row([split, s, what, seeds_text([0]), *(
+                with_change(alt[m], mean(base[m])) for m in ("ADE", "FDE")), "yes" if alt_chosen else "no", judged]))
     return out
 
 
 def intention(res: Path) -> list[str]:
-    head = ["split", "horizon", "method", "inputs", "threshold", "F1 step", "F1 window", "bal. acc. step", "ROC-AUC step", "AP step",
-            "positive rate step", "positive rate window"]
+    head = ["split", "horizon", "method", "inputs", "seeds", "threshold", "F1 step", "F1 window", "bal. acc. step",
+            "ROC-AUC step", "AP step", "positive rate step", "positive rate window"]
     out = table_head(head)
-    for split, r in evaluations(res, "ptinet"):
+    for split, seeds, rs in evaluations(res, "ptinet"):
         for s in SETS:
             for name in INTENTION:
-                i = r[(name, s)]["intention"]
-                st, w = i["per_step"], i["per_window"]
-                threshold = r[(name, s)].get("threshold")
-                out.append(table_row([split, s, name, inputs(r, name), f(threshold, 3), f(st["f1"], 3), f(w["f1"], 3),
-                                      f(st["balanced_accuracy"], 3), f(st["roc_auc"], 3), f(st["average_precision"], 3),
-                                      f(st["positive_rate"], 3), f(w["positive_rate"], 3)]))
+                per = [(r[(name, s)]["intention"]["per_step"], r[(name, s)]["intention"]["per_window"]) for r in rs]
+                out.append(table_row([
+                    split, s, name, inputs(rs[0], name), seeds_text(seeds) if name == "model" else "",
+                    spread([r[(name, s)].get("threshold") for r in rs], 3),
+                    spread([st["f1"] for st, _ in per], 3), spread([w["f1"] for _, w in per], 3),
+                    *(spread([st[k] for st, _ in per], 3) for k in ("balanced_accuracy", "roc_auc", "average_precision",
+                                                                    "positive_rate")),
+                    spread([w["positive_rate"] for _, w in per], 3)]))
     return out
 
 
 def pie(res: Path) -> list[str]:
-    head = ["split", "method", "inputs", "N", "MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
+    head = ["split", "method", "inputs", "seeds", "N", "MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
     out = table_head(head)
-    for split, by_method in evaluations(res, "pie"):
-        for (name, s), r in by_method.items():
-            t = r.get("trajectory")
-            if t:
-                out.append(table_row([split, name, r.get("inputs", "n/a"), str(r["n_windows"]),
-                                      *(f(t[k], 0) for k in ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"))]))
+    for split, seeds, rs in evaluations(res, "pie"):
+        for (name, s), r in rs[0].items():
+            if r.get("trajectory"):
+                out.append(table_row([split, name, r.get("inputs", "n/a"), seeds_text(seeds) if name == "model" else "",
+                                      str(r["n_windows"]), *(spread([x[(name, s)]["trajectory"][k] for x in rs], 0)
+                                                             for k in ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"))]))
     return out
 
 
@@ -151,8 +211,12 @@ def main() -> None:
         "# JAAD, annotations only (trajectory + context, no frames or flow)", "",
         "Test sets, deterministic decoding; constant velocity on the same windows in the same run "
         "(percentages: the model against it). Paper figures: PTINet full model (frames + flow), ptinet70 split.", "",
+        "One training run is one draw: the model trained for 1.5 s is given as the mean [min, max] over the seeds "
+        "named in its row (the same command with `--seed k`), and its change against constant velocity is that of "
+        "the mean; a single value is one all seeds agree on. The alternatives trained for one horizon have 1 seed.", "",
         "## Trajectory (ptinet protocol, pixels)", "", *trajectory(res), "",
-        "Each horizon's model is the one of lower ADE there on the val split (ptinet protocol):", "",
+        "Each horizon's model is the one of lower ADE there on the val split (ptinet protocol), an alternative "
+        "being chosen where its val ADE is below the mean of the 1.5 s model's seeds:", "",
         *validation(res), "",
         "## Intention (ptinet protocol, pooled over the whole test set)", "",
         "Each method's crossing threshold is the one of best per-step F1 on the val split "
