@@ -12,7 +12,9 @@
 #   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
-# Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
+# Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
+# tests/test_reproducible.py checks it on a small slice); on another, expect differences of the size between
+# seeds (`seeds`), which is why summary.md gives the mean [min, max] over seeds 0, 1 and 2.
 # Sizes depart from the paper's (512 hidden, batch 4, lr 1e-4, 200 epochs: ~10 h a run on this CPU):
 # 128 hidden, batch 32, lr 1e-3, 10 epochs, so that a run fits in 9-17 min on one core (stride 2).
 set -euo pipefail
