@@ -4,7 +4,7 @@
 # ablations on the default split's validation set -> figures. The ablations use the shards and the
 # chosen default run of `main`.
 #
-#   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training; JOBS=1: twice that)
+#   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training, and 4 more runs of MAIN for `seeds`; JOBS=1: twice that)
 #   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
 #   bash results/jaad/run.sh seeds           # MAIN again with seeds 1 and 2 (SEEDS="1 2"), both splits: summary.py's mean [min, max]
 #   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
