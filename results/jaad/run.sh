@@ -4,14 +4,17 @@
 # ablations on the default split's validation set -> figures. The ablations use the shards and the
 # chosen default run of `main`.
 #
-#   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training; JOBS=1: twice that)
+#   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training, and 4 more runs of MAIN for `seeds`; JOBS=1: twice that)
 #   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
+#   bash results/jaad/run.sh seeds           # MAIN again with seeds 1 and 2 (SEEDS="1 2"), both splits: summary.py's mean [min, max]
 #   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
 #   bash results/jaad/run.sh benchmarks      # the pie protocol's benchmark, both input sets, two seeds (benchmarks.md)
 #   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
-# Same command, same seed -> same numbers (tests/test_reproducible.py checks it on a small slice).
+# Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
+# tests/test_reproducible.py checks it on a small slice); on another, expect differences of the size between
+# seeds (`seeds`), which is why summary.md gives the mean [min, max] over seeds 0, 1 and 2.
 # Sizes depart from the paper's (512 hidden, batch 4, lr 1e-4, 200 epochs: ~10 h a run on this CPU):
 # 128 hidden, batch 32, lr 1e-3, 10 epochs, so that a run fits in 9-17 min on one core (stride 2).
 set -euo pipefail
@@ -47,6 +50,7 @@ PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement -
 # 100 steps from 0.62 to 0.77 (a check on train samples, not on val or test).
 PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --best-by val_bce
           --decoder-feature every_step --protocol pcpa --epochs 3 --scheme default)
+MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
@@ -124,6 +128,27 @@ evaluations() {  # the committed checkpoints scored as the results report them (
         for protocol in ptinet pie; do
             evaluate "$RES/best_${run}.pt" "$run" "$protocol" test "$RES/eval_${run}_${protocol}.json" \
                 "$RES/eval_${run}_${protocol}.md"
+        done
+    done
+    python "$RES/summary.py" "$RES" > /dev/null
+}
+
+seeds() {  # MAIN with the seeds of MAIN_SEEDS on both splits: one run is one draw (issue 20), summary.py averages them
+    mkdir -p "$RUNS"
+    local seed run
+    for seed in $MAIN_SEEDS; do
+        for run in default ptinet70; do
+            spawn "${run}_s$seed" "${MAIN[@]}" --scheme "$run" --seed "$seed"
+        done
+    done
+    wait_all
+    for seed in $MAIN_SEEDS; do
+        for run in default ptinet70; do
+            python "$RES/slim_checkpoint.py" "$RUNS/${run}_s$seed/best.pt" "$RES/best_${run}_s$seed.pt"
+            evaluate "$RES/best_${run}_s$seed.pt" "$run" ptinet val "$RES/val_${run}_s${seed}_ptinet.json"
+            for protocol in ptinet pie; do
+                evaluate "$RES/best_${run}_s$seed.pt" "$run" "$protocol" test "$RES/eval_${run}_s${seed}_${protocol}.json"
+            done
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
@@ -262,10 +287,11 @@ unknown() {  # the chosen model (annotated inputs) scored on val with JAAD's mot
 shards
 case "$WHAT" in
     main) main_runs ;;
+    seeds) seeds ;;
     evaluate) evaluations ;;
     benchmarks) benchmarks ;;
     ablations) ablations ;;
     unknown) unknown ;;
-    all) main_runs; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|evaluate|benchmarks|ablations|unknown]" >&2; exit 2 ;;
+    all) main_runs; seeds; ablations; unknown ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown]" >&2; exit 2 ;;
 esac
