@@ -6,9 +6,9 @@
 #
 #   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training, and 4 more runs of MAIN for `seeds`; JOBS=1: twice that)
 #   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
-#   bash results/jaad/run.sh seeds           # MAIN again with seeds 1 and 2 (SEEDS="1 2"), both splits: summary.py's mean [min, max]
+#   bash results/jaad/run.sh seeds           # MAIN again with seeds 1 and 2 (MAIN_SEEDS="1 2"), both splits: summary.py's mean [min, max]
 #   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
-#   bash results/jaad/run.sh benchmarks      # the pie protocol's benchmark, both input sets, two seeds (benchmarks.md)
+#   bash results/jaad/run.sh benchmarks      # the ptinet, pie and pcpa benchmarks, both input sets, SEEDS="0 1" (benchmarks.md)
 #   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
