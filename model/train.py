@@ -1,6 +1,6 @@
 """The lean trainer: ``run_train(TrainConfig) -> TrainResult``.
 
-One process on CPU (torch threads = cores available) or one GPU; several GPUs
+One process on CPU (``threads`` torch threads, 0: ``pipeline.device.DEFAULT_THREADS``) or one GPU; several GPUs
 or nodes under ``torchrun`` (DistributedDataParallel, NCCL on CUDA, gloo on
 CPU; each rank reads its own part of the windows). In ``<out>`` it writes
 ``config.json``, ``last.pt`` every epoch, ``best.pt`` at the lowest ``best_by``
@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 import data_manifest
 from pipeline.atomic import write_json_atomic, write_text_atomic
-from pipeline.device import model_device
+from pipeline.device import model_device, set_threads
 from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 
 from . import metrics
@@ -84,9 +84,7 @@ def _setup(config: TrainConfig) -> _Dist:
     if world > 1 and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if d.device.type == "cuda" else "gloo")
         d.owns_group = True
-    cores = len(os.sched_getaffinity(0))
-    local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
-    torch.set_num_threads(config.threads or max(1, cores // local_world))
+    set_threads(config.threads)
     return d
 
 

@@ -31,3 +31,23 @@ def model_device(name: str) -> torch.device:
     """
     torch.set_flush_denormal(True)
     return resolve_device(name)
+
+
+# Torch threads when a command is given 0 (its default). bench/bench_threads.py on the project's 2-core
+# machine: training at 1 thread ran at 46.9 samples/s against 5.1 at 2 while other jobs used the cores,
+# 24.5 against 2.4 with a busy loop on one core; inference 354 against 75 windows/s. Two threads that
+# must meet at every small LSTM matmul stall whenever either core is taken; one never waits.
+DEFAULT_THREADS = 1
+
+
+def set_threads(threads: int) -> int:
+    """Torch's CPU threads for a command that runs the network; returns the number set.
+
+    ``threads`` > 0 is taken as is; 0 means :data:`DEFAULT_THREADS`. The one place the setting is
+    applied (``ptinet train``, ``evaluate``, ``predict``, ``render``, ``demo``).
+    """
+    if threads < 0:
+        raise ValueError(f"threads must be >= 0 (0: the default, {DEFAULT_THREADS}), got {threads}")
+    n = threads or DEFAULT_THREADS
+    torch.set_num_threads(n)
+    return n

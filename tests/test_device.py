@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from pipeline.device import model_device, resolve_device
+from pipeline.device import DEFAULT_THREADS, model_device, resolve_device, set_threads
 from pipeline.flow import FlowConfig
 
 
@@ -35,3 +35,27 @@ def test_model_device_flushes_subnormals():
         assert (tiny * 1.0).item() == 0.0
     finally:
         torch.set_flush_denormal(False)
+
+
+def test_set_threads_takes_a_count_and_0_means_the_default():
+    before = torch.get_num_threads()
+    try:
+        assert set_threads(0) == DEFAULT_THREADS == torch.get_num_threads()
+        assert set_threads(2) == 2 == torch.get_num_threads()
+        with pytest.raises(ValueError, match="threads must be >= 0"):
+            set_threads(-1)
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_train_evaluate_and_predict_apply_threads_through_set_threads():
+    import inspect
+
+    import model.evaluate
+    import model.predict
+    import model.render
+    import model.train
+    for module in (model.train, model.evaluate, model.predict, model.render):
+        source = inspect.getsource(module)
+        assert "set_threads(config.threads)" in source, module.__name__
+        assert "torch.set_num_threads" not in source, f"{module.__name__} sets threads itself"
