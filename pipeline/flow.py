@@ -359,6 +359,10 @@ def run_flow(config: FlowConfig) -> FlowResult:
 def _run(out: Path, config: FlowConfig, estimator, meta: dict, signature: str) -> FlowResult:
     log = ResumeLog(out, STAGE)
     clips, without, failures = plan_clips(out)
+    if not clips and without and not failures:  # nothing flow could ever do here: say why and how, and fail
+        raise ValueError(f"{out}: none of its {without} shards has frames (annotation-only shards), so there is no "
+                         "flow to compute; extract them again with the videos present (without --no-frames), "
+                         "then rerun flow")
     verify = _verifier(signature)
     counts = {"done": 0, "skipped": 0, "written": 0, "pairs": 0, "uses": 0}
     total = sum(len(c.pairs()) for c in clips)

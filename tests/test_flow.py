@@ -342,3 +342,13 @@ def test_sigkill_mid_run_leaves_each_shard_as_it_was_or_complete(tmp_path):
     assert "complete" in states and "as it was" in states, states
     res = run_flow(cfg(tmp_path))
     assert res.ok and res.clips_skipped == states.count("complete") and res.clips_done == states.count("as it was")
+
+
+def test_annotation_only_shards_are_a_usage_error_with_the_fix(tmp_path):
+    from cli import prep
+
+    write_track(tmp_path / "s", "video_0002", "b", 0, 3, frames=False)
+    with pytest.raises(ValueError, match="none of its 1 shards has frames"):
+        run_flow(cfg(tmp_path / "s"))
+    r = CliRunner().invoke(prep, ["flow", str(tmp_path / "s"), "--method", "farneback", "--no-progress"])
+    assert r.exit_code == 2 and "extract them again with the videos present" in r.output

@@ -79,7 +79,8 @@ def test_status_cli_text_and_json(extracted):
 
 def test_verify_names_corrupt_and_truncated_shards(extracted):
     _, out = extracted
-    assert verify_shards(out, progress=False).ok
+    first = verify_shards(out, progress=False)
+    assert first.bad == () and list(first.unfinished["extract"]["failed"]) == [BROKEN]  # the malformed clip
     shards = list_shards(out)
     corrupt, truncated = shards[0], shards[-1]
     with h5py.File(corrupt, "r+") as f:  # change a value without updating the checksum
@@ -94,6 +95,38 @@ def test_verify_names_corrupt_and_truncated_shards(extracted):
     r = CliRunner().invoke(prep, ["verify", str(out), "--no-progress"])
     assert r.exit_code == 1 and corrupt.name in r.output and truncated.name in r.output
     assert stage_status(out)["unreadable"] == [f"{truncated.relative_to(out)}: " + bad[truncated.relative_to(out).as_posix()]]
+
+
+def test_verify_reports_unfinished_clips_and_exits_1(extracted):
+    _, out = extracted
+    rec = UnitRecord("video_0005", "h", "pending", finished=time.time())  # as an interrupted extract leaves it
+    write_json_atomic(out / ".ptinet" / "extract" / "video_0005.json", asdict(rec))
+    report = verify_shards(out, progress=False)
+    assert report.bad == () and not report.ok and report.unfinished["extract"]["pending"] == ["video_0005"]
+    r = CliRunner().invoke(prep, ["verify", str(out), "--no-progress"])
+    assert r.exit_code == 1, r.output
+    assert "stage extract is not finished: 1 clips pending, 1 failed" in r.output
+    assert "Rerun the same `ptinet-prep extract` command" in r.output
+
+
+def test_status_counts_clips_that_give_no_shard(jaad_root, tmp_path):
+    root = tmp_path / "JAAD"
+    for clip in ("video_0001", "video_0013"):  # video_0013 has no pedestrian track at all
+        for src in jaad.annotation_files(jaad_root, clip):
+            dst = root / src.relative_to(jaad_root)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+    out = tmp_path / "shards"
+    assert run_extract(ExtractConfig(dataset="jaad", root=root, out=out, verbose=False)).ok
+    st = stage_status(out)
+    ex = st["stages"]["extract"]
+    in_splits = sum(c["clips"] for c in st["splits"]["jaad"].values())
+    assert len(ex["done"]) == in_splits + len(ex["no_shard"])  # the totals reconcile
+    assert list(ex["no_shard"]) == ["video_0013"]
+    text = format_status(st)
+    assert "stage extract: 2 done (1 with shards, 1 with no shard)" in text
+    assert "no shard (1): video_0013: its annotations hold no pedestrian track" in text
+    assert "  total " in text
 
 
 def test_verify_of_a_missing_folder_is_a_usage_error(tmp_path):
