@@ -1,11 +1,14 @@
 """Figures: the paper's qualitative window figure (PNG, MP4) and training curves (PNG).
 
-The window figure shows the current (last observed) box, the ground-truth and
-predicted future box centres as dotted lines in two colours, and along the
-bottom a bar per future step whose height is the predicted crossing
-probability. It is drawn on the shard's stored frame (240x420, boxes scaled
-from original pixels) when the shard has frames, else on a plain canvas of
-the original image size. Entry points: :func:`run_render` (a
+The window figure, as the paper's Fig. 4: a title (method, clip, pedestrian,
+current frame, what was observed and predicted), the scene with the observed
+past box centres, the current (last observed) box, the true and the predicted
+future box centres (lines with dots, a ring and a box at the last step), a key,
+and below it the predicted crossing probability per future step on a labelled
+0-1 scale with the decision threshold and the time after the current frame.
+The scene is the shard's stored frame (240x420, upscaled 3x, boxes scaled from
+original pixels) when the shard has frames, else a plain canvas of the
+original image's aspect ratio, both :data:`FIGURE_WIDTH` wide. Entry points: :func:`run_render` (a
 :class:`RenderConfig`) and :func:`plot_training_curves`.
 """
 from __future__ import annotations
@@ -18,6 +21,7 @@ import cv2
 import numpy as np
 
 from pipeline.atomic import atomic_path
+from pipeline.device import set_threads
 from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH, open_shard
 from pipeline.shard_index import index_shards, read_tracks
 
@@ -28,10 +32,19 @@ from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 
 # RGB colours
 CURRENT = (255, 255, 255)
+PAST = (60, 170, 255)
 TRUTH = (40, 200, 40)
 PREDICTED = (230, 60, 40)
 BAR = (250, 180, 30)
+BAR_ON = (220, 60, 30)
+THRESHOLD = (120, 0, 160)
 CANVAS = (60, 60, 60)
+PAPER = (248, 248, 248)
+INK = (20, 20, 20)
+GRID = (200, 200, 200)
+# Width of the scene in the figure: the stored 240x420 frames are upscaled 3x, a plain canvas of the
+# original image size is scaled to it, so that a short prediction is more than a dot.
+FIGURE_WIDTH = 3 * FRAME_WIDTH
 
 
 @dataclass(frozen=True)
@@ -52,8 +65,12 @@ class RenderConfig:
     index: int = 0
     horizon_s: float = 1.5
     video: Path | None = None
+    threshold: float = 0.5  # the crossing decision's, drawn on the probability scale
+    threads: int = 0  # torch CPU threads; 0: pipeline.device.DEFAULT_THREADS
 
     def __post_init__(self):
+        if not 0.0 < self.threshold < 1.0:
+            raise ValueError(f"threshold must be in (0, 1), got {self.threshold}")
         if Path(self.out).suffix.lower() != ".png":
             raise ValueError(f"--out must end in .png, got {self.out}")
         if self.video is not None and Path(self.video).suffix.lower() != ".mp4":
@@ -97,64 +114,127 @@ def _dotted(img: np.ndarray, points: np.ndarray, colour, *, spacing: float, radi
         cv2.circle(img, (int(round(x)), int(round(y))), radius, colour, -1, lineType=cv2.LINE_AA)
 
 
+def _track(img: np.ndarray, points: np.ndarray, colour, *, spacing: float, radius: int, thick: int,
+           ring: bool = True) -> None:
+    """A thin line through ``points`` (n, 2) with dots along it and a ring at its end, so that a short
+    track still reads as a track (and its end as where it ends), not as one dot."""
+    if len(points) == 0:
+        return
+    pts = np.round(points).astype(np.int32).reshape(-1, 1, 2)
+    cv2.polylines(img, [pts], False, colour, max(1, thick // 2), lineType=cv2.LINE_AA)
+    _dotted(img, points, colour, spacing=spacing, radius=radius)
+    if ring:
+        cv2.circle(img, tuple(int(v) for v in pts[-1, 0]), radius * 3, colour, max(1, thick), lineType=cv2.LINE_AA)
+
+
 def _box(img, box, colour, thickness):
     x1, y1, x2, y2 = (int(round(v)) for v in box)
     cv2.rectangle(img, (x1, y1), (x2, y2), colour, thickness, lineType=cv2.LINE_AA)
 
 
-def _bar(img: np.ndarray, prob: np.ndarray, *, current_step: int | None = None) -> None:
-    """Crossing probability per future step along the bottom: one cell per step, height = probability."""
-    h, w = img.shape[:2]
-    bar_h = max(12, h // 8)
-    top = h - bar_h
-    img[top:] = (img[top:].astype(np.float32) * 0.35).astype(np.uint8)
-    edges = np.linspace(0, w, len(prob) + 1)
-    for k, p in enumerate(np.clip(prob, 0.0, 1.0)):
-        x1, x2 = int(edges[k]) + 1, max(int(edges[k + 1]) - 1, int(edges[k]) + 1)
-        y = h - 1 - int(round(p * (bar_h - 2)))
-        cv2.rectangle(img, (x1, y), (x2, h - 1), BAR, -1)
-        if current_step == k:
-            cv2.rectangle(img, (x1, top), (x2, h - 1), CURRENT, 1)
-    half = h - 1 - (bar_h - 2) // 2
-    cv2.line(img, (0, half), (w - 1, half), CURRENT, 1)
-
-
 def draw_window(canvas: np.ndarray, *, current_box: np.ndarray, true_future: np.ndarray | None,
-                pred_future: np.ndarray, crossing_prob: np.ndarray | None, scale: tuple[float, float] = (1.0, 1.0),
-                box: np.ndarray | None = None, current_step: int | None = None) -> np.ndarray:
-    """The figure drawn on a copy of ``canvas`` (H, W, 3) uint8 RGB.
+                pred_future: np.ndarray, scale: tuple[float, float] = (1.0, 1.0), past: np.ndarray | None = None,
+                box: np.ndarray | None = None) -> np.ndarray:
+    """The scene drawn on a copy of ``canvas`` (H, W, 3) uint8 RGB: the observed past box centres,
+    the current box, the true and the predicted future box centres (each a line with dots, a ring
+    at its last step) and the last predicted and true future boxes.
 
-    Boxes are (4,) / (n, 4) in original pixels and multiplied by ``scale`` =
-    (sx, sy) to canvas pixels. ``box`` (4,) overrides the box drawn (a video's
-    moving box); ``current_step`` outlines that step's probability cell.
+    Boxes are (4,) / (n, 4) in original pixels and multiplied by ``scale`` = (sx, sy) to canvas
+    pixels. ``box`` (4,) overrides the current box drawn (a video's moving box).
     """
     if canvas.ndim != 3 or canvas.shape[2] != 3 or canvas.dtype != np.uint8:
         raise ValueError(f"canvas must be uint8 (H, W, 3), got {canvas.dtype} {canvas.shape}")
     img = canvas.copy()
     s = np.array([scale[0], scale[1], scale[0], scale[1]], dtype=np.float64)
     h = img.shape[0]
-    thick, radius, spacing = max(1, h // 240), max(1, h // 200), max(4.0, h / 60)
+    thick, radius, spacing = max(1, h // 240), max(2, h // 200), max(4.0, h / 60)
+    if past is not None:
+        _track(img, centres(np.asarray(past) * s), PAST, spacing=spacing, radius=radius, thick=thick, ring=False)
     if true_future is not None:
-        _dotted(img, centres(np.asarray(true_future) * s), TRUTH, spacing=spacing, radius=radius)
-    _dotted(img, centres(np.asarray(pred_future) * s), PREDICTED, spacing=spacing, radius=radius)
+        _track(img, centres(np.asarray(true_future) * s), TRUTH, spacing=spacing, radius=radius, thick=thick)
+        _box(img, np.asarray(true_future)[-1] * s, TRUTH, 1)
+    _track(img, centres(np.asarray(pred_future) * s), PREDICTED, spacing=spacing, radius=radius, thick=thick)
+    _box(img, np.asarray(pred_future)[-1] * s, PREDICTED, 1)
     _box(img, (np.asarray(current_box if box is None else box) * s), CURRENT, thick)
-    if crossing_prob is not None:
-        _bar(img, np.asarray(crossing_prob, dtype=np.float64), current_step=current_step)
-    _legend(img, with_bar=crossing_prob is not None)
     return img
 
 
-def _legend(img: np.ndarray, *, with_bar: bool) -> None:
-    """Colour key at the top left; the bar's meaning just above it."""
-    h = img.shape[0]
-    font = max(0.35, h / 1200)
-    step, thick = int(30 * font) + 6, max(1, h // 540)
-    for k, (text, colour) in enumerate((("true future", TRUTH), ("predicted", PREDICTED))):
-        cv2.putText(img, text, (6, step * (k + 1)), cv2.FONT_HERSHEY_SIMPLEX, font, colour, thick, cv2.LINE_AA)
-    if with_bar:
-        top = h - max(12, h // 8)
-        cv2.putText(img, "P(crossing) per future step", (6, top - 6), cv2.FONT_HERSHEY_SIMPLEX, font, BAR, thick,
-                    cv2.LINE_AA)
+def _text(img, text, org, *, scale=0.6, colour=INK, thick=1):
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, thick, cv2.LINE_AA)
+
+
+def _title_strip(width: int, title: str, subtitle: str) -> np.ndarray:
+    strip = np.full((58, width, 3), PAPER, np.uint8)
+    _text(strip, title, (10, 24), scale=0.7, thick=2)
+    _text(strip, subtitle, (10, 48), scale=0.5)
+    return strip
+
+
+def _legend_strip(width: int, *, with_past: bool, with_truth: bool) -> np.ndarray:
+    """The key: a swatch per drawn element, in the order they are drawn."""
+    strip = np.full((34, width, 3), PAPER, np.uint8)
+    items = [("current box (last observed frame)", CURRENT, "box")]
+    if with_past:
+        items.append(("observed past (box centres)", PAST, "line"))
+    if with_truth:
+        items.append(("true future (ring: last step; box: last true box)", TRUTH, "line"))
+    items.append(("predicted future (ring, box: last step)", PREDICTED, "line"))
+    x = 10
+    for text, colour, kind in items:
+        if kind == "box":
+            cv2.rectangle(strip, (x, 9), (x + 14, 25), (0, 0, 0), -1)
+            cv2.rectangle(strip, (x + 2, 11), (x + 12, 23), colour, 2)
+        else:
+            cv2.line(strip, (x, 17), (x + 22, 17), colour, 2, cv2.LINE_AA)
+            cv2.circle(strip, (x + 11, 17), 4, colour, -1, cv2.LINE_AA)
+        _text(strip, text, (x + 28, 22), scale=0.45)
+        x += 36 + cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)[0][0] + 18
+    return strip
+
+
+def probability_panel(width: int, prob: np.ndarray, *, fps: float, threshold: float,
+                      current_step: int | None = None) -> np.ndarray:
+    """Predicted crossing probability per future step as bars on a labelled 0-1 scale, with the
+    decision threshold as a labelled dashed line and the time after the current frame below."""
+    h, left, right, top, bottom = 150, 56, 16, 24, 34
+    panel = np.full((h, width, 3), PAPER, np.uint8)
+    y0, y1 = h - bottom, top  # probability 0 and 1
+    n = len(prob)
+    x_at = np.linspace(left, width - right, n + 1)
+
+    def y_of(p):
+        return int(round(y0 - float(p) * (y0 - y1)))
+
+    for p in (0.0, 0.5, 1.0):
+        cv2.line(panel, (left - 4, y_of(p)), (width - right, y_of(p)), GRID, 1)
+        _text(panel, f"{p:.1f}", (left - 40, y_of(p) + 5), scale=0.45)
+    for k, p in enumerate(np.clip(np.nan_to_num(prob), 0.0, 1.0)):
+        xa, xb = int(x_at[k]) + 1, max(int(x_at[k + 1]) - 1, int(x_at[k]) + 1)
+        cv2.rectangle(panel, (xa, y_of(p)), (xb, y0), BAR_ON if p >= threshold else BAR, -1)
+        if current_step == k:
+            cv2.rectangle(panel, (xa - 1, y1), (xb + 1, y0), INK, 1)
+    yt = y_of(threshold)
+    for xa in range(left, width - right, 14):
+        cv2.line(panel, (xa, yt), (min(xa + 7, width - right), yt), THRESHOLD, 2)
+    _text(panel, f"threshold {threshold:g}", (width - right - 130, yt - 6), scale=0.45, colour=THRESHOLD)
+    _text(panel, "P(crossing) per future step (bars at or above the threshold: predicted crossing)", (left, 16),
+          scale=0.5)
+    for sec in np.arange(0.5, n / fps + 1e-9, 0.5):
+        x = int(round(left + (width - right - left) * sec * fps / n))
+        cv2.line(panel, (x, y0), (x, y0 + 5), INK, 1)
+        _text(panel, f"{sec:.1f} s", (x - 16, y0 + 22), scale=0.45)
+    return panel
+
+
+def compose_figure(scene: np.ndarray, *, title: str, subtitle: str, prob: np.ndarray | None, fps: float,
+                   threshold: float, with_past: bool, with_truth: bool, current_step: int | None = None) -> np.ndarray:
+    """Title, the scene, the key and (with ``prob``) the probability panel, stacked (RGB uint8)."""
+    width = scene.shape[1]
+    parts = [_title_strip(width, title, subtitle), scene, _legend_strip(width, with_past=with_past, with_truth=with_truth)]
+    if prob is not None:
+        parts.append(probability_panel(width, np.asarray(prob, dtype=np.float64), fps=fps, threshold=threshold,
+                                       current_step=current_step))
+    return np.concatenate(parts, axis=0)
 
 
 def _select(config: RenderConfig) -> tuple[Windows, int, float]:
@@ -193,8 +273,22 @@ def _predict(config: RenderConfig, w: Windows) -> tuple[str, MethodOutput]:
     return method.name, out
 
 
+def _scene_canvas(frame: np.ndarray | None, width: int, height: int) -> tuple[np.ndarray, tuple[float, float]]:
+    """The scene's background at :data:`FIGURE_WIDTH` and the scale from original pixels to it: the
+    stored frame upscaled, or a plain canvas of the original image's aspect ratio."""
+    if frame is not None:
+        f = FIGURE_WIDTH / FRAME_WIDTH
+        img = cv2.resize(frame, (FIGURE_WIDTH, int(round(FRAME_HEIGHT * f))), interpolation=cv2.INTER_CUBIC)
+        return img, (FRAME_WIDTH / width * f, FRAME_HEIGHT / height * f)
+    f = FIGURE_WIDTH / width
+    img = np.empty((int(round(height * f)), FIGURE_WIDTH, 3), np.uint8)
+    img[:] = CANVAS
+    return img, (f, f)
+
+
 def run_render(config: RenderConfig) -> RenderResult:
     """Draw one window's figure to ``config.out`` (and its video to ``config.video``)."""
+    set_threads(config.threads)
     w, m, fps = _select(config)
     name, out = _predict(config, w)
     start, shard = int(w.start[0]), w.shard[0]
@@ -202,20 +296,31 @@ def run_render(config: RenderConfig) -> RenderResult:
     n = w.future_boxes.shape[1]
     frames = _frames_of(shard, start, m + n)
     on_frames = frames is not None
-    scale = (FRAME_WIDTH / width, FRAME_HEIGHT / height) if on_frames else (1.0, 1.0)
-    blank = np.empty((height, width, 3), np.uint8)
-    blank[:] = CANVAS
+    first, current = int(w.first_frame[0]), int(w.first_frame[0]) + m - 1
+    title = f"{name}: clip {w.clip[0]}, pedestrian {w.ped_id[0]}, current frame {current}"
+    subtitle = (f"observed frames {first}-{current} ({m} at {fps:g} fps), predicted the next {n} ({n / fps:.1f} s); "
+                + ("on the stored frame" if on_frames else "on a plain canvas (the shard has no frames)"))
     prob = out.crossing_prob[0] if out.crossing_prob is not None else None
     kw = dict(current_box=w.obs_boxes[0, -1], true_future=w.future_boxes[0], pred_future=out.boxes[0],
-              crossing_prob=prob, scale=scale)
-    write_png(config.out, draw_window(frames[m - 1] if on_frames else blank, **kw))
+              past=w.obs_boxes[0])
+    figure = dict(title=title, subtitle=subtitle, prob=prob, fps=fps, threshold=config.threshold, with_past=True,
+                  with_truth=True)
+
+    def frame_at(t: int) -> tuple[np.ndarray, tuple[float, float]]:
+        return _scene_canvas(frames[t] if on_frames and t < len(frames) else None, width, height)
+
+    canvas, scale = frame_at(m - 1)
+    write_png(config.out, compose_figure(draw_window(canvas, scale=scale, **kw), **figure))
     if config.video is not None:
         boxes = np.concatenate([w.obs_boxes[0], w.future_boxes[0]])
-        images = [frames[t] if on_frames and t < len(frames) else blank for t in range(m + n)]
-        write_mp4(config.video, [draw_window(images[t], box=boxes[t], current_step=t - m if t >= m else None, **kw)
-                                 for t in range(m + n)], fps=fps)
+        images = []
+        for t in range(m + n):
+            canvas, scale = frame_at(t)
+            scene = draw_window(canvas, scale=scale, box=boxes[t], **kw)
+            images.append(compose_figure(scene, current_step=t - m if t >= m else None, **figure))
+        write_mp4(config.video, images, fps=fps)
     return RenderResult(png=Path(config.out), video=config.video, clip=w.clip[0], ped_id=w.ped_id[0],
-                        first_frame=int(w.first_frame[0]), on_frames=on_frames, method=name)
+                        first_frame=first, on_frames=on_frames, method=name)
 
 
 def write_mp4(path: Path, images: list[np.ndarray], *, fps: float) -> None:

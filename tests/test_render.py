@@ -6,7 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from model.render import CANVAS, PREDICTED, TRUTH, RenderConfig, draw_window, plot_training_curves, run_render
+from model.render import (BAR, BAR_ON, CANVAS, FIGURE_WIDTH, PAST, PREDICTED, THRESHOLD, TRUTH, RenderConfig,
+                          compose_figure, draw_window, plot_training_curves, probability_panel, run_render)
+
+TITLE_H = 58  # the title strip above the scene
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 
@@ -26,36 +29,68 @@ def write_track(root, *, t=70, frames=False, size=(1280, 720)):
     return root
 
 
-def test_draw_window_marks_the_lines_and_the_bar():
+def _has(img, colour, tol: int = 0) -> bool:
+    """Some pixel of ``img`` is ``colour`` (within ``tol`` summed over channels: antialiased edges)."""
+    return bool((np.abs(img.astype(int) - np.array(colour)).sum(axis=-1) <= tol).any())
+
+
+def test_draw_window_marks_the_past_the_lines_and_the_boxes():
     canvas = np.zeros((200, 300, 3), np.uint8)
+    past = np.array([[10 + 2 * k, 160, 30 + 2 * k, 180] for k in range(10)], float)  # centre y = 170
     truth = np.array([[50 + 4 * k, 40, 70 + 4 * k, 80] for k in range(20)], float)  # centre y = 60
     pred = np.array([[50 + 4 * k, 100, 70 + 4 * k, 140] for k in range(20)], float)  # centre y = 120
-    prob = np.linspace(0, 1, 20)
     img = draw_window(canvas, current_box=np.array([30, 40, 50, 80.0]), true_future=truth, pred_future=pred,
-                      crossing_prob=prob)
+                      past=past)
     assert img.shape == canvas.shape and not canvas.any()  # drawn on a copy
-    assert (img[55:66, 60:150] == TRUTH).all(axis=-1).any()
-    assert (img[115:126, 60:150] == PREDICTED).all(axis=-1).any()
-    assert not (img[115:126, 60:150] == TRUTH).all(axis=-1).any()
-    assert not img[150:170, 200:290].any()  # away from the lines and above the bar: untouched
-    bar = img[-25:]
-    assert bar[:, -10:].any() and bar[:-2, :10].sum() < bar[:-2, -10:].sum()  # p = 0 left, p = 1 right
+    assert _has(img[55:66, 60:150], TRUTH)
+    assert _has(img[115:126, 60:150], PREDICTED) and not _has(img[115:126, 60:150], TRUTH)
+    assert _has(img[165:176, 20:40], PAST)
+    assert _has(img[98:103, 126:148], PREDICTED, tol=60)  # the last predicted box: its top edge at y = 100
+    assert not img[150:195, 200:290].any()  # away from every line and box: untouched
+
+
+def test_probability_panel_has_its_scale_and_threshold():
+    prob = np.linspace(0, 1, 45)
+    panel = probability_panel(600, prob, fps=30, threshold=0.7)
+    rows_with_threshold = np.nonzero((panel == THRESHOLD).all(axis=-1).sum(axis=1) > 100)[0]
+    assert len(rows_with_threshold)  # the dashed threshold line spans the panel
+    left, right = panel[:, 60:200], panel[:, 450:590]
+    assert _has(left, BAR) and not _has(left, BAR_ON)  # below the threshold: not crossing
+    assert _has(right, BAR_ON)  # at or above it: predicted crossing
+    lower = probability_panel(600, prob, fps=30, threshold=0.3)
+    y_low = np.nonzero((lower == THRESHOLD).all(axis=-1).sum(axis=1) > 100)[0]
+    assert y_low.min() > rows_with_threshold.max()  # a lower threshold is drawn lower: a 0-1 scale upwards
+
+
+def test_compose_figure_stacks_title_scene_key_and_panel():
+    scene = np.zeros((100, 400, 3), np.uint8)
+    with_panel = compose_figure(scene, title="t", subtitle="s", prob=np.full(15, 0.2), fps=30, threshold=0.5,
+                                with_past=True, with_truth=True)
+    without = compose_figure(scene, title="t", subtitle="s", prob=None, fps=30, threshold=0.5, with_past=True,
+                             with_truth=True)
+    assert with_panel.shape[1] == without.shape[1] == 400
+    assert with_panel.shape[0] > without.shape[0] > 100 + TITLE_H
+    assert (without[TITLE_H:TITLE_H + 100] == 0).all()  # the scene, below the title
 
 
 def test_draw_window_checks_the_canvas():
     with pytest.raises(ValueError, match=r"uint8 \(H, W, 3\)"):
-        draw_window(np.zeros((10, 10)), current_box=np.zeros(4), true_future=None, pred_future=np.zeros((2, 4)),
-                    crossing_prob=None)
+        draw_window(np.zeros((10, 10)), current_box=np.zeros(4), true_future=None, pred_future=np.zeros((2, 4)))
 
 
 def test_render_on_a_canvas_of_the_original_size(tmp_path):
     shards = write_track(tmp_path / "shards")
     res = run_render(RenderConfig(shards=shards, out=tmp_path / "fig.png", video=tmp_path / "fig.mp4"))
     img = cv2.imread(str(res.png))
-    assert img.shape == (720, 1280, 3) and not res.on_frames
-    changed = (img != np.array(CANVAS[::-1])).any(axis=-1)
-    # the future centres of the first window: x from 100 + 4*16 + 20 onwards at y = 360
-    assert changed[355:366, 190:330].any() and not changed[600:, :].any()
+    f = FIGURE_WIDTH / 1280  # the plain canvas keeps the original aspect ratio at the figure's width
+    scene_h = round(720 * f)
+    assert img.shape[1] == FIGURE_WIDTH and img.shape[0] > TITLE_H + scene_h and not res.on_frames
+    scene = img[TITLE_H:TITLE_H + scene_h]
+    changed = (scene != np.array(CANVAS[::-1])).any(axis=-1)
+    # the future centres of the first window: x from 100 + 4*16 + 20 onwards at y = 360 (original pixels)
+    y = round(360 * f)
+    assert changed[y - 5:y + 6, round(190 * f):round(330 * f)].any() and not changed[round(600 * f):, :].any()
+    assert img[:TITLE_H].mean() > 200  # the title strip: dark text on a light ground
     cap = cv2.VideoCapture(str(res.video))
     count = 0
     while cap.read()[0]:
@@ -68,10 +103,12 @@ def test_render_on_stored_frames_scales_the_boxes(tmp_path):
     shards = write_track(tmp_path / "shards", frames=True)
     res = run_render(RenderConfig(shards=shards, out=tmp_path / "fig.png"))
     img = cv2.imread(str(res.png))
-    assert img.shape == (schema.FRAME_HEIGHT, schema.FRAME_WIDTH, 3) and res.on_frames
-    ys, xs = np.nonzero(img.any(axis=-1)[40:190])  # below the colour key, above the bar's caption
-    cy = 360 * schema.FRAME_HEIGHT / 720 - 40
-    assert abs(np.median(ys) - cy) < 15 and xs.max() < schema.FRAME_WIDTH * 0.4  # scaled, not original pixels
+    up = FIGURE_WIDTH / schema.FRAME_WIDTH  # the stored frame, upscaled
+    scene_h = round(schema.FRAME_HEIGHT * up)
+    assert img.shape[1] == FIGURE_WIDTH and img.shape[0] > TITLE_H + scene_h and res.on_frames
+    ys, xs = np.nonzero(img[TITLE_H:TITLE_H + scene_h].any(axis=-1))  # the frames are black: what is drawn
+    cy = 360 * schema.FRAME_HEIGHT / 720 * up
+    assert abs(np.median(ys) - cy) < 15 * up and xs.max() < FIGURE_WIDTH * 0.4  # scaled, not original pixels
 
 
 def test_render_errors_name_the_problem(tmp_path):
@@ -108,6 +145,6 @@ def test_the_command_line(tmp_path):
                                     "--baseline", "linear_regression", "--horizon", "0.5"])
     assert res.exit_code == 0, res.output
     assert "linear_regression: video_0001 pedestrian 1b from frame 0, on the plain canvas" in res.output
-    assert cv2.imread(str(tmp_path / "f.png")).shape == (720, 1280, 3)
+    assert cv2.imread(str(tmp_path / "f.png")).shape[1] == FIGURE_WIDTH
     missing = CliRunner().invoke(main, ["render", "curves", str(tmp_path / "f.png"), "--out", str(tmp_path / "c.png")])
     assert missing.exit_code == 2 and "not JSON lines" in missing.output
