@@ -10,6 +10,7 @@ every stage (training continues from the run's ``last.pt``).
 """
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +26,10 @@ from .report import write_json, write_markdown
 from .train import run_train
 
 RAFT_MODEL = "raft_small"
+# Shard bytes per clip frame with frames and Farneback flow: the default demo (6 clips x 150 frames)
+# wrote 809 MB of shards (at commit e9e4f1c). The frames are what a demo of frames and flow needs, so
+# the demo says what it will write rather than writing less.
+SHARD_BYTES_PER_CLIP_FRAME = 0.9e6
 
 
 @dataclass(frozen=True)
@@ -96,6 +101,38 @@ def choose_flow() -> tuple[str, str]:
                          "Farneback is used instead; `ptinet-prep flow --method raft --weights FILE` uses RAFT")
 
 
+def beside_best_baseline(results: list[dict]) -> list[str]:
+    """Per window set: the model's deterministic ADE beside the best (lowest-ADE) trajectory baseline's
+    on the same windows, e.g. ``0.5s: model ADE 5.7 px, constant_velocity 1.2 px (best baseline), 37 windows``."""
+    lines = []
+    for r in results:
+        if r["source"] != "checkpoint" or r["decoding"] != "deterministic" or not r["trajectory"]:
+            continue
+        peers = [b for b in results if b["source"] == "baseline" and b["window_set"] == r["window_set"]
+                 and b["trajectory"] and b["decoding"] == "deterministic"]
+        line = f"{r['window_set']}: model ADE {r['trajectory']['ADE']:.1f} px"
+        if peers:
+            best = min(peers, key=lambda b: b["trajectory"]["ADE"])
+            line += f", {best['method']} {best['trajectory']['ADE']:.1f} px (best baseline)"
+        lines.append(f"{line}, {r['n_windows']} windows")
+    return lines
+
+
+def disk_estimate(config: DemoConfig) -> tuple[float, float]:
+    """(shard bytes, checkpoint bytes) the demo writes: shards from :data:`SHARD_BYTES_PER_CLIP_FRAME`,
+    checkpoints from the network's size (``best.pt`` and ``last.pt``, each the float32 weights and
+    Adam's two moments)."""
+    import data_manifest
+
+    from .network import PTINet
+
+    arch = {k: v for k, v in config.model().__dict__.items() if not k.endswith("_columns")}
+    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **{**arch, "use_frames": True,
+                                                                              "use_flow": True}))
+    params = sum(p.numel() for p in net.parameters())
+    return config.clips * config.frames * SHARD_BYTES_PER_CLIP_FRAME, 2 * 3 * 4 * params
+
+
 def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     """Run every stage into ``config.out`` and return where the outputs are."""
     out = config.out
@@ -105,6 +142,13 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     def note(line: str) -> None:
         lines.append(line)
         say(line)
+
+    shard_bytes, checkpoint_bytes = disk_estimate(config)
+    probe = next((p for p in (out, *out.resolve().parents) if p.exists()), Path("/"))
+    note(f"disk: the demo writes about {(shard_bytes + checkpoint_bytes) / 1e9:.1f} GB under {out} "
+         f"({shard_bytes / 1e6:.0f} MB of shards with frames and flow, {checkpoint_bytes / 1e6:.0f} MB for best.pt "
+         f"and last.pt); {shutil.disk_usage(probe).free / 1e9:.1f} GB are free there; fewer `--clips` or `--frames` make "
+         "the shards smaller (the flow ResNet-18 is most of each checkpoint)")
 
     write_sample(SampleConfig(out=data_root, clips=config.clips, frames=config.frames, width=config.width,
                               height=config.height, seed=config.seed))
@@ -127,15 +171,15 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     note(f"train: {trained.epochs_done} epochs on {trained.train_windows} windows (val {trained.val_windows}), "
          f"best {trained.best_by} {trained.best_score:.4f}")
     result = run_evaluate(EvaluateConfig(shards=shards, checkpoint=trained.best, split="test", samples=config.samples,
-                                         progress=config.progress))
+                                         progress=config.progress, threads=config.threads))
     eval_json, eval_md = out / "evaluation.json", out / "evaluation.md"
     write_json(result, eval_json)
     write_markdown(result, eval_md)
-    model_rows = [r for r in result.results if r["source"] == "checkpoint" and r["decoding"] == "deterministic"]
-    note("evaluate (test split, ptinet protocol): " + "; ".join(
-        f"{r['window_set']} ADE {r['trajectory']['ADE']:.1f} px over {r['n_windows']} windows" for r in model_rows))
+    note("evaluate (test split, ptinet protocol, synthetic sample: no published figure applies): "
+         + "; ".join(beside_best_baseline(result.results)))
     figure, video, curves = out / "figure.png", out / "figure.mp4", out / "curves.png"
-    rendered = run_render(RenderConfig(shards=shards, out=figure, video=video, checkpoint=trained.best))
+    rendered = run_render(RenderConfig(shards=shards, out=figure, video=video, checkpoint=trained.best,
+                                       threads=config.threads))
     plot_training_curves(run / "metrics.jsonl", curves)
     note(f"render: {rendered.clip} pedestrian {rendered.ped_id} from frame {rendered.first_frame}"
          f" on the {'stored frame' if rendered.on_frames else 'plain canvas'}")

@@ -130,6 +130,33 @@ INTENTION_COLUMNS = (("per_step", "f1"), ("per_step", "accuracy"), ("per_step", 
                      ("per_window", "f1"), ("per_window", "accuracy"))
 
 
+TRAJECTORY_LEGEND = {
+    "ADE": "ADE: mean Euclidean distance between predicted and true box centres over every future step of every "
+           "window, in pixels of the original image (px)",
+    "FDE": "FDE: the same distance at the last future step only (px)",
+    "MSE@15": "MSE@k: mean squared error of the four box corners over the first k future frames, in px²",
+    "C_MSE": "C_MSE: mean squared error of the box centres (x and y) over every future step, px²",
+    "CF_MSE": "CF_MSE: the same at the last future step only, px²",
+}
+
+
+def table_legend(result: EvaluationResult) -> str:
+    """What the columns of :func:`results_table` measure and in what units (printed under it)."""
+    metrics = list(result.protocol["trajectory_metrics"])
+    lines = [TRAJECTORY_LEGEND[m] for m in metrics if m in TRAJECTORY_LEGEND]
+    lines.append("N: windows scored" + (" (samples: one per pedestrian and set)" if result.protocol["name"] == "pcpa"
+                                         else "") + "; window set: the future horizon scored; decoding: "
+                 "deterministic, or best_of_K (each window's best of K sampled futures)")
+    if result.protocol["intention"]:
+        lines.append("crossing columns: (step) pooled over every future step with a known label of every window; "
+                     "(window) one target per window (crossing if any future step crosses) scored by its highest "
+                     "per-step probability; a step or window counts as crossing where the probability >= threshold; "
+                     "F1, accuracy, balanced_accuracy decide at the threshold, roc_auc and average_precision use "
+                     "the probabilities alone; positive_rate: share of crossing targets")
+    lines.append("formulas: docs/PROTOCOLS.md, Metrics")
+    return "\n".join(f"- {line}" for line in lines)
+
+
 def results_table(result: EvaluationResult) -> str:
     """Our numbers: one row per method, decoding and window set."""
     metrics = list(result.protocol["trajectory_metrics"])
@@ -150,7 +177,7 @@ def results_table(result: EvaluationResult) -> str:
     counts = ", ".join(f"{w['label']}: {w['n_windows'][d['split']]} ({w['index_hash'][d['split']]})" for w in result.window_sets)
     title = (f"**{result.protocol['name']}** protocol, {d['dataset']} `{d['split']}` split "
              f"(scheme `{d['split_scheme']}`); windows (index hash): {counts}")
-    return title + "\n\n" + _table(header, rows)
+    return title + "\n\n" + _table(header, rows) + "\n\n" + table_legend(result)
 
 
 def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str, str], dict]:
@@ -194,7 +221,10 @@ def comparison_table(result: EvaluationResult) -> str:
         rows.append([f"published: {method}", pub["inputs"], pub["protocol"], pub["decoding"], pub["split"],
                      *(_fmt(pub["metrics"].get(c)) if c in pub["metrics"] else "-" for c in columns)])
     other = sorted({p["protocol"] for p in PUBLISHED.get(dataset, {}).values()} - {name})
-    note = [f"Published figures: {PUBLISHED_SOURCE}"]
+    note = [("Units: ADE and FDE in px (box centres, original image), F1 and accuracy in [0, 1]" if name == "ptinet"
+             else "Units: AUC and F1 in [0, 1], per sample" if name == "pcpa"
+             else "Units: MSE@k (box corners over the first k frames), C_MSE and CF_MSE (box centres) in px²"),
+            f"Published figures: {PUBLISHED_SOURCE}"]
     if name == "ptinet":
         note.append("Our F1 and accuracy are per future step at the 1.5 s horizon; the paper does not say which "
                     "step or horizon its intention figures pool over.")
@@ -204,8 +234,20 @@ def comparison_table(result: EvaluationResult) -> str:
     return _table(["method", "inputs", "protocol", "decoding", "split", *columns], rows) + "\n\n" + "\n".join(f"- {n}" for n in note)
 
 
+def synthetic_note(result: EvaluationResult) -> str | None:
+    """What the report says at its top when its shards are not the dataset's own (the built-in sample),
+    else None. Such a report carries no published figures: they were measured on other data."""
+    sources = result.data.get("source") or []
+    if not sources:
+        return None
+    return (f"**Synthetic data, not {result.data['dataset'].upper()}.** These shards are marked "
+            f"\"{'; '.join(sources)}\": rendered figures walking on straight or simple paths, a few clips. "
+            "The numbers below test that the pipeline runs end to end; they say nothing about the method on "
+            "real data and are not comparable with any published figure, so none is shown.")
+
+
 def markdown(result: EvaluationResult) -> str:
-    """The whole Markdown report: results, comparison, audit and notes."""
+    """The whole Markdown report: results, comparison (left out on synthetic shards), audit and notes."""
     a = result.data["audit"]
     ws_lines = [
         f"- {w['label']}: windows per split {w['n_windows']}; index hash {w['index_hash']}; "
@@ -214,9 +256,11 @@ def markdown(result: EvaluationResult) -> str:
         for w in result.window_sets
     ]
     ckpt = result.checkpoint
+    synthetic = synthetic_note(result)
+    top = ["# Evaluation (synthetic sample)", "", synthetic] if synthetic else ["# Evaluation"]
+    compared = [] if synthetic else ["## Beside the published figures", "", comparison_table(result), ""]
     parts = [
-        "# Evaluation", "", results_table(result), "", "## Beside the published figures", "", comparison_table(result),
-        "", "## Data and leakage audit", "",
+        *top, "", results_table(result), "", *compared, "## Data and leakage audit", "",
         f"- shards: `{result.data['shards']}` ({result.data['n_shards']} shards, {result.data['dataset']}, "
         f"{result.data['fps']:g} fps)",
         f"- split scheme `{a['scheme']}`: clips per split {a['clips']}, shards per split {a['shards']}; no clip is in two splits",

@@ -53,6 +53,8 @@ from data_manifest import DATASETS, GROUPS, SPLITS
 from . import datasets
 from .record import TrackSegment
 from .resume import ResumeLog, hash_inputs, stage_lock
+from .sample import INFO_FILE as SAMPLE_INFO_FILE
+from .sample import SOURCE as SAMPLE_SOURCE
 from .schema import (FRAME_HEIGHT, FRAME_WIDTH, OPTIONAL_ATTRS, SCHEMA_VERSION, SHARD_SUFFIX, ShardError, shard_relpath,
                      verify_shard, write_shard)
 from .video import VideoError, clip_identity, iter_frames
@@ -217,6 +219,7 @@ class _Job:
     video: Path | None
     frames_note: str
     shard_delay_s: float
+    source: str = ""  # pipeline.schema's ``source`` attribute: non-empty for the built-in sample
     image_of: Callable | None = None  # frame -> image file, for parsers with ``image_file`` (TITAN)
 
 
@@ -347,7 +350,7 @@ def _write_clip(job: _Job) -> tuple[list[str], int]:
     def put(seg: TrackSegment, frames: np.ndarray | None) -> None:
         rel = shard_relpath(job.dataset, job.clip, seg.ped_id, seg.segment)
         write_shard(job.out / rel, seg, columns=job.columns, manifest_version=job.manifest_version,
-                    frames=frames, frames_note=job.frames_note)
+                    frames=frames, frames_note=job.frames_note, source=job.source)
         written.append(rel.as_posix())
         if job.shard_delay_s:
             time.sleep(job.shard_delay_s)
@@ -419,6 +422,12 @@ def _frames_setting(config: ExtractConfig, parser, root: Path, all_clips: list[s
     return False, f"annotation-only: no videos under {root}", [note]
 
 
+def sample_source(root: Path) -> str:
+    """The shards' ``source`` attribute for a dataset root: non-empty when the root is the built-in
+    synthetic sample (it holds the sample's record, :data:`pipeline.sample.INFO_FILE`), else empty."""
+    return SAMPLE_SOURCE if (Path(root) / SAMPLE_INFO_FILE).is_file() else ""
+
+
 def run_extract(config: ExtractConfig) -> ExtractResult:
     """Run the extract stage; see the module doc. Raises :class:`DatasetNotFound` when there is no data."""
     if config.backend == "dask" and config.jobs > 1:
@@ -433,10 +442,13 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
         log = ResumeLog(out, STAGE)
         store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips, log)
         options = {} if config.crossing_rule is None else {"crossing_rule": config.crossing_rule}
+        source = sample_source(root)
         params = {"stage": STAGE, "dataset": config.dataset, "all_pedestrians": config.all_pedestrians, **options,
                   "store_frames": store_frames, "frame_size": [FRAME_HEIGHT, FRAME_WIDTH],
                   "schema_version": SCHEMA_VERSION, "manifest_version": manifest.version,
                   "optional_attrs": list(OPTIONAL_ATTRS)}  # shards without one this version writes are redone
+        if source:
+            params["source"] = source  # only here, so that real datasets' clips keep their hashes
         hashes = {c: unit_hash(parser, root, c, params, split_lists) for c in chosen}
         done = {c for c, ok in _map(_is_done, [(out, c, hashes[c]) for c in chosen], config, "check") if ok}
         skipped = [c for c in chosen if c in done]
@@ -465,7 +477,7 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
             jobs.append((_Job(out=out, dataset=config.dataset, clip=clip, input_hash=hashes[clip], segments=parsed[clip],
                               columns=columns, manifest_version=manifest.version,
                               video=parser.video_path(root, clip) if store_frames else None,
-                              frames_note=frames_note, shard_delay_s=config.shard_delay_s,
+                              frames_note=frames_note, shard_delay_s=config.shard_delay_s, source=source,
                               image_of=_image_of(parser, root, clip, manifest)),))
         units = list(_map(_extract_clip, jobs, config, "extract"))
     units += [UnitResult(c, "skipped") for c in skipped] + failed

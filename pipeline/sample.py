@@ -37,6 +37,9 @@ from .atomic import atomic_path, write_bytes_atomic
 from .jaad import ANNOTATION_DIRS, BEHAVIOURAL_LABEL, BYSTANDER_LABEL, video_path
 
 INFO_FILE = "ptinet_sample.json"
+# What extract stores as the shards' ``source`` attribute when the dataset root holds INFO_FILE; reports
+# read it to say their figures are synthetic and to leave the published ones out.
+SOURCE = "synthetic: the built-in sample (pipeline/sample.py, `ptinet-prep sample`)"
 GROUP_LABEL = "people"
 MIN_FRAMES = 48
 MIN_SIZE = (160, 90)

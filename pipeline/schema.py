@@ -30,7 +30,8 @@ Attributes: ``schema_version``, ``manifest_version``, ``dataset``, ``clip``,
 number where the annotated crossing starts, -1 none; absent from shards
 written before it was stored, which read as None), ``splits`` (JSON: scheme ->
 split), ``columns`` (JSON: group -> column names), ``frames_note`` (why frames
-are absent, empty when stored), ``flow_meta`` (JSON, when flow is present:
+are absent, empty when stored), ``source`` (only in shards that are not from
+the dataset itself: ``synthetic: ...`` for the built-in sample), ``flow_meta`` (JSON, when flow is present:
 method, model, weights hash, parameters) and ``checksum`` (SHA-256 over every
 dataset and attribute above, see :func:`content_checksum`).
 
@@ -163,8 +164,12 @@ def write_shard(
     manifest_version: int,
     frames: np.ndarray | None = None,
     frames_note: str = "",
+    source: str = "",
 ) -> None:
-    """Write one segment (and its frames, uint8 (T, 240, 420, 3), when given) atomically."""
+    """Write one segment (and its frames, uint8 (T, 240, 420, 3), when given) atomically.
+
+    ``source`` non-empty marks the shard as not from the dataset itself (the built-in synthetic
+    sample): stored as the ``source`` attribute, which reports read to label their figures."""
     t = len(seg)
     if frames is not None and frames.shape != (t, FRAME_HEIGHT, FRAME_WIDTH, 3):
         raise ValueError(f"{seg.key}: frames have shape {frames.shape}, expected ({t}, {FRAME_HEIGHT}, {FRAME_WIDTH}, 3)")
@@ -191,6 +196,8 @@ def write_shard(
         a["splits"] = json.dumps(seg.splits, sort_keys=True)
         a["columns"] = json.dumps(columns, sort_keys=True)
         a["frames_note"] = "" if frames is not None else (frames_note or "no frames")
+        if source:
+            a["source"] = source
 
 
 def encode_flow(flow: np.ndarray) -> np.ndarray:

@@ -65,6 +65,7 @@ class ShardHeader:
     has_frames: bool
     flow_signature: str | None
     has_checksum: bool
+    source: str = ""  # non-empty: not from the dataset itself (pipeline.sample.SOURCE for the built-in sample)
 
     def frames_note(self) -> str:
         """Why the shard has no frames, as extract recorded it (read from the shard: only errors need it)."""
@@ -96,7 +97,7 @@ def read_header(path: Path) -> ShardHeader:
                 behavioural=bool(a["behavioural"]), fps=float(a["fps"]),
                 image_size=(int(a["image_width"]), int(a["image_height"])), n_frames=int(f["frame_numbers"].shape[0]),
                 splits=json.loads(a["splits"]), has_frames="frames" in f, flow_signature=_flow_signature(path, f),
-                has_checksum="checksum" in a,
+                has_checksum="checksum" in a, source=str(a.get("source", "")),
             )
         except (KeyError, OSError, ValueError) as e:
             if isinstance(e, ShardError):

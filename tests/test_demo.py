@@ -8,6 +8,7 @@ from click.testing import CliRunner
 
 from cli import main
 from model.demo import DemoConfig
+from model.render import FIGURE_WIDTH
 
 
 def test_demo_end_to_end(tmp_path):
@@ -18,6 +19,8 @@ def test_demo_end_to_end(tmp_path):
     res = CliRunner().invoke(main, args)
     assert res.exit_code == 0, res.output
     assert "Farneback" in res.output or "RAFT" in res.output  # which flow method, said plainly
+    assert res.output.startswith("disk: the demo writes about ")  # said before anything is written
+    assert "(best baseline)" in res.output  # the model's ADE beside the best baseline's on the same windows
     for name in ("evaluation.json", "evaluation.md", "figure.png", "figure.mp4", "curves.png", "run/best.pt"):
         assert (out / name).is_file(), name
         assert str(out / name.split("/")[0]) in res.output
@@ -25,7 +28,12 @@ def test_demo_end_to_end(tmp_path):
     methods = {r["method"] for r in ev["results"]}
     assert "ptinet[best]" in methods and "constant_velocity" in methods
     assert ev["data"]["audit"]["clips"]["test"] >= 1 and ev["checkpoint"]["sha256"]
-    assert cv2.imread(str(out / "figure.png")).shape == (240, 420, 3)  # drawn on the stored frames
+    report = (out / "evaluation.md").read_text()
+    assert report.startswith("# Evaluation (synthetic sample)") and "published:" not in report
+    assert ev["data"]["source"] and "synthetic" in ev["data"]["source"][0]
+    figure = cv2.imread(str(out / "figure.png"))
+    assert figure.shape[1] == FIGURE_WIDTH and figure.shape[0] > FIGURE_WIDTH * 240 / 420  # upscaled, titled
+    assert "on the stored frame" in res.output
     rerun = CliRunner().invoke(main, args)  # every stage resumes; training is already done
     assert rerun.exit_code == 0, rerun.output
     assert "0 clips computed" in rerun.output or "already done" in rerun.output

@@ -484,3 +484,18 @@ def test_a_clip_that_fails_later_keeps_what_it_had(tiny, tmp_path):
     write_clip(tiny, "video_0005")
     assert [u.unit for u in run_extract(cfg(tiny, out)).done] == ["video_0005"]
     assert checksums(out) == kept
+
+
+def test_shards_of_the_built_in_sample_are_marked_synthetic(tmp_path):
+    from pipeline.extract import sample_source
+    from pipeline.sample import INFO_FILE, SOURCE, SampleConfig, write_sample
+    from pipeline.shard_index import index_shards
+
+    root = write_sample(SampleConfig(out=tmp_path / "JAAD", clips=1, frames=48, width=320, height=180))
+    assert sample_source(root) == SOURCE and sample_source(tmp_path) == ""
+    run_extract(ExtractConfig(dataset="jaad", root=root, out=tmp_path / "shards", frames=False, verbose=False))
+    index = index_shards(tmp_path / "shards")
+    assert len(index) and {h.source for h in index} == {SOURCE}  # every shard carries the mark
+    (root / INFO_FILE).unlink()  # the same annotations, no longer the sample: the clips are redone, unmarked
+    run_extract(ExtractConfig(dataset="jaad", root=root, out=tmp_path / "shards", frames=False, verbose=False))
+    assert {h.source for h in index_shards(tmp_path / "shards")} == {""}

@@ -11,7 +11,7 @@ from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 
 
-def write_track(root, *, clip, ped, t, split, crossing_from):
+def write_track(root, *, clip, ped, t, split, crossing_from, source=""):
     x = (100 + 2.0 * np.arange(t)).astype(np.float32)
     crossing = (np.arange(t) >= crossing_from).astype(np.int8)
     seg = TrackSegment(
@@ -21,7 +21,8 @@ def write_track(root, *, clip, ped, t, split, crossing_from):
         crossing=crossing, groups={g: np.zeros((t, 1), np.float32) for g in PER_FRAME_GROUPS},
         attributes=np.zeros(1, np.float32), intention=math.nan, splits={"default": split},
     )
-    schema.write_shard(root / schema.shard_relpath("jaad", clip, ped, 0), seg, columns={}, manifest_version=1)
+    schema.write_shard(root / schema.shard_relpath("jaad", clip, ped, 0), seg, columns={}, manifest_version=1,
+                       source=source)
 
 
 @pytest.fixture
@@ -73,3 +74,31 @@ def test_published_figures_name_their_protocol():
             assert row["inputs"], (dataset, method)
             assert row["decoding"] == ("best_of_20" if method == "BiTraP-NP" else "deterministic"), (dataset, method)
     assert PUBLISHED["pie"]["BiTraP-NP"]["metrics"] == {"MSE@15": 23, "MSE@30": 48, "MSE@45": 102, "CF_MSE": 261}
+
+
+def test_tables_carry_a_legend_of_units_and_definitions(result):
+    table = results_table(result)
+    legend = table.split("\n\n")[-1]
+    assert "ADE: mean Euclidean distance" in legend and "(px)" in legend and "FDE:" in legend
+    assert "(step) pooled over every future step" in legend and "(window) one target per window" in legend
+    assert "Units: ADE and FDE in px" in comparison_table(result)
+
+
+def test_a_report_on_synthetic_shards_says_so_and_carries_no_published_rows(tmp_path):
+    from pipeline.sample import SOURCE
+
+    for i, split in enumerate(("train", "test")):
+        write_track(tmp_path / "shards", clip=f"video_{i + 1:04d}", ped="1b", t=96, split=split, crossing_from=80,
+                    source=SOURCE)
+    res = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", baselines=("stationary",), progress=False))
+    assert res.data["source"] == [SOURCE]
+    text = markdown(res)
+    head = text.splitlines()[:4]
+    assert head[0] == "# Evaluation (synthetic sample)" and "**Synthetic data, not JAAD.**" in head[2]
+    assert "published:" not in text and "Beside the published figures" not in text
+
+
+def test_a_report_on_the_datasets_own_shards_is_not_marked_synthetic(result):
+    assert result.data["source"] == []
+    text = markdown(result)
+    assert "ynthetic" not in text and "## Beside the published figures" in text
