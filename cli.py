@@ -5,6 +5,8 @@ prints their results; the stages know nothing of click.
 """
 from __future__ import annotations
 
+import functools
+import signal
 import sys
 from dataclasses import MISSING
 from dataclasses import fields as dataclass_fields
@@ -34,9 +36,53 @@ def main():
     """PTINet: train on shards, evaluate on stated protocols, run the demo."""
 
 
+def plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+# Units of the trainer's metrics.jsonl keys as printed (losses and F1 have none).
+METRIC_UNITS = {"val_ade": "px", "val_fde": "px", "time_s": "s", "samples_per_s": "samples/s"}
+
+
+def unit_of(key: str) -> str:
+    return f" {METRIC_UNITS[key]}" if key in METRIC_UNITS else ""
+
+
 def fail(message: str, code: int = 2) -> None:
     click.secho(f"error: {message}", fg="red", err=True)
     sys.exit(code)
+
+
+# pipeline.device.DEFAULT_THREADS, measured by bench/bench_threads.py (README, "Threads").
+THREADS_HELP = ("Torch CPU threads; 0 = the default, 1 (on a shared 2-core machine 2 threads ran 5-10x slower; "
+                "README, Threads).")
+
+
+def interruptible(what):
+    """Ctrl-C (SIGINT) ends the decorated command with exit status 130, no traceback, and one line on
+    stderr: ``what(params)``, what was finished and how a rerun goes on. Goes under the click options."""
+    def wrap(fn):
+        @functools.wraps(fn)
+        def run(**params):
+            try:
+                return fn(**params)
+            except KeyboardInterrupt:
+                # A second Ctrl-C (or the one the terminal sends every process of the group) must not
+                # break the interpreter's shutdown (joblib's and tqdm's finalisers) with a traceback.
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                click.echo(f"\ninterrupted: {what(params)}", err=True)
+                sys.exit(130)
+        return run
+    return wrap
+
+
+def _stage_interrupted(stage: str, out) -> str:
+    """What an interrupted extract or flow run leaves: its clips done so far (resume records)."""
+    from pipeline.resume import ResumeLog
+
+    done = sum(r.status == "done" for r in ResumeLog(Path(out), stage).records())
+    return (f"{plural(done, 'clip')} done in {out} so far (each one's shards complete); rerunning the same "
+            f"command resumes with the clips not done")
 
 
 # --- prep: extract, status, verify -------------------------------------------------------------
@@ -75,6 +121,7 @@ def _part(ctx, param, value: str) -> tuple[int, int]:
               help="Do part K of N: clip i of the sorted selection goes to part i % N + 1.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Plan summary and progress bars.")
 @click.option("--shard-delay", type=float, default=0.0, hidden=True)  # test aid: sleep after each shard
+@interruptible(lambda p: _stage_interrupted("extract", p["out"]))
 def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians, titan_crossing_rule, frames, jobs,
                 backend, part, progress, shard_delay):
     """Write one HDF5 shard per track segment, with frames when videos are present.
@@ -122,11 +169,13 @@ def status_cmd(out, as_json):
 
 @prep.command("verify")
 @click.argument("out", type=click.Path(file_okay=False), default="shards")
-@click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the shards.")
 def verify_cmd(out, progress):
-    """Check every shard in OUT against its checksum.
+    """Check every shard in OUT against its checksum, and the stages' records for clips not finished.
 
-    Names the corrupt or truncated ones; exit code 1 when any is bad. OUT
+    Names the corrupt or truncated shards, and the clips an interrupted or
+    failed extract or flow run left pending or failed (shards never written
+    cannot fail a checksum); exit code 1 when any is bad or unfinished. OUT
     defaults to shards/.
     """
     from pipeline.status import verify_shards
@@ -158,6 +207,7 @@ def verify_cmd(out, progress):
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
               help="CPU threads for torch and OpenCV (0: leave their defaults).")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
+@interruptible(lambda p: _stage_interrupted("flow", p["out"]))
 def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, threads, progress):
     """Optical flow between consecutive frames into every shard with frames in OUT [default: shards/].
 
@@ -313,12 +363,12 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("train_all_pedestrians", help="Also train on bystanders (shards from `ptinet-prep extract "
               "--all-pedestrians`): their trajectories, unknown context, no crossing labels [default: as the "
               "protocol scores: ptinet behavioural only, pie everyone].")
-@field_option("epochs", type=click.IntRange(min=1))
-@field_option("batch_size", type=click.IntRange(min=1))
+@field_option("epochs", type=click.IntRange(min=1), help="Passes over the training windows.")
+@field_option("batch_size", type=click.IntRange(min=1), help="Training windows per optimiser step.")
 @field_option("lr", help="Adam learning rate, decayed lr*(1-epoch/epochs)^power.")
 @field_option("lr_power", help="Power of the polynomial decay.")
 @field_option("eps", help="Adam epsilon.")
-@field_option("weight_decay")
+@field_option("weight_decay", help="Adam's L2 weight decay.")
 @field_option("lambda_traj", help="Weight of beta*KL + trajectory loss + recon.")
 @field_option("trajectory", type=_choice(TRAJECTORY_LOSSES),
               help="RMSE of image-normalised boxes (the paper's), or mean centre + size displacement "
@@ -347,7 +397,8 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("hidden", type=click.IntRange(min=1), help="Encoder LSTM units.")
 @field_option("latent", type=click.IntRange(min=1), help="VAE latent size.")
 @field_option("decoder_hidden", type=click.IntRange(min=1), help="Decoder LSTM units.")
-@field_option("flow_backbone", type=_choice(FLOW_BACKBONES))
+@field_option("flow_backbone", type=_choice(FLOW_BACKBONES),
+              help="ResNet that encodes each flow frame (2 input channels, no pretrained weights).")
 @field_option("flow_temporal", type=_choice(FLOW_TEMPORALS), help="How per-frame flow features are aggregated over time.")
 @field_option("frame_downsample", type=click.IntRange(min=1),
               help="Average-pool frames by this factor before the ConvLSTM (1 = full 240x420).")
@@ -366,11 +417,12 @@ def _configs_from_options(values: dict) -> TrainConfig:
                    "their input at every step.")
 @field_option("seed", help="Same seed, same parameters.")
 @field_option("device", help="auto (CUDA when present), cpu, cuda or cuda:N.")
-@field_option("threads", type=click.IntRange(min=0), help="Torch threads; 0 = cores available.")
+@field_option("threads", type=click.IntRange(min=0), help=THREADS_HELP)
 @field_option("workers", type=click.IntRange(min=0), help="DataLoader worker processes.")
 @field_option("max_batches", type=click.IntRange(min=0),
               help="Stop each epoch after this many batches (smoke runs); 0 = all.")
 @field_option("progress", help="Progress bar.")
+@interruptible(lambda p: _train_interrupted(p["out"]))
 def train_cmd(**options):
     """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
 
@@ -392,11 +444,23 @@ def train_cmd(**options):
     except (CheckpointError, ShardError, ValueError) as e:
         fail(str(e))
     last = result.history[-1] if result.history else {}
-    click.echo(f"trained {result.epochs_done} epochs on {result.train_windows} windows "
-               f"(val {result.val_windows}); best {result.best_by} {result.best_score:.4f}")
+    click.echo(f"trained {plural(result.epochs_done, 'epoch')} on {result.train_windows} windows "
+               f"(val {result.val_windows}); best {result.best_by} {result.best_score:.4f}{unit_of(result.best_by)}")
     if last:
-        click.echo("last epoch: " + ", ".join(f"{k} {v:.4g}" for k, v in sorted(last.items()) if isinstance(v, float)))
+        click.echo("last epoch: " + ", ".join(f"{k} {v:.4g}{unit_of(k)}" for k, v in sorted(last.items())
+                                              if isinstance(v, float)))
     click.echo(f"checkpoints: {result.last}, {result.best}")
+
+
+def _train_interrupted(out: str) -> str:
+    """The epochs an interrupted run saved (its metrics.jsonl lines; last.pt is written after each)."""
+    run = Path(out)
+    log = run / "metrics.jsonl"
+    epochs = sum(1 for line in log.read_text(encoding="utf-8").splitlines() if line.strip()) if log.exists() else 0
+    if not (run / "last.pt").exists():
+        return f"no epoch finished, nothing to resume in {out}; rerun the same command to start again"
+    return (f"{plural(epochs, 'epoch')} finished and saved in {run / 'last.pt'}; rerun the same command with "
+            "--resume to continue from there")
 
 
 # --- ptinet: evaluate --------------------------------------------------------------------------
@@ -423,12 +487,14 @@ def _threshold(text: str) -> float | None:
 @click.option("--no-baselines", is_flag=True, help="Score the checkpoint alone.")
 @click.option("--protocol", type=click.Choice(list(PROTOCOLS)), default="ptinet", show_default=True,
               help="ptinet: obs 16, 0.5/1.0/1.5 s, ADE/FDE + intention; pie: obs 15, 45 frames, MSE (docs/PROTOCOLS.md).")
-@click.option("--split", type=click.Choice(["train", "val", "test"]), default="test", show_default=True)
+@click.option("--split", type=click.Choice(["train", "val", "test"]), default="test", show_default=True,
+              help="The split scored (the train split fits the baselines; val chooses --threshold val).")
 @click.option("--split-scheme", default="default", show_default=True,
               help="The dataset's split scheme (e.g. JAAD: default, all_videos, high_visibility, ptinet70).")
 @click.option("--samples", type=click.IntRange(min=0), default=20, show_default=True,
               help="K for the model's best-of-K (0: deterministic only).")
-@click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True)
+@click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True,
+              help="Windows per forward pass of the checkpoint (results do not depend on it).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the model's samples.")
 @click.option("--threshold", default="0.5", show_default=True, metavar="P|val",
               help="Crossing probability at which a step counts as crossing, or `val`: each method's "
@@ -436,9 +502,13 @@ def _threshold(text: str) -> float | None:
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write every number here.")
 @click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
 @click.option("--device", default="cpu", show_default=True, help="Where the checkpoint runs: cpu, cuda, cuda:N or auto.")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the window sets.")
+@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
+@click.option("--progress/--no-progress", default=True, show_default=True,
+              help="Progress bar counting the methods scored on each window set.")
+@interruptible(lambda p: "nothing was written (the reports are written when the evaluation ends); rerun the "
+               "same command to evaluate again")
 def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, split_scheme, samples, batch_size, seed,
-                 threshold, json_out, md_out, device, progress):
+                 threshold, json_out, md_out, device, threads, progress):
     """Score a checkpoint and/or baselines on SHARDS under a named protocol.
 
     Every method runs on the same windows; every metric is pooled over the
@@ -456,7 +526,7 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
                                 checkpoint=Path(checkpoint) if checkpoint else None,
                                 baselines=() if no_baselines else (tuple(baselines) or None),
                                 samples=samples, batch_size=batch_size, seed=seed, progress=progress,
-                                device=device, threshold=_threshold(threshold))
+                                device=device, threshold=_threshold(threshold), threads=threads)
         result = run_evaluate(config)
     except ValueError as e:
         fail(str(e))
@@ -479,17 +549,24 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default=None,
               help="Only windows of this split [default: every window].")
 @click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
-@click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True)
+@click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True,
+              help="Windows per forward pass (results do not depend on it).")
 @click.option("--device", default="cpu", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
+@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar counting windows.")
 @click.option("--windows", "windows_file", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Predict the windows this .jsonl lists (row format above), in its order, instead of cutting "
                    "every window; not with --stride or --split.")
 @click.option("--skip-bad", is_flag=True,
               help="With --windows: report each bad row (line and reason) on stderr and predict the good rows, "
                    "instead of stopping at the first bad row.")
-def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size, device, windows_file, skip_bad):
-    """Predicted boxes (original pixels) and crossing probabilities for every window of SHARDS
-    (folders or shard files), keyed by clip, pedestrian id and frame numbers.
+@interruptible(lambda p: f"nothing was written to {p['out']} (it is written when every window is predicted); "
+               "rerun the same command")
+def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size, device, threads, progress,
+                windows_file, skip_bad):
+    """Predicted boxes and crossing probabilities for every window of SHARDS (folders or shard
+    files), keyed by clip, pedestrian id and frame numbers. Boxes are [x1, y1, x2, y2] in pixels of
+    the original image, one per future step; each .jsonl row says so in its box_format key.
 
     With --windows FILE.jsonl, only the windows that FILE lists: one JSON
     object a line with exactly these keys (blank lines are skipped):
@@ -518,7 +595,7 @@ def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size
         result = run_predict(PredictConfig(checkpoint=Path(checkpoint), shards=tuple(map(Path, shards)), out=Path(out),
                                            stride=stride, split=split, split_scheme=split_scheme, batch_size=batch_size,
                                            device=device, windows=Path(windows_file) if windows_file else None,
-                                           skip_bad=skip_bad))
+                                           skip_bad=skip_bad, threads=threads, progress=progress))
     except ValueError as e:
         fail(str(e))
     for b in result.skipped:
@@ -548,12 +625,17 @@ def render_grp():
               help="Which of the matching windows (in shard order).")
 @click.option("--horizon", "horizon_s", type=click.Choice(["0.5", "1.0", "1.5"]), default="1.5", show_default=True,
               help="Prediction horizon in seconds.")
-def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, index, horizon_s):
-    """The paper's qualitative figure: current box (white), true (green) and predicted (red)
-    future box centres as dotted lines, and the crossing probability per future step as a bar.
+@click.option("--threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.5,
+              show_default=True, help="Crossing threshold drawn on the probability scale.")
+@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
+def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, index, horizon_s, threshold, threads):
+    """The paper's qualitative figure: a title (clip, pedestrian, current frame), the observed
+    past box centres (blue), the current box (white), the true (green) and predicted (red) future
+    box centres, a key, and (with a checkpoint) the crossing probability per future step on a
+    labelled 0-1 scale with the threshold.
 
-    Drawn on the shard's stored frame (240x420, boxes scaled) when it has frames, else on a
-    plain canvas of the original image size.
+    Drawn on the shard's stored frame (240x420, upscaled 3x, boxes scaled) when it has frames,
+    else on a plain canvas of the original image's aspect ratio.
     """
     from pathlib import Path
 
@@ -562,7 +644,8 @@ def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, in
     try:
         res = run_render(RenderConfig(shards=Path(shards), out=Path(out), video=Path(video) if video else None,
                                       checkpoint=Path(checkpoint) if checkpoint else None, baseline=baseline,
-                                      clip=clip, ped_id=ped_id, index=index, horizon_s=float(horizon_s)))
+                                      clip=clip, ped_id=ped_id, index=index, horizon_s=float(horizon_s),
+                                      threshold=threshold, threads=threads))
     except ValueError as e:
         fail(str(e))
     where = "stored frame" if res.on_frames else "plain canvas (the shard has no frames)"
@@ -600,8 +683,11 @@ def render_curves_cmd(log, out):
                    "costs one more pass of the network).")
 @click.option("--tiny/--no-tiny", default=False, show_default=True, help="An even smaller network (fastest).")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Torch/OpenCV threads; 0 = cores available.")
+              help="Torch threads for training, evaluation and the figure, and OpenCV's for the flow; 0 = the "
+                   "default (torch: 1, see README, Threads; OpenCV: its own).")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bars.")
+@interruptible(lambda p: f"the stages finished so far are kept in {p['out']}; rerunning the same command resumes "
+               "each stage (training from its last.pt)")
 def demo_cmd(out, epochs, clips, frames, samples, tiny, threads, progress):
     """The whole job on a built-in synthetic sample, in a few minutes on a CPU, with no download:
     sample dataset -> extract (frames) -> optical flow (RAFT when its weights are on disk,

@@ -19,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from data_manifest import SPLITS
-from pipeline.device import model_device, resolve_device
+from pipeline.device import model_device, resolve_device, set_threads
 from pipeline.resume import sha256_file
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
 
@@ -57,8 +57,11 @@ class EvaluateConfig:
     threshold: float | None = 0.5
     progress: bool = True
     device: str = "cpu"
+    threads: int = 0  # torch CPU threads; 0: pipeline.device.DEFAULT_THREADS
 
     def __post_init__(self):
+        if self.threads < 0:
+            raise ValueError(f"threads must be >= 0 (0: the default), got {self.threads}")
         if self.split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.samples < 0:
@@ -274,10 +277,14 @@ def _threshold(method: Method, out: MethodOutput, ws: WindowSet, val: Windows, c
 
 
 def _score_methods(methods: list[Method], ws: WindowSet, per_split: dict[str, Windows], config: EvaluateConfig,
-                   notes: list[str]) -> list[dict]:
-    """Every method fitted on the window set's train windows and scored on the evaluated split's."""
+                   notes: list[str], bar=None) -> list[dict]:
+    """Every method fitted on the window set's train windows and scored on the evaluated split's;
+    ``bar`` (a tqdm) advances by one per method."""
     test, rows = per_split[config.split], []
     for method in methods:
+        if bar is not None:
+            bar.set_postfix_str(f"{ws.label} {method.name}", refresh=True)
+            bar.update(1)  # counted as it starts: the bar names the method running now
         if not ws.intention and method.needs_train:
             continue  # an intention-only baseline has nothing to score under a trajectory-only protocol
         try:
@@ -300,6 +307,7 @@ def portable_path(path: Path) -> str:
 
 def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None = None) -> EvaluationResult:
     """Score the checkpoint, the baselines and ``extra_methods`` on ``config.split`` of the protocol."""
+    set_threads(config.threads)
     protocol = get_protocol(config.protocol)
     index = _index(config)
     audit = audit_splits(index, config.split_scheme)
@@ -315,16 +323,21 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         notes.append("crossing thresholds were chosen on the val split they are scored on (optimistic)")
     tracks = read_tracks(h for h in index if h.behavioural or not protocol.behavioural_only)
     sets_out, results = [], []
-    for ws in tqdm(sets, desc="window sets", unit="set", leave=False, disable=not config.progress):
+    bar = tqdm(total=len(sets) * len(methods), desc="methods x window sets", unit="method", leave=False,
+               disable=not config.progress)
+    for ws in sets:
+        bar.set_postfix_str(f"{ws.label}: cutting windows", refresh=True)
         per_split = _cut_splits(tracks, ws, config, index.dataset())
         sets_out.append(_window_set_summary(ws, per_split))
         if len(per_split[config.split]) == 0:
             notes.append(f"{ws.label}: the {config.split} split has no window; its metrics are undefined")
-        results.extend(_score_methods(methods, ws, per_split, config, notes))
+        results.extend(_score_methods(methods, ws, per_split, config, notes, bar=bar))
+    bar.close()
     return EvaluationResult(
         protocol=protocol.to_dict(),
         data={"shards": portable_path(config.shards), "n_shards": len(index), "dataset": index.dataset(),
-              "fps": index.fps(), "split": config.split, "split_scheme": config.split_scheme, "audit": audit},
+              "fps": index.fps(), "split": config.split, "split_scheme": config.split_scheme, "audit": audit,
+              "source": sorted({h.source for h in index if h.source})},  # non-empty: not the dataset's own data
         checkpoint=ckpt, window_sets=sets_out, results=results, notes=notes,
         created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     )

@@ -10,8 +10,8 @@ and frame numbers: ``obs_first_frame`` (first observed), ``current_frame``
 Output by suffix: ``.h5`` (datasets ``clip``, ``ped_id``, ``obs_first_frame``,
 ``current_frame``, ``first_future_frame`` (N,), ``boxes`` (N, n, 4) float64,
 ``crossing_prob`` (N, n) float64; attributes ``checkpoint``,
-``checkpoint_sha256``, ``obs_len``, ``horizon``, ``fps``) or ``.jsonl`` (one
-object per window with the same keys). Written to a temporary name, then renamed.
+``checkpoint_sha256``, ``obs_len``, ``horizon``, ``fps``, ``units``) or ``.jsonl`` (one
+object per window with the same keys and ``box_format``, :data:`BOX_FORMAT`). Written to a temporary name, then renamed.
 Entry point: :func:`run_predict`.
 
 With ``windows`` (``ptinet predict --windows FILE.jsonl``) the windows are not
@@ -35,14 +35,16 @@ naming the file, the line and the reason, or with ``skip_bad`` is listed in
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
+from tqdm import tqdm
 
 from pipeline.atomic import atomic_path
-from pipeline.device import model_device, resolve_device
+from pipeline.device import model_device, resolve_device, set_threads
 from pipeline.resume import sha256_file
 from pipeline.schema import list_shards
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
@@ -54,6 +56,7 @@ from .windows import WindowColumns, WindowSpec, Windows, cut_windows, horizon_fr
 
 SUFFIXES = (".h5", ".jsonl")
 WINDOW_KEYS = ("clip", "ped_id", "current_frame")  # the keys of a --windows row, all required, no others
+BOX_FORMAT = "x1,y1,x2,y2 px"  # each JSONL row says what its boxes are: corners in original-image pixels
 
 
 @dataclass(frozen=True)
@@ -73,9 +76,13 @@ class PredictConfig:
     device: str = "cpu"
     windows: Path | None = None
     skip_bad: bool = False
+    threads: int = 0  # torch CPU threads; 0: pipeline.device.DEFAULT_THREADS
+    progress: bool = False
 
     def __post_init__(self):
         resolve_device(self.device)
+        if self.threads < 0:
+            raise ValueError(f"threads must be >= 0 (0: the default), got {self.threads}")
         if Path(self.out).suffix.lower() not in SUFFIXES:
             raise ValueError(f"--out must end in {' or '.join(SUFFIXES)}, got {self.out}")
         if self.stride < 0:
@@ -248,12 +255,14 @@ def write_predictions(path: Path, windows: Windows, out: MethodOutput, *, meta: 
                 for i in range(len(windows)):
                     row = {"clip": keys["clip"][i], "ped_id": keys["ped_id"][i],
                            **{k: int(keys[k][i]) for k in ("obs_first_frame", "current_frame", "first_future_frame")},
-                           "boxes": boxes[i].round(3).tolist(), "crossing_prob": prob[i].round(6).tolist()}
+                           "boxes": boxes[i].round(3).tolist(), "box_format": BOX_FORMAT,
+                           "crossing_prob": prob[i].round(6).tolist()}
                     fh.write(json.dumps(row) + "\n")
 
 
 def run_predict(config: PredictConfig) -> PredictResult:
     """Predict every selected window with the checkpoint and write the file."""
+    set_threads(config.threads)
     shards = collect_shards(config.shards)
     ckpt = load_checkpoint(Path(config.checkpoint))
     model, train_config = model_from_checkpoint(ckpt)
@@ -269,8 +278,8 @@ def run_predict(config: PredictConfig) -> PredictResult:
                               split=config.split)
     else:
         windows, skipped = _windows_of_file(config, index, spec)
-    p = predict_windows(model, train_config, windows, horizon=horizon, batch_size=config.batch_size)
-    out = MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob)
+    out = _predict_with_progress(model, train_config, windows, horizon=horizon, batch_size=config.batch_size,
+                                 progress=config.progress)
     meta = {"checkpoint": portable_path(config.checkpoint), "checkpoint_sha256": sha256_file(Path(config.checkpoint)),
             "obs_len": spec.obs_len, "horizon": horizon, "fps": fps, "stride": spec.stride,
             "units": "boxes [x1, y1, x2, y2] in original-image pixels; crossing_prob per future step"}
@@ -280,6 +289,25 @@ def run_predict(config: PredictConfig) -> PredictResult:
     write_predictions(config.out, windows, out, meta=meta)
     return PredictResult(out=Path(config.out), windows=len(windows), obs_len=spec.obs_len, horizon=horizon,
                          skipped=skipped)
+
+
+def _predict_with_progress(model, train_config, windows: Windows, *, horizon: int, batch_size: int,
+                           progress: bool) -> MethodOutput:
+    """``predict_windows`` over ``windows`` a few batches at a time, with a bar counting windows
+    (deterministic decoding: the result does not depend on how the windows are grouped)."""
+    step = batch_size * 4
+    boxes, prob = [], []
+    with tqdm(total=len(windows), desc="predict", unit="window", disable=not progress, leave=False,
+              file=sys.stderr) as bar:
+        for start in range(0, len(windows), step):
+            part = windows.subset(np.arange(start, min(start + step, len(windows))))
+            p = predict_windows(model, train_config, part, horizon=horizon, batch_size=batch_size)
+            boxes.append(p.boxes)
+            prob.append(p.crossing_prob)
+            bar.update(len(part))
+    if not boxes:
+        return MethodOutput(boxes=np.zeros((0, horizon, 4)), crossing_prob=np.zeros((0, horizon)))
+    return MethodOutput(boxes=np.concatenate(boxes), crossing_prob=np.concatenate(prob))
 
 
 def _windows_of_file(config: PredictConfig, index: ShardIndex, spec: WindowSpec) -> tuple[Windows, list[BadRow]]:

@@ -91,3 +91,74 @@ def test_options_reach_their_field(parse, args, field, value):
     config = parse(*args)
     owner = config.model if hasattr(config.model, field) else config.loss if hasattr(config.loss, field) else config
     assert getattr(owner, field) == value
+
+
+def _interrupt(args: list[str], started, *, cwd, timeout: float = 120) -> subprocess.CompletedProcess:
+    """Run ``python -c 'import cli; cli.<group>()' ARGS`` in its own process group, wait until
+    ``started()``, send SIGINT to the whole group (as Ctrl-C in a terminal does) and collect it."""
+    import os
+    import signal
+    import time
+
+    p = subprocess.Popen([sys.executable, "-c", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True, cwd=cwd)
+    t0 = time.time()
+    while not started() and p.poll() is None and time.time() - t0 < timeout:
+        time.sleep(0.1)
+    assert p.poll() is None, "the command ended before it could be interrupted"
+    os.killpg(p.pid, signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+
+
+REPO = __import__("pathlib").Path(cli.__file__).resolve().parent
+
+
+def test_ctrl_c_during_extract_exits_130_and_says_a_rerun_resumes(tmp_path):
+    from pipeline.sample import SampleConfig, write_sample
+
+    root = write_sample(SampleConfig(out=tmp_path / "JAAD", clips=3, frames=48, width=320, height=180))
+    out = tmp_path / "shards"
+    res = _interrupt(["import cli; cli.prep()", "extract", "--dataset", "jaad", "--root", str(root), "--out", str(out),
+                      "--shard-delay", "2", "--no-progress"], lambda: any(out.rglob("*.h5")), cwd=REPO)
+    assert res.returncode == 130, res.stderr
+    assert "Traceback" not in res.stderr and "Aborted!" not in res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert last.startswith("interrupted: ") and "clips done in" in last and "rerunning the same command resumes" in last
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_train_exits_130_and_names_resume(tmp_path):
+    from model_shards import make_shards
+
+    make_shards(tmp_path / "shards", tracks=6, length=200, val=1)
+    run = tmp_path / "run"
+    res = _interrupt(["import cli; cli.main()", "train", str(tmp_path / "shards"), "--out", str(run), "--epochs", "500",
+                      "--batch-size", "1", "--hidden", "8", "--latent", "4", "--decoder-hidden", "8", "--no-progress"],
+                     lambda: (run / "last.pt").exists(), cwd=REPO)
+    assert res.returncode == 130, res.stderr
+    assert "Traceback" not in res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert "finished and saved in" in last and "--resume" in last
+
+
+def test_every_option_has_help():
+    def commands(group, prefix):
+        for name, cmd in group.commands.items():
+            if isinstance(cmd, click.Group):
+                yield from commands(cmd, f"{prefix} {name}")
+            else:
+                yield f"{prefix} {name}", cmd
+
+    missing = [f"{name} {p.opts[0]}" for g, n in ((cli.prep, "ptinet-prep"), (cli.main, "ptinet"))
+               for name, cmd in commands(g, n) for p in cmd.params
+               if isinstance(p, click.Option) and not p.hidden and not p.help]
+    assert not missing, f"options without help: {missing}"
+
+
+@pytest.mark.parametrize("command", ["train", "evaluate", "predict", "demo", ("render", "window")])
+def test_every_command_that_runs_the_model_takes_threads(command):
+    cmd = cli.main.commands[command] if isinstance(command, str) else cli.main.commands[command[0]].commands[command[1]]
+    threads = next((p for p in cmd.params if p.name == "threads"), None)
+    assert threads is not None, f"{command}: no --threads"
+    assert threads.default == 0 and "0 = the default" in threads.help

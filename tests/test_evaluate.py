@@ -258,3 +258,28 @@ def test_reports_hold_no_absolute_paths(tmp_path, monkeypatch):
     assert portable_path(tmp_path / "work" / "runs" / "best.pt") == "runs/best.pt"
     assert portable_path("runs") == "runs"
     assert portable_path(tmp_path / "elsewhere" / "shards") == "shards"  # outside: the name; the hashes say the rest
+
+
+def test_the_progress_bar_counts_methods_on_each_window_set(shards, monkeypatch):
+    import model.evaluate as ev
+
+    bars = []
+
+    class Recorder:
+        def __init__(self, *args, total=None, disable=False, **kwargs):
+            self.total, self.n = total, 0
+            bars.append(self)
+
+        def update(self, n=1):
+            self.n += n
+
+        def set_postfix_str(self, *args, **kwargs):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(ev, "tqdm", Recorder)
+    run_evaluate(EvaluateConfig(shards=shards, baselines=("constant_velocity", "stationary", "majority_class")))
+    (bar,) = bars
+    assert bar.total == 3 * 3 and bar.n == bar.total  # 3 window sets x 3 methods, each counted once

@@ -43,6 +43,8 @@ def test_h5_and_jsonl_hold_the_same_predictions(trained, tmp_path):
         assert [r["clip"] for r in rows] == clips
         np.testing.assert_allclose([r["boxes"] for r in rows], f["boxes"][()], atol=1e-3)
         assert sorted(set(f["obs_first_frame"][()].tolist())) == [10, 26]  # the tracks start at frame 10
+        assert "x1, y1, x2, y2" in f.attrs["units"]
+    assert all(r["box_format"] == "x1,y1,x2,y2 px" for r in rows)  # each row says what its boxes are
 
 
 def test_predictions_are_the_models(trained, tmp_path):
@@ -239,3 +241,14 @@ def test_windows_on_the_command_line(trained, tmp_path):
     assert alone.exit_code == 2 and "--skip-bad applies to the rows of --windows only" in alone.output
     helptext = CliRunner().invoke(main, ["predict", "--help"]).output
     assert '"current_frame"' in helptext and "--skip-bad" in helptext and "--windows" in helptext
+
+
+def test_predicting_in_parts_with_a_progress_bar_gives_the_same_file(trained, tmp_path):
+    shards, ckpt = trained
+    run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "whole.h5"))
+    run_predict(PredictConfig(checkpoint=ckpt, shards=(shards,), out=tmp_path / "parts.h5", batch_size=1,
+                              progress=True, threads=1))  # 8 windows in parts of 4, with the bar on
+    with h5py.File(tmp_path / "whole.h5") as a, h5py.File(tmp_path / "parts.h5") as b:
+        np.testing.assert_allclose(a["boxes"][()], b["boxes"][()], atol=1e-4)
+        np.testing.assert_allclose(a["crossing_prob"][()], b["crossing_prob"][()], atol=1e-6)
+        assert [c for c in a["clip"][()]] == [c for c in b["clip"][()]]
