@@ -55,17 +55,36 @@ def save_checkpoint(path: Path, ckpt: dict) -> None:
         raise CheckpointWriteError(path, e) from e
 
 
+# The first bytes of what torch.save writes: a zip archive (since torch 1.6), or a legacy pickle.
+TORCH_MAGIC = (b"PK\x03\x04", b"\x80")
+
+
+def _check_torch_file(path: Path) -> None:
+    """A :class:`CheckpointError` saying what the file is when it cannot be one torch wrote: empty,
+    or starting with other bytes (a text file, say), before torch's reader fails on it obscurely."""
+    with open(path, "rb") as fh:
+        head = fh.read(16)
+    if not head:
+        raise CheckpointError(path, "empty file (0 bytes), not a checkpoint; was it copied or written completely?")
+    if not head.startswith(TORCH_MAGIC):
+        kind = "text" if all(32 <= b < 127 or b in b"\t\r\n" for b in head) else "binary data"
+        raise CheckpointError(path, f"not a torch file: it starts with {head[:12]!r} ({kind}), where a checkpoint "
+                                    "written by torch.save starts with a zip header (b'PK\\x03\\x04')")
+
+
 def load_checkpoint(path: Path) -> dict:
     """Load a checkpoint with ``weights_only=True``; a missing, truncated or foreign file is a
     :class:`CheckpointError` naming it."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(path, "no such checkpoint file")
+    _check_torch_file(path)
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, EOFError, OSError, ValueError, KeyError, IndexError, pickle.UnpicklingError) as e:
-        # torch's legacy reader fails on arbitrary bytes with any of these
-        raise CheckpointError(path, f"cannot be read as a checkpoint (truncated or not a torch file?): {e}") from None
+        # torch's legacy reader fails on arbitrary bytes with any of these, some with an empty message
+        why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+        raise CheckpointError(path, f"cannot be read as a checkpoint (truncated or corrupt torch file?): {why}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(path, f"not a ptinet checkpoint (expected format {FORMAT!r})")
     if ckpt.get("version") != VERSION:

@@ -390,7 +390,12 @@ def _image_of(parser, root: Path, clip: str, manifest) -> Callable | None:
 def _find_clips(parser, root: Path) -> list[str]:
     clips = parser.list_clips(root) if root.is_dir() else []
     if not clips:
-        where = "does not exist" if not root.exists() else "has no annotations"
+        where = "does not exist" if not root.exists() else f"has no {parser.NAME.upper()} annotations"
+        if root.is_dir():  # a dataset's folder given for another: name the layout it has
+            others = [name for name, p in datasets.REGISTRY.items() if p is not parser and p.list_clips(root)]
+            if others:
+                where += (f": its layout is {others[0].upper()}'s, not {parser.NAME.upper()}'s (use --dataset "
+                          f"{others[0]}, or --root the {parser.NAME.upper()} folder)")
         raise DatasetNotFound(f"{root} {where} (set --root or ${datasets.ROOT_ENV.format(parser.NAME.upper())}). "
                               f"To get it: {parser.HOW_TO_GET}")
     return clips

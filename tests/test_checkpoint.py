@@ -49,8 +49,9 @@ def test_truncated_file_is_a_clear_error(run, tmp_path):
     result, _ = run
     bad = tmp_path / "cut.pt"
     bad.write_bytes(result.last.read_bytes()[:1000])
-    with pytest.raises(CheckpointError, match=r"cut\.pt: cannot be read as a checkpoint"):
+    with pytest.raises(CheckpointError, match=r"cut\.pt: cannot be read as a checkpoint") as e:
         load_checkpoint(bad)
+    assert not str(e.value).rstrip().endswith(":")  # the reason is named, never left empty
 
 
 def test_foreign_files_are_clear_errors(tmp_path):
@@ -60,8 +61,12 @@ def test_foreign_files_are_clear_errors(tmp_path):
         load_checkpoint(other)
     text = tmp_path / "notes.pt"
     text.write_text("hello")
-    with pytest.raises(CheckpointError, match=r"notes\.pt: cannot be read"):
+    with pytest.raises(CheckpointError, match=r"notes\.pt: not a torch file: it starts with b'hello' \(text\)"):
         load_checkpoint(text)
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"empty\.pt: empty file \(0 bytes\), not a checkpoint"):
+        load_checkpoint(empty)
     with pytest.raises(CheckpointError, match="no such checkpoint file"):
         load_checkpoint(tmp_path / "missing.pt")
     newer = tmp_path / "newer.pt"

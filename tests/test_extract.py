@@ -499,3 +499,15 @@ def test_shards_of_the_built_in_sample_are_marked_synthetic(tmp_path):
     (root / INFO_FILE).unlink()  # the same annotations, no longer the sample: the clips are redone, unmarked
     run_extract(ExtractConfig(dataset="jaad", root=root, out=tmp_path / "shards", frames=False, verbose=False))
     assert {h.source for h in index_shards(tmp_path / "shards")} == {""}
+
+
+def test_a_folder_of_another_datasets_layout_is_named_as_such(tmp_path):
+    from pipeline.sample import SampleConfig, write_sample
+
+    root = write_sample(SampleConfig(out=tmp_path / "JAAD", clips=1, frames=48, width=320, height=180))
+    assert (root / "annotations").is_dir()
+    with pytest.raises(DatasetNotFound, match=r"has no PIE annotations: its layout is JAAD's, not PIE's \(use "
+                                              r"--dataset jaad"):
+        run_extract(ExtractConfig(dataset="pie", root=root, out=tmp_path / "s", verbose=False))
+    r = CliRunner().invoke(prep, ["extract", "--dataset", "titan", "--root", str(root), "--out", str(tmp_path / "s")])
+    assert r.exit_code == 2 and "its layout is JAAD's, not TITAN's" in r.output
