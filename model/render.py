@@ -345,6 +345,11 @@ CURVE_PANELS = (
 )
 
 
+def epoch_ticks(epochs: list[int], most: int = 12) -> list[int]:
+    """Every epoch as a tick when there are at most ``most``, else [] (matplotlib's integer ticks)."""
+    return list(epochs) if len(epochs) <= most else []
+
+
 def plot_training_curves(log: Path, out: Path) -> list[str]:
     """Plot the trainer's ``metrics.jsonl`` (one JSON object per epoch) to the PNG ``out``.
 
@@ -379,7 +384,13 @@ def plot_training_curves(log: Path, out: Path) -> list[str]:
             ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", ms=3, label=k)
         ax.set_title(title)
         ax.set_xlabel("epoch")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        epochs = sorted({int(r["epoch"]) for r in rows})
+        ticks = epoch_ticks(epochs)
+        if ticks:
+            ax.set_xticks(ticks)
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlim(epochs[0] - 0.5, epochs[-1] + 0.5)  # one epoch gets a unit-wide axis, not 0.945-1.05
         ax.legend(fontsize=8)
     fig.tight_layout()
     try:

@@ -121,6 +121,15 @@ def test_render_errors_name_the_problem(tmp_path):
         RenderConfig(shards=shards, out=tmp_path / "f.jpg")
 
 
+def test_a_one_epoch_log_gets_whole_epoch_ticks(tmp_path):
+    from model.render import epoch_ticks
+
+    assert epoch_ticks([1]) == [1] and epoch_ticks([1, 2, 3]) == [1, 2, 3] and epoch_ticks(list(range(1, 50))) == []
+    log = tmp_path / "metrics.jsonl"
+    log.write_text(json.dumps({"epoch": 1, "train_loss": 1.0, "val_loss": 1.1, "lr": 1e-3}) + "\n")
+    assert plot_training_curves(log, tmp_path / "one.png") == ["train_loss", "val_loss", "lr"]
+
+
 def test_training_curves(tmp_path):
     log = tmp_path / "metrics.jsonl"
     rows = [{"epoch": e, "train_loss": 1 / e, "val_loss": 1.2 / e, "lr": 1e-4, "val_ade": 30 / e, "val_fde": 60 / e,
