@@ -289,3 +289,26 @@ def test_unknown_columns_blank_one_input_for_every_method(tmp_path):
                           extra_methods=[probe])
     assert seen and all((a == -1).all() for a in seen)
     assert any("attributes.motion_direction set to unknown" in n for n in result.notes)
+def test_the_progress_bar_counts_methods_on_each_window_set(shards, monkeypatch):
+    import model.evaluate as ev
+
+    bars = []
+
+    class Recorder:
+        def __init__(self, *args, total=None, disable=False, **kwargs):
+            self.total, self.n = total, 0
+            bars.append(self)
+
+        def update(self, n=1):
+            self.n += n
+
+        def set_postfix_str(self, *args, **kwargs):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(ev, "tqdm", Recorder)
+    run_evaluate(EvaluateConfig(shards=shards, baselines=("constant_velocity", "stationary", "majority_class")))
+    (bar,) = bars
+    assert bar.total == 3 * 3 and bar.n == bar.total  # 3 window sets x 3 methods, each counted once
