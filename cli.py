@@ -157,8 +157,10 @@ def verify_cmd(out, progress):
               help="RAFT refinement iterations (12 as in torchvision; fewer is faster and coarser).")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
               help="CPU threads for torch and OpenCV (0: leave their defaults).")
+@click.option("--part", default="1/1", show_default=True, callback=_part,
+              help="Do part K of N: clip i of the sorted clips with frames goes to part i % N + 1.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
-def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, threads, progress):
+def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, threads, part, progress):
     """Optical flow between consecutive frames into every shard with frames in OUT [default: shards/].
 
     flow[t] is the (dx, dy) pixel flow from frame t-1 to frame t of the 240x420
@@ -174,7 +176,7 @@ def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, 
     try:
         config = FlowConfig(out=out, method=method, model=model, weights=weights, device=device,
                             batch_size=batch_size, num_flow_updates=num_flow_updates, threads=threads,
-                            progress=progress)
+                            part=part, progress=progress)
         result = run_flow(config)
     except (StageBusy, ValueError) as e:
         fail(str(e))

@@ -15,6 +15,13 @@ of :class:`pipeline.resume.ResumeLog` ``(out, "flow")``: its input hash covers
 the bytes of the clip's ``frames`` and ``frame_numbers`` datasets (not the
 shard files, whose checksum changes when flow is added) and the flow
 signature (method, model, weights hash, parameters).
+
+``part=(K, N)`` keeps clip ``i`` of the sorted (dataset, clip) list of clips
+with frames when ``i % N == K - 1``, as extract's parts do: the N parts are
+disjoint and together are every clip. A part holds ``flow.partKofN.lock``
+(:func:`pipeline.resume.stage_lock`), so the N parts of one array job run at
+once on one folder, while a whole run, parts of another N, or any extract run
+exclude it. Shards without frames and unreadable shards are reported by every part.
 """
 from __future__ import annotations
 
@@ -48,7 +55,11 @@ _CLIP_ERRORS = (OSError, ValueError, RuntimeError, KeyError, cv2.error)  # a cli
 
 @dataclass(frozen=True)
 class FlowConfig:
-    """What ``ptinet-prep flow`` does. ``threads`` 0 leaves torch's and OpenCV's thread counts alone."""
+    """What ``ptinet-prep flow`` does. ``threads`` 0 leaves torch's and OpenCV's thread counts alone.
+
+    ``part=(K, N)`` keeps clip ``i`` of the sorted clips with frames when ``i % N == K - 1``, as extract's
+    ``--part`` does, so N machines or array jobs share one folder and together compute every clip once.
+    """
 
     out: Path = Path("shards")
     method: str = "raft"
@@ -58,10 +69,15 @@ class FlowConfig:
     batch_size: int = 4
     num_flow_updates: int = 12
     threads: int = 0
+    part: tuple[int, int] = (1, 1)
     progress: bool = True
 
     def __post_init__(self):
         object.__setattr__(self, "out", Path(self.out))
+        object.__setattr__(self, "part", tuple(self.part))
+        k, n = self.part
+        if not (n >= 1 and 1 <= k <= n):
+            raise ValueError(f"part must be K/N with 1 <= K <= N, got {k}/{n}")
         if self.weights is not None:
             object.__setattr__(self, "weights", Path(self.weights))
         if self.method not in METHODS:
@@ -349,7 +365,7 @@ def run_flow(config: FlowConfig) -> FlowResult:
         signature = flow_signature_for(estimator.meta)
         meta = {**estimator.meta, "versions": {"torch": torch.__version__, "torchvision": torchvision.__version__,
                                                "opencv": cv2.__version__}}
-        with stage_lock(out, STAGE, excludes=("extract",)):  # extract rewrites the shards flow adds to
+        with stage_lock(out, STAGE, part=config.part, excludes=("extract",)):  # extract rewrites the shards flow adds to
             return _run(out, config, estimator, meta, signature)
     finally:
         torch.set_num_threads(threads_before[0])
@@ -359,6 +375,8 @@ def run_flow(config: FlowConfig) -> FlowResult:
 def _run(out: Path, config: FlowConfig, estimator, meta: dict, signature: str) -> FlowResult:
     log = ResumeLog(out, STAGE)
     clips, without, failures = plan_clips(out)
+    k, n = config.part
+    clips = [c for i, c in enumerate(clips) if i % n == k - 1]
     verify = _verifier(signature)
     counts = {"done": 0, "skipped": 0, "written": 0, "pairs": 0, "uses": 0}
     total = sum(len(c.pairs()) for c in clips)

@@ -255,6 +255,10 @@ def test_cli_flow(tmp_path, monkeypatch):
     r = runner.invoke(prep, ["flow", str(tmp_path / "s"), "--method", "raft", "--model", "raft_small"])
     assert r.exit_code == 2 and "--weights" in r.output
     assert "--num-flow-updates" in runner.invoke(prep, ["flow", "--help"]).output
+    r = runner.invoke(prep, ["flow", str(tmp_path / "s"), "--method", "farneback", "--part", "2/2", "--no-progress"])
+    assert r.exit_code == 0 and "0 clips computed" in r.output, r.output  # the one clip with frames is part 1's
+    r = runner.invoke(prep, ["flow", str(tmp_path / "s"), "--method", "farneback", "--part", "3/2"])
+    assert r.exit_code == 2 and "1 <= K <= N" in r.output
 
 
 def test_non_finite_flow_fails_the_clip_naming_the_shard(tmp_path, monkeypatch):
@@ -342,3 +346,66 @@ def test_sigkill_mid_run_leaves_each_shard_as_it_was_or_complete(tmp_path):
     assert "complete" in states and "as it was" in states, states
     res = run_flow(cfg(tmp_path))
     assert res.ok and res.clips_skipped == states.count("complete") and res.clips_done == states.count("as it was")
+
+
+def _shard_checksums(out) -> dict[str, str]:
+    result = {}
+    for p in schema.list_shards(out):
+        with schema.open_shard(p) as f:
+            result[p.relative_to(out).as_posix()] = str(f.attrs["checksum"])
+    return result
+
+
+def _check_parts_equal_one_run(full, parts, n_clips):
+    """Flow once on ``full`` and as parts 1/2 then 2/2 on ``parts`` (a copy of the same shards): same shards."""
+    from pipeline.resume import ResumeLog
+
+    extracted = _shard_checksums(full)
+    whole = run_flow(cfg(full))
+    assert whole.ok and whole.clips_done == n_clips
+    one = run_flow(cfg(parts, part=(1, 2)))
+    assert one.ok and one.clips_done == (n_clips + 1) // 2
+    between = _shard_checksums(parts)
+    assert 0 < sum(between[k] != extracted[k] for k in extracted) < len(extracted), "part 1 did some clips only"
+    two = run_flow(cfg(parts, part=(2, 2)))
+    assert two.ok and two.clips_done == n_clips // 2
+    assert len({r.unit for r in ResumeLog(parts, "flow").records() if r.status == "done"}) == n_clips
+    assert _shard_checksums(parts) == _shard_checksums(full)
+    assert all(v != extracted[k] for k, v in _shard_checksums(full).items()), "every shard got its flow"
+    assert run_flow(cfg(parts, part=(1, 2))).clips_skipped == (n_clips + 1) // 2  # a part's rerun skips its clips
+
+
+def test_parts_together_write_exactly_the_shards_of_one_run(tmp_path):
+    for root in (tmp_path / "full", tmp_path / "parts"):
+        for k, clip in enumerate(("video_0001", "video_0002", "video_0003")):
+            write_track(root, clip, "a", k, 3, seed=k)
+            write_track(root, clip, "b", k + 1, 4, seed=k)
+    _check_parts_equal_one_run(tmp_path / "full", tmp_path / "parts", 3)
+
+
+@pytest.mark.slow
+def test_on_the_built_in_sample_parts_write_exactly_the_shards_of_one_run(tmp_path):
+    """Built-in sample (3 rendered clips) -> extract -> Farneback flow, whole and in two parts (~60 s)."""
+    import shutil
+
+    from pipeline.extract import ExtractConfig, run_extract
+    from pipeline.sample import SampleConfig, write_sample
+
+    root = write_sample(SampleConfig(out=tmp_path / "JAAD", clips=3, frames=48, width=320, height=180))
+    run_extract(ExtractConfig(dataset="jaad", root=root, out=tmp_path / "full", verbose=False))
+    shutil.copytree(tmp_path / "full", tmp_path / "parts")
+    _check_parts_equal_one_run(tmp_path / "full", tmp_path / "parts", 3)
+
+
+def test_parts_run_side_by_side_but_not_beside_a_whole_run(tmp_path):
+    from pipeline.resume import StageBusy, stage_lock
+
+    write_track(tmp_path, "video_0001", "a", 0, 3)
+    write_track(tmp_path, "video_0002", "b", 0, 3)
+    with stage_lock(tmp_path, "flow", part=(1, 2)):
+        res = run_flow(cfg(tmp_path, part=(2, 2)))
+        assert res.ok and res.clips_done == 1
+        with pytest.raises(StageBusy, match="another `flow.part1of2` run"):
+            run_flow(cfg(tmp_path))
+    with pytest.raises(ValueError, match="1 <= K <= N, got 3/2"):
+        cfg(tmp_path, part=(3, 2))
