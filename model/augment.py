@@ -79,25 +79,30 @@ def _swap_sides(codes: torch.Tensor, swaps: SideSwaps) -> torch.Tensor:
     return out
 
 
+def _flags(chosen: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """``chosen`` (B,) shaped to broadcast over ``like`` (B, ...) and on ``like``'s device: the trainer draws
+    the flags on the CPU, and ``torch.where`` refuses a CPU condition for CUDA tensors."""
+    return chosen.view(-1, *[1] * (like.dim() - 1)).to(like.device)
+
+
 def mirror(batch: dict, chosen: torch.Tensor, *, swaps: dict[str, SideSwaps] | None = None) -> dict:
     """A copy of ``batch`` whose windows where ``chosen`` (B,) bool is True are mirrored left to right;
-    ``swaps`` (from :func:`side_swaps`): the context columns and codes that trade places in those windows."""
+    ``swaps`` (from :func:`side_swaps`): the context columns and codes that trade places in those windows.
+    ``chosen`` may live on another device than the batch (each mask is moved to its tensor's)."""
     if chosen.shape != (len(batch["obs_boxes"]),):
         raise ValueError(f"mirror: expected one flag per window, shape ({len(batch['obs_boxes'])},), "
                          f"got {tuple(chosen.shape)}")
     out = dict(batch)
     width = batch["image_size"][:, 0]
     for key in ("obs_boxes", "future_boxes"):
-        flip = chosen.view(-1, 1, 1).to(batch[key].device)
-        out[key] = torch.where(flip, _mirror_boxes(batch[key], width), batch[key])
+        out[key] = torch.where(_flags(chosen, batch[key]), _mirror_boxes(batch[key], width), batch[key])
     if "frames" in batch:  # (B, m, H, W, 3)
-        out["frames"] = torch.where(chosen.view(-1, 1, 1, 1, 1), batch["frames"].flip(3), batch["frames"])
+        out["frames"] = torch.where(_flags(chosen, batch["frames"]), batch["frames"].flip(3), batch["frames"])
     if "flow" in batch:  # (B, m, 2, H, W): u changes sign
         flipped = batch["flow"].flip(4) * torch.tensor([-1.0, 1.0], dtype=batch["flow"].dtype,
                                                        device=batch["flow"].device).view(1, 1, 2, 1, 1)
-        out["flow"] = torch.where(chosen.view(-1, 1, 1, 1, 1), flipped, batch["flow"])
+        out["flow"] = torch.where(_flags(chosen, batch["flow"]), flipped, batch["flow"])
     for group, group_swaps in (swaps or {}).items():
         codes = batch[group]
-        flip = chosen.view(-1, *[1] * (codes.dim() - 1)).to(codes.device)
-        out[group] = torch.where(flip, _swap_sides(codes, group_swaps), codes)
+        out[group] = torch.where(_flags(chosen, codes), _swap_sides(codes, group_swaps), codes)
     return out

@@ -90,3 +90,19 @@ def test_mirror_swaps_the_codes_of_values_named_for_a_side():
     out = mirror(b, torch.tensor([True, True]), swaps=swaps)
     assert out["attributes"][0, col] == t and torch.isnan(out["attributes"][1, col])
     assert torch.equal(out["attributes"][:, :col], b["attributes"][:, :col])
+
+
+def test_the_masks_follow_the_batch_device_not_the_flags():
+    """The trainer draws the flags on the CPU while the batch may be on CUDA. The ``meta`` device refuses a
+    CPU condition in ``torch.where`` as CUDA does (checked first), so a meta batch with CPU flags fails
+    if any mask (boxes, frames, flow, side-named context) stays on the CPU. It proves the devices agree,
+    not that the CUDA kernels run."""
+    b = {k: v.to("meta") for k, v in batch().items()}
+    b["appearance"] = torch.zeros(2, 1, 4, device="meta")
+    with pytest.raises(RuntimeError, match="device"):
+        torch.where(torch.tensor([True, False]).view(-1, 1, 1, 1, 1), b["frames"], b["frames"])
+    from model.augment import SideSwaps
+
+    out = mirror(b, torch.tensor([True, False]), swaps={"appearance": SideSwaps(columns=((0, 1),))})
+    for key in ("obs_boxes", "future_boxes", "frames", "flow", "appearance"):
+        assert out[key].device.type == "meta" and out[key].shape == b[key].shape, key
