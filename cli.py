@@ -183,6 +183,30 @@ def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, 
     click.echo(result.summary())
     sys.exit(0 if result.ok else 1)
 
+@prep.command("visual")
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="shards")
+@click.option("--part", default="1/1", show_default=True, callback=_part,
+              help="Do part K of N: shard i of the sorted shards goes to part i % N + 1.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
+def visual_cmd(out, part, progress):
+    """Compact visual inputs for the lean encoders into every shard with frames in OUT [default: shards/].
+
+    crop: a 32x32 RGB crop centred on the pedestrian per frame; flow_stats (where
+    the shard has flow, so run `flow` first): mean flow over the image's quadrants
+    (ego-motion), the box and the ring around it. Shards are replaced whole; a
+    rerun skips shards already done. Exit code 1 when any shard failed.
+    """
+    from pipeline.resume import StageBusy
+    from pipeline.visual import VisualConfig, run_visual
+
+    try:
+        result = run_visual(VisualConfig(out=out, part=part, progress=progress))
+    except (StageBusy, ValueError) as e:
+        fail(str(e))
+    click.echo(result.summary())
+    sys.exit(0 if result.ok else 1)
+
+
 # --- prep: sample ------------------------------------------------------------------------------
 
 def _size(ctx, param, value: str) -> tuple[int, int]:

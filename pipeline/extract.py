@@ -429,7 +429,7 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
     all_clips = _find_clips(parser, root)
     split_lists = parser.read_split_lists(root)
     chosen = select_clips(all_clips, config, manifest, split_lists, root)
-    with stage_lock(out, STAGE, part=config.part, excludes=("flow",)):  # flow rewrites the shards extract writes
+    with stage_lock(out, STAGE, part=config.part, excludes=("flow", "visual")):  # they rewrite the shards extract writes
         log = ResumeLog(out, STAGE)
         store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips, log)
         options = {} if config.crossing_rule is None else {"crossing_rule": config.crossing_rule}

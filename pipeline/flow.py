@@ -365,7 +365,7 @@ def run_flow(config: FlowConfig) -> FlowResult:
         signature = flow_signature_for(estimator.meta)
         meta = {**estimator.meta, "versions": {"torch": torch.__version__, "torchvision": torchvision.__version__,
                                                "opencv": cv2.__version__}}
-        with stage_lock(out, STAGE, part=config.part, excludes=("extract",)):  # extract rewrites the shards flow adds to
+        with stage_lock(out, STAGE, part=config.part, excludes=("extract", "visual")):  # they rewrite the shards flow adds to
             return _run(out, config, estimator, meta, signature)
     finally:
         torch.set_num_threads(threads_before[0])

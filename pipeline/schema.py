@@ -22,6 +22,16 @@ flow (opt.)        int16      (T, 2, 240, 420)     optical flow (dx, dy) in pixe
                                                    240x420 frames, stored as round(px * 64)
                                                    (read with :func:`read_flow`); flow[t] goes
                                                    from frame t-1 to frame t; flow[0] is zero
+crop (opt.)        uint8      (T, 32, 32, 3)       RGB of the pedestrian-centred square of side
+                                                   CROP_CONTEXT x box height around the box
+                                                   centre, from ``frames``, zero outside the
+                                                   frame, area-resized (``ptinet-prep visual``)
+flow_stats (opt.)  float32    (T, 12)              pooled flow, pixels of the 240x420 frames per
+                                                   frame, (dx, dy) means over: the image's
+                                                   quadrants top-left, top-right, bottom-left,
+                                                   bottom-right (ego-motion); the box; the ring
+                                                   from the box to the box grown CROP_CONTEXT
+                                                   times (``FLOW_STATS_COLUMNS``); row 0 is 0
 =================  =========  ===================  ==========================================
 
 Attributes: ``schema_version``, ``manifest_version``, ``dataset``, ``clip``,
@@ -31,7 +41,9 @@ number where the annotated crossing starts, -1 none; absent from shards
 written before it was stored, which read as None), ``splits`` (JSON: scheme ->
 split), ``columns`` (JSON: group -> column names), ``frames_note`` (why frames
 are absent, empty when stored), ``flow_meta`` (JSON, when flow is present:
-method, model, weights hash, parameters) and ``checksum`` (SHA-256 over every
+method, model, weights hash, parameters), ``visual_meta`` (JSON, when
+``crop`` or ``flow_stats`` is present: what made them, see
+:mod:`pipeline.visual`) and ``checksum`` (SHA-256 over every
 dataset and attribute above, see :func:`content_checksum`).
 
 Every write goes to a temporary name in the same folder and is renamed into
@@ -55,7 +67,15 @@ import numpy as np
 from .record import PER_FRAME_GROUPS, TrackSegment
 from .atomic import atomic_path
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+# Version 2 added the optional ``crop`` and ``flow_stats`` datasets and ``visual_meta``; a version 1
+# shard is a version 2 shard without them, so it is still read (rerun extract to rewrite it).
+READ_VERSIONS = (1, 2)
+CROP_SIZE = 32
+CROP_CONTEXT = 1.5  # the crop's side, and the flow ring's outer box, in box heights / box sizes
+FLOW_STATS_COLUMNS = ("quad_tl_dx", "quad_tl_dy", "quad_tr_dx", "quad_tr_dy", "quad_bl_dx", "quad_bl_dy",
+                      "quad_br_dx", "quad_br_dy", "box_dx", "box_dy", "ring_dx", "ring_dy")
+VISUAL_DATASETS = ("crop", "flow_stats")
 FRAME_HEIGHT, FRAME_WIDTH = 240, 420
 SHARD_SUFFIX = ".h5"
 # Chosen by bench/bench_shard_io.py (see its table in the README): one chunk per
@@ -224,7 +244,8 @@ def adding_flow(path: Path, *, meta: dict):
 
     The shard is rebuilt at a temporary name from every dataset and attribute
     but its old ``flow``/``flow_meta`` (so replacing flow does not grow the
-    file); ``flow`` starts as zeros (an index never put, like ``flow[0]``, reads
+    file) and its visual inputs (``crop``, ``flow_stats``, ``visual_meta``: made
+    from the old flow, so ``ptinet-prep visual`` redoes them); ``flow`` starts as zeros (an index never put, like ``flow[0]``, reads
     0) and ``flow_meta`` is ``meta`` plus the encoding, as JSON. On success the
     copy is checksummed and renamed over ``path``; on any exception ``path`` is
     untouched.
@@ -232,10 +253,10 @@ def adding_flow(path: Path, *, meta: dict):
     path = Path(path)
     with open_shard(path) as src, atomic_shard(path, size_hint=_flow_bytes(path, src)) as f:
         for name in src.keys():
-            if name != "flow":
+            if name not in ("flow", *VISUAL_DATASETS):
                 src.copy(src[name], f, name=name)
         for key, value in src.attrs.items():
-            if key not in ("flow_meta", "checksum"):
+            if key not in ("flow_meta", "visual_meta", "checksum"):
                 f.attrs[key] = value
         t = len(src["frame_numbers"])
         ds = f.create_dataset(
@@ -255,12 +276,39 @@ def adding_flow(path: Path, *, meta: dict):
         yield put
 
 
+def write_visual(path: Path, *, crop: np.ndarray | None, flow_stats: np.ndarray | None, meta: dict) -> None:
+    """Add or replace a shard's visual inputs all-or-nothing: ``crop`` uint8 (T, CROP_SIZE, CROP_SIZE, 3),
+    ``flow_stats`` float32 (T, len(FLOW_STATS_COLUMNS)) (either None: left out), ``visual_meta`` = ``meta``."""
+    path = Path(path)
+    with open_shard(path) as src:
+        t = len(src["frame_numbers"])
+    expected = {"crop": (t, CROP_SIZE, CROP_SIZE, 3), "flow_stats": (t, len(FLOW_STATS_COLUMNS))}
+    arrays = {"crop": crop, "flow_stats": flow_stats}
+    for name, a in arrays.items():
+        if a is not None and a.shape != expected[name]:
+            raise ShardError(path, f"{name} has shape {a.shape}, expected {expected[name]}")
+    if flow_stats is not None and not np.isfinite(flow_stats).all():
+        raise ShardError(path, "flow_stats has non-finite values")
+    size = sum(a.nbytes for a in arrays.values() if a is not None)
+    with atomic_shard(path, copy_from=path, size_hint=size) as f:
+        for name in VISUAL_DATASETS:
+            if name in f:
+                del f[name]
+        if crop is not None:
+            f.create_dataset("crop", data=crop.astype(np.uint8), compression=FLOW_COMPRESSION)
+        if flow_stats is not None:
+            f.create_dataset("flow_stats", data=flow_stats.astype(np.float32))
+        f.attrs["visual_meta"] = json.dumps(meta, sort_keys=True)
+        f.attrs["schema_version"] = SCHEMA_VERSION
+
+
 def _check_version(path, f: h5py.File) -> None:
     v = f.attrs.get("schema_version")
     if v is None:
         raise ShardError(path, "not a ptinet shard (no schema_version attribute)")
-    if int(v) != SCHEMA_VERSION:
-        raise ShardError(path, f"schema version {int(v)}, this ptinet reads version {SCHEMA_VERSION}; rerun `ptinet-prep extract`")
+    if int(v) not in READ_VERSIONS:
+        raise ShardError(path, f"schema version {int(v)}, this ptinet reads versions {list(READ_VERSIONS)}; "
+                               "rerun `ptinet-prep extract`")
 
 
 def open_shard(path: Path) -> h5py.File:

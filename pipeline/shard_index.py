@@ -65,6 +65,8 @@ class ShardHeader:
     has_frames: bool
     flow_signature: str | None
     has_checksum: bool
+    has_crop: bool = False
+    has_flow_stats: bool = False
 
     def frames_note(self) -> str:
         """Why the shard has no frames, as extract recorded it (read from the shard: only errors need it)."""
@@ -76,8 +78,9 @@ class ShardHeader:
         return self.flow_signature is not None
 
     def has(self, media: str) -> bool:
-        """``media`` is ``frames`` or ``flow``."""
-        return self.has_frames if media == "frames" else self.has_flow
+        """``media`` is ``frames``, ``flow``, ``crop`` or ``flow_stats``."""
+        return {"frames": self.has_frames, "flow": self.has_flow, "crop": self.has_crop,
+                "flow_stats": self.has_flow_stats}[media]
 
     def split(self, scheme: str) -> str:
         if scheme not in self.splits:
@@ -96,7 +99,7 @@ def read_header(path: Path) -> ShardHeader:
                 behavioural=bool(a["behavioural"]), fps=float(a["fps"]),
                 image_size=(int(a["image_width"]), int(a["image_height"])), n_frames=int(f["frame_numbers"].shape[0]),
                 splits=json.loads(a["splits"]), has_frames="frames" in f, flow_signature=_flow_signature(path, f),
-                has_checksum="checksum" in a,
+                has_checksum="checksum" in a, has_crop="crop" in f, has_flow_stats="flow_stats" in f,
             )
         except (KeyError, OSError, ValueError) as e:
             if isinstance(e, ShardError):

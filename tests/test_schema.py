@@ -96,3 +96,43 @@ def test_ids_cannot_escape_the_output_folder(tmp_path, bad):
     target = (tmp_path / rel).resolve()
     assert str(target).startswith(str(tmp_path.resolve()))
     assert "\x00" not in str(rel)
+
+
+def test_round_trip_visual_inputs_and_version_1_still_reads(tmp_path):
+    seg = make_segment(t=4)
+    p = write(tmp_path, seg)
+    rng = np.random.default_rng(2)
+    crop = rng.integers(0, 255, (4, schema.CROP_SIZE, schema.CROP_SIZE, 3), dtype=np.uint8)
+    stats = rng.normal(size=(4, len(schema.FLOW_STATS_COLUMNS))).astype(np.float32)
+    schema.write_visual(p, crop=crop, flow_stats=stats, meta={"version": 1})
+    schema.verify_shard(p)
+    with schema.open_shard(p) as f:
+        np.testing.assert_array_equal(f["crop"][()], crop)
+        np.testing.assert_array_equal(f["flow_stats"][()], stats)
+        assert f["crop"].dtype == np.uint8 and f["flow_stats"].dtype == np.float32
+        assert f.attrs["visual_meta"] == '{"version": 1}' and f.attrs["schema_version"] == 2 == schema.SCHEMA_VERSION
+    schema.write_visual(p, crop=crop[::-1].copy(), flow_stats=None, meta={"version": 1})
+    with schema.open_shard(p) as f:
+        np.testing.assert_array_equal(f["crop"][()], crop[::-1])
+        assert "flow_stats" not in f
+    with pytest.raises(schema.ShardError, match=r"crop has shape \(4, 16, 16, 3\), expected \(4, 32, 32, 3\)"):
+        schema.write_visual(p, crop=crop[:, :16, :16], flow_stats=None, meta={})
+    with h5py.File(p, "r+") as f:
+        f.attrs["schema_version"] = 1
+        f.attrs["checksum"] = schema.content_checksum(f)
+    schema.verify_shard(p)  # a version 1 shard is a version 2 shard without the visual inputs
+    with h5py.File(p, "r+") as f:
+        f.attrs["schema_version"] = 3
+    with pytest.raises(schema.ShardError, match=r"schema version 3, this ptinet reads versions \[1, 2\]"):
+        schema.read_record(p)
+
+
+def test_adding_flow_drops_the_visual_inputs_made_from_the_old_flow(tmp_path):
+    seg = make_segment(t=3)
+    p = write(tmp_path, seg, np.zeros((3, 240, 420, 3), np.uint8))
+    schema.write_visual(p, crop=np.zeros((3, 32, 32, 3), np.uint8),
+                        flow_stats=np.zeros((3, len(schema.FLOW_STATS_COLUMNS)), np.float32), meta={"version": 1})
+    with schema.adding_flow(p, meta={"method": "test"}) as put:
+        put(1, np.ones((2, 240, 420), np.float32))
+    with schema.open_shard(p) as f:
+        assert "flow" in f and not {"crop", "flow_stats"} & set(f) and "visual_meta" not in f.attrs
