@@ -257,6 +257,9 @@ TRAIN_FIELDS_NOT_OPTIONS = {
     "shards": "the SHARDS argument",
     "use_frames": "set from --frames/--no-frames and what the shards hold",
     "use_flow": "set from --flow/--no-flow and what the shards hold",
+    "use_crop": "set from --crop/--no-crop and what the shards hold",
+    "use_flow_stats": "set from --flow-stats/--no-flow-stats and what the shards hold",
+    **{name: "the lean visual encoders' size, kept fixed" for name in ("crop_feature", "flow_stats_feature")},
     **{f"{g}_columns": "from the data manifest" for g in CONTEXT_GROUPS},
     **{name: "the paper's size, kept fixed" for name in ("layers", "attributes_hidden", "conv_filters", "conv_kernel",
                                                            "frame_feature", "flow_feature", "flow_scale")},
@@ -363,6 +366,10 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("lambda_recon", help="Weight of the VAE reconstruction NLL.")
 @field_option("frames", help="Use the frame ConvLSTM [default: when every shard has frames].")
 @field_option("flow", help="Use the flow ResNet [default: when every shard has flow].")
+@field_option("crop", help="Use the lean crop encoder on `ptinet-prep visual`'s pedestrian crops "
+                           "[default: when every shard has them].")
+@field_option("flow_stats", help="Use the lean encoder of `ptinet-prep visual`'s pooled flow statistics "
+                                 "[default: when every shard has them].")
 @field_option("use_vae", help="LSTM-VAE encoders, or plain LSTMs (ablation).")
 @field_option("use_behaviour", help="Per-frame behaviour context.")
 @field_option("use_scene", help="Per-frame scene context.")

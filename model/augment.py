@@ -2,8 +2,9 @@
 
 :func:`mirror` flips chosen windows left to right, as if the scene had been
 filmed in a mirror: box x coordinates become ``width - x`` (x1 and x2 swap so
-that x1 <= x2 still holds), frames flip along their width, flow's horizontal
-component changes sign, and context columns named for a side swap with their
+that x1 <= x2 still holds), frames and crops flip along their width, flow's
+horizontal component changes sign (in the pooled flow statistics too, whose left
+and right quadrants trade places), and context columns named for a side swap with their
 other side (JAAD's appearance group: pose_left/pose_right,
 bag_left_side/bag_right_side), and so do categorical values named for a side
 (PIE's intersection T-left/T-right); :func:`side_swaps` finds both by name.
@@ -79,6 +80,10 @@ def _swap_sides(codes: torch.Tensor, swaps: SideSwaps) -> torch.Tensor:
     return out
 
 
+# pipeline.schema.FLOW_STATS_COLUMNS after a mirror: quadrants tl <-> tr and bl <-> br, box and ring stay.
+_FLOW_STATS_MIRROR = (2, 3, 0, 1, 6, 7, 4, 5, 8, 9, 10, 11)
+
+
 def _flags(chosen: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     """``chosen`` (B,) shaped to broadcast over ``like`` (B, ...) and on ``like``'s device: the trainer draws
     the flags on the CPU, and ``torch.where`` refuses a CPU condition for CUDA tensors."""
@@ -102,6 +107,13 @@ def mirror(batch: dict, chosen: torch.Tensor, *, swaps: dict[str, SideSwaps] | N
         flipped = batch["flow"].flip(4) * torch.tensor([-1.0, 1.0], dtype=batch["flow"].dtype,
                                                        device=batch["flow"].device).view(1, 1, 2, 1, 1)
         out["flow"] = torch.where(_flags(chosen, batch["flow"]), flipped, batch["flow"])
+    if "crop" in batch:  # (B, m, S, S, 3)
+        out["crop"] = torch.where(_flags(chosen, batch["crop"]), batch["crop"].flip(3), batch["crop"])
+    if "flow_stats" in batch:  # (B, m, 12): left and right quadrants trade places, every dx changes sign
+        stats = batch["flow_stats"]
+        sign = torch.tensor([-1.0, 1.0] * (stats.shape[-1] // 2), dtype=stats.dtype, device=stats.device)
+        flipped = stats[..., list(_FLOW_STATS_MIRROR)] * sign
+        out["flow_stats"] = torch.where(_flags(chosen, stats), flipped, stats)
     for group, group_swaps in (swaps or {}).items():
         codes = batch[group]
         out[group] = torch.where(_flags(chosen, codes), _swap_sides(codes, group_swaps), codes)

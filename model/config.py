@@ -64,6 +64,8 @@ class ModelConfig:
     use_appearance: bool = False
     use_frames: bool = False
     use_flow: bool = False
+    use_crop: bool = False
+    use_flow_stats: bool = False
     conv_filters: int = 32
     conv_kernel: int = 5
     frame_feature: int = 256
@@ -73,6 +75,8 @@ class ModelConfig:
     flow_temporal: str = "mean"
     flow_downsample: int = 1
     flow_scale: float = 10.0
+    crop_feature: int = 64
+    flow_stats_feature: int = 64
     media_bf16: bool = False
     channels_last: bool = False
     trajectory_output: str = "velocity"
@@ -98,7 +102,8 @@ class ModelConfig:
                              f"got {self.decoder_feature!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
-        for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample", "flow_downsample"):
+        for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample",
+                     "flow_downsample", "crop_feature", "flow_stats_feature"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ModelConfig.{name} must be >= 1, got {getattr(self, name)}")
 
@@ -170,7 +175,8 @@ RESUMABLE_CHANGES = frozenset({"epochs", "device", "threads", "workers", "resume
 class TrainConfig:
     """What ``ptinet train`` does.
 
-    ``frames`` / ``flow``: None = use them when every shard has them, True =
+    ``frames`` / ``flow`` / ``crop`` / ``flow_stats`` (the last two written by
+    ``ptinet-prep visual``): None = use them when every shard has them, True =
     required (a shard without them is an error naming it), False = never.
     ``max_batches`` > 0 cuts each epoch short (smoke runs and benchmarks).
     ``best_by`` is the validation metric (lower is better) that picks ``best.pt``.
@@ -219,6 +225,8 @@ class TrainConfig:
     workers: int = 0
     frames: bool | None = None
     flow: bool | None = None
+    crop: bool | None = None
+    flow_stats: bool | None = None
     max_batches: int = 0
     resume: bool = False
     progress: bool = True

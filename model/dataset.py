@@ -21,7 +21,7 @@ from pipeline.shard_index import ShardHeader
 
 from .windows import Windows
 
-MEDIA = ("frames", "flow")
+MEDIA = ("frames", "flow", "crop", "flow_stats")  # read per window from the shards
 
 
 def shards_lacking(headers: Iterable[ShardHeader], name: str) -> list[str]:
@@ -31,14 +31,15 @@ def shards_lacking(headers: Iterable[ShardHeader], name: str) -> list[str]:
 
 
 def require_media(headers: Iterable[ShardHeader], name: str) -> None:
-    """Raise :class:`ShardError` naming the first shard of ``headers`` without ``name``."""
+    """Raise :class:`ShardError` naming the first shard of ``headers`` without ``name`` (one of :data:`MEDIA`)."""
     headers = list(headers)
     lacking = sorted((h for h in headers if not h.has(name)), key=lambda h: str(h.path))
     if lacking:
         note = lacking[0].frames_note() if name == "frames" else ""
         why = f" ({note})" if note else ""
         raise ShardError(lacking[0].path, f"the model uses {name} but this shard has none{why}; "
-                         f"{len(lacking)} of {len(headers)} shards lack them (train with --no-{name})")
+                         f"{len(lacking)} of {len(headers)} shards lack them (train with --no-{name.replace('_', '-')}"
+                         f"{', or run `ptinet-prep visual`' if name in ('crop', 'flow_stats') else ''})")
 
 
 def dataset_of(windows: Windows) -> str:
@@ -60,11 +61,13 @@ class WindowDataset(Dataset):
     int64, ``behaviour``/``scene``/``ego``/``appearance`` (m, C) codes,
     ``attributes`` (C_a,), ``index`` (); with ``frames=True`` ``frames``
     (m, 240, 420, 3) uint8, with ``flow=True`` ``flow`` (m, 2, 240, 420) float32 pixels
-    (decoded by :func:`pipeline.schema.read_flow`).
+    (decoded by :func:`pipeline.schema.read_flow`), with ``crop=True`` ``crop`` (m, 32, 32, 3) uint8, with
+    ``flow_stats=True`` ``flow_stats`` (m, 12) float32 (``ptinet-prep visual``'s inputs).
     """
 
-    def __init__(self, windows: Windows, *, frames: bool = False, flow: bool = False):
-        self.windows, self.use = windows, {"frames": frames, "flow": flow}
+    def __init__(self, windows: Windows, *, frames: bool = False, flow: bool = False, crop: bool = False,
+                 flow_stats: bool = False):
+        self.windows, self.use = windows, {"frames": frames, "flow": flow, "crop": crop, "flow_stats": flow_stats}
         self._files: dict[str, object] = {}
         self._pid = None
 
@@ -105,7 +108,7 @@ class WindowDataset(Dataset):
             f = self._file(w.shard[i])
             if name not in f:
                 raise ShardError(w.shard[i], f"the model uses {name} but this shard has none")
-            item[name] = f["frames"][start : start + m] if name == "frames" else read_flow(f, slice(start, start + m))
+            item[name] = read_flow(f, slice(start, start + m)) if name == "flow" else f[name][start : start + m]
         return item
 
 

@@ -11,6 +11,9 @@ Shapes use B = batch, m = observed steps, C = input width, Z = latent size.
   ConvLSTM cells.
 * :class:`FlowEncoder`: flow (B, m, 2, H, W) -> (B, F) through a ResNet whose
   per-frame features are averaged over time (or run through an LSTM).
+* :class:`CropEncoder` and :class:`FlowStatsEncoder`: the lean encoders of the
+  compact visual inputs ``ptinet-prep visual`` writes (pedestrian crops
+  (B, m, 32, 32, 3), pooled flow statistics (B, m, 12)) -> (B, F).
 """
 from __future__ import annotations
 
@@ -216,3 +219,51 @@ class FlowEncoder(nn.Module):
         else:
             pooled = feats.mean(dim=1)
         return F.relu(self.fc(pooled))
+
+
+class CropEncoder(nn.Module):
+    """Pedestrian-centred crops (B, m, S, S, 3) uint8 (``ptinet-prep visual``'s ``crop``) -> (B, out_dim).
+
+    The lean stand-in for :class:`FrameEncoder`: per step a three-layer CNN (3x3, stride 2, ``filters``
+    channels, ReLU) pooled over the crop, then a one-layer LSTM over the steps whose last state goes
+    through a fully connected layer. At S = 32 a window of 16 steps is ~4 MFLOP, not the paper's ~60 GFLOP.
+    """
+
+    def __init__(self, *, size: int = 32, filters: int = 32, hidden: int = 64, out_dim: int = 64):
+        super().__init__()
+        self.size = size
+        layers, channels = [], 3
+        for _ in range(3):
+            layers += [nn.Conv2d(channels, filters, 3, stride=2, padding=1), nn.ReLU()]
+            channels = filters
+        self.cnn = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        self.lstm = nn.LSTM(filters, hidden, batch_first=True)
+        self.fc = nn.Linear(hidden, out_dim)
+
+    def forward(self, crops: torch.Tensor) -> torch.Tensor:
+        if crops.ndim != 5 or tuple(crops.shape[2:]) != (self.size, self.size, 3):
+            raise ValueError(f"CropEncoder: expected crops of shape (B, m, {self.size}, {self.size}, 3), "
+                             f"got {tuple(crops.shape)}")
+        b, m = crops.shape[:2]
+        x = crops.flatten(0, 1).permute(0, 3, 1, 2).float() / 255.0
+        _, (h, _) = self.lstm(self.cnn(x).view(b, m, -1))
+        return F.relu(self.fc(h[-1]))
+
+
+class FlowStatsEncoder(nn.Module):
+    """Pooled flow statistics (B, m, C) pixels (``ptinet-prep visual``'s ``flow_stats``) -> (B, out_dim).
+
+    The lean stand-in for :class:`FlowEncoder`: the statistics divided by ``scale`` go through a
+    one-layer LSTM whose last state goes through a fully connected layer.
+    """
+
+    def __init__(self, *, input_dim: int = 12, hidden: int = 64, out_dim: int = 64, scale: float = 10.0):
+        super().__init__()
+        self.input_dim, self.scale = input_dim, scale
+        self.lstm = nn.LSTM(input_dim, hidden, batch_first=True)
+        self.fc = nn.Linear(hidden, out_dim)
+
+    def forward(self, stats: torch.Tensor) -> torch.Tensor:
+        _check_seq(stats, self.input_dim, type(self).__name__)
+        _, (h, _) = self.lstm(stats.float() / self.scale)
+        return F.relu(self.fc(h[-1]))

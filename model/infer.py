@@ -43,7 +43,8 @@ def batches(model, windows: Windows, *, batch_size: int, workers: int = 0) -> It
     device = next(model.parameters()).device
     if cfg.use_frames or cfg.use_flow:
         batch_size = min(batch_size, MEDIA_BATCH)
-    data = WindowDataset(windows, frames=cfg.use_frames, flow=cfg.use_flow)
+    data = WindowDataset(windows, frames=cfg.use_frames, flow=cfg.use_flow, crop=cfg.use_crop,
+                         flow_stats=cfg.use_flow_stats)
     try:
         for batch in window_loader(data, batch_size=batch_size, shuffle=False, workers=workers):
             yield batch["index"].numpy(), batch_to(batch, device)
@@ -60,7 +61,7 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
     if samples < 0:
         raise ValueError(f"predict_windows: samples must be >= 0, got {samples}")
     cfg = model.config
-    for name in ("frames", "flow"):
+    for name in ("frames", "flow", "crop", "flow_stats"):
         if getattr(cfg, f"use_{name}") and len(windows):
             require_media(windows.headers.values(), name)
     n = len(windows)

@@ -34,10 +34,10 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH
+from pipeline.schema import CROP_SIZE, FLOW_STATS_COLUMNS, FRAME_HEIGHT, FRAME_WIDTH
 
 from .config import CONTEXT_GROUPS, SEQUENCE_GROUPS, LossConfig, ModelConfig
-from .encoders import AttributeMLP, FlowEncoder, FrameEncoder, LSTMEncoder, LSTMVAE
+from .encoders import AttributeMLP, CropEncoder, FlowEncoder, FlowStatsEncoder, FrameEncoder, LSTMEncoder, LSTMVAE
 
 class GroupCoder(nn.Module):
     """Raw codes (..., C) -> model inputs (..., width): one-hot categorical, standardised numeric."""
@@ -111,7 +111,8 @@ class PTINet(nn.Module):
     ``batch`` holds ``obs_boxes`` (B, m, 4) pixels, ``image_size`` (B, 2)
     (width, height), the raw codes ``behaviour``
     / ``scene`` / ``ego`` / ``appearance`` (B, m, C_g) and ``attributes`` (B, C_a), and when
-    used ``frames`` (B, m, 240, 420, 3) uint8 and ``flow`` (B, m, 2, 240, 420). The crossing
+    used ``frames`` (B, m, 240, 420, 3) uint8, ``flow`` (B, m, 2, 240, 420), ``crop`` (B, m, 32, 32, 3)
+    uint8 and ``flow_stats`` (B, m, 12) (see :mod:`pipeline.schema`). The crossing
     labels (``obs_crossing``, ``future_crossing``) are read by the loss alone, never by the model.
     """
 
@@ -138,6 +139,14 @@ class PTINet(nn.Module):
             self.flow = FlowEncoder(backbone=cfg.flow_backbone, out_dim=cfg.flow_feature, temporal=cfg.flow_temporal,
                                     downsample=cfg.flow_downsample)
             feature += cfg.flow_feature
+        self.crop = self.flow_stats = None  # the lean visual encoders (``ptinet-prep visual``'s inputs)
+        if cfg.use_crop:
+            self.crop = CropEncoder(size=CROP_SIZE, out_dim=cfg.crop_feature)
+            feature += cfg.crop_feature
+        if cfg.use_flow_stats:
+            self.flow_stats = FlowStatsEncoder(input_dim=len(FLOW_STATS_COLUMNS), out_dim=cfg.flow_stats_feature,
+                                               scale=cfg.flow_scale)
+            feature += cfg.flow_stats_feature
         if cfg.channels_last:
             for enc in (self.frames, self.flow):
                 if enc is not None:
@@ -167,7 +176,8 @@ class PTINet(nn.Module):
         return batch["image_size"].to(self.vel_std.dtype).repeat(1, 2).unsqueeze(1)  # (B, 1, 4)
 
     def media_features(self, batch: dict) -> list[torch.Tensor]:
-        """Frame and flow features, (B, frame_feature) and (B, flow_feature), for the encoders in use.
+        """Frame, flow, crop and flow-statistics features, (B, frame_feature), (B, flow_feature),
+        (B, crop_feature) and (B, flow_stats_feature), for the encoders in use.
 
         They are deterministic, so a caller that decodes one batch several times (best-of-K
         sampling) computes them once and passes them to :meth:`forward` as ``media``.
@@ -179,6 +189,10 @@ class PTINet(nn.Module):
                 parts.append(self.frames(frames).float())
             if self.flow is not None:
                 parts.append(self.flow(batch["flow"].float() / self.config.flow_scale).float())
+        if self.crop is not None:
+            parts.append(self.crop(batch["crop"]))
+        if self.flow_stats is not None:
+            parts.append(self.flow_stats(batch["flow_stats"]))
         return parts
 
     def encode(self, batch: dict, *, sample: bool, media: list[torch.Tensor] | None = None):

@@ -144,7 +144,7 @@ def _resolve_model(config: TrainConfig, data: _Data) -> ModelConfig:
     Flow must come from one method, model and parameters in every shard (else FlowMismatch naming two)."""
     headers = data.headers
     use = {}
-    for name in ("frames", "flow"):
+    for name in ("frames", "flow", "crop", "flow_stats"):
         want = getattr(config, name)
         if want is None:
             use[name] = len(headers) > 0 and not shards_lacking(headers, name)
@@ -156,7 +156,7 @@ def _resolve_model(config: TrainConfig, data: _Data) -> ModelConfig:
     if use["flow"]:
         ShardIndex(tuple(headers)).flow_signature()
     arch = {k: v for k, v in config.model.__dict__.items() if not k.endswith("_columns")}
-    arch.update(use_frames=use["frames"], use_flow=use["flow"])
+    arch.update({f"use_{name}": on for name, on in use.items()})
     if config.inputs == "observable":
         arch.update({f"use_{g}": False for g in ANNOTATED_GROUPS})
     return ModelConfig.for_manifest(data.manifest, **arch)
@@ -286,7 +286,8 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     start, best = _start(config, out, model, opt)
     net = DistributedDataParallel(model, device_ids=[d.device.index] if d.device.type == "cuda" else None) if d.world > 1 else model
     history = _prepare_out(config, out, data, start) if main else []
-    train_data = WindowDataset(data.train, frames=config.model.use_frames, flow=config.model.use_flow)
+    train_data = WindowDataset(data.train, frames=config.model.use_frames, flow=config.model.use_flow,
+                               crop=config.model.use_crop, flow_stats=config.model.use_flow_stats)
     windows_info = {"train": len(data.train), "val": len(data.val), "train_hash": data.train.index_hash(),
                     "val_hash": data.val.index_hash()}
     for epoch in range(start, config.epochs):

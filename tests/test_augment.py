@@ -106,3 +106,20 @@ def test_the_masks_follow_the_batch_device_not_the_flags():
     out = mirror(b, torch.tensor([True, False]), swaps={"appearance": SideSwaps(columns=((0, 1),))})
     for key in ("obs_boxes", "future_boxes", "frames", "flow", "appearance"):
         assert out[key].device.type == "meta" and out[key].shape == b[key].shape, key
+
+
+def test_mirror_flips_crops_and_mirrors_the_flow_statistics():
+    from pipeline.schema import FLOW_STATS_COLUMNS
+
+    b = batch()
+    b["crop"] = torch.randint(0, 255, (2, 1, 32, 32, 3), dtype=torch.uint8)
+    stats = torch.arange(12, dtype=torch.float32).view(1, 1, 12).repeat(2, 1, 1)
+    b["flow_stats"] = stats
+    out = mirror(b, torch.tensor([True, False]))
+    assert torch.equal(out["crop"][0], b["crop"][0].flip(2)) and torch.equal(out["crop"][1], b["crop"][1])
+    got = dict(zip(FLOW_STATS_COLUMNS, out["flow_stats"][0, 0].tolist()))
+    was = dict(zip(FLOW_STATS_COLUMNS, stats[0, 0].tolist()))
+    assert got["quad_tl_dx"] == -was["quad_tr_dx"] and got["quad_tl_dy"] == was["quad_tr_dy"]
+    assert got["quad_br_dx"] == -was["quad_bl_dx"] and got["box_dx"] == -was["box_dx"]
+    assert got["ring_dy"] == was["ring_dy"] and torch.equal(out["flow_stats"][1], stats[1])
+    assert torch.equal(mirror(out, torch.tensor([True, False]))["flow_stats"], stats)

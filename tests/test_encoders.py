@@ -99,3 +99,16 @@ def test_flow_encoder_resnet50_takes_two_channels():
     assert enc.backbone.conv1.in_channels == 2 and enc.fc.in_features == 2048
     with pytest.raises(ValueError, match="flow backbone 'vgg'"):
         FlowEncoder(backbone="vgg")
+
+
+def test_lean_visual_encoders_shapes_and_errors():
+    from model.encoders import CropEncoder, FlowStatsEncoder
+
+    crop = CropEncoder(size=32, out_dim=16)
+    assert crop(torch.randint(0, 256, (3, 5, 32, 32, 3), dtype=torch.uint8)).shape == (3, 16)
+    with pytest.raises(ValueError, match=r"expected crops of shape \(B, m, 32, 32, 3\), got \(3, 5, 3, 32, 32\)"):
+        crop(torch.zeros(3, 5, 3, 32, 32))
+    stats = FlowStatsEncoder(input_dim=12, out_dim=16)
+    assert stats(torch.randn(3, 5, 12)).shape == (3, 16)
+    with pytest.raises(ValueError, match=r"expected input of shape \(B, m, 12\), got \(3, 5, 10\)"):
+        stats(torch.randn(3, 5, 10))

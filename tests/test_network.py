@@ -408,3 +408,21 @@ def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(data
         changed.update({g: torch.randn_like(batch[g]) for g in ANNOTATED_GROUPS})
     after = net(changed, horizon=15, sample=False)
     assert torch.equal(before["boxes"], after["boxes"]) and torch.equal(before["cross_logit"], after["cross_logit"])
+
+
+def test_lean_visual_inputs_reach_the_decoders():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_crop=True, use_flow_stats=True,
+                                   crop_feature=8, flow_stats_feature=8)
+    torch.manual_seed(0)
+    net = PTINet(config=cfg).eval()
+    assert net.feature_dim == 8 * 4 + 8 + 8 + 8 and net.frames is None and net.flow is None
+    batch = fake_batch(cfg, b=2, m=4)
+    g = torch.Generator().manual_seed(3)
+    batch["crop"] = torch.randint(0, 256, (2, 4, 32, 32, 3), generator=g, dtype=torch.uint8)
+    batch["flow_stats"] = torch.randn(2, 4, 12, generator=g)
+    out = net(batch, horizon=3)
+    assert out["boxes"].shape == (2, 3, 4)
+    crop, stats = net.media_features(batch)
+    assert crop.shape == stats.shape == (2, 8)
+    assert not torch.allclose(net.media_features(dict(batch, crop=255 - batch["crop"]))[0], crop)
+    assert not torch.allclose(net.media_features(dict(batch, flow_stats=batch["flow_stats"] + 5))[1], stats)
