@@ -223,7 +223,10 @@ def _size(ctx, param, value: str) -> tuple[int, int]:
 @click.option("--frames", type=click.IntRange(min=1), default=150, show_default=True, help="Frames per clip (30 fps).")
 @click.option("--size", default="1920x1080", show_default=True, callback=_size, help="Frame size WIDTHxHEIGHT.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same annotation bytes.")
-def sample_cmd(out, clips, frames, size, seed):
+@click.option("--visual-cue", type=click.Choice(["none", "signal"]), default="none", show_default=True,
+              help="signal: six pedestrians wait on the curbs; those who will cross raise a yellow sign 1.5 s "
+                   "before they start, which only the frames show (tests that the visual path learns).")
+def sample_cmd(out, clips, frames, size, seed, visual_cue):
     """Write a small synthetic dataset into OUT in JAAD's exact layout: annotations, split_ids
     and rendered JAAD_clips/*.mp4 whose figures move as their boxes say.
 
@@ -235,7 +238,8 @@ def sample_cmd(out, clips, frames, size, seed):
     from pipeline.sample import SampleConfig, describe, write_sample
 
     try:
-        root = write_sample(SampleConfig(out=Path(out), clips=clips, frames=frames, width=size[0], height=size[1], seed=seed))
+        root = write_sample(SampleConfig(out=Path(out), clips=clips, frames=frames, width=size[0], height=size[1], seed=seed,
+                                         visual_cue="" if visual_cue == "none" else visual_cue))
     except (OSError, ValueError) as e:
         fail(str(e))
     click.echo(describe(root))

@@ -18,6 +18,15 @@ missing frames, as some real JAAD tracks do), and one or two ``ped``
 bystanders; the first clip also has a ``people`` group. Occlusion labels are
 computed from the boxes drawn in front. Everything is a pure function of the
 config: the same seed gives byte-identical annotation files.
+
+``visual_cue="signal"`` writes another scenario, in which future motion is
+visible only in the frames: per clip, six pedestrians wait on the curbs (three
+each side, at three depths); each crosses with probability 1/2, and one who
+will cross raises a yellow sign (the top quarter of the figure's box turns
+yellow) ``SIGNAL_LEAD`` frames (1.5 s) before starting to walk, and keeps it up.
+Nothing in the boxes or the annotations (no ``looking``, a static ``standing``
+action until the start) says who will go or when, so a model of boxes and
+annotations alone cannot foresee a start that a model of the frames can.
 """
 from __future__ import annotations
 
@@ -60,6 +69,10 @@ APPEARANCE_FLAGS = ("pose_front", "pose_back", "pose_left", "pose_right", "cloth
                     "bag_elbow", "bag_shoulder", "bag_left_side", "bag_right_side", "cap", "hood", "sunglasses",
                     "umbrella", "phone", "baby", "object", "stroller_cart", "bicycle_motorcycle")
 STAMP = "2019-02-18 20:02:59.930671+03:00"
+VISUAL_CUES = ("", "signal")
+SIGNAL_LEAD = 45  # frames (1.5 s at 30 fps, the longest horizon) from the raised sign to the first step
+SIGNAL_COLOUR = (0, 230, 255)  # BGR yellow, unlike any figure or the street
+WAITER_PALETTE = tuple(c for c in PALETTE if c not in ((30, 210, 230), (0, 140, 255)))  # no yellow or orange torso
 
 
 @dataclass(frozen=True)
@@ -72,8 +85,11 @@ class SampleConfig:
     width: int = 1920
     height: int = 1080
     seed: int = 0
+    visual_cue: str = ""
 
     def __post_init__(self):
+        if self.visual_cue not in VISUAL_CUES:
+            raise ValueError(f"SampleConfig.visual_cue must be one of {VISUAL_CUES}, got {self.visual_cue!r}")
         if self.clips < 1:
             raise ValueError(f"SampleConfig.clips must be >= 1, got {self.clips}")
         if self.frames < MIN_FRAMES:
@@ -99,6 +115,7 @@ class PlannedTrack:
     pose: str = "front"  # appearance pose flag: front, back, left, right
     attributes: dict[str, str] = field(default_factory=dict)  # annotations_attributes row (behavioural only)
     occlusion: list[str] = field(default_factory=list)
+    signal: np.ndarray | None = None  # bool (T,): the yellow sign is up (visual_cue="signal")
 
 
 @dataclass
@@ -252,6 +269,34 @@ def _bystanders(sc: _Scene, colours) -> list[PlannedTrack]:
     return out
 
 
+def _waiters(sc: _Scene, rng) -> list[PlannedTrack]:
+    """``visual_cue="signal"``: six pedestrians on the curbs; each crosses with probability 1/2, raising
+    the sign ``SIGNAL_LEAD`` frames before the first step (at a uniform frame of the clip's middle)."""
+    street, n, t = sc.street, sc.n, np.arange(sc.n)
+    out = []
+    for k in range(6):
+        side = 1 if k % 2 == 0 else -1  # +1: waits on the left curb and crosses to the right
+        y = street.h * (0.62 + 0.09 * (k // 2)) + street.h * rng.uniform(-0.015, 0.015)
+        pw, _ = street.person_size(y)
+        left, right = street.road_edges(y)
+        near, far = (left, right) if side == 1 else (right, left)
+        x0 = near - side * pw * rng.uniform(0.6, 1.0)
+        crosses = bool(rng.random() < 0.5)
+        go = int(rng.integers(n // 5, n - n // 5)) if crosses else n
+        speed = (abs(far - x0) + pw) / 60.0  # across the road in about 2 s
+        xs = x0 + side * speed * np.clip(t - go, 0, None)
+        tr = _track(street, ped_id=f"0_{sc.num}_{k + 1}b", old_id=f"pedestrian{k + 1}", label=BEHAVIOURAL_LABEL,
+                    colour=WAITER_PALETTE[(k + sc.index) % len(WAITER_PALETTE)], xs=xs, ys=np.full(n, y), frames=t, walking=t >= go,
+                    pose="right" if side == 1 else "left", on_road=True)
+        tr.signal = t >= go - SIGNAL_LEAD if crosses else np.zeros(n, bool)
+        tr.attributes = {**sc.common, "age": "adult", "gender": "female" if k % 3 else "male",
+                         "crossing": "1" if tr.crossing.any() else "0",
+                         "crossing_point": str(int(np.flatnonzero(tr.crossing)[0])) if tr.crossing.any() else "-1",
+                         "decision_point": str(go) if crosses else "-1", "motion_direction": "LAT"}
+        out.append(tr)
+    return out
+
+
 def plan_clip(config: SampleConfig, clip: str, index: int) -> ClipPlan:
     """The scenario of one clip; a pure function of (config, clip, index)."""
     rng = np.random.default_rng([config.seed, index])
@@ -261,9 +306,14 @@ def plan_clip(config: SampleConfig, clip: str, index: int) -> ClipPlan:
               "traffic_direction": "TW", "num_lanes": "2", "group_size": "1"}
     sc = _Scene(street=Street(config.width, config.height), n=config.frames, num=int(clip.rsplit("_", 1)[-1]),
                 index=index, d=1 if rng.random() < 0.5 else -1, common=common)
-    crosser = _crosser(sc, rng, colours[0])
-    tracks = [crosser, _stander(sc, rng, colours[1], crosser), _walker(sc, colours[2]), *_bystanders(sc, colours[3:6])]
-    yc = float(crosser.boxes[0, 3])
+    if config.visual_cue == "signal":
+        tracks = _waiters(sc, rng)
+        yc = float(tracks[0].boxes[0, 3])
+    else:
+        crosser = _crosser(sc, rng, colours[0])
+        tracks = [crosser, _stander(sc, rng, colours[1], crosser), _walker(sc, colours[2]),
+                  *_bystanders(sc, colours[3:6])]
+        yc = float(crosser.boxes[0, 3])
     plan = ClipPlan(clip=clip, index=index, n_frames=config.frames, size=(config.width, config.height), seed=config.seed,
                     zebra_y=yc if zebra else None,
                     video_attributes={"time_of_day": str(rng.choice(["daytime", "afternoon"])),
@@ -372,6 +422,9 @@ def render_frame(plan: ClipPlan, frame: int, background: np.ndarray) -> np.ndarr
                 draw_figure(img, (x1 + k * third, y1 + 2 * k, x1 + (k + 1) * third, y2), tr.colour, walking=False, step=0)
         else:
             draw_figure(img, tr.boxes[i], tr.colour, walking=bool(tr.walking[i]), step=frame)
+            if tr.signal is not None and tr.signal[i]:  # the raised sign: top quarter of the box
+                x1, y1, x2, y2 = (int(v) for v in tr.boxes[i])
+                img[max(y1, 0) : y1 + max((y2 - y1) // 4, 1), max(x1, 0) : x2] = SIGNAL_COLOUR
     return img
 
 

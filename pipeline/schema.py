@@ -295,7 +295,7 @@ def write_visual(path: Path, *, crop: np.ndarray | None, flow_stats: np.ndarray 
             if name in f:
                 del f[name]
         if crop is not None:
-            f.create_dataset("crop", data=crop.astype(np.uint8), compression=FLOW_COMPRESSION)
+            f.create_dataset("crop", data=crop.astype(np.uint8))  # 768 B a frame: not worth decompressing per window
         if flow_stats is not None:
             f.create_dataset("flow_stats", data=flow_stats.astype(np.float32))
         f.attrs["visual_meta"] = json.dumps(meta, sort_keys=True)

@@ -139,6 +139,7 @@ def flow_statistics(flow: np.ndarray, boxes: np.ndarray) -> np.ndarray:
 def visual_meta(has_flow: bool) -> dict:
     """What made a shard's visual inputs; a shard whose ``visual_meta`` equals this is up to date."""
     return {"version": VISUAL_VERSION, "crop_size": schema.CROP_SIZE, "crop_context": schema.CROP_CONTEXT,
+            "crop_compression": None,
             "flow_stats_columns": list(schema.FLOW_STATS_COLUMNS) if has_flow else []}
 
 

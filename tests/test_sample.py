@@ -195,3 +195,32 @@ def test_every_plan_has_valid_boxes_inside_the_frame(seed, index, frames, width,
         assert len(tr.occlusion) == len(tr.frames) and np.all(np.diff(tr.frames) >= 1)
     crosser = plan.tracks[0]
     assert crosser.crossing.any() and not crosser.crossing[0] and crosser.attributes["crossing"] == "1"
+
+
+def test_signal_cue_precedes_every_start_and_only_the_pixels_show_it():
+    from pipeline.sample import SIGNAL_COLOUR, SIGNAL_LEAD, SampleConfig, plan_clip, render_background, render_frame
+
+    config = SampleConfig(out=Path("unused"), frames=150, width=320, height=180, visual_cue="signal")
+    starts = waits = 0
+    for index in range(4):
+        plan = plan_clip(config, f"video_{index + 1:04d}", index)
+        background = render_background(plan)
+        assert len(plan.tracks) == 6
+        for tr in plan.tracks:
+            moved = np.flatnonzero(np.any(tr.boxes != tr.boxes[0], axis=1))
+            assert not tr.looking.any()  # no annotated precursor
+            if not len(moved):
+                waits += 1
+                assert not tr.signal.any() and not tr.walking.any()
+                continue
+            starts += 1
+            go = int(np.flatnonzero(tr.walking)[0])
+            assert go <= moved[0] <= go + 1 and not tr.walking[:go].any()
+            assert np.flatnonzero(tr.signal)[0] == max(go - SIGNAL_LEAD, 0) and tr.signal[go:].all()
+            t = int(np.flatnonzero(tr.signal)[0])
+            x1, y1, x2, y2 = tr.boxes[t]
+            top = render_frame(plan, t, background)[y1 : y1 + max((y2 - y1) // 4, 1), x1:x2].reshape(-1, 3)
+            assert (top == SIGNAL_COLOUR).all(axis=1).mean() > 0.5  # the sign is drawn (unless covered)
+    assert starts >= 6 and waits >= 6
+    with pytest.raises(ValueError, match="visual_cue must be one of"):
+        SampleConfig(out=Path("x"), visual_cue="turn")
