@@ -22,6 +22,15 @@ temporary folder with ``pipeline.extract.run_extract`` (frames off).
    against a stated tolerance.
 4. Estimated time of 200 JAAD epochs (train + one validation pass per epoch).
 5. Where the time goes (torch.profiler, top operators by self CPU time).
+6. The lean visual model (``--lean``; ``--lean-only`` runs this alone, without
+   the JAAD annotations): the trajectory+ego model at the JAAD results' sizes
+   (hidden 128, no VAE) with the lean encoders of ``ptinet-prep visual``'s
+   inputs (32x32 crops and pooled flow statistics, 16 steps), one whole epoch of
+   ``--lean-windows`` (1190: JAAD's default train split at 1.5 s) synthetic
+   windows in batches of ``--lean-batch``, then inference over them (batch 64,
+   eval mode): seconds per epoch, windows/s and peak RSS, against the goals
+   (<= 10 min, >= 50 windows/s, <= 4 GB). The batches are built in memory, so
+   shard reads (about 3 kB a window) are not timed.
 
 Each measurement runs in its own process so that peak memory (``ru_maxrss``)
 is its own. The machine is shared: compare rows of one run, not across runs.
@@ -212,10 +221,59 @@ def case_full(args) -> dict:
     return res
 
 
+LEAN_GOALS = {"epoch_s": 600.0, "infer_windows_per_s": 50.0, "peak_gb": 4.0}
+
+
+def case_lean(args) -> dict:
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    jaad = data_manifest.load("jaad")
+    cfg = ModelConfig.for_manifest(jaad, hidden=128, decoder_hidden=128, use_vae=False, use_behaviour=False,
+                                   use_scene=False, use_attributes=False, trajectory_output="residual_cv",
+                                   use_crop=True, use_flow_stats=True)
+    net = PTINet(config=cfg)
+    net.vel_std.fill_(args.vel_std)
+    g = torch.Generator().manual_seed(0)
+    n, b = args.lean_windows, args.lean_batch
+    full = fake_batch(cfg, b=n)
+    full["crop"] = torch.randint(0, 256, (n, 16, 32, 32, 3), dtype=torch.uint8, generator=g)
+    full["flow_stats"] = torch.randn(n, 16, 12, generator=g) * 3
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    loss_cfg = LossConfig(trajectory="displacement", lambda_traj=10.0)
+    t0 = time.time()
+    for i in range(0, n, b):
+        batch = {k: v[i : i + b] for k, v in full.items()}
+        loss = ptinet_loss(net(batch, horizon=45), batch, loss_cfg)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    epoch_s = time.time() - t0
+    net.eval()
+    t0 = time.time()
+    with torch.no_grad():
+        for i in range(0, n, 64):
+            net({k: v[i : i + 64] for k, v in full.items()}, horizon=45, sample=False)
+    infer_s = time.time() - t0
+    return {"epoch_s": epoch_s, "train_windows_per_s": n / epoch_s, "infer_windows_per_s": n / infer_s,
+            "peak_gb": peak_gb(), "params_m": sum(p.numel() for p in net.parameters()) / 1e6}
+
+
+def print_lean(args, r: dict) -> None:
+    ok = (r["epoch_s"] <= LEAN_GOALS["epoch_s"] and r["infer_windows_per_s"] >= LEAN_GOALS["infer_windows_per_s"]
+          and r["peak_gb"] <= LEAN_GOALS["peak_gb"])
+    print(f"\n| lean visual model (crop + flow_stats, hidden 128, no VAE, {args.threads} thread(s)) | windows | batch "
+          "| epoch (s) | training windows/s | inference windows/s | peak RSS (GB) | params (M) | goals met |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    print(f"| one epoch of 16-step windows, then inference | {args.lean_windows} | {args.lean_batch} | {r['epoch_s']:.1f} "
+          f"| {r['train_windows_per_s']:.1f} | {r['infer_windows_per_s']:.1f} | {r['peak_gb']:.2f} | {r['params_m']:.2f} "
+          f"| {'yes' if ok else 'NO'} (<= 600 s, >= 50 windows/s, <= 4 GB) |")
+
+
 def run_case(case: str, args, **extra) -> dict:
     cmd = [sys.executable, __file__, "--case", case, "--threads", str(args.threads), "--shards", args.shards or "",
            "--traj-batches", str(args.traj_batches), "--full-steps", str(args.full_steps),
-           "--full-batch", str(args.full_batch)]
+           "--full-batch", str(args.full_batch), "--lean-windows", str(args.lean_windows),
+           "--lean-batch", str(args.lean_batch)]
     for k, v in extra.items():
         cmd += [f"--{k.replace('_', '-')}"] + ([] if v is True else [str(v)])
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=REPO)
@@ -230,6 +288,10 @@ def main() -> None:
     ap.add_argument("--full-steps", type=int, default=2, help="Training steps per full-model variant (the fastest is kept).")
     ap.add_argument("--full-batch", type=int, default=1, help="Batch size of the full model.")
     ap.add_argument("--skip-variants", action="store_true", help="Full model in fp32 only.")
+    ap.add_argument("--lean", action="store_true", help="Also measure the lean visual model (item 6 above).")
+    ap.add_argument("--lean-only", action="store_true", help="Measure the lean visual model alone (no JAAD needed).")
+    ap.add_argument("--lean-windows", type=int, default=1190, help="Windows in the lean model's epoch.")
+    ap.add_argument("--lean-batch", type=int, default=8, help="Batch size of the lean model.")
     ap.add_argument("--case", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--shards", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--variant", default="fp32", help=argparse.SUPPRESS)
@@ -237,7 +299,13 @@ def main() -> None:
     ap.add_argument("--vel-std", type=float, default=1.0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
-        print(json.dumps(case_traj(args) if args.case == "traj" else case_full(args)))
+        cases = {"traj": case_traj, "full": case_full, "lean": case_lean}
+        print(json.dumps(cases[args.case](args)))
+        return
+    if args.lean_only:
+        print(f"machine: {os.cpu_count()} CPU cores ({args.threads} torch threads), no GPU; load average "
+              f"{os.getloadavg()[0]:.1f} at start; torch {torch.__version__}")
+        print_lean(args, run_case("lean", args))
         return
 
     load = os.getloadavg()[0]
@@ -290,6 +358,9 @@ def main() -> None:
     print(f"| trajectory+context, batch 4, this CPU, {fastest} thread{'s' * (fastest > 1)} (the faster row) | "
           f"{200 * epoch_s / 3600:.1f} h ({epoch_s:.0f} s/epoch) |")
     print(f"| full model, batch {args.full_batch}, this CPU (training only) | {200 * full_epoch_s / 86400:.0f} days |")
+
+    if args.lean:
+        print_lean(args, run_case("lean", args, vel_std=args.vel_std))
 
     for name, prof in ((f"trajectory+context, {fastest} thread(s), 5 steps of batch 4", traj["profile"]),
                        ("full model fp32, 1 step", full["fp32"].get("profile", []))):

@@ -225,7 +225,7 @@ class CropEncoder(nn.Module):
     """Pedestrian-centred crops (B, m, S, S, 3) uint8 (``ptinet-prep visual``'s ``crop``) -> (B, out_dim).
 
     The lean stand-in for :class:`FrameEncoder`: per step a three-layer CNN (3x3, stride 2, ``filters``
-    channels, ReLU) pooled over the crop, then a one-layer LSTM over the steps whose last state goes
+    channels, ReLU) max-pooled over the crop and layer-normalised, then a one-layer LSTM over the steps whose last state goes
     through a fully connected layer. At S = 32 a window of 16 steps is ~4 MFLOP, not the paper's ~60 GFLOP.
     """
 
@@ -236,7 +236,10 @@ class CropEncoder(nn.Module):
         for _ in range(3):
             layers += [nn.Conv2d(channels, filters, 3, stride=2, padding=1), nn.ReLU()]
             channels = filters
-        self.cnn = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        # Max-pooled: a cue can be a few pixels of the crop (a raised hand, a sign), which a mean dilutes.
+        # LayerNorm: at initialisation the pooled features vary by ~1 % between crops, too little for the
+        # LSTM after them to tell crops apart and learn from.
+        self.cnn = nn.Sequential(*layers, nn.AdaptiveMaxPool2d(1), nn.Flatten(), nn.LayerNorm(filters))
         self.lstm = nn.LSTM(filters, hidden, batch_first=True)
         self.fc = nn.Linear(hidden, out_dim)
 
@@ -245,7 +248,7 @@ class CropEncoder(nn.Module):
             raise ValueError(f"CropEncoder: expected crops of shape (B, m, {self.size}, {self.size}, 3), "
                              f"got {tuple(crops.shape)}")
         b, m = crops.shape[:2]
-        x = crops.flatten(0, 1).permute(0, 3, 1, 2).float() / 255.0
+        x = crops.flatten(0, 1).permute(0, 3, 1, 2).float() / 127.5 - 1.0  # [-1, 1]
         _, (h, _) = self.lstm(self.cnn(x).view(b, m, -1))
         return F.relu(self.fc(h[-1]))
 

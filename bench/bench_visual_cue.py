@@ -1,0 +1,150 @@
+"""Does the visual path learn? The annotation-only model against the visual one on the signal sample.
+
+    python bench/bench_visual_cue.py                         # ~15-25 min on 2 busy CPU cores
+    python bench/bench_visual_cue.py --seeds 0 --epochs 4    # a quick look
+
+The built-in sample with ``visual_cue="signal"`` (``ptinet-prep sample
+--visual-cue signal``): pedestrians wait on the curbs and those who will cross
+raise a yellow sign 1.5 s before their first step; nothing in the boxes or the
+annotations says who or when. The script writes it (``--clips`` clips of
+``--frames`` frames at 320x180), extracts shards with frames, computes flow
+(``--flow``, DIS by default; ``none`` skips it) and runs ``ptinet-prep
+visual``. Then, per seed, it trains the same configuration (:func:`train_config`,
+``--inputs observable``) twice, once with the lean visual encoders (``--crop``
+and, with flow, ``--flow-stats``) and once without any visual input, and scores
+each ``best.pt`` on the test split's windows of the ``ptinet`` protocol at 1.5 s
+(the same windows for every model, constant velocity beside them): ADE and FDE
+of box centres in pixels of the 320x180 clips, and per-step crossing F1 at 0.5.
+The last column is the visual model's ADE below the annotation-only model's of
+the same seed; the goal is >= 20 % at every seed.
+
+``tests/test_visual_cue.py`` (slow) runs :func:`compare` and asserts the goal.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+GOAL = 0.20  # the visual model's ADE at least this fraction below the annotation-only model's, every seed
+
+
+def build_shards(work: Path, *, clips: int, frames: int, flow: str, seed: int = 0) -> Path:
+    """The signal sample -> shards with frames (and flow) and the visual stage's inputs, under ``work``."""
+    from pipeline.extract import ExtractConfig, run_extract
+    from pipeline.flow import FlowConfig, run_flow
+    from pipeline.sample import SampleConfig, write_sample
+    from pipeline.visual import VisualConfig, run_visual
+
+    root = write_sample(SampleConfig(out=work / "JAAD", clips=clips, frames=frames, width=320, height=180, seed=seed,
+                                     visual_cue="signal"))
+    shards = work / "shards"
+    if not run_extract(ExtractConfig(dataset="jaad", root=root, out=shards, verbose=False)).ok:
+        raise RuntimeError("extract failed")
+    if flow != "none" and not run_flow(FlowConfig(out=shards, method=flow, threads=1, progress=False)).ok:
+        raise RuntimeError("flow failed")
+    if not run_visual(VisualConfig(out=shards, progress=False)).ok:
+        raise RuntimeError("visual failed")
+    return shards
+
+
+def train_config(shards: Path, out: Path, *, visual: bool, seed: int, epochs: int, threads: int):
+    """The one configuration both models train with; ``visual`` switches the lean visual encoders on or off
+    (frames and flow themselves stay off: the visual model reads them through the visual stage's inputs)."""
+    from model.config import LossConfig, ModelConfig, TrainConfig
+
+    return TrainConfig(
+        shards=str(shards), out=str(out), inputs="observable", epochs=epochs, batch_size=8, lr=1e-3,
+        train_stride=2, best_by="val_ade", seed=seed, threads=threads, device="cpu", progress=False,
+        frames=False, flow=False, crop=visual, flow_stats=None if visual else False,
+        loss=LossConfig(trajectory="displacement", lambda_traj=10.0),
+        model=ModelConfig(hidden=64, decoder_hidden=64, use_vae=False, trajectory_output="residual_cv"),
+    )
+
+
+def score(checkpoint: Path) -> dict:
+    """ADE/FDE (px) and per-step crossing F1 of ``checkpoint`` and of constant velocity on the test windows."""
+    from model import baselines, metrics
+    from model.checkpoint import load_checkpoint, model_from_checkpoint
+    from model.train import _data, evaluate
+
+    model, config = model_from_checkpoint(load_checkpoint(checkpoint))
+    data = _data(replace(config, val_split="test"), progress=False)
+    res = evaluate(model, config, data.val, horizon=data.horizon)
+    cv = baselines.constant_velocity(data.val.obs_boxes, data.horizon)
+    return {"windows": len(data.val), "ade": res["val_ade"], "fde": res["val_fde"], "f1": res["val_f1"],
+            "cv_ade": metrics.ade(cv, data.val.future_boxes), "cv_fde": metrics.fde(cv, data.val.future_boxes),
+            "crop": model.config.use_crop, "flow_stats": model.config.use_flow_stats}
+
+
+def compare(shards: Path, work: Path, *, seeds=(0, 1), epochs: int = 12, threads: int = 1) -> list[dict]:
+    """Per seed, the annotation-only and the visual model trained by :func:`train_config` and scored."""
+    from model.train import run_train
+
+    rows = []
+    for seed in seeds:
+        for visual in (False, True):
+            out = work / f"run_{'visual' if visual else 'boxes'}_s{seed}"
+            t0 = time.time()
+            result = run_train(train_config(shards, out, visual=visual, seed=seed, epochs=epochs, threads=threads))
+            rows.append({"seed": seed, "visual": visual, "train_s": time.time() - t0,
+                         "train_windows": result.train_windows, **score(result.best)})
+    return rows
+
+
+def gains(rows: list[dict]) -> dict[int, float]:
+    """Per seed, the fraction by which the visual model's test ADE is below the annotation-only model's."""
+    by = {(r["seed"], r["visual"]): r for r in rows}
+    return {s: 1 - by[(s, True)]["ade"] / by[(s, False)]["ade"] for s in sorted({r["seed"] for r in rows})}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--clips", type=int, default=15, help="Sample clips (a third each train, val, test).")
+    ap.add_argument("--frames", type=int, default=120, help="Frames per clip.")
+    ap.add_argument("--flow", default="dis", choices=["dis", "farneback", "none"], help="Flow method (none: crops only).")
+    ap.add_argument("--epochs", type=int, default=12)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--shards", default=None, help="Reuse shards an earlier run built (under its --work).")
+    ap.add_argument("--work", default=None, help="Keep the sample, shards and runs here [default: a temporary folder].")
+    args = ap.parse_args()
+    import torch
+
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(args.work or tmp)
+        t0 = time.time()
+        shards = Path(args.shards) if args.shards else build_shards(work, clips=args.clips, frames=args.frames,
+                                                                    flow=args.flow)
+        built = time.time() - t0
+        rows = compare(shards, work, seeds=tuple(args.seeds), epochs=args.epochs, threads=args.threads)
+    print(f"machine: {os.cpu_count()} CPU cores, {args.threads} torch thread(s), no GPU; load average {load:.1f} at "
+          f"start, {os.getloadavg()[0]:.1f} at the end; torch {torch.__version__}")
+    print(f"signal sample: {args.clips} clips x {args.frames} frames at 320x180, flow {args.flow}; shards, flow and "
+          f"visual inputs built in {built:.0f} s; {args.epochs} epochs per model\n")
+    print("| seed | model | inputs | train windows | test windows | ADE 1.5 s (px) | FDE 1.5 s (px) | crossing F1 "
+          "| CV ADE (px) | train s | ADE below annotation-only |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    g = gains(rows)
+    for r in rows:
+        inputs = ("boxes, ego, " + " + ".join(n for n in ("crop", "flow_stats") if r[n])) if r["visual"] else "boxes, ego"
+        gain = f"{100 * g[r['seed']]:.1f} %" if r["visual"] else ""
+        print(f"| {r['seed']} | {'visual' if r['visual'] else 'annotation-only'} | {inputs} | {r['train_windows']} | "
+              f"{r['windows']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['f1']:.3f} | {r['cv_ade']:.2f} | "
+              f"{r['train_s']:.0f} | {gain} |")
+    met = all(v >= GOAL for v in g.values())
+    print(f"\ngoal: visual ADE >= {100 * GOAL:.0f} % below annotation-only at every seed: {'met' if met else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()

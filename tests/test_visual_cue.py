@@ -1,0 +1,26 @@
+"""The proof that the visual path learns (slow, ~15-25 min): on the signal sample, where only the frames show
+who will start to cross, the lean visual model beats the annotation-only model trained by the same command."""
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_visual_cue.py"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_visual_cue", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_the_visual_model_beats_the_annotation_only_model_at_two_seeds(tmp_path):
+    bench = _bench()
+    shards = bench.build_shards(tmp_path, clips=12, frames=150, flow="none")
+    rows = bench.compare(shards, tmp_path, seeds=(0, 1), epochs=12, threads=1)
+    assert all(r["crop"] for r in rows if r["visual"]) and not any(r["crop"] for r in rows if not r["visual"])
+    assert len({r["windows"] for r in rows}) == 1  # every model scored on the same test windows
+    gains = bench.gains(rows)
+    assert all(g >= bench.GOAL for g in gains.values()), (gains, rows)
