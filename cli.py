@@ -206,9 +206,11 @@ def verify_cmd(out, progress):
               help="RAFT refinement iterations (12 as in torchvision; fewer is faster and coarser).")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
               help="CPU threads for torch and OpenCV (0: leave their defaults).")
+@click.option("--part", default="1/1", show_default=True, callback=_part,
+              help="Do part K of N: clip i of the sorted clips with frames goes to part i % N + 1.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
 @interruptible(lambda p: _stage_interrupted("flow", p["out"]))
-def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, threads, progress):
+def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, threads, part, progress):
     """Optical flow between consecutive frames into every shard with frames in OUT [default: shards/].
 
     flow[t] is the (dx, dy) pixel flow from frame t-1 to frame t of the 240x420
@@ -224,12 +226,36 @@ def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, 
     try:
         config = FlowConfig(out=out, method=method, model=model, weights=weights, device=device,
                             batch_size=batch_size, num_flow_updates=num_flow_updates, threads=threads,
-                            progress=progress)
+                            part=part, progress=progress)
         result = run_flow(config)
     except (StageBusy, ValueError) as e:
         fail(str(e))
     click.echo(result.summary())
     sys.exit(0 if result.ok else 1)
+
+@prep.command("visual")
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="shards")
+@click.option("--part", default="1/1", show_default=True, callback=_part,
+              help="Do part K of N: shard i of the sorted shards goes to part i % N + 1.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
+def visual_cmd(out, part, progress):
+    """Compact visual inputs for the lean encoders into every shard with frames in OUT [default: shards/].
+
+    crop: a 32x32 RGB crop centred on the pedestrian per frame; flow_stats (where
+    the shard has flow, so run `flow` first): mean flow over the image's quadrants
+    (ego-motion), the box and the ring around it. Shards are replaced whole; a
+    rerun skips shards already done. Exit code 1 when any shard failed.
+    """
+    from pipeline.resume import StageBusy
+    from pipeline.visual import VisualConfig, run_visual
+
+    try:
+        result = run_visual(VisualConfig(out=out, part=part, progress=progress))
+    except (StageBusy, ValueError) as e:
+        fail(str(e))
+    click.echo(result.summary())
+    sys.exit(0 if result.ok else 1)
+
 
 # --- prep: sample ------------------------------------------------------------------------------
 
@@ -247,7 +273,10 @@ def _size(ctx, param, value: str) -> tuple[int, int]:
 @click.option("--frames", type=click.IntRange(min=1), default=150, show_default=True, help="Frames per clip (30 fps).")
 @click.option("--size", default="1920x1080", show_default=True, callback=_size, help="Frame size WIDTHxHEIGHT.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed, same annotation bytes.")
-def sample_cmd(out, clips, frames, size, seed):
+@click.option("--visual-cue", type=click.Choice(["none", "signal"]), default="none", show_default=True,
+              help="signal: six pedestrians wait on the curbs; those who will cross raise a yellow sign 1.5 s "
+                   "before they start, which only the frames show (tests that the visual path learns).")
+def sample_cmd(out, clips, frames, size, seed, visual_cue):
     """Write a small synthetic dataset into OUT in JAAD's exact layout: annotations, split_ids
     and rendered JAAD_clips/*.mp4 whose figures move as their boxes say.
 
@@ -259,7 +288,8 @@ def sample_cmd(out, clips, frames, size, seed):
     from pipeline.sample import SampleConfig, describe, write_sample
 
     try:
-        root = write_sample(SampleConfig(out=Path(out), clips=clips, frames=frames, width=size[0], height=size[1], seed=seed))
+        root = write_sample(SampleConfig(out=Path(out), clips=clips, frames=frames, width=size[0], height=size[1], seed=seed,
+                                         visual_cue="" if visual_cue == "none" else visual_cue))
     except (OSError, ValueError) as e:
         fail(str(e))
     click.echo(describe(root))
@@ -281,6 +311,9 @@ TRAIN_FIELDS_NOT_OPTIONS = {
     "shards": "the SHARDS argument",
     "use_frames": "set from --frames/--no-frames and what the shards hold",
     "use_flow": "set from --flow/--no-flow and what the shards hold",
+    "use_crop": "set from --crop/--no-crop and what the shards hold",
+    "use_flow_stats": "set from --flow-stats/--no-flow-stats and what the shards hold",
+    **{name: "the lean visual encoders' size, kept fixed" for name in ("crop_feature", "flow_stats_feature")},
     **{f"{g}_columns": "from the data manifest" for g in CONTEXT_GROUPS},
     **{name: "the paper's size, kept fixed" for name in ("layers", "attributes_hidden", "conv_filters", "conv_kernel",
                                                            "frame_feature", "flow_feature", "flow_scale")},
@@ -392,6 +425,10 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("lambda_recon", help="Weight of the VAE reconstruction NLL.")
 @field_option("frames", help="Use the frame ConvLSTM [default: when every shard has frames].")
 @field_option("flow", help="Use the flow ResNet [default: when every shard has flow].")
+@field_option("crop", help="Use the lean crop encoder on `ptinet-prep visual`'s pedestrian crops "
+                           "[default: when every shard has them].")
+@field_option("flow_stats", help="Use the lean encoder of `ptinet-prep visual`'s pooled flow statistics "
+                                 "[default: when every shard has them].")
 @field_option("use_vae", help="LSTM-VAE encoders, or plain LSTMs (ablation).")
 @field_option("use_behaviour", help="Per-frame behaviour context.")
 @field_option("use_scene", help="Per-frame scene context.")

@@ -55,7 +55,7 @@ from .record import TrackSegment
 from .resume import ResumeLog, hash_inputs, stage_lock
 from .sample import INFO_FILE as SAMPLE_INFO_FILE
 from .sample import SOURCE as SAMPLE_SOURCE
-from .schema import (FRAME_HEIGHT, FRAME_WIDTH, OPTIONAL_ATTRS, SCHEMA_VERSION, SHARD_SUFFIX, ShardError, shard_relpath,
+from .schema import (EXTRACT_LAYOUT_VERSION, FRAME_HEIGHT, FRAME_WIDTH, OPTIONAL_ATTRS, SHARD_SUFFIX, ShardError, shard_relpath,
                      verify_shard, write_shard)
 from .video import VideoError, clip_identity, iter_frames
 
@@ -443,14 +443,14 @@ def run_extract(config: ExtractConfig) -> ExtractResult:
     all_clips = _find_clips(parser, root)
     split_lists = parser.read_split_lists(root)
     chosen = select_clips(all_clips, config, manifest, split_lists, root)
-    with stage_lock(out, STAGE, part=config.part, excludes=("flow",)):  # flow rewrites the shards extract writes
+    with stage_lock(out, STAGE, part=config.part, excludes=("flow", "visual")):  # they rewrite the shards extract writes
         log = ResumeLog(out, STAGE)
         store_frames, frames_note, notes = _frames_setting(config, parser, root, all_clips, log)
         options = {} if config.crossing_rule is None else {"crossing_rule": config.crossing_rule}
         source = sample_source(root)
         params = {"stage": STAGE, "dataset": config.dataset, "all_pedestrians": config.all_pedestrians, **options,
                   "store_frames": store_frames, "frame_size": [FRAME_HEIGHT, FRAME_WIDTH],
-                  "schema_version": SCHEMA_VERSION, "manifest_version": manifest.version,
+                  "schema_version": EXTRACT_LAYOUT_VERSION, "manifest_version": manifest.version,
                   "optional_attrs": list(OPTIONAL_ATTRS)}  # shards without one this version writes are redone
         if source:
             params["source"] = source  # only here, so that real datasets' clips keep their hashes

@@ -90,3 +90,36 @@ def test_mirror_swaps_the_codes_of_values_named_for_a_side():
     out = mirror(b, torch.tensor([True, True]), swaps=swaps)
     assert out["attributes"][0, col] == t and torch.isnan(out["attributes"][1, col])
     assert torch.equal(out["attributes"][:, :col], b["attributes"][:, :col])
+
+
+def test_the_masks_follow_the_batch_device_not_the_flags():
+    """The trainer draws the flags on the CPU while the batch may be on CUDA. The ``meta`` device refuses a
+    CPU condition in ``torch.where`` as CUDA does (checked first), so a meta batch with CPU flags fails
+    if any mask (boxes, frames, flow, side-named context) stays on the CPU. It proves the devices agree,
+    not that the CUDA kernels run."""
+    b = {k: v.to("meta") for k, v in batch().items()}
+    b["appearance"] = torch.zeros(2, 1, 4, device="meta")
+    with pytest.raises(RuntimeError, match="device"):
+        torch.where(torch.tensor([True, False]).view(-1, 1, 1, 1, 1), b["frames"], b["frames"])
+    from model.augment import SideSwaps
+
+    out = mirror(b, torch.tensor([True, False]), swaps={"appearance": SideSwaps(columns=((0, 1),))})
+    for key in ("obs_boxes", "future_boxes", "frames", "flow", "appearance"):
+        assert out[key].device.type == "meta" and out[key].shape == b[key].shape, key
+
+
+def test_mirror_flips_crops_and_mirrors_the_flow_statistics():
+    from pipeline.schema import FLOW_STATS_COLUMNS
+
+    b = batch()
+    b["crop"] = torch.randint(0, 255, (2, 1, 32, 32, 3), dtype=torch.uint8)
+    stats = torch.arange(12, dtype=torch.float32).view(1, 1, 12).repeat(2, 1, 1)
+    b["flow_stats"] = stats
+    out = mirror(b, torch.tensor([True, False]))
+    assert torch.equal(out["crop"][0], b["crop"][0].flip(2)) and torch.equal(out["crop"][1], b["crop"][1])
+    got = dict(zip(FLOW_STATS_COLUMNS, out["flow_stats"][0, 0].tolist()))
+    was = dict(zip(FLOW_STATS_COLUMNS, stats[0, 0].tolist()))
+    assert got["quad_tl_dx"] == -was["quad_tr_dx"] and got["quad_tl_dy"] == was["quad_tr_dy"]
+    assert got["quad_br_dx"] == -was["quad_bl_dx"] and got["box_dx"] == -was["box_dx"]
+    assert got["ring_dy"] == was["ring_dy"] and torch.equal(out["flow_stats"][1], stats[1])
+    assert torch.equal(mirror(out, torch.tensor([True, False]))["flow_stats"], stats)
