@@ -3,7 +3,7 @@
 ``predict_windows(model, config, windows, horizon=n)`` runs the deterministic
 prediction (every VAE latent at its posterior mean) and, with ``samples=K``,
 K more passes with latents drawn from the posterior (for best-of-K metrics),
-seeded so that the same call gives the same samples. A model that reads
+seeded so that the same call gives the same samples; a model without a VAE gets no sampled pass. A model that reads
 frames or flow runs at most :data:`MEDIA_BATCH` windows per forward pass.
 """
 from __future__ import annotations
@@ -36,13 +36,27 @@ def batch_to(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
+def array_batch(windows: Windows, rows: slice) -> dict:
+    """The annotation arrays of ``windows[rows]`` as the tensors a :class:`model.dataset.WindowDataset`
+    batch holds (no frames or flow), without building one item per window."""
+    w = windows
+    batch = {"obs_boxes": w.obs_boxes[rows], "future_boxes": w.future_boxes[rows],
+             "image_size": w.image_size[rows].astype(np.float32), "obs_crossing": w.obs_crossing[rows].astype(np.int64),
+             "future_crossing": w.future_crossing[rows].astype(np.int64), "attributes": w.attributes[rows],
+             **{g: a[rows] for g, a in w.groups.items()}}
+    return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in batch.items()}
+
+
 def batches(model, windows: Windows, *, batch_size: int, workers: int = 0) -> Iterator[tuple[np.ndarray, dict]]:
     """``windows`` in order as ``(index, batch)``: the windows' positions (B,) and their arrays on the
     model's device, at most :data:`MEDIA_BATCH` windows a batch when the model reads frames or flow."""
     cfg = model.config
     device = next(model.parameters()).device
-    if cfg.use_frames or cfg.use_flow:
-        batch_size = min(batch_size, MEDIA_BATCH)
+    if not (cfg.use_frames or cfg.use_flow):  # every array is in memory: slices, not a DataLoader's items
+        for s in range(0, len(windows), batch_size):
+            yield np.arange(s, min(s + batch_size, len(windows))), batch_to(array_batch(windows, slice(s, s + batch_size)), device)
+        return
+    batch_size = min(batch_size, MEDIA_BATCH)
     data = WindowDataset(windows, frames=cfg.use_frames, flow=cfg.use_flow)
     try:
         for batch in window_loader(data, batch_size=batch_size, shuffle=False, workers=workers):
@@ -51,15 +65,24 @@ def batches(model, windows: Windows, *, batch_size: int, workers: int = 0) -> It
         data.close()
 
 
+def sampled_passes(model, samples: int) -> int:
+    """How many of ``samples`` sampled passes ``model`` gets: all with a VAE, none without one."""
+    return samples if model.config.use_vae else 0
+
+
 @torch.no_grad()
 def predict_windows(model, config, windows: Windows, *, horizon: int, samples: int = 0, batch_size: int = 256,
                     seed: int = 0) -> Prediction:
-    """Predict ``horizon`` future steps for every window (``config``: the run's ``TrainConfig``)."""
+    """Predict ``horizon`` future steps for every window (``config``: the run's ``TrainConfig``).
+
+    A model without a VAE draws nothing, so its sampled passes would all equal the deterministic one:
+    it gets none whatever ``samples`` says (``sampled_boxes`` None); see :func:`sampled_passes`."""
     if horizon < 1:
         raise ValueError(f"predict_windows: horizon must be >= 1, got {horizon}")
     if samples < 0:
         raise ValueError(f"predict_windows: samples must be >= 0, got {samples}")
     cfg = model.config
+    samples = sampled_passes(model, samples)
     for name in ("frames", "flow"):
         if getattr(cfg, f"use_{name}") and len(windows):
             require_media(windows.headers.values(), name)

@@ -91,7 +91,7 @@ class StepDecoder(nn.Module):
         self.head = nn.Linear(hidden, out_dim)
 
     def forward(self, feature: torch.Tensor, first: torch.Tensor, horizon: int, step) -> torch.Tensor:
-        h, c = torch.tanh(self.init_h(feature)), self.init_c(feature)
+        h, c = self.initial_state(feature)
         x, outs = first, []
         for _ in range(horizon):
             h, c = self.cell(torch.cat([x, feature], dim=-1) if self.every_step else x, (h, c))
@@ -99,6 +99,35 @@ class StepDecoder(nn.Module):
             outs.append(y)
             x = step(x, y)
         return torch.stack(outs, dim=1)
+
+    def initial_state(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(h, c)``, each (B, hidden), from F (B, D)."""
+        return torch.tanh(self.init_h(feature)), self.init_c(feature)
+
+    def lean(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """What :meth:`lean_step` needs for one batch: the weights ``w`` (in_dim + hidden, 4 hidden) that map
+        ``[x, h]`` to the gates, and their bias ``b`` (4 hidden,) or, with ``every_step``, (B, 4 hidden),
+        F's constant share of the gates folded in. The gate rows are reordered from LSTMCell's
+        (i, f, g, o) to (i, f, o, g), so that one sigmoid covers three gates."""
+        n = self.cell.hidden_size
+        order = torch.cat([torch.arange(0, 2 * n), torch.arange(3 * n, 4 * n), torch.arange(2 * n, 3 * n)])
+        order = order.to(feature.device)
+        w_ih, w_hh = self.cell.weight_ih[order], self.cell.weight_hh[order]
+        b = self.cell.bias_ih[order] + self.cell.bias_hh[order]
+        k = w_ih.shape[1] - (feature.shape[1] if self.every_step else 0)
+        if self.every_step:  # F is the same at every step: its product with the weights is done once
+            b = torch.addmm(b, feature, w_ih[:, k:].t())
+        return torch.cat([w_ih[:, :k], w_hh], dim=1).t(), b
+
+    @staticmethod
+    def lean_step(x: torch.Tensor, h: torch.Tensor, c: torch.Tensor, w: torch.Tensor, b: torch.Tensor):
+        """One LSTMCell step in the fewest kernels: one matmul and six pointwise ops, the same arithmetic as
+        ``self.cell`` up to float rounding. ``x`` (B, in_dim), ``h`` and ``c`` (B, hidden) -> ``(h, c)``."""
+        n = h.shape[1]
+        gates = torch.addmm(b, torch.cat([x, h], dim=1), w)
+        i, f, o = gates[:, : 3 * n].sigmoid().chunk(3, dim=1)
+        c = torch.addcmul(f * c, i, gates[:, 3 * n :].tanh())
+        return o * c.tanh(), c
 
 
 class PTINet(nn.Module):
@@ -214,21 +243,44 @@ class PTINet(nn.Module):
             raise ValueError(f"PTINet: horizon must be >= 1, got {horizon}")
         sample = self.training if sample is None else sample
         feature, last, kl, recon = self.encode(batch, sample=sample, media=media)
-        base = self.base_velocity(batch)
-
-        def next_box(x, out):  # x = [box, vel] normalised; the predicted velocity moves the box
-            vel = out + base
-            return torch.cat([x[:, :4] + vel * self.vel_std, vel], dim=-1)
-
-        vel = self.trajectory_decoder(feature, last, horizon, next_box) + base[:, None]
+        vel, logits = self.decode(feature, last, self.base_velocity(batch), horizon)
         boxes_norm = last[:, None, :4] + torch.cumsum(vel * self.vel_std, dim=1)
-        # The intention decoder starts from "not crossing", never from the observed crossing label: a
-        # vehicle is not told whether someone is crossing. (Earlier versions fed the last observed label:
-        # always 0 on the ptinet protocol's windows, which drop observations containing crossing, but
-        # not on the pie protocol's.)
-        start = feature.new_zeros(len(feature), 1)
-        logits = self.intention_decoder(feature, start, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)
         return {"boxes": boxes_norm * self._scale(batch), "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
+
+    def decode(self, feature: torch.Tensor, last: torch.Tensor, base: torch.Tensor,
+               horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both decoders, stepped together: F (B, D), the last observed ``[box, vel]`` (B, 8) and
+        :meth:`base_velocity` (B, 4) -> velocities (B, horizon, 4) in ``vel_std`` units and crossing
+        logits (B, horizon).
+
+        The trajectory decoder's output plus ``base`` is the velocity that moves its next input box
+        (its input is ``[box + vel * vel_std, vel]``); the intention decoder is fed the sigmoid of its
+        last logit and starts from "not crossing", never from the observed crossing label: a vehicle is
+        not told whether someone is crossing. (Earlier versions fed the last observed label: always 0 on
+        the ptinet protocol's windows, which drop observations containing crossing, but not on the pie
+        protocol's.) This is what :meth:`StepDecoder.forward` computes with those step functions, in
+        fewer kernels a step (:meth:`StepDecoder.lean_step`; the head's bias and ``base`` are added once);
+        ``tests/test_network.py`` compares the two.
+        """
+        traj, intent = self.trajectory_decoder, self.intention_decoder
+        (ht, ct), (hi, ci) = traj.initial_state(feature), intent.initial_state(feature)
+        (wt, bt), (wi, bi) = traj.lean(feature), intent.lean(feature)
+        head_t, bias_t = traj.head.weight.t(), traj.head.bias + base  # the head's output plus base is the velocity
+        head_i, bias_i = intent.head.weight.t(), intent.head.bias
+        x, box = last, last[:, :4]
+        p = feature.new_zeros(feature.shape[0], 1)
+        vels, logits = [], []
+        for _ in range(horizon):
+            ht, ct = traj.lean_step(x, ht, ct, wt, bt)
+            vel = torch.addmm(bias_t, ht, head_t)
+            box = torch.addcmul(box, vel, self.vel_std)
+            x = torch.cat([box, vel], dim=1)
+            hi, ci = intent.lean_step(p, hi, ci, wi, bi)
+            logit = torch.addmm(bias_i, hi, head_i)
+            p = torch.sigmoid(logit)
+            vels.append(vel)
+            logits.append(logit)
+        return torch.stack(vels, dim=1), torch.cat(logits, dim=1)
 
 
 def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str, *, prefixes: tuple[int, ...] = ()) -> torch.Tensor:

@@ -408,3 +408,40 @@ def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(data
         changed.update({g: torch.randn_like(batch[g]) for g in ANNOTATED_GROUPS})
     after = net(changed, horizon=15, sample=False)
     assert torch.equal(before["boxes"], after["boxes"]) and torch.equal(before["cross_logit"], after["cross_logit"])
+
+
+def _reference_decode(net: PTINet, batch: dict, horizon: int) -> dict:
+    """The decoders as they were before :meth:`PTINet.decode`: each :meth:`StepDecoder.forward` (nn.LSTMCell,
+    then the head) with its step function, the velocity added to the box after the head."""
+    feature, last, _, _ = net.encode(batch, sample=False)
+    base = net.base_velocity(batch)
+
+    def next_box(x, out):
+        vel = out + base
+        return torch.cat([x[:, :4] + vel * net.vel_std, vel], dim=-1)
+
+    vel = net.trajectory_decoder(feature, last, horizon, next_box) + base[:, None]
+    boxes_norm = last[:, None, :4] + torch.cumsum(vel * net.vel_std, dim=1)
+    start = feature.new_zeros(feature.shape[0], 1)
+    logits = net.intention_decoder(feature, start, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)
+    return {"boxes": boxes_norm * net._scale(batch), "cross_logit": logits}
+
+
+@pytest.mark.parametrize("switches", [dict(), dict(trajectory_output="residual_cv"), dict(decoder_feature="every_step"),
+                                      dict(trajectory_output="residual_cv", decoder_feature="every_step", use_vae=False)])
+def test_lean_decoders_equal_the_reference_step_loop(switches):
+    """PTINet.decode (fused gates, one sigmoid for three gates) gives the reference loop's boxes and
+    logits within float32 rounding, with random (non-zero) heads so that the fed-back output matters."""
+    torch.manual_seed(0)
+    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, **switches)).eval()
+    with torch.no_grad():
+        for head in (net.trajectory_decoder.head, net.intention_decoder.head):
+            head.weight.normal_(0, 0.3)
+            head.bias.normal_(0, 0.3)
+        net.vel_std.copy_(torch.tensor([0.002, 0.001, 0.002, 0.001]))
+        batch = fake_batch(net.config, b=5)
+        out, ref = net(batch, horizon=45, sample=False), _reference_decode(net, batch, 45)
+    assert (out["boxes"] - ref["boxes"]).abs().max() < 1e-3  # pixels, boxes of ~1000 px after 45 steps
+    assert (out["boxes"] - batch["obs_boxes"][:, -1:]).abs().max() > 1  # the decoder moved the boxes
+    torch.testing.assert_close(out["cross_logit"], ref["cross_logit"], atol=1e-5, rtol=1e-5)
+    assert ref["cross_logit"].std() > 1e-3  # and the intention decoder's steps differ
