@@ -95,6 +95,8 @@ class Method:
     fit: Callable[[Windows], None] = lambda train: None
     needs_train: bool = False
     inputs: str = "observable"  # the input set (model.config.INPUT_SETS) the method needs
+    # The predictions a crossing threshold is chosen on (no sampled passes); None: ``predict``.
+    predict_deterministic: Callable[[Windows], MethodOutput] | None = None
 
 
 @dataclass
@@ -179,11 +181,12 @@ def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, c
     model, config = model_from_checkpoint(ckpt if ckpt is not None else load_checkpoint(path))
     model.to(model_device(device))
 
-    def predict(w: Windows) -> MethodOutput:
+    def predict(w: Windows, samples: int = samples) -> MethodOutput:
         p = predict_windows(model, config, w, horizon=w.spec.horizon, samples=samples, batch_size=batch_size, seed=seed)
         return MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob, sampled_boxes=p.sampled_boxes)
 
-    return Method(f"ptinet[{Path(path).stem}]", "checkpoint", predict, inputs=model.config.input_set)
+    return Method(f"ptinet[{Path(path).stem}]", "checkpoint", predict, inputs=model.config.input_set,
+                  predict_deterministic=lambda w: predict(w, samples=0))
 
 
 def score(method: Method, out: MethodOutput, windows: Windows, ws: WindowSet, *, samples: int, threshold: float) -> list[dict]:
@@ -234,6 +237,9 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
         notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
     method = checkpoint_method(path, samples=config.samples, batch_size=config.batch_size, seed=config.seed,
                                ckpt=loaded, device=config.device)
+    if config.samples and not loaded["config"].get("model", {}).get("use_vae", True):
+        notes.append(f"{method.name} has no VAE: its {config.samples} sampled passes would all equal the deterministic "
+                     "one, so none was drawn (no best-of-K rows)")
     return about, method
 
 
@@ -264,13 +270,20 @@ def _window_set_summary(ws: WindowSet, per_split: dict[str, Windows]) -> dict:
 
 def _threshold(method: Method, out: MethodOutput, ws: WindowSet, val: Windows, config: EvaluateConfig,
                notes: list[str]) -> float | None:
-    """The configured threshold, or (None configured) the method's best per-step F1 threshold on val."""
+    """The configured threshold, or (None configured) the method's best per-step F1 threshold on val.
+
+    ``out`` is the method's output on the evaluated split: when that split is val it is reused, else
+    val is predicted once, without sampled passes (a threshold reads crossing probabilities only)."""
     if config.threshold is not None or not ws.intention or out.crossing_prob is None:
         return config.threshold
     if not len(val):
         notes.append(f"{ws.label}: {method.name}: no val window to choose a threshold on; 0.5 used")
         return 0.5
-    return M.f1_threshold(val.future_crossing, method.predict(val).crossing_prob)
+    if config.split == "val":
+        prob = out.crossing_prob
+    else:
+        prob = (method.predict_deterministic or method.predict)(val).crossing_prob
+    return M.f1_threshold(val.future_crossing, prob)
 
 
 def _score_methods(methods: list[Method], ws: WindowSet, per_split: dict[str, Windows], config: EvaluateConfig,

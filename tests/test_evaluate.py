@@ -258,3 +258,46 @@ def test_reports_hold_no_absolute_paths(tmp_path, monkeypatch):
     assert portable_path(tmp_path / "work" / "runs" / "best.pt") == "runs/best.pt"
     assert portable_path("runs") == "runs"
     assert portable_path(tmp_path / "elsewhere" / "shards") == "shards"  # outside: the name; the hashes say the rest
+
+
+@pytest.mark.parametrize("split", ["test", "val"])
+def test_each_split_is_predicted_once_per_window_set(shards, split):
+    """With a threshold chosen on val: the evaluated split's predictions (sampled passes and all) once,
+    val's once and without sampled passes; evaluating val itself reuses its predictions."""
+    calls = []
+
+    def predict(w):
+        calls.append(("predict", w.index_hash()))
+        return MethodOutput(crossing_prob=np.where(w.future_crossing == 1, 0.3, 0.1))
+
+    def deterministic(w):
+        calls.append(("deterministic", w.index_hash()))
+        return MethodOutput(crossing_prob=np.where(w.future_crossing == 1, 0.3, 0.1))
+
+    result = run_evaluate(EvaluateConfig(shards=shards, split=split, baselines=("stationary",), threshold=None),
+                          extra_methods=[Method("fake", "checkpoint", predict, predict_deterministic=deterministic)])
+    for ws in result.window_sets:
+        hashes = ws["index_hash"]
+        assert calls.count(("predict", hashes[split])) == 1
+        assert calls.count(("deterministic", hashes["val"])) == (1 if split == "test" else 0)
+    assert len(calls) == len(result.window_sets) * (2 if split == "test" else 1)
+
+
+def test_a_checkpoint_without_vae_gets_no_sampled_pass_and_the_report_says_so(tmp_path):
+    import torch
+
+    from model.config import ModelConfig, TrainConfig
+    from model.train import run_train
+    from model_shards import make_shards
+
+    torch.set_num_threads(1)
+    make_shards(tmp_path / "shards", tracks=4, length=80)
+    tiny = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4, use_vae=False)
+    ckpt = run_train(TrainConfig(shards=str(tmp_path / "shards"), out=str(tmp_path / "run"), epochs=1, threads=1,
+                                 progress=False, model=tiny)).best
+    result = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", split="val", checkpoint=ckpt, samples=4,
+                                         baselines=("constant_velocity",)))
+    decodings = {r["decoding"] for r in result.results if r["source"] == "checkpoint"}
+    assert decodings == {"deterministic"}
+    assert any("ptinet[best] has no VAE: its 4 sampled passes would all equal the deterministic one" in n
+               for n in result.notes)

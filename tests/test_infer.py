@@ -111,3 +111,14 @@ def test_frame_and_flow_features_are_computed_once_per_batch(tmp_path):
     with torch.no_grad():
         ref = model.eval()(batch, horizon=15, sample=False)["boxes"].double().numpy()
     np.testing.assert_allclose(pred.boxes, ref, rtol=1e-6, atol=1e-4)
+
+
+def test_a_model_without_vae_gets_no_sampled_pass(setup):
+    """Its passes would all equal the deterministic one: none is drawn, whatever ``samples`` says."""
+    _, config, windows = setup
+    torch.manual_seed(0)
+    plain = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_vae=False))
+    plain.fit_normalisation(windows)
+    pred = predict_windows(plain, config, windows, horizon=12, samples=5)
+    assert pred.sampled_boxes is None
+    np.testing.assert_array_equal(pred.boxes, predict_windows(plain, config, windows, horizon=12).boxes)
