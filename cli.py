@@ -474,8 +474,11 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
 @click.argument("shards", nargs=-1, required=True, type=click.Path(exists=True))
 @click.option("--out", required=True, type=click.Path(dir_okay=False),
               help="Output file: .h5 (datasets) or .jsonl (one JSON object per window).")
+@click.option("--cut", type=click.Choice(["protocol", "training"]), default="protocol", show_default=True,
+              help="Which windows: the checkpoint's protocol's, as `ptinet evaluate` cuts them (ptinet: no window "
+                   "already crossing during its observation), or as its training windows were cut.")
 @click.option("--stride", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Frames between window starts (0: the checkpoint's observation length).")
+              help="Frames between window starts (0: the --cut's own stride).")
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default=None,
               help="Only windows of this split [default: every window].")
 @click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
@@ -487,7 +490,7 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
 @click.option("--skip-bad", is_flag=True,
               help="With --windows: report each bad row (line and reason) on stderr and predict the good rows, "
                    "instead of stopping at the first bad row.")
-def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size, device, windows_file, skip_bad):
+def predict_cmd(checkpoint, shards, out, cut, stride, split, split_scheme, batch_size, device, windows_file, skip_bad):
     """Predicted boxes (original pixels) and crossing probabilities for every window of SHARDS
     (folders or shard files), keyed by clip, pedestrian id and frame numbers.
 
@@ -518,7 +521,7 @@ def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size
         result = run_predict(PredictConfig(checkpoint=Path(checkpoint), shards=tuple(map(Path, shards)), out=Path(out),
                                            stride=stride, split=split, split_scheme=split_scheme, batch_size=batch_size,
                                            device=device, windows=Path(windows_file) if windows_file else None,
-                                           skip_bad=skip_bad))
+                                           skip_bad=skip_bad, cut=cut))
     except ValueError as e:
         fail(str(e))
     for b in result.skipped:

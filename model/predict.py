@@ -1,7 +1,13 @@
 """The predict stage: a checkpoint's boxes and crossing probabilities for every window, to a file.
 
-Windows are cut as the checkpoint was trained (its ``obs_len`` and horizon;
-stride ``obs_len`` unless given). Each window is keyed by clip, pedestrian id
+Windows observe the checkpoint's ``obs_len`` frames and predict its horizon.
+Which windows: by default (``cut="protocol"``) those of the protocol the
+checkpoint was trained for, cut as ``ptinet evaluate`` cuts them (its stride,
+pedestrians, minimum track length, and, for ``ptinet``, no window whose
+observation already contains crossing); ``cut="training"`` (``--cut
+training``) cuts them as the checkpoint's training windows were (its
+``train_stride``, ``drop_crossing_in_obs`` and ``train_all_pedestrians``).
+``stride`` overrides either's stride. Each window is keyed by clip, pedestrian id
 and frame numbers: ``obs_first_frame`` (first observed), ``current_frame``
 (last observed) and ``first_future_frame``; the prediction covers frames
 ``first_future_frame .. first_future_frame + horizon - 1``. Boxes are
@@ -48,18 +54,22 @@ from pipeline.schema import list_shards
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
 
 from .checkpoint import load_checkpoint, model_from_checkpoint
+from .config import TrainConfig
 from .evaluate import MethodOutput, portable_path
 from .infer import predict_windows
+from .protocols import get_protocol
 from .windows import WindowColumns, WindowSpec, Windows, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")
 WINDOW_KEYS = ("clip", "ped_id", "current_frame")  # the keys of a --windows row, all required, no others
+CUTS = ("protocol", "training")  # which windows `ptinet predict` cuts (the module docstring)
 
 
 @dataclass(frozen=True)
 class PredictConfig:
-    """``shards``: folders of shards and/or shard files. ``stride`` 0 means the checkpoint's ``obs_len``.
+    """``shards``: folders of shards and/or shard files. ``stride`` 0 means the cut's own.
     ``split`` None predicts every window; else only those in ``split`` of ``split_scheme``.
+    ``cut``: which windows (:data:`CUTS`, see the module docstring).
     ``windows``: a .jsonl list of windows to predict instead (see the module docstring; neither
     ``stride`` nor ``split`` with it); ``skip_bad`` leaves its bad rows out instead of stopping."""
 
@@ -73,9 +83,12 @@ class PredictConfig:
     device: str = "cpu"
     windows: Path | None = None
     skip_bad: bool = False
+    cut: str = "protocol"
 
     def __post_init__(self):
         resolve_device(self.device)
+        if self.cut not in CUTS:
+            raise ValueError(f"cut must be one of {CUTS}, got {self.cut!r}")
         if Path(self.out).suffix.lower() not in SUFFIXES:
             raise ValueError(f"--out must end in {' or '.join(SUFFIXES)}, got {self.out}")
         if self.stride < 0:
@@ -84,8 +97,8 @@ class PredictConfig:
             raise ValueError("no shards given")
         if self.windows is None and self.skip_bad:
             raise ValueError("--skip-bad applies to the rows of --windows only")
-        if self.windows is not None and (self.stride or self.split is not None):
-            raise ValueError("--windows names its windows itself: give neither --stride nor --split with it")
+        if self.windows is not None and (self.stride or self.split is not None or self.cut != "protocol"):
+            raise ValueError("--windows names its windows itself: give neither --stride nor --split with it, nor --cut training")
 
 
 @dataclass
@@ -252,6 +265,22 @@ def write_predictions(path: Path, windows: Windows, out: MethodOutput, *, meta: 
                     fh.write(json.dumps(row) + "\n")
 
 
+def window_spec(train_config: TrainConfig, horizon: int, *, cut: str, stride: int = 0) -> WindowSpec:
+    """The windows ``ptinet predict`` cuts for a checkpoint of ``train_config``: its ``obs_len`` and
+    ``horizon``, the rest from its protocol (``cut="protocol"``, as :func:`model.protocols.window_sets`)
+    or its training windows (``"training"``); ``stride`` > 0 overrides the stride."""
+    if cut == "protocol":
+        p = get_protocol(train_config.protocol)
+        return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or p.stride,
+                          min_track_len=p.min_track_len, drop_crossing_in_obs=p.drop_crossing_in_obs,
+                          behavioural_only=p.behavioural_only)
+    if cut == "training":
+        return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or train_config.train_stride,
+                          drop_crossing_in_obs=train_config.drop_crossing_in_obs,
+                          behavioural_only=not train_config.train_all_pedestrians)
+    raise ValueError(f"cut must be one of {CUTS}, got {cut!r}")
+
+
 def run_predict(config: PredictConfig) -> PredictResult:
     """Predict every selected window with the checkpoint and write the file."""
     shards = collect_shards(config.shards)
@@ -261,8 +290,7 @@ def run_predict(config: PredictConfig) -> PredictResult:
     index = index_shards(shards)
     fps = index.fps()
     horizon = int(ckpt.get("horizon") or horizon_frames(train_config.horizon_s, fps))
-    spec = WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=config.stride or train_config.obs_len,
-                      drop_crossing_in_obs=train_config.drop_crossing_in_obs)
+    spec = window_spec(train_config, horizon, cut=config.cut, stride=config.stride)
     skipped: list[BadRow] = []
     if config.windows is None:
         windows = cut_windows(read_tracks(index), spec, scheme=config.split_scheme if config.split else None,
@@ -272,11 +300,13 @@ def run_predict(config: PredictConfig) -> PredictResult:
     p = predict_windows(model, train_config, windows, horizon=horizon, batch_size=config.batch_size)
     out = MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob)
     meta = {"checkpoint": portable_path(config.checkpoint), "checkpoint_sha256": sha256_file(Path(config.checkpoint)),
-            "obs_len": spec.obs_len, "horizon": horizon, "fps": fps, "stride": spec.stride,
+            "obs_len": spec.obs_len, "horizon": horizon, "fps": fps, "stride": spec.stride, "cut": config.cut,
+            "drop_crossing_in_obs": spec.drop_crossing_in_obs, "behavioural_only": spec.behavioural_only,
             "units": "boxes [x1, y1, x2, y2] in original-image pixels; crossing_prob per future step"}
     if config.windows is not None:
         meta.update(windows_file=portable_path(config.windows), skipped_rows=len(skipped))
-        del meta["stride"]
+        for k in ("stride", "cut", "drop_crossing_in_obs", "behavioural_only"):
+            del meta[k]
     write_predictions(config.out, windows, out, meta=meta)
     return PredictResult(out=Path(config.out), windows=len(windows), obs_len=spec.obs_len, horizon=horizon,
                          skipped=skipped)

@@ -239,3 +239,36 @@ def test_windows_on_the_command_line(trained, tmp_path):
     assert alone.exit_code == 2 and "--skip-bad applies to the rows of --windows only" in alone.output
     helptext = CliRunner().invoke(main, ["predict", "--help"]).output
     assert '"current_frame"' in helptext and "--skip-bad" in helptext and "--windows" in helptext
+
+
+def test_the_default_windows_are_the_protocols_and_the_training_cut_is_asked_for(tmp_path):
+    """A checkpoint trained on windows already crossing during their observation (--keep-crossing-in-obs):
+    `ptinet predict` still cuts the ptinet protocol's windows, which drop those, unless --cut training."""
+    from click.testing import CliRunner
+
+    from cli import main
+
+    torch.set_num_threads(1)
+    make_shards(tmp_path / "shards", tracks=3, length=80)  # crossing from frame 48 of each track
+    ckpt = run_train(TrainConfig(shards=str(tmp_path / "shards"), out=str(tmp_path / "run"), epochs=1, threads=1,
+                                 progress=False, model=TINY, horizon_s=0.5, drop_crossing_in_obs=False,
+                                 train_stride=4)).best
+    assert load_checkpoint(ckpt)["config"]["drop_crossing_in_obs"] is False
+    shards = list_shards(tmp_path / "shards")
+    protocol = load_windows(shards, WindowSpec(obs_len=16, horizon=15, stride=16))
+    kept = load_windows(shards, WindowSpec(obs_len=16, horizon=15, stride=16, drop_crossing_in_obs=False))
+    assert protocol.dropped_crossing_in_obs == 3 and len(kept) == len(protocol) + 3
+    runner = CliRunner()
+    for args, expected in (([], protocol), (["--cut", "training", "--stride", "16"], kept)):
+        out = tmp_path / f"p{len(args)}.h5"
+        res = runner.invoke(main, ["predict", str(ckpt), str(tmp_path / "shards"), "--out", str(out), *args])
+        assert res.exit_code == 0, res.output
+        with h5py.File(out) as f:
+            got = sorted(zip([c.decode() for c in f["clip"][()]], f["obs_first_frame"][()].tolist()))
+            assert got == sorted(zip(expected.clip, expected.first_frame.tolist()))
+            assert f.attrs["cut"] == (args[1] if args else "protocol")
+    training = run_predict(PredictConfig(checkpoint=ckpt, shards=(tmp_path / "shards",), out=tmp_path / "t.h5",
+                                         cut="training"))
+    assert training.windows > len(kept)  # the training stride (4), not the protocol's 16
+    with pytest.raises(ValueError, match="cut must be one of"):
+        PredictConfig(checkpoint=ckpt, shards=(tmp_path,), out=tmp_path / "p.h5", cut="all")
