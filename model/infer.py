@@ -17,6 +17,13 @@ import torch
 from .dataset import WindowDataset, require_media, window_loader
 from .windows import Windows
 
+# Fewest rows a forward pass runs on the CPU. With fewer, the BLAS and oneDNN take other kernels whose
+# float32 rounding differs in the last bits (up to ~1e-4 px after 45 steps on this project's machines);
+# from 6 rows on, a window's output was the same bits whatever else its batch held. So a smaller batch
+# is padded (its last row repeated) and the extra rows are dropped: predict_windows and the online
+# predictor (model/online.py) then agree on a window exactly, however they batch it.
+MIN_ROWS = 8
+
 # Windows per forward pass when the model reads frames or flow: 16 frames of 240x420 through a
 # ResNet-50 take ~1 GB of activations per window even without gradients; results do not depend on it.
 MEDIA_BATCH = 4
@@ -65,6 +72,15 @@ def batches(model, windows: Windows, *, batch_size: int, workers: int = 0) -> It
         data.close()
 
 
+def padded(batch: dict, rows: int = MIN_ROWS) -> tuple[dict, int]:
+    """``batch`` with at least ``rows`` rows (its last row repeated; see :data:`MIN_ROWS`), and how many
+    rows it had: outputs ``[:n]`` are the batch's own."""
+    n = len(batch["obs_boxes"])
+    if n >= rows or n == 0:
+        return batch, n
+    return {k: torch.cat([v, v[-1:].expand(rows - n, *v.shape[1:])]) for k, v in batch.items()}, n
+
+
 def sampled_passes(model, samples: int) -> int:
     """How many of ``samples`` sampled passes ``model`` gets: all with a VAE, none without one."""
     return samples if model.config.use_vae else 0
@@ -100,12 +116,14 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
         with torch.random.fork_rng(devices=devices):
             torch.manual_seed(seed)
             for idx, batch in batches(model, windows, batch_size=batch_size, workers=getattr(config, "workers", 0)):
+                batch, rows = padded(batch)
                 media = model.media_features(batch)  # frames/flow features: once per batch, not once per sample
                 out = model(batch, horizon=horizon, sample=False, media=media)
-                boxes[idx] = out["boxes"].double().cpu().numpy()
-                prob[idx] = torch.sigmoid(out["cross_logit"]).double().cpu().numpy()
+                boxes[idx] = out["boxes"][:rows].double().cpu().numpy()
+                prob[idx] = torch.sigmoid(out["cross_logit"][:rows]).double().cpu().numpy()
                 for k in range(samples):
-                    sampled[k, idx] = model(batch, horizon=horizon, sample=True, media=media)["boxes"].double().cpu().numpy()
+                    sampled[k, idx] = model(batch, horizon=horizon, sample=True,
+                                            media=media)["boxes"][:rows].double().cpu().numpy()
     finally:
         model.train(was_training)
     return Prediction(boxes, prob, sampled)

@@ -133,7 +133,7 @@ class StepDecoder(nn.Module):
 class PTINet(nn.Module):
     """The multi-task model. ``forward(batch, horizon=n)`` returns
 
-    ``boxes`` (B, n, 4) pixels, ``boxes_norm`` (B, n, 4) image-normalised,
+    ``boxes`` (B, n, 4) float64 pixels, ``boxes_norm`` (B, n, 4) image-normalised,
     ``cross_logit`` (B, n), ``kl`` (B,) and ``recon`` (B,) (sums over the VAE
     blocks; zeros without VAE).
 
@@ -244,8 +244,13 @@ class PTINet(nn.Module):
         sample = self.training if sample is None else sample
         feature, last, kl, recon = self.encode(batch, sample=sample, media=media)
         vel, logits = self.decode(feature, last, self.base_velocity(batch), horizon)
-        boxes_norm = last[:, None, :4] + torch.cumsum(vel * self.vel_std, dim=1)
-        return {"boxes": boxes_norm * self._scale(batch), "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
+        steps = torch.cumsum(vel * self.vel_std, dim=1)
+        boxes_norm = last[:, None, :4] + steps
+        # Pixels in float64, from the last observed pixel box: a float32 coordinate near 1920 px has a step of
+        # 1.2e-4 px, more than the float noise between two batchings of the same window.
+        scale = self._scale(batch).double()
+        boxes = batch["obs_boxes"][:, -1:].double() + steps.double() * scale
+        return {"boxes": boxes, "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
 
     def decode(self, feature: torch.Tensor, last: torch.Tensor, base: torch.Tensor,
                horizon: int) -> tuple[torch.Tensor, torch.Tensor]:

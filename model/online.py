@@ -1,0 +1,291 @@
+"""A streaming predictor: one frame's tracked boxes in, every ready track's future boxes and crossing
+probabilities out.
+
+``Predictor.from_checkpoint(path, device="cpu")`` loads a checkpoint; ``update(frame, tracks, ego=...,
+context=...)`` takes one camera frame:
+
+* ``frame``: the frame number (an integer, strictly increasing from one update to the next; numbers
+  may skip, see the gap rule).
+* ``tracks``: ``{track_id: [x1, y1, x2, y2]}`` in original-image pixels (``image_size``, by default
+  the dataset's of the checkpoint), for the tracks seen in this frame. Ids are any hashable values
+  (the tracker's own); an id may be reused once its track has been dropped.
+* ``ego``: the frame's raw codes of the ego group, in the manifest's column order, when the model reads
+  ego (JAAD: the vehicle's action code; PIE: the OBD values); -1 or NaN is unknown.
+* ``context``: ``{track_id: {group: codes}}`` for the annotated input set: ``behaviour``, ``scene``
+  (and ``appearance`` where the model reads it) per frame, ``attributes`` (static; the last given is
+  used), each as the manifest's raw codes (categorical: an integer code of its vocabulary or -1 /
+  NaN unknown; numeric: a number or NaN). Every group the model reads is required for every track.
+
+It returns ``{track_id: TrackPrediction}`` for each track of ``tracks`` that now has ``obs_len``
+frames of history: ``boxes`` (horizon, 4) float64 pixels for frames ``frame + 1 ..``, and
+``crossing_prob`` (horizon,) float64, exactly what ``ptinet predict`` gives for the window that
+observes the same frames (the window whose ``current_frame`` is ``frame``).
+
+**The gap rule.** A track's history is its last ``obs_len`` frames, which must be consecutive frame
+numbers, as a window's observation in the shards is. A track seen at frame ``f`` and next at ``f + 1 +
+k`` has missed ``k`` frames: with ``k <= max_gap`` the missed frames are filled in (boxes linearly
+interpolated between the two seen ones, per-frame context and ego held from frame ``f``) and the
+track goes on; with ``k > max_gap`` its history restarts at the new frame. A track not seen for more
+than ``max_gap`` frames is dropped from the state at the first update that shows it (it could not go
+on), so the state holds only tracks seen in the last ``max_gap + 1`` frames; an id seen again after
+that is a new track. ``max_gap = 0`` (the default) is the shards' rule (a gap ends a segment), and
+what the equivalence with ``ptinet predict`` holds for.
+
+**Bad input** (a box that is not 4 finite numbers, x2 <= x1 or y2 <= y1, a frame number that does not
+increase, a missing or wrong-length context or ego field, a code outside its vocabulary, context for
+a track with no box) is an :class:`UpdateError` naming the track and the field; the predictor's state
+is unchanged by a rejected update (everything is checked before anything is stored).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import data_manifest
+from pipeline.device import model_device
+
+from .checkpoint import load_checkpoint, model_from_checkpoint
+from .config import SEQUENCE_GROUPS, TrainConfig
+from .infer import padded
+from .windows import horizon_frames
+
+PER_FRAME = tuple(g for g in SEQUENCE_GROUPS if g != "ego")  # per track and frame; ego is per frame
+
+
+class UpdateError(ValueError):
+    """A rejected update; the message names the frame, the track (if any) and the field."""
+
+
+@dataclass
+class TrackPrediction:
+    """``boxes`` (horizon, 4) float64 pixels of frames ``frame + 1 .. frame + horizon``;
+    ``crossing_prob`` (horizon,) float64."""
+
+    frame: int
+    boxes: np.ndarray
+    crossing_prob: np.ndarray
+
+
+class _Track:
+    """One track's last ``obs_len`` frames: boxes (m, 4) and each per-frame group (m, C) float32, as a
+    shard stores them; ``length`` of them are filled (the newest last)."""
+
+    def __init__(self, m: int, widths: dict[str, int]):
+        self.boxes = np.zeros((m, 4), np.float32)
+        self.groups = {g: np.zeros((m, c), np.float32) for g, c in widths.items()}
+        self.attributes: np.ndarray | None = None
+        self.length = 0
+        self.last_frame = -1
+
+    def push(self, box: np.ndarray, codes: dict[str, np.ndarray]) -> None:
+        self.boxes[:-1] = self.boxes[1:]
+        self.boxes[-1] = box
+        for g, a in self.groups.items():
+            a[:-1] = a[1:]
+            a[-1] = codes[g]
+        self.length = min(self.length + 1, len(self.boxes))
+
+
+def _columns(config, group: str) -> tuple[int, ...]:
+    return tuple(getattr(config, f"{group}_columns"))
+
+
+def check_codes(values, columns: tuple[int, ...], *, where: str) -> np.ndarray:
+    """``values`` (one frame's raw codes of a group whose columns are ``columns``: vocabulary size, 0
+    numeric) as float32 (C,); :class:`UpdateError` naming ``where`` and the column when one is bad."""
+    try:
+        a = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise UpdateError(f"{where}: expected {len(columns)} numbers, got {values!r}") from None
+    if a.shape != (len(columns),):
+        raise UpdateError(f"{where}: expected {len(columns)} values, got shape {a.shape}")
+    for j, w in enumerate(columns):
+        v = a[j]
+        if math.isnan(v) or not w:
+            if math.isinf(v):
+                raise UpdateError(f"{where}[{j}]: expected a finite number or NaN (unknown), got {v}")
+            continue
+        if v != int(v) or not -1 <= v < w:
+            raise UpdateError(f"{where}[{j}]: unknown code {v:g}; expected an integer in [0, {w}) or -1 (unknown)")
+    return a.astype(np.float32)
+
+
+def check_box(box, *, where: str) -> np.ndarray:
+    """``[x1, y1, x2, y2]`` as float32 (4,), or :class:`UpdateError` naming ``where``."""
+    try:
+        a = np.asarray(box, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise UpdateError(f"{where}: expected [x1, y1, x2, y2] numbers, got {box!r}") from None
+    if a.shape != (4,):
+        raise UpdateError(f"{where}: expected [x1, y1, x2, y2] (4 values), got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise UpdateError(f"{where}: expected finite numbers, got {a.tolist()}")
+    if a[2] <= a[0] or a[3] <= a[1]:
+        raise UpdateError(f"{where}: expected x2 > x1 and y2 > y1, got {a.tolist()}")
+    return a.astype(np.float32)
+
+
+class Predictor:
+    """Streaming PTINet over tracked boxes (see the module docstring for the input and the gap rule).
+
+    ``forward(batch) -> (boxes (B, horizon, 4) px, crossing_prob (B, horizon))`` runs the network on
+    a batch of windows (``obs_boxes``, ``image_size`` and the groups the model reads, as
+    :func:`model.infer.array_batch` holds them); by default the eager model,
+    or e.g. :func:`model.export.load_exported`'s module for an exported one.
+    """
+
+    def __init__(self, *, model, config: TrainConfig, horizon: int, image_size: tuple[int, int], max_gap: int = 0,
+                 forward: Callable[[dict], tuple[torch.Tensor, torch.Tensor]] | None = None):
+        if max_gap < 0:
+            raise ValueError(f"Predictor: max_gap must be >= 0, got {max_gap}")
+        if horizon < 1:
+            raise ValueError(f"Predictor: horizon must be >= 1, got {horizon}")
+        self.model, self.config, self.horizon, self.max_gap = model.eval(), config, horizon, max_gap
+        self.obs_len = config.obs_len
+        self.image_size = np.asarray(image_size, np.float32)
+        mc = model.config
+        self.groups = {g: _columns(mc, g) for g in PER_FRAME if mc.active(g)}
+        self.ego = _columns(mc, "ego") if mc.active("ego") else None
+        self.attributes = _columns(mc, "attributes") if mc.active("attributes") else None
+        # The per-frame arrays a track keeps: the groups the model reads (it never looks at the others).
+        self._widths = {g: len(c) for g, c in self.groups.items()}
+        if self.ego is not None:
+            self._widths["ego"] = len(self.ego)
+        self.forward = forward or self._eager
+        self.device = next(model.parameters()).device
+        self.tracks: dict = {}
+        self.frame: int | None = None
+        self._ego_last: np.ndarray | None = None
+
+    @classmethod
+    def from_checkpoint(cls, path: Path, *, device: str = "cpu", image_size: tuple[int, int] | None = None,
+                        max_gap: int = 0, horizon: int | None = None) -> "Predictor":
+        """The checkpoint's model on ``device`` (subnormal floats flushed, see
+        :func:`pipeline.device.model_device`); ``image_size`` (width, height) and ``horizon`` (frames)
+        default to the checkpoint's dataset's and its training horizon."""
+        ckpt = load_checkpoint(Path(path))
+        model, config = model_from_checkpoint(ckpt)
+        model.to(model_device(device))
+        manifest = data_manifest.load(ckpt.get("dataset") or "jaad")
+        if horizon is None:
+            horizon = int(ckpt.get("horizon") or horizon_frames(config.horizon_s, manifest.fps))
+        return cls(model=model, config=config, horizon=horizon, max_gap=max_gap,
+                   image_size=tuple(image_size or manifest.image_size))
+
+    @torch.no_grad()
+    def _eager(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.model(batch, horizon=self.horizon, sample=False)
+        return out["boxes"], torch.sigmoid(out["cross_logit"])
+
+    @property
+    def needs(self) -> dict[str, int]:
+        """The input fields an update must carry beyond the boxes, with their widths: ``ego`` per
+        frame, and per track each context group the model reads."""
+        out = {"ego": len(self.ego)} if self.ego is not None else {}
+        out.update({g: len(c) for g, c in self.groups.items()})
+        if self.attributes is not None:
+            out["attributes"] = len(self.attributes)
+        return out
+
+    def _checked(self, frame, tracks, ego, context):
+        """Every value of one update, checked and converted; nothing is stored here."""
+        if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
+            raise UpdateError(f"frame: expected an integer frame number, got {frame!r}")
+        frame = int(frame)
+        if self.frame is not None and frame <= self.frame:
+            raise UpdateError(f"frame {frame}: frame numbers must increase; the last update was frame {self.frame}")
+        if not isinstance(tracks, Mapping):
+            raise UpdateError(f"frame {frame}: tracks: expected {{track_id: [x1, y1, x2, y2]}}, got {type(tracks).__name__}")
+        context = {} if context is None else context
+        if not isinstance(context, Mapping):
+            raise UpdateError(f"frame {frame}: context: expected {{track_id: {{group: codes}}}}, got {type(context).__name__}")
+        stray = [t for t in context if t not in tracks]
+        if stray:
+            raise UpdateError(f"frame {frame}: track {stray[0]!r}: context given for a track with no box in this frame")
+        ego_codes = None
+        if self.ego is not None:
+            if ego is None:
+                raise UpdateError(f"frame {frame}: ego: the model reads the ego group ({len(self.ego)} values a frame); "
+                                  "none given")
+            ego_codes = check_codes(ego, self.ego, where=f"frame {frame}: ego")
+        elif ego is not None:
+            raise UpdateError(f"frame {frame}: ego: this model does not read the ego group; give none")
+        rows = {}
+        for tid, box in tracks.items():
+            where = f"frame {frame}: track {tid!r}"
+            b = check_box(box, where=f"{where}: box")
+            ctx = context.get(tid, {})
+            if not isinstance(ctx, Mapping):
+                raise UpdateError(f"{where}: context: expected {{group: codes}}, got {type(ctx).__name__}")
+            wanted = set(self.groups) | ({"attributes"} if self.attributes is not None else set())
+            other = sorted(set(ctx) - wanted)
+            if other:
+                raise UpdateError(f"{where}: context: {other[0]!r} is not a group this model reads "
+                                  f"(it reads {sorted(wanted) or 'none'})")
+            codes = {}
+            for g, cols in self.groups.items():
+                if g not in ctx:
+                    raise UpdateError(f"{where}: {g}: missing; the model reads it ({len(cols)} values a frame)")
+                codes[g] = check_codes(ctx[g], cols, where=f"{where}: {g}")
+            attrs = None
+            if self.attributes is not None:
+                if "attributes" in ctx:
+                    attrs = check_codes(ctx["attributes"], self.attributes, where=f"{where}: attributes")
+                elif tid not in self.tracks or self._restarts(self.tracks[tid], frame):
+                    raise UpdateError(f"{where}: attributes: missing for a new track; the model reads them "
+                                      f"({len(self.attributes)} values)")
+            rows[tid] = (b, codes, attrs)
+        return frame, rows, ego_codes
+
+    def _restarts(self, track: _Track, frame: int) -> bool:
+        return frame - track.last_frame - 1 > self.max_gap
+
+    def update(self, frame: int, tracks: Mapping, *, ego: Sequence | None = None,
+               context: Mapping | None = None) -> dict:
+        """Take one frame (see the module docstring); returns ``{track_id: TrackPrediction}`` for every
+        track of ``tracks`` with ``obs_len`` frames of history."""
+        frame, rows, ego_codes = self._checked(frame, tracks, ego, context)
+        self.frame = frame
+        for tid in [t for t, tr in self.tracks.items() if frame - tr.last_frame - 1 > self.max_gap]:
+            del self.tracks[tid]  # it missed more than max_gap frames: it cannot go on
+        ready = []
+        for tid, (box, codes, attrs) in rows.items():
+            track = self.tracks.get(tid)
+            if track is None:
+                track = self.tracks[tid] = _Track(self.obs_len, self._widths)
+            if ego_codes is not None:
+                codes = {**codes, "ego": ego_codes}
+            missed = frame - track.last_frame - 1 if track.length else 0
+            if missed:  # within max_gap (a longer gap was dropped above): fill the missed frames in
+                last_box, held = track.boxes[-1].copy(), {g: a[-1].copy() for g, a in track.groups.items()}
+                for k in range(1, missed + 1):
+                    track.push(last_box + (box - last_box) * np.float32(k / (missed + 1)), held)
+            track.push(box, codes)
+            track.last_frame = frame
+            if attrs is not None:
+                track.attributes = attrs
+            if track.length == self.obs_len:
+                ready.append(tid)
+        return self._predict(frame, ready)
+
+    def _predict(self, frame: int, ready: list) -> dict:
+        if not ready:
+            return {}
+        tracks = [self.tracks[t] for t in ready]
+        batch = {
+            "obs_boxes": np.stack([t.boxes for t in tracks]),
+            "image_size": np.broadcast_to(self.image_size, (len(tracks), 2)).copy(),
+            **{g: np.stack([t.groups[g] for t in tracks]) for g in self._widths},
+        }
+        if self.attributes is not None:
+            batch["attributes"] = np.stack([t.attributes for t in tracks])
+        batch, rows = padded({k: torch.from_numpy(v).to(self.device) for k, v in batch.items()})
+        boxes, prob = self.forward(batch)
+        boxes, prob = boxes[:rows].double().cpu().numpy(), prob[:rows].double().cpu().numpy()
+        return {t: TrackPrediction(frame, boxes[i], prob[i]) for i, t in enumerate(ready)}
+

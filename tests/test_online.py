@@ -1,0 +1,168 @@
+"""model.online.Predictor: the gap rule, bounded state, rejected updates, and equivalence with
+`ptinet predict` on a real JAAD test clip replayed frame by frame."""
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from model.online import Predictor, UpdateError
+
+REPO = Path(__file__).resolve().parents[1]
+ANNOTATED = REPO / "results" / "jaad" / "best_default.pt"  # behaviour, scene, attributes, ego; obs 16, 45 frames
+OBSERVABLE = REPO / "results" / "jaad" / "benchmarks" / "best_pie_observable_s0.pt"  # boxes and ego; obs 15
+CLIP = "video_0071"  # JAAD default test split: frames 0-329, 7 segments; pedestrian 0_71_367's breaks at 14-111
+
+
+@pytest.fixture(scope="module")
+def clip_shards(jaad_root, tmp_path_factory):
+    """Annotation-only shards of one real JAAD test clip, bystanders included."""
+    from pipeline.extract import ExtractConfig, run_extract
+
+    out = tmp_path_factory.mktemp("online") / "shards"
+    result = run_extract(ExtractConfig(dataset="jaad", root=jaad_root, out=out, clips=(CLIP,), all_pedestrians=True,
+                                       frames=False, verbose=False))
+    assert result.ok
+    return out
+
+
+def replay(predictor: Predictor, shards: Path, until: int | None = None) -> dict:
+    """Every frame of the clip (before ``until``) through ``predictor``: each segment's box, context and
+    ego at that frame, keyed by pedestrian id. Returns {(ped_id, frame): TrackPrediction}."""
+    from pipeline.shard_index import index_shards, read_tracks
+
+    tracks = read_tracks(index_shards(shards))
+    frames = sorted({int(f) for t in tracks for f in t.segment.frames if until is None or f < until})
+    out = {}
+    for frame in frames:
+        boxes, context, ego = {}, {}, None
+        for t in tracks:
+            seg = t.segment
+            i = frame - int(seg.frames[0])
+            if not 0 <= i < len(seg.frames):
+                continue
+            boxes[seg.ped_id] = seg.boxes[i].tolist()
+            ctx = {g: seg.groups[g][i].tolist() for g in predictor.groups}
+            if predictor.attributes is not None:
+                ctx["attributes"] = seg.attributes.tolist()
+            if ctx:
+                context[seg.ped_id] = ctx
+            if predictor.ego is not None:
+                e = seg.groups["ego"][i]
+                assert ego is None or np.array_equal(e, ego, equal_nan=True)  # one vehicle, one ego a frame
+                ego = e
+        got = predictor.update(frame, boxes, ego=None if ego is None else ego.tolist(), context=context)
+        out.update({(tid, frame): p for tid, p in got.items()})
+    return out
+
+
+def check_equivalence(clip_shards: Path, checkpoint: Path, tmp_path: Path, until: int | None) -> None:
+    """Replay the clip (frames before ``until``) and predict the windows it gave with `ptinet predict
+    --windows`: the same windows, boxes within 1e-4 px and probabilities within 1e-6."""
+    from click.testing import CliRunner
+
+    from cli import main
+    from pipeline.shard_index import index_shards, read_tracks
+
+    torch.set_num_threads(1)
+    predictor = Predictor.from_checkpoint(checkpoint)
+    online = replay(predictor, clip_shards, until)
+    m = predictor.obs_len
+    # every frame of every segment from its m-th on, and no other: the gap restarted 0_71_367
+    expected = {(t.segment.ped_id, int(f)) for t in read_tracks(index_shards(clip_shards))
+                for f in t.segment.frames[m - 1:] if until is None or f < until}
+    assert set(online) == expected and ("0_71_367", 112 + m - 1) in expected
+    rows = tmp_path / "windows.jsonl"
+    keys = sorted(online)
+    rows.write_text("".join(json.dumps({"clip": CLIP, "ped_id": p, "current_frame": f}) + "\n" for p, f in keys))
+    res = CliRunner().invoke(main, ["predict", str(checkpoint), str(clip_shards), "--windows", str(rows),
+                                    "--out", str(tmp_path / "p.h5")])
+    assert res.exit_code == 0, res.output
+    with h5py.File(tmp_path / "p.h5") as f:
+        boxes, prob = f["boxes"][()], f["crossing_prob"][()]
+        assert [c.decode() for c in f["ped_id"][()]] == [p for p, _ in keys]
+    ours = np.stack([online[k].boxes for k in keys])
+    assert ours.shape == boxes.shape == (len(keys), predictor.horizon, 4)
+    assert np.abs(ours - boxes).max() <= 1e-4
+    assert np.abs(np.stack([online[k].crossing_prob for k in keys]) - prob).max() <= 1e-6
+    assert np.abs(boxes[:, -1] - boxes[:, 0]).max() > 10  # the futures move: not a trivially equal output
+
+
+@pytest.mark.parametrize("checkpoint", [ANNOTATED, OBSERVABLE], ids=["annotated", "observable"])
+def test_replaying_a_clip_equals_ptinet_predict_on_the_same_windows(clip_shards, checkpoint, tmp_path):
+    check_equivalence(clip_shards, checkpoint, tmp_path, until=150)  # the gap and the track's return
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("checkpoint", [ANNOTATED, OBSERVABLE], ids=["annotated", "observable"])
+def test_replaying_the_whole_clip_equals_ptinet_predict(clip_shards, checkpoint, tmp_path):
+    check_equivalence(clip_shards, checkpoint, tmp_path, until=None)
+
+
+def test_the_gap_rule_bounded_state_and_reused_ids():
+    torch.manual_seed(0)
+    p = Predictor.from_checkpoint(OBSERVABLE, max_gap=2)
+    m, ego = p.obs_len, [0]
+
+    def box(f, x0=100.0):
+        return [x0 + 3 * f, 400.0, x0 + 3 * f + 50, 520.0]
+
+    for f in range(m - 1):
+        assert p.update(f, {"a": box(f), "b": box(f, 900)}, ego=ego) == {}
+    # frame m - 1 skipped for "a" (1 missed frame <= max_gap): filled in, so "a" is ready at frame m
+    assert set(p.update(m - 1, {"b": box(m - 1, 900)}, ego=ego)) == {"b"}
+    assert set(p.update(m, {"a": box(m), "b": box(m, 900)}, ego=ego)) == {"a", "b"}
+    np.testing.assert_allclose(p.tracks["a"].boxes[-2], box(m - 1), atol=1e-3)  # interpolated
+    # "b" unseen from frame m + 1: after more than max_gap missed frames it is dropped
+    for f in range(m + 1, m + 4):
+        p.update(f, {"a": box(f)}, ego=ego)
+    assert set(p.tracks) == {"a", "b"}  # 2 missed frames: it could still go on
+    p.update(m + 4, {"a": box(m + 4)}, ego=ego)
+    assert set(p.tracks) == {"a"}
+    # the id comes back: a new track, whose history restarts
+    assert set(p.update(m + 5, {"a": box(m + 5), "b": box(m + 5, 900)}, ego=ego)) == {"a"}
+    assert p.tracks["b"].length == 1
+    # a gap of max_gap + 1 frames for everyone restarts every track seen again, and drops the others
+    assert p.update(m + 9, {"a": box(m + 9)}, ego=ego) == {} and p.tracks["a"].length == 1
+    assert set(p.tracks) == {"a"}
+
+
+BAD = [
+    (lambda u: u["tracks"].update(a=[1.0, math.nan, 3.0, 4.0]), "track 'a': box: expected finite numbers"),
+    (lambda u: u["tracks"].update(a=[1.0, 2.0, 3.0]), "track 'a': box: expected .* \\(4 values\\)"),
+    (lambda u: u["tracks"].update(a=[50.0, 2.0, 40.0, 9.0]), "track 'a': box: expected x2 > x1"),
+    (lambda u: u.update(frame=3), "frame 3: frame numbers must increase; the last update was frame 4"),
+    (lambda u: u.update(frame=4), "frame numbers must increase"),
+    (lambda u: u["context"]["a"].update(behaviour=[0, 0, 0, 9, 0]), "track 'a': behaviour\\[3\\]: unknown code 9"),
+    (lambda u: u["context"]["a"].pop("scene"), "track 'a': scene: missing"),
+    (lambda u: u["context"]["a"].update(scene=[0, 0]), "track 'a': scene: expected 5 values"),
+    (lambda u: u.update(ego=[7]), "ego\\[0\\]: unknown code 7"),
+    (lambda u: u.update(ego=None), "ego: the model reads the ego group"),
+    (lambda u: u["context"].update(z={}), "track 'z': context given for a track with no box"),
+    (lambda u: u["context"]["b"].pop("attributes"), "track 'b': attributes: missing for a new track"),
+]
+
+
+@pytest.mark.parametrize("spoil, message", BAD, ids=[m.split(":")[-1].strip()[:30] for _, m in BAD])
+def test_a_rejected_update_names_track_and_field_and_changes_nothing(spoil, message):
+    p = Predictor.from_checkpoint(ANNOTATED)
+    ctx = {"behaviour": [0, 1, 0, 2, 1], "scene": [0, 0, 1, 2, 0], "attributes": [0] * 12}
+    for f in range(5):
+        p.update(f, {"a": [10.0 + f, 20.0, 60.0 + f, 140.0]}, ego=[1], context={"a": ctx})
+    before = copy.deepcopy((p.frame, p.tracks))
+    upd = {"frame": 5, "tracks": {"a": [15.0, 20.0, 65.0, 140.0], "b": [500.0, 20.0, 560.0, 140.0]}, "ego": [1],
+           "context": {"a": dict(ctx), "b": dict(ctx)}}
+    spoil(upd)
+    with pytest.raises(UpdateError, match=message):
+        p.update(upd["frame"], upd["tracks"], ego=upd["ego"], context=upd["context"])
+    after = (p.frame, p.tracks)
+    assert after[0] == before[0] and set(after[1]) == set(before[1]) == {"a"}
+    for tid, t in after[1].items():
+        np.testing.assert_array_equal(t.boxes, before[1][tid].boxes)
+        assert t.length == before[1][tid].length and t.last_frame == before[1][tid].last_frame
