@@ -84,7 +84,8 @@ def test_zero_velocity_decoder_predicts_the_last_box_in_pixels():
     torch.nn.init.zeros_(nn_head.bias)
     batch = fake_batch(cfg, size=(1280, 720))
     out = net(batch, horizon=15)
-    torch.testing.assert_close(out["boxes"], batch["obs_boxes"][:, -1:].expand(-1, 15, -1))
+    assert out["boxes"].dtype == torch.float64  # pixels are assembled in float64 (see PTINet.forward)
+    torch.testing.assert_close(out["boxes"], batch["obs_boxes"][:, -1:].expand(-1, 15, -1).double())
 
 
 def test_constant_velocity_head_extrapolates_in_pixels():
@@ -99,7 +100,7 @@ def test_constant_velocity_head_extrapolates_in_pixels():
         head.bias.copy_(step)
     batch = fake_batch(cfg)
     out = net(batch, horizon=15)
-    torch.testing.assert_close(out["boxes"], batch["future_boxes"], rtol=0, atol=1e-3)
+    torch.testing.assert_close(out["boxes"], batch["future_boxes"].double(), rtol=0, atol=1e-3)
 
 
 def test_residual_cv_starts_as_the_constant_velocity_baseline():
@@ -316,7 +317,7 @@ def test_paper_default_sizes():
 
 
 def test_bf16_encoders_and_channels_last_keep_outputs_close():
-    """bf16 only inside the frame/flow encoders: boxes stay float32 and near the fp32 result."""
+    """bf16 only inside the frame/flow encoders: boxes stay float64 pixels and near the fp32 result."""
     base = dict(**SMALL, use_frames=True, use_flow=True, conv_filters=2, frame_feature=8, frame_downsample=4,
                 flow_backbone="resnet18", flow_feature=8, flow_downsample=8)
     batch = fake_batch(ModelConfig.for_manifest(data_manifest.load("jaad"), **base), b=1, m=2)
@@ -328,7 +329,7 @@ def test_bf16_encoders_and_channels_last_keep_outputs_close():
         net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, **kw)).eval()
         with torch.no_grad():
             outs[name] = net(batch, horizon=5)["boxes"]
-    assert outs["bf16"].dtype == torch.float32
+    assert outs["bf16"].dtype == torch.float64
     torch.testing.assert_close(outs["cl"], outs["fp32"], rtol=1e-4, atol=1e-2)
     assert (outs["bf16"] - outs["fp32"]).abs().max() < 2.0  # pixels; the bench states the same tolerance
     assert PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, channels_last=True)) \
