@@ -531,6 +531,106 @@ def predict_cmd(checkpoint, shards, out, cut, stride, split, split_scheme, batch
                f"{skipped}")
 
 
+# --- ptinet: stream, export ---------------------------------------------------------------------
+
+def _image_size(ctx, param, value: str | None) -> tuple[int, int] | None:
+    if value is None:
+        return None
+    try:
+        w, h = (int(x) for x in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 1920x1080, got {value!r}") from None
+    if w < 1 or h < 1:
+        raise click.BadParameter(f"expected a positive width and height, got {value!r}")
+    return w, h
+
+
+@main.command("stream")
+@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.option("--device", default="cpu", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
+@click.option("--max-gap", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Frames a track may miss and go on (filled in); a longer gap restarts it (model/online.py).")
+@click.option("--image-size", callback=_image_size, default=None, metavar="WxH",
+              help="The camera's image size in pixels [default: the checkpoint's dataset's].")
+@click.option("--exported", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Run this `ptinet export` file of the checkpoint instead of the eager model.")
+def stream_cmd(checkpoint, device, max_gap, image_size, exported):
+    """Online prediction: one JSON object a line on stdin per camera frame, one a line on stdout.
+
+    
+    in:  {"frame": 120, "tracks": {"7": [x1, y1, x2, y2], ...},
+          "ego": [codes], "context": {"7": {"behaviour": [...], ...}}}
+    out: {"frame": 120, "predictions": {"7": {"boxes": [[x1, y1, x2, y2], ...],
+          "crossing_prob": [...]}}}
+
+    Frames must increase; "ego" and "context" are needed only where the
+    checkpoint reads them (its input set). Each track with enough history gets
+    its future boxes (original pixels, the frames after "frame") and crossing
+    probabilities. A bad line gets {"frame": ..., "error": "..."} naming the
+    track and the field, and changes nothing; the stream goes on.
+    """
+    import json
+    from pathlib import Path
+
+    from model.online import Predictor, UpdateError
+
+    try:
+        predictor = Predictor.from_checkpoint(Path(checkpoint), device=device, image_size=image_size, max_gap=max_gap)
+        if exported:
+            from model.export import load_exported
+
+            predictor.forward, _ = load_exported(Path(exported), device=str(predictor.device))
+    except ValueError as e:
+        fail(str(e))
+    for line in sys.stdin:
+        if not line.strip():
+            continue
+        frame = None
+        try:
+            msg = json.loads(line)
+            if not isinstance(msg, dict):
+                raise UpdateError(f"expected a JSON object with frame and tracks, got {type(msg).__name__}")
+            frame = msg.get("frame")
+            unknown = sorted(set(msg) - {"frame", "tracks", "ego", "context"})
+            if unknown:
+                raise UpdateError(f"unknown field {unknown[0]!r}; expected frame, tracks, ego, context")
+            got = predictor.update(frame, msg.get("tracks", {}), ego=msg.get("ego"), context=msg.get("context"))
+            out = {"frame": frame, "predictions": {str(t): {"boxes": p.boxes.round(3).tolist(),
+                                                            "crossing_prob": p.crossing_prob.round(6).tolist()}
+                                                   for t, p in got.items()}}
+        except (UpdateError, ValueError) as e:
+            out = {"frame": frame, "error": str(e)}
+        click.echo(json.dumps(out))
+        sys.stdout.flush()
+
+
+@main.command("export")
+@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.option("--format", "fmt", type=click.Choice(["torchscript", "onnx"]), required=True,
+              help="torchscript (torch only) or onnx (needs pip install 'ptinet[onnx]').")
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="The file to write (.pt or .onnx).")
+@click.option("--horizon-frames", type=click.IntRange(min=1), default=None,
+              help="Future frames the graph predicts [default: the checkpoint's training horizon].")
+def export_cmd(checkpoint, fmt, out, horizon_frames):
+    """Write the checkpoint's network as a TorchScript or ONNX graph: tensors in (boxes, image size,
+    the context groups it reads), future boxes in pixels and crossing probabilities out.
+
+    The batch size is free; the observation length and horizon are fixed. A
+    model reading frames or flow does not export, nor do sampled (VAE) passes:
+    the graph is the deterministic prediction (model/export.py says why).
+    """
+    from pathlib import Path
+
+    from model.export import export_checkpoint
+
+    try:
+        about = export_checkpoint(Path(checkpoint), Path(out), fmt=fmt, horizon=horizon_frames)
+    except ValueError as e:
+        fail(str(e))
+    click.echo(f"{fmt}: inputs {', '.join(about['inputs'])}; observe {about['obs_len']}, predict {about['horizon']} "
+               f"frames -> {out}")
+
+
 @main.group("render", context_settings={"help_option_names": ["-h", "--help"]})
 def render_grp():
     """Figures: one window's prediction (PNG / MP4) and the training curves (PNG)."""

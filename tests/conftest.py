@@ -72,3 +72,16 @@ def train_scn(tmp_path_factory):
     from faultkit import TrainScenario, shared
 
     return shared(TrainScenario, tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def jaad_test_clip(jaad_root, tmp_path_factory) -> tuple[str, Path]:
+    """One real JAAD test clip (``video_0071``: frames 0-329, 7 segments, pedestrian 0_71_367's broken
+    by a gap at 14-111) as annotation-only shards, bystanders included: (clip, shard folder)."""
+    from pipeline.extract import ExtractConfig, run_extract
+
+    clip, out = "video_0071", tmp_path_factory.mktemp("jaad_clip") / "shards"
+    result = run_extract(ExtractConfig(dataset="jaad", root=jaad_root, out=out, clips=(clip,), all_pedestrians=True,
+                                       frames=False, verbose=False))
+    assert result.ok
+    return clip, out

@@ -21,15 +21,11 @@ CLIP = "video_0071"  # JAAD default test split: frames 0-329, 7 segments; pedest
 
 
 @pytest.fixture(scope="module")
-def clip_shards(jaad_root, tmp_path_factory):
-    """Annotation-only shards of one real JAAD test clip, bystanders included."""
-    from pipeline.extract import ExtractConfig, run_extract
-
-    out = tmp_path_factory.mktemp("online") / "shards"
-    result = run_extract(ExtractConfig(dataset="jaad", root=jaad_root, out=out, clips=(CLIP,), all_pedestrians=True,
-                                       frames=False, verbose=False))
-    assert result.ok
-    return out
+def clip_shards(jaad_test_clip):
+    """Annotation-only shards of one real JAAD test clip, bystanders included (tests/conftest.py)."""
+    clip, shards = jaad_test_clip
+    assert clip == CLIP
+    return shards
 
 
 def replay(predictor: Predictor, shards: Path, until: int | None = None) -> dict:
