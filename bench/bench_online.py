@@ -19,11 +19,13 @@ older checkout: ``PYTHONPATH=OLD python bench/bench_online.py ... --only evaluat
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
 
 import click
+import numpy as np
 import torch
 
 
@@ -44,6 +46,107 @@ def evaluate_rows(checkpoint: Path, shards: Path) -> list[tuple[str, float]]:
     return rows
 
 
+def test_windows(checkpoint: Path, shards: Path):
+    """The model, its config and the ptinet protocol's 1.5 s test windows (the checkpoint's obs_len)."""
+    from model.checkpoint import load_checkpoint, model_from_checkpoint
+    from model.predict import window_spec
+    from model.windows import cut_windows
+    from pipeline.shard_index import index_shards, read_tracks
+
+    model, config = model_from_checkpoint(load_checkpoint(checkpoint))
+    index = index_shards(shards)
+    spec = window_spec(config, 45, cut="protocol")
+    tracks = read_tracks(h for h in index if h.split("default") == "test" and (h.behavioural or not spec.behavioural_only))
+    return model, config, cut_windows(tracks, spec)
+
+
+def flops_per_window(model, windows, horizon: int, rows: int = 100) -> float:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from model.infer import array_batch
+
+    batch = array_batch(windows, slice(0, rows))
+    with torch.no_grad(), FlopCounterMode(display=False) as counter:
+        model(batch, horizon=horizon, sample=False)
+    return counter.get_total_flops() / len(batch["obs_boxes"])
+
+
+def matmul_gflops(device: torch.device, repeat: int = 50) -> float:
+    a, b = torch.randn(256, 512, device=device), torch.randn(512, 512, device=device)
+    best = math.inf
+    for _ in range(5):
+        _sync(device)
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            a @ b
+        _sync(device)
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return 2 * 256 * 512 * 512 / best / 1e9
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def batch_rows(model, config, windows, device, repeat: int) -> list[tuple]:
+    from model.infer import predict_windows
+
+    flops = flops_per_window(model, windows, 45)
+    rows = []
+    for batch_size in (256, 1024):
+        best = math.inf
+        for _ in range(repeat):
+            _sync(device)
+            t0 = time.perf_counter()
+            predict_windows(model, config, windows, horizon=45, batch_size=batch_size)
+            _sync(device)
+            best = min(best, time.perf_counter() - t0)
+        rows.append((batch_size, len(windows), best, flops))
+    return rows
+
+
+def online_rows(checkpoint: Path, windows, device: str, exported: Path | None, frames: int) -> list[tuple]:
+    """p50/p99 ms of Predictor.update for 1, 10 and 100 tracks; each track replays one test window's
+    observed boxes and context over and over (shifted so that it moves on)."""
+    from model.online import Predictor
+    from model.export import load_exported
+
+    rows = []
+    for kind in ("eager", "torchscript"):
+        if kind != "eager" and exported is None:
+            continue
+        for n in (1, 10, 100):
+            p = Predictor.from_checkpoint(checkpoint, device=device)
+            if kind != "eager":
+                p.forward, _ = load_exported(exported, device=str(p.device))
+            m = p.obs_len
+            times = []
+            warm = 2 * m  # the first ready updates are not timed (TorchScript optimises its graph on them)
+            for f in range(warm + frames):
+                tracks, context = {}, {}
+                for t in range(n):
+                    w = t % len(windows)
+                    k = f % m
+                    drift = 3.0 * (f // m) * m
+                    tracks[t] = (windows.obs_boxes[w, k] + np.float32([drift, 0, drift, 0])).tolist()
+                    ctx = {g: windows.groups[g][w, k].tolist() for g in p.groups}
+                    if p.attributes is not None:
+                        ctx["attributes"] = windows.attributes[w].tolist()
+                    if ctx:
+                        context[t] = ctx
+                ego = windows.groups["ego"][0, f % m].tolist() if p.ego is not None else None
+                t0 = time.perf_counter()
+                out = p.update(f, tracks, ego=ego, context=context)
+                if f >= m:
+                    assert len(out) == n  # every track ready
+                if f >= warm:
+                    times.append(time.perf_counter() - t0)
+            q = np.percentile(np.asarray(times) * 1e3, [50, 99])
+            rows.append((kind, n, len(times), q[0], q[1]))
+    return rows
+
+
 @click.command()
 @click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True, path_type=Path))
 @click.argument("shards", type=click.Path(file_okay=False, exists=True, path_type=Path))
@@ -52,10 +155,53 @@ def evaluate_rows(checkpoint: Path, shards: Path) -> list[tuple[str, float]]:
 @click.option("--evaluate/--no-evaluate", default=False, show_default=True,
               help="Also time run_evaluate, baselines only and with the checkpoint (minutes).")
 @click.option("--device", default="cpu", show_default=True)
-def main(checkpoint, shards, threads, only, evaluate, device):
+@click.option("--repeat", type=click.IntRange(min=1), default=3, show_default=True, help="Batch runs (fastest kept).")
+@click.option("--frames", type=click.IntRange(min=10), default=200, show_default=True,
+              help="Timed online updates per row.")
+@click.option("--profile/--no-profile", default=False, show_default=True,
+              help="Also print torch.profiler's table of one predict_windows pass (batch 256).")
+def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, profile):
     """Print the tables."""
+    import tempfile
+
+    from pipeline.device import model_device
+
     torch.set_num_threads(threads)
+    dev = model_device(device)
     print(f"\n{checkpoint.name} on {shards}; {threads} thread(s); device {device}; {_load()}\n")
+    if only in ("all", "batch", "online"):
+        model, config, windows = test_windows(checkpoint, shards)
+        model.to(dev)
+    if only in ("all", "batch"):
+        rows = batch_rows(model, config, windows, dev, repeat)
+        mm = matmul_gflops(dev)
+        print(f"FLOPs per window at 45 frames (FlopCounterMode, 100 windows): {rows[0][3] / 1e6:.2f} M; "
+              f"256x512 @ 512x512 float32 matmul: {mm:.1f} GFLOP/s\n")
+        print("| predict_windows, ptinet 1.5 s test windows | windows | seconds | windows/s | GFLOP/s | of matmul |")
+        print("|---|---|---|---|---|---|")
+        for bs, n, t, fl in rows:
+            print(f"| batch {bs} | {n} | {t:.3f} | {n / t:,.0f} | {n * fl / t / 1e9:.1f} | {n * fl / t / 1e9 / mm:.1%} |")
+        print(f"\n{_load()}\n")
+        if profile:
+            from torch.profiler import ProfilerActivity, profile as prof
+
+            from model.infer import predict_windows
+
+            with prof(activities=[ProfilerActivity.CPU]) as p:
+                predict_windows(model, config, windows, horizon=45, batch_size=256)
+            print(p.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))
+    if only in ("all", "online"):
+        from model.export import export_checkpoint
+
+        with tempfile.TemporaryDirectory() as tmp:
+            exported = Path(tmp) / "m.pt"
+            export_checkpoint(checkpoint, exported, fmt="torchscript")
+            rows = online_rows(checkpoint, windows, device, exported, frames)
+        print("| Predictor.update | tracks | updates | p50 ms | p99 ms |")
+        print("|---|---|---|---|---|")
+        for kind, n, k, p50, p99 in rows:
+            print(f"| {kind} | {n} | {k} | {p50:.2f} | {p99:.2f} |")
+        print(f"\n{_load()}\n")
     if only == "evaluate" or (only == "all" and evaluate):
         rows = evaluate_rows(checkpoint, shards)
         print("| run_evaluate, ptinet protocol, test split | seconds |")
