@@ -162,3 +162,28 @@ def test_a_rejected_update_names_track_and_field_and_changes_nothing(spoil, mess
     for tid, t in after[1].items():
         np.testing.assert_array_equal(t.boxes, before[1][tid].boxes)
         assert t.length == before[1][tid].length and t.last_frame == before[1][tid].last_frame
+
+
+def test_ptinet_stream_answers_every_line_and_a_bad_one_changes_nothing():
+    from click.testing import CliRunner
+
+    from cli import main
+
+    m = 15  # the observable checkpoint observes 15 frames
+
+    def line(f, **extra):
+        msg = {"frame": f, "tracks": {"7": [100.0 + 3 * f, 400.0, 150.0 + 3 * f, 520.0]}, "ego": [1], **extra}
+        return json.dumps(msg)
+
+    lines = [line(f) for f in range(m - 1)]
+    lines += [json.dumps({"frame": m - 1, "tracks": {"7": [200.0, 400.0, 150.0, 520.0]}, "ego": [1]}), "",
+              line(m - 1), "[1, 2]", line(m, speed=3)]
+    res = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input="\n".join(lines) + "\n")
+    assert res.exit_code == 0, res.output
+    out = [json.loads(x) for x in res.output.splitlines()]
+    assert len(out) == len(lines) - 1  # the blank line gets no answer
+    assert all(o["predictions"] == {} for o in out[: m - 1])
+    assert out[m - 1]["frame"] == m - 1 and "track '7': box: expected x2 > x1" in out[m - 1]["error"]
+    ready = out[m]["predictions"]["7"]  # the bad line stored nothing: frame m - 1 is still the m-th frame
+    assert np.asarray(ready["boxes"]).shape == (45, 4) and len(ready["crossing_prob"]) == 45
+    assert "expected a JSON object" in out[m + 1]["error"] and "unknown field 'speed'" in out[m + 2]["error"]
