@@ -14,8 +14,9 @@ latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
 * with ``--evaluate``: seconds of ``run_evaluate`` (ptinet protocol, test split, the command's
   defaults) with baselines only and with the checkpoint, in that order, in this process.
 
-``--only evaluate`` runs the last part alone (it needs no :mod:`model.online`, so it also times an
-older checkout: ``PYTHONPATH=OLD python bench/bench_online.py ... --only evaluate``). Asserts nothing.
+``--only batch`` and ``--only evaluate`` need no :mod:`model.online`, so they also time an older
+checkout: ``PYTHONPATH=OLD python bench/bench_online.py ... --only batch``. Run from the repository
+root with ``PYTHONPATH=.`` (an installed ptinet may point at another checkout). Asserts nothing.
 """
 from __future__ import annotations
 
@@ -48,14 +49,17 @@ def evaluate_rows(checkpoint: Path, shards: Path) -> list[tuple[str, float]]:
 
 def test_windows(checkpoint: Path, shards: Path):
     """The model, its config and the ptinet protocol's 1.5 s test windows (the checkpoint's obs_len)."""
+    from dataclasses import replace
+
     from model.checkpoint import load_checkpoint, model_from_checkpoint
-    from model.predict import window_spec
+    from model.protocols import get_protocol, window_sets
     from model.windows import cut_windows
     from pipeline.shard_index import index_shards, read_tracks
 
     model, config = model_from_checkpoint(load_checkpoint(checkpoint))
     index = index_shards(shards)
-    spec = window_spec(config, 45, cut="protocol")
+    # the protocol's longest window set, as model.predict.window_spec cuts it (spelt out for older checkouts)
+    spec = replace(window_sets(get_protocol(config.protocol), index.fps())[-1].spec, obs_len=config.obs_len, horizon=45)
     tracks = read_tracks(h for h in index if h.split("default") == "test" and (h.behavioural or not spec.behavioural_only))
     return model, config, cut_windows(tracks, spec)
 
