@@ -67,9 +67,9 @@ def test_windows(checkpoint: Path, shards: Path):
 def flops_per_window(model, windows, horizon: int, rows: int = 100) -> float:
     from torch.utils.flop_counter import FlopCounterMode
 
-    from model.infer import array_batch
+    from model.dataset import WindowDataset, window_loader
 
-    batch = array_batch(windows, slice(0, rows))
+    batch = next(iter(window_loader(WindowDataset(windows.subset(range(rows))), batch_size=rows, shuffle=False)))
     with torch.no_grad(), FlopCounterMode(display=False) as counter:
         model(batch, horizon=horizon, sample=False)
     return counter.get_total_flops() / len(batch["obs_boxes"])
