@@ -590,8 +590,11 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
 @click.argument("shards", nargs=-1, required=True, type=click.Path(exists=True))
 @click.option("--out", required=True, type=click.Path(dir_okay=False),
               help="Output file: .h5 (datasets) or .jsonl (one JSON object per window).")
+@click.option("--cut", type=click.Choice(["protocol", "training"]), default="protocol", show_default=True,
+              help="Which windows: the checkpoint's protocol's, as `ptinet evaluate` cuts them (ptinet: no window "
+                   "already crossing during its observation), or as its training windows were cut.")
 @click.option("--stride", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Frames between window starts (0: the checkpoint's observation length).")
+              help="Frames between window starts (0: the --cut's own stride).")
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default=None,
               help="Only windows of this split [default: every window].")
 @click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
@@ -608,7 +611,7 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
                    "instead of stopping at the first bad row.")
 @interruptible(lambda p: f"nothing was written to {p['out']} (it is written when every window is predicted); "
                "rerun the same command")
-def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size, device, threads, progress,
+def predict_cmd(checkpoint, shards, out, cut, stride, split, split_scheme, batch_size, device, threads, progress,
                 windows_file, skip_bad):
     """Predicted boxes and crossing probabilities for every window of SHARDS (folders or shard
     files), keyed by clip, pedestrian id and frame numbers. Boxes are [x1, y1, x2, y2] in pixels of
@@ -641,7 +644,7 @@ def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size
         result = run_predict(PredictConfig(checkpoint=Path(checkpoint), shards=tuple(map(Path, shards)), out=Path(out),
                                            stride=stride, split=split, split_scheme=split_scheme, batch_size=batch_size,
                                            device=device, windows=Path(windows_file) if windows_file else None,
-                                           skip_bad=skip_bad, threads=threads, progress=progress))
+                                           skip_bad=skip_bad, threads=threads, progress=progress, cut=cut))
     except ValueError as e:
         fail(str(e))
     for b in result.skipped:
@@ -649,6 +652,106 @@ def predict_cmd(checkpoint, shards, out, stride, split, split_scheme, batch_size
     skipped = f"; {len(result.skipped)} bad row(s) skipped" if windows_file else ""
     click.echo(f"{result.windows} windows (observe {result.obs_len}, predict {result.horizon} frames) -> {result.out}"
                f"{skipped}")
+
+
+# --- ptinet: stream, export ---------------------------------------------------------------------
+
+def _image_size(ctx, param, value: str | None) -> tuple[int, int] | None:
+    if value is None:
+        return None
+    try:
+        w, h = (int(x) for x in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 1920x1080, got {value!r}") from None
+    if w < 1 or h < 1:
+        raise click.BadParameter(f"expected a positive width and height, got {value!r}")
+    return w, h
+
+
+@main.command("stream")
+@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.option("--device", default="cpu", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
+@click.option("--max-gap", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Frames a track may miss and go on (filled in); a longer gap restarts it (model/online.py).")
+@click.option("--image-size", callback=_image_size, default=None, metavar="WxH",
+              help="The camera's image size in pixels [default: the checkpoint's dataset's].")
+@click.option("--exported", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Run this `ptinet export` file of the checkpoint instead of the eager model.")
+def stream_cmd(checkpoint, device, max_gap, image_size, exported):
+    """Online prediction: one JSON object a line on stdin per camera frame, one a line on stdout.
+
+    
+    in:  {"frame": 120, "tracks": {"7": [x1, y1, x2, y2], ...},
+          "ego": [codes], "context": {"7": {"behaviour": [...], ...}}}
+    out: {"frame": 120, "predictions": {"7": {"boxes": [[x1, y1, x2, y2], ...],
+          "crossing_prob": [...]}}}
+
+    Frames must increase; "ego" and "context" are needed only where the
+    checkpoint reads them (its input set). Each track with enough history gets
+    its future boxes (original pixels, the frames after "frame") and crossing
+    probabilities. A bad line gets {"frame": ..., "error": "..."} naming the
+    track and the field, and changes nothing; the stream goes on.
+    """
+    import json
+    from pathlib import Path
+
+    from model.online import Predictor, UpdateError
+
+    try:
+        predictor = Predictor.from_checkpoint(Path(checkpoint), device=device, image_size=image_size, max_gap=max_gap)
+        if exported:
+            from model.export import load_exported
+
+            predictor.forward, _ = load_exported(Path(exported), device=str(predictor.device))
+    except ValueError as e:
+        fail(str(e))
+    for line in sys.stdin:
+        if not line.strip():
+            continue
+        frame = None
+        try:
+            msg = json.loads(line)
+            if not isinstance(msg, dict):
+                raise UpdateError(f"expected a JSON object with frame and tracks, got {type(msg).__name__}")
+            frame = msg.get("frame")
+            unknown = sorted(set(msg) - {"frame", "tracks", "ego", "context"})
+            if unknown:
+                raise UpdateError(f"unknown field {unknown[0]!r}; expected frame, tracks, ego, context")
+            got = predictor.update(frame, msg.get("tracks", {}), ego=msg.get("ego"), context=msg.get("context"))
+            out = {"frame": frame, "predictions": {str(t): {"boxes": p.boxes.round(3).tolist(),
+                                                            "crossing_prob": p.crossing_prob.round(6).tolist()}
+                                                   for t, p in got.items()}}
+        except (UpdateError, ValueError) as e:
+            out = {"frame": frame, "error": str(e)}
+        click.echo(json.dumps(out))
+        sys.stdout.flush()
+
+
+@main.command("export")
+@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.option("--format", "fmt", type=click.Choice(["torchscript", "onnx"]), required=True,
+              help="torchscript (torch only) or onnx (needs pip install 'ptinet[onnx]').")
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="The file to write (.pt or .onnx).")
+@click.option("--horizon-frames", type=click.IntRange(min=1), default=None,
+              help="Future frames the graph predicts [default: the checkpoint's training horizon].")
+def export_cmd(checkpoint, fmt, out, horizon_frames):
+    """Write the checkpoint's network as a TorchScript or ONNX graph: tensors in (boxes, image size,
+    the context groups it reads), future boxes in pixels and crossing probabilities out.
+
+    The batch size is free; the observation length and horizon are fixed. A
+    model reading frames or flow does not export, nor do sampled (VAE) passes:
+    the graph is the deterministic prediction (model/export.py says why).
+    """
+    from pathlib import Path
+
+    from model.export import export_checkpoint
+
+    try:
+        about = export_checkpoint(Path(checkpoint), Path(out), fmt=fmt, horizon=horizon_frames)
+    except ValueError as e:
+        fail(str(e))
+    click.echo(f"{fmt}: inputs {', '.join(about['inputs'])}; observe {about['obs_len']}, predict {about['horizon']} "
+               f"frames -> {out}")
 
 
 @main.group("render", context_settings={"help_option_names": ["-h", "--help"]})

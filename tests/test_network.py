@@ -84,7 +84,8 @@ def test_zero_velocity_decoder_predicts_the_last_box_in_pixels():
     torch.nn.init.zeros_(nn_head.bias)
     batch = fake_batch(cfg, size=(1280, 720))
     out = net(batch, horizon=15)
-    torch.testing.assert_close(out["boxes"], batch["obs_boxes"][:, -1:].expand(-1, 15, -1))
+    assert out["boxes"].dtype == torch.float64  # pixels are assembled in float64 (see PTINet.forward)
+    torch.testing.assert_close(out["boxes"], batch["obs_boxes"][:, -1:].expand(-1, 15, -1).double())
 
 
 def test_constant_velocity_head_extrapolates_in_pixels():
@@ -99,7 +100,7 @@ def test_constant_velocity_head_extrapolates_in_pixels():
         head.bias.copy_(step)
     batch = fake_batch(cfg)
     out = net(batch, horizon=15)
-    torch.testing.assert_close(out["boxes"], batch["future_boxes"], rtol=0, atol=1e-3)
+    torch.testing.assert_close(out["boxes"], batch["future_boxes"].double(), rtol=0, atol=1e-3)
 
 
 def test_residual_cv_starts_as_the_constant_velocity_baseline():
@@ -316,7 +317,7 @@ def test_paper_default_sizes():
 
 
 def test_bf16_encoders_and_channels_last_keep_outputs_close():
-    """bf16 only inside the frame/flow encoders: boxes stay float32 and near the fp32 result."""
+    """bf16 only inside the frame/flow encoders: boxes stay float64 pixels and near the fp32 result."""
     base = dict(**SMALL, use_frames=True, use_flow=True, conv_filters=2, frame_feature=8, frame_downsample=4,
                 flow_backbone="resnet18", flow_feature=8, flow_downsample=8)
     batch = fake_batch(ModelConfig.for_manifest(data_manifest.load("jaad"), **base), b=1, m=2)
@@ -328,7 +329,7 @@ def test_bf16_encoders_and_channels_last_keep_outputs_close():
         net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, **kw)).eval()
         with torch.no_grad():
             outs[name] = net(batch, horizon=5)["boxes"]
-    assert outs["bf16"].dtype == torch.float32
+    assert outs["bf16"].dtype == torch.float64
     torch.testing.assert_close(outs["cl"], outs["fp32"], rtol=1e-4, atol=1e-2)
     assert (outs["bf16"] - outs["fp32"]).abs().max() < 2.0  # pixels; the bench states the same tolerance
     assert PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, channels_last=True)) \
@@ -426,3 +427,40 @@ def test_lean_visual_inputs_reach_the_decoders():
     assert crop.shape == stats.shape == (2, 8)
     assert not torch.allclose(net.media_features(dict(batch, crop=255 - batch["crop"]))[0], crop)
     assert not torch.allclose(net.media_features(dict(batch, flow_stats=batch["flow_stats"] + 5))[1], stats)
+
+
+def _reference_decode(net: PTINet, batch: dict, horizon: int) -> dict:
+    """The decoders as they were before :meth:`PTINet.decode`: each :meth:`StepDecoder.forward` (nn.LSTMCell,
+    then the head) with its step function, the velocity added to the box after the head."""
+    feature, last, _, _ = net.encode(batch, sample=False)
+    base = net.base_velocity(batch)
+
+    def next_box(x, out):
+        vel = out + base
+        return torch.cat([x[:, :4] + vel * net.vel_std, vel], dim=-1)
+
+    vel = net.trajectory_decoder(feature, last, horizon, next_box) + base[:, None]
+    boxes_norm = last[:, None, :4] + torch.cumsum(vel * net.vel_std, dim=1)
+    start = feature.new_zeros(feature.shape[0], 1)
+    logits = net.intention_decoder(feature, start, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)
+    return {"boxes": boxes_norm * net._scale(batch), "cross_logit": logits}
+
+
+@pytest.mark.parametrize("switches", [dict(), dict(trajectory_output="residual_cv"), dict(decoder_feature="every_step"),
+                                      dict(trajectory_output="residual_cv", decoder_feature="every_step", use_vae=False)])
+def test_lean_decoders_equal_the_reference_step_loop(switches):
+    """PTINet.decode (fused gates, one sigmoid for three gates) gives the reference loop's boxes and
+    logits within float32 rounding, with random (non-zero) heads so that the fed-back output matters."""
+    torch.manual_seed(0)
+    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, **switches)).eval()
+    with torch.no_grad():
+        for head in (net.trajectory_decoder.head, net.intention_decoder.head):
+            head.weight.normal_(0, 0.3)
+            head.bias.normal_(0, 0.3)
+        net.vel_std.copy_(torch.tensor([0.002, 0.001, 0.002, 0.001]))
+        batch = fake_batch(net.config, b=5)
+        out, ref = net(batch, horizon=45, sample=False), _reference_decode(net, batch, 45)
+    assert (out["boxes"] - ref["boxes"]).abs().max() < 1e-3  # pixels, boxes of ~1000 px after 45 steps
+    assert (out["boxes"] - batch["obs_boxes"][:, -1:]).abs().max() > 1  # the decoder moved the boxes
+    torch.testing.assert_close(out["cross_logit"], ref["cross_logit"], atol=1e-5, rtol=1e-5)
+    assert ref["cross_logit"].std() > 1e-3  # and the intention decoder's steps differ
