@@ -77,7 +77,9 @@ def main() -> None:
     sys.path.insert(0, str(HERE.parents[1]))
     from pipeline.atomic import write_text_atomic
 
-    text = markdown(committed() + logged(HERE / "test_log.jsonl"))
+    log = logged(HERE / "test_log.jsonl")
+    seen = {(r["report"], r["sha256"]) for r in log}  # a logged look whose report was then committed counts once
+    text = markdown([r for r in committed() if (r["report"], r["sha256"]) not in seen] + log)
     write_text_atomic(args.out, text)
     print(text)
 
