@@ -31,7 +31,7 @@ def _git(*args: str) -> str:
 
 def committed() -> list[dict]:
     """One row per (commit, test report) in the history, oldest first."""
-    rows = []
+    rows, looks = [], set()
     log = _git("log", "--reverse", "--format=@%h %ad", "--date=short", "--name-only", "--diff-filter=AM", "--", *PATTERNS)
     commit = date = None
     for line in log.splitlines():
@@ -42,6 +42,10 @@ def committed() -> list[dict]:
             if report["data"]["split"] != "test":
                 continue
             ckpt = report.get("checkpoint") or {}
+            look = (report.get("created"), ckpt.get("sha256"))
+            if look in looks:  # the same evaluation committed again, or copied under another name
+                continue
+            looks.add(look)
             rows.append({"when": date, "source": f"commit {commit}", "report": line.strip(),
                          "protocol": report["protocol"]["name"], "scheme": report["data"]["split_scheme"],
                          "checkpoint": Path(ckpt.get("path", "-")).name, "sha256": ckpt.get("sha256", "")[:12]})
