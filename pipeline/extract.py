@@ -52,7 +52,7 @@ from data_manifest import DATASETS, GROUPS, SPLITS
 
 from . import datasets
 from .record import TrackSegment
-from .resume import ResumeLog, hash_inputs, stage_lock
+from .resume import ResumeLog, check_part, hash_inputs, part_of, stage_lock
 from .sample import INFO_FILE as SAMPLE_INFO_FILE
 from .sample import SOURCE as SAMPLE_SOURCE
 from .schema import (EXTRACT_LAYOUT_VERSION, FRAME_HEIGHT, FRAME_WIDTH, OPTIONAL_ATTRS, SHARD_SUFFIX, ShardError, shard_relpath,
@@ -118,9 +118,7 @@ class ExtractConfig:
             raise ValueError(f"splits must be among {(*SPLITS, 'none')}, got {bad}")
         if self.jobs < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs}")
-        k, n = self.part
-        if not (n >= 1 and 1 <= k <= n):
-            raise ValueError(f"part must be K/N with 1 <= K <= N, got {k}/{n}")
+        check_part(self.part)
         if self.backend not in (*BACKENDS, "dask"):
             raise ValueError(f"backend must be one of {sorted({*BACKENDS, 'dask'})}, got {self.backend!r}")
         if self.shard_delay_s < 0:
@@ -261,8 +259,7 @@ def select_clips(clips: list[str], config: ExtractConfig, manifest, split_lists:
     if config.splits:
         listed = split_lists.get(config.split_scheme)
         chosen = [c for c in chosen if manifest.split_of(c, config.split_scheme, listed) in config.splits]
-    k, n = config.part
-    return [c for i, c in enumerate(chosen) if i % n == k - 1]
+    return part_of(chosen, config.part)
 
 
 def _parse_one(dataset: str, root: Path, clip: str, manifest, all_pedestrians: bool, options: dict):

@@ -41,7 +41,7 @@ from tqdm import tqdm
 from . import schema
 from .device import resolve_device
 from .raft import RAFT_MODELS, RaftFlow, require_weights
-from .resume import ResumeLog, hash_inputs, sha256_file, stage_lock
+from .resume import ResumeLog, check_part, hash_inputs, part_of, sha256_file, stage_lock
 from .shard_index import flow_signature_for, read_header
 
 STAGE = "flow"
@@ -74,10 +74,7 @@ class FlowConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "out", Path(self.out))
-        object.__setattr__(self, "part", tuple(self.part))
-        k, n = self.part
-        if not (n >= 1 and 1 <= k <= n):
-            raise ValueError(f"part must be K/N with 1 <= K <= N, got {k}/{n}")
+        object.__setattr__(self, "part", check_part(self.part))
         if self.weights is not None:
             object.__setattr__(self, "weights", Path(self.weights))
         if self.method not in METHODS:
@@ -379,8 +376,7 @@ def _run(out: Path, config: FlowConfig, estimator, meta: dict, signature: str) -
         raise ValueError(f"{out}: none of its {without} shards has frames (annotation-only shards), so there is no "
                          "flow to compute; extract them again with the videos present (without --no-frames), "
                          "then rerun flow")
-    k, n = config.part
-    clips = [c for i, c in enumerate(clips) if i % n == k - 1]
+    clips = part_of(clips, config.part)
     verify = _verifier(signature)
     counts = {"done": 0, "skipped": 0, "written": 0, "pairs": 0, "uses": 0}
     total = sum(len(c.pairs()) for c in clips)

@@ -122,6 +122,21 @@ class ResumeLog:
         self._write(UnitRecord(unit, input_hash, "failed", [], error, {}, time.time()))
 
 
+def check_part(part: tuple[int, int]) -> tuple[int, int]:
+    """``part`` (K, N) as a tuple, or a ValueError unless 1 <= K <= N: the share of a stage's units one
+    run takes (``--part K/N``), the same rule for extract, flow and visual."""
+    k, n = tuple(part)
+    if not (n >= 1 and 1 <= k <= n):
+        raise ValueError(f"part must be K/N with 1 <= K <= N, got {k}/{n}")
+    return k, n
+
+
+def part_of(units: list, part: tuple[int, int]) -> list:
+    """Part K of N of ``units`` (sorted): every N-th unit from the K-th, so that parts balance."""
+    k, n = part
+    return [u for i, u in enumerate(units) if i % n == k - 1]
+
+
 class StageBusy(RuntimeError):
     pass
 

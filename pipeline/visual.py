@@ -34,7 +34,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import schema
-from .resume import stage_lock
+from .resume import check_part, part_of, stage_lock
 
 STAGE = "visual"
 VISUAL_VERSION = 1  # bump when what a crop or a flow statistic means changes
@@ -50,10 +50,7 @@ class VisualConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "out", Path(self.out))
-        object.__setattr__(self, "part", tuple(self.part))
-        k, n = self.part
-        if not (n >= 1 and 1 <= k <= n):
-            raise ValueError(f"part must be K/N with 1 <= K <= N, got {k}/{n}")
+        object.__setattr__(self, "part", check_part(self.part))
 
 
 @dataclass(frozen=True)
@@ -166,11 +163,10 @@ def run_visual(config: VisualConfig) -> VisualResult:
     out = config.out
     if not out.is_dir():
         raise ValueError(f"{out}: no such shard folder; run `ptinet-prep extract` first")
-    k, n = config.part
     counts = {"written": 0, "skipped": 0, "no frames": 0, "no flow": 0}
     failures = []
     with stage_lock(out, STAGE, part=config.part, excludes=("extract", "flow")):
-        shards = [p for i, p in enumerate(schema.list_shards(out)) if i % n == k - 1]
+        shards = part_of(schema.list_shards(out), config.part)
         for path in tqdm(shards, desc="visual", unit="shard", disable=not config.progress, file=sys.stderr):
             try:
                 status = _one_shard(path)
