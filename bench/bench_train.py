@@ -149,7 +149,7 @@ def case_traj(args) -> dict:
 
     val = load_windows(list_shards(Path(args.shards)), WindowSpec(obs_len=16, horizon=45, stride=16), scheme="default", split="val")
     t0 = time.time()
-    evaluate(model, config, val, horizon=45, device=torch.device("cpu"))
+    evaluate(model, config, val, horizon=45)
     val_s = time.time() - t0
     batch = fake_batch(model.config, b=4)
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)

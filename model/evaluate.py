@@ -367,6 +367,7 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
     if config.threshold is None and config.split == "val":
         notes.append("crossing thresholds were chosen on the val split they are scored on (optimistic)")
     tracks = read_tracks(h for h in index if h.behavioural or not protocol.behavioural_only)
+    manifest = data_manifest.load(index.dataset())
     sets_out, results = [], []
     bar = tqdm(total=len(sets) * len(methods), desc="methods x window sets", unit="method", leave=False,
                disable=not config.progress)
@@ -374,7 +375,6 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         bar.set_postfix_str(f"{ws.label}: cutting windows", refresh=True)
         per_split = _cut_splits(tracks, ws, config, index.dataset())
         if config.unknown_columns:
-            manifest = data_manifest.load(index.dataset())
             per_split = {s: set_unknown(w, manifest, config.unknown_columns) for s, w in per_split.items()}
         sets_out.append(_window_set_summary(ws, per_split))
         if len(per_split[config.split]) == 0:
