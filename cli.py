@@ -13,9 +13,11 @@ from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
 import click
+from click.core import ParameterSource
 
 from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
-                          INPUT_SETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
+                          INPUT_SETS, PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig,
+                          ModelConfig, TrainConfig, preset_values)
 from model.protocols import PROTOCOLS
 
 
@@ -342,7 +344,8 @@ def train_option_name(name: str) -> str:
 def field_option(name: str, *aliases: str, off: str | None = None, **kwargs):
     """``click.option`` for config field ``name``: named as the field, with its default. A bool
     field is an on/off pair, ``--x/--no-x`` unless ``off`` names the off switch; ``aliases`` are
-    older spellings that still work."""
+    older spellings that still work. Where ``--preset lean`` sets the field, the help shows both
+    presets' values."""
     flag = train_option_name(name)
     default = _field_default(name)
     if "bool" in str(_field(name).type) and not kwargs.get("is_flag"):  # bool | None: None (neither) = decide
@@ -351,7 +354,31 @@ def field_option(name: str, *aliases: str, off: str | None = None, **kwargs):
         kwargs["multiple"] = True
     if not isinstance(default, bool) and default is not None and "type" not in kwargs:
         kwargs["type"] = type(default if default != () else 0.0)
-    return click.option(flag, *aliases, name, default=default, show_default=default not in (None, ()), **kwargs)
+    presets = _preset_defaults(name, default)
+    if presets:  # click would bracket a string default in parentheses
+        kwargs["help"] = f"{kwargs.get('help', '')}  [default: {presets}]"
+    shown = not presets and default not in (None, ())
+    return click.option(flag, *aliases, name, default=default, show_default=shown, **kwargs)
+
+
+def _preset_defaults(name: str, paper) -> str | None:
+    """``lean: 128; paper: 512`` (lean's per-protocol values where they differ) for a field the lean preset sets."""
+    lean = {p: preset_values("lean", p).get(name, paper) for p in TRAIN_PROTOCOLS}
+    if all(v == paper for v in lean.values()):
+        return None
+    unset = "when every shard has it" if name in ("frames", "flow") else "the protocol's"  # what None means
+    shown = {v: unset if v is None else str(v).lower() if isinstance(v, bool) else str(v) for v in (*lean.values(), paper)}
+    others = ", ".join(f"{p}: {shown[v]}" for p, v in lean.items() if v != lean["ptinet"])
+    return f"lean: {shown[lean['ptinet']]}{f' ({others})' if others else ''}; paper: {shown[paper]}"
+
+
+def train_config(ctx: click.Context) -> TrainConfig:
+    """The run ``ptinet train``'s options ask for: each option not given takes ``--preset``'s value."""
+    values = dict(ctx.params)
+    for name, value in preset_values(values.pop("preset"), values["protocol"]).items():
+        if ctx.get_parameter_source(name) in (ParameterSource.DEFAULT, ParameterSource.DEFAULT_MAP):
+            values[name] = value
+    return _configs_from_options(values)
 
 
 def _choice(values) -> click.Choice:
@@ -368,6 +395,12 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @main.command("train")
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Run folder, e.g. runs/NAME.")
+@click.option("--preset", type=_choice(PRESETS), default="lean", show_default=True,
+              help="Values for the options not given. lean: the set-up measured best on JAAD for the protocol "
+                   "(128 units, no VAE, 10 epochs: minutes a run on a CPU; the lean visual encoders, never the "
+                   "full frames or flow); paper: the paper's (512 units, VAEs, batch 4, 200 epochs, frames and "
+                   "flow when the shards have them: hours to days on a CPU, for GPUs). Each option's help "
+                   "gives both.")
 @field_option("resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")
 @field_option("scheme", help="Split scheme of the data manifest.")
 @field_option("train_split", help="Split to train on.")
@@ -376,7 +409,8 @@ def _configs_from_options(values: dict) -> TrainConfig:
               help="The benchmark to train for (docs/PROTOCOLS.md): its windows cut the validation set, and "
                    "--horizon, --obs-len, --train-stride, --drop-crossing-in-obs, --train-all-pedestrians and "
                    "--class-weights default to its (ptinet: 1.5 s, 16, 16, drop, behavioural only, no; pie: 1.5 s, "
-                   "15, 7, keep, all pedestrians, no). pcpa trains and validates on the benchmark's own samples "
+                   "15, 7, keep, all pedestrians, no; the lean preset trains ptinet at stride 2, keeping windows "
+                   "already crossing). pcpa trains and validates on the benchmark's own samples "
                    "(2 s, 16 frames, JAAD_all; --no-train-all-pedestrians for JAAD_beh) with class weights.")
 @field_option("horizon_s", help="Prediction horizon in seconds (e.g. 0.5/1.0/1.5), turned into frames by the "
                                 "dataset's fps; 0 = the protocol's.")
@@ -390,8 +424,8 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @field_option("best_by", type=_choice(BEST_BY), help="Validation metric (lower is better) that picks best.pt.")
 @field_option("mirror", help="Mirror half of the training windows left to right (each batch drawn anew).")
 @field_option("drop_crossing_in_obs", "--drop-crossing-obs/--keep-crossing-obs", off="--keep-crossing-in-obs",
-              help="Drop training windows whose observation already contains crossing [default: as the "
-                   "protocol does: ptinet drops them, pie keeps them].")
+              help="Drop training windows whose observation already contains crossing (the protocol's: ptinet "
+                   "drops them, pie keeps them).")
 @field_option("inputs", type=_choice(INPUT_SETS),
               help="Input set. observable: boxes, the ego vehicle's motion, frames/flow when the shards have them "
                    "(what a car has online); annotated: also the annotated behaviour, scene, attributes and "
@@ -423,8 +457,8 @@ def _configs_from_options(values: dict) -> TrainConfig:
                    "(the protocols score crossing onset only).")
 @field_option("beta", help="Weight of the VAE KL terms.")
 @field_option("lambda_recon", help="Weight of the VAE reconstruction NLL.")
-@field_option("frames", help="Use the frame ConvLSTM [default: when every shard has frames].")
-@field_option("flow", help="Use the flow ResNet [default: when every shard has flow].")
+@field_option("frames", help="Use the paper's frame ConvLSTM on the shards' full frames.")
+@field_option("flow", help="Use the paper's flow ResNet on the shards' full flow fields.")
 @field_option("crop", help="Use the lean crop encoder on `ptinet-prep visual`'s pedestrian crops "
                            "[default: when every shard has them].")
 @field_option("flow_stats", help="Use the lean encoder of `ptinet-prep visual`'s pooled flow statistics "
@@ -480,7 +514,7 @@ def train_cmd(**options):
     from pipeline.schema import ShardError
 
     try:
-        result = run_train(_configs_from_options(options))
+        result = run_train(train_config(click.get_current_context()))
     except (TrainingDiverged, CheckpointWriteError) as e:
         fail(str(e), code=1)
     except (CheckpointError, ShardError, ValueError) as e:

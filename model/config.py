@@ -5,10 +5,12 @@ defaults and choice lists from here without loading the network; every
 ``ptinet train`` option is one field of these classes (``tests/test_cli.py``
 checks that names and defaults do not drift).
 
-Defaults are the paper's (Adam, lr 1e-4, eps 1e-9, weight decay 1e-4,
-polynomial decay with power 0.9, 200 epochs, batch size 4) and the ``ptinet``
-protocol's windows (16 observed frames, longest horizon 1.5 s, stride 16,
-windows whose observation contains crossing dropped).
+The classes' defaults are the paper's (Adam, lr 1e-4, eps 1e-9, weight decay
+1e-4, polynomial decay with power 0.9, 200 epochs, batch size 4, 512 hidden
+units, LSTM-VAEs) and the ``ptinet`` protocol's windows (16 observed frames,
+longest horizon 1.5 s, stride 16, windows whose observation contains crossing
+dropped): ``ptinet train --preset paper``. ``ptinet train``'s own default is
+the ``lean`` preset (:func:`preset_values`), the set-up measured best so far.
 """
 from __future__ import annotations
 
@@ -166,6 +168,39 @@ class LossConfig:
 
 
 BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
+
+# ``ptinet train --preset``: named sets of field values that stand in for the options not given.
+# paper: the classes' defaults (the paper's sizes: about 10 h a JAAD run on a 2-core CPU, 44-120 days with
+# frames and flow). lean: what validation chose on JAAD for each protocol's windows, as results/jaad/run.sh
+# trains it (MAIN, PIE_RUN, PCPA_RUN; results/jaad/ablation.md gives the path there, one change at a time):
+# 128 units, no VAE, a correction to constant velocity, the displacement loss, mirrored windows, 10 epochs
+# (a JAAD run in 9-17 min on one core). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
+# about a minute a window on a CPU, issue 16) but the lean crop and flow-statistics encoders wherever
+# `ptinet-prep visual` wrote their inputs (crop and flow_stats stay None: on when every shard has them).
+PRESETS = ("lean", "paper")
+_LEAN = {"hidden": 128, "decoder_hidden": 128, "batch_size": 32, "lr": 1e-3, "epochs": 10, "use_vae": False,
+         "trajectory_output": "residual_cv", "trajectory": "displacement", "mirror": True, "lambda_traj": 10.0,
+         "best_by": "val_ade", "frames": False, "flow": False}
+_LEAN_FOR_PROTOCOL = {
+    # 4x the windows (stride 2), windows already crossing kept for the trajectory but left out of the
+    # BCE, crossing weighted 4 (ablation.md's p3, p5 and the chosen `default` run)
+    "ptinet": {"train_stride": 2, "drop_crossing_in_obs": False, "onset_only": True, "pos_weight": 4.0},
+    # 3 epochs over the protocol's 16923 windows, as benchmarks.md's runs (val ADE was still falling)
+    "pie": {"epochs": 3},
+    # scored by crossing alone: the trajectory weighs as the paper's; F joins every decoder step, else the
+    # 60-step intention decoder forgets it (run.sh, PCPA_RUN); class weights are the protocol's
+    "pcpa": {"epochs": 3, "best_by": "val_bce", "decoder_feature": "every_step", "lambda_traj": 1.0},
+}
+
+
+def preset_values(preset: str, protocol: str) -> dict:
+    """The field values (names as :class:`TrainConfig`, :class:`LossConfig` and :class:`ModelConfig` fields)
+    that ``preset`` gives a run on ``protocol``'s windows; ``paper`` gives none (the classes' defaults)."""
+    if preset not in PRESETS:
+        raise ValueError(f"preset: expected one of {PRESETS}, got {preset!r}")
+    if protocol not in TRAIN_PROTOCOLS:
+        raise ValueError(f"protocol: expected one of {TRAIN_PROTOCOLS}, got {protocol!r}")
+    return {} if preset == "paper" else {**_LEAN, **_LEAN_FOR_PROTOCOL[protocol]}
 
 # Fields that may differ between a run and its --resume (where and how fast, not what is learnt).
 RESUMABLE_CHANGES = frozenset({"epochs", "device", "threads", "workers", "resume", "progress"})

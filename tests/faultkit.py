@@ -337,8 +337,10 @@ class TrainScenario(_Scenario):
         self.reference_run = self._state(self.work / "reference")
 
     def args(self, out: Path) -> list[str]:
-        return ["train", str(self.shards), "--out", str(out), "--epochs", str(self.epochs), "--batch-size", "2",
-                "--hidden", "8", "--latent", "4", "--decoder-hidden", "8", "--threads", "1", "--no-progress"]
+        # --preset paper: best by val_loss, which this tiny run improves every epoch, so that each epoch
+        # writes best.pt too (the kill points need it); the lean preset's val_ade need not improve.
+        return ["train", str(self.shards), "--out", str(out), "--preset", "paper", "--epochs", str(self.epochs),
+                "--batch-size", "2", "--hidden", "8", "--latent", "4", "--decoder-hidden", "8", "--threads", "1", "--no-progress"]
 
     def started(self, out: Path):
         return lambda pid: (lambda: (Path(out) / "config.json").exists())

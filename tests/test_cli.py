@@ -1,4 +1,4 @@
-"""cli.py: every `ptinet train` option is a config field, named and defaulted as the field."""
+"""cli.py: every `ptinet train` option is a config field, named and defaulted as the field; --preset fills the rest."""
 from __future__ import annotations
 
 import subprocess
@@ -10,7 +10,8 @@ import pytest
 
 import cli
 from model.config import (BEST_BY, BOX_INPUTS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS, INPUT_SETS,
-                          TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig, TrainConfig)
+                          PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig,
+                          TrainConfig, preset_values)
 
 CLASSES = (TrainConfig, LossConfig, ModelConfig)
 FIELDS = {f.name: f for cls in CLASSES for f in fields(cls) if f.name not in ("loss", "model")}
@@ -21,14 +22,15 @@ def default(f):
 
 
 def options():
-    return [p for p in cli.train_cmd.params if isinstance(p, click.Option)]
+    """The options that set a config field: all but --preset, which picks the values of those not given."""
+    return [p for p in cli.train_cmd.params if isinstance(p, click.Option) and p.name != "preset"]
 
 
 @pytest.fixture
 def parse(tmp_path):
     def parse(*args: str) -> TrainConfig:
         ctx = cli.train_cmd.make_context("train", [str(tmp_path), "--out", "run", *args])
-        return cli._configs_from_options(ctx.params)
+        return cli.train_config(ctx)
     return parse
 
 
@@ -59,8 +61,53 @@ def test_every_field_is_an_option_or_says_why_not():
     assert not set(cli.TRAIN_FIELDS_NOT_OPTIONS) & {p.name for p in options()}
 
 
-def test_no_options_give_the_default_config(parse, tmp_path):
-    assert parse() == TrainConfig(shards=str(tmp_path), out="run")
+def _config(preset: str, protocol: str, **fields) -> TrainConfig:
+    """TrainConfig of ``preset`` on ``protocol``, built from the preset table directly (not through click)."""
+    values = {"shards": fields.pop("shards"), "out": "run", "protocol": protocol, **preset_values(preset, protocol),
+              **fields}
+    return cli._configs_from_options(values)
+
+
+@pytest.mark.parametrize("protocol", TRAIN_PROTOCOLS)
+def test_no_options_give_the_lean_preset_and_paper_the_classes_defaults(parse, tmp_path, protocol):
+    lean = parse("--protocol", protocol)
+    assert lean == _config("lean", protocol, shards=str(tmp_path))
+    assert (lean.model.hidden, lean.model.use_vae, lean.mirror, lean.frames) == (128, False, True, False)
+    assert parse("--protocol", protocol, "--preset", "paper") == TrainConfig(shards=str(tmp_path), out="run",
+                                                                           protocol=protocol)
+
+
+def test_an_option_given_beats_the_preset_even_at_the_classes_default(parse):
+    config = parse("--hidden", "512", "--no-mirror", "--epochs", "200", "--best-by", "val_loss")
+    assert (config.model.hidden, config.mirror, config.epochs, config.best_by) == (512, False, 200, "val_loss")
+    assert config.model.decoder_hidden == 128  # the rest is still the preset's
+    assert parse("--preset", "paper", "--hidden", "64").model.hidden == 64
+
+
+def test_lean_follows_the_protocol():
+    ptinet, pcpa = preset_values("lean", "ptinet"), preset_values("lean", "pcpa")
+    assert ptinet["train_stride"] == 2 and "train_stride" not in pcpa  # pcpa's samples have no stride
+    assert pcpa["best_by"] == "val_bce"  # pcpa has no trajectory to score on val
+    assert preset_values("paper", "pie") == {}
+
+
+def test_every_preset_value_is_an_option_of_its_type():
+    by_name = {p.name: p for p in options()}
+    for preset in PRESETS:
+        for protocol in TRAIN_PROTOCOLS:
+            for name, value in preset_values(preset, protocol).items():
+                assert name in by_name, f"{preset}/{protocol}: {name} is no option"
+                field_default = by_name[name].default
+                want = bool if field_default is None else type(field_default)  # None: a bool | None field
+                assert isinstance(value, want), f"{preset}/{protocol}: {name}={value!r}, expected a {want.__name__}"
+
+
+def test_help_gives_both_presets_values():
+    by_name = {p.name: p for p in options()}
+    assert "lean: 128; paper: 512" in by_name["hidden"].help
+    assert "lean: 10 (pie: 3, pcpa: 3); paper: 200" in by_name["epochs"].help
+    with pytest.raises(ValueError, match="expected one of"):
+        preset_values("fast", "ptinet")
 
 
 def test_choices_are_the_configs():

@@ -163,10 +163,12 @@ def test_cli_train_runs_and_reports(shards, tmp_path):
             "--latent", "4", "--decoder-hidden", "8", "--no-vae", "--no-ego", "--threads", "1", "--no-progress"]
     res = runner.invoke(cli.main, args)
     assert res.exit_code == 0, res.output
-    assert "trained 1 epoch on 6 windows (val 2)" in res.output  # one epoch, not "1 epochs"
+    # one epoch, not "1 epochs"; 30 windows: the lean preset's stride 2 (the protocol's 16 gives 6)
+    assert "trained 1 epoch on 30 windows (val 2)" in res.output
     assert "val_ade" in res.output and " px" in res.output and "samples/s" in res.output  # the metrics' units
     cfg = load_checkpoint(tmp_path / "run" / "last.pt")["config"]
     assert cfg["model"]["use_vae"] is False and cfg["model"]["use_ego"] is False and cfg["batch_size"] == 3
+    assert cfg["train_stride"] == 2 and cfg["lr"] == 1e-3 and cfg["mirror"] is True  # the lean preset's
     again = runner.invoke(cli.main, args)
     assert again.exit_code == 2 and "pass --resume" in again.output
 

@@ -27,7 +27,10 @@ RUNS=$WORK/runs
 WHAT=${1:-all}
 FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default split's test set
 
-SIZE=(--hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1 --no-progress)
+# --preset paper: every switch that departs from the paper is written out below, so that these runs stay what
+# they were when `ptinet train`'s own default (the lean preset, which is MAIN, PIE_RUN and PCPA_RUN) moves.
+SIZE=(--preset paper --hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1
+      --no-progress)
 # What validation chose, step by step (ablation.md): each group of switches is one row of the path there.
 RESIDUAL=(--trajectory-output residual_cv)
 DENSE=(--train-stride 8 --keep-crossing-obs)
