@@ -23,7 +23,7 @@ config: the same seed gives byte-identical annotation files.
 visible only in the frames: per clip, six pedestrians wait on the curbs (three
 each side, at three depths); each crosses with probability 1/2, and one who
 will cross raises a yellow sign (the top quarter of the figure's box turns
-yellow) ``SIGNAL_LEAD`` frames (1.5 s) before starting to walk, and keeps it up.
+yellow) ``SIGNAL_LEAD`` frames (1.5 s) before starting to walk, and lowers it at the first step.
 Nothing in the boxes or the annotations (no ``looking``, a static ``standing``
 action until the start) says who will go or when, so a model of boxes and
 annotations alone cannot foresee a start that a model of the frames can.
@@ -75,6 +75,12 @@ STAMP = "2019-02-18 20:02:59.930671+03:00"
 VISUAL_CUES = ("", "signal")
 SIGNAL_LEAD = 45  # frames (1.5 s at 30 fps, the longest horizon) from the raised sign to the first step
 SIGNAL_COLOUR = (0, 230, 255)  # BGR yellow, unlike any figure or the street
+# Where the six waiters stand: feet rows (fractions of the image height, near to far from the horizon: each
+# row one waiter a curb) and how far back from the curb (in person widths), spaced so that no waiter's crop
+# (pipeline/visual.py: CROP_CONTEXT box heights square) ever holds another waiter's sign, which would tell
+# a model that someone, not who, is about to cross (tests/test_sample.py checks it).
+WAITER_ROWS = (0.58, 0.75, 0.93)
+WAITER_SETBACK = ((0.6, 0.8), (0.6, 0.8), (1.1, 1.3))
 WAITER_PALETTE = tuple(c for c in PALETTE if c not in ((30, 210, 230), (0, 140, 255)))  # no yellow or orange torso
 
 
@@ -279,11 +285,12 @@ def _waiters(sc: _Scene, rng) -> list[PlannedTrack]:
     out = []
     for k in range(6):
         side = 1 if k % 2 == 0 else -1  # +1: waits on the left curb and crosses to the right
-        y = street.h * (0.62 + 0.09 * (k // 2)) + street.h * rng.uniform(-0.015, 0.015)
+        row = k // 2
+        y = street.h * WAITER_ROWS[row] + street.h * rng.uniform(-0.01, 0.01)
         pw, _ = street.person_size(y)
         left, right = street.road_edges(y)
         near, far = (left, right) if side == 1 else (right, left)
-        x0 = near - side * pw * rng.uniform(0.6, 1.0)
+        x0 = near - side * pw * rng.uniform(*WAITER_SETBACK[row])
         crosses = bool(rng.random() < 0.5)
         go = int(rng.integers(n // 5, n - n // 5)) if crosses else n
         speed = (abs(far - x0) + pw) / 60.0  # across the road in about 2 s
@@ -291,7 +298,9 @@ def _waiters(sc: _Scene, rng) -> list[PlannedTrack]:
         tr = _track(street, ped_id=f"0_{sc.num}_{k + 1}b", old_id=f"pedestrian{k + 1}", label=BEHAVIOURAL_LABEL,
                     colour=WAITER_PALETTE[(k + sc.index) % len(WAITER_PALETTE)], xs=xs, ys=np.full(n, y), frames=t, walking=t >= go,
                     pose="right" if side == 1 else "left", on_road=True)
-        tr.signal = t >= go - SIGNAL_LEAD if crosses else np.zeros(n, bool)
+        # up for the SIGNAL_LEAD frames before the first step, down once walking: a crosser's sign never
+        # passes through a waiting pedestrian's crop on the way across
+        tr.signal = (t >= go - SIGNAL_LEAD) & (t < go) if crosses else np.zeros(n, bool)
         tr.attributes = {**sc.common, "age": "adult", "gender": "female" if k % 3 else "male",
                          "crossing": "1" if tr.crossing.any() else "0",
                          "crossing_point": str(int(np.flatnonzero(tr.crossing)[0])) if tr.crossing.any() else "-1",
