@@ -43,7 +43,15 @@ def check(fmt: str, name: str, shards: Path, tmp_path: Path) -> None:
         eager = model(batch, horizon=45, sample=False)
         boxes, prob = forward(batch)
     assert boxes.shape == eager["boxes"].shape
-    assert float((boxes.double() - eager["boxes"]).abs().max()) <= 1e-4
+    error = (boxes.double() - eager["boxes"].double()).abs()
+    if fmt == "onnx":
+        # ONNX Runtime's kernels round otherwise than torch's: in float32 a coordinate of 1024-2048 px
+        # is resolved to 1.2e-4 px, so 1e-4 px would ask for bit-identical arithmetic. Bound the error by
+        # 1e-4 px or 4 float32 steps of the coordinate, whichever is more (measured: 1.7e-4 px at ~1900 px).
+        steps = torch.from_numpy(np.spacing(eager["boxes"].abs().float().numpy())).double()
+        assert bool((error <= (4 * steps).clamp(min=1e-4)).all()), f"{float(error.max()):.3g} px"
+    else:  # TorchScript runs torch's own kernels
+        assert float(error.max()) <= 1e-4
     assert float((prob.double() - torch.sigmoid(eager["cross_logit"]).double()).abs().max()) <= 1e-6
     assert float((eager["boxes"][:, -1] - eager["boxes"][:, 0]).abs().max()) > 10
 
