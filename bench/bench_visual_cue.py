@@ -14,9 +14,12 @@ visual``. Then, per seed, it trains the same configuration (:func:`train_config`
 and, with flow, ``--flow-stats``) and once without any visual input, and scores
 each ``best.pt`` on the test split's windows of the ``ptinet`` protocol at 1.5 s
 (the same windows for every model, constant velocity beside them): ADE and FDE
-of box centres in pixels of the 320x180 clips, and per-step crossing F1 at 0.5.
-The last column is the visual model's ADE below the annotation-only model's of
-the same seed; the goal is >= 20 % at every seed.
+of box centres in pixels of the 320x180 clips, and per-step crossing F1 at 0.5,
+with "always crossing" (the F1 a model with no information reaches) beside it.
+The last columns are the visual model's gains over the annotation-only model of
+the same seed: ADE below it, and crossing F1 above the better of it and
+"always crossing". The goal (issue 16) is >= 20 % in ADE or in crossing F1,
+whichever the cue drives, at every seed.
 
 ``tests/test_visual_cue.py`` (slow) runs :func:`compare` and asserts the goal.
 """
@@ -81,7 +84,9 @@ def score(checkpoint: Path) -> dict:
     data = _data(replace(config, val_split="test"), progress=False)
     res = evaluate(model, config, data.val, horizon=data.horizon)
     cv = baselines.constant_velocity(data.val.obs_boxes, data.horizon)
+    always = metrics.binary_metrics(data.val.future_crossing, np.ones(data.val.future_crossing.shape))["f1"]
     return {"windows": len(data.val), "ade": res["val_ade"], "fde": res["val_fde"], "f1": res["val_f1"],
+            "always_f1": always,
             "cv_ade": metrics.ade(cv, data.val.future_boxes), "cv_fde": metrics.fde(cv, data.val.future_boxes),
             "crop": model.config.use_crop, "flow_stats": model.config.use_flow_stats}
 
@@ -101,10 +106,23 @@ def compare(shards: Path, work: Path, *, seeds=(0, 1), epochs: int = 12, threads
     return rows
 
 
-def gains(rows: list[dict]) -> dict[int, float]:
-    """Per seed, the fraction by which the visual model's test ADE is below the annotation-only model's."""
+def gains(rows: list[dict]) -> dict[int, dict[str, float]]:
+    """Per seed, the visual model's gains on the test windows: ``ade``, the fraction by which its ADE is below
+    the annotation-only model's; ``f1``, the fraction by which its crossing F1 is above the better of the
+    annotation-only model's and "always crossing"'s (so that beating a model that never says crossing is not
+    enough)."""
     by = {(r["seed"], r["visual"]): r for r in rows}
-    return {s: 1 - by[(s, True)]["ade"] / by[(s, False)]["ade"] for s in sorted({r["seed"] for r in rows})}
+    out = {}
+    for s in sorted({r["seed"] for r in rows}):
+        visual, boxes = by[(s, True)], by[(s, False)]
+        floor = max(boxes["f1"], boxes["always_f1"])
+        out[s] = {"ade": 1 - visual["ade"] / boxes["ade"], "f1": visual["f1"] / floor - 1 if floor > 0 else float("inf")}
+    return out
+
+
+def met(g: dict[int, dict[str, float]]) -> bool:
+    """The goal: >= GOAL in ADE or in crossing F1 at every seed."""
+    return all(max(v["ade"], v["f1"]) >= GOAL for v in g.values())
 
 
 def main() -> None:
@@ -133,17 +151,17 @@ def main() -> None:
     print(f"signal sample: {args.clips} clips x {args.frames} frames at 320x180, flow {args.flow}; shards, flow and "
           f"visual inputs built in {built:.0f} s; {args.epochs} epochs per model\n")
     print("| seed | model | inputs | train windows | test windows | ADE 1.5 s (px) | FDE 1.5 s (px) | crossing F1 "
-          "| CV ADE (px) | train s | ADE below annotation-only |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| always crossing F1 | CV ADE (px) | train s | ADE below annotation-only | F1 above the better of both |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     g = gains(rows)
     for r in rows:
         inputs = ("boxes, ego, " + " + ".join(n for n in ("crop", "flow_stats") if r[n])) if r["visual"] else "boxes, ego"
-        gain = f"{100 * g[r['seed']]:.1f} %" if r["visual"] else ""
+        gain = f"{100 * g[r['seed']]['ade']:.1f} % | {100 * g[r['seed']]['f1']:.0f} %" if r["visual"] else " |"
         print(f"| {r['seed']} | {'visual' if r['visual'] else 'annotation-only'} | {inputs} | {r['train_windows']} | "
-              f"{r['windows']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['f1']:.3f} | {r['cv_ade']:.2f} | "
-              f"{r['train_s']:.0f} | {gain} |")
-    met = all(v >= GOAL for v in g.values())
-    print(f"\ngoal: visual ADE >= {100 * GOAL:.0f} % below annotation-only at every seed: {'met' if met else 'NOT met'}")
+              f"{r['windows']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['f1']:.3f} | {r['always_f1']:.3f} | "
+              f"{r['cv_ade']:.2f} | {r['train_s']:.0f} | {gain} |")
+    print(f"\ngoal: visual >= {100 * GOAL:.0f} % better than annotation-only in ADE or crossing F1 at every seed: "
+          f"{'met' if met(g) else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -22,5 +22,4 @@ def test_the_visual_model_beats_the_annotation_only_model_at_two_seeds(tmp_path)
     rows = bench.compare(shards, tmp_path, seeds=(0, 1), epochs=12, threads=1)
     assert all(r["crop"] for r in rows if r["visual"]) and not any(r["crop"] for r in rows if not r["visual"])
     assert len({r["windows"] for r in rows}) == 1  # every model scored on the same test windows
-    gains = bench.gains(rows)
-    assert all(g >= bench.GOAL for g in gains.values()), (gains, rows)
+    assert bench.met(bench.gains(rows)), (bench.gains(rows), rows)  # ADE or crossing F1, >= 20 %, each seed
