@@ -199,6 +199,12 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
         evaluate "$RES/best_default.pt" default "$protocol" test "$RES/benchmarks/eval_${protocol}_annotated_ptinet-windows.json"
     done
     cp "$RES/eval_default_ptinet.json" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s0.json"  # scored by main
+    local scored seed_of
+    for scored in "$RES"/eval_default_s[0-9]*_ptinet.json; do  # and its other seeds, scored by `seeds`
+        [ -f "$scored" ] || continue
+        seed_of=${scored##*_s}; seed_of=${seed_of%%_*}
+        cp "$scored" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s$seed_of.json"
+    done
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
 }
 
