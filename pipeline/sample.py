@@ -434,10 +434,16 @@ def render_frame(plan: ClipPlan, frame: int, background: np.ndarray) -> np.ndarr
                 draw_figure(img, (x1 + k * third, y1 + 2 * k, x1 + (k + 1) * third, y2), tr.colour, walking=False, step=0)
         else:
             draw_figure(img, tr.boxes[i], tr.colour, walking=bool(tr.walking[i]), step=frame)
-            if tr.signal is not None and tr.signal[i]:  # the raised sign: top quarter of the box
-                x1, y1, x2, y2 = (int(v) for v in tr.boxes[i])
-                img[max(y1, 0) : y1 + max((y2 - y1) // 4, 1), max(x1, 0) : x2] = SIGNAL_COLOUR
+            if tr.signal is not None and tr.signal[i]:
+                x1, y1, x2, y2 = sign_area(tr.boxes[i])
+                img[max(y1, 0) : y2, max(x1, 0) : x2] = SIGNAL_COLOUR
     return img
+
+
+def sign_area(box) -> tuple[int, int, int, int]:
+    """The raised sign of a figure whose box is ``(x1, y1, x2, y2)``: the top quarter of the box."""
+    x1, y1, x2, y2 = (int(v) for v in box)
+    return x1, y1, x2, y1 + max((y2 - y1) // 4, 1)
 
 
 def _sub(parent: ET.Element, tag: str, text: str | None = None, **attrib) -> ET.Element:

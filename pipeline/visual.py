@@ -81,16 +81,22 @@ def frame_boxes(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
     return boxes.astype(np.float64) * np.array([schema.FRAME_WIDTH / w, schema.FRAME_HEIGHT / h] * 2)
 
 
+def crop_square(box) -> tuple[int, int, int]:
+    """(left, top, side) in pixels of the square a crop is cut from: side ``CROP_CONTEXT`` x the box's
+    height, centred on the box ``(x1, y1, x2, y2)``."""
+    x1, y1, x2, y2 = box
+    side = max(int(round(schema.CROP_CONTEXT * (y2 - y1))), 2)
+    return int(round((x1 + x2) / 2)) - side // 2, int(round((y1 + y2) / 2)) - side // 2, side
+
+
 def crop_frames(frames: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """Frames (T, 240, 420, 3) uint8 and boxes (T, 4) in frame pixels -> crops (T, 32, 32, 3) uint8.
 
     Each crop is the square of side ``CROP_CONTEXT`` x box height centred on the box, zero where it
     leaves the frame, resized with area averaging."""
     out = np.zeros((len(frames), schema.CROP_SIZE, schema.CROP_SIZE, 3), np.uint8)
-    for t, (frame, (x1, y1, x2, y2)) in enumerate(zip(frames, boxes)):
-        side = max(int(round(schema.CROP_CONTEXT * (y2 - y1))), 2)
-        cx, cy = int(round((x1 + x2) / 2)), int(round((y1 + y2) / 2))
-        a, b = cx - side // 2, cy - side // 2
+    for t, (frame, box) in enumerate(zip(frames, boxes)):
+        a, b, side = crop_square(box)
         square = np.zeros((side, side, 3), np.uint8)
         fx1, fy1 = max(a, 0), max(b, 0)
         fx2, fy2 = min(a + side, frame.shape[1]), min(b + side, frame.shape[0])

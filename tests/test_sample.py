@@ -198,7 +198,8 @@ def test_every_plan_has_valid_boxes_inside_the_frame(seed, index, frames, width,
 
 
 def test_signal_cue_precedes_every_start_and_only_the_pixels_show_it():
-    from pipeline.sample import SIGNAL_COLOUR, SIGNAL_LEAD, SampleConfig, plan_clip, render_background, render_frame
+    from pipeline.sample import (SIGNAL_COLOUR, SIGNAL_LEAD, SampleConfig, plan_clip, render_background, render_frame,
+                                 sign_area)
 
     config = SampleConfig(out=Path("unused"), frames=150, width=320, height=180, visual_cue="signal")
     starts = waits = 0
@@ -219,8 +220,8 @@ def test_signal_cue_precedes_every_start_and_only_the_pixels_show_it():
             up = np.flatnonzero(tr.signal)
             assert up[0] == max(go - SIGNAL_LEAD, 0) and up[-1] == go - 1 and len(up) == go - up[0]  # down at the step
             t = int(np.flatnonzero(tr.signal)[0])
-            x1, y1, x2, y2 = tr.boxes[t]
-            top = render_frame(plan, t, background)[y1 : y1 + max((y2 - y1) // 4, 1), x1:x2].reshape(-1, 3)
+            x1, y1, x2, y2 = sign_area(tr.boxes[t])
+            top = render_frame(plan, t, background)[y1:y2, x1:x2].reshape(-1, 3)
             assert (top == SIGNAL_COLOUR).all(axis=1).mean() > 0.5  # the sign is drawn (unless covered)
     assert starts >= 6 and waits >= 6
     with pytest.raises(ValueError, match="visual_cue must be one of"):
@@ -231,8 +232,8 @@ def test_no_waiting_pedestrians_crop_holds_another_ones_sign():
     """Else yellow in a crop would say that someone, not who, is about to cross: the crop of the visual stage
     (CROP_CONTEXT box heights square, centred on the box) against the sign of every other figure (its box's
     top quarter), in every frame where the crop's own pedestrian waits with no sign."""
-    from pipeline.sample import SampleConfig, plan_clip
-    from pipeline.schema import CROP_CONTEXT
+    from pipeline.sample import SampleConfig, plan_clip, sign_area
+    from pipeline.visual import crop_square
 
     config = SampleConfig(out=Path("unused"), frames=150, width=320, height=180, visual_cue="signal")
     checked = 0
@@ -240,14 +241,12 @@ def test_no_waiting_pedestrians_crop_holds_another_ones_sign():
         plan = plan_clip(config, f"video_{index + 1:04d}", index)
         for tr in plan.tracks:
             for i in np.flatnonzero(~tr.signal & ~tr.walking):
-                x1, y1, x2, y2 = tr.boxes[i]
-                half, cx, cy = CROP_CONTEXT * (y2 - y1) / 2, (x1 + x2) / 2, (y1 + y2) / 2
+                left, top, side = crop_square(tr.boxes[i])
                 for other in plan.tracks:
                     if other is tr or not other.signal[i]:
                         continue
-                    ox1, oy1, ox2, oy2 = other.boxes[i]
-                    sign_bottom = oy1 + max((oy2 - oy1) // 4, 1)
-                    inside = ox2 > cx - half and ox1 < cx + half and sign_bottom > cy - half and oy1 < cy + half
+                    sx1, sy1, sx2, sy2 = sign_area(other.boxes[i])
+                    inside = sx2 > left and sx1 < left + side and sy2 > top and sy1 < top + side
                     assert not inside, f"{plan.clip} frame {i}: {other.ped_id}'s sign is in {tr.ped_id}'s crop"
                 checked += 1
     assert checked > 3000
