@@ -125,6 +125,24 @@ def met(g: dict[int, dict[str, float]]) -> bool:
     return all(max(v["ade"], v["f1"]) >= GOAL for v in g.values())
 
 
+def table(rows: list[dict]) -> str:
+    """The rows of :func:`compare` as a markdown table, with each visual model's gains over its seed's
+    annotation-only model and the verdict on the goal."""
+    lines = ["| seed | model | inputs | train windows | test windows | ADE 1.5 s (px) | FDE 1.5 s (px) | crossing F1 "
+             "| always crossing F1 | CV ADE (px) | train s | ADE below annotation-only | F1 above the better of both |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    g = gains(rows)
+    for r in rows:
+        inputs = ("boxes, ego, " + " + ".join(n for n in ("crop", "flow_stats") if r[n])) if r["visual"] else "boxes, ego"
+        gain = f"{100 * g[r['seed']]['ade']:.1f} % | {100 * g[r['seed']]['f1']:.0f} %" if r["visual"] else " |"
+        lines.append(f"| {r['seed']} | {'visual' if r['visual'] else 'annotation-only'} | {inputs} | "
+                     f"{r['train_windows']} | {r['windows']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['f1']:.3f} | "
+                     f"{r['always_f1']:.3f} | {r['cv_ade']:.2f} | {r['train_s']:.0f} | {gain} |")
+    lines.append(f"\ngoal: visual >= {100 * GOAL:.0f} % better than annotation-only in ADE or crossing F1 at every "
+                 f"seed: {'met' if met(g) else 'NOT met'}")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--clips", type=int, default=15, help="Sample clips (a third each train, val, test).")
@@ -150,18 +168,7 @@ def main() -> None:
           f"start, {os.getloadavg()[0]:.1f} at the end; torch {torch.__version__}")
     print(f"signal sample: {args.clips} clips x {args.frames} frames at 320x180, flow {args.flow}; shards, flow and "
           f"visual inputs built in {built:.0f} s; {args.epochs} epochs per model\n")
-    print("| seed | model | inputs | train windows | test windows | ADE 1.5 s (px) | FDE 1.5 s (px) | crossing F1 "
-          "| always crossing F1 | CV ADE (px) | train s | ADE below annotation-only | F1 above the better of both |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    g = gains(rows)
-    for r in rows:
-        inputs = ("boxes, ego, " + " + ".join(n for n in ("crop", "flow_stats") if r[n])) if r["visual"] else "boxes, ego"
-        gain = f"{100 * g[r['seed']]['ade']:.1f} % | {100 * g[r['seed']]['f1']:.0f} %" if r["visual"] else " |"
-        print(f"| {r['seed']} | {'visual' if r['visual'] else 'annotation-only'} | {inputs} | {r['train_windows']} | "
-              f"{r['windows']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['f1']:.3f} | {r['always_f1']:.3f} | "
-              f"{r['cv_ade']:.2f} | {r['train_s']:.0f} | {gain} |")
-    print(f"\ngoal: visual >= {100 * GOAL:.0f} % better than annotation-only in ADE or crossing F1 at every seed: "
-          f"{'met' if met(g) else 'NOT met'}")
+    print(table(rows))
 
 
 if __name__ == "__main__":
