@@ -5,12 +5,13 @@ latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
 ``results/jaad/run.sh``) prints, in one run and on ``--threads`` torch threads (default 1):
 
 * batch: FLOPs per window of one forward pass at the checkpoint's horizon
-  (``torch.utils.flop_counter.FlopCounterMode``), the achieved GFLOP/s of
+  (``torch.utils.flop_counter.FlopCounterMode``, plus the LSTM encoders' FLOPs, which it does not count:
+  :func:`recurrent_flops`), the achieved GFLOP/s of
   :func:`model.infer.predict_windows` over ``--windows`` test windows (fastest of ``--repeat``),
   the GFLOP/s of a 256x512 @ 512x512 float32 matmul on the same threads, and their ratio;
 * online: p50 and p99 of :meth:`model.online.Predictor.update` for 1, 10 and 100 tracked
   pedestrians (each track replays a real test track's boxes and context), eager and with the
-  TorchScript export;
+  TorchScript export, beside the floor: the update's FLOPs at the matmul rate;
 * with ``--evaluate``: seconds of ``run_evaluate`` (ptinet protocol, test split, the command's
   defaults) with baselines only and with the checkpoint, in that order, in this process.
 
@@ -64,15 +65,53 @@ def test_windows(checkpoint: Path, shards: Path):
     return model, config, cut_windows(tracks, spec)
 
 
-def flops_per_window(model, windows, horizon: int, rows: int = 100) -> float:
+def recurrent_flops(module: torch.nn.LSTM, inputs: torch.Tensor) -> int:
+    """Multiply-add FLOPs (2 per multiply-add, as FlopCounterMode counts a matmul) of ``module`` over
+    ``inputs``: each layer's input-to-gates and hidden-to-gates products at every step. FlopCounterMode
+    counts none of them on CPU or CUDA (``aten::mkldnn_rnn_layer`` and cuDNN's RNN have no formula), so
+    the LSTM encoders, about two thirds of this model's arithmetic, would be left out."""
+    steps = inputs.shape[0] * inputs.shape[1]  # batch x time, either layout
+    gates, total = 4 * module.hidden_size, 0
+    for layer in range(module.num_layers):
+        width = module.input_size if layer == 0 else module.hidden_size * (2 if module.bidirectional else 1)
+        total += 2 * steps * gates * (width + module.hidden_size) * (2 if module.bidirectional else 1)
+    return total
+
+
+def model_flops(model, *args, **kwargs) -> tuple[int, int]:
+    """``(all, counted)`` FLOPs of ``model(*args, **kwargs)`` without gradients: ``counted`` is
+    FlopCounterMode's total, ``all`` puts each nn.LSTM's :func:`recurrent_flops` in place of what the
+    counter saw inside it (nothing, on the CPU and cuDNN paths)."""
     from torch.utils.flop_counter import FlopCounterMode
 
+    counter, start, tally = FlopCounterMode(display=False), {}, {"inside": 0, "recurrent": 0}
+
+    def pre(mod, inputs):
+        start[mod] = counter.get_total_flops()
+
+    def post(mod, inputs, out):
+        tally["inside"] += counter.get_total_flops() - start.pop(mod)
+        tally["recurrent"] += recurrent_flops(mod, inputs[0])
+
+    lstms = [m for m in model.modules() if isinstance(m, torch.nn.LSTM)]
+    hooks = [h for m in lstms for h in (m.register_forward_pre_hook(pre), m.register_forward_hook(post))]
+    try:
+        with torch.no_grad(), counter:
+            model(*args, **kwargs)
+    finally:
+        for h in hooks:
+            h.remove()
+    counted = counter.get_total_flops()
+    return counted - tally["inside"] + tally["recurrent"], counted
+
+
+def flops_per_window(model, windows, horizon: int, rows: int = 100) -> tuple[float, float]:
+    """:func:`model_flops` of one forward pass over ``rows`` windows at ``horizon`` frames, per window."""
     from model.dataset import WindowDataset, window_loader
 
     batch = next(iter(window_loader(WindowDataset(windows.subset(range(rows))), batch_size=rows, shuffle=False)))
-    with torch.no_grad(), FlopCounterMode(display=False) as counter:
-        model(batch, horizon=horizon, sample=False)
-    return counter.get_total_flops() / len(batch["obs_boxes"])
+    total, counted = model_flops(model, batch, horizon=horizon, sample=False)
+    return total / rows, counted / rows
 
 
 def matmul_gflops(device: torch.device, repeat: int = 50) -> float:
@@ -93,10 +132,9 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def batch_rows(model, config, windows, device, repeat: int) -> list[tuple]:
+def batch_rows(model, config, windows, device, repeat: int, flops: float) -> list[tuple]:
     from model.infer import predict_windows
 
-    flops = flops_per_window(model, windows, 45)
     rows = []
     for batch_size in (256, 1024):
         best = math.inf
@@ -176,15 +214,19 @@ def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, pr
     if only in ("all", "batch", "online"):
         model, config, windows = test_windows(checkpoint, shards)
         model.to(dev)
-    if only in ("all", "batch"):
-        rows = batch_rows(model, config, windows, dev, repeat)
+        flops, counted = flops_per_window(model, windows, 45)
         mm = matmul_gflops(dev)
-        print(f"FLOPs per window at 45 frames (FlopCounterMode, 100 windows): {rows[0][3] / 1e6:.2f} M; "
-              f"256x512 @ 512x512 float32 matmul: {mm:.1f} GFLOP/s\n")
-        print("| predict_windows, ptinet 1.5 s test windows | windows | seconds | windows/s | GFLOP/s | of matmul |")
-        print("|---|---|---|---|---|---|")
+        print(f"FLOPs per window at 45 frames (100 windows): {flops / 1e6:.2f} M, of which FlopCounterMode counts "
+              f"{counted / 1e6:.2f} M (it has no formula for the LSTM encoders, counted from their shapes: "
+              f"{(flops - counted) / 1e6:.2f} M); 256x512 @ 512x512 float32 matmul: {mm:.1f} GFLOP/s\n")
+    if only in ("all", "batch"):
+        rows = batch_rows(model, config, windows, dev, repeat, flops)
+        print("| predict_windows, ptinet 1.5 s test windows | windows | seconds | windows/s | GFLOP/s | of matmul "
+              "| GFLOP/s, FlopCounterMode's count |")
+        print("|---|---|---|---|---|---|---|")
         for bs, n, t, fl in rows:
-            print(f"| batch {bs} | {n} | {t:.3f} | {n / t:,.0f} | {n * fl / t / 1e9:.1f} | {n * fl / t / 1e9 / mm:.1%} |")
+            print(f"| batch {bs} | {n} | {t:.3f} | {n / t:,.0f} | {n * fl / t / 1e9:.1f} | {n * fl / t / 1e9 / mm:.1%} "
+                  f"| {n * counted / t / 1e9:.1f} |")
         print(f"\n{_load()}\n")
         if profile:
             from torch.profiler import ProfilerActivity, profile as prof
@@ -201,10 +243,10 @@ def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, pr
             exported = Path(tmp) / "m.pt"
             export_checkpoint(checkpoint, exported, fmt="torchscript")
             rows = online_rows(checkpoint, windows, device, exported, frames)
-        print("| Predictor.update | tracks | updates | p50 ms | p99 ms |")
-        print("|---|---|---|---|---|")
+        print("| Predictor.update | tracks | updates | p50 ms | p99 ms | floor ms: the FLOPs at the matmul rate |")
+        print("|---|---|---|---|---|---|")
         for kind, n, k, p50, p99 in rows:
-            print(f"| {kind} | {n} | {k} | {p50:.2f} | {p99:.2f} |")
+            print(f"| {kind} | {n} | {k} | {p50:.2f} | {p99:.2f} | {n * flops / mm / 1e6:.2f} |")
         print(f"\n{_load()}\n")
     if only == "evaluate" or (only == "all" and evaluate):
         rows = evaluate_rows(checkpoint, shards)
