@@ -82,7 +82,7 @@ def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | N
     torch.set_flush_denormal(True)  # as pipeline.device.model_device: the weights hold subnormals
     if horizon is None:
         horizon = int(ckpt.get("horizon") or horizon_frames(config.horizon_s, data_manifest.load(ckpt["dataset"]).fps))
-    net = TensorPTINet(model=model, horizon=horizon)
+    net = TensorPTINet(model=model, horizon=horizon).eval()  # the wrapper too: export warns of training mode
     args = example_inputs(model, config.obs_len)
     about = {"format": fmt, "inputs": net.names, "outputs": ["boxes", "crossing_prob"], "obs_len": config.obs_len,
              "horizon": horizon, "input_set": model.config.input_set, "checkpoint_sha256": sha256_file(Path(checkpoint)),
