@@ -10,8 +10,10 @@ annotations says who or when. The script writes it (``--clips`` clips of
 ``--frames`` frames at 320x180), extracts shards with frames, computes flow
 (``--flow``, DIS by default; ``none`` skips it) and runs ``ptinet-prep
 visual``. Then, per seed, it trains the same configuration (:func:`train_config`,
-``--inputs observable``) twice, once with the lean visual encoders (``--crop``
-and, with flow, ``--flow-stats``) and once without any visual input, and scores
+``--inputs observable``) once without any visual input and once per ``--variants``
+with the lean visual encoders it names (``crop``, ``flow_stats`` or both, e.g.
+``--variants crop flow_stats crop+flow_stats`` to measure the options against
+each other; the default is crop+flow_stats, crop alone with ``--flow none``), and scores
 each ``best.pt`` on the test split's windows of the ``ptinet`` protocol at 1.5 s
 (the same windows for every model, constant velocity beside them): ADE and FDE
 of box centres in pixels of the 320x180 clips, and per-step crossing F1 at 0.5,
@@ -38,7 +40,7 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-GOAL = 0.20  # the visual model's ADE at least this fraction below the annotation-only model's, every seed
+GOAL = 0.20  # the visual model at least this fraction better than the annotation-only one (ADE or F1), every seed
 
 
 def build_shards(work: Path, *, clips: int, frames: int, flow: str, seed: int = 0) -> Path:
@@ -60,15 +62,22 @@ def build_shards(work: Path, *, clips: int, frames: int, flow: str, seed: int = 
     return shards
 
 
-def train_config(shards: Path, out: Path, *, visual: bool, seed: int, epochs: int, threads: int):
-    """The one configuration both models train with; ``visual`` switches the lean visual encoders on or off
-    (frames and flow themselves stay off: the visual model reads them through the visual stage's inputs)."""
+VISUAL = ("crop", "flow_stats")  # the lean visual inputs of ``ptinet-prep visual`` (a variant is a subset)
+
+
+def train_config(shards: Path, out: Path, *, visual: tuple[str, ...], seed: int, epochs: int, threads: int):
+    """The one configuration every model trains with; ``visual`` names the lean visual encoders it reads
+    (none: the annotation-only model; frames and flow themselves stay off: a visual model reads them through
+    the visual stage's inputs)."""
     from model.config import LossConfig, ModelConfig, TrainConfig
 
+    unknown = sorted(set(visual) - set(VISUAL))
+    if unknown:
+        raise ValueError(f"train_config: visual inputs are {VISUAL}, got {unknown}")
     return TrainConfig(
         shards=str(shards), out=str(out), inputs="observable", epochs=epochs, batch_size=8, lr=1e-3,
         train_stride=2, best_by="val_ade", seed=seed, threads=threads, device="cpu", progress=False,
-        frames=False, flow=False, crop=visual, flow_stats=None if visual else False,
+        frames=False, flow=False, crop="crop" in visual, flow_stats="flow_stats" in visual,
         loss=LossConfig(trajectory="displacement", lambda_traj=10.0),
         model=ModelConfig(hidden=64, decoder_hidden=64, use_vae=False, trajectory_output="residual_cv"),
     )
@@ -91,14 +100,17 @@ def score(checkpoint: Path) -> dict:
             "crop": model.config.use_crop, "flow_stats": model.config.use_flow_stats}
 
 
-def compare(shards: Path, work: Path, *, seeds=(0, 1), epochs: int = 12, threads: int = 1) -> list[dict]:
-    """Per seed, the annotation-only and the visual model trained by :func:`train_config` and scored."""
+def compare(shards: Path, work: Path, *, seeds=(0, 1), epochs: int = 12, threads: int = 1,
+            variants: tuple[tuple[str, ...], ...] = (("crop",),)) -> list[dict]:
+    """Per seed, the annotation-only model and one visual model per variant (a tuple of :data:`VISUAL`
+    names), each trained by :func:`train_config` and scored; a row's ``visual`` is its variant, () for the
+    annotation-only model."""
     from model.train import run_train
 
     rows = []
     for seed in seeds:
-        for visual in (False, True):
-            out = work / f"run_{'visual' if visual else 'boxes'}_s{seed}"
+        for visual in ((), *variants):
+            out = work / f"run_{'+'.join(visual) or 'boxes'}_s{seed}"
             t0 = time.time()
             result = run_train(train_config(shards, out, visual=visual, seed=seed, epochs=epochs, threads=threads))
             rows.append({"seed": seed, "visual": visual, "train_s": time.time() - t0,
@@ -106,40 +118,45 @@ def compare(shards: Path, work: Path, *, seeds=(0, 1), epochs: int = 12, threads
     return rows
 
 
-def gains(rows: list[dict]) -> dict[int, dict[str, float]]:
-    """Per seed, the visual model's gains on the test windows: ``ade``, the fraction by which its ADE is below
-    the annotation-only model's; ``f1``, the fraction by which its crossing F1 is above the better of the
-    annotation-only model's and "always crossing"'s (so that beating a model that never says crossing is not
-    enough)."""
-    by = {(r["seed"], r["visual"]): r for r in rows}
+def gains(rows: list[dict]) -> dict[tuple[int, tuple[str, ...]], dict[str, float]]:
+    """Per (seed, variant), the visual model's gains on the test windows: ``ade``, the fraction by which its ADE
+    is below the seed's annotation-only model's; ``f1``, the fraction by which its crossing F1 is above the
+    better of the annotation-only model's and "always crossing"'s (so that beating a model that never says
+    crossing is not enough)."""
+    boxes = {r["seed"]: r for r in rows if not r["visual"]}
     out = {}
-    for s in sorted({r["seed"] for r in rows}):
-        visual, boxes = by[(s, True)], by[(s, False)]
-        floor = max(boxes["f1"], boxes["always_f1"])
-        out[s] = {"ade": 1 - visual["ade"] / boxes["ade"], "f1": visual["f1"] / floor - 1 if floor > 0 else float("inf")}
+    for r in rows:
+        if r["visual"]:
+            base = boxes[r["seed"]]
+            floor = max(base["f1"], base["always_f1"])
+            out[(r["seed"], r["visual"])] = {"ade": 1 - r["ade"] / base["ade"],
+                                             "f1": r["f1"] / floor - 1 if floor > 0 else float("inf")}
     return out
 
 
-def met(g: dict[int, dict[str, float]]) -> bool:
-    """The goal: >= GOAL in ADE or in crossing F1 at every seed."""
-    return all(max(v["ade"], v["f1"]) >= GOAL for v in g.values())
+def met(g: dict, variant: tuple[str, ...] | None = None) -> bool:
+    """The goal: >= GOAL in ADE or in crossing F1 at every seed (for ``variant``, or for every variant)."""
+    return all(max(v["ade"], v["f1"]) >= GOAL for (_, var), v in g.items() if variant is None or var == variant)
 
 
 def table(rows: list[dict]) -> str:
     """The rows of :func:`compare` as a markdown table, with each visual model's gains over its seed's
-    annotation-only model and the verdict on the goal."""
+    annotation-only model and the verdict on the goal per variant."""
     lines = ["| seed | model | inputs | train windows | test windows | ADE 1.5 s (px) | FDE 1.5 s (px) | crossing F1 "
              "| always crossing F1 | CV ADE (px) | train s | ADE below annotation-only | F1 above the better of both |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     g = gains(rows)
     for r in rows:
-        inputs = ("boxes, ego, " + " + ".join(n for n in ("crop", "flow_stats") if r[n])) if r["visual"] else "boxes, ego"
-        gain = f"{100 * g[r['seed']]['ade']:.1f} % | {100 * g[r['seed']]['f1']:.0f} %" if r["visual"] else " |"
+        inputs = ", ".join(("boxes", "ego", *(n for n in VISUAL if r[n])))
+        gain = g.get((r["seed"], r["visual"]))
+        cells = f"{100 * gain['ade']:.1f} % | {100 * gain['f1']:.0f} %" if gain else " |"
         lines.append(f"| {r['seed']} | {'visual' if r['visual'] else 'annotation-only'} | {inputs} | "
                      f"{r['train_windows']} | {r['windows']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['f1']:.3f} | "
-                     f"{r['always_f1']:.3f} | {r['cv_ade']:.2f} | {r['train_s']:.0f} | {gain} |")
-    lines.append(f"\ngoal: visual >= {100 * GOAL:.0f} % better than annotation-only in ADE or crossing F1 at every "
-                 f"seed: {'met' if met(g) else 'NOT met'}")
+                     f"{r['always_f1']:.3f} | {r['cv_ade']:.2f} | {r['train_s']:.0f} | {cells} |")
+    lines.append("")
+    for variant in dict.fromkeys(r["visual"] for r in rows if r["visual"]):
+        lines.append(f"goal ({' + '.join(variant)}): visual >= {100 * GOAL:.0f} % better than annotation-only in ADE "
+                     f"or crossing F1 at every seed: {'met' if met(g, variant) else 'NOT met'}")
     return "\n".join(lines)
 
 
@@ -150,6 +167,9 @@ def main() -> None:
     ap.add_argument("--flow", default="dis", choices=["dis", "farneback", "none"], help="Flow method (none: crops only).")
     ap.add_argument("--epochs", type=int, default=12)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--variants", nargs="+", default=None,
+                    help="Visual models to train beside the annotation-only one, each a '+'-joined subset of "
+                         f"{', '.join(VISUAL)} [default: crop+flow_stats, or crop with --flow none].")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--shards", default=None, help="Reuse shards an earlier run built (under its --work).")
     ap.add_argument("--work", default=None, help="Keep the sample, shards and runs here [default: a temporary folder].")
@@ -163,7 +183,9 @@ def main() -> None:
         shards = Path(args.shards) if args.shards else build_shards(work, clips=args.clips, frames=args.frames,
                                                                     flow=args.flow)
         built = time.time() - t0
-        rows = compare(shards, work, seeds=tuple(args.seeds), epochs=args.epochs, threads=args.threads)
+        variants = args.variants or (["crop"] if args.flow == "none" else ["crop+flow_stats"])
+        rows = compare(shards, work, seeds=tuple(args.seeds), epochs=args.epochs, threads=args.threads,
+                       variants=tuple(tuple(v.split("+")) for v in variants))
     print(f"machine: {os.cpu_count()} CPU cores, {args.threads} torch thread(s), no GPU; load average {load:.1f} at "
           f"start, {os.getloadavg()[0]:.1f} at the end; torch {torch.__version__}")
     print(f"signal sample: {args.clips} clips x {args.frames} frames at 320x180, flow {args.flow}; shards, flow and "

@@ -21,6 +21,6 @@ def test_the_visual_model_beats_the_annotation_only_model_at_two_seeds(tmp_path)
     shards = bench.build_shards(tmp_path, clips=12, frames=150, flow="none")
     rows = bench.compare(shards, tmp_path, seeds=(0, 1), epochs=12, threads=1)
     print(bench.table(rows))  # the bench row: `pytest -m slow -s tests/test_visual_cue.py` shows it
-    assert all(r["crop"] for r in rows if r["visual"]) and not any(r["crop"] for r in rows if not r["visual"])
+    assert [(r["visual"], r["crop"], r["flow_stats"]) for r in rows] == [((), False, False), (("crop",), True, False)] * 2
     assert len({r["windows"] for r in rows}) == 1  # every model scored on the same test windows
     assert bench.met(bench.gains(rows)), (bench.gains(rows), rows)  # ADE or crossing F1, >= 20 %, each seed
