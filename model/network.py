@@ -104,35 +104,30 @@ class StepDecoder(nn.Module):
         """``(h, c)``, each (B, hidden), from F (B, D)."""
         return torch.tanh(self.init_h(feature)), self.init_c(feature)
 
-    def lean(self, feature: torch.Tensor, *, in_width: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """What :func:`lean_step` needs for one batch: the weights ``w`` (in_width + hidden, 4 hidden) that map
-        ``[x, h]`` to the gates, ``x`` padded with zeros to ``in_width`` columns (zero rows of ``w``), and their
-        bias ``b`` (4 hidden,) or, with ``every_step``, (B, 4 hidden), F's constant share of the gates folded
-        in. The gate rows are reordered from LSTMCell's (i, f, g, o) to (i, f, o, g), so that one sigmoid
-        covers three gates."""
+    def lean(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """What :meth:`lean_step` needs for one batch: the weights ``w`` (in_dim + hidden, 4 hidden) that map
+        ``[x, h]`` to the gates, and their bias ``b`` (4 hidden,) or, with ``every_step``, (B, 4 hidden),
+        F's constant share of the gates folded in. The gate rows are reordered from LSTMCell's
+        (i, f, g, o) to (i, f, o, g), so that one sigmoid covers three gates."""
         n = self.cell.hidden_size
         order = torch.cat([torch.arange(0, 2 * n), torch.arange(3 * n, 4 * n), torch.arange(2 * n, 3 * n)])
         order = order.to(feature.device)
         w_ih, w_hh = self.cell.weight_ih[order], self.cell.weight_hh[order]
         b = self.cell.bias_ih[order] + self.cell.bias_hh[order]
-        k = self.cell.input_size - (self.init_h.in_features if self.every_step else 0)  # ints: no trace warning
-        if in_width < k:
-            raise ValueError(f"StepDecoder.lean: in_width must be >= the input's {k} columns, got {in_width}")
+        k = w_ih.shape[1] - (feature.shape[1] if self.every_step else 0)
         if self.every_step:  # F is the same at every step: its product with the weights is done once
             b = torch.addmm(b, feature, w_ih[:, k:].t())
-        return torch.cat([w_ih[:, :k], w_ih.new_zeros(4 * n, in_width - k), w_hh], dim=1).t(), b
+        return torch.cat([w_ih[:, :k], w_hh], dim=1).t(), b
 
-
-def lean_step(x: torch.Tensor, h: torch.Tensor, c: torch.Tensor, w: torch.Tensor, b: torch.Tensor):
-    """One step of S stacked LSTM cells in the fewest kernels: one batched matmul and six pointwise ops, the
-    same arithmetic as each :class:`StepDecoder`'s ``cell`` up to float rounding. ``x`` (S, B, in_width),
-    ``h`` and ``c`` (S, B, hidden), ``w`` (S, in_width + hidden, 4 hidden) and ``b`` (S, B, 4 hidden), both
-    from :meth:`StepDecoder.lean` -> ``(h, c)``."""
-    n = h.shape[-1]
-    gates = torch.baddbmm(b, torch.cat([x, h], dim=-1), w)
-    i, f, o = gates[..., : 3 * n].sigmoid().chunk(3, dim=-1)
-    c = torch.addcmul(f * c, i, gates[..., 3 * n :].tanh())
-    return o * c.tanh(), c
+    @staticmethod
+    def lean_step(x: torch.Tensor, h: torch.Tensor, c: torch.Tensor, w: torch.Tensor, b: torch.Tensor):
+        """One LSTMCell step in the fewest kernels: one matmul and six pointwise ops, the same arithmetic as
+        ``self.cell`` up to float rounding. ``x`` (B, in_dim), ``h`` and ``c`` (B, hidden) -> ``(h, c)``."""
+        n = h.shape[1]
+        gates = torch.addmm(b, torch.cat([x, h], dim=1), w)
+        i, f, o = gates[:, : 3 * n].sigmoid().chunk(3, dim=1)
+        c = torch.addcmul(f * c, i, gates[:, 3 * n :].tanh())
+        return o * c.tanh(), c
 
 
 class PTINet(nn.Module):
@@ -283,34 +278,28 @@ class PTINet(nn.Module):
         not told whether someone is crossing. (Earlier versions fed the last observed label: always 0 on
         the ptinet protocol's windows, which drop observations containing crossing, but not on the pie
         protocol's.) This is what :meth:`StepDecoder.forward` computes with those step functions, in
-        fewer kernels a step: the two cells are stacked (S = 2) and stepped by one :func:`lean_step`, their
-        heads by one batched matmul, the heads' biases and ``base`` added once. The intention decoder's 1-wide
-        input is padded with zeros to the trajectory decoder's 8 columns and its 1-wide head to 4, which adds
-        about 5 % to its arithmetic and cuts a step from about 30 kernels to 22 (issue 19: at small batches the loop
-        costs kernel launches, not FLOPs). ``tests/test_network.py`` compares this with the step functions.
+        fewer kernels a step (:meth:`StepDecoder.lean_step`; the head's bias and ``base`` are added once);
+        ``tests/test_network.py`` compares the two.
         """
         traj, intent = self.trajectory_decoder, self.intention_decoder
-        rows, k = last.shape
-        if traj.cell.hidden_size != intent.cell.hidden_size:
-            raise ValueError(f"PTINet.decode: the decoders must share a hidden size, got "
-                             f"{traj.cell.hidden_size} and {intent.cell.hidden_size}")
         (ht, ct), (hi, ci) = traj.initial_state(feature), intent.initial_state(feature)
-        (wt, bt), (wi, bi) = traj.lean(feature, in_width=k), intent.lean(feature, in_width=k)
-        w, b = torch.stack([wt, wi]), torch.stack([bt.expand(rows, -1), bi.expand(rows, -1)])
-        out = traj.head.out_features  # the head's output plus base is the velocity; column 0 of the other, the logit
-        head = torch.stack([traj.head.weight.t(), F.pad(intent.head.weight.t(), (0, out - 1))])
-        head_bias = torch.stack([traj.head.bias + base, F.pad(intent.head.bias, (0, out - 1)).expand(rows, -1)])
-        h, c = torch.stack([ht, hi]), torch.stack([ct, ci])
-        x = torch.stack([last, torch.zeros_like(last)])  # the intention decoder starts from p = 0
-        box, ys = last[:, :4], []
+        (wt, bt), (wi, bi) = traj.lean(feature), intent.lean(feature)
+        head_t, bias_t = traj.head.weight.t(), traj.head.bias + base  # the head's output plus base is the velocity
+        head_i, bias_i = intent.head.weight.t(), intent.head.bias
+        x, box = last, last[:, :4]
+        p = feature.new_zeros(feature.shape[0], 1)
+        vels, logits = [], []
         for _ in range(horizon):
-            h, c = lean_step(x, h, c, w, b)
-            y = torch.baddbmm(head_bias, h, head)  # (2, B, 4): the velocity; the crossing logit in column 0
-            box = torch.addcmul(box, y[0], self.vel_std)
-            x = torch.stack([torch.cat([box, y[0]], dim=1), F.pad(y[1, :, :1].sigmoid(), (0, k - 1))])
-            ys.append(y)
-        y = torch.stack(ys, dim=2)
-        return y[0], y[1, :, :, 0]
+            ht, ct = traj.lean_step(x, ht, ct, wt, bt)
+            vel = torch.addmm(bias_t, ht, head_t)
+            box = torch.addcmul(box, vel, self.vel_std)
+            x = torch.cat([box, vel], dim=1)
+            hi, ci = intent.lean_step(p, hi, ci, wi, bi)
+            logit = torch.addmm(bias_i, hi, head_i)
+            p = torch.sigmoid(logit)
+            vels.append(vel)
+            logits.append(logit)
+        return torch.stack(vels, dim=1), torch.cat(logits, dim=1)
 
 
 def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str, *, prefixes: tuple[int, ...] = ()) -> torch.Tensor:
