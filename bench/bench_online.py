@@ -11,7 +11,8 @@ latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
   the GFLOP/s of a 256x512 @ 512x512 float32 matmul on the same threads, and their ratio;
 * online: p50 and p99 of :meth:`model.online.Predictor.update` for 1, 10 and 100 tracked
   pedestrians (each track replays a real test track's boxes and context), eager and with the
-  TorchScript export, beside the floor: the update's FLOPs at the matmul rate;
+  TorchScript export (and ONNX Runtime with ``--onnx FILE``), beside the floor: the update's FLOPs at
+  the matmul rate;
 * with ``--evaluate``: seconds of ``run_evaluate`` (ptinet protocol, test split, the command's
   defaults) with baselines only and with the checkpoint, in that order, in this process.
 
@@ -148,20 +149,18 @@ def batch_rows(model, config, windows, device, repeat: int, flops: float) -> lis
     return rows
 
 
-def online_rows(checkpoint: Path, windows, device: str, exported: Path | None, frames: int) -> list[tuple]:
+def online_rows(checkpoint: Path, windows, device: str, exported: dict[str, Path], frames: int) -> list[tuple]:
     """p50/p99 ms of Predictor.update for 1, 10 and 100 tracks; each track replays one test window's
     observed boxes and context over and over (shifted so that it moves on)."""
     from model.online import Predictor
     from model.export import load_exported
 
     rows = []
-    for kind in ("eager", "torchscript"):
-        if kind != "eager" and exported is None:
-            continue
+    for kind in ("eager", *exported):
         for n in (1, 10, 100):
             p = Predictor.from_checkpoint(checkpoint, device=device)
             if kind != "eager":
-                p.forward, _ = load_exported(exported, device=str(p.device))
+                p.forward, _ = load_exported(exported[kind], device=str(p.device))
             m = p.obs_len
             times = []
             warm = 2 * m  # the first ready updates are not timed (TorchScript optimises its graph on them)
@@ -200,9 +199,12 @@ def online_rows(checkpoint: Path, windows, device: str, exported: Path | None, f
 @click.option("--repeat", type=click.IntRange(min=1), default=3, show_default=True, help="Batch runs (fastest kept).")
 @click.option("--frames", type=click.IntRange(min=10), default=200, show_default=True,
               help="Timed online updates per row.")
+@click.option("--onnx", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="Also time the online rows with this ONNX export of CHECKPOINT (ptinet export --format onnx; "
+                   "needs the onnx extra). Not exported here: the export takes minutes.")
 @click.option("--profile/--no-profile", default=False, show_default=True,
               help="Also print torch.profiler's table of one predict_windows pass (batch 256).")
-def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, profile):
+def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, onnx, profile):
     """Print the tables."""
     import tempfile
 
@@ -240,8 +242,8 @@ def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, pr
         from model.export import export_checkpoint
 
         with tempfile.TemporaryDirectory() as tmp:
-            exported = Path(tmp) / "m.pt"
-            export_checkpoint(checkpoint, exported, fmt="torchscript")
+            exported = {"torchscript": Path(tmp) / "m.pt", **({"onnx": onnx} if onnx else {})}
+            export_checkpoint(checkpoint, exported["torchscript"], fmt="torchscript")
             rows = online_rows(checkpoint, windows, device, exported, frames)
         print("| Predictor.update | tracks | updates | p50 ms | p99 ms | floor ms: the FLOPs at the matmul rate |")
         print("|---|---|---|---|---|---|")
