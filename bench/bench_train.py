@@ -56,6 +56,7 @@ sys.path.insert(0, str(REPO))
 import data_manifest  # noqa: E402
 from model.config import LossConfig, ModelConfig
 from model.network import PTINet, ptinet_loss  # noqa: E402
+from pipeline.device import model_device  # noqa: E402
 
 BOX_TOL_PX, PROB_TOL = 2.0, 0.01  # bf16 / channels_last outputs must stay this close to fp32
 
@@ -299,6 +300,7 @@ def main() -> None:
     ap.add_argument("--vel-std", type=float, default=1.0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
+        model_device("cpu")  # subnormals flushed, as `ptinet train` and `evaluate` run (issue 20)
         cases = {"traj": case_traj, "full": case_full, "lean": case_lean}
         print(json.dumps(cases[args.case](args)))
         return
