@@ -10,6 +10,7 @@
 #   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
 #   bash results/jaad/run.sh benchmarks      # the ptinet, pie and pcpa benchmarks, both input sets, SEEDS="0 1" (benchmarks.md)
 #   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
+#   bash results/jaad/run.sh tries           # what was tried on val for the unmet benchmark goals (tries.md; ~1 h of one core)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -293,6 +294,33 @@ unknown() {  # the chosen model (annotated inputs) scored on val with JAAD's mot
         --out "$RES/ablation_unknown.md" > /dev/null
 }
 
+# name|switches: what was tried on val for the benchmark goals that are not met (issue 15), each one change
+# from its benchmark row's set-up (PIE_RUN or PCPA_RUN for JAAD_beh, observable inputs, seed 0), scored on the
+# default split's val set with the benchmark row itself -> tries.md. Never scored on test.
+TRIES=(
+    "pie_observable|${PIE_RUN[*]} --inputs observable"
+    "pie_observable_epochs10|${PIE_RUN[*]} --inputs observable --epochs 10"
+    "pie_observable_every_step|${PIE_RUN[*]} --inputs observable --decoder-feature every_step"
+    "pcpa-beh_observable|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable"
+    "pcpa-beh_observable_epochs10|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10"
+    "pcpa-beh_observable_epochs10_traj0|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10 --lambda-traj 0"
+)
+
+tries() {
+    mkdir -p "$RUNS" "$WORK/tries"
+    local row name switches
+    for row in "${TRIES[@]}"; do
+        name=${row%%|*}; switches=${row#*|}
+        spawn "try_$name" $switches --seed 0
+    done
+    wait_all
+    for row in "${TRIES[@]}"; do
+        name=${row%%|*}
+        [ -f "$WORK/tries/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default "${name%%[-_]*}" val "$WORK/tries/$name.json"
+    done
+    python "$RES/tries.py" "$WORK/tries" --out "$RES/tries.md"
+}
+
 shards
 case "$WHAT" in
     main) main_runs ;;
@@ -301,6 +329,7 @@ case "$WHAT" in
     benchmarks) benchmarks ;;
     ablations) ablations ;;
     unknown) unknown ;;
+    tries) tries ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries]" >&2; exit 2 ;;
 esac
