@@ -304,6 +304,8 @@ TRIES=(
     "pcpa-beh_observable|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable"
     "pcpa-beh_observable_epochs10|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10"
     "pcpa-beh_observable_epochs10_traj0|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10 --lambda-traj 0"
+    "pcpa-all_observable|${PCPA_RUN[*]} --inputs observable"
+    "pcpa-all_observable_traj0|${PCPA_RUN[*]} --inputs observable --lambda-traj 0"
 )
 
 tries() {
