@@ -9,7 +9,7 @@ SPEC.loader.exec_module(tries)
 
 
 def report(protocol, label, results):
-    return {"protocol": protocol, "window_sets": [{"label": label, "index_hash": {"val": "abc123"}}], "results": results}
+    return {"protocol": {"name": protocol}, "window_sets": [{"label": label, "index_hash": {"val": "abc123"}}], "results": results}
 
 
 def test_each_try_gives_its_checkpoint_row_with_windows_and_index_hash(tmp_path):

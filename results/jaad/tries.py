@@ -24,14 +24,15 @@ def rows(folder: Path) -> tuple[list[str], list[str]]:
     for path in sorted(folder.glob("*.json"), key=lambda p: (len(p.stem), p.stem)):
         report = json.loads(path.read_text())
         index = {w["label"]: w["index_hash"]["val"] for w in report["window_sets"]}
+        protocol = report["protocol"]["name"]
         for r in report["results"]:
             if r["source"] != "checkpoint":
                 continue
             where = f"{r['n_windows']} | {index[r['window_set']]}"
-            if report["protocol"] == "pie" and r["trajectory"]:
+            if protocol == "pie" and r["trajectory"]:
                 pie.append(f"| {path.stem} | {r['inputs']} | {where} | "
                            + " | ".join(f"{r['trajectory'][k]:.0f}" for k in PIE) + " |")
-            elif report["protocol"] == "pcpa" and r["intention"]:
+            elif protocol == "pcpa" and r["intention"]:
                 m = r["intention"]["per_window"]
                 pcpa.append(f"| {path.stem} | {r['window_set']} | {r['inputs']} | {where} | "
                             + " | ".join(f"{m[k]:.3f}" for k in PCPA) + f" | {r['threshold']:.3f} |")
