@@ -20,8 +20,9 @@ PIE_METRICS = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA_METRICS = ("accuracy", "roc_auc", "f1", "precision", "recall")
 PCPA_SETS = ("JAAD_beh", "JAAD_all")
 NAME = re.compile(r"eval_(?P<protocol>ptinet|pie|pcpa)_(?P<inputs>observable|annotated)_"
-                  r"(?:(?:(?P<on>[a-z-]+)-)?(?P<seed>s\d+)|(?P<name>[a-z0-9-]+))\.json")
-TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA samples of JAAD_all", "pcpa-beh": "PCPA samples of JAAD_beh"}
+                  r"(?:(?:(?P<on>[a-z0-9-]+)-)?(?P<seed>s\d+)|(?P<name>[a-z0-9-]+))\.json")
+TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA samples of JAAD_all", "pcpa-beh": "PCPA samples of JAAD_beh",
+              "pcpa-beh-e10t0": "PCPA samples of JAAD_beh, 10 epochs, no trajectory loss (tries.md)"}
 
 
 def runs(folder: Path) -> dict[str, dict[tuple[str, str], dict[str, dict]]]:

@@ -54,6 +54,10 @@ PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement -
 # 100 steps from 0.62 to 0.77 (a check on train samples, not on val or test).
 PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --best-by val_bce
           --decoder-feature every_step --protocol pcpa --epochs 3 --scheme default)
+# The observable JAAD_beh model with what validation chose in `tries` (tries.md: val AUC 0.39 -> 0.68): 10 epochs
+# and no trajectory loss, which otherwise dominates the few (2283) samples' crossing loss. Its own row
+# (pcpa-beh-e10t0) beside the PCPA_RUN one, so benchmarks.md shows both.
+PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --lambda-traj 0)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
@@ -174,6 +178,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
             spawn "pcpa-all_${inputs}_s$seed" "${PCPA_RUN[@]}" --inputs "$inputs" --seed "$seed"
             spawn "pcpa-beh_${inputs}_s$seed" "${PCPA_RUN[@]}" --no-train-all-pedestrians --inputs "$inputs" --seed "$seed"
         done
+        spawn "pcpa-beh-e10t0_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_BEH_TRIED[@]}" --inputs observable --seed "$seed"
     done
     wait_all
     local run
@@ -189,7 +194,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
                     "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
             fi
-            for run in pcpa-all pcpa-beh; do
+            for run in pcpa-all pcpa-beh $([ "$inputs" = observable ] && echo pcpa-beh-e10t0); do
                 python "$RES/slim_checkpoint.py" "$RUNS/${run}_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt"
                 evaluate "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt" default pcpa test \
                     "$RES/benchmarks/eval_pcpa_${inputs}_${run}-s$seed.json"
