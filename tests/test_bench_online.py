@@ -1,19 +1,12 @@
 """bench/bench_online.py's FLOP count: FlopCounterMode counts nothing inside nn.LSTM, so the bench counts the
 LSTMs from their shapes; the count must equal what the counter sees for the same LSTM unrolled as cells."""
-import importlib.util
-from pathlib import Path
-
 import torch
+from scriptkit import load_script
 from torch.utils.flop_counter import FlopCounterMode
-
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_online.py"
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("bench_online", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("bench/bench_online.py")
 
 
 def test_recurrent_flops_equal_the_counted_flops_of_the_lstm_unrolled_as_cells():

@@ -1,13 +1,10 @@
 """results/jaad/summary.py: the 1.5 s model as mean [min, max] over its seed files, judged on the mean."""
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from scriptkit import load_script
 
-SPEC = importlib.util.spec_from_file_location("summary", Path(__file__).parents[1] / "results/jaad/summary.py")
-summary = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(summary)
+summary = load_script("results/jaad/summary.py")
 
 SETS = ("0.5s", "1.0s", "1.5s")
 

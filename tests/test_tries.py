@@ -1,11 +1,9 @@
 """results/jaad/tries.py: the val reports of run.sh `tries` as one table per protocol, checkpoint rows only."""
-import importlib.util
 import json
-from pathlib import Path
 
-SPEC = importlib.util.spec_from_file_location("tries", Path(__file__).parents[1] / "results/jaad/tries.py")
-tries = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(tries)
+from scriptkit import load_script
+
+tries = load_script("results/jaad/tries.py")
 
 
 def report(protocol, label, results):

@@ -1,18 +1,11 @@
 """The proof that the visual path learns (slow, ~15-25 min): on the signal sample, where only the frames show
 who will start to cross, the lean visual model beats the annotation-only model trained by the same command."""
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_visual_cue.py"
+from scriptkit import load_script
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("bench_visual_cue", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("bench/bench_visual_cue.py")
 
 
 @pytest.mark.slow
