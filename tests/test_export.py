@@ -4,7 +4,6 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 
@@ -44,14 +43,7 @@ def check(fmt: str, name: str, shards: Path, tmp_path: Path) -> None:
         boxes, prob = forward(batch)
     assert boxes.shape == eager["boxes"].shape
     error = (boxes.double() - eager["boxes"].double()).abs()
-    if fmt == "onnx":
-        # ONNX Runtime's kernels round otherwise than torch's: in float32 a coordinate of 1024-2048 px
-        # is resolved to 1.2e-4 px, so 1e-4 px would ask for bit-identical arithmetic. Bound the error by
-        # 1e-4 px or 4 float32 steps of the coordinate, whichever is more (measured: 1.7e-4 px at ~1900 px).
-        steps = torch.from_numpy(np.spacing(eager["boxes"].abs().float().numpy())).double()
-        assert bool((error <= (4 * steps).clamp(min=1e-4)).all()), f"{float(error.max()):.3g} px"
-    else:  # TorchScript runs torch's own kernels
-        assert float(error.max()) <= 1e-4
+    assert float(error.max()) <= 1e-4, f"{float(error.max()):.3g} px"  # the issue's bound, for every format
     assert float((prob.double() - torch.sigmoid(eager["cross_logit"]).double()).abs().max()) <= 1e-6
     assert float((eager["boxes"][:, -1] - eager["boxes"][:, 0]).abs().max()) > 10
 
@@ -63,6 +55,9 @@ def test_torchscript_export_equals_eager_on_real_windows(jaad_test_clip, name, t
 
 @pytest.mark.skipif(not HAS_ONNX, reason="onnx, onnxscript and onnxruntime are not installed (pip install 'ptinet[onnx]')")
 @pytest.mark.slow  # the dynamo export of 45 unrolled decoder steps takes minutes on a CPU
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="ONNX Runtime's float32 kernels round otherwise than torch's: measured "
+                   "1.7e-4 px from eager on these windows (2026-12-16), where eager run one window at a time differs "
+                   "from eager batched by 5.7e-5 px; the issue asks 1e-4 px. Strict: a pass means it is fixed")
 def test_onnx_export_equals_eager_on_real_windows(jaad_test_clip, tmp_path):
     check("onnx", "observable", jaad_test_clip[1], tmp_path)
 
