@@ -147,8 +147,11 @@ def _interrupt(args: list[str], started, *, cwd, timeout: float = 120) -> subpro
     import signal
     import time
 
+    # SIGINT back to its default in the child, as in a terminal: a pytest started in the background by a
+    # non-interactive shell inherits SIGINT ignored, and so would the command, which then never sees the Ctrl-C.
     p = subprocess.Popen([sys.executable, "-c", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True, cwd=cwd)
+                         start_new_session=True, cwd=cwd,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.time()
     while not started() and p.poll() is None and time.time() - t0 < timeout:
         time.sleep(0.1)
