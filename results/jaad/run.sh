@@ -55,8 +55,8 @@ PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement -
 PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --best-by val_bce
           --decoder-feature every_step --protocol pcpa --epochs 3 --scheme default)
 # The observable JAAD_beh model with what validation chose in `tries` (tries.md: val AUC 0.39 -> 0.68): 10 epochs
-# and no trajectory loss, which otherwise dominates the few (2283) samples' crossing loss. Its own row
-# (pcpa-beh-e10t0) beside the PCPA_RUN one, so benchmarks.md shows both.
+# and no trajectory loss (with it, the 2283 samples' model stayed at the prior; why is not established). Its own
+# row (pcpa-beh-e10t0) beside the PCPA_RUN one, so benchmarks.md shows both.
 PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --lambda-traj 0)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
@@ -194,7 +194,9 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
                     "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
             fi
-            for run in pcpa-all pcpa-beh $([ "$inputs" = observable ] && echo pcpa-beh-e10t0); do
+            local pcpa_runs=(pcpa-all pcpa-beh)
+            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0)
+            for run in "${pcpa_runs[@]}"; do
                 python "$RES/slim_checkpoint.py" "$RUNS/${run}_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt"
                 evaluate "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt" default pcpa test \
                     "$RES/benchmarks/eval_pcpa_${inputs}_${run}-s$seed.json"
@@ -308,7 +310,7 @@ TRIES=(
     "pie_observable_every_step|${PIE_RUN[*]} --inputs observable --decoder-feature every_step"
     "pcpa-beh_observable|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable"
     "pcpa-beh_observable_epochs10|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10"
-    "pcpa-beh_observable_epochs10_traj0|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10 --lambda-traj 0"
+    "pcpa-beh_observable_epochs10_traj0|${PCPA_RUN[*]} ${PCPA_BEH_TRIED[*]} --inputs observable"
     "pcpa-all_observable|${PCPA_RUN[*]} --inputs observable"
     "pcpa-all_observable_traj0|${PCPA_RUN[*]} --inputs observable --lambda-traj 0"
 )
