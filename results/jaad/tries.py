@@ -4,7 +4,8 @@
 
 Each JSON is one `ptinet evaluate --split val` report of one try (its file name is the try's name in
 run.sh's TRIES). pie tries give the pie protocol's MSE figures, pcpa tries the PCPA metrics of both
-subsets, for the checkpoint's row; the first try of each protocol is the benchmark row's own set-up.
+subsets, for the checkpoint's row. Rows go by name, so each benchmark row's own set-up comes first and
+the tries whose names extend it follow.
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ PCPA = ("roc_auc", "f1", "precision", "recall")
 
 def rows(folder: Path) -> tuple[list[str], list[str]]:
     pie, pcpa = [], []
-    for path in sorted(folder.glob("*.json"), key=lambda p: (len(p.stem), p.stem)):
+    for path in sorted(folder.glob("*.json")):
         report = json.loads(path.read_text())
         index = {w["label"]: w["index_hash"]["val"] for w in report["window_sets"]}
         protocol = report["protocol"]["name"]
@@ -49,7 +50,7 @@ def main() -> None:
         raise SystemExit(f"{args.folder}: no val report of a checkpoint")
     text = ["# What was tried on val for the unmet benchmark goals", "",
             "`bash results/jaad/run.sh tries`: each try is one change from its benchmark row's set-up (the first "
-            "row of each table), seed 0, scored on the default split's **val** set, never on test.", ""]
+            "row of its group), seed 0, scored on the default split's **val** set, never on test.", ""]
     if pie:
         text += ["## pie protocol (goal on test: at or below SGNet-ED's 82/328/1049, 996, 4076)", "",
                  "| try | inputs | val windows | index hash | " + " | ".join(PIE) + " |",
