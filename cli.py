@@ -402,6 +402,10 @@ def _configs_from_options(values: dict) -> TrainConfig:
                    "flow when the shards have them: hours to days on a CPU, for GPUs). Each option's help "
                    "gives both.")
 @field_option("resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")
+@field_option("init_from", type=click.Path(exists=True, dir_okay=False),
+              help="Start from this checkpoint's weights instead of random ones (fine-tuning: e.g. a JAAD_beh "
+                   "model from a JAAD_all one); its model options must be this run's. The optimiser and the "
+                   "learning-rate schedule start anew.")
 @field_option("scheme", help="Split scheme of the data manifest.")
 @field_option("train_split", help="Split to train on.")
 @field_option("val_split", help="Split for validation loss, best.pt and metrics.")

@@ -6,7 +6,8 @@ normalisation statistics included), ``optimizer``, ``scheduler`` (the epoch
 and learning rate; the rate is a pure function of the epoch),
 ``epoch`` (epochs completed), ``best_score``, ``rng`` (python, numpy and
 torch generator states as lists and tensors), ``dataset``, ``horizon``
-(frames) and ``windows`` (counts and index hashes of the train/val windows).
+(frames), ``windows`` (counts and index hashes of the train/val windows) and, for a
+run started from another's weights (``init_from``), ``init`` (that file's path and sha256).
 Files are written to a temporary name and renamed into place.
 """
 from __future__ import annotations

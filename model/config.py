@@ -241,6 +241,10 @@ class TrainConfig:
     ``ped``, written by ``ptinet-prep extract --all-pedestrians``): their
     trajectories, with unknown context and no crossing labels. Validation
     windows are always the pedestrians the protocol scores.
+    ``init_from`` (a checkpoint) starts a fresh run from that run's weights and
+    normalisation statistics instead of a random draw (fine-tuning, e.g. a
+    JAAD_beh model from a JAAD_all one); its model configuration must equal
+    this run's. The optimiser and the learning-rate schedule start anew.
     """
 
     shards: str
@@ -275,6 +279,7 @@ class TrainConfig:
     crop: bool | None = None
     flow_stats: bool | None = None
     max_batches: int = 0
+    init_from: str | None = None
     resume: bool = False
     progress: bool = True
     loss: LossConfig = field(default_factory=LossConfig)

@@ -17,7 +17,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,7 @@ from tqdm import tqdm
 import data_manifest
 from pipeline.atomic import write_json_atomic, write_text_atomic
 from pipeline.device import model_device, set_threads
+from pipeline.resume import sha256_file
 from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 
 from . import metrics
@@ -203,13 +204,28 @@ def evaluate(model: PTINet, config: TrainConfig, windows: Windows, *, horizon: i
     return res
 
 
-def _start(config: TrainConfig, out: Path, model: PTINet, opt) -> tuple[int, float]:
-    """Fresh run (refusing to overwrite one) or the state of ``last.pt``; returns (epoch, best loss)."""
+def _initialise(config: TrainConfig, model: PTINet) -> dict:
+    """``config.init_from``'s weights and normalisation statistics in ``model``: the file and its sha256.
+    Normalisation comes with the weights because they were learnt on its scales."""
+    path = Path(config.init_from)
+    ckpt = load_checkpoint(path)
+    theirs, ours = asdict(TrainConfig.from_dict(ckpt["config"]).model), asdict(config.model)
+    diff = [f"model.{k}: {theirs[k]!r} != {ours[k]!r}" for k in ours if theirs[k] != ours[k]]
+    if diff:
+        raise CheckpointError(path, "cannot start from a model of another configuration (its value != this "
+                                    "run's): " + "; ".join(diff))
+    model.load_state_dict(ckpt["model"])
+    return {"path": str(path), "sha256": sha256_file(path)}
+
+
+def _start(config: TrainConfig, out: Path, model: PTINet, opt) -> tuple[int, float, dict | None]:
+    """Fresh run (refusing to overwrite one; from ``init_from`` when set) or the state of ``last.pt``;
+    returns (epoch, best loss, the initial checkpoint's file and hash or None)."""
     last = out / "last.pt"
     if not config.resume:
         if last.exists():
             raise ValueError(f"{last} exists: pass --resume to continue that run, or choose another --out")
-        return 0, math.inf
+        return 0, math.inf, _initialise(config, model) if config.init_from else None
     ckpt = load_checkpoint(last)
     stored = TrainConfig.from_dict(ckpt["config"])
     diff = stored.differences(config)
@@ -218,7 +234,8 @@ def _start(config: TrainConfig, out: Path, model: PTINet, opt) -> tuple[int, flo
     model.load_state_dict(ckpt["model"])
     opt.load_state_dict(ckpt["optimizer"])
     set_rng_state(ckpt["rng"])
-    return int(ckpt["epoch"]), float(ckpt["best_score"] if "best_score" in ckpt else ckpt["best_val_loss"])  # older runs
+    best = float(ckpt["best_score"] if "best_score" in ckpt else ckpt["best_val_loss"])  # older runs
+    return int(ckpt["epoch"]), best, ckpt.get("init")
 
 
 def _log(path: Path, epoch_done: int, row: dict | None) -> list[dict]:
@@ -301,13 +318,14 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     model.fit_normalisation(data.train)
     model.to(d.device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, eps=config.eps, weight_decay=config.weight_decay)
-    start, best = _start(config, out, model, opt)
+    start, best, init = _start(config, out, model, opt)
     net = DistributedDataParallel(model, device_ids=[d.device.index] if d.device.type == "cuda" else None) if d.world > 1 else model
     history = _prepare_out(config, out, data, start) if main else []
     train_data = WindowDataset(data.train, frames=config.model.use_frames, flow=config.model.use_flow,
                                crop=config.model.use_crop, flow_stats=config.model.use_flow_stats)
     windows_info = {"train": len(data.train), "val": len(data.val), "train_hash": data.train.index_hash(),
                     "val_hash": data.val.index_hash()}
+    init = {"init": init} if init else {}
     for epoch in range(start, config.epochs):
         t0, lr = time.time(), config.lr_at(epoch)
         for group in opt.param_groups:
@@ -326,7 +344,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
             ckpt = {"config": config.to_dict(), "model": model.state_dict(), "optimizer": opt.state_dict(),
                     "scheduler": {"rule": "poly", "epoch": epoch + 1, "lr": lr, "power": config.lr_power},
                     "epoch": epoch + 1, "best_score": min(best, score), "rng": rng_state(),
-                    "dataset": data.manifest.dataset, "horizon": data.horizon, "windows": windows_info}
+                    "dataset": data.manifest.dataset, "horizon": data.horizon, "windows": windows_info, **init}
             if score < best:
                 save_checkpoint(out / "best.pt", ckpt)
             history = _log(out / "metrics.jsonl", epoch, row)

@@ -1,6 +1,7 @@
 """The trainer: overfitting, end to end with frames and flow, resume, seeding, NaN stop, CLI."""
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import replace
@@ -117,6 +118,30 @@ def test_refuses_to_overwrite_and_to_resume_a_different_run(shards, tmp_path):
         run_train(replace(tiny(shards, tmp_path / "other"), resume=True))
 
 
+def test_init_from_starts_from_that_checkpoints_weights_and_records_it(shards, tmp_path):
+    first = run_train(tiny(shards, tmp_path / "first", seed=3))
+    # a step of 1e-12 leaves the weights where they started: the initial checkpoint's, not seed 5's draw
+    still = replace(tiny(shards, tmp_path / "b", seed=5), lr=1e-12)
+    started = run_train(replace(still, init_from=str(first.last)))
+    fresh = params(run_train(replace(still, out=str(tmp_path / "c"))).last)
+    a, b = params(first.last), params(started.last)
+    for k in a:
+        torch.testing.assert_close(b[k], a[k], rtol=0, atol=1e-9, msg=k)
+    assert not all(torch.allclose(fresh[k], a[k], atol=1e-6) for k in a if a[k].is_floating_point())
+    init = load_checkpoint(started.last)["init"]
+    assert init == {"path": str(first.last), "sha256": hashlib.sha256(first.last.read_bytes()).hexdigest()}
+    resumed = run_train(replace(still, init_from=str(first.last), epochs=2, resume=True))
+    assert load_checkpoint(resumed.last)["init"] == init  # a resumed run keeps what it started from
+
+
+def test_init_from_a_model_of_another_configuration_names_the_differences(shards, tmp_path):
+    other = run_train(replace(tiny(shards, tmp_path / "small"), model=replace(TINY, hidden=8)))
+    with pytest.raises(CheckpointError, match=r"small/last.pt: cannot start from a model of another "
+                                              r"configuration .*model.hidden: 8 != 16"):
+        run_train(replace(tiny(shards, tmp_path / "run"), init_from=str(other.last)))
+    assert not (tmp_path / "run" / "last.pt").exists()
+
+
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(shards, tmp_path, monkeypatch):
     run_train(tiny(shards, tmp_path / "run"))
     good = params(tmp_path / "run" / "last.pt")
@@ -176,7 +201,7 @@ def test_cli_train_runs_and_reports(shards, tmp_path):
 def test_cli_help_explains_the_switches():
     out = CliRunner().invoke(cli.main, ["train", "--help"]).output
     for flag in ("--no-frames", "--no-flow", "--no-vae", "--no-behaviour", "--no-scene", "--no-attributes",
-                 "--no-ego", "--appearance", "--resume", "--train-stride", "--horizon", "--trajectory-output", "residual_cv"):
+                 "--no-ego", "--appearance", "--resume", "--init-from", "--train-stride", "--horizon", "--trajectory-output", "residual_cv"):
         assert flag in out
 
 

@@ -308,22 +308,39 @@ TRIES=(
     "pie_observable|${PIE_RUN[*]} --inputs observable"
     "pie_observable_epochs10|${PIE_RUN[*]} --inputs observable --epochs 10"
     "pie_observable_every_step|${PIE_RUN[*]} --inputs observable --decoder-feature every_step"
+    "pie_observable_epochs10_every_step|${PIE_RUN[*]} --inputs observable --epochs 10 --decoder-feature every_step"
     "pcpa-beh_observable|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable"
     "pcpa-beh_observable_epochs10|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10"
     "pcpa-beh_observable_epochs10_traj0|${PCPA_RUN[*]} ${PCPA_BEH_TRIED[*]} --inputs observable"
     "pcpa-all_observable|${PCPA_RUN[*]} --inputs observable"
     "pcpa-all_observable_traj0|${PCPA_RUN[*]} --inputs observable --lambda-traj 0"
+    "pcpa-all_observable_epochs10|${PCPA_RUN[*]} --inputs observable --epochs 10"
+    "pcpa-all_observable_epochs10_traj0|${PCPA_RUN[*]} --inputs observable --epochs 10 --lambda-traj 0"
+)
+# Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
+# fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
+FROM_ALL=(--init-from "$RUNS/try_pcpa-all_observable/best.pt")
+TRIES_AFTER=(
+    "pcpa-beh_observable_from-all|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable ${FROM_ALL[*]}"
+    "pcpa-beh_observable_from-all_lr1e-4|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable ${FROM_ALL[*]} --lr 1e-4"
+    "pcpa-beh_observable_from-all_e10t0|${PCPA_RUN[*]} ${PCPA_BEH_TRIED[*]} --inputs observable ${FROM_ALL[*]}"
 )
 
-tries() {
-    mkdir -p "$RUNS" "$WORK/tries"
+train_tries() {  # train_tries ROW...: each row's run, then wait for them all
     local row name switches
-    for row in "${TRIES[@]}"; do
+    for row in "$@"; do
         name=${row%%|*}; switches=${row#*|}
         spawn "try_$name" $switches --seed 0
     done
     wait_all
-    for row in "${TRIES[@]}"; do
+}
+
+tries() {
+    mkdir -p "$RUNS" "$WORK/tries"
+    train_tries "${TRIES[@]}"
+    train_tries "${TRIES_AFTER[@]}"
+    local row name
+    for row in "${TRIES[@]}" "${TRIES_AFTER[@]}"; do
         name=${row%%|*}
         [ -f "$WORK/tries/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default "${name%%[-_]*}" val "$WORK/tries/$name.json"
     done
