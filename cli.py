@@ -562,7 +562,7 @@ def _threshold(text: str) -> float | None:
               help="A trained model (best.pt / last.pt of `ptinet train`).")
 @click.option("--baseline", "baselines", multiple=True,
               type=click.Choice(["constant_velocity", "linear_regression", "stationary", "majority_class",
-                                 "logistic_regression"]),
+                                 "logistic_regression", "logistic_regression_observable"]),
               help="Baselines to score beside the model (repeatable) [default: all].")
 @click.option("--no-baselines", is_flag=True, help="Score the checkpoint alone.")
 @click.option("--protocol", type=click.Choice(list(PROTOCOLS)), default="ptinet", show_default=True,

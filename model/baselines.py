@@ -18,15 +18,20 @@ probability per future step (N, n):
   observed context features of :class:`ContextEncoder`, fitted on per-window
   targets (crossing anywhere in the horizon); its probability is given to
   every future step.
+* ``logistic_regression_observable``: the same on what a car has online
+  (the ``observable`` input set): the ego vehicle's state, the motion cues and
+  where the last observed box is; what a network on those inputs must beat.
 """
 from __future__ import annotations
 
+from functools import partial
 from typing import Callable
 
 import numpy as np
 
 from pipeline.record import PER_FRAME_GROUPS
 
+from .config import INPUT_SETS
 from .metrics import window_targets
 from .windows import Windows
 
@@ -79,24 +84,30 @@ TRAJECTORY: dict[str, Callable[[np.ndarray, int], np.ndarray]] = {
 class ContextEncoder:
     """Observed context of each window as a feature matrix (N, F), its layout fitted on train windows.
 
-    Raw columns: the last observed step of every per-frame group (behaviour,
-    scene, ego, appearance), the static attributes, and three motion cues
-    (centre velocity per frame in x and y over the observation and the log
-    ratio of last to first box height, all relative to the mean box height).
+    Raw columns, ``inputs="annotated"``: the last observed step of every
+    per-frame group (behaviour, scene, ego, appearance), the static attributes,
+    and three motion cues (centre velocity per frame in x and y over the
+    observation and the log ratio of last to first box height, all relative to
+    the mean box height). ``inputs="observable"``: the last step of the ego
+    group, the motion cues, and the last observed box's centre and height in
+    pixels (where the pedestrian is and how near; without the annotated groups
+    that is most of what is left to go on).
     A raw column whose train values are at most ``max_levels`` small integers
     is one-hot encoded over the values seen in train (unknown or unseen: all
     zeros); any other column is standardised, with unknown (NaN) set to the
     train mean.
     """
 
-    def __init__(self, *, max_levels: int = 12):
-        self.max_levels = max_levels
+    def __init__(self, *, inputs: str = "annotated", max_levels: int = 12):
+        if inputs not in INPUT_SETS:
+            raise ValueError(f"ContextEncoder.inputs: expected one of {tuple(INPUT_SETS)}, got {inputs!r}")
+        self.inputs, self.max_levels = inputs, max_levels
         self.layout: list[tuple[str, np.ndarray | tuple[float, float]]] = []
 
-    @staticmethod
-    def raw(windows: Windows) -> np.ndarray:
-        parts = [windows.groups[g][:, -1, :] for g in PER_FRAME_GROUPS if g in windows.groups]
-        parts.append(windows.attributes)
+    def raw(self, windows: Windows) -> np.ndarray:
+        observable = self.inputs == "observable"
+        groups = INPUT_SETS["observable"] if observable else PER_FRAME_GROUPS
+        parts = [windows.groups[g][:, -1, :] for g in groups if g in windows.groups]
         obs = windows.obs_boxes.astype(np.float64)
         height = np.maximum(obs[..., 3] - obs[..., 1], 1.0)
         scale = height.mean(axis=1)
@@ -104,6 +115,7 @@ class ContextEncoder:
         m = obs.shape[1]
         velocity = (centre[:, -1] - centre[:, 0]) / max(m - 1, 1) / scale[:, None]
         growth = np.log(height[:, -1] / height[:, 0])
+        parts.append(np.column_stack([centre[:, -1], height[:, -1]]) if observable else windows.attributes)
         parts.append(np.column_stack([velocity, growth]))
         return np.concatenate([np.asarray(p, dtype=np.float64).reshape(len(windows), -1) for p in parts], axis=1)
 
@@ -209,10 +221,10 @@ class MajorityClass:
 
 
 class LogisticIntention:
-    """Logistic regression on :class:`ContextEncoder` features, one probability per window."""
+    """Logistic regression on :class:`ContextEncoder` features of ``inputs``, one probability per window."""
 
-    def __init__(self, *, c: float = 1.0):
-        self.encoder = ContextEncoder()
+    def __init__(self, *, inputs: str = "annotated", c: float = 1.0):
+        self.encoder = ContextEncoder(inputs=inputs)
         self.model = LogisticRegression(c=c)
 
     def fit(self, train: Windows) -> "LogisticIntention":
@@ -232,10 +244,12 @@ class LogisticIntention:
         return np.repeat(p[:, None], windows.future_crossing.shape[1], axis=1)
 
 
-INTENTION = {"majority_class": MajorityClass, "logistic_regression": LogisticIntention}
+INTENTION = {"majority_class": MajorityClass, "logistic_regression": LogisticIntention,
+             "logistic_regression_observable": partial(LogisticIntention, inputs="observable")}
 # The input set each intention baseline needs (the trajectory ones read boxes alone: observable).
-# The majority class reads nothing but the training labels' prior; the regression reads every observed group.
-INTENTION_INPUTS = {"majority_class": "observable", "logistic_regression": "annotated"}
+# The majority class reads nothing but the training labels' prior.
+INTENTION_INPUTS = {"majority_class": "observable", "logistic_regression": "annotated",
+                    "logistic_regression_observable": "observable"}
 BASELINES = (*TRAJECTORY, *INTENTION)
 
 

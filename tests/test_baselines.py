@@ -97,6 +97,30 @@ def test_intention_baselines_fit_on_train_and_predict_per_step():
     np.testing.assert_array_equal(majority.predict(test), np.full((50, h), expected))
 
 
+def test_the_observable_regression_reads_ego_and_boxes_never_the_annotated_groups():
+    rng = np.random.default_rng(4)
+    n, m, h = 200, 16, 15
+    obs, fut = straight_tracks(n, m, h, seed=5)
+    near_road = (obs[:, -1, 0] + obs[:, -1, 2]) / 2 > 450  # crossing follows where the last box is
+    walking = rng.integers(0, 2, n)
+    groups = {"behaviour": np.repeat(walking[:, None, None], m, axis=1).astype(np.float32),
+              "scene": np.zeros((n, m, 1), np.float32), "ego": rng.normal(size=(n, m, 1)).astype(np.float32),
+              "appearance": np.zeros((n, m, 0), np.float32)}
+    by_box = make_windows(obs, fut, np.repeat(near_road[:, None], h, axis=1), groups=groups,
+                          attributes=rng.normal(size=(n, 3)).astype(np.float32))
+    seen = B.LogisticIntention(inputs="observable").fit(by_box.subset(range(150))).predict(by_box.subset(range(150, n)))
+    assert ((seen[:, 0] > 0.5) == near_road[150:]).mean() > 0.9
+    # its features are the same whatever the annotated groups and attributes say
+    blanked = {**groups, "behaviour": 1 - groups["behaviour"], "scene": groups["scene"] + 1}
+    other = make_windows(obs, fut, np.zeros((n, h)), groups=blanked, attributes=np.zeros((n, 3), np.float32))
+    encoder = B.ContextEncoder(inputs="observable")
+    np.testing.assert_array_equal(encoder.raw(by_box), encoder.raw(other))
+    assert not np.array_equal(B.ContextEncoder().raw(by_box), B.ContextEncoder().raw(other))
+    assert B.INTENTION_INPUTS["logistic_regression_observable"] == "observable"
+    with pytest.raises(ValueError, match="expected one of .*got 'boxes'"):
+        B.ContextEncoder(inputs="boxes")
+
+
 def test_intention_baselines_refuse_unusable_train_splits():
     obs, fut = straight_tracks(4, 16, 5)
     one_class = make_windows(obs, fut, np.zeros((4, 5)))

@@ -108,7 +108,7 @@ def pcpa_section(by_inputs: dict) -> list[str]:
             cells += [spread([r["intention"]["per_window"][m] for r in found], 2) for m in ("roc_auc", "f1")]
         n = len(evaluations)
         rows.append([f"ours, trained on {trained_on} ({n} run{'s' * (n > 1)})", inputs, *cells])
-    for name in ("majority_class", "logistic_regression"):
+    for name in ("majority_class", "logistic_regression_observable", "logistic_regression"):
         found = {r["window_set"]: r for r in first["results"] if r["method"] == name and r["intention"]}
         if found:
             rows.append([name, found[PCPA_SETS[0]]["inputs"], *(f"{found[s]['intention']['per_window'][m]:.2f}"
