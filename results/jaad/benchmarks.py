@@ -22,7 +22,9 @@ PCPA_SETS = ("JAAD_beh", "JAAD_all")
 NAME = re.compile(r"eval_(?P<protocol>ptinet|pie|pcpa)_(?P<inputs>observable|annotated)_"
                   r"(?:(?:(?P<on>[a-z0-9-]+)-)?(?P<seed>s\d+)|(?P<name>[a-z0-9-]+))\.json")
 TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA samples of JAAD_all", "pcpa-beh": "PCPA samples of JAAD_beh",
-              "pcpa-beh-e10t0": "PCPA samples of JAAD_beh, 10 epochs, no trajectory loss (tries.md)"}
+              "pcpa-beh-e10t0": "PCPA samples of JAAD_beh, 10 epochs, no trajectory loss (tries.md)",
+              "pcpa-all-e10": "PCPA samples of JAAD_all, 10 epochs (tries.md)",
+              "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)"}
 
 
 def runs(folder: Path) -> dict[str, dict[tuple[str, str], dict[str, dict]]]:
@@ -108,8 +110,11 @@ def pcpa_section(by_inputs: dict) -> list[str]:
             cells += [spread([r["intention"]["per_window"][m] for r in found], 2) for m in ("roc_auc", "f1")]
         n = len(evaluations)
         rows.append([f"ours, trained on {trained_on} ({n} run{'s' * (n > 1)})", inputs, *cells])
+    reports = [e for _, evaluations in sorted(by_inputs.items(), reverse=True) for _, e in sorted(evaluations.items())]
     for name in ("majority_class", "logistic_regression_observable", "logistic_regression"):
-        found = {r["window_set"]: r for r in first["results"] if r["method"] == name and r["intention"]}
+        # from the first report that scored it (a baseline added later is in the reports made since)
+        found = next(({r["window_set"]: r for r in e["results"] if r["method"] == name and r["intention"]}
+                      for e in reports if any(r["method"] == name for r in e["results"])), {})
         if found:
             rows.append([name, found[PCPA_SETS[0]]["inputs"], *(f"{found[s]['intention']['per_window'][m]:.2f}"
                                                                 for s in PCPA_SETS for m in ("roc_auc", "f1"))])

@@ -58,6 +58,11 @@ PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement 
 # and no trajectory loss (with it, the 2283 samples' model stayed at the prior; why is not established). Its own
 # row (pcpa-beh-e10t0) beside the PCPA_RUN one, so benchmarks.md shows both.
 PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --lambda-traj 0)
+# The same for the observable pie and JAAD_all rows (tries.md), each its own row beside the set-up it extends:
+# pie with 10 epochs and F at every decoder step (val MSE@45 1273 -> 1137), JAAD_all with 10 epochs (val F1
+# 0.61 -> 0.68 at seed 0, AUC unchanged).
+PIE_TRIED=(--epochs 10 --decoder-feature every_step)
+PCPA_ALL_TRIED=(--epochs 10)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
@@ -179,6 +184,8 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
             spawn "pcpa-beh_${inputs}_s$seed" "${PCPA_RUN[@]}" --no-train-all-pedestrians --inputs "$inputs" --seed "$seed"
         done
         spawn "pcpa-beh-e10t0_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_BEH_TRIED[@]}" --inputs observable --seed "$seed"
+        spawn "pcpa-all-e10_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED[@]}" --inputs observable --seed "$seed"
+        spawn "pie-e10es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED[@]}" --inputs observable --seed "$seed"
     done
     wait_all
     local run
@@ -193,9 +200,12 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 python "$RES/slim_checkpoint.py" "$RUNS/ptinet_observable_s$seed/best.pt" "$RES/benchmarks/best_ptinet_observable_s$seed.pt"
                 evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
                     "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
+                python "$RES/slim_checkpoint.py" "$RUNS/pie-e10es_observable_s$seed/best.pt" "$RES/benchmarks/best_pie-e10es_observable_s$seed.pt"
+                evaluate "$RES/benchmarks/best_pie-e10es_observable_s$seed.pt" default pie test \
+                    "$RES/benchmarks/eval_pie_observable_pie-e10es-s$seed.json"
             fi
             local pcpa_runs=(pcpa-all pcpa-beh)
-            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0)
+            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0 pcpa-all-e10)
             for run in "${pcpa_runs[@]}"; do
                 python "$RES/slim_checkpoint.py" "$RUNS/${run}_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt"
                 evaluate "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt" default pcpa test \
@@ -302,13 +312,15 @@ unknown() {  # the chosen model (annotated inputs) scored on val with JAAD's mot
 }
 
 # name|switches: what was tried on val for the benchmark goals that are not met (issue 15), each one change
-# from its benchmark row's set-up (PIE_RUN or PCPA_RUN for JAAD_beh, observable inputs, seed 0), scored on the
-# default split's val set with the benchmark row itself -> tries.md. Never scored on test.
+# from its benchmark row's set-up (PIE_RUN or PCPA_RUN, observable inputs, seed 0 unless the name ends in
+# _seed1), scored on the default split's val set with the benchmark row itself -> tries.md. Never scored on test.
 TRIES=(
     "pie_observable|${PIE_RUN[*]} --inputs observable"
     "pie_observable_epochs10|${PIE_RUN[*]} --inputs observable --epochs 10"
     "pie_observable_every_step|${PIE_RUN[*]} --inputs observable --decoder-feature every_step"
     "pie_observable_epochs10_every_step|${PIE_RUN[*]} --inputs observable --epochs 10 --decoder-feature every_step"
+    "pie_observable_epochs20_every_step|${PIE_RUN[*]} --inputs observable --epochs 20 --decoder-feature every_step"
+    "pie_observable_epochs20_every_step_seed1|${PIE_RUN[*]} --inputs observable --epochs 20 --decoder-feature every_step --seed 1"
     "pcpa-beh_observable|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable"
     "pcpa-beh_observable_epochs10|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10"
     "pcpa-beh_observable_epochs10_traj0|${PCPA_RUN[*]} ${PCPA_BEH_TRIED[*]} --inputs observable"
@@ -316,6 +328,9 @@ TRIES=(
     "pcpa-all_observable_traj0|${PCPA_RUN[*]} --inputs observable --lambda-traj 0"
     "pcpa-all_observable_epochs10|${PCPA_RUN[*]} --inputs observable --epochs 10"
     "pcpa-all_observable_epochs10_traj0|${PCPA_RUN[*]} --inputs observable --epochs 10 --lambda-traj 0"
+    # the one that helped on val, and its benchmark row, again with seed 1: is the gain more than a seed's draw?
+    "pcpa-all_observable_seed1|${PCPA_RUN[*]} --inputs observable --seed 1"
+    "pcpa-all_observable_epochs10_seed1|${PCPA_RUN[*]} --inputs observable --epochs 10 --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
@@ -330,7 +345,7 @@ train_tries() {  # train_tries ROW...: each row's run, then wait for them all
     local row name switches
     for row in "$@"; do
         name=${row%%|*}; switches=${row#*|}
-        spawn "try_$name" $switches --seed 0
+        spawn "try_$name" $switches  # seed 0 (SIZE) unless the row says --seed
     done
     wait_all
 }

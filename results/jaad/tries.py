@@ -50,7 +50,8 @@ def main() -> None:
         raise SystemExit(f"{args.folder}: no val report of a checkpoint")
     text = ["# What was tried on val for the unmet benchmark goals", "",
             "`bash results/jaad/run.sh tries`: each try is one change from its benchmark row's set-up (the first "
-            "row of its group), seed 0, scored on the default split's **val** set, never on test.", ""]
+            "row of its group), seed 0 (seed 1 where the name ends in `_seed1`), scored on the default split's "
+            "**val** set, never on test.", ""]
     if pie:
         text += ["## pie protocol (goal on test: at or below SGNet-ED's 82/328/1049, 996, 4076)", "",
                  "| try | inputs | val windows | index hash | " + " | ".join(PIE) + " |",
