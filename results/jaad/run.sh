@@ -59,8 +59,8 @@ PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement 
 # row (pcpa-beh-e10t0) beside the PCPA_RUN one, so benchmarks.md shows both.
 PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --lambda-traj 0)
 # The same for the observable pie and JAAD_all rows (tries.md), each its own row beside the set-up it extends:
-# pie with 10 epochs and F at every decoder step (val MSE@45 1273 -> 1137), JAAD_all with 10 epochs (val F1
-# 0.61 -> 0.68 at seed 0, AUC unchanged).
+# pie with 10 epochs and F at every decoder step (val MSE@45 1273 -> 1137 at seed 0, 1256 -> 1088 at seed 1),
+# JAAD_all with 10 epochs (val F1 0.61 -> 0.68 at seed 0, 0.61 -> 0.65 at seed 1).
 PIE_TRIED=(--epochs 10 --decoder-feature every_step)
 PCPA_ALL_TRIED=(--epochs 10)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
@@ -319,6 +319,8 @@ TRIES=(
     "pie_observable_epochs10|${PIE_RUN[*]} --inputs observable --epochs 10"
     "pie_observable_every_step|${PIE_RUN[*]} --inputs observable --decoder-feature every_step"
     "pie_observable_epochs10_every_step|${PIE_RUN[*]} --inputs observable --epochs 10 --decoder-feature every_step"
+    "pie_observable_seed1|${PIE_RUN[*]} --inputs observable --seed 1"
+    "pie_observable_epochs10_every_step_seed1|${PIE_RUN[*]} --inputs observable --epochs 10 --decoder-feature every_step --seed 1"
     "pie_observable_epochs20_every_step|${PIE_RUN[*]} --inputs observable --epochs 20 --decoder-feature every_step"
     "pie_observable_epochs20_every_step_seed1|${PIE_RUN[*]} --inputs observable --epochs 20 --decoder-feature every_step --seed 1"
     "pcpa-beh_observable|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable"
