@@ -172,7 +172,8 @@ BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 # ``ptinet train --preset``: named sets of field values that stand in for the options not given.
 # paper: the classes' defaults (the paper's sizes: about 10 h a JAAD run on a 2-core CPU, 44-120 days with
 # frames and flow). lean: what validation chose on JAAD for each protocol's windows, as results/jaad/run.sh
-# trains it (MAIN, PIE_RUN, PCPA_RUN; results/jaad/ablation.md gives the path there, one change at a time):
+# trains it (MAIN, PIE_RUN and PCPA_RUN with PIE_TRIED and PCPA_ALL_TRIED; results/jaad/ablation.md and
+# tries.md give the path there, one change at a time):
 # 128 units, no VAE, a correction to constant velocity, the displacement loss, mirrored windows, 10 epochs
 # (a JAAD run in 9-17 min on one core). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
 # about a minute a window on a CPU, issue 16) but the lean crop and flow-statistics encoders wherever
@@ -185,11 +186,13 @@ _LEAN_FOR_PROTOCOL = {
     # 4x the windows (stride 2), windows already crossing kept for the trajectory but left out of the
     # BCE, crossing weighted 4 (ablation.md's p3, p5 and the chosen `default` run)
     "ptinet": {"train_stride": 2, "drop_crossing_in_obs": False, "onset_only": True, "pos_weight": 4.0},
-    # 3 epochs over the protocol's 16923 windows, as benchmarks.md's runs (val ADE was still falling)
-    "pie": {"epochs": 3},
+    # F joins every decoder step (45 of them); with 10 epochs over the protocol's 16923 windows this took val
+    # MSE@45 from 1273 to 1137 and 1256 to 1088 at two seeds (results/jaad/tries.md; benchmarks.md's pie-e10es)
+    "pie": {"decoder_feature": "every_step"},
     # scored by crossing alone: the trajectory weighs as the paper's; F joins every decoder step, else the
-    # 60-step intention decoder forgets it (run.sh, PCPA_RUN); class weights are the protocol's
-    "pcpa": {"epochs": 3, "best_by": "val_bce", "decoder_feature": "every_step", "lambda_traj": 1.0},
+    # 60-step intention decoder forgets it (run.sh, PCPA_RUN); class weights are the protocol's; 10 epochs
+    # rather than PCPA_RUN's 3 (val F1 on JAAD_all 0.61 -> 0.68 and 0.65 at two seeds: pcpa-all-e10)
+    "pcpa": {"best_by": "val_bce", "decoder_feature": "every_step", "lambda_traj": 1.0},
 }
 
 
