@@ -172,7 +172,7 @@ BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 # ``ptinet train --preset``: named sets of field values that stand in for the options not given.
 # paper: the classes' defaults (the paper's sizes: about 10 h a JAAD run on a 2-core CPU, 44-120 days with
 # frames and flow). lean: what validation chose on JAAD for each protocol's windows, as results/jaad/run.sh
-# trains it (MAIN, PIE_RUN and PCPA_RUN with PIE_TRIED and PCPA_ALL_TRIED; results/jaad/ablation.md and
+# trains it (MAIN, PIE_RUN with PIE_TRIED, PCPA_RUN with PCPA_ALL_TRIED; results/jaad/ablation.md and
 # tries.md give the path there, one change at a time):
 # 128 units, no VAE, a correction to constant velocity, the displacement loss, mirrored windows, 10 epochs
 # (a JAAD run in 9-17 min on one core). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:

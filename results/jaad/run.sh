@@ -29,7 +29,8 @@ WHAT=${1:-all}
 FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default split's test set
 
 # --preset paper: every switch that departs from the paper is written out below, so that these runs stay what
-# they were when `ptinet train`'s own default (the lean preset, which is MAIN, PIE_RUN and PCPA_RUN) moves.
+# they were when `ptinet train`'s own default moves (the lean preset: MAIN, PIE_RUN with PIE_TRIED, PCPA_RUN
+# with PCPA_ALL_TRIED).
 SIZE=(--preset paper --hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1
       --no-progress)
 # What validation chose, step by step (ablation.md): each group of switches is one row of the path there.
