@@ -172,7 +172,7 @@ BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 # ``ptinet train --preset``: named sets of field values that stand in for the options not given.
 # paper: the classes' defaults (the paper's sizes: about 10 h a JAAD run on a 2-core CPU, 44-120 days with
 # frames and flow). lean: what validation chose on JAAD for each protocol's windows, as results/jaad/run.sh
-# trains it (MAIN, PIE_RUN with PIE_TRIED, PCPA_RUN with PCPA_ALL_TRIED; results/jaad/ablation.md and
+# trains it (MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN with PCPA_ALL_TRIED; results/jaad/ablation.md and
 # tries.md give the path there, one change at a time):
 # 128 units, no VAE, a correction to constant velocity, the displacement loss, mirrored windows, 10 epochs
 # (a JAAD run in 9-17 min on one core). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
@@ -186,9 +186,10 @@ _LEAN_FOR_PROTOCOL = {
     # 4x the windows (stride 2), windows already crossing kept for the trajectory but left out of the
     # BCE, crossing weighted 4 (ablation.md's p3, p5 and the chosen `default` run)
     "ptinet": {"train_stride": 2, "drop_crossing_in_obs": False, "onset_only": True, "pos_weight": 4.0},
-    # F joins every decoder step (45 of them); with 10 epochs over the protocol's 16923 windows this took val
-    # MSE@45 from 1273 to 1137 and 1256 to 1088 at two seeds (results/jaad/tries.md; benchmarks.md's pie-e10es)
-    "pie": {"decoder_feature": "every_step"},
+    # F joins every decoder step (45 of them) and 20 epochs over the protocol's 16923 windows: val MSE@45
+    # 1273 -> 1137 -> 911 and 1256 -> 1088 -> 940 at two seeds for 3 -> 10 -> 20 epochs (results/jaad/tries.md;
+    # benchmarks.md's pie-e20es); about 40 min a run on one core
+    "pie": {"epochs": 20, "decoder_feature": "every_step"},
     # scored by crossing alone: the trajectory weighs as the paper's; F joins every decoder step, else the
     # 60-step intention decoder forgets it (run.sh, PCPA_RUN); class weights are the protocol's; 10 epochs
     # rather than PCPA_RUN's 3 (val F1 on JAAD_all 0.61 -> 0.68 and 0.65 at two seeds: pcpa-all-e10)

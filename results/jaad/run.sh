@@ -29,7 +29,7 @@ WHAT=${1:-all}
 FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default split's test set
 
 # --preset paper: every switch that departs from the paper is written out below, so that these runs stay what
-# they were when `ptinet train`'s own default moves (the lean preset: MAIN, PIE_RUN with PIE_TRIED, PCPA_RUN
+# they were when `ptinet train`'s own default moves (the lean preset: MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN
 # with PCPA_ALL_TRIED).
 SIZE=(--preset paper --hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1
       --no-progress)
@@ -63,6 +63,7 @@ PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --lambda-traj 0)
 # pie with 10 epochs and F at every decoder step (val MSE@45 1273 -> 1137 at seed 0, 1256 -> 1088 at seed 1),
 # JAAD_all with 10 epochs (val F1 0.61 -> 0.68 at seed 0, 0.61 -> 0.65 at seed 1).
 PIE_TRIED=(--epochs 10 --decoder-feature every_step)
+PIE_TRIED_20=("${PIE_TRIED[@]}" --epochs 20)  # and twice as long: val MSE@45 1137 -> 911 and 1088 -> 940 (~40 min a run)
 PCPA_ALL_TRIED=(--epochs 10)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
@@ -187,6 +188,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
         spawn "pcpa-beh-e10t0_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_BEH_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pcpa-all-e10_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pie-e10es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED[@]}" --inputs observable --seed "$seed"
+        spawn "pie-e20es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED_20[@]}" --inputs observable --seed "$seed"
     done
     wait_all
     local run
@@ -201,9 +203,11 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 python "$RES/slim_checkpoint.py" "$RUNS/ptinet_observable_s$seed/best.pt" "$RES/benchmarks/best_ptinet_observable_s$seed.pt"
                 evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
                     "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
-                python "$RES/slim_checkpoint.py" "$RUNS/pie-e10es_observable_s$seed/best.pt" "$RES/benchmarks/best_pie-e10es_observable_s$seed.pt"
-                evaluate "$RES/benchmarks/best_pie-e10es_observable_s$seed.pt" default pie test \
-                    "$RES/benchmarks/eval_pie_observable_pie-e10es-s$seed.json"
+                for run in pie-e10es pie-e20es; do
+                    python "$RES/slim_checkpoint.py" "$RUNS/${run}_observable_s$seed/best.pt" "$RES/benchmarks/best_${run}_observable_s$seed.pt"
+                    evaluate "$RES/benchmarks/best_${run}_observable_s$seed.pt" default pie test \
+                        "$RES/benchmarks/eval_pie_observable_${run}-s$seed.json"
+                done
             fi
             local pcpa_runs=(pcpa-all pcpa-beh)
             [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0 pcpa-all-e10)
