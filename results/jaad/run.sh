@@ -338,6 +338,8 @@ TRIES=(
     # the one that helped on val, and its benchmark row, again with seed 1: is the gain more than a seed's draw?
     "pcpa-all_observable_seed1|${PCPA_RUN[*]} --inputs observable --seed 1"
     "pcpa-all_observable_epochs10_seed1|${PCPA_RUN[*]} --inputs observable --epochs 10 --seed 1"
+    "pcpa-all_observable_epochs20|${PCPA_RUN[*]} --inputs observable --epochs 20"
+    "pcpa-all_observable_epochs20_seed1|${PCPA_RUN[*]} --inputs observable --epochs 20 --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
