@@ -172,7 +172,7 @@ BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 # ``ptinet train --preset``: named sets of field values that stand in for the options not given.
 # paper: the classes' defaults (the paper's sizes: about 10 h a JAAD run on a 2-core CPU, 44-120 days with
 # frames and flow). lean: what validation chose on JAAD for each protocol's windows, as results/jaad/run.sh
-# trains it (MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN with PCPA_ALL_TRIED; results/jaad/ablation.md and
+# trains it (MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN with PCPA_ALL_TRIED_20; results/jaad/ablation.md and
 # tries.md give the path there, one change at a time):
 # 128 units, no VAE, a correction to constant velocity, the displacement loss, mirrored windows, 10 epochs
 # (a JAAD run in 9-17 min on one core). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
@@ -191,9 +191,10 @@ _LEAN_FOR_PROTOCOL = {
     # benchmarks.md's pie-e20es); about 40 min a run on one core
     "pie": {"epochs": 20, "decoder_feature": "every_step"},
     # scored by crossing alone: the trajectory weighs as the paper's; F joins every decoder step, else the
-    # 60-step intention decoder forgets it (run.sh, PCPA_RUN); class weights are the protocol's; 10 epochs
-    # rather than PCPA_RUN's 3 (val F1 on JAAD_all 0.61 -> 0.68 and 0.65 at two seeds: pcpa-all-e10)
-    "pcpa": {"best_by": "val_bce", "decoder_feature": "every_step", "lambda_traj": 1.0},
+    # 60-step intention decoder forgets it (run.sh, PCPA_RUN); class weights are the protocol's; 20 epochs
+    # rather than PCPA_RUN's 3 (val F1 on JAAD_all 0.61 -> 0.68 -> 0.74 and 0.61 -> 0.65 -> 0.67 at two seeds
+    # for 3 -> 10 -> 20 epochs: pcpa-all-e10, pcpa-all-e20); about 27 min a JAAD_all run on one core
+    "pcpa": {"epochs": 20, "best_by": "val_bce", "decoder_feature": "every_step", "lambda_traj": 1.0},
 }
 
 

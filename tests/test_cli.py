@@ -105,7 +105,7 @@ def test_every_preset_value_is_an_option_of_its_type():
 def test_help_gives_both_presets_values():
     by_name = {p.name: p for p in options()}
     assert "lean: 128; paper: 512" in by_name["hidden"].help
-    assert "lean: 10 (pie: 20); paper: 200" in by_name["epochs"].help
+    assert "lean: 10 (pie: 20, pcpa: 20); paper: 200" in by_name["epochs"].help
     assert "lean: val_ade (pcpa: val_bce); paper: val_loss" in by_name["best_by"].help
     with pytest.raises(ValueError, match="expected one of"):
         preset_values("fast", "ptinet")

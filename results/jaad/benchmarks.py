@@ -24,6 +24,7 @@ NAME = re.compile(r"eval_(?P<protocol>ptinet|pie|pcpa)_(?P<inputs>observable|ann
 TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA samples of JAAD_all", "pcpa-beh": "PCPA samples of JAAD_beh",
               "pcpa-beh-e10t0": "PCPA samples of JAAD_beh, 10 epochs, no trajectory loss (tries.md)",
               "pcpa-all-e10": "PCPA samples of JAAD_all, 10 epochs (tries.md)",
+              "pcpa-all-e20": "PCPA samples of JAAD_all, 20 epochs (tries.md)",
               "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)",
               "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)"}
 

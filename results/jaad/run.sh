@@ -30,7 +30,7 @@ FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default spli
 
 # --preset paper: every switch that departs from the paper is written out below, so that these runs stay what
 # they were when `ptinet train`'s own default moves (the lean preset: MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN
-# with PCPA_ALL_TRIED).
+# with PCPA_ALL_TRIED_20).
 SIZE=(--preset paper --hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1
       --no-progress)
 # What validation chose, step by step (ablation.md): each group of switches is one row of the path there.
@@ -65,6 +65,7 @@ PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --lambda-traj 0)
 PIE_TRIED=(--epochs 10 --decoder-feature every_step)
 PIE_TRIED_20=("${PIE_TRIED[@]}" --epochs 20)  # and twice as long: val MSE@45 1137 -> 911 and 1088 -> 940 (~40 min a run)
 PCPA_ALL_TRIED=(--epochs 10)
+PCPA_ALL_TRIED_20=(--epochs 20)  # and twice as long: val F1 0.68 -> 0.74 and 0.65 -> 0.67 (~27 min a run)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
@@ -187,6 +188,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
         done
         spawn "pcpa-beh-e10t0_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_BEH_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pcpa-all-e10_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED[@]}" --inputs observable --seed "$seed"
+        spawn "pcpa-all-e20_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED_20[@]}" --inputs observable --seed "$seed"
         spawn "pie-e10es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pie-e20es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED_20[@]}" --inputs observable --seed "$seed"
     done
@@ -210,7 +212,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 done
             fi
             local pcpa_runs=(pcpa-all pcpa-beh)
-            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0 pcpa-all-e10)
+            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0 pcpa-all-e10 pcpa-all-e20)
             for run in "${pcpa_runs[@]}"; do
                 python "$RES/slim_checkpoint.py" "$RUNS/${run}_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt"
                 evaluate "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt" default pcpa test \
