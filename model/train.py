@@ -17,7 +17,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -209,8 +209,7 @@ def _initialise(config: TrainConfig, model: PTINet) -> dict:
     Normalisation comes with the weights because they were learnt on its scales."""
     path = Path(config.init_from)
     ckpt = load_checkpoint(path)
-    theirs, ours = asdict(TrainConfig.from_dict(ckpt["config"]).model), asdict(config.model)
-    diff = [f"model.{k}: {theirs[k]!r} != {ours[k]!r}" for k in ours if theirs[k] != ours[k]]
+    diff = [d for d in TrainConfig.from_dict(ckpt["config"]).differences(config) if d.startswith("model.")]
     if diff:
         raise CheckpointError(path, "cannot start from a model of another configuration (its value != this "
                                     "run's): " + "; ".join(diff))
@@ -325,7 +324,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
                                crop=config.model.use_crop, flow_stats=config.model.use_flow_stats)
     windows_info = {"train": len(data.train), "val": len(data.val), "train_hash": data.train.index_hash(),
                     "val_hash": data.val.index_hash()}
-    init = {"init": init} if init else {}
+    provenance = {"init": init} if init else {}  # only a run started from another's weights has the key
     for epoch in range(start, config.epochs):
         t0, lr = time.time(), config.lr_at(epoch)
         for group in opt.param_groups:
@@ -344,7 +343,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
             ckpt = {"config": config.to_dict(), "model": model.state_dict(), "optimizer": opt.state_dict(),
                     "scheduler": {"rule": "poly", "epoch": epoch + 1, "lr": lr, "power": config.lr_power},
                     "epoch": epoch + 1, "best_score": min(best, score), "rng": rng_state(),
-                    "dataset": data.manifest.dataset, "horizon": data.horizon, "windows": windows_info, **init}
+                    "dataset": data.manifest.dataset, "horizon": data.horizon, "windows": windows_info, **provenance}
             if score < best:
                 save_checkpoint(out / "best.pt", ckpt)
             history = _log(out / "metrics.jsonl", epoch, row)

@@ -115,8 +115,8 @@ def pcpa_section(by_inputs: dict) -> list[str]:
     reports = [e for _, evaluations in sorted(by_inputs.items(), reverse=True) for _, e in sorted(evaluations.items())]
     for name in ("majority_class", "logistic_regression_observable", "logistic_regression"):
         # from the first report that scored it (a baseline added later is in the reports made since)
-        found = next(({r["window_set"]: r for r in e["results"] if r["method"] == name and r["intention"]}
-                      for e in reports if any(r["method"] == name for r in e["results"])), {})
+        scored = ({r["window_set"]: r for r in e["results"] if r["method"] == name and r["intention"]} for e in reports)
+        found = next(filter(None, scored), {})
         if found:
             rows.append([name, found[PCPA_SETS[0]]["inputs"], *(f"{found[s]['intention']['per_window'][m]:.2f}"
                                                                 for s in PCPA_SETS for m in ("roc_auc", "f1"))])
