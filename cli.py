@@ -397,8 +397,8 @@ def _configs_from_options(values: dict) -> TrainConfig:
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Run folder, e.g. runs/NAME.")
 @click.option("--preset", type=_choice(PRESETS), default="lean", show_default=True,
               help="Values for the options not given. lean: the set-up measured best on JAAD for the protocol "
-                   "(128 units, no VAE, 10 epochs: minutes a run on a CPU; the lean visual encoders, never the "
-                   "full frames or flow); paper: the paper's (512 units, VAEs, batch 4, 200 epochs, frames and "
+                   "(128 units, no VAE, 10 epochs, 20 for pie and pcpa: 10-40 min a JAAD run on a CPU core; the lean "
+                   "visual encoders, never the full frames or flow); paper: the paper's (512 units, VAEs, batch 4, 200 epochs, frames and "
                    "flow when the shards have them: hours to days on a CPU, for GPUs). Each option's help "
                    "gives both.")
 @field_option("resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")

@@ -175,7 +175,7 @@ BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 # trains it (MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN with PCPA_ALL_TRIED_20; results/jaad/ablation.md and
 # tries.md give the path there, one change at a time):
 # 128 units, no VAE, a correction to constant velocity, the displacement loss, mirrored windows, 10 epochs
-# (a JAAD run in 9-17 min on one core). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
+# (a JAAD run in 9-17 min on one core; pie and pcpa: 20, 30-40 min). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
 # about a minute a window on a CPU, issue 16) but the lean crop and flow-statistics encoders wherever
 # `ptinet-prep visual` wrote their inputs (crop and flow_stats stay None: on when every shard has them).
 PRESETS = ("lean", "paper")
@@ -193,7 +193,7 @@ _LEAN_FOR_PROTOCOL = {
     # scored by crossing alone: the trajectory weighs as the paper's; F joins every decoder step, else the
     # 60-step intention decoder forgets it (run.sh, PCPA_RUN); class weights are the protocol's; 20 epochs
     # rather than PCPA_RUN's 3 (val F1 on JAAD_all 0.61 -> 0.68 -> 0.74 and 0.61 -> 0.65 -> 0.67 at two seeds
-    # for 3 -> 10 -> 20 epochs: pcpa-all-e10, pcpa-all-e20); about 27 min a JAAD_all run on one core
+    # for 3 -> 10 -> 20 epochs: pcpa-all-e10, pcpa-all-e20); about 30 min a JAAD_all run on one core
     "pcpa": {"epochs": 20, "best_by": "val_bce", "decoder_feature": "every_step", "lambda_traj": 1.0},
 }
 

@@ -59,13 +59,13 @@ PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement 
 # and no trajectory loss (with it, the 2283 samples' model stayed at the prior; why is not established). Its own
 # row (pcpa-beh-e10t0) beside the PCPA_RUN one, so benchmarks.md shows both.
 PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --lambda-traj 0)
-# The same for the observable pie and JAAD_all rows (tries.md), each its own row beside the set-up it extends:
-# pie with 10 epochs and F at every decoder step (val MSE@45 1273 -> 1137 at seed 0, 1256 -> 1088 at seed 1),
-# JAAD_all with 10 epochs (val F1 0.61 -> 0.68 at seed 0, 0.61 -> 0.65 at seed 1).
+# The same for the observable pie and JAAD_all rows (tries.md, where the tries use these arrays), each its own
+# row beside the set-up it extends: pie with 10 epochs and F at every decoder step (val MSE@45 1273 -> 1137 at
+# seed 0, 1256 -> 1088 at seed 1), JAAD_all with 10 epochs (val F1 0.61 -> 0.68 at seed 0, 0.61 -> 0.65 at seed 1).
 PIE_TRIED=(--epochs 10 --decoder-feature every_step)
-PIE_TRIED_20=("${PIE_TRIED[@]}" --epochs 20)  # and twice as long: val MSE@45 1137 -> 911 and 1088 -> 940 (~40 min a run)
+PIE_TRIED_20=(--epochs 20 --decoder-feature every_step)  # twice as long: val MSE@45 1137 -> 911, 1088 -> 940 (~40 min a run)
 PCPA_ALL_TRIED=(--epochs 10)
-PCPA_ALL_TRIED_20=(--epochs 20)  # and twice as long: val F1 0.68 -> 0.74 and 0.65 -> 0.67 (~27 min a run)
+PCPA_ALL_TRIED_20=(--epochs 20)  # twice as long: val F1 0.68 -> 0.74 and 0.65 -> 0.67 (~30 min a run)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
@@ -325,23 +325,23 @@ TRIES=(
     "pie_observable|${PIE_RUN[*]} --inputs observable"
     "pie_observable_epochs10|${PIE_RUN[*]} --inputs observable --epochs 10"
     "pie_observable_every_step|${PIE_RUN[*]} --inputs observable --decoder-feature every_step"
-    "pie_observable_epochs10_every_step|${PIE_RUN[*]} --inputs observable --epochs 10 --decoder-feature every_step"
+    "pie_observable_epochs10_every_step|${PIE_RUN[*]} --inputs observable ${PIE_TRIED[*]}"
     "pie_observable_seed1|${PIE_RUN[*]} --inputs observable --seed 1"
-    "pie_observable_epochs10_every_step_seed1|${PIE_RUN[*]} --inputs observable --epochs 10 --decoder-feature every_step --seed 1"
-    "pie_observable_epochs20_every_step|${PIE_RUN[*]} --inputs observable --epochs 20 --decoder-feature every_step"
-    "pie_observable_epochs20_every_step_seed1|${PIE_RUN[*]} --inputs observable --epochs 20 --decoder-feature every_step --seed 1"
+    "pie_observable_epochs10_every_step_seed1|${PIE_RUN[*]} --inputs observable ${PIE_TRIED[*]} --seed 1"
+    "pie_observable_epochs20_every_step|${PIE_RUN[*]} --inputs observable ${PIE_TRIED_20[*]}"
+    "pie_observable_epochs20_every_step_seed1|${PIE_RUN[*]} --inputs observable ${PIE_TRIED_20[*]} --seed 1"
     "pcpa-beh_observable|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable"
     "pcpa-beh_observable_epochs10|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10"
     "pcpa-beh_observable_epochs10_traj0|${PCPA_RUN[*]} ${PCPA_BEH_TRIED[*]} --inputs observable"
     "pcpa-all_observable|${PCPA_RUN[*]} --inputs observable"
     "pcpa-all_observable_traj0|${PCPA_RUN[*]} --inputs observable --lambda-traj 0"
-    "pcpa-all_observable_epochs10|${PCPA_RUN[*]} --inputs observable --epochs 10"
+    "pcpa-all_observable_epochs10|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED[*]}"
     "pcpa-all_observable_epochs10_traj0|${PCPA_RUN[*]} --inputs observable --epochs 10 --lambda-traj 0"
     # the one that helped on val, and its benchmark row, again with seed 1: is the gain more than a seed's draw?
     "pcpa-all_observable_seed1|${PCPA_RUN[*]} --inputs observable --seed 1"
-    "pcpa-all_observable_epochs10_seed1|${PCPA_RUN[*]} --inputs observable --epochs 10 --seed 1"
-    "pcpa-all_observable_epochs20|${PCPA_RUN[*]} --inputs observable --epochs 20"
-    "pcpa-all_observable_epochs20_seed1|${PCPA_RUN[*]} --inputs observable --epochs 20 --seed 1"
+    "pcpa-all_observable_epochs10_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED[*]} --seed 1"
+    "pcpa-all_observable_epochs20|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]}"
+    "pcpa-all_observable_epochs20_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
