@@ -7,7 +7,8 @@ and learning rate; the rate is a pure function of the epoch),
 ``epoch`` (epochs completed), ``best_score``, ``rng`` (python, numpy and
 torch generator states as lists and tensors), ``dataset``, ``horizon``
 (frames), ``windows`` (counts and index hashes of the train/val windows) and, for a
-run started from another's weights (``init_from``), ``init`` (that file's path and sha256).
+run started from another's weights (``init_from``), ``init`` (that file's path and sha256), and once fitted
+on val, ``calibration`` (:func:`model.calibration.as_record`: the crossing logit's scale and shift).
 Files are written to a temporary name and renamed into place.
 """
 from __future__ import annotations
@@ -21,6 +22,7 @@ import torch
 
 from pipeline.atomic import atomic_path
 
+from . import calibration
 from .config import TrainConfig
 from .network import PTINet
 
@@ -97,10 +99,13 @@ def load_checkpoint(path: Path) -> dict:
 
 
 def model_from_checkpoint(ckpt: dict) -> tuple[PTINet, TrainConfig]:
-    """The trained model (eval mode, CPU) and its configuration, from the checkpoint alone."""
+    """The trained model (eval mode, CPU) and its configuration, from the checkpoint alone, with the
+    crossing calibration it records (``calibration``; none: raw probabilities)."""
     config = TrainConfig.from_dict(ckpt["config"])
     model = PTINet(config=config.model)
     model.load_state_dict(ckpt["model"])
+    c = calibration.from_record(ckpt.get("calibration"))
+    model.set_calibration(c.scale, c.shift)
     return model.eval(), config
 
 

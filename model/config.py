@@ -226,9 +226,10 @@ class TrainConfig:
     ``train_all_pedestrians`` None take its values (``ptinet``: 16, 16, True,
     False; ``pie``: 15, 7, False, True). ``horizon_s`` 0 is the protocol's
     horizon (``ptinet`` and ``pie`` 1.5 s, ``pcpa`` 2 s). Under ``pcpa`` the
-    windows are the benchmark's own samples (:mod:`model.pcpa`: 16 frames
-    ending 30-60 frames before the event, each labelled with its pedestrian's
-    ``crossing`` attribute at every step), training and validation alike;
+    windows are the benchmark's own samples (:mod:`model.pcpa`: ``obs_len``
+    frames, 16 by default, ending 30-60 frames before the event, each labelled
+    with its pedestrian's ``crossing`` attribute at every step), training and
+    validation alike;
     ``train_stride`` and ``drop_crossing_in_obs`` do not apply and
     ``train_all_pedestrians`` picks the subset (True: JAAD_all, False:
     JAAD_beh). ``val_stride`` 0 means the protocol's stride.
@@ -327,7 +328,7 @@ class TrainConfig:
         if self.class_weights is None:
             object.__setattr__(self, "class_weights", p.name == "pcpa")
         if p.name == "pcpa":
-            fixed = {"obs_len": p.obs_len, "train_stride": 0, "horizon_s": p.horizon_s, "train_min_horizon_s": 0.0}
+            fixed = {"train_stride": 0, "horizon_s": p.horizon_s, "train_min_horizon_s": 0.0}
             wrong = [f"{k} {getattr(self, k)!r} (its samples have {v!r})" for k, v in fixed.items() if getattr(self, k) != v]
             if wrong:
                 raise ValueError("TrainConfig: protocol pcpa trains on the benchmark's own samples (model/pcpa.py); "

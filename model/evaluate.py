@@ -228,15 +228,19 @@ def _index(config: EvaluateConfig) -> ShardIndex:
 
 
 def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: ShardIndex, audit: dict,
-                notes: list[str]) -> tuple[dict, Method]:
-    """The checkpoint as a method, what the report says of it, its leakage audit (into ``audit``) and notes."""
+                notes: list[str], loaded: dict) -> tuple[dict, Method]:
+    """The checkpoint (``loaded``) as a method, what the report says of it, its leakage audit (into ``audit``)
+    and notes."""
     path = Path(config.checkpoint)
-    loaded = load_checkpoint(path)
     about = {"path": portable_path(path), "sha256": sha256_file(path), "epoch": int(loaded["epoch"]),
              "trained_windows": loaded.get("windows")}
     audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))
     trained_obs = loaded["config"].get("obs_len")
-    if trained_obs is not None and int(trained_obs) != protocol.obs_len:
+    if protocol is PCPA and sets[0].spec.obs_len != protocol.obs_len:
+        notes.append(f"the samples observe {sets[0].spec.obs_len} frames, as the checkpoint was trained (the "
+                     f"benchmark's code takes the length as a parameter; its published figures observe "
+                     f"{protocol.obs_len})")
+    elif trained_obs is not None and int(trained_obs) != protocol.obs_len:
         notes.append(f"the checkpoint was trained on {trained_obs} observed frames; the {protocol.name!r} "
                      f"protocol observes {protocol.obs_len}")
     trained_horizon = int(loaded["horizon"])
@@ -260,7 +264,8 @@ def _cut_splits(tracks: list[ShardTrack], ws: WindowSet, config: EvaluateConfig,
     evaluated split share a clip."""
     if config.protocol == PCPA.name:
         per_split = {s: pcpa.cut_samples(tracks, dataset=dataset, behavioural_only=ws.spec.behavioural_only,
-                                         scheme=config.split_scheme, split=s) for s in SPLITS}
+                                         scheme=config.split_scheme, split=s, obs_len=ws.spec.obs_len)
+                     for s in SPLITS}
     else:
         per_split = {s: cut_windows(tracks, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
     if config.split != "train":
@@ -355,11 +360,14 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
     index = _index(config)
     audit = audit_splits(index, config.split_scheme)
     notes: list[str] = []
-    sets = window_sets(protocol, index.fps())
+    loaded = load_checkpoint(Path(config.checkpoint)) if config.checkpoint is not None else None
+    # PCPA's samples observe what the checkpoint observes; the other protocols fix their observation
+    obs_len = int(loaded["config"].get("obs_len") or 0) if loaded is not None and protocol is PCPA else 0
+    sets = window_sets(protocol, index.fps(), obs_len=obs_len)
     methods = baseline_methods(B.BASELINES if config.baselines is None else tuple(config.baselines))
     ckpt = None
-    if config.checkpoint is not None:
-        ckpt, model_method = _checkpoint(config, protocol, sets, index, audit, notes)
+    if loaded is not None:
+        ckpt, model_method = _checkpoint(config, protocol, sets, index, audit, notes, loaded)
         methods.append(model_method)
     methods.extend(extra_methods or [])
     if config.unknown_columns:

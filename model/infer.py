@@ -31,12 +31,13 @@ MEDIA_BATCH = 4
 
 @dataclass
 class Prediction:
-    """``boxes`` (N, n, 4) float64 pixels [x1, y1, x2, y2]; ``crossing_prob`` (N, n) float64;
-    ``sampled_boxes`` (K, N, n, 4) float64 pixels or None when ``samples == 0``."""
+    """``boxes`` (N, n, 4) float64 pixels [x1, y1, x2, y2]; ``crossing_prob`` (N, n) float64 and its
+    ``crossing_logit`` (N, n); ``sampled_boxes`` (K, N, n, 4) float64 pixels or None when ``samples == 0``."""
 
     boxes: np.ndarray
     crossing_prob: np.ndarray
     sampled_boxes: np.ndarray | None = None
+    crossing_logit: np.ndarray | None = None
 
 
 def batch_to(batch: dict, device: torch.device) -> dict:
@@ -107,10 +108,10 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
             require_media(windows.headers.values(), name)
     n = len(windows)
     boxes = np.zeros((n, horizon, 4))
-    prob = np.zeros((n, horizon))
+    prob, logit = np.zeros((n, horizon)), np.zeros((n, horizon))
     sampled = np.zeros((samples, n, horizon, 4)) if samples else None
     if n == 0:
-        return Prediction(boxes, prob, sampled)
+        return Prediction(boxes, prob, sampled, logit)
     device = next(model.parameters()).device
     was_training = model.training
     model.eval()
@@ -123,10 +124,11 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
                 media = model.media_features(batch)  # frames/flow features: once per batch, not once per sample
                 out = model(batch, horizon=horizon, sample=False, media=media)
                 boxes[idx] = out["boxes"][:rows].double().cpu().numpy()
+                logit[idx] = out["cross_logit"][:rows].double().cpu().numpy()
                 prob[idx] = torch.sigmoid(out["cross_logit"][:rows]).double().cpu().numpy()
                 for k in range(samples):
                     sampled[k, idx] = model(batch, horizon=horizon, sample=True,
                                             media=media)["boxes"][:rows].double().cpu().numpy()
     finally:
         model.train(was_training)
-    return Prediction(boxes, prob, sampled)
+    return Prediction(boxes, prob, sampled, logit)

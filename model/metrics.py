@@ -152,7 +152,10 @@ def binary_metrics(target: np.ndarray, prob: np.ndarray, *, threshold: float = 0
 
     Returns ``n`` (known targets), ``positives``, ``positive_rate`` (class
     balance), ``accuracy``, ``balanced_accuracy``, ``precision``, ``recall``,
-    ``f1`` (at ``prob >= threshold``), ``roc_auc`` and ``average_precision``.
+    ``f1`` (at ``prob >= threshold``), ``roc_auc``, ``average_precision``, and
+    how well the probabilities themselves mean what they say: ``ece``
+    (:func:`expected_calibration_error`, 15 bins), ``brier`` (:func:`brier_score`)
+    and ``f1_at_0.5`` (F1 at ``prob >= 0.5`` whatever ``threshold`` is).
     """
     target = np.asarray(target).reshape(-1)
     prob = np.asarray(prob, dtype=np.float64).reshape(-1)
@@ -175,10 +178,7 @@ def binary_metrics(target: np.ndarray, prob: np.ndarray, *, threshold: float = 0
     recall = tp / (tp + fn) if tp + fn else nan
     specificity = tn / (tn + fp) if tn + fp else nan
     precision = tp / (tp + fp) if tp + fp else nan
-    if tp + fn == 0:
-        f1 = nan
-    else:
-        f1 = 2.0 * tp / (2 * tp + fp + fn)
+    f1 = 2.0 * tp / (2 * tp + fp + fn) if tp + fn else nan
     return {
         "n": n,
         "positives": tp + fn,
@@ -190,7 +190,45 @@ def binary_metrics(target: np.ndarray, prob: np.ndarray, *, threshold: float = 0
         "f1": f1,
         "roc_auc": roc_auc(y, p),
         "average_precision": average_precision(y, p),
+        "ece": expected_calibration_error(y, p),
+        "brier": brier_score(y, p),
+        "f1_at_0.5": _f1(y, p >= 0.5),
     }
+
+
+def _f1(y: np.ndarray, pred: np.ndarray) -> float:
+    """F1 of decisions ``pred`` against known targets ``y`` (1/0); nan without a positive target."""
+    tp, fp, fn = int((pred & (y == 1)).sum()), int((pred & (y == 0)).sum()), int((~pred & (y == 1)).sum())
+    return 2.0 * tp / (2 * tp + fp + fn) if tp + fn else float("nan")
+
+
+def expected_calibration_error(y: np.ndarray, p: np.ndarray, *, bins: int = 15) -> float:
+    """ECE of probabilities ``p`` against targets ``y`` (1/0): ``bins`` equal-width bins over [0, 1]
+    (the last closed), ``sum_b n_b / N * |mean(y in b) - mean(p in b)|``; nan when empty."""
+    y, p = np.asarray(y, np.float64), np.asarray(p, np.float64)
+    if not len(y):
+        return float("nan")
+    which = np.minimum((p * bins).astype(np.int64), bins - 1)
+    gap = np.abs(np.bincount(which, y, minlength=bins) - np.bincount(which, p, minlength=bins))
+    return float(gap.sum() / len(y))  # sum_b n_b/N |mean_y - mean_p| = sum_b |sum_y - sum_p| / N
+
+
+def reliability(y: np.ndarray, p: np.ndarray, *, bins: int = 15) -> dict[str, np.ndarray]:
+    """The reliability diagram's data: per equal-width bin its ``count``, mean ``predicted`` probability
+    and ``observed`` frequency of crossing (nan in an empty bin)."""
+    y, p = np.asarray(y, np.float64), np.asarray(p, np.float64)
+    which = np.minimum((p * bins).astype(np.int64), bins - 1)
+    n = np.bincount(which, minlength=bins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {"edges": np.linspace(0.0, 1.0, bins + 1), "count": n,
+                "predicted": np.bincount(which, p, minlength=bins) / n,
+                "observed": np.bincount(which, y, minlength=bins) / n}
+
+
+def brier_score(y: np.ndarray, p: np.ndarray) -> float:
+    """Mean squared difference between probabilities ``p`` and targets ``y`` (1/0); nan when empty."""
+    y, p = np.asarray(y, np.float64), np.asarray(p, np.float64)
+    return float(np.mean((p - y) ** 2)) if len(y) else float("nan")
 
 
 def f1_threshold(target: np.ndarray, prob: np.ndarray) -> float:

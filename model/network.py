@@ -149,6 +149,9 @@ class PTINet(nn.Module):
         super().__init__()
         self.config = cfg = config
         self.register_buffer("vel_std", torch.ones(4))
+        # (scale, shift) of the crossing logit (model.calibration): the identity while training; set from the
+        # checkpoint's record, not its state dict, so that weights and calibration are loaded and fitted apart
+        self.register_buffer("crossing_calibration", torch.tensor([1.0, 0.0]), persistent=False)
         encoder = LSTMVAE if cfg.use_vae else LSTMEncoder
         size = dict(hidden=cfg.hidden, latent=cfg.latent, layers=cfg.layers)
         self.trajectory = encoder(input_dim=8, **size)
@@ -264,7 +267,13 @@ class PTINet(nn.Module):
         # 1.2e-4 px, more than the float noise between two batchings of the same window.
         scale = self._scale(batch).double()
         boxes = batch["obs_boxes"][:, -1:].double() + steps.double() * scale
+        # calibrated after the decoder, whose next step reads the uncalibrated probability it was trained on
+        logits = logits * self.crossing_calibration[0] + self.crossing_calibration[1]
         return {"boxes": boxes, "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
+
+    def set_calibration(self, scale: float, shift: float) -> None:
+        """Output ``scale * logit + shift`` as ``cross_logit`` (:mod:`model.calibration`); (1, 0) is the raw logit."""
+        self.crossing_calibration.copy_(torch.tensor([scale, shift], dtype=self.crossing_calibration.dtype))
 
     def decode(self, feature: torch.Tensor, last: torch.Tensor, base: torch.Tensor,
                horizon: int) -> tuple[torch.Tensor, torch.Tensor]:

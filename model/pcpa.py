@@ -9,11 +9,13 @@ sequences from ``jaad_data.py``'s crossing sequences). As its code defines it:
 * Event: the behavioural pedestrian's ``crossing_point`` attribute; with none
   (-1, and for every bystander) the track is cut two frames before its last
   annotated frame (the code keeps ``frames[:-2]``). The track ends at the event.
-* Tracks shorter than 16 frames (after that cut) are skipped.
-* Samples: 16 observed frames ending 30 to 60 frames before the event, starts
-  ``range(n - 16 - 60, n - 16 - 30 + 1, step)`` for a track of n frames up to
-  the event, ``step = int((1 - overlap) * 16)``: overlap 0.8 on JAAD (step 3)
-  and 0.6 on PIE (step 6).
+* Tracks shorter than the observation (after that cut) are skipped.
+* Samples: ``obs_len`` observed frames (16 in the benchmark; its code takes
+  the length as a parameter, ``obs_length``) ending 30 to 60 frames before the
+  event, starts ``range(n - obs_len - 60, n - obs_len - 30 + 1, step)`` for a
+  track of n frames up to the event, ``step = int((1 - overlap) * obs_len)``:
+  overlap 0.8 on JAAD (step 3 at 16 frames; 2 at 15, as ``1 - 0.8`` is
+  0.19999999999999996 in floating point) and 0.6 on PIE (step 6).
 * Label, one per pedestrian: JAAD's ``crossing`` attribute (1 crosses; 0 and
   -1 do not; bystanders 0), given to every sample of the track.
 * Metrics over all samples: accuracy, ROC-AUC, F1, precision, recall.
@@ -45,20 +47,22 @@ from .windows import WindowColumns, WindowSpec, Windows
 OBS_LEN = 16
 TIME_TO_EVENT = (30, 60)  # frames from the end of the observation to the event
 OVERLAP = {"jaad": 0.8, "pie": 0.6}
-MIN_TRACK_LEN = 16
+MIN_TRACK_LEN = OBS_LEN  # the benchmark skips tracks shorter than its observation
 HORIZON = TIME_TO_EVENT[1]  # the model's crossing probability is read over 2 s: the event is within them
 SUBSETS = {"JAAD_beh": True, "JAAD_all": False}  # name -> behavioural pedestrians only
 
 
-def step(dataset: str) -> int:
+def step(dataset: str, obs_len: int = OBS_LEN) -> int:
     """Frames between sample starts on ``dataset`` (ValueError for a dataset the benchmark does not define)."""
     if dataset not in OVERLAP:
         raise ValueError(f"the PCPA benchmark is defined for {sorted(OVERLAP)}, not {dataset!r}")
-    return max(1, int((1 - OVERLAP[dataset]) * OBS_LEN))
+    return max(1, int((1 - OVERLAP[dataset]) * obs_len))
 
 
-def spec(*, behavioural_only: bool) -> WindowSpec:
-    return WindowSpec(obs_len=OBS_LEN, horizon=HORIZON, stride=1, drop_crossing_in_obs=False,
+def spec(*, behavioural_only: bool, obs_len: int = OBS_LEN) -> WindowSpec:
+    """The samples' window shape. Its stride 1 only matters where windows are cut at a stride (``ptinet
+    predict`` without ``--windows``); the benchmark's own starts are :func:`sample_starts`."""
+    return WindowSpec(obs_len=obs_len, horizon=HORIZON, stride=1, drop_crossing_in_obs=False,
                       behavioural_only=behavioural_only)
 
 
@@ -83,12 +87,12 @@ def label(track: ShardTrack) -> int:
     return int(track.segment.behavioural and track.segment.intention == 1.0)
 
 
-def sample_starts(n: int, dataset: str) -> range:
-    """Starts of the 16-frame observations of a track of ``n`` frames up to its event."""
-    if n < MIN_TRACK_LEN:
+def sample_starts(n: int, dataset: str, obs_len: int = OBS_LEN) -> range:
+    """Starts of the ``obs_len``-frame observations of a track of ``n`` frames up to its event."""
+    if n < obs_len:
         return range(0)
-    first, last = n - OBS_LEN - TIME_TO_EVENT[1], n - OBS_LEN - TIME_TO_EVENT[0]
-    return range(max(first, 0), last + 1, step(dataset))
+    first, last = n - obs_len - TIME_TO_EVENT[1], n - obs_len - TIME_TO_EVENT[0]
+    return range(max(first, 0), last + 1, step(dataset, obs_len))
 
 
 def pedestrians(segments: list[TrackSegment], *, behavioural_only: bool, scheme: str) -> Counter:
@@ -98,9 +102,10 @@ def pedestrians(segments: list[TrackSegment], *, behavioural_only: bool, scheme:
 
 
 def cut_samples(tracks: list[ShardTrack], *, dataset: str, behavioural_only: bool, scheme: str,
-                split: str) -> Windows:
-    """The benchmark's samples of ``split``, each labelled with its pedestrian's label at every future step."""
-    window_spec = spec(behavioural_only=behavioural_only)
+                split: str, obs_len: int = OBS_LEN) -> Windows:
+    """The benchmark's samples of ``split`` observing ``obs_len`` frames, each labelled with its pedestrian's
+    label at every future step."""
+    window_spec = spec(behavioural_only=behavioural_only, obs_len=obs_len)
     cols, labels, headers = WindowColumns(), [], {}
     by_ped = defaultdict(list)
     for t in tracks:
@@ -111,7 +116,7 @@ def cut_samples(tracks: list[ShardTrack], *, dataset: str, behavioural_only: boo
         if cut is None:
             continue
         track, n = cut
-        for s in sample_starts(n, dataset):
+        for s in sample_starts(n, dataset, obs_len):
             cols.add(track, s, window_spec)
             labels.append(label(track))
             headers[str(track.header.path)] = track.header

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import h5py
@@ -59,7 +59,8 @@ from .checkpoint import load_checkpoint, model_from_checkpoint
 from .config import TrainConfig
 from .evaluate import MethodOutput, portable_path
 from .infer import predict_windows
-from .protocols import get_protocol
+from . import pcpa
+from .protocols import PCPA, get_protocol
 from .windows import WindowColumns, WindowSpec, Windows, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")
@@ -279,6 +280,9 @@ def window_spec(train_config: TrainConfig, horizon: int, *, cut: str, stride: in
     or its training windows (``"training"``); ``stride`` > 0 overrides the stride."""
     if cut == "protocol":
         p = get_protocol(train_config.protocol)
+        if p is PCPA:  # the benchmark has no stride (its samples end 30-60 frames before an event): every start
+            return replace(pcpa.spec(behavioural_only=not train_config.train_all_pedestrians,
+                                     obs_len=train_config.obs_len), horizon=horizon, stride=stride or 1)
         return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or p.stride,
                           min_track_len=p.min_track_len, drop_crossing_in_obs=p.drop_crossing_in_obs,
                           behavioural_only=p.behavioural_only)

@@ -150,12 +150,16 @@ def _check_fps(protocol: Protocol, fps: float) -> None:
                          f"the shards are at {fps:g} fps")
 
 
-def window_sets(protocol: Protocol, fps: float) -> list[WindowSet]:
-    """The window sets of ``protocol`` on a dataset recorded at ``fps``."""
+def window_sets(protocol: Protocol, fps: float, *, obs_len: int = 0) -> list[WindowSet]:
+    """The window sets of ``protocol`` on a dataset recorded at ``fps``. ``obs_len`` > 0 sets the PCPA
+    samples' observation (its code takes the length as a parameter); the other protocols fix theirs."""
     if protocol is PCPA:
         _check_fps(protocol, fps)
-        return [WindowSet(label=name, spec=pcpa.spec(behavioural_only=beh), trajectory_metrics=(), intention=True)
+        return [WindowSet(label=name, spec=pcpa.spec(behavioural_only=beh, obs_len=obs_len or protocol.obs_len),
+                          trajectory_metrics=(), intention=True)
                 for name, beh in pcpa.SUBSETS.items()]
+    if obs_len and obs_len != protocol.obs_len:
+        raise ValueError(f"protocol {protocol.name!r} observes {protocol.obs_len} frames, not {obs_len}")
     if protocol.horizons_s:
         horizons = [(f"{s:.1f}s", horizon_frames(s, fps)) for s in protocol.horizons_s]
     else:

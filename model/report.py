@@ -80,7 +80,8 @@ PUBLISHED: dict[str, dict[str, dict]] = {
 }
 
 
-PCPA_COLUMNS = ("accuracy", "roc_auc", "f1", "precision", "recall")  # per sample (the per-window metrics)
+# per sample (the per-window metrics), then how far the probabilities mean what they say (model/calibration.py)
+PCPA_COLUMNS = ("accuracy", "roc_auc", "f1", "precision", "recall", "f1_at_0.5", "ece", "brier")
 
 
 def _clean(obj):
@@ -127,7 +128,8 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
 
 INTENTION_COLUMNS = (("per_step", "f1"), ("per_step", "accuracy"), ("per_step", "balanced_accuracy"),
                      ("per_step", "roc_auc"), ("per_step", "average_precision"), ("per_step", "positive_rate"),
-                     ("per_window", "f1"), ("per_window", "accuracy"))
+                     ("per_window", "f1"), ("per_window", "accuracy"), ("per_window", "roc_auc"),
+                     ("per_window", "f1_at_0.5"), ("per_window", "ece"), ("per_window", "brier"))
 
 
 TRAJECTORY_LEGEND = {
@@ -152,7 +154,10 @@ def table_legend(result: EvaluationResult) -> str:
                      "(window) one target per window (crossing if any future step crosses) scored by its highest "
                      "per-step probability; a step or window counts as crossing where the probability >= threshold; "
                      "F1, accuracy, balanced_accuracy decide at the threshold, roc_auc and average_precision use "
-                     "the probabilities alone; positive_rate: share of crossing targets")
+                     "the probabilities alone; positive_rate: share of crossing targets; f1_at_0.5: F1 deciding "
+                     "at probability >= 0.5 whatever the threshold; ece: expected calibration error over 15 "
+                     "equal-width probability bins (sum over bins of the bin's share times |observed crossing "
+                     "rate - mean probability|); brier: mean squared difference between probability and target")
     lines.append("formulas: docs/PROTOCOLS.md, Metrics")
     return "\n".join(f"- {line}" for line in lines)
 

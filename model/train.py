@@ -32,12 +32,13 @@ from pipeline.device import model_device, set_threads
 from pipeline.resume import sha256_file
 from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 
-from . import metrics
+from . import calibration, metrics
 from .augment import check_mirrorable, mirror, side_swaps
-from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from .checkpoint import (CheckpointError, load_checkpoint, model_from_checkpoint, rng_state, save_checkpoint,
+                         set_rng_state)
 from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
-from .infer import batch_to, batches
+from .infer import batch_to, batches, predict_windows
 from .network import PTINet, ptinet_loss
 from . import pcpa
 from .protocols import PCPA, get_protocol
@@ -63,6 +64,7 @@ class TrainResult:
     history: list[dict] = field(default_factory=list)
     model_config: ModelConfig | None = None
     model: PTINet | None = None  # the trained model after the last epoch (on the training device)
+    calibration: str = ""  # what the crossing calibration of best.pt is (fitted on val, or why not)
 
 
 @dataclass
@@ -122,7 +124,8 @@ def _data(config: TrainConfig, *, progress: bool) -> _Data:
     if protocol is PCPA:  # the benchmark's samples, for training and validation alike, at its horizon
         horizon = pcpa.HORIZON
         train, val = (pcpa.cut_samples(tracks, dataset=manifest.dataset, behavioural_only=not config.train_all_pedestrians,
-                                       scheme=config.scheme, split=split) for split in used)
+                                       scheme=config.scheme, split=split, obs_len=config.obs_len)
+                      for split in used)
     else:
         horizon = horizon_frames(config.horizon_s, manifest.fps)
         shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
@@ -352,7 +355,56 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
         if d.world > 1:
             dist.barrier()
     train_data.close()
+    calibrated = _calibrate_best(out / "best.pt", data) if main else ""
     return TrainResult(out=out, last=out / "last.pt", best=out / "best.pt", epochs_done=config.epochs,
                        best_by=config.best_by if len(data.val) else "train_loss", best_score=best,
                        train_windows=len(data.train), val_windows=len(data.val), history=history,
-                       model_config=config.model, model=model)
+                       model_config=config.model, model=model, calibration=calibrated)
+
+
+def _calibrate_best(path: Path, data: _Data) -> str:
+    """Fit the crossing calibration of the checkpoint at ``path`` on the run's val windows and store it
+    there (:mod:`model.calibration`); what was done, in words. A val split with too few windows of a
+    class leaves the checkpoint's probabilities raw, and says so."""
+    if not path.exists():
+        return "no best.pt to calibrate"
+    ckpt = load_checkpoint(path)
+    try:
+        fitted = fit_calibration(ckpt, data.val, horizon=data.horizon)
+    except ValueError as e:
+        ckpt.pop("calibration", None)
+        save_checkpoint(path, ckpt)
+        return f"not calibrated ({e}); crossing probabilities are the network's own"
+    ckpt["calibration"] = calibration.as_record(fitted)
+    save_checkpoint(path, ckpt)
+    f = fitted.fitted_on
+    return (f"crossing calibrated on {f['windows']} {f['split']} windows: logit x {fitted.scale:.3f} "
+            f"{fitted.shift:+.3f} (NLL {f['nll_before']:.4f} -> {f['nll_after']:.4f})")
+
+
+def fit_calibration(ckpt: dict, val: Windows, *, horizon: int) -> calibration.Calibration:
+    """The crossing calibration of ``ckpt``'s network fitted on ``val`` (its raw logits, whatever
+    calibration ``ckpt`` already records)."""
+    model, config = model_from_checkpoint(ckpt)
+    model.set_calibration(1.0, 0.0)
+    p = predict_windows(model, config, val, horizon=horizon)
+    return calibration.fit(p.crossing_logit, val.future_crossing, split=config.val_split, index_hash=val.index_hash())
+
+
+def calibrate_checkpoint(path: Path, shards: str, *, out: Path | None = None, progress: bool = False) -> str:
+    """Fit ``path``'s crossing calibration on the val windows it was validated on, cut from ``shards``
+    as its run cut them, and write the checkpoint with it to ``out`` (None: ``path`` itself, atomically).
+    The shards must give the same val windows (index hash) as the run recorded: else a ValueError."""
+    ckpt = load_checkpoint(path)
+    config = replace(TrainConfig.from_dict(ckpt["config"]), shards=str(shards))
+    data = _data(config, progress=progress)
+    recorded = (ckpt.get("windows") or {}).get("val_hash")
+    if recorded is not None and recorded != data.val.index_hash():
+        raise ValueError(f"{path}: the {config.val_split!r} windows of {shards} (index hash {data.val.index_hash()}) "
+                         f"are not the ones the run was validated on ({recorded}); calibrate on the run's own shards")
+    fitted = fit_calibration(ckpt, data.val, horizon=int(ckpt.get("horizon") or data.horizon))
+    ckpt["calibration"] = calibration.as_record(fitted)
+    save_checkpoint(Path(out or path), ckpt)
+    f = fitted.fitted_on
+    return (f"{out or path}: crossing calibrated on {f['windows']} {f['split']} windows: logit x {fitted.scale:.3f} "
+            f"{fitted.shift:+.3f} (NLL {f['nll_before']:.4f} -> {f['nll_after']:.4f})")

@@ -68,3 +68,25 @@ def make_shards(root: Path, *, tracks: int = 4, length: int = 61, val: int = 1, 
                     put(k, np.stack([np.sin(xx / 40 + k) * 2, np.cos(yy / 30 - k) * math.pi]))
         paths.append(path)
     return paths
+
+
+# (clip, ped_id, split, JAAD crossing attribute, crossing_point): crossers cross at frame 160 (index 150)
+PCPA_TRACKS = (("video_0001", "0_1_1b", "train", 1.0, 10 + 150), ("video_0002", "0_2_2b", "train", 0.0, -1),
+               ("video_0003", "0_3_3b", "train", 0.0, -1), ("video_0004", "0_4_4b", "val", 1.0, 10 + 150))
+
+
+def make_pcpa_shards(root: Path, *, tracks=PCPA_TRACKS, length: int = 200, seed: int = 3) -> list[Path]:
+    """Behavioural tracks with the attributes the PCPA benchmark reads (``crossing`` and ``crossing_point``)."""
+    from dataclasses import replace
+
+    manifest = data_manifest.load("jaad")
+    rng = np.random.default_rng(seed)
+    columns = {g: list(manifest.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")}
+    paths = []
+    for clip, ped, split, intention, crossing_point in tracks:
+        seg = replace(make_segment(rng, manifest, clip=clip, ped=ped, length=length, split=split),
+                      intention=intention, crossing_point=crossing_point)
+        path = Path(root) / shard_relpath(seg.dataset, seg.clip, seg.ped_id, 0)
+        write_shard(path, seg, columns=columns, manifest_version=manifest.version)
+        paths.append(path)
+    return paths

@@ -90,3 +90,13 @@ def test_real_jaad_crossing_points_are_annotated_frames(jaad_all_segments):
         elif cp != -1:
             points["in a segment" if any(cp in s.frames for s in segs) else "elsewhere"] += 1
     assert points["elsewhere"] == 0 and points["in a segment"] > 300
+
+
+def test_the_observation_length_is_a_parameter_as_in_the_benchmarks_code(tmp_path):
+    write(tmp_path, ped="0_1_1b", length=200, crossing_point=10 + 150)  # n = 151
+    w = pcpa.cut_samples(read_tracks(index_shards(tmp_path)), dataset="jaad", behavioural_only=True,
+                         scheme="default", split="test", obs_len=15)
+    # the code's step, int((1 - 0.8) * 15), is 2 in floating point (1 - 0.8 = 0.19999999999999996)
+    assert list(w.start) == list(range(151 - 15 - 60, 151 - 15 - 30 + 1, 2))
+    assert w.obs_boxes.shape[1] == 15 and w.spec.obs_len == 15
+    assert pcpa.step("jaad", 15) == 2 and pcpa.step("jaad", 16) == 3 and pcpa.step("pie", 15) == 6

@@ -13,7 +13,7 @@ from model.infer import predict_windows
 from model.predict import PredictConfig, run_predict
 from model.train import run_train
 from model.windows import WindowSpec, load_windows
-from model_shards import make_shards
+from model_shards import PCPA_TRACKS, make_pcpa_shards, make_shards
 from pipeline.schema import list_shards
 
 TINY = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
@@ -285,3 +285,47 @@ def test_the_default_windows_are_the_protocols_and_the_training_cut_is_asked_for
     assert training.windows > len(kept)  # the training stride (4), not the protocol's 16
     with pytest.raises(ValueError, match="cut must be one of"):
         PredictConfig(checkpoint=ckpt, shards=(tmp_path,), out=tmp_path / "p.h5", cut="all")
+
+
+# --- --windows with a checkpoint of every protocol and both input sets ---------------------------
+
+@pytest.fixture(scope="module")
+def pcpa_shards(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pcpa_shards")
+    make_pcpa_shards(root)  # 200-frame behavioural tracks from frame 10, with the attributes PCPA reads
+    return root
+
+
+def _tiny_run(shards, out, **kw):
+    return run_train(TrainConfig(shards=str(shards), out=str(out), epochs=1, threads=1, progress=False, model=TINY,
+                                 **kw)).best
+
+
+@pytest.mark.parametrize("protocol", ["ptinet", "pie", "pcpa"])
+@pytest.mark.parametrize("inputs", ["annotated", "observable"])
+def test_windows_for_every_protocol_and_input_set(pcpa_shards, tmp_path, protocol, inputs):
+    """A hand-written list through a checkpoint of each protocol: pcpa's has no stride (issue 28)."""
+    ckpt = _tiny_run(pcpa_shards, tmp_path / "run", protocol=protocol, inputs=inputs)
+    rows = [{"clip": clip, "ped_id": ped, "current_frame": frame}  # frame 209: a track's last
+            for (clip, ped, *_), frame in zip(PCPA_TRACKS, (60, 150, 209, 100))]
+    src = _write_rows(tmp_path / "w.jsonl", rows)
+    res = run_predict(PredictConfig(checkpoint=ckpt, shards=(pcpa_shards,), out=tmp_path / "p.jsonl", windows=src))
+    assert res.windows == 4 and res.skipped == []
+    out = [json.loads(line) for line in (tmp_path / "p.jsonl").read_text().splitlines()]
+    obs = {"ptinet": 16, "pie": 15, "pcpa": 16}[protocol]
+    horizon = {"ptinet": 45, "pie": 45, "pcpa": 60}[protocol]
+    assert [r["current_frame"] for r in out] == [60, 150, 209, 100]
+    assert all(r["obs_first_frame"] == r["current_frame"] - obs + 1 and len(r["crossing_prob"]) == horizon
+               for r in out)
+
+
+def test_a_15_frame_list_is_scored_in_full_by_a_15_frame_model(pcpa_shards, tmp_path):
+    """Rows with exactly 15 frames of history: too little for a 16-frame model, every one for a 15-frame one."""
+    rows = [{"clip": clip, "ped_id": ped, "current_frame": 10 + 14} for clip, ped, *_ in PCPA_TRACKS]
+    src = _write_rows(tmp_path / "w15.jsonl", rows)
+    obs16 = _tiny_run(pcpa_shards, tmp_path / "obs16", protocol="pcpa", inputs="observable")
+    with pytest.raises(ValueError, match="too little history"):
+        run_predict(PredictConfig(checkpoint=obs16, shards=(pcpa_shards,), out=tmp_path / "p16.jsonl", windows=src))
+    obs15 = _tiny_run(pcpa_shards, tmp_path / "obs15", protocol="pcpa", inputs="observable", obs_len=15)
+    res = run_predict(PredictConfig(checkpoint=obs15, shards=(pcpa_shards,), out=tmp_path / "p15.jsonl", windows=src))
+    assert res.windows == len(rows) == 4 and res.skipped == [] and res.obs_len == 15

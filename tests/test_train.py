@@ -20,7 +20,7 @@ from model.dataset import WindowDataset, window_loader
 from model.network import PTINet, ptinet_loss
 from model.train import TrainingDiverged, run_train
 from model.windows import WindowSpec, load_windows
-from model_shards import make_segment, make_shards
+from model_shards import make_pcpa_shards, make_segment, make_shards
 from pipeline.record import PER_FRAME_GROUPS
 from pipeline.schema import shard_relpath, write_shard
 
@@ -289,17 +289,8 @@ def test_the_pie_protocol_trains_and_validates_on_its_own_windows(tmp_path):
 
 
 def test_the_pcpa_protocol_trains_on_its_samples_with_class_weights(tmp_path):
-    manifest = data_manifest.load("jaad")
     root = tmp_path / "shards"
-    rng = np.random.default_rng(3)
-    columns = {g: list(manifest.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")}
-    tracks = (("video_0001", "0_1_1b", "train", 1.0, 10 + 150), ("video_0002", "0_2_2b", "train", 0.0, -1),
-              ("video_0003", "0_3_3b", "train", 0.0, -1), ("video_0004", "0_4_4b", "val", 1.0, 10 + 150))
-    for clip, ped, split, intention, crossing_point in tracks:
-        seg = replace(make_segment(rng, manifest, clip=clip, ped=ped, length=200, split=split),
-                      intention=intention, crossing_point=crossing_point)
-        write_shard(root / shard_relpath(seg.dataset, seg.clip, seg.ped_id, 0), seg, columns=columns,
-                    manifest_version=manifest.version)
+    make_pcpa_shards(root)
     result = run_train(tiny(root, tmp_path / "pcpa", protocol="pcpa"))
     # 11 samples per pedestrian (starts n-76 .. n-46, every 3 frames): 1 crosser and 2 not in train, 1 in val
     assert (result.train_windows, result.val_windows) == (33, 11)
@@ -307,7 +298,11 @@ def test_the_pcpa_protocol_trains_on_its_samples_with_class_weights(tmp_path):
     assert (stored["protocol"], stored["obs_len"], stored["horizon_s"], stored["class_weights"]) == ("pcpa", 16, 2.0, True)
     assert stored["loss"]["pos_weight"] == pytest.approx(2.0)  # 22 not-crossing samples / 11 crossing, per step
     assert load_checkpoint(result.best)["horizon"] == 60
-    with pytest.raises(ValueError, match="leave these unset: obs_len 15"):
-        tiny(root, tmp_path / "x", protocol="pcpa", obs_len=15)
+    with pytest.raises(ValueError, match="leave these unset: horizon_s 1.5"):
+        tiny(root, tmp_path / "x", protocol="pcpa", horizon_s=1.5)
+    # PCPA's code takes the observation length as a parameter: 15 frames end 30-60 frames before the event too
+    obs15 = run_train(tiny(root, tmp_path / "obs15", protocol="pcpa", obs_len=15))
+    assert (obs15.train_windows, obs15.val_windows) == (48, 16)  # starts n-75 .. n-45, every int((1-0.8) * 15) = 2
+    assert load_checkpoint(obs15.best)["config"]["obs_len"] == 15
     plain = run_train(tiny(root, tmp_path / "plain", protocol="pcpa", class_weights=False, loss=LossConfig(pos_weight=3.0)))
     assert load_checkpoint(plain.best)["config"]["loss"]["pos_weight"] == 3.0

@@ -66,6 +66,12 @@ PIE_TRIED=(--epochs 10 --decoder-feature every_step)
 PIE_TRIED_20=(--epochs 20 --decoder-feature every_step)  # twice as long: val MSE@45 1137 -> 911, 1088 -> 940 (~40 min a run)
 PCPA_ALL_TRIED=(--epochs 10)
 PCPA_ALL_TRIED_20=(--epochs 20)  # twice as long: val F1 0.68 -> 0.74 and 0.65 -> 0.67 (~30 min a run)
+# A JAAD_all model for lists that observe 15 frames (issue 28: 7 % of an outside list's rows had 15 frames of
+# history, too few for a 16-frame model): the pcpa-all-e20 set-up with PCPA's obs_length at 15.
+PCPA_OBS15=(--obs-len 15)
+# The ptinet protocol's observable model with what made the pie row (issue 27's first try): 20 epochs, F at
+# every decoder step.
+PTINET_E20ES=(--epochs 20 --decoder-feature every_step)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
@@ -189,6 +195,8 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
         spawn "pcpa-beh-e10t0_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_BEH_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pcpa-all-e10_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pcpa-all-e20_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED_20[@]}" --inputs observable --seed "$seed"
+        spawn "pcpa-all-obs15_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED_20[@]}" "${PCPA_OBS15[@]}" \
+            --inputs observable --seed "$seed"
         spawn "pie-e10es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pie-e20es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED_20[@]}" --inputs observable --seed "$seed"
     done
@@ -212,7 +220,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 done
             fi
             local pcpa_runs=(pcpa-all pcpa-beh)
-            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0 pcpa-all-e10 pcpa-all-e20)
+            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0 pcpa-all-e10 pcpa-all-e20 pcpa-all-obs15)
             for run in "${pcpa_runs[@]}"; do
                 python "$RES/slim_checkpoint.py" "$RUNS/${run}_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt"
                 evaluate "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt" default pcpa test \
@@ -342,6 +350,10 @@ TRIES=(
     "pcpa-all_observable_epochs10_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED[*]} --seed 1"
     "pcpa-all_observable_epochs20|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]}"
     "pcpa-all_observable_epochs20_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --seed 1"
+    # issue 27: the ptinet protocol's observable model (MAIN) with the pie row's 20 epochs and F at every step
+    "ptinet_observable|${MAIN[*]} --scheme default --inputs observable"
+    "ptinet_observable_epochs20_every_step|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]}"
+    "ptinet_observable_epochs20_every_step_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
