@@ -415,7 +415,8 @@ def _configs_from_options(values: dict) -> TrainConfig:
                    "--class-weights default to its (ptinet: 1.5 s, 16, 16, drop, behavioural only, no; pie: 1.5 s, "
                    "15, 7, keep, all pedestrians, no; the lean preset trains ptinet at stride 2, keeping windows "
                    "already crossing). pcpa trains and validates on the benchmark's own samples "
-                   "(2 s, 16 frames, JAAD_all; --no-train-all-pedestrians for JAAD_beh) with class weights.")
+                   "(2 s, 16 frames or --obs-len, JAAD_all; --no-train-all-pedestrians for JAAD_beh) with class "
+                   "weights.")
 @field_option("horizon_s", help="Prediction horizon in seconds (e.g. 0.5/1.0/1.5), turned into frames by the "
                                 "dataset's fps; 0 = the protocol's.")
 @field_option("obs_len", type=click.IntRange(min=0), help="Observed frames per window; 0 = the protocol's.")
@@ -530,6 +531,37 @@ def train_cmd(**options):
         click.echo("last epoch: " + ", ".join(f"{k} {v:.4g}{unit_of(k)}" for k, v in sorted(last.items())
                                               if isinstance(v, float)))
     click.echo(f"checkpoints: {result.last}, {result.best}")
+    click.echo(f"best.pt: {result.calibration}")
+
+
+@main.command("calibrate")
+@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("shards", type=click.Path(exists=True, file_okay=False))
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="Write the calibrated checkpoint here [default: CHECKPOINT itself, replaced atomically].")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar while reading shards.")
+def calibrate_cmd(checkpoint, shards, out, progress):
+    """Fit CHECKPOINT's crossing calibration on the val windows it was validated on (cut from SHARDS as
+    its run cut them) and store it in the checkpoint.
+
+    The calibration is Platt scaling of the crossing logit (scale x logit + shift,
+    scale > 0), fitted on each val window's highest crossing probability against
+    "crossing anywhere in the horizon", so that a probability of 0.5 means even
+    odds. It is monotone: AUC is unchanged. `ptinet train` fits it at the end of
+    every run; this command fits it for a checkpoint written before, or again.
+    evaluate, predict, stream and export then apply it. Only the val split is
+    read for the fit: the test split never is.
+    """
+    from model.checkpoint import CheckpointError, CheckpointWriteError
+    from model.train import calibrate_checkpoint
+    from pipeline.schema import ShardError
+
+    try:
+        click.echo(calibrate_checkpoint(Path(checkpoint), shards, out=Path(out) if out else None, progress=progress))
+    except CheckpointWriteError as e:
+        fail(str(e), code=1)
+    except (CheckpointError, ShardError, ValueError) as e:
+        fail(str(e))
 
 
 def _train_interrupted(out: str) -> str:
@@ -706,35 +738,51 @@ def _image_size(ctx, param, value: str | None) -> tuple[int, int] | None:
     return w, h
 
 
+def _stream_interrupted(params) -> str:
+    return "the stream stopped; every line answered so far was written (answers are not buffered)"
+
+
 @main.command("stream")
 @click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
-@click.option("--device", default="cpu", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
+@click.option("--device", default="auto", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
+@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
 @click.option("--max-gap", type=click.IntRange(min=0), default=0, show_default=True,
               help="Frames a track may miss and go on (filled in); a longer gap restarts it (model/online.py).")
 @click.option("--image-size", callback=_image_size, default=None, metavar="WxH",
               help="The camera's image size in pixels [default: the checkpoint's dataset's].")
 @click.option("--exported", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Run this `ptinet export` file of the checkpoint instead of the eager model.")
-def stream_cmd(checkpoint, device, max_gap, image_size, exported):
+@interruptible(_stream_interrupted)
+def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
     """Online prediction: one JSON object a line on stdin per camera frame, one a line on stdout.
 
-    
+    \b
     in:  {"frame": 120, "tracks": {"7": [x1, y1, x2, y2], ...},
           "ego": [codes], "context": {"7": {"behaviour": [...], ...}}}
     out: {"frame": 120, "predictions": {"7": {"boxes": [[x1, y1, x2, y2], ...],
           "crossing_prob": [...]}}}
 
     Frames must increase; "ego" and "context" are needed only where the
-    checkpoint reads them (its input set). Each track with enough history gets
-    its future boxes (original pixels, the frames after "frame") and crossing
-    probabilities. A bad line gets {"frame": ..., "error": "..."} naming the
-    track and the field, and changes nothing; the stream goes on.
+    checkpoint reads them (its input set; ego codes are the dataset's
+    vocabulary, for JAAD 0 stopped, 1 moving slow, 2 moving fast, 3
+    decelerating, 4 accelerating, -1 unknown). Each track with enough
+    history gets its future boxes (original pixels, the frames after "frame")
+    and crossing probabilities (calibrated on val where the checkpoint says
+    so: `ptinet calibrate`).
+
+    A bad track (a box that is not 4 numbers, lies outside the image, a bad
+    code) is rejected alone: the line answers the other tracks and adds
+    "errors": {"7": "..."}; the rejected track's state is as if it was not
+    seen. A box whose centre jumps more than its height a frame is accepted
+    with "warnings". An unreadable line, or a bad frame number or ego, gets
+    {"line": N, "frame": ..., "error": "input line N: ..."} and changes
+    nothing. The exit status is 1 when any line had an error (a count goes
+    to stderr) or no line came, 130 on Ctrl-C.
     """
-    import json
-    from pathlib import Path
+    from model.online import Predictor, serve
+    from pipeline.device import set_threads
 
-    from model.online import Predictor, UpdateError
-
+    set_threads(threads)
     try:
         predictor = Predictor.from_checkpoint(Path(checkpoint), device=device, image_size=image_size, max_gap=max_gap)
         if exported:
@@ -743,26 +791,18 @@ def stream_cmd(checkpoint, device, max_gap, image_size, exported):
             predictor.forward, _ = load_exported(Path(exported), device=str(predictor.device))
     except ValueError as e:
         fail(str(e))
-    for line in sys.stdin:
-        if not line.strip():
-            continue
-        frame = None
-        try:
-            msg = json.loads(line)
-            if not isinstance(msg, dict):
-                raise UpdateError(f"expected a JSON object with frame and tracks, got {type(msg).__name__}")
-            frame = msg.get("frame")
-            unknown = sorted(set(msg) - {"frame", "tracks", "ego", "context"})
-            if unknown:
-                raise UpdateError(f"unknown field {unknown[0]!r}; expected frame, tracks, ego, context")
-            got = predictor.update(frame, msg.get("tracks", {}), ego=msg.get("ego"), context=msg.get("context"))
-            out = {"frame": frame, "predictions": {str(t): {"boxes": p.boxes.round(3).tolist(),
-                                                            "crossing_prob": p.crossing_prob.round(6).tolist()}
-                                                   for t, p in got.items()}}
-        except (UpdateError, ValueError) as e:
-            out = {"frame": frame, "error": str(e)}
-        click.echo(json.dumps(out))
+
+    def emit(text: str) -> None:
+        click.echo(text)
         sys.stdout.flush()
+
+    summary = serve(predictor, sys.stdin, emit)
+    if not summary.lines:
+        fail("no input: expected one JSON object a line on stdin (ptinet stream --help)", code=1)
+    if summary.with_errors:
+        click.echo(f"stream: {summary.with_errors} of {plural(summary.lines, 'line')} had errors ({summary.failed} "
+                   f"whole-line, {summary.with_rejected} with rejected tracks)", err=True)
+        sys.exit(1)
 
 
 @main.command("export")

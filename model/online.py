@@ -38,8 +38,9 @@ is unchanged by a rejected update (everything is checked before anything is stor
 """
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -95,13 +96,23 @@ def _columns(config, group: str) -> tuple[int, ...]:
     return tuple(getattr(config, f"{group}_columns"))
 
 
+def _numbers(values, *, where: str, what: str) -> np.ndarray:
+    """``values`` as float64, refusing what only looks like a number: a string (``"680"``), a boolean
+    (JSON ``true``) or a nested list. ``None`` (JSON null) is NaN."""
+    if isinstance(values, np.ndarray) and values.dtype.kind in "iuf":  # from code, not JSON: already numbers
+        return values.astype(np.float64)
+    items = values if isinstance(values, (list, tuple)) else None
+    if items is None or any(isinstance(v, (str, bytes, bool, list, tuple, dict)) for v in items):
+        bad = values if items is None else next(v for v in items if isinstance(v, (str, bytes, bool, list, tuple, dict)))
+        raise UpdateError(f"{where}: expected {what}, got {values!r}" + (
+            f" ({bad!r} is a {type(bad).__name__}, not a number)" if items is not None else ""))
+    return np.array([math.nan if v is None else v for v in items], dtype=np.float64)
+
+
 def check_codes(values, columns: tuple[int, ...], *, where: str) -> np.ndarray:
     """``values`` (one frame's raw codes of a group whose columns are ``columns``: vocabulary size, 0
     numeric) as float32 (C,); :class:`UpdateError` naming ``where`` and the column when one is bad."""
-    try:
-        a = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise UpdateError(f"{where}: expected {len(columns)} numbers, got {values!r}") from None
+    a = _numbers(values, where=where, what=f"a list of {len(columns)} numbers")
     if a.shape != (len(columns),):
         raise UpdateError(f"{where}: expected {len(columns)} values, got shape {a.shape}")
     for j, w in enumerate(columns):
@@ -115,19 +126,44 @@ def check_codes(values, columns: tuple[int, ...], *, where: str) -> np.ndarray:
     return a.astype(np.float32)
 
 
-def check_box(box, *, where: str) -> np.ndarray:
-    """``[x1, y1, x2, y2]`` as float32 (4,), or :class:`UpdateError` naming ``where``."""
-    try:
-        a = np.asarray(box, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise UpdateError(f"{where}: expected [x1, y1, x2, y2] numbers, got {box!r}") from None
+def check_box(box, *, where: str, image_size: np.ndarray | None = None) -> np.ndarray:
+    """``[x1, y1, x2, y2]`` as float32 (4,), or :class:`UpdateError` naming ``where``. With
+    ``image_size`` (width, height), a box further outside the image than the image's own size is
+    refused: it is in some other unit or image, not a pedestrian the camera sees."""
+    a = _numbers(box, where=where, what="[x1, y1, x2, y2] numbers")
     if a.shape != (4,):
         raise UpdateError(f"{where}: expected [x1, y1, x2, y2] (4 values), got shape {a.shape}")
     if not np.isfinite(a).all():
         raise UpdateError(f"{where}: expected finite numbers, got {a.tolist()}")
     if a[2] <= a[0] or a[3] <= a[1]:
         raise UpdateError(f"{where}: expected x2 > x1 and y2 > y1, got {a.tolist()}")
+    if image_size is not None:
+        w, h = (float(v) for v in image_size)
+        if a[0] < -w or a[2] > 2 * w or a[1] < -h or a[3] > 2 * h:
+            raise UpdateError(f"{where}: {a.tolist()} lies outside the {w:g}x{h:g} image by more than the image's "
+                              "size; boxes are in pixels of the camera image (ptinet stream --image-size)")
     return a.astype(np.float32)
+
+
+def jump_warning(last: np.ndarray, box: np.ndarray, frames: int) -> str | None:
+    """A warning when a box centre moves more than the box's height per frame (the larger of the two
+    boxes'): a walking pedestrian moves a few pixels a frame, so this is more likely an id switch."""
+    step = float(np.hypot(*((box[:2] + box[2:]) - (last[:2] + last[2:])) / 2)) / max(frames, 1)
+    height = float(max(last[3] - last[1], box[3] - box[1]))
+    if step <= height:
+        return None
+    return (f"box centre moved {step:.0f} px a frame over {frames} frame(s), more than the box's height "
+            f"({height:.0f} px): a tracker id switch?")
+
+
+@dataclass
+class FrameResult:
+    """One frame's answer: ``predictions`` of the ready tracks, ``rejected`` tracks (id -> reason; their
+    state is unchanged, as if not seen in this frame) and ``warnings`` (id -> text) for accepted ones."""
+
+    predictions: dict
+    rejected: dict
+    warnings: dict
 
 
 class Predictor:
@@ -145,10 +181,14 @@ class Predictor:
             raise ValueError(f"Predictor: max_gap must be >= 0, got {max_gap}")
         if horizon < 1:
             raise ValueError(f"Predictor: horizon must be >= 1, got {horizon}")
+        mc = model.config
+        media = [n for n in ("frames", "flow", "crop", "flow_stats") if getattr(mc, f"use_{n}")]
+        if media:
+            raise ValueError(f"Predictor: the model reads {' and '.join(media)}, which an update does not carry "
+                             "(boxes, ego and context codes); stream a checkpoint trained without them")
         self.model, self.config, self.horizon, self.max_gap = model.eval(), config, horizon, max_gap
         self.obs_len = config.obs_len
         self.image_size = np.asarray(image_size, np.float32)
-        mc = model.config
         self.groups = {g: _columns(mc, g) for g in PER_FRAME if mc.active(g)}
         self.ego = _columns(mc, "ego") if mc.active("ego") else None
         self.attributes = _columns(mc, "attributes") if mc.active("attributes") else None
@@ -174,8 +214,11 @@ class Predictor:
         manifest = data_manifest.load(ckpt.get("dataset") or "jaad")
         if horizon is None:
             horizon = int(ckpt.get("horizon") or horizon_frames(config.horizon_s, manifest.fps))
-        return cls(model=model, config=config, horizon=horizon, max_gap=max_gap,
-                   image_size=tuple(image_size or manifest.image_size))
+        try:
+            return cls(model=model, config=config, horizon=horizon, max_gap=max_gap,
+                       image_size=tuple(image_size or manifest.image_size))
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
 
     @torch.no_grad()
     def _eager(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -204,9 +247,8 @@ class Predictor:
         context = {} if context is None else context
         if not isinstance(context, Mapping):
             raise UpdateError(f"frame {frame}: context: expected {{track_id: {{group: codes}}}}, got {type(context).__name__}")
-        stray = [t for t in context if t not in tracks]
-        if stray:
-            raise UpdateError(f"frame {frame}: track {stray[0]!r}: context given for a track with no box in this frame")
+        bad = {t: f"frame {frame}: track {t!r}: context given for a track with no box in this frame"
+               for t in context if t not in tracks}
         ego_codes = None
         if self.ego is not None:
             if ego is None:
@@ -217,30 +259,36 @@ class Predictor:
             raise UpdateError(f"frame {frame}: ego: this model does not read the ego group; give none")
         rows = {}
         for tid, box in tracks.items():
-            where = f"frame {frame}: track {tid!r}"
-            b = check_box(box, where=f"{where}: box")
-            ctx = context.get(tid, {})
-            if not isinstance(ctx, Mapping):
-                raise UpdateError(f"{where}: context: expected {{group: codes}}, got {type(ctx).__name__}")
-            wanted = set(self.groups) | ({"attributes"} if self.attributes is not None else set())
-            other = sorted(set(ctx) - wanted)
-            if other:
-                raise UpdateError(f"{where}: context: {other[0]!r} is not a group this model reads "
-                                  f"(it reads {sorted(wanted) or 'none'})")
-            codes = {}
-            for g, cols in self.groups.items():
-                if g not in ctx:
-                    raise UpdateError(f"{where}: {g}: missing; the model reads it ({len(cols)} values a frame)")
-                codes[g] = check_codes(ctx[g], cols, where=f"{where}: {g}")
-            attrs = None
-            if self.attributes is not None:
-                if "attributes" in ctx:
-                    attrs = check_codes(ctx["attributes"], self.attributes, where=f"{where}: attributes")
-                elif tid not in self.tracks or self._restarts(self.tracks[tid], frame):
-                    raise UpdateError(f"{where}: attributes: missing for a new track; the model reads them "
-                                      f"({len(self.attributes)} values)")
-            rows[tid] = (b, codes, attrs)
-        return frame, rows, ego_codes
+            try:
+                rows[tid] = self._checked_track(frame, tid, box, context.get(tid, {}))
+            except UpdateError as e:
+                bad[tid] = str(e)
+        return frame, rows, ego_codes, bad
+
+    def _checked_track(self, frame: int, tid, box, ctx) -> tuple:
+        """One track's box, per-frame codes and attributes, checked; :class:`UpdateError` naming it."""
+        where = f"frame {frame}: track {tid!r}"
+        b = check_box(box, where=f"{where}: box", image_size=self.image_size)
+        if not isinstance(ctx, Mapping):
+            raise UpdateError(f"{where}: context: expected {{group: codes}}, got {type(ctx).__name__}")
+        wanted = set(self.groups) | ({"attributes"} if self.attributes is not None else set())
+        other = sorted(set(ctx) - wanted)
+        if other:
+            raise UpdateError(f"{where}: context: {other[0]!r} is not a group this model reads "
+                              f"(it reads {sorted(wanted) or 'none'})")
+        codes = {}
+        for g, cols in self.groups.items():
+            if g not in ctx:
+                raise UpdateError(f"{where}: {g}: missing; the model reads it ({len(cols)} values a frame)")
+            codes[g] = check_codes(ctx[g], cols, where=f"{where}: {g}")
+        attrs = None
+        if self.attributes is not None:
+            if "attributes" in ctx:
+                attrs = check_codes(ctx["attributes"], self.attributes, where=f"{where}: attributes")
+            elif tid not in self.tracks or self._restarts(self.tracks[tid], frame):
+                raise UpdateError(f"{where}: attributes: missing for a new track; the model reads them "
+                                  f"({len(self.attributes)} values)")
+        return b, codes, attrs
 
     def _restarts(self, track: _Track, frame: int) -> bool:
         return frame - track.last_frame - 1 > self.max_gap
@@ -248,9 +296,20 @@ class Predictor:
     def update(self, frame: int, tracks: Mapping, *, ego: Sequence | None = None,
                context: Mapping | None = None) -> dict:
         """Take one frame (see the module docstring); returns ``{track_id: TrackPrediction}`` for every
-        track of ``tracks`` with ``obs_len`` frames of history."""
-        frame, rows, ego_codes = self._checked(frame, tracks, ego, context)
+        track of ``tracks`` with ``obs_len`` frames of history. Any bad value, of the frame or of one
+        track, is an :class:`UpdateError` and changes nothing (:meth:`step` rejects only the bad track)."""
+        return self.step(frame, tracks, ego=ego, context=context, strict=True).predictions
+
+    def step(self, frame: int, tracks: Mapping, *, ego: Sequence | None = None, context: Mapping | None = None,
+             strict: bool = False) -> FrameResult:
+        """:meth:`update`, but a bad track is rejected alone: the other tracks go on and are answered,
+        and the bad one's state is as if it was not seen in this frame. A bad frame number, ``ego`` or
+        structure is still an :class:`UpdateError` for the whole frame, which then changes nothing."""
+        frame, rows, ego_codes, bad = self._checked(frame, tracks, ego, context)
+        if strict and bad:
+            raise UpdateError(next(iter(bad.values())))
         self.frame = frame
+        warnings = {}
         for tid in [t for t, tr in self.tracks.items() if frame - tr.last_frame - 1 > self.max_gap]:
             del self.tracks[tid]  # it missed more than max_gap frames: it cannot go on
         ready = []
@@ -261,6 +320,10 @@ class Predictor:
             if ego_codes is not None:
                 codes = {**codes, "ego": ego_codes}
             missed = frame - track.last_frame - 1 if track.length else 0
+            if track.length:
+                warning = jump_warning(track.boxes[-1], box, missed + 1)
+                if warning:
+                    warnings[tid] = f"frame {frame}: track {tid!r}: {warning}"
             if missed:  # within max_gap (a longer gap was dropped above): fill the missed frames in
                 last_box, held = track.boxes[-1].copy(), {g: a[-1].copy() for g, a in track.groups.items()}
                 for k in range(1, missed + 1):
@@ -271,7 +334,7 @@ class Predictor:
                 track.attributes = attrs
             if track.length == self.obs_len:
                 ready.append(tid)
-        return self._predict(frame, ready)
+        return FrameResult(predictions=self._predict(frame, ready), rejected=bad, warnings=warnings)
 
     def _predict(self, frame: int, ready: list) -> dict:
         if not ready:
@@ -288,4 +351,64 @@ class Predictor:
         boxes, prob = self.forward(batch)
         boxes, prob = boxes[:rows].double().cpu().numpy(), prob[:rows].double().cpu().numpy()
         return {t: TrackPrediction(frame, boxes[i], prob[i]) for i, t in enumerate(ready)}
+
+
+@dataclass
+class StreamSummary:
+    """What :func:`serve` answered: ``lines`` read (blank ones not counted), ``failed`` lines answered
+    with a whole-line error, ``with_rejected`` lines of which some track was rejected."""
+
+    lines: int = 0
+    failed: int = 0
+    with_rejected: int = 0
+
+    @property
+    def with_errors(self) -> int:
+        return self.failed + self.with_rejected
+
+
+FIELDS = ("frame", "tracks", "ego", "context")
+
+
+def answer(predictor: Predictor, number: int, line: str) -> tuple[dict, str]:
+    """The answer to input line ``number`` (``ptinet stream``'s format) and its kind: ``"ok"``,
+    ``"rejected"`` (some track was rejected, the rest answered) or ``"failed"`` (the whole line)."""
+    frame = None
+    try:
+        try:
+            msg = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise UpdateError(f"not valid JSON: {e.msg} at character {e.pos + 1}") from None
+        if not isinstance(msg, dict):
+            raise UpdateError(f"expected a JSON object with frame and tracks, got {type(msg).__name__}")
+        frame = msg.get("frame")
+        unknown = sorted(set(msg) - set(FIELDS))
+        if unknown:
+            raise UpdateError(f"unknown field {unknown[0]!r}; expected {', '.join(FIELDS)}")
+        got = predictor.step(frame, msg.get("tracks", {}), ego=msg.get("ego"), context=msg.get("context"))
+    except UpdateError as e:
+        return {"line": number, "frame": frame, "error": f"input line {number}: {e}"}, "failed"
+    out = {"frame": frame, "predictions": {str(t): {"boxes": p.boxes.round(3).tolist(),
+                                                    "crossing_prob": p.crossing_prob.round(6).tolist()}
+                                           for t, p in got.predictions.items()}}
+    if got.rejected:
+        out["line"] = number
+        out["errors"] = {str(t): why for t, why in got.rejected.items()}
+    if got.warnings:
+        out["warnings"] = {str(t): why for t, why in got.warnings.items()}
+    return out, "rejected" if got.rejected else "ok"
+
+
+def serve(predictor: Predictor, lines: Iterable[str], emit: Callable[[str], None]) -> StreamSummary:
+    """Answer each non-blank line of ``lines`` (one JSON update) with one JSON line through ``emit``."""
+    summary = StreamSummary()
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        out, kind = answer(predictor, number, line)
+        summary.lines += 1
+        summary.failed += kind == "failed"
+        summary.with_rejected += kind == "rejected"
+        emit(json.dumps(out))
+    return summary
 

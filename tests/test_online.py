@@ -164,26 +164,127 @@ def test_a_rejected_update_names_track_and_field_and_changes_nothing(spoil, mess
         assert t.length == before[1][tid].length and t.last_frame == before[1][tid].last_frame
 
 
-def test_ptinet_stream_answers_every_line_and_a_bad_one_changes_nothing():
+def test_ptinet_stream_answers_every_line_and_a_bad_track_changes_nothing_but_itself():
     from click.testing import CliRunner
 
     from cli import main
 
     m = 15  # the observable checkpoint observes 15 frames
 
+    def walk(f, x0):
+        return [x0 + 3 * f, 400.0, x0 + 50 + 3 * f, 520.0]
+
     def line(f, **extra):
-        msg = {"frame": f, "tracks": {"7": [100.0 + 3 * f, 400.0, 150.0 + 3 * f, 520.0]}, "ego": [1], **extra}
-        return json.dumps(msg)
+        return json.dumps({"frame": f, "tracks": {"7": walk(f, 100), "8": walk(f, 900)}, "ego": [1], **extra})
 
     lines = [line(f) for f in range(m - 1)]
-    lines += [json.dumps({"frame": m - 1, "tracks": {"7": [200.0, 400.0, 150.0, 520.0]}, "ego": [1]}), "",
-              line(m - 1), "[1, 2]", line(m, speed=3)]
+    lines += [json.dumps({"frame": m - 1, "tracks": {"7": walk(m - 1, 100), "8": [200.0, 400.0, 150.0, 520.0]},
+                          "ego": [1]}), "", "[1, 2]", line(m, speed=3), line(m)]
     res = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input="\n".join(lines) + "\n")
-    assert res.exit_code == 0, res.output
-    out = [json.loads(x) for x in res.output.splitlines()]
+    assert res.exit_code == 1, res.output  # some lines had errors
+    out = [json.loads(x) for x in res.stdout.splitlines()]
     assert len(out) == len(lines) - 1  # the blank line gets no answer
     assert all(o["predictions"] == {} for o in out[: m - 1])
-    assert out[m - 1]["frame"] == m - 1 and "track '7': box: expected x2 > x1" in out[m - 1]["error"]
-    ready = out[m]["predictions"]["7"]  # the bad line stored nothing: frame m - 1 is still the m-th frame
+    # the bad box is rejected alone: the line answers track 7 and names its input line and track 8
+    bad = out[m - 1]
+    assert bad["frame"] == m - 1 and bad["line"] == m and set(bad["predictions"]) == {"7"}
+    assert "track '8': box: expected x2 > x1" in bad["errors"]["8"]
+    ready = bad["predictions"]["7"]
     assert np.asarray(ready["boxes"]).shape == (45, 4) and len(ready["crossing_prob"]) == 45
-    assert "expected a JSON object" in out[m + 1]["error"] and "unknown field 'speed'" in out[m + 2]["error"]
+    assert out[m]["error"].startswith(f"input line {m + 2}: expected a JSON object")  # the blank line counts
+    assert "unknown field 'speed'" in out[m + 1]["error"]
+    # track 8 was not seen at frame m - 1: with --max-gap 0 its history restarts; track 7 goes on
+    assert set(out[m + 2]["predictions"]) == {"7"}
+    assert "stream: 3 of 18 lines had errors (2 whole-line, 1 with rejected tracks)" in res.stderr
+
+
+def test_one_bad_track_among_good_ones_is_rejected_alone():
+    p = Predictor.from_checkpoint(OBSERVABLE)
+    m = p.obs_len
+
+    def box(f, x0):
+        return [x0 + 3 * f, 400.0, x0 + 3 * f + 50, 520.0]
+
+    for f in range(m - 1):
+        p.update(f, {"a": box(f, 100), "b": box(f, 900), "c": box(f, 1400)}, ego=[1])
+    before = copy.deepcopy(p.tracks["b"].__dict__)
+    got = p.step(m - 1, {"a": box(m - 1, 100), "b": [5000.0, 400.0, 5050.0, 520.0], "c": box(m - 1, 1400)}, ego=[1])
+    assert set(got.predictions) == {"a", "c"} and set(got.rejected) == {"b"}
+    assert "outside the 1920x1080 image" in got.rejected["b"] and "track 'b'" in got.rejected["b"]
+    after = p.tracks["b"].__dict__
+    np.testing.assert_array_equal(after["boxes"], before["boxes"])
+    assert (after["length"], after["last_frame"]) == (before["length"], before["last_frame"])
+    with pytest.raises(UpdateError, match="track 'b'.*outside"):  # update() is strict: nothing changes
+        p.update(m, {"a": box(m, 100), "b": [5000.0, 400.0, 5050.0, 520.0]}, ego=[1])
+    assert p.frame == m - 1
+
+
+@pytest.mark.parametrize("bad, message", [
+    (["680", 400, 730, 520], "'680' is a str, not a number"),
+    ([True, 400, 730, 520], "True is a bool, not a number"),
+    ("680,400,730,520", "expected \\[x1, y1, x2, y2\\] numbers"),
+])
+def test_strings_and_booleans_are_not_numbers(bad, message):
+    p = Predictor.from_checkpoint(OBSERVABLE)
+    with pytest.raises(UpdateError, match=message):
+        p.update(0, {"a": bad}, ego=[1])
+    with pytest.raises(UpdateError, match="ego.*'1' is a str"):
+        p.update(0, {"a": [680, 400, 730, 520]}, ego=["1"])
+
+
+def test_a_jump_is_answered_with_a_warning():
+    p = Predictor.from_checkpoint(OBSERVABLE)
+    p.step(0, {"a": [100.0, 400.0, 150.0, 520.0]}, ego=[1])
+    calm = p.step(1, {"a": [103.0, 400.0, 153.0, 520.0]}, ego=[1])
+    assert calm.warnings == {}
+    jump = p.step(2, {"a": [803.0, 400.0, 853.0, 520.0]}, ego=[1])
+    assert "moved 700 px a frame" in jump.warnings["a"] and jump.rejected == {}
+    assert p.tracks["a"].length == 3  # accepted
+
+
+def test_a_checkpoint_reading_frames_is_refused_when_loaded():
+    from model.config import ModelConfig, TrainConfig
+    from model.network import PTINet
+
+    cfg = ModelConfig(hidden=8, latent=4, decoder_hidden=8, use_crop=True)
+    with pytest.raises(ValueError, match="reads crop, which an update does not carry"):
+        Predictor(model=PTINet(config=cfg), config=TrainConfig(shards="s", out="o"), horizon=45, image_size=(1920, 1080))
+
+
+def test_the_stream_exit_status_and_messages():
+    from click.testing import CliRunner
+
+    from cli import main
+
+    empty = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input="")
+    assert empty.exit_code == 1 and "no input" in empty.stderr
+    broken = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input='{"frame": 1,\n{"frame": 2, "ego": [0]}\n')
+    assert broken.exit_code == 1
+    first, second = (json.loads(x) for x in broken.stdout.splitlines())
+    assert first["line"] == 1 and first["error"].startswith("input line 1: not valid JSON")
+    assert second == {"frame": 2, "predictions": {}}
+    assert "stream: 1 of 2 lines had errors (1 whole-line, 0 with rejected tracks)" in broken.stderr
+    good = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input='{"frame": 1, "tracks": {}, "ego": [0]}\n')
+    assert good.exit_code == 0 and good.stderr == ""
+
+
+def test_ctrl_c_ends_the_stream_with_130_and_one_line():
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "import cli; cli.main()", "stream", str(OBSERVABLE)], cwd=REPO,
+                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        p.stdin.write('{"frame": 1, "tracks": {}, "ego": [0]}\n')
+        p.stdin.flush()
+        assert json.loads(p.stdout.readline()) == {"frame": 1, "predictions": {}}  # running and waiting for input
+        os.killpg(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "Aborted!" not in err
+    assert err.strip().splitlines()[-1].startswith("interrupted: the stream stopped")
