@@ -21,6 +21,18 @@ from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, DECODER_FEATURES,
 from model.protocols import PROTOCOLS
 
 
+def _manifest_choices() -> tuple[list[str], list[str]]:
+    """Every split scheme of every dataset's manifest, and the split names, for the options' choices."""
+    import data_manifest
+
+    schemes = sorted({s for d in data_manifest.DATASETS for s in data_manifest.load(d).split_schemes})
+    return schemes, list(data_manifest.SPLITS)
+
+
+SPLIT_SCHEMES, SPLIT_NAMES = _manifest_choices()
+SCHEME_HELP = "Split scheme of the data manifest (data_manifest/<dataset>.json)"
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 def prep():
     """Offline pipeline: dataset annotations and videos -> per-track HDF5 shards.
@@ -28,7 +40,8 @@ def prep():
     \b
     Typical run:
       ptinet-prep extract --dataset jaad     # data/JAAD -> shards/
-      ptinet-prep flow                       # optical flow into shards/
+      ptinet-prep flow --method dis          # optical flow into shards/ (no weights needed;
+                                             #   --method raft reads torchvision's RAFT weights)
       ptinet-prep status                     # what is done, failed, pending
     """
 
@@ -107,7 +120,8 @@ def _part(ctx, param, value: str) -> tuple[int, int]:
               help="Output folder for the shards and the resume records.")
 @click.option("--split", "splits", multiple=True, type=click.Choice(["train", "val", "test", "none"]),
               help="Keep clips of this split (repeatable) [default: every clip].")
-@click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
+@click.option("--split-scheme", type=click.Choice(SPLIT_SCHEMES), default="default", show_default=True,
+              help=f"{SCHEME_HELP} that --split refers to.")
 @click.option("--clips", multiple=True, help="Only these clips (repeatable or comma-separated).")
 @click.option("--all-pedestrians/--behavioural-only", default=False, show_default=True,
               help="Also write bystanders (JAAD 'ped'), with unknown behaviour codes.")
@@ -154,19 +168,34 @@ def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians
 @prep.command("status")
 @click.argument("out", type=click.Path(file_okay=False), default="shards")
 @click.option("--json", "as_json", is_flag=True, help="Print the same as JSON, for scripts.")
-def status_cmd(out, as_json):
+@click.option("--tracks", is_flag=True,
+              help="List every pedestrian segment instead: clip, ped_id, first and last annotated frame, split "
+                   "(default scheme) and behavioural; the rows a `ptinet predict --windows` file may name.")
+def status_cmd(out, as_json, tracks):
     """Show what each stage has done in OUT, and what the shards hold.
 
     Per stage: done, failed (with the error) and pending clips; per split of
     the default scheme: clips, pedestrians, segments and frames. OUT defaults
-    to shards/.
+    to shards/. A missing OUT is an error (exit 2); one that holds neither
+    shards nor stage records says so and exits 1.
     """
     import json
 
-    from pipeline.status import format_status, stage_status
+    from pipeline.status import format_status, format_tracks, stage_status, track_table
 
+    if not Path(out).is_dir():
+        fail(f"{out}: no such folder (expected the output of `ptinet-prep extract`; give its folder as OUT)")
+    if tracks:
+        rows = track_table(Path(out))
+        if not rows:
+            fail(f"{out}: no shards (*.h5)", code=1)
+        click.echo(json.dumps(rows, indent=1) if as_json else format_tracks(rows))
+        return
     st = stage_status(out)
     click.echo(json.dumps(st, indent=1) if as_json else format_status(st))
+    if not st["shards"] and not st["stages"]:
+        click.echo(f"{out}: nothing here yet: `ptinet-prep extract --out {out}` writes shards", err=True)
+        sys.exit(1)
 
 
 @prep.command("verify")
@@ -202,7 +231,7 @@ def verify_cmd(out, progress):
 @click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="A torchvision RAFT state dict [default: torchvision's cached file under $TORCH_HOME/hub/"
                    "checkpoints]. Nothing is downloaded.")
-@click.option("--device", default="cpu", show_default=True, help="Where RAFT runs: cpu, cuda, cuda:N or auto.")
+@click.option("--device", default="auto", show_default=True, help="Where RAFT runs: cpu, cuda, cuda:N or auto.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=4, show_default=True, help="Frame pairs per RAFT call.")
 @click.option("--num-flow-updates", type=click.IntRange(min=1), default=12, show_default=True,
               help="RAFT refinement iterations (12 as in torchvision; fewer is faster and coarser).")
@@ -304,6 +333,7 @@ def sample_cmd(out, clips, frames, size, seed, visual_cue):
 # TRAIN_OPTION_NAMES spells it otherwise; fields with no option are in TRAIN_FIELDS_NOT_OPTIONS.
 
 TRAIN_OPTION_NAMES = {
+    "scheme": "--split-scheme",  # as every other command names it
     "horizon_s": "--horizon",  # seconds, as every horizon on the command line
     "train_min_horizon_s": "--train-min-horizon",
     "horizons_s": "--loss-horizon",  # repeatable: one horizon per use
@@ -355,21 +385,44 @@ def field_option(name: str, *aliases: str, off: str | None = None, **kwargs):
     if not isinstance(default, bool) and default is not None and "type" not in kwargs:
         kwargs["type"] = type(default if default != () else 0.0)
     presets = _preset_defaults(name, default)
+    if name in LEAN_IDLE:
+        kwargs["help"] = f"{kwargs.get('help', '')} Not used by --preset lean ({LEAN_IDLE[name]})."
     if presets:  # click would bracket a string default in parentheses
         kwargs["help"] = f"{kwargs.get('help', '')}  [default: {presets}]"
     shown = not presets and default not in (None, ())
     return click.option(flag, *aliases, name, default=default, show_default=shown, **kwargs)
 
 
+# Fields whose 0 means "the protocol's", as their help says.
+_ZERO_IS_PROTOCOLS = ("obs_len", "train_stride", "val_stride", "horizon_s")
+# Options the lean preset has no use for (it sets what makes them idle), said in their help.
+LEAN_IDLE = {"latent": "the lean preset has no VAE", "flow_backbone": "the lean preset reads no full flow",
+             "flow_temporal": "the lean preset reads no full flow", "flow_downsample": "the lean preset reads no full flow",
+             "frame_downsample": "the lean preset reads no full frames"}
+
+
 def _preset_defaults(name: str, paper) -> str | None:
-    """``lean: 128; paper: 512`` (lean's per-protocol values where they differ) for a field the lean preset sets."""
+    """``--preset lean: 128; --preset paper: 512``, lean's per-protocol values where they differ (``10 for
+    ptinet, 20 for pie and pcpa``), for a field the lean preset sets; None for one it leaves alone."""
     lean = {p: preset_values("lean", p).get(name, paper) for p in TRAIN_PROTOCOLS}
     if all(v == paper for v in lean.values()):
         return None
-    unset = "when every shard has it" if name in ("frames", "flow") else "the protocol's"  # what None means
-    shown = {v: unset if v is None else str(v).lower() if isinstance(v, bool) else str(v) for v in (*lean.values(), paper)}
-    others = ", ".join(f"{p}: {shown[v]}" for p, v in lean.items() if v != lean["ptinet"])
-    return f"lean: {shown[lean['ptinet']]}{f' ({others})' if others else ''}; paper: {shown[paper]}"
+
+    def words(v) -> str:
+        if v is None:
+            return "when every shard has it" if name in ("frames", "flow") else "the protocol's"
+        if v == 0 and name in _ZERO_IS_PROTOCOLS:
+            return "the protocol's"
+        return str(v).lower() if isinstance(v, bool) else str(v)
+
+    by_value: dict[str, list[str]] = {}
+    for p, v in lean.items():
+        by_value.setdefault(words(v), []).append(p)
+    if len(by_value) == 1:
+        shown = next(iter(by_value))
+    else:
+        shown = ", ".join(f"{v} for {' and '.join(ps)}" for v, ps in by_value.items())
+    return f"--preset lean: {shown}; --preset paper: {words(paper)}"
 
 
 def train_config(ctx: click.Context) -> TrainConfig:
@@ -406,9 +459,9 @@ def _configs_from_options(values: dict) -> TrainConfig:
               help="Start from this checkpoint's weights instead of random ones (fine-tuning: e.g. a JAAD_beh "
                    "model from a JAAD_all one); its model options must be this run's. The optimiser and the "
                    "learning-rate schedule start anew.")
-@field_option("scheme", help="Split scheme of the data manifest.")
-@field_option("train_split", help="Split to train on.")
-@field_option("val_split", help="Split for validation loss, best.pt and metrics.")
+@field_option("scheme", "--scheme", type=click.Choice(SPLIT_SCHEMES), help=f"{SCHEME_HELP} (--scheme: its old name).")
+@field_option("train_split", type=click.Choice(SPLIT_NAMES), help="Split to train on.")
+@field_option("val_split", type=click.Choice(SPLIT_NAMES), help="Split for validation loss, best.pt and metrics.")
 @field_option("protocol", type=_choice(TRAIN_PROTOCOLS),
               help="The benchmark to train for (docs/PROTOCOLS.md): its windows cut the validation set, and "
                    "--horizon, --obs-len, --train-stride, --drop-crossing-in-obs, --train-all-pedestrians and "
@@ -598,11 +651,12 @@ def _threshold(text: str) -> float | None:
               help="Baselines to score beside the model (repeatable) [default: all].")
 @click.option("--no-baselines", is_flag=True, help="Score the checkpoint alone.")
 @click.option("--protocol", type=click.Choice(list(PROTOCOLS)), default="ptinet", show_default=True,
-              help="ptinet: obs 16, 0.5/1.0/1.5 s, ADE/FDE + intention; pie: obs 15, 45 frames, MSE (docs/PROTOCOLS.md).")
+              help="ptinet: obs 16, 0.5/1.0/1.5 s, ADE/FDE + intention; pie: obs 15, 45 frames, MSE; pcpa: PCPA's "
+                   "crossing samples, JAAD_beh and JAAD_all (docs/PROTOCOLS.md).")
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default="test", show_default=True,
               help="The split scored (the train split fits the baselines; val chooses --threshold val).")
-@click.option("--split-scheme", default="default", show_default=True,
-              help="The dataset's split scheme (e.g. JAAD: default, all_videos, high_visibility, ptinet70).")
+@click.option("--split-scheme", type=click.Choice(SPLIT_SCHEMES), default="default", show_default=True,
+              help=f"{SCHEME_HELP}.")
 @click.option("--samples", type=click.IntRange(min=0), default=20, show_default=True,
               help="K for the model's best-of-K (0: deterministic only).")
 @click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True,
@@ -613,7 +667,7 @@ def _threshold(text: str) -> float | None:
                    "threshold of best per-step F1 on the val split (same window set), then applied as is.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write every number here.")
 @click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
-@click.option("--device", default="cpu", show_default=True, help="Where the checkpoint runs: cpu, cuda, cuda:N or auto.")
+@click.option("--device", default="auto", show_default=True, help="Where the checkpoint runs: cpu, cuda, cuda:N or auto.")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bar counting the methods scored on each window set.")
@@ -667,10 +721,11 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
               help="Frames between window starts (0: the --cut's own stride).")
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default=None,
               help="Only windows of this split [default: every window].")
-@click.option("--split-scheme", default="default", show_default=True, help="Split scheme that --split refers to.")
+@click.option("--split-scheme", type=click.Choice(SPLIT_SCHEMES), default="default", show_default=True,
+              help=f"{SCHEME_HELP} that --split refers to.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True,
               help="Windows per forward pass (results do not depend on it).")
-@click.option("--device", default="cpu", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
+@click.option("--device", default="auto", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar counting windows.")
 @click.option("--windows", "windows_file", type=click.Path(dir_okay=False, exists=True), default=None,
@@ -704,7 +759,8 @@ def predict_cmd(checkpoint, shards, out, cut, stride, split, split_scheme, batch
     missing keys, other types), or names a clip, pedestrian or frame not
     in SHARDS, or has fewer than obs_len contiguous annotated frames ending at
     current_frame, stops the run (exit 2, naming the file, line and reason)
-    unless --skip-bad is given.
+    unless --skip-bad is given: then the good rows are written, each bad one
+    is named on stderr, and the exit status is 1 when any row was skipped.
     """
     from pathlib import Path
 
@@ -722,6 +778,8 @@ def predict_cmd(checkpoint, shards, out, cut, stride, split, split_scheme, batch
     skipped = f"; {len(result.skipped)} bad row(s) skipped" if windows_file else ""
     click.echo(f"{result.windows} windows (observe {result.obs_len}, predict {result.horizon} frames) -> {result.out}"
                f"{skipped}")
+    if result.skipped:
+        sys.exit(1)
 
 
 # --- ptinet: stream, export ---------------------------------------------------------------------
@@ -808,11 +866,13 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
 @main.command("export")
 @click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
 @click.option("--format", "fmt", type=click.Choice(["torchscript", "onnx"]), required=True,
-              help="torchscript (torch only) or onnx (needs pip install 'ptinet[onnx]').")
+              help="torchscript (torch only; deprecated by torch 2.14 in favour of torch.export, kept while torch "
+                   "ships it) or onnx (needs pip install 'ptinet[onnx]').")
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="The file to write (.pt or .onnx).")
 @click.option("--horizon-frames", type=click.IntRange(min=1), default=None,
               help="Future frames the graph predicts [default: the checkpoint's training horizon].")
-def export_cmd(checkpoint, fmt, out, horizon_frames):
+@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
+def export_cmd(checkpoint, fmt, out, horizon_frames, threads):
     """Write the checkpoint's network as a TorchScript or ONNX graph: tensors in (boxes, image size,
     the context groups it reads), future boxes in pixels and crossing probabilities out.
 
@@ -823,7 +883,9 @@ def export_cmd(checkpoint, fmt, out, horizon_frames):
     from pathlib import Path
 
     from model.export import export_checkpoint
+    from pipeline.device import set_threads
 
+    set_threads(threads)
     try:
         about = export_checkpoint(Path(checkpoint), Path(out), fmt=fmt, horizon=horizon_frames)
     except ValueError as e:

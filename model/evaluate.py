@@ -60,7 +60,7 @@ class EvaluateConfig:
     seed: int = 0
     threshold: float | None = 0.5
     progress: bool = True
-    device: str = "cpu"
+    device: str = "auto"
     unknown_columns: tuple[str, ...] = ()
     threads: int = 0  # torch CPU threads; 0: pipeline.device.DEFAULT_THREADS
 

@@ -17,7 +17,9 @@ onnxscript for the export, onnxruntime to run it); TorchScript needs nothing bey
 """
 from __future__ import annotations
 
+import contextlib
 import json
+import warnings
 from pathlib import Path
 
 import torch
@@ -90,11 +92,23 @@ def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | N
              "shapes": {n: ["B", *a.shape[1:]] for n, a in zip(net.names, args)}}
     with torch.no_grad(), atomic_path(Path(out)) as tmp:
         if fmt == "torchscript":
-            traced = torch.jit.trace(net, args, check_trace=False)
-            torch.jit.save(traced, str(tmp), _extra_files={"ptinet.json": json.dumps(about)})
+            with _expected_torchscript_warnings():
+                traced = torch.jit.trace(net, args, check_trace=False)
+                torch.jit.save(traced, str(tmp), _extra_files={"ptinet.json": json.dumps(about)})
         else:
             _export_onnx(net, args, tmp, about)
     return about
+
+
+@contextlib.contextmanager
+def _expected_torchscript_warnings():
+    """Silence what tracing this network always says: the tracer's notes on the shape checks (Python
+    branches on shapes, constant for the traced shapes, which the export fixes anyway) and torch's notice
+    that TorchScript is deprecated (``ptinet export --help`` says so); any other warning still shows."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+        warnings.filterwarnings("ignore", message=r".*torch\.jit\.\w+. is deprecated", category=FutureWarning)
+        yield
 
 
 def _export_onnx(net: TensorPTINet, args: tuple, path: Path, about: dict) -> None:
@@ -134,7 +148,8 @@ def load_exported(path: Path, *, device: str = "cpu"):
 
         return forward, about
     files = {"ptinet.json": ""}
-    module = torch.jit.load(str(path), map_location=device, _extra_files=files)
+    with _expected_torchscript_warnings():
+        module = torch.jit.load(str(path), map_location=device, _extra_files=files)
     about = json.loads(files["ptinet.json"])
     module.eval()
 

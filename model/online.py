@@ -203,7 +203,7 @@ class Predictor:
         self._ego_last: np.ndarray | None = None
 
     @classmethod
-    def from_checkpoint(cls, path: Path, *, device: str = "cpu", image_size: tuple[int, int] | None = None,
+    def from_checkpoint(cls, path: Path, *, device: str = "auto", image_size: tuple[int, int] | None = None,
                         max_gap: int = 0, horizon: int | None = None) -> "Predictor":
         """The checkpoint's model on ``device`` (subnormal floats flushed, see
         :func:`pipeline.device.model_device`); ``image_size`` (width, height) and ``horizon`` (frames)

@@ -84,7 +84,7 @@ class PredictConfig:
     split: str | None = None
     split_scheme: str = "default"
     batch_size: int = 256
-    device: str = "cpu"
+    device: str = "auto"
     windows: Path | None = None
     skip_bad: bool = False
     threads: int = 0  # torch CPU threads; 0: pipeline.device.DEFAULT_THREADS

@@ -65,7 +65,7 @@ class FlowConfig:
     method: str = "raft"
     model: str = "raft_large"
     weights: Path | None = None
-    device: str = "cpu"
+    device: str = "auto"
     batch_size: int = 4
     num_flow_updates: int = 12
     threads: int = 0
@@ -356,6 +356,8 @@ def run_flow(config: FlowConfig) -> FlowResult:
     out = Path(config.out)
     if not out.is_dir():
         raise ValueError(f"{out}: no such shard folder; run `ptinet-prep extract` first")
+    if not schema.list_shards(out):  # the input first: no weights are needed for a folder with nothing to do
+        raise ValueError(f"{out}: no shards (*.h5); run `ptinet-prep extract --out {out}` first")
     threads_before = _set_threads(config.threads)
     try:
         estimator = build_estimator(config)

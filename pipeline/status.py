@@ -108,6 +108,32 @@ def format_status(status: dict) -> str:
     return "\n".join(lines)
 
 
+def track_table(out: Path, *, scheme: str = SPLIT_SCHEME) -> list[dict]:
+    """One row per shard (a pedestrian's segment): ``clip``, ``ped_id``, ``segment``, ``first_frame`` and
+    ``last_frame`` (annotated, inclusive), ``split`` of ``scheme`` and ``behavioural``: the rows a
+    ``ptinet predict --windows`` file may name (its ``current_frame`` within a segment, after enough
+    history). Sorted by clip, pedestrian and first frame. Reads each shard's frame numbers alone."""
+    import h5py
+
+    rows = []
+    for h in index_shards(out):
+        with h5py.File(h.path, "r") as f:
+            frames = f["frame_numbers"]
+            first, last = (int(frames[0]), int(frames[-1])) if len(frames) else (-1, -1)
+            segment = int(f.attrs.get("segment", 0))
+        rows.append({"clip": h.clip, "ped_id": h.ped_id, "segment": segment, "first_frame": first, "last_frame": last,
+                     "split": h.splits.get(scheme, "none"), "behavioural": h.behavioural})
+    return sorted(rows, key=lambda r: (r["clip"], r["ped_id"], r["first_frame"]))
+
+
+def format_tracks(rows: list[dict], *, scheme: str = SPLIT_SCHEME) -> str:
+    """:func:`track_table` as aligned text for people."""
+    head = f"{'clip':<12} {'ped_id':<16} {'frames':>13}  {scheme + ' split':<14} behavioural"
+    lines = [head] + [f"{r['clip']:<12} {r['ped_id']:<16} {r['first_frame']:>6}-{r['last_frame']:<6}  "
+                      f"{r['split']:<14} {'yes' if r['behavioural'] else 'no'}" for r in rows]
+    return "\n".join(lines)
+
+
 @dataclass(frozen=True)
 class VerifyReport:
     """``checked`` shards; ``bad`` holds (path relative to the folder, reason) for each that fails;
@@ -142,6 +168,8 @@ def verify_shards(out: Path, *, progress: bool = True) -> VerifyReport:
     if not out.is_dir():
         raise FileNotFoundError(f"{out}: no such folder (expected the output of `ptinet-prep extract`)")
     shards = list_shards(out)
+    if not shards:
+        raise FileNotFoundError(f"{out}: no shards (*.h5) to verify; `ptinet-prep extract --out {out}` writes them")
     bad = []
     for path in tqdm(shards, desc="verify", unit="shard", disable=not progress, file=sys.stderr):
         try:

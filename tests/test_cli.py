@@ -9,6 +9,7 @@ import click
 import pytest
 
 import cli
+import data_manifest
 from model.config import (BEST_BY, BOX_INPUTS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS, INPUT_SETS,
                           PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig,
                           TrainConfig, preset_values)
@@ -104,9 +105,13 @@ def test_every_preset_value_is_an_option_of_its_type():
 
 def test_help_gives_both_presets_values():
     by_name = {p.name: p for p in options()}
-    assert "lean: 128; paper: 512" in by_name["hidden"].help
-    assert "lean: 10 (pie: 20, pcpa: 20); paper: 200" in by_name["epochs"].help
-    assert "lean: val_ade (pcpa: val_bce); paper: val_loss" in by_name["best_by"].help
+    assert "--preset lean: 128; --preset paper: 512" in by_name["hidden"].help
+    assert "--preset lean: 10 for ptinet, 20 for pie and pcpa; --preset paper: 200" in by_name["epochs"].help
+    assert "--preset lean: val_ade for ptinet and pie, val_bce for pcpa; --preset paper: val_loss" in by_name["best_by"].help
+    # a person can read what "unset" means, and which options the lean preset leaves idle
+    assert ("--preset lean: false for ptinet, the protocol's for pie and pcpa; --preset paper: the protocol's"
+            in by_name["drop_crossing_in_obs"].help)
+    assert "Not used by --preset lean (the lean preset has no VAE)" in by_name["latent"].help
     with pytest.raises(ValueError, match="expected one of"):
         preset_values("fast", "ptinet")
 
@@ -116,7 +121,10 @@ def test_choices_are_the_configs():
     assert choices == {"best_by": BEST_BY, "trajectory": TRAJECTORY_LOSSES, "box_input": BOX_INPUTS,
                        "trajectory_output": TRAJECTORY_OUTPUTS, "decoder_feature": DECODER_FEATURES,
                        "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS, "inputs": tuple(INPUT_SETS),
-                       "protocol": TRAIN_PROTOCOLS}
+                       "protocol": TRAIN_PROTOCOLS, "scheme": tuple(cli.SPLIT_SCHEMES),
+                       "train_split": data_manifest.SPLITS, "val_split": data_manifest.SPLITS}
+    # the schemes are the manifests' own, so a typo is refused before any shard is read
+    assert set(data_manifest.load("jaad").split_schemes) <= set(cli.SPLIT_SCHEMES)
 
 
 @pytest.mark.parametrize("args, field, value", [

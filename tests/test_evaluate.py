@@ -213,7 +213,8 @@ def test_the_command_line(shards, tmp_path):
     assert {r["method"] for r in json.loads(out.read_text())["results"]} == {"stationary"}
     assert (tmp_path / "e.md").read_text().startswith("# Evaluation")
     bad = CliRunner().invoke(main, ["evaluate", str(shards), "--split-scheme", "nope"])
-    assert bad.exit_code == 2 and "no split for scheme 'nope'" in bad.output
+    # refused as an option, before any shard is read: the manifests' schemes are the choices
+    assert bad.exit_code == 2 and "'nope' is not one of 'all_videos', 'default'" in bad.output
 
 
 def test_device_names_are_checked(shards):

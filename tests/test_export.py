@@ -80,3 +80,14 @@ def test_the_command_line_and_what_does_not_export(tmp_path):
     with pytest.raises(ValueError, match="reads frames"):
         TensorPTINet(model=PTINet(config=ModelConfig(hidden=8, latent=4, decoder_hidden=8, use_frames=True,
                                                      conv_filters=2, frame_feature=4, frame_downsample=8)), horizon=3)
+
+
+def test_the_torchscript_export_says_nothing_it_always_says(tmp_path):
+    """The tracer's shape-check notes and torch's TorchScript deprecation notice are expected; silenced."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.pt", fmt="torchscript")
+        load_exported(tmp_path / "m.pt")
+    assert [str(w.message) for w in caught] == []

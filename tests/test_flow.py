@@ -419,3 +419,12 @@ def test_parts_run_side_by_side_but_not_beside_a_whole_run(tmp_path):
             run_flow(cfg(tmp_path))
     with pytest.raises(ValueError, match="1 <= K <= N, got 3/2"):
         cfg(tmp_path, part=(3, 2))
+
+
+def test_flow_on_a_folder_without_shards_says_so_before_asking_for_weights(tmp_path):
+    from click.testing import CliRunner
+
+    from cli import prep
+
+    res = CliRunner().invoke(prep, ["flow", str(tmp_path), "--method", "raft", "--weights", str(tmp_path / "none.pth")])
+    assert res.exit_code == 2 and "no shards (*.h5)" in res.output and "weights" not in res.output

@@ -230,7 +230,7 @@ def test_windows_on_the_command_line(trained, tmp_path):
     assert "w.jsonl line 2: too little history" in bad.stderr and "(and 1 more bad row(s))" in bad.stderr
     assert not (tmp_path / "p.jsonl").exists()
     ok = CliRunner().invoke(main, [*args, "--skip-bad"])
-    assert ok.exit_code == 0, ok.output
+    assert ok.exit_code == 1, ok.output  # the good rows are written, and skipping is not success
     assert "w.jsonl line 2: too little history" in ok.stderr and "w.jsonl line 3: malformed JSON" in ok.stderr
     assert "2 windows (observe 16, predict 45 frames)" in ok.stdout and "2 bad row(s) skipped" in ok.stdout
     assert len((tmp_path / "p.jsonl").read_text().splitlines()) == 2

@@ -73,8 +73,32 @@ def test_status_cli_text_and_json(extracted):
     assert r.exit_code == 0 and json.loads(r.output) == json.loads(json.dumps(stage_status(out)))
     r = CliRunner().invoke(prep, ["status", str(out)])
     assert r.exit_code == 0 and "jaad (default split)" in r.output
-    empty = CliRunner().invoke(prep, ["status", str(out / "nothing")])
-    assert empty.exit_code == 0 and "no stage has run here" in empty.output
+
+
+def test_status_and_verify_do_not_succeed_on_nothing(tmp_path):
+    missing = CliRunner().invoke(prep, ["status", str(tmp_path / "nothing")])
+    assert missing.exit_code == 2 and "no such folder" in missing.output
+    (tmp_path / "empty").mkdir()
+    empty = CliRunner().invoke(prep, ["status", str(tmp_path / "empty")])
+    assert empty.exit_code == 1 and "no stage has run here" in empty.stdout and "nothing here yet" in empty.stderr
+    verify = CliRunner().invoke(prep, ["verify", str(tmp_path / "empty"), "--no-progress"])
+    assert verify.exit_code == 2 and "no shards (*.h5) to verify" in verify.output
+    tracks = CliRunner().invoke(prep, ["status", str(tmp_path / "empty"), "--tracks"])
+    assert tracks.exit_code == 1 and "no shards" in tracks.output
+
+
+def test_status_tracks_lists_what_a_windows_file_may_name(tmp_path):
+    from model_shards import make_shards
+
+    make_shards(tmp_path / "shards", tracks=3, length=70, val=1)
+    r = CliRunner().invoke(prep, ["status", str(tmp_path / "shards"), "--tracks", "--json"])
+    assert r.exit_code == 0, r.output
+    rows = json.loads(r.output)
+    assert [(x["clip"], x["ped_id"], x["first_frame"], x["last_frame"], x["split"], x["behavioural"]) for x in rows] == [
+        ("video_0001", "0_0_0b", 10, 79, "train", True), ("video_0002", "0_1_1b", 10, 79, "train", True),
+        ("video_0003", "0_2_2b", 10, 79, "val", True)]
+    text = CliRunner().invoke(prep, ["status", str(tmp_path / "shards"), "--tracks"]).output
+    assert text.splitlines()[0].split()[:3] == ["clip", "ped_id", "frames"] and "10-79" in text
 
 
 def test_verify_names_corrupt_and_truncated_shards(extracted):
