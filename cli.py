@@ -17,7 +17,7 @@ from click.core import ParameterSource
 
 from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
                           INPUT_SETS, PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig,
-                          ModelConfig, TrainConfig, preset_values)
+                          ModelConfig, TrainConfig, config_from_fields, preset_values)
 from model.protocols import PROTOCOLS
 
 
@@ -431,18 +431,13 @@ def train_config(ctx: click.Context) -> TrainConfig:
     for name, value in preset_values(values.pop("preset"), values["protocol"]).items():
         if ctx.get_parameter_source(name) in (ParameterSource.DEFAULT, ParameterSource.DEFAULT_MAP):
             values[name] = value
-    return _configs_from_options(values)
+    return config_from_fields(values)
 
 
 def _choice(values) -> click.Choice:
     return click.Choice(list(values))
 
 
-def _configs_from_options(values: dict) -> TrainConfig:
-    """Sort the options (named as fields) into TrainConfig, LossConfig and ModelConfig."""
-    parts = [{f.name: values[f.name] for f in dataclass_fields(cls) if f.name in values} for cls in _TRAIN_CLASSES]
-    train, loss, model = parts
-    return TrainConfig(**train, loss=LossConfig(**loss), model=ModelConfig(**model))
 
 
 @main.command("train")
@@ -963,14 +958,16 @@ def render_curves_cmd(log, out):
 @main.command("demo")
 @click.option("--out", type=click.Path(file_okay=False), default="demo_out", show_default=True,
               help="Folder for everything the demo writes (a rerun resumes each stage).")
-@click.option("--epochs", type=click.IntRange(min=1), default=3, show_default=True, help="Training epochs.")
+@click.option("--epochs", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Training epochs (0: the lean preset's, 10).")
 @click.option("--clips", type=click.IntRange(min=3), default=6, show_default=True,
               help="Synthetic clips (spread over train, val and test).")
 @click.option("--frames", type=click.IntRange(min=61), default=150, show_default=True, help="Frames per clip (30 fps).")
 @click.option("--samples", type=click.IntRange(min=0), default=0, show_default=True,
               help="K of the model's best-of-K in the evaluation (0: deterministic only; each sample "
                    "costs one more pass of the network).")
-@click.option("--tiny/--no-tiny", default=False, show_default=True, help="An even smaller network (fastest).")
+@click.option("--tiny/--no-tiny", default=False, show_default=True,
+              help="A smaller network than the lean preset's (fastest; for tests).")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
               help="Torch threads for training, evaluation and the figure, and OpenCV's for the flow; 0 = the "
                    "default (torch: 1, see README, Threads; OpenCV: its own).")
@@ -980,7 +977,14 @@ def render_curves_cmd(log, out):
 def demo_cmd(out, epochs, clips, frames, samples, tiny, threads, progress):
     """The whole job on a built-in synthetic sample, in a few minutes on a CPU, with no download:
     sample dataset -> extract (frames) -> optical flow (RAFT when its weights are on disk,
-    otherwise Farneback) -> train a small PTINet -> evaluate beside the baselines -> figures."""
+    otherwise Farneback) -> visual inputs (crops, flow statistics) -> train the lean preset
+    -> evaluate beside the baselines -> figures.
+
+    In the sample, pedestrians who will cross raise a yellow sign 1.5 s before
+    their first step. The baselines read boxes (and annotations), the model
+    also the pedestrian's crop: the summary says what each read and how they
+    compare on crossing and on the trajectory.
+    """
     from pathlib import Path
 
     from model.demo import DemoConfig, run_demo

@@ -129,6 +129,12 @@ class ModelConfig:
         """The smallest of :data:`INPUT_SETS` holding every group this model reads: what it needs to run."""
         return "annotated" if any(self.active(g) for g in ANNOTATED_GROUPS) else "observable"
 
+    @property
+    def inputs_label(self) -> str:
+        """:attr:`input_set` and every visual input the model reads: ``observable + crop + flow_stats``."""
+        media = [m for m in ("frames", "flow", "crop", "flow_stats") if getattr(self, f"use_{m}")]
+        return " + ".join([self.input_set, *media])
+
 @dataclass(frozen=True)
 class LossConfig:
     """``loss = lambda_traj * (beta * KL + traj + lambda_recon * recon) + lambda_int * BCE``.
@@ -372,3 +378,22 @@ class TrainConfig:
 
     def with_model(self, **changes) -> "TrainConfig":
         return replace(self, model=replace(self.model, **changes))
+
+
+def config_from_fields(values: dict) -> TrainConfig:
+    """A :class:`TrainConfig` from flat field values, each named as a :class:`TrainConfig`,
+    :class:`LossConfig` or :class:`ModelConfig` field (as ``ptinet train``'s options are)."""
+    known = {f.name for cls in (TrainConfig, LossConfig, ModelConfig) for f in fields(cls)} - {"loss", "model"}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"config_from_fields: no config field {unknown}")
+    train, loss, model = ({k: v for k, v in values.items() if k in {f.name for f in fields(cls)}}
+                          for cls in (TrainConfig, LossConfig, ModelConfig))
+    return TrainConfig(**train, loss=LossConfig(**loss), model=ModelConfig(**model))
+
+
+def preset_config(preset: str, *, protocol: str = "ptinet", **values) -> TrainConfig:
+    """The run ``ptinet train --preset PRESET --protocol PROTOCOL`` trains, with ``values`` (flat field
+    values, as :func:`config_from_fields`) in place of the preset's."""
+    return config_from_fields({**preset_values(preset, protocol), "protocol": protocol, **values})
+

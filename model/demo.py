@@ -1,12 +1,18 @@
 """The demo: the whole job on the built-in synthetic sample, on a CPU, without a download.
 
 :func:`run_demo` writes the sample dataset (a tiny JAAD, see
-:mod:`pipeline.sample`), extracts shards with frames, computes optical flow
-(RAFT when its weights are already on disk, otherwise Farneback, and says
-which), trains a small PTINet for a few epochs, evaluates it beside the
-baselines on the test split, and renders a window figure, its video and the
-training curves. Everything lands under ``DemoConfig.out``; a rerun resumes
-every stage (training continues from the run's ``last.pt``).
+:mod:`pipeline.sample`) in its "signal" scenario: pedestrians wait on the
+curbs, and those who will cross raise a yellow sign 1.5 s before their first
+step, which only the camera shows. It extracts shards with frames, computes
+optical flow (RAFT when its weights are already on disk, otherwise Farneback,
+and says which), cuts the lean visual inputs (``ptinet-prep visual``: the
+pedestrian crop and flow statistics), trains the lean preset (``ptinet train``'s
+default) on what a car has online plus those visual inputs, evaluates it beside
+the baselines on the test split, and renders the window where the most happens,
+its video and the training curves. The summary says what each model read: the
+baselines see boxes (and annotations) only, so only the model can see the sign.
+Everything lands under ``DemoConfig.out``; a rerun resumes every stage (training
+continues from the run's ``last.pt``).
 """
 from __future__ import annotations
 
@@ -18,30 +24,29 @@ from pipeline.extract import ExtractConfig, run_extract
 from pipeline.flow import FlowConfig, run_flow
 from pipeline.raft import find_weights
 from pipeline.sample import SampleConfig, write_sample
+from pipeline.visual import VisualConfig, run_visual
 
-from .config import ModelConfig, TrainConfig
+from .config import TrainConfig, preset_config, preset_values
 from .evaluate import EvaluateConfig, run_evaluate
-from .render import RenderConfig, plot_training_curves, run_render
+from .render import RenderConfig, busiest_window, plot_training_curves, run_render
 from .report import write_json, write_markdown
 from .train import run_train
 
 RAFT_MODEL = "raft_small"
-# Shard bytes per clip frame with frames and Farneback flow: the default demo (6 clips x 150 frames)
-# wrote 809 MB of shards (at commit e9e4f1c). The frames are what a demo of frames and flow needs, so
-# the demo says what it will write rather than writing less.
-SHARD_BYTES_PER_CLIP_FRAME = 0.9e6
+# Shard bytes per pedestrian and clip frame with frames, Farneback flow and the visual inputs: the default
+# demo (6 clips x 150 frames, 6 pedestrians a clip) wrote 1.73 GB of shards (1729947217 bytes, 2026-12-20).
+# Each pedestrian's shard holds its own copy of the clip's frames and flow, which the visual stage reads.
+SHARD_BYTES_PER_TRACK_FRAME = 1729947217 / (6 * 150 * 6)
+PEDESTRIANS_PER_CLIP = 6  # the signal scenario's (pipeline.sample)
+WINDOW_SET = "1.5s"  # the summary's horizon: the longest, where the sign is up before the first step
 
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """The demo's sizes. ``tiny`` shrinks the network further (tests).
-
-    Training uses learning rate 1e-3 and batch size 8 (the paper: 1e-4 and 4) so
-    that a few epochs on the small sample already show the loss falling.
-    """
+    """The demo's sizes. ``epochs`` 0 is the lean preset's; ``tiny`` shrinks the network (tests)."""
 
     out: Path = Path("demo_out")
-    epochs: int = 3
+    epochs: int = 0
     clips: int = 6
     frames: int = 150
     width: int = 640
@@ -54,19 +59,19 @@ class DemoConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "out", Path(self.out))
-        for name in ("epochs", "clips"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"DemoConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.epochs < 0:
+            raise ValueError(f"DemoConfig.epochs must be >= 0 (0: the lean preset's), got {self.epochs}")
         if self.clips < 3:
             raise ValueError(f"DemoConfig.clips must be >= 3 (one each for train, val and test), got {self.clips}")
 
-    def model(self) -> ModelConfig:
-        """A small PTINet with every input on: ResNet-18 on the flow, frames and flow pooled 8x
-        (to 30x52: the flow ResNet is most of the demo's CPU time; 4x made training 40 % slower)."""
-        size = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8, frame_feature=16, flow_feature=16,
-                    conv_filters=4) if self.tiny else dict(hidden=64, latent=16, decoder_hidden=64, attributes_hidden=16,
-                                                            frame_feature=64, flow_feature=64, conv_filters=8)
-        return ModelConfig(**size, flow_backbone="resnet18", frame_downsample=8, flow_downsample=8)
+    def train_config(self, shards: Path, run: Path) -> TrainConfig:
+        """The lean preset (what ``ptinet train shards/`` trains) on the observable inputs and the lean
+        visual encoders; the tiny network for tests."""
+        size = dict(hidden=16, decoder_hidden=16, attributes_hidden=8) if self.tiny else {}
+        return preset_config("lean", shards=str(shards), out=str(run), inputs="observable", frames=False, flow=False,
+                             crop=True, flow_stats=True, epochs=self.epochs or preset_values("lean", "ptinet")["epochs"],
+                             seed=self.seed, threads=self.threads, progress=self.progress,
+                             resume=(run / "last.pt").exists(), **size)
 
 
 @dataclass
@@ -83,9 +88,10 @@ class DemoResult:
     video: Path
     curves: Path
     lines: list[str] = field(default_factory=list)
+    crossing: dict = field(default_factory=dict)  # beside_best_baseline's numbers at WINDOW_SET
 
     def summary(self) -> str:
-        paths = [("sample dataset (JAAD layout)", self.data_root), ("shards (frames + flow)", self.shards),
+        paths = [("sample dataset (JAAD layout)", self.data_root), ("shards (frames, flow, crops)", self.shards),
                  ("training run (checkpoints, metrics.jsonl)", self.run), ("evaluation (JSON)", self.evaluation_json),
                  ("evaluation (Markdown)", self.evaluation_md), ("window figure", self.figure),
                  ("window video", self.video), ("training curves", self.curves)]
@@ -101,36 +107,46 @@ def choose_flow() -> tuple[str, str]:
                          "Farneback is used instead; `ptinet-prep flow --method raft --weights FILE` uses RAFT")
 
 
-def beside_best_baseline(results: list[dict]) -> list[str]:
-    """Per window set: the model's deterministic ADE beside the best (lowest-ADE) trajectory baseline's
-    on the same windows, e.g. ``0.5s: model ADE 5.7 px, constant_velocity 1.2 px (best baseline), 37 windows``."""
-    lines = []
-    for r in results:
-        if r["source"] != "checkpoint" or r["decoding"] != "deterministic" or not r["trajectory"]:
-            continue
-        peers = [b for b in results if b["source"] == "baseline" and b["window_set"] == r["window_set"]
-                 and b["trajectory"] and b["decoding"] == "deterministic"]
-        line = f"{r['window_set']}: model ADE {r['trajectory']['ADE']:.1f} px"
-        if peers:
-            best = min(peers, key=lambda b: b["trajectory"]["ADE"])
-            line += f", {best['method']} {best['trajectory']['ADE']:.1f} px (best baseline)"
-        lines.append(f"{line}, {r['n_windows']} windows")
-    return lines
+def beside_best_baseline(results: list[dict], window_set: str = WINDOW_SET) -> tuple[list[str], dict]:
+    """The model beside the best baseline on the same ``window_set`` windows, each with what it read: per-window
+    crossing F1 (at each method's val threshold) against the best intention baseline's and "always crossing"'s,
+    and ADE against the best trajectory baseline's. Lines, and the F1s (``model``, ``baseline``, ``always``)."""
+    rows = [r for r in results if r["window_set"] == window_set and r["decoding"] == "deterministic"]
+    model = next(r for r in rows if r["source"] == "checkpoint")
+    lines, numbers = [], {}
+    if model["intention"]:
+        intent = [r for r in rows if r["source"] == "baseline" and r["intention"] and r["method"] != "majority_class"]
+        best = max(intent, key=lambda r: r["intention"]["per_window"]["f1"])
+        always = 2 * model["intention"]["per_window"]["positive_rate"] / (1 + model["intention"]["per_window"]["positive_rate"])
+        numbers = {"model": model["intention"]["per_window"]["f1"], "baseline": best["intention"]["per_window"]["f1"],
+                   "always": always}
+        lines.append(f"crossing F1 ({window_set}, per window, {model['n_windows']} windows): model "
+                     f"{numbers['model']:.2f} [reads {model['inputs']}]; best baseline {best['method']} "
+                     f"{numbers['baseline']:.2f} [reads {best['inputs']}]; always crossing {always:.2f}")
+    traj = [r for r in rows if r["source"] == "baseline" and r["trajectory"]]
+    if model["trajectory"] and traj:
+        best = min(traj, key=lambda r: r["trajectory"]["ADE"])
+        lines.append(f"ADE ({window_set}): model {model['trajectory']['ADE']:.1f} px; best baseline {best['method']} "
+                     f"{best['trajectory']['ADE']:.1f} px [reads {best['inputs']}]")
+    return lines, numbers
 
 
 def disk_estimate(config: DemoConfig) -> tuple[float, float]:
-    """(shard bytes, checkpoint bytes) the demo writes: shards from :data:`SHARD_BYTES_PER_CLIP_FRAME`,
+    """(shard bytes, checkpoint bytes) the demo writes: shards from :data:`SHARD_BYTES_PER_TRACK_FRAME`,
     checkpoints from the network's size (``best.pt`` and ``last.pt``, each the float32 weights and
     Adam's two moments)."""
     import data_manifest
 
+    from .config import ModelConfig
     from .network import PTINet
 
-    arch = {k: v for k, v in config.model().__dict__.items() if not k.endswith("_columns")}
-    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **{**arch, "use_frames": True,
-                                                                              "use_flow": True}))
+    cfg = config.train_config(Path("shards"), Path("run")).model
+    arch = {k: v for k, v in cfg.__dict__.items() if not k.endswith("_columns")}
+    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **{**arch, "use_crop": True,
+                                                                              "use_flow_stats": True}))
     params = sum(p.numel() for p in net.parameters())
-    return config.clips * config.frames * SHARD_BYTES_PER_CLIP_FRAME, 2 * 3 * 4 * params
+    shards = config.clips * PEDESTRIANS_PER_CLIP * config.frames * SHARD_BYTES_PER_TRACK_FRAME
+    return shards, 2 * 3 * 4 * params
 
 
 def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
@@ -146,13 +162,15 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     shard_bytes, checkpoint_bytes = disk_estimate(config)
     probe = next((p for p in (out, *out.resolve().parents) if p.exists()), Path("/"))
     note(f"disk: the demo writes about {(shard_bytes + checkpoint_bytes) / 1e9:.1f} GB under {out} "
-         f"({shard_bytes / 1e6:.0f} MB of shards with frames and flow, {checkpoint_bytes / 1e6:.0f} MB for best.pt "
-         f"and last.pt); {shutil.disk_usage(probe).free / 1e9:.1f} GB are free there; fewer `--clips` or `--frames` make "
-         "the shards smaller (the flow ResNet-18 is most of each checkpoint)")
+         f"({shard_bytes / 1e6:.0f} MB of shards with frames, flow and crops, {checkpoint_bytes / 1e6:.0f} MB for "
+         f"best.pt and last.pt); {shutil.disk_usage(probe).free / 1e9:.1f} GB are free there; fewer `--clips` or "
+         "`--frames` make the shards smaller")
 
     write_sample(SampleConfig(out=data_root, clips=config.clips, frames=config.frames, width=config.width,
-                              height=config.height, seed=config.seed))
-    note(f"sample: {config.clips} synthetic clips of {config.frames} frames ({config.width}x{config.height}) in {data_root}")
+                              height=config.height, seed=config.seed, visual_cue="signal"))
+    note(f"sample: {config.clips} synthetic clips of {config.frames} frames ({config.width}x{config.height}) in "
+         f"{data_root}; pedestrians who will cross raise a yellow sign 1.5 s before their first step, which only "
+         "the camera shows")
     extract = run_extract(ExtractConfig(dataset="jaad", root=data_root, out=shards, frames=True, verbose=config.progress))
     if not extract.ok:
         raise RuntimeError("extract failed:\n" + extract.summary())
@@ -164,25 +182,30 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     if not flow.ok:
         raise RuntimeError("flow failed:\n" + flow.summary())
     note(flow.summary().splitlines()[0])
-    train_config = TrainConfig(shards=str(shards), out=str(run), epochs=config.epochs, batch_size=8, lr=1e-3,
-                               seed=config.seed, threads=config.threads, progress=config.progress,
-                               resume=(run / "last.pt").exists(), model=config.model())
-    trained = run_train(train_config)
-    note(f"train: {trained.epochs_done} epochs on {trained.train_windows} windows (val {trained.val_windows}), "
-         f"best {trained.best_by} {trained.best_score:.4f}")
+    visual = run_visual(VisualConfig(out=shards, progress=config.progress))
+    if not visual.ok:
+        raise RuntimeError("visual failed:\n" + visual.summary())
+    note(visual.summary().splitlines()[0])
+    trained = run_train(config.train_config(shards, run))
+    note(f"train (the lean preset, observable inputs + crop + flow statistics): {trained.epochs_done} epoch{'s' * (trained.epochs_done != 1)} on "
+         f"{trained.train_windows} windows (val {trained.val_windows}), best {trained.best_by} {trained.best_score:.4f}")
     result = run_evaluate(EvaluateConfig(shards=shards, checkpoint=trained.best, split="test", samples=config.samples,
-                                         progress=config.progress, threads=config.threads))
+                                         threshold=None, progress=config.progress, threads=config.threads))
     eval_json, eval_md = out / "evaluation.json", out / "evaluation.md"
     write_json(result, eval_json)
     write_markdown(result, eval_md)
-    note("evaluate (test split, ptinet protocol, synthetic sample: no published figure applies): "
-         + "; ".join(beside_best_baseline(result.results)))
+    lines_out, crossing = beside_best_baseline(result.results)
+    note("evaluate (test split, ptinet protocol, thresholds chosen on val; synthetic sample: no published figure "
+         "applies):")
+    for line in lines_out:
+        note("  " + line)
     figure, video, curves = out / "figure.png", out / "figure.mp4", out / "curves.png"
-    rendered = run_render(RenderConfig(shards=shards, out=figure, video=video, checkpoint=trained.best,
-                                       threads=config.threads))
+    clip, ped_id, index = busiest_window(shards)
+    rendered = run_render(RenderConfig(shards=shards, out=figure, video=video, checkpoint=trained.best, clip=clip,
+                                       ped_id=ped_id, index=index, threads=config.threads))
     plot_training_curves(run / "metrics.jsonl", curves)
-    note(f"render: {rendered.clip} pedestrian {rendered.ped_id} from frame {rendered.first_frame}"
-         f" on the {'stored frame' if rendered.on_frames else 'plain canvas'}")
+    note(f"render: {rendered.clip} pedestrian {rendered.ped_id} from frame {rendered.first_frame} (the test window "
+         f"that moves most) on the {'stored frame' if rendered.on_frames else 'plain canvas'}")
     return DemoResult(out=out, data_root=data_root, shards=shards, run=run, checkpoint=trained.best, flow_method=method,
                       evaluation_json=eval_json, evaluation_md=eval_md, figure=figure, video=video, curves=curves,
-                      lines=lines)
+                      lines=lines, crossing=crossing)

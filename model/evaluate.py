@@ -197,7 +197,7 @@ def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, c
         p = predict_windows(model, config, w, horizon=w.spec.horizon, samples=samples, batch_size=batch_size, seed=seed)
         return MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob, sampled_boxes=p.sampled_boxes)
 
-    return Method(f"ptinet[{Path(path).stem}]", "checkpoint", predict, inputs=model.config.input_set,
+    return Method(f"ptinet[{Path(path).stem}]", "checkpoint", predict, inputs=model.config.inputs_label,
                   predict_deterministic=lambda w: predict(w, samples=0))
 
 

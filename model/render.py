@@ -263,14 +263,35 @@ def _frames_of(shard: str, first: int, count: int) -> np.ndarray | None:
 
 
 def _predict(config: RenderConfig, w: Windows) -> tuple[str, MethodOutput]:
+    """The method's name in words (``PTINet (best.pt; observable + crop)``, ``constant velocity``) and output."""
     if config.checkpoint is not None:
         method = checkpoint_method(Path(config.checkpoint), samples=0, batch_size=1, seed=0)
+        name = f"PTINet ({Path(config.checkpoint).name}; {method.inputs})"
     else:
         (method,) = baseline_methods((config.baseline,))
+        name = method.name.replace("_", " ")
     out = method.predict(w)
     if out.boxes is None:
         raise ValueError(f"{method.name} predicts no trajectory; choose a trajectory baseline or a checkpoint")
-    return method.name, out
+    return name, out
+
+
+def busiest_window(shards: Path, *, horizon_s: float = 1.5, split: str = "test", scheme: str = "default") -> tuple[str, str, int]:
+    """``(clip, ped_id, index)`` for :class:`RenderConfig` of the ``split`` window (ptinet protocol, ``horizon_s``)
+    whose box centre moves furthest over observation and future: a figure where something happens."""
+    index = index_shards(shards)
+    fps = index.fps()
+    spec = WindowSpec(obs_len=PTINET.obs_len, horizon=horizon_frames(horizon_s, fps), stride=PTINET.stride,
+                      drop_crossing_in_obs=PTINET.drop_crossing_in_obs, behavioural_only=PTINET.behavioural_only)
+    w = cut_windows(read_tracks(index), spec, scheme=scheme, split=split)
+    if not len(w):
+        raise ValueError(f"{shards}: no {split} window of {horizon_s} s to draw")
+    centres = (w.future_boxes[:, -1, :2] + w.future_boxes[:, -1, 2:]) / 2 - (w.obs_boxes[:, 0, :2] + w.obs_boxes[:, 0, 2:]) / 2
+    i = int(np.argmax(np.hypot(centres[:, 0], centres[:, 1])))
+    everyone = cut_windows(read_tracks(index), spec)  # RenderConfig counts a pedestrian's windows over every split
+    same = [j for j in range(len(everyone)) if everyone.clip[j] == w.clip[i] and everyone.ped_id[j] == w.ped_id[i]]
+    k = next(n for n, j in enumerate(same) if everyone.first_frame[j] == w.first_frame[i])
+    return w.clip[i], w.ped_id[i], k
 
 
 def _scene_canvas(frame: np.ndarray | None, width: int, height: int) -> tuple[np.ndarray, tuple[float, float]]:
@@ -317,7 +338,11 @@ def run_render(config: RenderConfig) -> RenderResult:
         for t in range(m + n):
             canvas, scale = frame_at(t)
             scene = draw_window(canvas, scale=scale, box=boxes[t], **kw)
-            images.append(compose_figure(scene, current_step=t - m if t >= m else None, **figure))
+            # the title follows the frame shown: observed up to the current frame, then predicted
+            now = (f"frame {first + t}, observed ({t + 1} of {m})" if t < m else
+                   f"frame {first + t}, predicted step {t - m + 1} of {n} ({(t - m + 1) / fps:.2f} s ahead)")
+            images.append(compose_figure(scene, current_step=t - m if t >= m else None,
+                                         **{**figure, "title": f"{name}: clip {w.clip[0]}, pedestrian {w.ped_id[0]}, {now}"}))
         write_mp4(config.video, images, fps=fps)
     return RenderResult(png=Path(config.out), video=config.video, clip=w.clip[0], ped_id=w.ped_id[0],
                         first_frame=first, on_frames=on_frames, method=name)

@@ -66,7 +66,7 @@ def _config(preset: str, protocol: str, **fields) -> TrainConfig:
     """TrainConfig of ``preset`` on ``protocol``, built from the preset table directly (not through click)."""
     values = {"shards": fields.pop("shards"), "out": "run", "protocol": protocol, **preset_values(preset, protocol),
               **fields}
-    return cli._configs_from_options(values)
+    return cli.config_from_fields(values)
 
 
 @pytest.mark.parametrize("protocol", TRAIN_PROTOCOLS)

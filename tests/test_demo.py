@@ -20,7 +20,9 @@ def test_demo_end_to_end(tmp_path):
     assert res.exit_code == 0, res.output
     assert "Farneback" in res.output or "RAFT" in res.output  # which flow method, said plainly
     assert res.output.startswith("disk: the demo writes about ")  # said before anything is written
-    assert "(best baseline)" in res.output  # the model's ADE beside the best baseline's on the same windows
+    # the model beside the best baseline on the same windows, each with what it read
+    assert "crossing F1 (1.5s, per window" in res.output and "[reads observable + crop + flow_stats]" in res.output
+    assert "best baseline constant_velocity" in res.output or "best baseline linear_regression" in res.output
     for name in ("evaluation.json", "evaluation.md", "figure.png", "figure.mp4", "curves.png", "run/best.pt"):
         assert (out / name).is_file(), name
         assert str(out / name.split("/")[0]) in res.output
@@ -30,6 +32,8 @@ def test_demo_end_to_end(tmp_path):
     assert ev["data"]["audit"]["clips"]["test"] >= 1 and ev["checkpoint"]["sha256"]
     report = (out / "evaluation.md").read_text()
     assert report.startswith("# Evaluation (synthetic sample)") and "published:" not in report
+    assert "| ptinet[best] | observable + crop + flow_stats |" in report  # the inputs column names every input
+    assert "(the test window that moves most)" in res.output
     assert ev["data"]["source"] and "synthetic" in ev["data"]["source"][0]
     figure = cv2.imread(str(out / "figure.png"))
     assert figure.shape[1] == FIGURE_WIDTH and figure.shape[0] > FIGURE_WIDTH * 240 / 420  # upscaled, titled
@@ -42,3 +46,15 @@ def test_demo_end_to_end(tmp_path):
 def test_demo_config_refuses_too_few_clips(tmp_path):
     with pytest.raises(ValueError, match="one each for train, val and test"):
         DemoConfig(out=tmp_path, clips=2)
+
+
+@pytest.mark.slow  # about 4 min on an idle 2-core CPU (6 clips of 150 frames, 10 epochs)
+def test_the_default_demo_model_beats_its_best_baseline_on_crossing(tmp_path):
+    """Only the camera shows the raised sign: the lean model with the crop must beat every baseline, and
+    "always crossing", on the sample's crossing (the demo's first impression, issue 30)."""
+    from model.demo import run_demo
+
+    torch.set_num_threads(1)
+    result = run_demo(DemoConfig(out=tmp_path / "demo", threads=1, progress=False), say=lambda line: None)
+    c = result.crossing
+    assert c["model"] > max(c["baseline"], c["always"]) + 0.1, c
