@@ -891,7 +891,8 @@ def export_cmd(checkpoint, fmt, out, horizon_frames, threads):
 
 @main.group("render", context_settings={"help_option_names": ["-h", "--help"]})
 def render_grp():
-    """Figures: one window's prediction (PNG / MP4) and the training curves (PNG)."""
+    """Figures: one window's prediction (PNG / MP4), the training curves and the reliability diagram of
+    crossing probabilities (PNG)."""
 
 
 @render_grp.command("window")
@@ -951,6 +952,23 @@ def render_curves_cmd(log, out):
     except ValueError as e:
         fail(str(e))
     click.echo(f"{', '.join(keys)} -> {out}")
+
+
+@render_grp.command("calibration")
+@click.argument("report", type=click.Path(dir_okay=False, exists=True))
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="The PNG to write.")
+@click.option("--method", default=None, help="The method drawn [default: the report's checkpoint].")
+def render_calibration_cmd(report, out, method):
+    """The reliability diagram of crossing probabilities from REPORT, a `ptinet evaluate --json` file:
+    per window set, observed crossing frequency against predicted probability in 15 equal-width bins,
+    with the windows per bin, ECE, Brier and F1 at 0.5."""
+    from model.render import plot_calibration
+
+    try:
+        sets = plot_calibration(Path(report), Path(out), method=method)
+    except ValueError as e:
+        fail(str(e))
+    click.echo(f"{', '.join(sets)} -> {out}")
 
 
 # --- ptinet: demo ------------------------------------------------------------------------------

@@ -274,12 +274,14 @@ def window_scores(prob: np.ndarray) -> np.ndarray:
 
 
 def intention_metrics(future_crossing: np.ndarray, prob: np.ndarray, *, threshold: float = 0.5) -> dict[str, dict]:
-    """``per_step`` (every known future step of every window) and ``per_window`` metrics."""
+    """``per_step`` (every known future step of every window) and ``per_window`` metrics; ``per_window``
+    also holds its ``reliability`` diagram's bins (:func:`reliability`, 15 bins, as lists)."""
     fc = np.asarray(future_crossing)
     prob = np.asarray(prob, dtype=np.float64)
     if prob.shape != fc.shape:
         raise ValueError(f"crossing probabilities must have shape {fc.shape}, got {prob.shape}")
-    return {
-        "per_step": binary_metrics(fc, prob, threshold=threshold),
-        "per_window": binary_metrics(window_targets(fc), window_scores(prob), threshold=threshold),
-    }
+    targets, scores = window_targets(fc), window_scores(prob)
+    known = targets != -1
+    per_window = binary_metrics(targets, scores, threshold=threshold)
+    per_window["reliability"] = {k: v.tolist() for k, v in reliability(targets[known], scores[known]).items()}
+    return {"per_step": binary_metrics(fc, prob, threshold=threshold), "per_window": per_window}

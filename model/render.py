@@ -424,3 +424,61 @@ def plot_training_curves(log: Path, out: Path) -> list[str]:
     finally:
         plt.close(fig)
     return [k for _, ks in panels for k in ks]
+
+
+def plot_calibration(report: Path, out: Path, *, method: str | None = None) -> list[str]:
+    """The reliability diagram of ``method`` (default: the report's checkpoint) from a ``ptinet evaluate``
+    JSON ``report`` to the PNG ``out``: per window set, the observed crossing frequency against the mean
+    predicted probability in each of the 15 equal-width bins (the diagonal is calibrated), with the bins'
+    window counts below and ECE, Brier and F1 at 0.5 in the title. Returns the window sets drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    report = Path(report)
+    try:
+        data = json.loads(report.read_text(encoding="utf-8"))
+        results = data["results"]
+    except FileNotFoundError:
+        raise ValueError(f"{report}: no such evaluation report") from None
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ValueError(f"{report}: not a `ptinet evaluate --json` report ({type(e).__name__}: {e})") from None
+    if method is None:
+        method = next((r["method"] for r in results if r["source"] == "checkpoint"), None)
+        if method is None:
+            raise ValueError(f"{report}: no checkpoint was scored; name a baseline with --method")
+    rows = [r for r in results if r["method"] == method and r["decoding"] == "deterministic" and r["intention"]]
+    if not rows:
+        scored = sorted({r["method"] for r in results if r["intention"]})
+        raise ValueError(f"{report}: no crossing scores of {method!r} (scored: {', '.join(scored) or 'none'})")
+    if any("reliability" not in r["intention"]["per_window"] for r in rows):
+        raise ValueError(f"{report}: written before reports held reliability bins; evaluate again")
+    fig, axes = plt.subplots(2, len(rows), figsize=(4 * len(rows), 5.6), squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 1]}, sharex=True)
+    for (top, bottom), r in zip(axes.T, rows):
+        w = r["intention"]["per_window"]
+        rel = w["reliability"]
+        edges = np.asarray(rel["edges"])
+        centres, width = (edges[:-1] + edges[1:]) / 2, edges[1] - edges[0]
+        observed = np.array([np.nan if v is None else v for v in rel["observed"]], float)
+        predicted = np.array([np.nan if v is None else v for v in rel["predicted"]], float)
+        top.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="calibrated")
+        top.bar(centres, np.nan_to_num(observed), width=width * 0.9, color="#4c72b0", alpha=0.35, label="observed")
+        top.plot(predicted, observed, marker="o", ms=4, color="#c44e52", label="observed at mean predicted")
+        top.set(xlim=(0, 1), ylim=(0, 1), ylabel="observed crossing frequency",
+                title=f"{r['window_set']}: ECE {w['ece']:.3f}, Brier {w['brier']:.3f}, F1@0.5 {w['f1_at_0.5']:.2f}")
+        top.title.set_fontsize(9)
+        top.legend(fontsize=7, loc="upper left")
+        bottom.bar(centres, rel["count"], width=width * 0.9, color="0.4")
+        bottom.set(xlabel="predicted crossing probability (window)", ylabel="windows")
+    fig.suptitle(f"{method} ({rows[0].get('inputs', '-')}), {data['protocol']['name']} protocol, "
+                 f"{data['data']['split']} split", fontsize=10)
+    fig.tight_layout()
+    try:
+        with _image_temporary(out) as tmp:
+            fig.savefig(tmp, dpi=100)
+    finally:
+        plt.close(fig)
+    return [r["window_set"] for r in rows]
+

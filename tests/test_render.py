@@ -153,7 +153,36 @@ def test_the_command_line(tmp_path):
     res = CliRunner().invoke(main, ["render", "window", str(shards), "--out", str(tmp_path / "f.png"),
                                     "--baseline", "linear_regression", "--horizon", "0.5"])
     assert res.exit_code == 0, res.output
-    assert "linear_regression: video_0001 pedestrian 1b from frame 0, on the plain canvas" in res.output
+    assert "linear regression: video_0001 pedestrian 1b from frame 0, on the plain canvas" in res.output
     assert cv2.imread(str(tmp_path / "f.png")).shape[1] == FIGURE_WIDTH
     missing = CliRunner().invoke(main, ["render", "curves", str(tmp_path / "f.png"), "--out", str(tmp_path / "c.png")])
     assert missing.exit_code == 2 and "not JSON lines" in missing.output
+
+
+def test_the_reliability_diagram_from_an_evaluation_report(tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+    from model import metrics as M
+    from model.render import plot_calibration
+
+    rng = np.random.default_rng(0)
+    prob = rng.random((200, 5))
+    fc = (rng.random((200, 5)) < prob).astype(np.int8)
+    rows = [{"method": "ptinet[best]", "source": "checkpoint", "decoding": "deterministic", "window_set": s,
+             "inputs": "observable", "intention": M.intention_metrics(fc, prob)} for s in ("0.5s", "1.5s")]
+    rows.append({"method": "constant_velocity", "source": "baseline", "decoding": "deterministic", "window_set": "1.5s",
+                 "intention": None})
+    report = tmp_path / "e.json"
+    report.write_text(json.dumps({"results": rows, "protocol": {"name": "ptinet"}, "data": {"split": "test"}}))
+    rel = rows[0]["intention"]["per_window"]["reliability"]
+    assert sum(rel["count"]) == 200 and len(rel["edges"]) == 16
+    assert plot_calibration(report, tmp_path / "c.png") == ["0.5s", "1.5s"]
+    assert (tmp_path / "c.png").stat().st_size > 10_000
+    with pytest.raises(ValueError, match="no crossing scores of 'constant_velocity'"):
+        plot_calibration(report, tmp_path / "d.png", method="constant_velocity")
+    res = CliRunner().invoke(main, ["render", "calibration", str(report), "--out", str(tmp_path / "e.png")])
+    assert res.exit_code == 0 and "0.5s, 1.5s ->" in res.output
+    (tmp_path / "bad.json").write_text("{")
+    bad = CliRunner().invoke(main, ["render", "calibration", str(tmp_path / "bad.json"), "--out", str(tmp_path / "f.png")])
+    assert bad.exit_code == 2 and "not a `ptinet evaluate --json` report" in bad.output
