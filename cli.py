@@ -544,6 +544,9 @@ def _choice(values) -> click.Choice:
 @field_option("decoder_feature", type=_choice(DECODER_FEATURES),
               help="The encoders' features set the decoders' initial state (the paper's), or also join "
                    "their input at every step.")
+@field_option("crossing_reads_trajectory",
+              help="The intention decoder also reads the box and velocity the trajectory decoder has just "
+                   "predicted, at each step (the joint model: where the box goes says whether it crosses).")
 @field_option("seed", help="Same seed, same parameters.")
 @field_option("device", help="auto (CUDA when present), cpu, cuda or cuda:N.")
 @field_option("threads", type=click.IntRange(min=0), help=THREADS_HELP)

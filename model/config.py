@@ -46,6 +46,8 @@ class ModelConfig:
     Build them from a manifest with :meth:`for_manifest`. ``use_appearance``
     (JAAD's per-frame pose and clothing flags: facing left/right/front/back,
     bags, phone...) is off by default: the paper does not read the group.
+    ``crossing_reads_trajectory`` feeds the intention decoder, besides its last
+    probability, the trajectory decoder's new ``[box, velocity]`` at each step.
     """
 
     behaviour_columns: tuple[int, ...] = ()
@@ -85,6 +87,9 @@ class ModelConfig:
     dropout: float = 0.0
     box_input: str = "image"
     decoder_feature: str = "start"
+    # The joint claim made explicit: the intention decoder also reads, at each step, the box and velocity the
+    # trajectory decoder has just predicted (where the pedestrian is going says whether they cross)
+    crossing_reads_trajectory: bool = False
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:

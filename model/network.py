@@ -187,7 +187,8 @@ class PTINet(nn.Module):
         self.dropout = nn.Dropout(cfg.dropout)  # on F, before both decoders: a regulariser beyond the paper
         decoder = dict(feature_dim=feature, hidden=cfg.decoder_hidden, every_step=cfg.decoder_feature == "every_step")
         self.trajectory_decoder = StepDecoder(in_dim=8, out_dim=4, **decoder)
-        self.intention_decoder = StepDecoder(in_dim=1, out_dim=1, **decoder)
+        self.intention_decoder = StepDecoder(in_dim=1 + (8 if cfg.crossing_reads_trajectory else 0), out_dim=1,
+                                             **decoder)
         if cfg.trajectory_output == "residual_cv":  # starts as the constant-velocity extrapolation exactly
             nn.init.zeros_(self.trajectory_decoder.head.weight)
             nn.init.zeros_(self.trajectory_decoder.head.bias)
@@ -283,7 +284,8 @@ class PTINet(nn.Module):
 
         The trajectory decoder's output plus ``base`` is the velocity that moves its next input box
         (its input is ``[box + vel * vel_std, vel]``); the intention decoder is fed the sigmoid of its
-        last logit and starts from "not crossing", never from the observed crossing label: a vehicle is
+        last logit (and, with ``crossing_reads_trajectory``, the trajectory decoder's new ``[box, vel]``)
+        and starts from "not crossing", never from the observed crossing label: a vehicle is
         not told whether someone is crossing. (Earlier versions fed the last observed label: always 0 on
         the ptinet protocol's windows, which drop observations containing crossing, but not on the pie
         protocol's.) This is what :meth:`StepDecoder.forward` computes with those step functions, in
@@ -297,13 +299,14 @@ class PTINet(nn.Module):
         head_i, bias_i = intent.head.weight.t(), intent.head.bias
         x, box = last, last[:, :4]
         p = feature.new_zeros(feature.shape[0], 1)
+        joint = self.config.crossing_reads_trajectory  # the step's new [box, vel] joins the intention input
         vels, logits = [], []
         for _ in range(horizon):
             ht, ct = traj.lean_step(x, ht, ct, wt, bt)
             vel = torch.addmm(bias_t, ht, head_t)
             box = torch.addcmul(box, vel, self.vel_std)
             x = torch.cat([box, vel], dim=1)
-            hi, ci = intent.lean_step(p, hi, ci, wi, bi)
+            hi, ci = intent.lean_step(torch.cat([p, x], dim=1) if joint else p, hi, ci, wi, bi)
             logit = torch.addmm(bias_i, hi, head_i)
             p = torch.sigmoid(logit)
             vels.append(vel)

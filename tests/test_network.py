@@ -392,10 +392,12 @@ def test_no_group_of_any_dataset_holds_a_label(dataset):
 
 @pytest.mark.parametrize("dataset", ["jaad", "pie", "titan"])
 @pytest.mark.parametrize("inputs", ["observable", "annotated"])
-def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs):
+@pytest.mark.parametrize("joint", [False, True], ids=["", "crossing_reads_trajectory"])
+def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs, joint):
     from model.config import ANNOTATED_GROUPS
 
-    cfg = ModelConfig.for_manifest(data_manifest.load(dataset), **SMALL, use_appearance=True)
+    cfg = ModelConfig.for_manifest(data_manifest.load(dataset), **SMALL, use_appearance=True,
+                                   crossing_reads_trajectory=joint)
     if inputs == "observable":
         cfg = replace(cfg, **{f"use_{g}": False for g in ANNOTATED_GROUPS})
     assert cfg.input_set == inputs
@@ -464,3 +466,19 @@ def test_lean_decoders_equal_the_reference_step_loop(switches):
     assert (out["boxes"] - batch["obs_boxes"][:, -1:]).abs().max() > 1  # the decoder moved the boxes
     torch.testing.assert_close(out["cross_logit"], ref["cross_logit"], atol=1e-5, rtol=1e-5)
     assert ref["cross_logit"].std() > 1e-3  # and the intention decoder's steps differ
+
+
+def test_the_crossing_decoder_can_read_the_decoded_trajectory():
+    """With crossing_reads_trajectory the crossing logits move with the predicted trajectory (here: the same
+    features, another trajectory head), and without it they do not."""
+    for joint in (False, True):
+        cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, crossing_reads_trajectory=joint)
+        torch.manual_seed(0)
+        net = PTINet(config=cfg).eval()
+        assert net.intention_decoder.cell.input_size == 1 + 8 * joint
+        batch = fake_batch(cfg)
+        before = net(batch, horizon=6, sample=False)["cross_logit"]
+        with torch.no_grad():
+            net.trajectory_decoder.head.bias.add_(0.5)
+        after = net(batch, horizon=6, sample=False)["cross_logit"]
+        assert torch.equal(before, after) != joint
