@@ -19,6 +19,20 @@ def test_each_try_gives_its_checkpoint_row_with_windows_and_index_hash(tmp_path)
     (tmp_path / "pcpa-beh_observable.json").write_text(json.dumps(report("pcpa", "JAAD_beh", [
         {"source": "checkpoint", "window_set": "JAAD_beh", "n_windows": 5, "inputs": "observable", "threshold": 0.5,
          "intention": {"per_window": metrics}}])))
-    pie, pcpa = tries.rows(tmp_path)
+    pie, pcpa, ptinet = tries.rows(tmp_path)
     assert pie == ["| pie_observable | observable | 7 | abc123 | 81 | 331 | 1101 | 1001 | 4101 |"]
     assert pcpa == ["| pcpa-beh_observable | JAAD_beh | observable | 5 | abc123 | 0.610 | 0.700 | 0.800 | 0.900 | 0.500 |"]
+
+
+def test_a_ptinet_try_sets_ade_beside_constant_velocity_and_crossing_beside_the_regressions(tmp_path):
+    def row(method, source, ws, ade=None, auc=None, inputs="observable"):
+        return {"method": method, "source": source, "window_set": ws, "n_windows": 9, "inputs": inputs,
+                "trajectory": {"ADE": ade} if ade else None,
+                "intention": {"per_window": {"roc_auc": auc, "f1": 0.5, "positive_rate": 0.25}} if auc else None}
+
+    results = [row("constant_velocity", "baseline", "1.0s", ade=20.0), row("constant_velocity", "baseline", "1.5s", ade=40.0),
+               row("ptinet[best]", "checkpoint", "1.0s", ade=17.0, auc=0.6), row("ptinet[best]", "checkpoint", "1.5s", ade=30.0, auc=0.7),
+               row("logistic_regression_observable", "baseline", "1.5s", auc=0.62)]
+    (tmp_path / "ptinet_observable.json").write_text(json.dumps(report("ptinet", "1.5s", results)))
+    _, _, ptinet = tries.rows(tmp_path)
+    assert ptinet == ["| ptinet_observable | observable | 9 | 17.00 (0.850) | 30.00 (0.750) | 0.700 | 0.500 | 0.250 | 0.620 | - |"]

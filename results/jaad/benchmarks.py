@@ -25,6 +25,7 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "pcpa-beh-e10t0": "PCPA samples of JAAD_beh, 10 epochs, no trajectory loss (tries.md)",
               "pcpa-all-e10": "PCPA samples of JAAD_all, 10 epochs (tries.md)",
               "pcpa-all-e20": "PCPA samples of JAAD_all, 20 epochs (tries.md)",
+              "pcpa-all-obs15": "PCPA samples of JAAD_all observing 15 frames, 20 epochs",
               "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)",
               "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)"}
 
@@ -46,6 +47,25 @@ def spread(values: list[float], digits: int) -> str:
     if len(values) == 1:
         return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} [{min(values):.{digits}f}, {max(values):.{digits}f}]"
+
+
+def spread_of(rows: list[dict], key: str, digits: int) -> str:
+    """:func:`spread` of the per-window intention metric ``key`` over ``rows``; "-" where a report predates it."""
+    values = [r["intention"]["per_window"].get(key) for r in rows if r["intention"]]
+    if not values or any(v is None for v in values):
+        return "-"
+    return spread(values, digits)
+
+
+def first_scored(reports: list[dict], name: str) -> dict:
+    """``name``'s rows by window set from the first report that scored it (a baseline added later is in the
+    reports made since), or {}."""
+    scored = ({r["window_set"]: r for r in e["results"] if r["method"] == name} for e in reports)
+    return next(filter(None, scored), {})
+
+
+# the calibration columns (model/calibration.py): F1 at p >= 0.5 beside F1 at the val threshold, and ECE
+CALIBRATION = (("f1_at_0.5", "F1@0.5"), ("ece", "ECE"))
 
 
 def table(head: list[str], rows: list[list[str]]) -> list[str]:
@@ -84,51 +104,59 @@ def pie_section(by_inputs: dict) -> list[str]:
 
 def ptinet_section(by_inputs: dict) -> list[str]:
     sets, rows, first = ("0.5s", "1.0s", "1.5s"), [], None
+    crossing = (("roc_auc", "AUC"), ("f1", "F1"), *CALIBRATION)
     for (inputs, trained_on), evaluations in sorted(by_inputs.items(), reverse=True):
         first = first or next(iter(evaluations.values()))
         found = {s: model_rows(evaluations, s) for s in sets}
         rows.append([f"ours, trained on {trained_on} ({len(evaluations)} run{'s' * (len(evaluations) > 1)})", inputs,
                      *(spread([r["trajectory"][m] for r in found[s]], 2) for m in ("ADE", "FDE") for s in sets),
-                     spread([r["intention"]["per_window"]["roc_auc"] for r in found["1.5s"]], 2)])
-    for name in ("constant_velocity", "logistic_regression"):
-        found = {r["window_set"]: r for r in first["results"] if r["method"] == name}
-        rows.append([name, found["1.5s"]["inputs"], *(
+                     *(spread_of(found["1.5s"], k, 2) for k, _ in crossing)])
+    reports = [e for _, evaluations in sorted(by_inputs.items(), reverse=True) for _, e in sorted(evaluations.items())]
+    for name in ("constant_velocity", "majority_class", "logistic_regression_observable", "logistic_regression"):
+        found = first_scored(reports, name)
+        if not found:
+            continue
+        rows.append([name + (" (always crossing)" if name == "majority_class" else ""), found["1.5s"]["inputs"], *(
             f"{found[s]['trajectory'][m]:.2f}" if found[s]["trajectory"] else "-" for m in ("ADE", "FDE") for s in sets),
-            f"{found['1.5s']['intention']['per_window']['roc_auc']:.2f}" if found["1.5s"]["intention"] else "-"])
-    head = ["method", "inputs", *(f"{m} {s}" for m in ("ADE", "FDE") for s in sets), "AUC window 1.5s"]
+            *(spread_of([found["1.5s"]], k, 2) for k, _ in crossing)])
+    head = ["method", "inputs", *(f"{m} {s}" for m in ("ADE", "FDE") for s in sets),
+            *(f"{label} window 1.5s" for _, label in crossing)]
     return ["## ptinet protocol: JAAD test (default split), behavioural pedestrians, px", "",
             f"Windows: {windows_line(first)}. The project's own protocol (docs/PROTOCOLS.md); the paper's PTINet "
-            "figures are on ptinet70 (README). Ours: mean over the seeds [min, max].", "",
+            "figures are on ptinet70 (README). Ours: mean over the seeds [min, max]. Crossing per window at 1.5 s: "
+            "F1 at each method's threshold of best F1 on val, F1@0.5 at probability >= 0.5, ECE over 15 bins "
+            "(checkpoints calibrated on val, `ptinet calibrate`; '-': scored before calibration existed).", "",
             *table(head, rows), ""]
 
 
 def pcpa_section(by_inputs: dict) -> list[str]:
     rows, first = [], None
+    metrics = (("roc_auc", "AUC"), ("f1", "F1"))
     for (inputs, trained_on), evaluations in sorted(by_inputs.items(), reverse=True):
         first = first or next(iter(evaluations.values()))
-        cells = []
-        for s in PCPA_SETS:
-            found = model_rows(evaluations, s)
-            cells += [spread([r["intention"]["per_window"][m] for r in found], 2) for m in ("roc_auc", "f1")]
+        cells = [spread_of(model_rows(evaluations, s), k, 2) for s in PCPA_SETS for k, _ in metrics]
+        cells += [spread_of(model_rows(evaluations, "JAAD_all"), k, 2) for k, _ in CALIBRATION]
         n = len(evaluations)
         rows.append([f"ours, trained on {trained_on} ({n} run{'s' * (n > 1)})", inputs, *cells])
     reports = [e for _, evaluations in sorted(by_inputs.items(), reverse=True) for _, e in sorted(evaluations.items())]
     for name in ("majority_class", "logistic_regression_observable", "logistic_regression"):
-        # from the first report that scored it (a baseline added later is in the reports made since)
-        scored = ({r["window_set"]: r for r in e["results"] if r["method"] == name and r["intention"]} for e in reports)
-        found = next(filter(None, scored), {})
+        found = {s: r for s, r in first_scored(reports, name).items() if r["intention"]}
         if found:
-            rows.append([name, found[PCPA_SETS[0]]["inputs"], *(f"{found[s]['intention']['per_window'][m]:.2f}"
-                                                                for s in PCPA_SETS for m in ("roc_auc", "f1"))])
+            rows.append([name, found[PCPA_SETS[0]]["inputs"],
+                         *(spread_of([found[s]], k, 2) for s in PCPA_SETS for k, _ in metrics),
+                         *(spread_of([found["JAAD_all"]], k, 2) for k, _ in CALIBRATION)])
     for method, pub in PUBLISHED["jaad"].items():
         if pub["protocol"] == "pcpa":
             rows.append([f"published: {method}", pub["inputs"], *(
                 f"{pub['metrics'][k]:.2f}" if k in pub["metrics"] else "-"
-                for s in PCPA_SETS for k in (f"AUC {s}", f"F1 {s}"))])
-    head = ["method", "inputs", *(f"{m} {s}" for s in PCPA_SETS for m in ("AUC", "F1"))]
+                for s in PCPA_SETS for k in (f"AUC {s}", f"F1 {s}")), "-", "-"])
+    head = ["method", "inputs", *(f"{m} {s}" for s in PCPA_SETS for _, m in metrics),
+            *(f"{label} JAAD_all" for _, label in CALIBRATION)]
     return ["## PCPA crossing benchmark: JAAD test (default split)", "",
             f"Samples: {windows_line(first)}. A sample's score is the highest crossing probability over the next "
-            "60 frames; F1 at each method's threshold of best F1 on val. Ours: mean over the seeds [min, max].", "",
+            "60 frames; F1 at each method's threshold of best F1 on val, F1@0.5 at probability >= 0.5, ECE over 15 "
+            "bins (checkpoints calibrated on val, `ptinet calibrate`; '-': scored before calibration existed). "
+            "Ours: mean over the seeds [min, max].", "",
             *table(head, rows), ""]
 
 

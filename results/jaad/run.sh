@@ -11,6 +11,8 @@
 #   bash results/jaad/run.sh benchmarks      # the ptinet, pie and pcpa benchmarks, both input sets, SEEDS="0 1" (benchmarks.md)
 #   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
 #   bash results/jaad/run.sh tries           # what was tried on val for the unmet benchmark goals (tries.md; ~1 h of one core)
+#   bash results/jaad/run.sh tries_ptinet    # what was tried on val for the joint model's goals (tries_ptinet.md)
+#   bash results/jaad/run.sh calibrate       # the committed crossing models calibrated on val, scored again on test
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -241,6 +243,50 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
 }
 
+# Issue 28: the committed crossing models calibrated on val (`ptinet calibrate`: Platt scaling of the crossing
+# logit, fitted on each run's own val windows and stored in the checkpoint), then scored again on test with the
+# same commands as `main`, `seeds` and `benchmarks`, so that every report holds ECE, Brier and F1 at 0.5 beside
+# F1 at the val threshold, and the ptinet-protocol reports the observable logistic regression too (issue 27).
+CALIBRATED=(best_default best_default_s1 best_default_s2 benchmarks/best_ptinet_observable_s0
+            benchmarks/best_ptinet_observable_s1 benchmarks/best_pcpa-all-e20_observable_s0
+            benchmarks/best_pcpa-all-e20_observable_s1 benchmarks/best_pcpa-all-obs15_observable_s0
+            benchmarks/best_pcpa-all-obs15_observable_s1)
+
+tries_ptinet() {
+    mkdir -p "$RUNS" "$WORK/tries_ptinet"
+    train_tries "${TRIES_PTINET[@]}"
+    local row name
+    for row in "${TRIES_PTINET[@]}"; do
+        name=${row%%|*}
+        [ -f "$WORK/tries_ptinet/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default ptinet val "$WORK/tries_ptinet/$name.json"
+    done
+    python "$RES/tries.py" "$WORK/tries_ptinet" --out "$RES/tries_ptinet.md"
+}
+
+calibrated() {
+    local model seed suffix
+    for model in "${CALIBRATED[@]}"; do
+        [ -f "$RES/$model.pt" ] || { echo "no $RES/$model.pt: run \`run.sh benchmarks\` (or main/seeds) first" >&2; return 1; }
+        ptinet calibrate "$RES/$model.pt" "$SHARDS" --no-progress
+    done
+    for seed in 0 1 2; do
+        suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+        evaluate "$RES/best_default$suffix.pt" default ptinet test "$RES/eval_default${suffix}_ptinet.json" \
+            "$([ "$seed" = 0 ] && echo "$RES/eval_default_ptinet.md")"
+        cp "$RES/eval_default${suffix}_ptinet.json" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s$seed.json"
+    done
+    for seed in 0 1; do
+        evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
+            "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
+        for model in pcpa-all-e20 pcpa-all-obs15; do
+            evaluate "$RES/benchmarks/best_${model}_observable_s$seed.pt" default pcpa test \
+                "$RES/benchmarks/eval_pcpa_observable_${model}-s$seed.json"
+        done
+    done
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
+    python "$RES/summary.py" "$RES" > /dev/null
+}
+
 # name|switches: the ablations, all on the default split and scored on its val set (ROWS in ablation.py
 # says what each is compared with). The path from the paper's set-up to the reference (then `default`,
 # the chosen run of main_runs, is the reference at stride 2), then one change each from the reference
@@ -350,8 +396,12 @@ TRIES=(
     "pcpa-all_observable_epochs10_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED[*]} --seed 1"
     "pcpa-all_observable_epochs20|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]}"
     "pcpa-all_observable_epochs20_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --seed 1"
-    # issue 27: the ptinet protocol's observable model (MAIN) with the pie row's 20 epochs and F at every step
+)
+# Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
+# The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
+TRIES_PTINET=(
     "ptinet_observable|${MAIN[*]} --scheme default --inputs observable"
+    "ptinet_observable_seed1|${MAIN[*]} --scheme default --inputs observable --seed 1"
     "ptinet_observable_epochs20_every_step|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]}"
     "ptinet_observable_epochs20_every_step_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --seed 1"
 )
@@ -394,6 +444,8 @@ case "$WHAT" in
     ablations) ablations ;;
     unknown) unknown ;;
     tries) tries ;;
+    calibrate) calibrated ;;
+    tries_ptinet) tries_ptinet ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate]" >&2; exit 2 ;;
 esac

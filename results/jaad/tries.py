@@ -1,10 +1,13 @@
-"""tries.md: what was tried on val for the benchmark goals that are not met (run.sh `tries`, issue 15).
+"""tries.md: what was tried on val for the benchmark goals that are not met (run.sh `tries`, issue 15;
+`tries_ptinet`, issue 27).
 
     python results/jaad/tries.py WORK/tries --out results/jaad/tries.md
+    python results/jaad/tries.py WORK/tries_ptinet --out results/jaad/tries_ptinet.md
 
 Each JSON is one `ptinet evaluate --split val` report of one try (its file name is the try's name in
-run.sh's TRIES). pie tries give the pie protocol's MSE figures, pcpa tries the PCPA metrics of both
-subsets, for the checkpoint's row. Rows go by name, so each benchmark row's own set-up comes first and
+run.sh's TRIES or TRIES_PTINET). pie tries give the pie protocol's MSE figures, pcpa tries the PCPA
+metrics of both subsets, ptinet tries ADE against constant velocity and crossing against the regressions,
+for the checkpoint's row. Rows go by name, so each benchmark row's own set-up comes first and
 the tries whose names extend it follow.
 """
 from __future__ import annotations
@@ -20,12 +23,36 @@ PIE = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA = ("roc_auc", "f1", "precision", "recall")
 
 
-def rows(folder: Path) -> tuple[list[str], list[str]]:
-    pie, pcpa = [], []
+def ptinet_row(name: str, report: dict) -> str | None:
+    """A ptinet-protocol try: ADE at 1.0 and 1.5 s as a multiple of constant velocity's on the same windows,
+    and the per-window crossing AUC and F1 at 1.5 s beside the observable and annotated regressions' AUC."""
+    by = {(r["method"], r["window_set"]): r for r in report["results"]}
+    ours = next((r for r in report["results"] if r["source"] == "checkpoint" and r["window_set"] == "1.5s"), None)
+    if ours is None:
+        return None
+    cells = []
+    for ws in ("1.0s", "1.5s"):
+        model = next(r for r in report["results"] if r["source"] == "checkpoint" and r["window_set"] == ws)
+        cv = by[("constant_velocity", ws)]["trajectory"]["ADE"]
+        cells.append(f"{model['trajectory']['ADE']:.2f} ({model['trajectory']['ADE'] / cv:.3f})")
+    w = ours["intention"]["per_window"]
+    lr = [by.get((m, "1.5s")) for m in ("logistic_regression_observable", "logistic_regression")]
+    cells += [f"{w['roc_auc']:.3f}", f"{w['f1']:.3f}", f"{w['positive_rate']:.3f}",
+              *(f"{r['intention']['per_window']['roc_auc']:.3f}" if r and r["intention"] else "-" for r in lr)]
+    return f"| {name} | {ours['inputs']} | {ours['n_windows']} | " + " | ".join(cells) + " |"
+
+
+def rows(folder: Path) -> tuple[list[str], list[str], list[str]]:
+    pie, pcpa, ptinet = [], [], []
     for path in sorted(folder.glob("*.json")):
         report = json.loads(path.read_text())
         index = {w["label"]: w["index_hash"]["val"] for w in report["window_sets"]}
         protocol = report["protocol"]["name"]
+        if protocol == "ptinet":
+            row = ptinet_row(path.stem, report)
+            if row:
+                ptinet.append(row)
+            continue
         for r in report["results"]:
             if r["source"] != "checkpoint":
                 continue
@@ -37,7 +64,7 @@ def rows(folder: Path) -> tuple[list[str], list[str]]:
                 m = r["intention"]["per_window"]
                 pcpa.append(f"| {path.stem} | {r['window_set']} | {r['inputs']} | {where} | "
                             + " | ".join(f"{m[k]:.3f}" for k in PCPA) + f" | {r['threshold']:.3f} |")
-    return pie, pcpa
+    return pie, pcpa, ptinet
 
 
 def main() -> None:
@@ -45,8 +72,8 @@ def main() -> None:
     ap.add_argument("folder", type=Path, help="the val reports (run.sh: WORK/tries)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
-    pie, pcpa = rows(args.folder)
-    if not pie and not pcpa:
+    pie, pcpa, ptinet = rows(args.folder)
+    if not pie and not pcpa and not ptinet:
         raise SystemExit(f"{args.folder}: no val report of a checkpoint")
     text = ["# What was tried on val for the unmet benchmark goals", "",
             "`bash results/jaad/run.sh tries`: each try is one change from its benchmark row's set-up (the first "
@@ -60,6 +87,12 @@ def main() -> None:
         text += ["## PCPA (goal on test: JAAD_all AUC >= 0.86, F1 >= 0.68; JAAD_beh AUC >= 0.65, F1 >= 0.75)", "",
                  "| try | subset | inputs | val samples | index hash | AUC | F1 | precision | recall | threshold |",
                  "|---" * 10 + "|", *pcpa, ""]
+    if ptinet:
+        text += ["## ptinet protocol (issue 27's goals on test: ADE at 1.0 and 1.5 s <= 0.85 x constant velocity; "
+                 "crossing AUC at 1.5 s >= 0.70 observable, >= 0.85 annotated, and 0.03 above the regression)", "",
+                 "| try | inputs | val windows 1.5s | ADE 1.0s (x CV) | ADE 1.5s (x CV) | AUC 1.5s | F1 1.5s | "
+                 "positive rate | AUC logistic_regression_observable | AUC logistic_regression |",
+                 "|---" * 10 + "|", *ptinet, ""]
     sys.path.insert(0, str(HERE.parents[1]))
     from pipeline.atomic import write_text_atomic
 
