@@ -843,8 +843,15 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
         predictor = Predictor.from_checkpoint(Path(checkpoint), device=device, image_size=image_size, max_gap=max_gap)
         if exported:
             from model.export import load_exported
+            from pipeline.resume import sha256_file
 
-            predictor.forward, _ = load_exported(Path(exported), device=str(predictor.device))
+            predictor.forward, about = load_exported(Path(exported), device=str(predictor.device))
+            if about.get("checkpoint_sha256") != sha256_file(Path(checkpoint)):
+                fail(f"{exported}: exported from another checkpoint than {checkpoint} (or from this one before it "
+                     "was calibrated); export it again")
+            if (about["obs_len"], about["horizon"]) != (predictor.obs_len, predictor.horizon):
+                fail(f"{exported}: observes {about['obs_len']} and predicts {about['horizon']} frames; the stream "
+                     f"runs {predictor.obs_len} and {predictor.horizon}")
     except ValueError as e:
         fail(str(e))
 
@@ -863,16 +870,21 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
 
 @main.command("export")
 @click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
-@click.option("--format", "fmt", type=click.Choice(["torchscript", "onnx"]), required=True,
-              help="torchscript (torch only; deprecated by torch 2.14 in favour of torch.export, kept while torch "
-                   "ships it) or onnx (needs pip install 'ptinet[onnx]').")
-@click.option("--out", type=click.Path(dir_okay=False), required=True, help="The file to write (.pt or .onnx).")
+@click.option("--format", "fmt", type=click.Choice(["export", "aoti", "torchscript", "onnx"]), required=True,
+              help="export: a torch.export program (.pt2); aoti: an AOTInductor package (.pt2, compiled C++ "
+                   "without Python's per-operator overhead; needs gcc, and minutes, to build); torchscript "
+                   "(deprecated by torch 2.14 in favour of torch.export, kept while torch ships it); onnx "
+                   "(needs pip install 'ptinet[onnx]').")
+@click.option("--out", type=click.Path(dir_okay=False), required=True,
+              help="The file to write: .pt2 (export, aoti), .pt (torchscript) or .onnx.")
 @click.option("--horizon-frames", type=click.IntRange(min=1), default=None,
               help="Future frames the graph predicts [default: the checkpoint's training horizon].")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
 def export_cmd(checkpoint, fmt, out, horizon_frames, threads):
-    """Write the checkpoint's network as a TorchScript or ONNX graph: tensors in (boxes, image size,
-    the context groups it reads), future boxes in pixels and crossing probabilities out.
+    """Write the checkpoint's network as a torch.export program, an AOTInductor package, a TorchScript or
+    an ONNX graph: tensors in (boxes, image size, the context groups it reads), future boxes in pixels
+    and crossing probabilities out (calibrated as the checkpoint says). `ptinet stream --exported`
+    runs any of them.
 
     The batch size is free; the observation length and horizon are fixed. A
     model reading frames or flow does not export, nor do sampled (VAE) passes:

@@ -1,4 +1,6 @@
-"""Export a checkpoint's network for use without this code: TorchScript (torch only) or ONNX.
+"""Export a checkpoint's network for use without this code: a ``torch.export`` program (``.pt2``), an
+AOTInductor package (``.pt2``, compiled C++ that runs without Python's per-operator overhead), TorchScript
+(deprecated by torch 2.14, kept while torch ships it) or ONNX.
 
 The exported graph is :class:`TensorPTINet`: positional float32 tensors in, at the horizon given at
 export time, ``(boxes (B, n, 4) float64 pixels, crossing_prob (B, n) float32)`` out. Its inputs, in
@@ -6,14 +8,15 @@ order, are ``obs_boxes`` (B, m, 4) pixels, ``image_size`` (B, 2) (width, height)
 each context group the model reads (:func:`input_names`): ``behaviour`` / ``scene`` / ``ego`` /
 ``appearance`` (B, m, C) and ``attributes`` (B, C). The batch size is free; ``m`` (the checkpoint's
 ``obs_len``) and ``n`` are fixed. A JSON description (names, shapes, horizon, obs_len, the
-checkpoint's SHA-256) travels with the file: TorchScript's ``_extra_files`` ``ptinet.json``, ONNX's
-``metadata_props``.
+checkpoint's SHA-256) travels with the file: ``ptinet.json`` in a ``.pt2`` archive's and TorchScript's
+extra files, ONNX's ``metadata_props``; an AOTInductor package keeps it in a ``.json`` file beside it.
 
 What does not export: a model reading frames or flow (the ConvLSTM frame encoder and the ResNet flow
 encoder would trace, but the 16x240x420 inputs of a window make a graph that nothing here tests, and the
 media readers live outside the network), and sampled (VAE) passes: the graph is the deterministic
 prediction (every latent at its posterior mean). ONNX needs ``pip install 'ptinet[onnx]'`` (onnx and
-onnxscript for the export, onnxruntime to run it); TorchScript needs nothing beyond torch.
+onnxscript for the export, onnxruntime to run it); AOTInductor needs a C++ compiler (gcc) at export
+time; the others need nothing beyond torch.
 """
 from __future__ import annotations
 
@@ -27,14 +30,15 @@ import torch
 import data_manifest
 from torch import nn
 
-from pipeline.atomic import atomic_path
+from pipeline.atomic import atomic_path, write_text_atomic
 from pipeline.resume import sha256_file
 
 from .checkpoint import load_checkpoint, model_from_checkpoint
 from .config import SEQUENCE_GROUPS
 from .windows import horizon_frames
 
-FORMATS = ("torchscript", "onnx")
+FORMATS = ("export", "aoti", "torchscript", "onnx")
+SUFFIXES = {"export": ".pt2", "aoti": ".pt2", "torchscript": ".pt", "onnx": ".onnx"}
 EXAMPLE_BATCH = 8  # rows of the example input the graph is traced with (the batch size stays free)
 
 
@@ -79,6 +83,9 @@ def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | N
     """Write ``checkpoint``'s network to ``out`` as ``fmt`` (:data:`FORMATS`); returns its description."""
     if fmt not in FORMATS:
         raise ValueError(f"export: format must be one of {FORMATS}, got {fmt!r}")
+    if (Path(out).suffix in (".pt2", ".onnx") or fmt != "torchscript") and Path(out).suffix != SUFFIXES[fmt]:
+        raise ValueError(f"export: a {fmt} file's name ends in {SUFFIXES[fmt]} (what load_exported reads it by), "
+                         f"got {out}")
     ckpt = load_checkpoint(Path(checkpoint))
     model, config = model_from_checkpoint(ckpt)
     torch.set_flush_denormal(True)  # as pipeline.device.model_device: the weights hold subnormals
@@ -90,9 +97,17 @@ def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | N
              "horizon": horizon, "input_set": model.config.input_set, "checkpoint_sha256": sha256_file(Path(checkpoint)),
              "dataset": ckpt.get("dataset"),
              "shapes": {n: ["B", *a.shape[1:]] for n, a in zip(net.names, args)}}
-    with torch.no_grad(), atomic_path(Path(out)) as tmp:
-        if fmt == "torchscript":
-            with _expected_torchscript_warnings():
+    with torch.no_grad(), atomic_path(Path(out), suffix=".tmp" + SUFFIXES[fmt]) as tmp:
+        if fmt in ("export", "aoti"):
+            with _expected_warnings():
+                program = torch.export.export(net, args, dynamic_shapes=(_batch_free(args),))
+            if fmt == "export":
+                torch.export.save(program, str(tmp), extra_files={"ptinet.json": json.dumps(about)})
+            else:
+                torch._inductor.aoti_compile_and_package(program, package_path=str(tmp))
+                write_text_atomic(_about_path(Path(out)), json.dumps(about))
+        elif fmt == "torchscript":
+            with _expected_warnings():
                 traced = torch.jit.trace(net, args, check_trace=False)
                 torch.jit.save(traced, str(tmp), _extra_files={"ptinet.json": json.dumps(about)})
         else:
@@ -101,14 +116,36 @@ def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | N
 
 
 @contextlib.contextmanager
-def _expected_torchscript_warnings():
-    """Silence what tracing this network always says: the tracer's notes on the shape checks (Python
-    branches on shapes, constant for the traced shapes, which the export fixes anyway) and torch's notice
-    that TorchScript is deprecated (``ptinet export --help`` says so); any other warning still shows."""
+def _expected_warnings():
+    """Silence what exporting this network always says: the tracer's notes on the shape checks (Python
+    branches on shapes, constant for the traced shapes, which the export fixes anyway), torch.export's note
+    that nn.LSTM sets its ``_flat_weights`` during the export (torch's own module, which it handles), and
+    torch's notice that TorchScript is deprecated (``ptinet export --help`` says so); any other warning
+    still shows."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+        warnings.filterwarnings("ignore", message=r".*_flat_weights.*were assigned during export", category=UserWarning)
         warnings.filterwarnings("ignore", message=r".*torch\.jit\.\w+. is deprecated", category=FutureWarning)
         yield
+
+
+def _batch_free(args: tuple) -> tuple:
+    """``dynamic_shapes`` of ``forward(*inputs)``: dimension 0 (the batch) of every input is free."""
+    batch = torch.export.Dim("batch", min=1)
+    return tuple({0: batch} for _ in args)
+
+
+def _about_path(package: Path) -> Path:
+    """Where an AOTInductor package's description lives: ``m.pt2`` -> ``m.pt2.json``."""
+    return package.with_name(package.name + ".json")
+
+
+def _is_aoti_package(path: Path) -> bool:
+    """An AOTInductor package is a ``.pt2`` zip holding compiled code (``data/aotinductor/``)."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        return any("/aotinductor/" in n for n in z.namelist())
 
 
 def _export_onnx(net: TensorPTINet, args: tuple, path: Path, about: dict) -> None:
@@ -116,10 +153,8 @@ def _export_onnx(net: TensorPTINet, args: tuple, path: Path, about: dict) -> Non
         import onnx
     except ImportError:
         raise ValueError("export --format onnx needs the onnx extra: pip install 'ptinet[onnx]'") from None
-    batch = torch.export.Dim("batch", min=1)
-    shapes = tuple({0: batch} for _ in args)
     program = torch.onnx.export(net, args, input_names=net.names, output_names=about["outputs"],
-                                dynamic_shapes=(shapes,), dynamo=True)  # forward(*inputs): one argument, a tuple
+                                dynamic_shapes=(_batch_free(args),), dynamo=True)  # forward(*inputs): a tuple
     proto = program.model_proto
     onnx.helper.set_model_props(proto, {"ptinet": json.dumps(about)})
     onnx.save(proto, str(path))
@@ -147,8 +182,24 @@ def load_exported(path: Path, *, device: str = "cpu"):
             return torch.from_numpy(boxes), torch.from_numpy(prob)
 
         return forward, about
+    if path.suffix == ".pt2":
+        if _is_aoti_package(path):
+            if not _about_path(path).is_file():
+                raise ValueError(f"{path}: an AOTInductor package without its description {_about_path(path)}")
+            about = json.loads(_about_path(path).read_text(encoding="utf-8"))
+            runner = torch._inductor.aoti_load_package(str(path))
+        else:
+            files = {"ptinet.json": ""}
+            runner = torch.export.load(str(path), extra_files=files).module()
+            about = json.loads(files["ptinet.json"])
+
+        @torch.no_grad()
+        def forward(batch: dict):
+            return tuple(runner(*(batch[n].to(device) for n in about["inputs"])))
+
+        return forward, about
     files = {"ptinet.json": ""}
-    with _expected_torchscript_warnings():
+    with _expected_warnings():
         module = torch.jit.load(str(path), map_location=device, _extra_files=files)
     about = json.loads(files["ptinet.json"])
     module.eval()

@@ -29,6 +29,8 @@ The normalisation statistics are buffers, so they travel in the state dict.
 """
 from __future__ import annotations
 
+from contextlib import nullcontext
+
 import numpy as np
 import torch
 from torch import nn
@@ -216,7 +218,9 @@ class PTINet(nn.Module):
         sampling) computes them once and passes them to :meth:`forward` as ``media``.
         """
         parts = []
-        with torch.autocast(self.vel_std.device.type, dtype=torch.bfloat16, enabled=self.config.media_bf16):
+        # autocast only where it does something: even disabled, it is a node torch.export cannot carry
+        bf16 = torch.autocast(self.vel_std.device.type, dtype=torch.bfloat16) if self.config.media_bf16 else nullcontext()
+        with bf16:
             if self.frames is not None:
                 frames = batch["frames"].permute(0, 1, 4, 2, 3).float() / 255.0
                 parts.append(self.frames(frames).float())

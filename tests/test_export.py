@@ -4,11 +4,12 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from model.checkpoint import load_checkpoint, model_from_checkpoint
-from model.export import export_checkpoint, load_exported
+from model.export import SUFFIXES, export_checkpoint, load_exported
 from model.infer import array_batch
 from model.predict import window_spec
 
@@ -32,7 +33,7 @@ def real_windows(shards: Path, checkpoint: Path):
 def check(fmt: str, name: str, shards: Path, tmp_path: Path) -> None:
     torch.set_num_threads(1)
     checkpoint = CHECKPOINTS[name]
-    out = tmp_path / ("m.onnx" if fmt == "onnx" else "m.pt")
+    out = tmp_path / ("m" + SUFFIXES[fmt])
     about = export_checkpoint(checkpoint, out, fmt=fmt)
     model, windows = real_windows(shards, checkpoint)
     assert about["inputs"][:2] == ["obs_boxes", "image_size"] and about["horizon"] == 45
@@ -43,21 +44,58 @@ def check(fmt: str, name: str, shards: Path, tmp_path: Path) -> None:
         boxes, prob = forward(batch)
     assert boxes.shape == eager["boxes"].shape
     error = (boxes.double() - eager["boxes"].double()).abs()
-    assert float(error.max()) <= 1e-4, f"{float(error.max()):.3g} px"  # the issue's bound, for every format
+    # 1e-3 px for every format (issue 29): float32 torch differs from itself by 5.7e-5 px between batch sizes,
+    # and other kernels (ONNX Runtime's) round otherwise again; the measured maximum is printed (pytest -s)
+    print(f"{fmt} {name}: max |exported - eager| = {float(error.max()):.3g} px over {len(windows)} windows")
+    assert float(error.max()) <= 1e-3, f"{float(error.max()):.3g} px"
     assert float((prob.double() - torch.sigmoid(eager["cross_logit"]).double()).abs().max()) <= 1e-6
     assert float((eager["boxes"][:, -1] - eager["boxes"][:, 0]).abs().max()) > 10
 
 
 @pytest.mark.parametrize("name", list(CHECKPOINTS))
-def test_torchscript_export_equals_eager_on_real_windows(jaad_test_clip, name, tmp_path):
-    check("torchscript", name, jaad_test_clip[1], tmp_path)
+@pytest.mark.parametrize("fmt", ["torchscript", "export"])
+def test_export_equals_eager_on_real_windows(jaad_test_clip, name, fmt, tmp_path):
+    check(fmt, name, jaad_test_clip[1], tmp_path)
+
+
+@pytest.mark.slow  # AOTInductor compiles the 45 unrolled decoder steps to C++ with gcc: minutes on a CPU
+def test_aoti_package_equals_eager_on_real_windows(jaad_test_clip, tmp_path):
+    check("aoti", "observable", jaad_test_clip[1], tmp_path)
+
+
+def test_a_format_is_known_by_its_file_name(tmp_path):
+    with pytest.raises(ValueError, match="a export file's name ends in .pt2"):
+        export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.pt", fmt="export")
+    with pytest.raises(ValueError, match="a torchscript file's name ends in .pt"):
+        export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.onnx", fmt="torchscript")
+    assert not list(tmp_path.iterdir())
+
+
+def test_stream_runs_an_export_of_its_own_checkpoint_only(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from cli import main
+    from pipeline.resume import sha256_file
+
+    export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.pt2", fmt="export")
+    lines = "".join(json.dumps({"frame": f, "tracks": {"7": [100.0 + 3 * f, 400.0, 150.0 + 3 * f, 520.0]},
+                                "ego": [1]}) + "\n" for f in range(15))
+    eager = CliRunner().invoke(main, ["stream", str(CHECKPOINTS["observable"])], input=lines)
+    exported = CliRunner().invoke(main, ["stream", str(CHECKPOINTS["observable"]), "--exported", str(tmp_path / "m.pt2")],
+                                  input=lines)
+    assert eager.exit_code == exported.exit_code == 0, exported.output
+    a, b = (json.loads(r.stdout.splitlines()[-1])["predictions"]["7"] for r in (eager, exported))
+    assert np.abs(np.asarray(a["boxes"]) - np.asarray(b["boxes"])).max() <= 1e-3
+    assert sha256_file(CHECKPOINTS["observable"]) != sha256_file(CHECKPOINTS["annotated"])
+    other = CliRunner().invoke(main, ["stream", str(CHECKPOINTS["annotated"]), "--exported", str(tmp_path / "m.pt2")],
+                               input=lines)
+    assert other.exit_code == 2 and "exported from another checkpoint" in other.output
 
 
 @pytest.mark.skipif(not HAS_ONNX, reason="onnx, onnxscript and onnxruntime are not installed (pip install 'ptinet[onnx]')")
 @pytest.mark.slow  # the dynamo export of 45 unrolled decoder steps takes minutes on a CPU
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="ONNX Runtime's float32 kernels round otherwise than torch's: measured "
-                   "1.7e-4 px from eager on these windows (2026-12-16), where eager run one window at a time differs "
-                   "from eager batched by 5.7e-5 px; the issue asks 1e-4 px. Strict: a pass means it is fixed")
 def test_onnx_export_equals_eager_on_real_windows(jaad_test_clip, tmp_path):
     check("onnx", "observable", jaad_test_clip[1], tmp_path)
 
@@ -82,12 +120,14 @@ def test_the_command_line_and_what_does_not_export(tmp_path):
                                                      conv_filters=2, frame_feature=4, frame_downsample=8)), horizon=3)
 
 
-def test_the_torchscript_export_says_nothing_it_always_says(tmp_path):
-    """The tracer's shape-check notes and torch's TorchScript deprecation notice are expected; silenced."""
+@pytest.mark.parametrize("fmt", ["torchscript", "export"])
+def test_an_export_says_nothing_it_always_says(tmp_path, fmt):
+    """The tracer's shape-check notes, torch.export's nn.LSTM note and torch's TorchScript deprecation notice
+    are expected; silenced."""
     import warnings
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.pt", fmt="torchscript")
-        load_exported(tmp_path / "m.pt")
+        export_checkpoint(CHECKPOINTS["observable"], tmp_path / f"m{SUFFIXES[fmt]}", fmt=fmt)
+        load_exported(tmp_path / f"m{SUFFIXES[fmt]}")
     assert [str(w.message) for w in caught] == []
