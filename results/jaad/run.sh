@@ -396,6 +396,9 @@ TRIES=(
     "pcpa-all_observable_epochs10_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED[*]} --seed 1"
     "pcpa-all_observable_epochs20|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]}"
     "pcpa-all_observable_epochs20_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --seed 1"
+    # issue 28: the JAAD_all model whose intention decoder also reads the decoded trajectory
+    "pcpa-all_observable_epochs20_joint|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory"
+    "pcpa-all_observable_epochs20_joint_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
@@ -404,6 +407,9 @@ TRIES_PTINET=(
     "ptinet_observable_seed1|${MAIN[*]} --scheme default --inputs observable --seed 1"
     "ptinet_observable_epochs20_every_step|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]}"
     "ptinet_observable_epochs20_every_step_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --seed 1"
+    # the joint claim: the intention decoder also reads the decoded trajectory
+    "ptinet_observable_epochs20_every_step_joint|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --crossing-reads-trajectory"
+    "ptinet_observable_epochs20_every_step_joint_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --crossing-reads-trajectory --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
