@@ -417,13 +417,20 @@ def plot_training_curves(log: Path, out: Path) -> list[str]:
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlim(epochs[0] - 0.5, epochs[-1] + 0.5)  # one epoch gets a unit-wide axis, not 0.945-1.05
         ax.legend(fontsize=8)
+    _save_figure(fig, out)
+    return [k for _, ks in panels for k in ks]
+
+
+def _save_figure(fig, out: Path) -> None:
+    """Lay out, write atomically as the PNG ``out``, and close a matplotlib figure."""
+    from matplotlib import pyplot as plt
+
     fig.tight_layout()
     try:
         with _image_temporary(out) as tmp:
             fig.savefig(tmp, dpi=100)
     finally:
         plt.close(fig)
-    return [k for _, ks in panels for k in ks]
 
 
 def plot_calibration(report: Path, out: Path, *, method: str | None = None) -> list[str]:
@@ -474,11 +481,6 @@ def plot_calibration(report: Path, out: Path, *, method: str | None = None) -> l
         bottom.set(xlabel="predicted crossing probability (window)", ylabel="windows")
     fig.suptitle(f"{method} ({rows[0].get('inputs', '-')}), {data['protocol']['name']} protocol, "
                  f"{data['data']['split']} split", fontsize=10)
-    fig.tight_layout()
-    try:
-        with _image_temporary(out) as tmp:
-            fig.savefig(tmp, dpi=100)
-    finally:
-        plt.close(fig)
+    _save_figure(fig, out)
     return [r["window_set"] for r in rows]
 
