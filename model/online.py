@@ -31,10 +31,13 @@ on), so the state holds only tracks seen in the last ``max_gap + 1`` frames; an 
 that is a new track. ``max_gap = 0`` (the default) is the shards' rule (a gap ends a segment), and
 what the equivalence with ``ptinet predict`` holds for.
 
-**Bad input** (a box that is not 4 finite numbers, x2 <= x1 or y2 <= y1, a frame number that does not
+**Bad input** (a box that is not 4 finite numbers, a string or boolean where a number belongs, x2 <= x1
+or y2 <= y1, a box further outside the image than the image's own size, a frame number that does not
 increase, a missing or wrong-length context or ego field, a code outside its vocabulary, context for
 a track with no box) is an :class:`UpdateError` naming the track and the field; the predictor's state
-is unchanged by a rejected update (everything is checked before anything is stored).
+is unchanged by a rejected update (everything is checked before anything is stored). ``step`` (what
+``ptinet stream`` calls, through :func:`answer`) rejects a bad track alone and answers the others, and
+warns of a box whose centre jumps more than its height a frame.
 """
 from __future__ import annotations
 
