@@ -11,8 +11,9 @@ latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
   the GFLOP/s of a 256x512 @ 512x512 float32 matmul on the same threads, and their ratio;
 * online: p50 and p99 of :meth:`model.online.Predictor.update` for 1, 10 and 100 tracked
   pedestrians (each track replays a real test track's boxes and context), eager and with the
-  TorchScript export (and ONNX Runtime with ``--onnx FILE``), beside the floor: the update's FLOPs at
-  the matmul rate;
+  TorchScript and torch.export exports (ONNX Runtime with ``--onnx FILE``, an AOTInductor package of
+  ``ptinet export --format aoti`` with ``--aoti FILE``), beside the floor: the update's FLOPs at the
+  matmul rate;
 * with ``--evaluate``: seconds of ``run_evaluate`` (ptinet protocol, test split, the command's
   defaults) with baselines only and with the checkpoint, in that order, in this process.
 
@@ -202,9 +203,12 @@ def online_rows(checkpoint: Path, windows, device: str, exported: dict[str, Path
 @click.option("--onnx", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
               help="Also time the online rows with this ONNX export of CHECKPOINT (ptinet export --format onnx; "
                    "needs the onnx extra). Not exported here: the export takes minutes.")
+@click.option("--aoti", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="Also time the online rows with this AOTInductor package of CHECKPOINT (ptinet export --format "
+                   "aoti). Not compiled here: that takes minutes.")
 @click.option("--profile/--no-profile", default=False, show_default=True,
               help="Also print torch.profiler's table of one predict_windows pass (batch 256).")
-def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, onnx, profile):
+def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, onnx, aoti, profile):
     """Print the tables."""
     import tempfile
 
@@ -242,8 +246,10 @@ def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, on
         from model.export import export_checkpoint
 
         with tempfile.TemporaryDirectory() as tmp:
-            exported = {"torchscript": Path(tmp) / "m.pt", **({"onnx": onnx} if onnx else {})}
-            export_checkpoint(checkpoint, exported["torchscript"], fmt="torchscript")
+            exported = {"torchscript": Path(tmp) / "m.pt", "export": Path(tmp) / "m.pt2", **({"onnx": onnx} if onnx else {}),
+                        **({"aoti": aoti} if aoti else {})}
+            for fmt in ("torchscript", "export"):
+                export_checkpoint(checkpoint, exported[fmt], fmt=fmt)
             rows = online_rows(checkpoint, windows, device, exported, frames)
         print("| Predictor.update | tracks | updates | p50 ms | p99 ms | floor ms: the FLOPs at the matmul rate |")
         print("|---|---|---|---|---|---|")
