@@ -41,7 +41,7 @@ from tqdm import tqdm
 from . import schema
 from .device import resolve_device
 from .raft import RAFT_MODELS, RaftFlow, require_weights
-from .resume import ResumeLog, check_part, hash_inputs, part_of, sha256_file, stage_lock
+from .resume import STATE_DIR, ResumeLog, check_part, hash_inputs, part_of, sha256_file, stage_lock
 from .shard_index import flow_signature_for, read_header
 
 STAGE = "flow"
@@ -348,15 +348,18 @@ def _set_threads(n: int) -> tuple[int, int]:
 def run_flow(config: FlowConfig) -> FlowResult:
     """Compute flow for every shard with frames under ``config.out`` (see the module docstring).
 
-    Raises :class:`pipeline.raft.MissingWeights` before any work when RAFT has
-    no weights, and :class:`pipeline.resume.StageBusy` when another flow run
-    holds the folder. A clip that fails is recorded and reported in the
+    Raises a ValueError for a folder with neither shards nor stage records,
+    :class:`pipeline.raft.MissingWeights` before any work when RAFT has no
+    weights, and :class:`pipeline.resume.StageBusy` when another flow run (or
+    an extract or visual run) holds the folder. A clip that fails is recorded and reported in the
     result; the other clips go on.
     """
     out = Path(config.out)
     if not out.is_dir():
         raise ValueError(f"{out}: no such shard folder; run `ptinet-prep extract` first")
-    if not schema.list_shards(out):  # the input first: no weights are needed for a folder with nothing to do
+    if not schema.list_shards(out) and not (out / STATE_DIR).exists():
+        # the input before the weights: a folder no stage has touched has nothing for flow to do (one that an
+        # extract is writing has its records, and the lock below says who holds it)
         raise ValueError(f"{out}: no shards (*.h5); run `ptinet-prep extract --out {out}` first")
     threads_before = _set_threads(config.threads)
     try:
