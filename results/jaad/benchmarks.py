@@ -27,7 +27,8 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "pcpa-all-e20": "PCPA samples of JAAD_all, 20 epochs (tries.md)",
               "pcpa-all-obs15": "PCPA samples of JAAD_all observing 15 frames, 20 epochs",
               "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)",
-              "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)"}
+              "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)",
+              "ptinet-e20es": "ptinet windows, 20 epochs, F at every decoder step (tries_ptinet.md)"}
 
 
 def runs(folder: Path) -> dict[str, dict[tuple[str, str], dict[str, dict]]]:

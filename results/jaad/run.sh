@@ -201,6 +201,8 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
             --inputs observable --seed "$seed"
         spawn "pie-e10es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pie-e20es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED_20[@]}" --inputs observable --seed "$seed"
+        spawn "ptinet-e20es_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable "${PTINET_E20ES[@]}" \
+            --seed "$seed"  # what tries_ptinet chose on val at both seeds (issue 27)
     done
     wait_all
     local run
@@ -215,6 +217,11 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 python "$RES/slim_checkpoint.py" "$RUNS/ptinet_observable_s$seed/best.pt" "$RES/benchmarks/best_ptinet_observable_s$seed.pt"
                 evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
                     "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
+                python "$RES/slim_checkpoint.py" "$RUNS/ptinet-e20es_observable_s$seed/best.pt" \
+                    "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt"
+                ptinet calibrate "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt" "$SHARDS" --no-progress
+                evaluate "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt" default ptinet test \
+                    "$RES/benchmarks/eval_ptinet_observable_ptinet-e20es-s$seed.json"
                 for run in pie-e10es pie-e20es; do
                     python "$RES/slim_checkpoint.py" "$RUNS/${run}_observable_s$seed/best.pt" "$RES/benchmarks/best_${run}_observable_s$seed.pt"
                     evaluate "$RES/benchmarks/best_${run}_observable_s$seed.pt" default pie test \
