@@ -12,8 +12,9 @@ in this process (:func:`model.online.answer`, what ``ptinet stream`` calls for e
 with ``--tracks`` ids, each live track lost at random and reborn later under the same id, gaps beyond
 ``--max-gap`` included, and prints per minute: the peak RSS (from ``/proc/self/status``), the tracks the
 state holds against the live ones, and the p99 of a frame. The goals: RSS within 5 % of its value after
-the first minute, the state no larger than the tracks seen in the last ``max_gap + 1`` frames, the last
-minute's p99 within 10 % of the first's. Prints what it measured; asserts nothing.
+the first minute, the state no larger than the tracks seen in this frame or the ``max_gap + 1`` before it
+(a track is dropped at the first update after it missed more than ``max_gap`` frames), the last minute's
+p99 within 10 % of the first's. Prints what it measured; asserts nothing.
 """
 from __future__ import annotations
 
@@ -103,7 +104,8 @@ def soak(args) -> None:
     end, frame, minute, rows = time.time() + 60 * args.soak, 0, [], []
     first_minute_end = time.time() + 60
     print(f"{_load()} at the start; {args.tracks} ids, max_gap {args.max_gap}, {args.soak} min")
-    print("| minute | frames | peak RSS MB | state tracks (max) | live in the last max_gap+1 frames (max) | p99 ms/frame |")
+    print("| minute | frames | peak RSS MB | state tracks (max) | seen in this frame or the max_gap+1 before (max) "
+          "| p99 ms/frame |")
     print("|---:|---:|---:|---:|---:|---:|")
     state_max = live_max = 0
     peak = 0.0
@@ -124,7 +126,9 @@ def soak(args) -> None:
         for t in alive:
             alive[t] += 1
             seen_at[t] = frame
-        recent = sum(1 for f in seen_at.values() if frame - f <= args.max_gap)
+        # the gap rule drops a track at the first update after it missed more than max_gap frames, so the state
+        # may still hold those seen up to max_gap + 1 frames before this one
+        recent = sum(1 for f in seen_at.values() if frame - f <= args.max_gap + 1)
         state_max, live_max = max(state_max, len(predictor.tracks)), max(live_max, recent)
         peak = max(peak, _rss_mb())
         frame += 1

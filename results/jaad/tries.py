@@ -75,10 +75,11 @@ def main() -> None:
     pie, pcpa, ptinet = rows(args.folder)
     if not pie and not pcpa and not ptinet:
         raise SystemExit(f"{args.folder}: no val report of a checkpoint")
+    command = "tries_ptinet" if ptinet and not pie and not pcpa else "tries"
     text = ["# What was tried on val for the unmet benchmark goals", "",
-            "`bash results/jaad/run.sh tries`: each try is one change from its benchmark row's set-up (the first "
-            "row of its group), seed 0 (seed 1 where the name ends in `_seed1`), scored on the default split's "
-            "**val** set, never on test.", ""]
+            f"`bash results/jaad/run.sh {command}`: each try is one change from its benchmark row's set-up (the "
+            "first row of its group), seed 0 (seed 1 where the name ends in `_seed1`), scored on the default "
+            "split's **val** set, never on test.", ""]
     if pie:
         text += ["## pie protocol (goal on test: at or below SGNet-ED's 82/328/1049, 996, 4076)", "",
                  "| try | inputs | val windows | index hash | " + " | ".join(PIE) + " |",
