@@ -358,3 +358,26 @@ def test_a_checkpoint_without_vae_gets_no_sampled_pass_and_the_report_says_so(tm
     assert decodings == {"deterministic"}
     assert any("ptinet[best] has no VAE: its 4 sampled passes would all equal the deterministic one" in n
                for n in result.notes)
+
+
+@pytest.mark.parametrize("protocol", ["ptinet", "pcpa"])
+def test_both_regressions_are_in_every_crossing_protocols_report(tmp_path, protocol):
+    """The linear peers of each input set (issue 27): the annotated regression and the observable one, on the
+    same windows, in the report of every protocol that scores crossing."""
+    from model_shards import PCPA_TRACKS, make_pcpa_shards
+
+    tracks = [replace_split(t, "test") if t[1] == "0_4_4b" else t for t in PCPA_TRACKS]
+    tracks += [("video_0005", "0_5_5b", "val", 1.0, 10 + 150), ("video_0006", "0_6_6b", "val", 0.0, -1),
+               ("video_0007", "0_7_7b", "test", 0.0, -1)]
+    make_pcpa_shards(tmp_path / "shards", tracks=tracks)
+    report = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", protocol=protocol, samples=0, progress=False))
+    scored = {(r["method"], r["window_set"]): r for r in report.results if r["intention"]}
+    sets = {r["window_set"] for r in report.results}
+    for ws in sets:
+        for name, inputs in (("logistic_regression", "annotated"), ("logistic_regression_observable", "observable")):
+            assert scored[(name, ws)]["inputs"] == inputs, (protocol, ws, name)
+
+
+def replace_split(track: tuple, split: str) -> tuple:
+    clip, ped, _, intention, crossing_point = track
+    return clip, ped, split, intention, crossing_point
