@@ -115,3 +115,11 @@ def fit(crossing_logit: np.ndarray, future_crossing: np.ndarray, *, split: str, 
     return Calibration(scale=scale, shift=shift, fitted_on={
         "split": split, "windows": int(known.sum()), "positives": int(y.sum()), "index_hash": index_hash,
         "nll_before": _nll(x, y, 1.0, 0.0), "nll_after": _nll(x, y, scale, shift)})
+
+
+def describe(c: Calibration) -> str:
+    """One line for people: ``crossing calibrated on 220 val windows: logit x 0.713 -1.295 (NLL 0.55 -> 0.38)``."""
+    f = c.fitted_on or {}
+    return (f"crossing calibrated on {f.get('windows', '?')} {f.get('split', '?')} windows: logit x {c.scale:.3f} "
+            f"{c.shift:+.3f} (NLL {f.get('nll_before', float('nan')):.4f} -> {f.get('nll_after', float('nan')):.4f})")
+

@@ -377,9 +377,7 @@ def _calibrate_best(path: Path, data: _Data) -> str:
         return f"not calibrated ({e}); crossing probabilities are the network's own"
     ckpt["calibration"] = calibration.as_record(fitted)
     save_checkpoint(path, ckpt)
-    f = fitted.fitted_on
-    return (f"crossing calibrated on {f['windows']} {f['split']} windows: logit x {fitted.scale:.3f} "
-            f"{fitted.shift:+.3f} (NLL {f['nll_before']:.4f} -> {f['nll_after']:.4f})")
+    return calibration.describe(fitted)
 
 
 def fit_calibration(ckpt: dict, val: Windows, *, horizon: int) -> calibration.Calibration:
@@ -405,6 +403,4 @@ def calibrate_checkpoint(path: Path, shards: str, *, out: Path | None = None, pr
     fitted = fit_calibration(ckpt, data.val, horizon=int(ckpt.get("horizon") or data.horizon))
     ckpt["calibration"] = calibration.as_record(fitted)
     save_checkpoint(Path(out or path), ckpt)
-    f = fitted.fitted_on
-    return (f"{out or path}: crossing calibrated on {f['windows']} {f['split']} windows: logit x {fitted.scale:.3f} "
-            f"{fitted.shift:+.3f} (NLL {f['nll_before']:.4f} -> {f['nll_after']:.4f})")
+    return f"{out or path}: {calibration.describe(fitted)}"
