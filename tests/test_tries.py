@@ -36,3 +36,20 @@ def test_a_ptinet_try_sets_ade_beside_constant_velocity_and_crossing_beside_the_
     (tmp_path / "ptinet_observable.json").write_text(json.dumps(report("ptinet", "1.5s", results)))
     _, _, ptinet = tries.rows(tmp_path)
     assert ptinet == ["| ptinet_observable | observable | 9 | 17.00 (0.850) | 30.00 (0.750) | 0.700 | 0.500 | 0.250 | 0.620 | - |"]
+
+
+def test_keep_earlier_carries_the_rows_of_tries_without_a_report_and_a_new_report_replaces_its_row(tmp_path, monkeypatch):
+    folder, out = tmp_path / "tries", tmp_path / "tries.md"
+    folder.mkdir()
+    metrics = {"roc_auc": 0.61, "f1": 0.7, "precision": 0.8, "recall": 0.9}
+    (folder / "pcpa-all_b.json").write_text(json.dumps(report("pcpa", "JAAD_all", [
+        {"source": "checkpoint", "window_set": "JAAD_all", "n_windows": 5, "inputs": "observable", "threshold": 0.5,
+         "intention": {"per_window": metrics}}])))
+    out.write_text("# x\n\n## PCPA (goal)\n\n| try | subset |\n|---|---|\n"
+                   "| pcpa-all_a | JAAD_beh | old a |\n| pcpa-all_a | JAAD_all | old a |\n| pcpa-all_b | JAAD_all | old b |\n")
+    monkeypatch.setattr("sys.argv", ["tries.py", str(folder), "--out", str(out), "--keep-earlier"])
+    tries.main()
+    table = [line for line in out.read_text().splitlines() if line.startswith("| pcpa")]
+    assert table == ["| pcpa-all_a | JAAD_beh | old a |", "| pcpa-all_a | JAAD_all | old a |",
+                     "| pcpa-all_b | JAAD_all | observable | 5 | abc123 | 0.610 | 0.700 | 0.800 | 0.900 | 0.500 |"]
+    assert "Tries kept from an earlier run of this command: 1 (" in out.read_text()

@@ -260,14 +260,17 @@ CALIBRATED=(best_default best_default_s1 best_default_s2 benchmarks/best_ptinet_
             benchmarks/best_pcpa-all-obs15_observable_s1)
 
 tries_ptinet() {
-    mkdir -p "$RUNS" "$WORK/tries_ptinet"
+    mkdir -p "$RUNS" "$RES/tries_ptinet"
     train_tries "${TRIES_PTINET[@]}"
-    local row name
+    local row name seed
+    for seed in "" _s1; do  # the annotated base: main's default run and its seed 1, scored on val by main and seeds
+        cp "$RES/val_default${seed}_ptinet.json" "$RES/tries_ptinet/ptinet_annotated${seed/_s/_seed}.json"
+    done
     for row in "${TRIES_PTINET[@]}"; do
         name=${row%%|*}
-        [ -f "$WORK/tries_ptinet/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default ptinet val "$WORK/tries_ptinet/$name.json"
+        [ -f "$RES/tries_ptinet/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default ptinet val "$RES/tries_ptinet/$name.json"
     done
-    python "$RES/tries.py" "$WORK/tries_ptinet" --out "$RES/tries_ptinet.md"
+    python "$RES/tries.py" "$RES/tries_ptinet" --out "$RES/tries_ptinet.md" --keep-earlier > /dev/null
 }
 
 calibrated() {
@@ -292,6 +295,9 @@ calibrated() {
     done
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
     python "$RES/summary.py" "$RES" > /dev/null
+    # could val have chosen a better calibration for the ptinet-protocol models? (cross-fitted on val only)
+    python "$RES/calibration_val.py" "$SHARDS" "$RES"/best_default{,_s1,_s2}.pt \
+        "$RES"/benchmarks/best_ptinet-e20es_observable_s{0,1}.pt --out "$RES/calibration_val.md" > /dev/null
 }
 
 # name|switches: the ablations, all on the default split and scored on its val set (ROWS in ablation.py
@@ -417,6 +423,11 @@ TRIES_PTINET=(
     # the joint claim: the intention decoder also reads the decoded trajectory
     "ptinet_observable_epochs20_every_step_joint|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --crossing-reads-trajectory"
     "ptinet_observable_epochs20_every_step_joint_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --crossing-reads-trajectory --seed 1"
+    # the same two changes for the annotated model, whose base is main's own `default` run (val_default_ptinet.json)
+    "ptinet_annotated_epochs20_every_step|${MAIN[*]} --scheme default ${PTINET_E20ES[*]}"
+    "ptinet_annotated_epochs20_every_step_seed1|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --seed 1"
+    "ptinet_annotated_epochs20_every_step_joint|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --crossing-reads-trajectory"
+    "ptinet_annotated_epochs20_every_step_joint_seed1|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --crossing-reads-trajectory --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
@@ -437,15 +448,15 @@ train_tries() {  # train_tries ROW...: each row's run, then wait for them all
 }
 
 tries() {
-    mkdir -p "$RUNS" "$WORK/tries"
+    mkdir -p "$RUNS" "$RES/tries"
     train_tries "${TRIES[@]}"
     train_tries "${TRIES_AFTER[@]}"
     local row name
     for row in "${TRIES[@]}" "${TRIES_AFTER[@]}"; do
         name=${row%%|*}
-        [ -f "$WORK/tries/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default "${name%%[-_]*}" val "$WORK/tries/$name.json"
+        [ -f "$RES/tries/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default "${name%%[-_]*}" val "$RES/tries/$name.json"
     done
-    python "$RES/tries.py" "$WORK/tries" --out "$RES/tries.md"
+    python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
 }
 
 shards

@@ -1,14 +1,18 @@
 """tries.md: what was tried on val for the benchmark goals that are not met (run.sh `tries`, issue 15;
 `tries_ptinet`, issue 27).
 
-    python results/jaad/tries.py WORK/tries --out results/jaad/tries.md
-    python results/jaad/tries.py WORK/tries_ptinet --out results/jaad/tries_ptinet.md
+    python results/jaad/tries.py results/jaad/tries --out results/jaad/tries.md --keep-earlier
+    python results/jaad/tries.py results/jaad/tries_ptinet --out results/jaad/tries_ptinet.md --keep-earlier
 
 Each JSON is one `ptinet evaluate --split val` report of one try (its file name is the try's name in
 run.sh's TRIES or TRIES_PTINET). pie tries give the pie protocol's MSE figures, pcpa tries the PCPA
 metrics of both subsets, ptinet tries ADE against constant velocity and crossing against the regressions,
 for the checkpoint's row. Rows go by name, so each benchmark row's own set-up comes first and
 the tries whose names extend it follow.
+
+With ``--keep-earlier``, the rows of the ``--out`` file already there whose try has no report in the
+folder are kept as they were (the reports of earlier sessions lived in a work folder that is gone;
+run.sh now writes them beside this script, results/jaad/tries*/, so that they stay).
 """
 from __future__ import annotations
 
@@ -67,19 +71,50 @@ def rows(folder: Path) -> tuple[list[str], list[str], list[str]]:
     return pie, pcpa, ptinet
 
 
+SECTIONS = ("## pie", "## PCPA", "## ptinet")
+
+
+def earlier_rows(md: Path) -> tuple[list[str], list[str], list[str]]:
+    """The table rows of an earlier tries.md, per section (pie, pcpa, ptinet)."""
+    found, section = ([], [], []), None
+    for line in md.read_text().splitlines():
+        if line.startswith("## "):
+            section = next((i for i, s in enumerate(SECTIONS) if line.startswith(s)), None)
+        elif section is not None and line.startswith("| ") and not line.startswith("| try |"):
+            found[section].append(line)
+    return found
+
+
+def _name(row: str) -> str:
+    return row.split("|")[1].strip()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folder", type=Path, help="the val reports (run.sh: WORK/tries)")
+    ap.add_argument("folder", type=Path, help="the val reports (run.sh: results/jaad/tries or tries_ptinet)")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--keep-earlier", action="store_true",
+                    help="keep the rows of --out's tries that have no report in FOLDER")
     args = ap.parse_args()
     pie, pcpa, ptinet = rows(args.folder)
+    kept = 0
+    if args.keep_earlier and args.out.exists():
+        have = {p.stem for p in args.folder.glob("*.json")}
+        for new, old in zip((pie, pcpa, ptinet), earlier_rows(args.out)):
+            carried = [r for r in old if _name(r) not in have]
+            kept += len({_name(r) for r in carried})
+            new += carried
+            new.sort(key=_name)  # stable: a pcpa try's two subsets stay in their order
     if not pie and not pcpa and not ptinet:
         raise SystemExit(f"{args.folder}: no val report of a checkpoint")
     command = "tries_ptinet" if ptinet and not pie and not pcpa else "tries"
     text = ["# What was tried on val for the unmet benchmark goals", "",
             f"`bash results/jaad/run.sh {command}`: each try is one change from its benchmark row's set-up (the "
             "first row of its group), seed 0 (seed 1 where the name ends in `_seed1`), scored on the default "
-            "split's **val** set, never on test.", ""]
+            "split's **val** set, never on test."
+            + (f" Tries kept from an earlier run of this command: {kept} (their reports were in a work folder "
+               "that is gone); the others' reports are in `results/jaad/" + args.folder.name + "/`."
+               if kept else ""), ""]
     if pie:
         text += ["## pie protocol (goal on test: at or below SGNet-ED's 82/328/1049, 996, 4076)", "",
                  "| try | inputs | val windows | index hash | " + " | ".join(PIE) + " |",

@@ -1,0 +1,107 @@
+"""calibration_val.md: can val choose a better crossing calibration for the ptinet protocol? (issue 28)
+
+    python results/jaad/calibration_val.py SHARDS CHECKPOINT... --out results/jaad/calibration_val.md
+
+The ptinet-protocol models miss issue 28's ECE goal on test (0.10-0.12 after Platt scaling on val) while
+the PCPA JAAD_all ones meet it. The ptinet protocol's val split holds 220 windows at 1.5 s (stride 16),
+so each candidate is judged by cross-fitting inside val: the val clips are split in random halves
+(ROUNDS times), a calibration is fitted on one half and its ECE (15 bins) measured on the other half's
+protocol windows. Candidates: the network's own probabilities, Platt scaling on the protocol's windows
+(what `ptinet train` and `ptinet calibrate` do), Platt on denser windows (val cut at strides 8, 4 and 2:
+more windows of the same tracks), and one temperature (Platt without the shift). "floor" is the ECE
+the held-out half would show if the Platt-calibrated probabilities were exactly right (labels drawn
+from them): what the half's size alone costs. Never touches test.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from model import calibration, metrics
+from model.checkpoint import load_checkpoint, model_from_checkpoint
+from model.infer import predict_windows
+from model.protocols import PTINET, window_sets
+from model.windows import cut_windows
+from pipeline.atomic import write_text_atomic
+from pipeline.shard_index import index_shards, read_tracks
+
+ROUNDS = 40
+STRIDES = (16, 8, 4, 2)  # 16: the protocol's; each divides it, so its windows hold the protocol's
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-z))
+
+
+def _temperature(x: np.ndarray, y: np.ndarray) -> float:
+    """The scale of Platt scaling with the shift held at 0, by a grid fine enough for an ECE table."""
+    return float(min(np.linspace(0.02, 3.0, 300), key=lambda a: calibration._nll(x, y, a, 0.0)))
+
+
+def held_out(score: np.ndarray, target: np.ndarray, clip: np.ndarray, start: np.ndarray, seed: int = 0) -> dict:
+    """Per candidate, the held-out ECEs of ROUNDS random clip halves (window scores are logits)."""
+    rng, clips = np.random.default_rng(seed), np.unique(clip)
+    out = {k: [] for k in ("network", *(f"platt_{s}" for s in STRIDES), "temperature_2", "floor")}
+    for _ in range(ROUNDS):
+        fit_half = np.isin(clip, rng.choice(clips, len(clips) // 2, replace=False))
+        scored = ~fit_half & (start % STRIDES[0] == 0)
+        y = target[scored]
+
+        def ece(a: float, b: float) -> float:
+            return metrics.expected_calibration_error(y, _sigmoid(a * score[scored] + b))
+
+        out["network"].append(ece(1.0, 0.0))
+        for s in STRIDES:
+            m = fit_half & (start % s == 0)
+            try:
+                a, b = calibration.fit_platt(score[m], target[m])
+            except ValueError:  # too few of a class in this half
+                a, b = np.nan, np.nan
+            out[f"platt_{s}"].append(ece(a, b) if np.isfinite(a) else np.nan)
+            if s == STRIDES[0] and np.isfinite(a):
+                p = _sigmoid(a * score[scored] + b)
+                out["floor"].append(metrics.expected_calibration_error(rng.random(len(p)) < p, p))
+        out["temperature_2"].append(ece(_temperature(score[fit_half], target[fit_half].astype(float)), 0.0))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("shards", type=Path)
+    parser.add_argument("checkpoints", type=Path, nargs="+")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    index = index_shards(args.shards)
+    tracks, fps = read_tracks(index), index.fps()
+    spec = next(ws.spec for ws in window_sets(PTINET, fps) if ws.label == "1.5s")
+    if spec.stride != STRIDES[0]:
+        raise SystemExit(f"the ptinet protocol's stride is {spec.stride}, this table assumes {STRIDES[0]}")
+    windows = cut_windows(tracks, replace(spec, stride=STRIDES[-1]), scheme="default", split="val")
+    target = metrics.window_targets(windows.future_crossing)
+    known = target != -1
+    clip, start = np.asarray(windows.clip)[known], np.asarray(windows.start)[known]
+    header = ["network", *(f"Platt, stride {s}" for s in STRIDES), "temperature, stride 2", "floor"]
+    lines = ["| checkpoint | " + " | ".join(header) + " |", "|---|" + "---|" * len(header)]
+    for path in args.checkpoints:
+        model, config = model_from_checkpoint(load_checkpoint(path))
+        model.set_calibration(1.0, 0.0)  # the network's own logits, whatever the checkpoint records
+        logit = predict_windows(model, config, windows, horizon=spec.horizon).crossing_logit
+        score = metrics.window_scores(logit)[known]
+        result = held_out(score, target[known], clip, start)
+        cells = [f"{np.nanmean(v):.3f} ± {np.nanstd(v):.3f}" for v in result.values()]
+        lines.append(f"| {path.name} | " + " | ".join(cells) + " |")
+    n16 = int((start % STRIDES[0] == 0).sum())
+    text = ("# Choosing the crossing calibration on val (ptinet protocol, JAAD default split, 1.5 s windows)\n\n"
+            + __doc__.split("\n\n")[2].strip().replace("\n", " ") + "\n\n"
+            + f"Val: {n16} protocol windows ({int(known.sum())} at stride 2, {len(np.unique(clip))} clips), "
+            f"positive rate {float(target[known][start % STRIDES[0] == 0].mean()):.3f}; held-out ECE mean ± sd over "
+            f"{ROUNDS} clip halves (`python results/jaad/calibration_val.py`).\n\n" + "\n".join(lines) + "\n")
+    write_text_atomic(args.out, text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
