@@ -71,6 +71,12 @@ PCPA_ALL_TRIED_20=(--epochs 20)  # twice as long: val F1 0.68 -> 0.74 and 0.65 -
 # A JAAD_all model for lists that observe 15 frames (issue 28: 7 % of an outside list's rows had 15 frames of
 # history, too few for a 16-frame model): the pcpa-all-e20 set-up with PCPA's obs_length at 15.
 PCPA_OBS15=(--obs-len 15)
+# Issue 28's tries (tries.md): the JAAD_all model whose intention decoder also reads the decoded trajectory
+# (val JAAD_all F1 0.737 -> 0.727 at seed 0, 0.673 -> 0.709 at seed 1; AUC 0.940 -> 0.941, 0.945 -> 0.956), and
+# the JAAD_beh model fine-tuned from it at lr 1e-4 on JAAD_beh's own samples (val JAAD_beh AUC 0.78 at both
+# seeds; the best JAAD_beh model before, pcpa-beh-e10t0, 0.68 at seed 0).
+PCPA_JOINT=(--crossing-reads-trajectory)
+PCPA_BEH_FT=(--no-train-all-pedestrians --crossing-reads-trajectory --lr 1e-4)
 # The ptinet protocol's observable model with what made the pie row (issue 27's first try): 20 epochs, F at
 # every decoder step.
 PTINET_E20ES=(--epochs 20 --decoder-feature every_step)
@@ -203,6 +209,13 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
         spawn "pie-e20es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED_20[@]}" --inputs observable --seed "$seed"
         spawn "ptinet-e20es_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable "${PTINET_E20ES[@]}" \
             --seed "$seed"  # what tries_ptinet chose on val at both seeds (issue 27)
+        spawn "pcpa-all-e20j_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED_20[@]}" "${PCPA_JOINT[@]}" \
+            --inputs observable --seed "$seed"
+    done
+    wait_all
+    for seed in $SEEDS; do  # fine-tuned from the JAAD_all model of its seed, so after it
+        spawn "pcpa-beh-ft-e20j_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_BEH_FT[@]}" --inputs observable --seed "$seed" \
+            --init-from "$RUNS/pcpa-all-e20j_observable_s$seed/best.pt"
     done
     wait_all
     local run
@@ -229,7 +242,8 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 done
             fi
             local pcpa_runs=(pcpa-all pcpa-beh)
-            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0 pcpa-all-e10 pcpa-all-e20 pcpa-all-obs15)
+            [ "$inputs" = observable ] && pcpa_runs+=(pcpa-beh-e10t0 pcpa-all-e10 pcpa-all-e20 pcpa-all-obs15 pcpa-all-e20j
+                                                      pcpa-beh-ft-e20j)
             for run in "${pcpa_runs[@]}"; do
                 python "$RES/slim_checkpoint.py" "$RUNS/${run}_${inputs}_s$seed/best.pt" "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt"
                 evaluate "$RES/benchmarks/best_${run}_${inputs}_s$seed.pt" default pcpa test \
@@ -436,6 +450,10 @@ TRIES_AFTER=(
     "pcpa-beh_observable_from-all|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable ${FROM_ALL[*]}"
     "pcpa-beh_observable_from-all_lr1e-4|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable ${FROM_ALL[*]} --lr 1e-4"
     "pcpa-beh_observable_from-all_e10t0|${PCPA_RUN[*]} ${PCPA_BEH_TRIED[*]} --inputs observable ${FROM_ALL[*]}"
+    # issue 28: fine-tuned at lr 1e-4 from the JAAD_all model of the same seed whose intention decoder reads the
+    # decoded trajectory (the best JAAD_all model on val, tries.md)
+    "pcpa-beh_observable_from-all-e20-joint_lr1e-4|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --crossing-reads-trajectory --lr 1e-4 --init-from $RUNS/try_pcpa-all_observable_epochs20_joint/best.pt"
+    "pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --crossing-reads-trajectory --lr 1e-4 --init-from $RUNS/try_pcpa-all_observable_epochs20_joint_seed1/best.pt --seed 1"
 )
 
 train_tries() {  # train_tries ROW...: each row's run, then wait for them all
