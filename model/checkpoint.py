@@ -8,13 +8,16 @@ and learning rate; the rate is a pure function of the epoch),
 torch generator states as lists and tensors), ``dataset``, ``horizon``
 (frames), ``windows`` (counts and index hashes of the train/val windows) and, for a
 run started from another's weights (``init_from``), ``init`` (that file's path and sha256), and once fitted
-on val, ``calibration`` (:func:`model.calibration.as_record`: the crossing logit's scale and shift).
+on val, ``calibration`` (:func:`model.calibration.as_record`: the crossing logit's scale and shift),
+and ``code`` (:func:`code_version`: the package version and the git commit it was trained at).
 Files are written to a temporary name and renamed into place.
 """
 from __future__ import annotations
 
 import pickle
 import random
+import subprocess
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +59,31 @@ def save_checkpoint(path: Path, ckpt: dict) -> None:
             torch.save({"format": FORMAT, "version": VERSION, **ckpt}, fh)
     except OSError as e:
         raise CheckpointWriteError(path, e) from e
+
+
+SOURCE = Path(__file__).resolve().parents[1]  # the checkout (or site-packages) the code runs from
+CODE_PATHS = ("model", "pipeline", "data_manifest", "cli.py")  # what changes a run's numbers; results/ does not
+
+
+def _git(*args: str) -> str | None:
+    try:
+        done = subprocess.run(["git", "-C", str(SOURCE), *args], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):  # no git, or it hung
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def code_version() -> dict:
+    """What trained a checkpoint (key ``code``), so that a figure can be rerun at its commit (issue 27):
+    ``package`` (the installed version), ``commit`` (the git commit of the checkout, None outside one) and
+    ``dirty`` (whether the code paths, :data:`CODE_PATHS`, differ from that commit; None outside a checkout)."""
+    try:
+        package = metadata.version("ptinet")
+    except metadata.PackageNotFoundError:
+        package = None
+    commit = _git("rev-parse", "HEAD")
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS) if commit else None
+    return {"package": package, "commit": commit, "dirty": None if status is None else bool(status)}
 
 
 # The first bytes of what torch.save writes: a zip archive (since torch 1.6), or a legacy pickle.

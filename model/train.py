@@ -34,8 +34,8 @@ from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 
 from . import calibration, metrics
 from .augment import check_mirrorable, mirror, side_swaps
-from .checkpoint import (CheckpointError, load_checkpoint, model_from_checkpoint, rng_state, save_checkpoint,
-                         set_rng_state)
+from .checkpoint import (CheckpointError, code_version, load_checkpoint, model_from_checkpoint, rng_state,
+                         save_checkpoint, set_rng_state)
 from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
 from .infer import batch_to, batches, predict_windows
@@ -328,6 +328,7 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     windows_info = {"train": len(data.train), "val": len(data.val), "train_hash": data.train.index_hash(),
                     "val_hash": data.val.index_hash()}
     provenance = {"init": init} if init else {}  # only a run started from another's weights has the key
+    code = code_version()  # once: a resumed run records the code that finished it
     for epoch in range(start, config.epochs):
         t0, lr = time.time(), config.lr_at(epoch)
         for group in opt.param_groups:
@@ -346,7 +347,8 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
             ckpt = {"config": config.to_dict(), "model": model.state_dict(), "optimizer": opt.state_dict(),
                     "scheduler": {"rule": "poly", "epoch": epoch + 1, "lr": lr, "power": config.lr_power},
                     "epoch": epoch + 1, "best_score": min(best, score), "rng": rng_state(),
-                    "dataset": data.manifest.dataset, "horizon": data.horizon, "windows": windows_info, **provenance}
+                    "dataset": data.manifest.dataset, "horizon": data.horizon, "windows": windows_info,
+                    "code": code, **provenance}
             if score < best:
                 save_checkpoint(out / "best.pt", ckpt)
             history = _log(out / "metrics.jsonl", epoch, row)

@@ -2,12 +2,15 @@
 from __future__ import annotations
 
 import random
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
 import torch
 
-from model.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint, rng_state, save_checkpoint, set_rng_state
+from model import checkpoint as checkpoint_module
+from model.checkpoint import CheckpointError, code_version, load_checkpoint, model_from_checkpoint, rng_state, save_checkpoint, set_rng_state
 from model.config import ModelConfig, TrainConfig
 from model.infer import predict_windows
 from model.train import run_train
@@ -32,6 +35,32 @@ def test_loads_with_weights_only_and_holds_plain_config(run):
     assert isinstance(raw["config"], dict) and raw["config"]["lr"] == pytest.approx(1e-4)
     assert set(raw["rng"]) >= {"python", "numpy", "torch"} and raw["dataset"] == "jaad"
     assert raw["windows"]["train"] == 2 and len(raw["windows"]["train_hash"]) == 16
+    assert raw["code"] == code_version() and raw["code"]["package"]  # what trained it, for a rerun at its commit
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="needs the git command")
+def test_code_version_names_the_commit_and_whether_the_code_differs_from_it(tmp_path, monkeypatch):
+    def git(*args):
+        return subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True, text=True).stdout.strip()
+
+    (tmp_path / "model").mkdir()
+    (tmp_path / "model" / "net.py").write_text("x = 1\n")
+    (tmp_path / "notes.md").write_text("a\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "first")
+    monkeypatch.setattr(checkpoint_module, "SOURCE", tmp_path)
+    assert code_version()["commit"] == git("rev-parse", "HEAD") and code_version()["dirty"] is False
+    (tmp_path / "notes.md").write_text("b\n")  # not code: the run's numbers cannot depend on it
+    assert code_version()["dirty"] is False
+    (tmp_path / "model" / "net.py").write_text("x = 2\n")
+    assert code_version()["dirty"] is True
+
+
+def test_code_version_outside_a_checkout_says_it_does_not_know(tmp_path, monkeypatch):
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path.parent))
+    monkeypatch.setattr(checkpoint_module, "SOURCE", tmp_path)
+    assert code_version()["commit"] is None and code_version()["dirty"] is None
 
 
 def test_model_from_checkpoint_rebuilds_the_same_model(run):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import f1_score
 
+from model.checkpoint import load_checkpoint
 from model.evaluate import EvaluateConfig, LeakageError, Method, MethodOutput, run_evaluate
 from pipeline.resume import sha256_file
 from pipeline import schema
@@ -150,6 +151,7 @@ def test_a_trained_checkpoint_is_scored_beside_the_baselines(tmp_path):
     result = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", split="val", checkpoint=ckpt, samples=4,
                                          baselines=("constant_velocity",)))
     assert result.checkpoint["sha256"] == sha256_file(ckpt)
+    assert result.checkpoint["trained_code"] == load_checkpoint(ckpt)["code"]  # the commit it was trained at
     rows = {(r["method"], r["decoding"], r["window_set"]) for r in result.results}
     assert ("ptinet[best]", "deterministic", "1.5s") in rows and ("ptinet[best]", "best_of_4", "0.5s") in rows
     assert any("trained or validated on the 'val' split itself" in n for n in result.notes)
