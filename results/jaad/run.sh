@@ -8,7 +8,7 @@
 #   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
 #   bash results/jaad/run.sh seeds           # MAIN again with seeds 1 and 2 (MAIN_SEEDS="1 2"), both splits: summary.py's mean [min, max]
 #   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
-#   bash results/jaad/run.sh benchmarks      # the ptinet, pie and pcpa benchmarks, both input sets, SEEDS="0 1" (benchmarks.md)
+#   bash results/jaad/run.sh benchmarks      # the ptinet, pie and pcpa benchmarks, both input sets, SEEDS="0 1" (benchmarks.md; PTINET_SEEDS="0 1 2" for ptinet-e20es)
 #   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
 #   bash results/jaad/run.sh tries           # what was tried on val for the unmet benchmark goals (tries.md; ~1 h of one core)
 #   bash results/jaad/run.sh tries_ptinet    # what was tried on val for the joint model's goals (tries_ptinet.md)
@@ -82,6 +82,7 @@ PCPA_BEH_FT=(--no-train-all-pedestrians --crossing-reads-trajectory --lr 1e-4)
 PTINET_E20ES=(--epochs 20 --decoder-feature every_step)
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
+PTINET_SEEDS=${PTINET_SEEDS:-0 1 2}                 # the ptinet-protocol rows' seeds (issue 27 asks for 3)
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
 shards() {  # extract resumes: a rerun redoes only clips whose inputs or the shards' contents changed
@@ -207,10 +208,12 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
             --inputs observable --seed "$seed"
         spawn "pie-e10es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED[@]}" --inputs observable --seed "$seed"
         spawn "pie-e20es_observable_s$seed" "${PIE_RUN[@]}" "${PIE_TRIED_20[@]}" --inputs observable --seed "$seed"
-        spawn "ptinet-e20es_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable "${PTINET_E20ES[@]}" \
-            --seed "$seed"  # what tries_ptinet chose on val at both seeds (issue 27)
         spawn "pcpa-all-e20j_observable_s$seed" "${PCPA_RUN[@]}" "${PCPA_ALL_TRIED_20[@]}" "${PCPA_JOINT[@]}" \
             --inputs observable --seed "$seed"
+    done
+    for seed in $PTINET_SEEDS; do  # what tries_ptinet chose on val at seeds 0 and 1 (issue 27: a mean of 3 seeds)
+        spawn "ptinet-e20es_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable "${PTINET_E20ES[@]}" \
+            --seed "$seed"
     done
     wait_all
     for seed in $SEEDS; do  # fine-tuned from the JAAD_all model of its seed, so after it
@@ -230,11 +233,6 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                 python "$RES/slim_checkpoint.py" "$RUNS/ptinet_observable_s$seed/best.pt" "$RES/benchmarks/best_ptinet_observable_s$seed.pt"
                 evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
                     "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
-                python "$RES/slim_checkpoint.py" "$RUNS/ptinet-e20es_observable_s$seed/best.pt" \
-                    "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt"
-                ptinet calibrate "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt" "$SHARDS" --no-progress
-                evaluate "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt" default ptinet test \
-                    "$RES/benchmarks/eval_ptinet_observable_ptinet-e20es-s$seed.json"
                 for run in pie-e10es pie-e20es; do
                     python "$RES/slim_checkpoint.py" "$RUNS/${run}_observable_s$seed/best.pt" "$RES/benchmarks/best_${run}_observable_s$seed.pt"
                     evaluate "$RES/benchmarks/best_${run}_observable_s$seed.pt" default pie test \
@@ -250,6 +248,13 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
                     "$RES/benchmarks/eval_pcpa_${inputs}_${run}-s$seed.json"
             done
         done
+    done
+    for seed in $PTINET_SEEDS; do
+        python "$RES/slim_checkpoint.py" "$RUNS/ptinet-e20es_observable_s$seed/best.pt" \
+            "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt"
+        ptinet calibrate "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt" "$SHARDS" --no-progress
+        evaluate "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt" default ptinet test \
+            "$RES/benchmarks/eval_ptinet_observable_ptinet-e20es-s$seed.json"
     done
     for protocol in pie pcpa; do  # beside them: the chosen ptinet-protocol model (annotated inputs)
         evaluate "$RES/best_default.pt" default "$protocol" test "$RES/benchmarks/eval_${protocol}_annotated_ptinet-windows.json"
@@ -426,6 +431,9 @@ TRIES=(
     # issue 28: the JAAD_all model whose intention decoder also reads the decoded trajectory
     "pcpa-all_observable_epochs20_joint|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory"
     "pcpa-all_observable_epochs20_joint_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory --seed 1"
+    # and from there (issue 28's F1 goal): the trajectory weighed as the ptinet runs weigh it, or twice the width
+    "pcpa-all_observable_epochs20_joint_lambda10|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory --lambda-traj 10"
+    "pcpa-all_observable_epochs20_joint_hidden256|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory --hidden 256 --decoder-hidden 256"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
