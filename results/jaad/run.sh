@@ -266,7 +266,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
         seed_of=${scored##*_s}; seed_of=${seed_of%%_*}
         cp "$scored" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s$seed_of.json"
     done
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
 }
 
 # Issue 28: the committed crossing models calibrated on val (`ptinet calibrate`: Platt scaling of the crossing
@@ -312,7 +312,7 @@ calibrated() {
                 "$RES/benchmarks/eval_pcpa_observable_${model}-s$seed.json"
         done
     done
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
     python "$RES/summary.py" "$RES" > /dev/null
     # could val have chosen a better calibration for the ptinet-protocol models? (cross-fitted on val only)
     python "$RES/calibration_val.py" "$SHARDS" "$RES"/best_default{,_s1,_s2}.pt \
