@@ -347,7 +347,7 @@ TRAIN_FIELDS_NOT_OPTIONS = {
     "use_flow_stats": "set from --flow-stats/--no-flow-stats and what the shards hold",
     **{name: "the lean visual encoders' size, kept fixed" for name in ("crop_feature", "flow_stats_feature")},
     **{f"{g}_columns": "from the data manifest" for g in CONTEXT_GROUPS},
-    **{name: "the paper's size, kept fixed" for name in ("layers", "attributes_hidden", "conv_filters", "conv_kernel",
+    **{name: "the paper's size, kept fixed" for name in ("attributes_hidden", "conv_filters", "conv_kernel",
                                                            "frame_feature", "flow_feature", "flow_scale")},
 }
 _TRAIN_CLASSES = (TrainConfig, LossConfig, ModelConfig)
@@ -402,10 +402,12 @@ LEAN_IDLE = {"latent": "the lean preset has no VAE", "flow_backbone": "the lean 
 
 
 def _preset_defaults(name: str, paper) -> str | None:
-    """``--preset lean: 128; --preset paper: 512``, lean's per-protocol values where they differ (``10 for
-    ptinet, 20 for pie and pcpa``), for a field the lean preset sets; None for one it leaves alone."""
-    lean = {p: preset_values("lean", p).get(name, paper) for p in TRAIN_PROTOCOLS}
-    if all(v == paper for v in lean.values()):
+    """``--preset lean: 128; --preset realtime: 32; --preset paper: 512`` (realtime only where it differs from
+    lean), each preset's per-protocol values where they differ (``10 for ptinet, 20 for pie and pcpa``), for a
+    field a preset sets; None for one they leave alone."""
+    lean, realtime = ({p: preset_values(preset, p).get(name, paper) for p in TRAIN_PROTOCOLS}
+                      for preset in ("lean", "realtime"))
+    if all(v == paper for v in (*lean.values(), *realtime.values())):
         return None
 
     def words(v) -> str:
@@ -415,14 +417,16 @@ def _preset_defaults(name: str, paper) -> str | None:
             return "the protocol's"
         return str(v).lower() if isinstance(v, bool) else str(v)
 
-    by_value: dict[str, list[str]] = {}
-    for p, v in lean.items():
-        by_value.setdefault(words(v), []).append(p)
-    if len(by_value) == 1:
-        shown = next(iter(by_value))
-    else:
-        shown = ", ".join(f"{v} for {' and '.join(ps)}" for v, ps in by_value.items())
-    return f"--preset lean: {shown}; --preset paper: {words(paper)}"
+    def shown(values: dict) -> str:
+        by_value: dict[str, list[str]] = {}
+        for p, v in values.items():
+            by_value.setdefault(words(v), []).append(p)
+        if len(by_value) == 1:
+            return next(iter(by_value))
+        return ", ".join(f"{v} for {' and '.join(ps)}" for v, ps in by_value.items())
+
+    parts = [f"--preset lean: {shown(lean)}"] + ([f"--preset realtime: {shown(realtime)}"] if realtime != lean else [])
+    return "; ".join(parts + [f"--preset paper: {words(paper)}"])
 
 
 def train_config(ctx: click.Context) -> TrainConfig:
@@ -446,9 +450,10 @@ def _choice(values) -> click.Choice:
 @click.option("--preset", type=_choice(PRESETS), default="lean", show_default=True,
               help="Values for the options not given. lean: the set-up measured best on JAAD for the protocol "
                    "(128 units, no VAE, 10 epochs, 20 for pie and pcpa: 10-40 min a JAAD run on a CPU core; the lean "
-                   "visual encoders, never the full frames or flow); paper: the paper's (512 units, VAEs, batch 4, 200 epochs, frames and "
-                   "flow when the shards have them: hours to days on a CPU, for GPUs). Each option's help "
-                   "gives both.")
+                   "visual encoders, never the full frames or flow); realtime: lean with 64 units and one layer per "
+                   "encoder, for online prediction of many pedestrians on one CPU thread; paper: the paper's (512 "
+                   "units, VAEs, batch 4, 200 epochs, frames and flow when the shards have them: hours to days on a "
+                   "CPU, for GPUs). Each option's help gives their values.")
 @field_option("resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")
 @field_option("init_from", type=click.Path(exists=True, dir_okay=False),
               help="Start from this checkpoint's weights instead of random ones (fine-tuning: e.g. a JAAD_beh "
@@ -524,6 +529,7 @@ def _choice(values) -> click.Choice:
 @field_option("use_appearance", help="JAAD's per-frame appearance flags: facing left/right/front/back, clothes, "
               "bags, phone (beyond the paper; --mirror swaps the left and right ones).")
 @field_option("hidden", type=click.IntRange(min=1), help="Encoder LSTM units.")
+@field_option("layers", type=click.IntRange(min=1), help="Layers of each encoder LSTM.")
 @field_option("latent", type=click.IntRange(min=1), help="VAE latent size.")
 @field_option("decoder_hidden", type=click.IntRange(min=1), help="Decoder LSTM units.")
 @field_option("flow_backbone", type=_choice(FLOW_BACKBONES),

@@ -189,7 +189,7 @@ BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 # (a JAAD run in 9-17 min on one core; pie and pcpa: 20, 30-40 min). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
 # about a minute a window on a CPU, issue 16) but the lean crop and flow-statistics encoders wherever
 # `ptinet-prep visual` wrote their inputs (crop and flow_stats stay None: on when every shard has them).
-PRESETS = ("lean", "paper")
+PRESETS = ("lean", "realtime", "paper")
 _LEAN = {"hidden": 128, "decoder_hidden": 128, "batch_size": 32, "lr": 1e-3, "epochs": 10, "use_vae": False,
          "trajectory_output": "residual_cv", "trajectory": "displacement", "mirror": True, "lambda_traj": 10.0,
          "best_by": "val_ade", "frames": False, "flow": False}
@@ -209,6 +209,15 @@ _LEAN_FOR_PROTOCOL = {
 }
 
 
+# realtime: lean, narrower and with one layer per encoder LSTM, for online prediction of many pedestrians
+# on one CPU thread (issue 29: 100 tracks within one 30 fps frame). Of the sizes tried on val
+# (results/jaad/tries_ptinet.md, annotated, two seeds; lean: ADE at 1.5 s 32.80 px, AUC 0.886), 64 units and
+# one layer was the most accurate whose 100-track update fits a frame (ADE 32.63, AUC 0.836; p99 26 ms eager,
+# 26 ms TorchScript on one AMD EPYC thread); 32 units and one layer: 32.95, 0.829, 19 ms; 64 units and two
+# layers: 32.81, 0.857, 33 ms; lean: 59 ms (bench/bench_online.py). None kept the AUC within 0.02 of lean's.
+_REALTIME = {"hidden": 64, "decoder_hidden": 64, "layers": 1}
+
+
 def preset_values(preset: str, protocol: str) -> dict:
     """The field values (names as :class:`TrainConfig`, :class:`LossConfig` and :class:`ModelConfig` fields)
     that ``preset`` gives a run on ``protocol``'s windows; ``paper`` gives none (the classes' defaults)."""
@@ -216,7 +225,10 @@ def preset_values(preset: str, protocol: str) -> dict:
         raise ValueError(f"preset: expected one of {PRESETS}, got {preset!r}")
     if protocol not in TRAIN_PROTOCOLS:
         raise ValueError(f"protocol: expected one of {TRAIN_PROTOCOLS}, got {protocol!r}")
-    return {} if preset == "paper" else {**_LEAN, **_LEAN_FOR_PROTOCOL[protocol]}
+    if preset == "paper":
+        return {}
+    lean = {**_LEAN, **_LEAN_FOR_PROTOCOL[protocol]}
+    return {**lean, **_REALTIME} if preset == "realtime" else lean
 
 # Fields that may differ between a run and its --resume (where and how fast, not what is learnt).
 RESUMABLE_CHANGES = frozenset({"epochs", "device", "threads", "workers", "resume", "progress"})

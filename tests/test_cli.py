@@ -103,9 +103,20 @@ def test_every_preset_value_is_an_option_of_its_type():
                 assert isinstance(value, want), f"{preset}/{protocol}: {name}={value!r}, expected a {want.__name__}"
 
 
-def test_help_gives_both_presets_values():
+def test_realtime_is_lean_narrower_with_one_encoder_layer_and_help_shows_it():
+    for protocol in TRAIN_PROTOCOLS:
+        lean, realtime = preset_values("lean", protocol), preset_values("realtime", protocol)
+        changed = {k for k in realtime if realtime[k] != lean.get(k)}
+        assert changed == {"hidden", "decoder_hidden", "layers"}
+        assert realtime["hidden"] < lean["hidden"] and realtime["layers"] == 1
     by_name = {p.name: p for p in options()}
-    assert "--preset lean: 128; --preset paper: 512" in by_name["hidden"].help
+    assert "--preset lean: 2; --preset realtime: 1; --preset paper: 2" in by_name["layers"].help
+    assert "realtime" not in by_name["epochs"].help  # shown only where it differs from lean
+
+
+def test_help_gives_the_presets_values():
+    by_name = {p.name: p for p in options()}
+    assert "--preset lean: 128; --preset realtime: 64; --preset paper: 512" in by_name["hidden"].help
     assert "--preset lean: 10 for ptinet, 20 for pie and pcpa; --preset paper: 200" in by_name["epochs"].help
     assert "--preset lean: val_ade for ptinet and pie, val_bce for pcpa; --preset paper: val_loss" in by_name["best_by"].help
     # a person can read what "unset" means, and which options the lean preset leaves idle

@@ -30,7 +30,8 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "pcpa-beh-ft-e20j": "PCPA samples of JAAD_beh, fine-tuned at lr 1e-4 from pcpa-all-e20j (tries.md)",
               "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)",
               "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)",
-              "ptinet-e20es": "ptinet windows, 20 epochs, F at every decoder step (tries_ptinet.md)"}
+              "ptinet-e20es": "ptinet windows, 20 epochs, F at every decoder step (tries_ptinet.md)",
+              "realtime": "ptinet windows, --preset realtime: 64 units, one layer per encoder (tries_ptinet.md)"}
 
 
 def runs(folder: Path) -> dict[str, dict[tuple[str, str], dict[str, dict]]]:

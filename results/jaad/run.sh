@@ -13,6 +13,7 @@
 #   bash results/jaad/run.sh tries           # what was tried on val for the unmet benchmark goals (tries.md; ~1 h of one core)
 #   bash results/jaad/run.sh tries_ptinet    # what was tried on val for the joint model's goals (tries_ptinet.md)
 #   bash results/jaad/run.sh calibrate       # the committed crossing models calibrated on val, scored again on test
+#   bash results/jaad/run.sh realtime        # --preset realtime's model (issue 29) at PTINET_SEEDS, scored on test
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -80,6 +81,10 @@ PCPA_BEH_FT=(--no-train-all-pedestrians --crossing-reads-trajectory --lr 1e-4)
 # The ptinet protocol's observable model with what made the pie row (issue 27's first try): 20 epochs, F at
 # every decoder step.
 PTINET_E20ES=(--epochs 20 --decoder-feature every_step)
+# Issue 29: the real-time candidates, main's set-up with fewer units and one encoder layer (tries_ptinet.md)
+REALTIME_32=(--hidden 32 --decoder-hidden 32 --layers 1)
+REALTIME_64=(--hidden 64 --decoder-hidden 64 --layers 1)
+REALTIME_64L2=(--hidden 64 --decoder-hidden 64)  # two encoder layers, as lean
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 PTINET_SEEDS=${PTINET_SEEDS:-0 1 2}                 # the ptinet-protocol rows' seeds (issue 27 asks for 3)
@@ -183,6 +188,21 @@ seeds() {  # MAIN with the seeds of MAIN_SEEDS on both splits: one run is one dr
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
+}
+
+realtime() {  # issue 29: --preset realtime's set-up (MAIN with REALTIME_64) on the default split at PTINET_SEEDS
+    mkdir -p "$RUNS" "$RES/benchmarks"
+    local seed suffix
+    for seed in $PTINET_SEEDS; do
+        spawn "realtime_s$seed" "${MAIN[@]}" --scheme default "${REALTIME_64[@]}" --seed "$seed"
+    done
+    wait_all
+    for seed in $PTINET_SEEDS; do
+        suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+        python "$RES/slim_checkpoint.py" "$RUNS/realtime_s$seed/best.pt" "$RES/best_realtime$suffix.pt"
+        evaluate "$RES/best_realtime$suffix.pt" default ptinet test "$RES/benchmarks/eval_ptinet_annotated_realtime-s$seed.json"
+    done
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
 }
 
 benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test set, both input sets -> benchmarks.md
@@ -450,6 +470,13 @@ TRIES_PTINET=(
     "ptinet_annotated_epochs20_every_step_seed1|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --seed 1"
     "ptinet_annotated_epochs20_every_step_joint|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --crossing-reads-trajectory"
     "ptinet_annotated_epochs20_every_step_joint_seed1|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --crossing-reads-trajectory --seed 1"
+    # issue 29's real-time model: main's set-up, narrower and with one encoder layer (what --preset realtime gives)
+    "ptinet_annotated_hidden32_layers1|${MAIN[*]} --scheme default ${REALTIME_32[*]}"
+    "ptinet_annotated_hidden32_layers1_seed1|${MAIN[*]} --scheme default ${REALTIME_32[*]} --seed 1"
+    "ptinet_annotated_hidden64_layers1|${MAIN[*]} --scheme default ${REALTIME_64[*]}"
+    "ptinet_annotated_hidden64_layers1_seed1|${MAIN[*]} --scheme default ${REALTIME_64[*]} --seed 1"
+    "ptinet_annotated_hidden64|${MAIN[*]} --scheme default ${REALTIME_64L2[*]}"
+    "ptinet_annotated_hidden64_seed1|${MAIN[*]} --scheme default ${REALTIME_64L2[*]} --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
@@ -496,6 +523,7 @@ case "$WHAT" in
     tries) tries ;;
     calibrate) calibrated ;;
     tries_ptinet) tries_ptinet ;;
+    realtime) realtime ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime]" >&2; exit 2 ;;
 esac
