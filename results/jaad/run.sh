@@ -190,17 +190,23 @@ seeds() {  # MAIN with the seeds of MAIN_SEEDS on both splits: one run is one dr
     python "$RES/summary.py" "$RES" > /dev/null
 }
 
-realtime() {  # issue 29: --preset realtime's set-up (MAIN with REALTIME_64) on the default split at PTINET_SEEDS
+realtime() {  # issue 29: --preset realtime's set-up (MAIN with REALTIME_64) on the default split at PTINET_SEEDS,
+    # annotated (best_realtime*.pt, beside main's best_default*) and observable (what a car has online: the stream's)
     mkdir -p "$RUNS" "$RES/benchmarks"
     local seed suffix
     for seed in $PTINET_SEEDS; do
         spawn "realtime_s$seed" "${MAIN[@]}" --scheme default "${REALTIME_64[@]}" --seed "$seed"
+        spawn "realtime_observable_s$seed" "${MAIN[@]}" --scheme default "${REALTIME_64[@]}" --inputs observable \
+            --seed "$seed"
     done
     wait_all
     for seed in $PTINET_SEEDS; do
         suffix=$([ "$seed" = 0 ] || echo "_s$seed")
         python "$RES/slim_checkpoint.py" "$RUNS/realtime_s$seed/best.pt" "$RES/best_realtime$suffix.pt"
         evaluate "$RES/best_realtime$suffix.pt" default ptinet test "$RES/benchmarks/eval_ptinet_annotated_realtime-s$seed.json"
+        python "$RES/slim_checkpoint.py" "$RUNS/realtime_observable_s$seed/best.pt" "$RES/best_realtime_observable$suffix.pt"
+        evaluate "$RES/best_realtime_observable$suffix.pt" default ptinet test \
+            "$RES/benchmarks/eval_ptinet_observable_realtime-s$seed.json"
     done
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
 }
