@@ -402,7 +402,7 @@ LEAN_IDLE = {"latent": "the lean preset has no VAE", "flow_backbone": "the lean 
 
 
 def _preset_defaults(name: str, paper) -> str | None:
-    """``--preset lean: 128; --preset realtime: 32; --preset paper: 512`` (realtime only where it differs from
+    """``--preset lean: 128; --preset realtime: 64; --preset paper: 512`` (realtime only where it differs from
     lean), each preset's per-protocol values where they differ (``10 for ptinet, 20 for pie and pcpa``), for a
     field a preset sets; None for one they leave alone."""
     lean, realtime = ({p: preset_values(preset, p).get(name, paper) for p in TRAIN_PROTOCOLS}
