@@ -171,7 +171,9 @@ def into_readme(readme: str, section: list[str]) -> str:
     if heading not in lines:
         raise SystemExit(f"README: no heading {heading!r} to put the table under")
     start = lines.index(heading)
-    end = next(i for i in range(start, len(lines)) if lines[i].startswith("|"))
+    end = next((i for i in range(start, len(lines)) if lines[i].startswith("|")), None)
+    if end is None:
+        raise SystemExit(f"README: no table after the heading {heading!r}")
     while end < len(lines) and lines[end].startswith("|"):
         end += 1
     body = section[1:-1] if section[-1] == "" else section[1:]  # the README's own blank line follows the table

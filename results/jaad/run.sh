@@ -455,11 +455,11 @@ TRIES=(
     "pcpa-all_observable_epochs20|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]}"
     "pcpa-all_observable_epochs20_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --seed 1"
     # issue 28: the JAAD_all model whose intention decoder also reads the decoded trajectory
-    "pcpa-all_observable_epochs20_joint|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory"
-    "pcpa-all_observable_epochs20_joint_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory --seed 1"
+    "pcpa-all_observable_epochs20_joint|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]}"
+    "pcpa-all_observable_epochs20_joint_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --seed 1"
     # and from there (issue 28's F1 goal): the trajectory weighed as the ptinet runs weigh it, or twice the width
-    "pcpa-all_observable_epochs20_joint_lambda10|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory --lambda-traj 10"
-    "pcpa-all_observable_epochs20_joint_hidden256|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} --crossing-reads-trajectory --hidden 256 --decoder-hidden 256"
+    "pcpa-all_observable_epochs20_joint_lambda10|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --lambda-traj 10"
+    "pcpa-all_observable_epochs20_joint_hidden256|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --hidden 256 --decoder-hidden 256"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
@@ -493,8 +493,8 @@ TRIES_AFTER=(
     "pcpa-beh_observable_from-all_e10t0|${PCPA_RUN[*]} ${PCPA_BEH_TRIED[*]} --inputs observable ${FROM_ALL[*]}"
     # issue 28: fine-tuned at lr 1e-4 from the JAAD_all model of the same seed whose intention decoder reads the
     # decoded trajectory (the best JAAD_all model on val, tries.md)
-    "pcpa-beh_observable_from-all-e20-joint_lr1e-4|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --crossing-reads-trajectory --lr 1e-4 --init-from $RUNS/try_pcpa-all_observable_epochs20_joint/best.pt"
-    "pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --crossing-reads-trajectory --lr 1e-4 --init-from $RUNS/try_pcpa-all_observable_epochs20_joint_seed1/best.pt --seed 1"
+    "pcpa-beh_observable_from-all-e20-joint_lr1e-4|${PCPA_RUN[*]} ${PCPA_BEH_FT[*]} --inputs observable --init-from $RUNS/try_pcpa-all_observable_epochs20_joint/best.pt"
+    "pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1|${PCPA_RUN[*]} ${PCPA_BEH_FT[*]} --inputs observable --init-from $RUNS/try_pcpa-all_observable_epochs20_joint_seed1/best.pt --seed 1"
 )
 
 train_tries() {  # train_tries ROW...: each row's run, then wait for them all
