@@ -6,9 +6,10 @@
 
 ``throughput`` (the default) writes ``--tracks`` pedestrians walking across the image for ``--frames``
 frames as JSON lines into one ``ptinet stream`` process (stdin to stdout, ``--threads`` torch threads) and
-times each frame from writing its line to reading its answer: frames/s over the whole run, p50 and p99
-per frame, and the process's start (until its first answer). ``--soak MINUTES`` runs the stream's own code
-in this process (:func:`model.online.answer`, what ``ptinet stream`` calls for each line) for that long
+times each frame from writing its line to reading its answer's line (parsing it is the client's time):
+frames/s over the whole run, p50 and p99 per frame, and the process's start (until its first answer).
+``--soak MINUTES`` runs the stream's own code in this process (:func:`model.online.answer` and
+:func:`~model.online.encode`, what ``ptinet stream`` calls for each line) for that long
 with ``--tracks`` ids, each live track lost at random and reborn later under the same id, gaps beyond
 ``--max-gap`` included, and prints per minute: the peak RSS (from ``/proc/self/status``), the tracks the
 state holds against the live ones, and the p99 of a frame. The goals: RSS within 5 % of its value after
@@ -68,8 +69,9 @@ def throughput(args) -> None:
         s = time.perf_counter()
         p.stdin.write(line + "\n")
         p.stdin.flush()
-        answer = json.loads(p.stdout.readline())
-        times.append(time.perf_counter() - s)
+        reply = p.stdout.readline()
+        times.append(time.perf_counter() - s)  # the stream's time: reading its answer back is the client's
+        answer = json.loads(reply)
         if started is None:
             started = time.perf_counter() - t0
         if "error" in answer or answer.get("errors"):
@@ -93,7 +95,7 @@ def _rss_mb() -> float:
 
 
 def soak(args) -> None:
-    from model.online import Predictor, answer
+    from model.online import Predictor, answer, encode
 
     predictor = Predictor.from_checkpoint(Path(args.checkpoint), device="cpu", max_gap=args.max_gap)
     ego = predictor.ego is not None
@@ -120,6 +122,7 @@ def soak(args) -> None:
         boxes = {t: walking(t, frame + n) for t, n in alive.items()}
         s = time.perf_counter()
         out, kind = answer(predictor, frame + 1, frame_line(frame, boxes, ego))
+        encode(out)  # as `ptinet stream` writes it
         minute.append(time.perf_counter() - s)
         if kind != "ok":
             raise SystemExit(f"frame {frame}: {out}")

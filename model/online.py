@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import orjson
 import torch
 
 import data_manifest
@@ -374,8 +375,9 @@ FIELDS = ("frame", "tracks", "ego", "context")
 
 
 def answer(predictor: Predictor, number: int, line: str) -> tuple[dict, str]:
-    """The answer to input line ``number`` (``ptinet stream``'s format) and its kind: ``"ok"``,
-    ``"rejected"`` (some track was rejected, the rest answered) or ``"failed"`` (the whole line)."""
+    """The answer to input line ``number`` (``ptinet stream``'s format, its numbers as rounded numpy
+    arrays: :func:`encode` writes it) and its kind: ``"ok"``, ``"rejected"`` (some track was rejected,
+    the rest answered) or ``"failed"`` (the whole line)."""
     frame = None
     try:
         try:
@@ -391,8 +393,7 @@ def answer(predictor: Predictor, number: int, line: str) -> tuple[dict, str]:
         got = predictor.step(frame, msg.get("tracks", {}), ego=msg.get("ego"), context=msg.get("context"))
     except UpdateError as e:
         return {"line": number, "frame": frame, "error": f"input line {number}: {e}"}, "failed"
-    out = {"frame": frame, "predictions": {str(t): {"boxes": p.boxes.round(3).tolist(),
-                                                    "crossing_prob": p.crossing_prob.round(6).tolist()}
+    out = {"frame": frame, "predictions": {str(t): {"boxes": p.boxes.round(3), "crossing_prob": p.crossing_prob.round(6)}
                                            for t, p in got.predictions.items()}}
     if got.rejected:
         out["line"] = number
@@ -400,6 +401,18 @@ def answer(predictor: Predictor, number: int, line: str) -> tuple[dict, str]:
     if got.warnings:
         out["warnings"] = {str(t): why for t, why in got.warnings.items()}
     return out, "rejected" if got.rejected else "ok"
+
+
+def encode(out: dict) -> str:
+    """One answer as its JSON line. orjson writes the arrays itself: with the standard library, turning
+    100 tracks' 45 future boxes into Python floats and text took longer than the model's update (about
+    14 of 50 ms a frame on one AMD EPYC core, bench/bench_stream.py); the numbers are the same either way
+    (the shortest text that reads back as the same float64). What orjson cannot write, an input's own
+    value echoed back (a ``frame`` beyond 64 bits), the standard library does."""
+    try:
+        return orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+    except orjson.JSONEncodeError:
+        return json.dumps(out, default=np.ndarray.tolist)
 
 
 def serve(predictor: Predictor, lines: Iterable[str], emit: Callable[[str], None]) -> StreamSummary:
@@ -412,6 +425,6 @@ def serve(predictor: Predictor, lines: Iterable[str], emit: Callable[[str], None
         summary.lines += 1
         summary.failed += kind == "failed"
         summary.with_rejected += kind == "rejected"
-        emit(json.dumps(out))
+        emit(encode(out))
     return summary
 

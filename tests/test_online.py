@@ -198,6 +198,29 @@ def test_ptinet_stream_answers_every_line_and_a_bad_track_changes_nothing_but_it
     assert "stream: 3 of 18 lines had errors (2 whole-line, 1 with rejected tracks)" in res.stderr
 
 
+def test_an_encoded_answer_reads_back_as_the_standard_librarys_numbers():
+    from model.online import encode
+
+    rng = np.random.default_rng(0)
+    boxes, prob = rng.uniform(0, 1920, (45, 4)).round(3), rng.uniform(0, 1, 45).round(6)
+    prob[:3] = [1e-6, 0.0, 1.0]  # exponents and the ends
+    out = {"frame": 12, "predictions": {"7": {"boxes": boxes, "crossing_prob": prob}}, "warnings": {"7": "moved"}}
+    lists = {**out, "predictions": {"7": {"boxes": boxes.tolist(), "crossing_prob": prob.tolist()}}}
+    assert json.loads(encode(out)) == json.loads(json.dumps(lists))
+    huge = {"line": 3, "frame": 2 ** 70, "error": "input line 3: frame: ..."}  # beyond orjson's 64 bits
+    assert json.loads(encode(huge)) == huge
+
+
+def test_a_frame_number_beyond_64_bits_is_echoed_whole():
+    from click.testing import CliRunner
+
+    from cli import main
+
+    res = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input=f'{{"frame": {2 ** 70}, "tracks": {{}}, "ego": [0]}}\n')
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout) == {"frame": 2 ** 70, "predictions": {}}
+
+
 def test_one_bad_track_among_good_ones_is_rejected_alone():
     p = Predictor.from_checkpoint(OBSERVABLE)
     m = p.obs_len
