@@ -668,7 +668,8 @@ def _threshold(text: str) -> float | None:
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the model's samples.")
 @click.option("--threshold", default="0.5", show_default=True, metavar="P|val",
               help="Crossing probability at which a step counts as crossing, or `val`: each method's "
-                   "threshold of best per-step F1 on the val split (same window set), then applied as is.")
+                   "threshold of best F1 on the val split (same window set; per step, under pcpa per sample), "
+                   "then applied as is.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write every number here.")
 @click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
 @click.option("--device", default="auto", show_default=True, help="Where the checkpoint runs: cpu, cuda, cuda:N or auto.")

@@ -42,8 +42,9 @@ class EvaluateConfig:
     """What to evaluate. ``baselines`` None means every baseline; ``()`` none.
 
     ``threshold`` turns crossing probabilities into decisions (F1, accuracy);
-    None means each method's own, the one with the best per-step F1 on the
-    ``val`` split's windows of the same window set (:func:`model.metrics.f1_threshold`).
+    None means each method's own, the one with the best F1 on the ``val`` split's windows of the same
+    window set (:func:`model.metrics.f1_threshold`; per step, or under pcpa per sample:
+    :attr:`model.protocols.WindowSet.threshold_on`).
     ``unknown_columns`` (``GROUP.COLUMN``, e.g. ``attributes.motion_direction``) are set to
     unknown in every window of every split before any method sees them: an input ablation at
     test time, reported in the notes.
@@ -308,7 +309,8 @@ def _window_set_summary(ws: WindowSet, per_split: dict[str, Windows]) -> dict:
 
 def _threshold(method: Method, out: MethodOutput, ws: WindowSet, val: Windows, config: EvaluateConfig,
                notes: list[str]) -> float | None:
-    """The configured threshold, or (None configured) the method's best per-step F1 threshold on val.
+    """The configured threshold, or (None configured) the method's best F1 threshold on val, at the
+    level the window set says (``ws.threshold_on``: every future step, or each window once).
 
     ``out`` is the method's output on the evaluated split: when that split is val it is reused, else
     val is predicted once, without sampled passes (a threshold reads crossing probabilities only)."""
@@ -321,6 +323,8 @@ def _threshold(method: Method, out: MethodOutput, ws: WindowSet, val: Windows, c
         prob = out.crossing_prob
     else:
         prob = (method.predict_deterministic or method.predict)(val).crossing_prob
+    if ws.threshold_on == "per_window":
+        return M.f1_threshold(M.window_targets(val.future_crossing), M.window_scores(prob))
     return M.f1_threshold(val.future_crossing, prob)
 
 

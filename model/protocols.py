@@ -17,12 +17,22 @@ DEFAULT_SPLIT_SCHEME = "default"
 
 @dataclass(frozen=True)
 class WindowSet:
-    """One scored set of windows: its label (``"0.5s"``, ``"45f"``), spec and metrics."""
+    """One scored set of windows: its label (``"0.5s"``, ``"45f"``), spec and metrics.
+
+    ``threshold_on`` is the level (``"per_step"`` or ``"per_window"``) whose F1 on val a method's crossing
+    threshold maximises: the level the protocol's headline F1 is. The PTINet paper scores every future
+    step; the PCPA benchmark scores each sample once, and a sample's score (the highest step probability)
+    sits above most of its steps', so a threshold chosen on its steps is not the one its samples want."""
 
     label: str
     spec: WindowSpec
     trajectory_metrics: tuple[str, ...]
     intention: bool
+    threshold_on: str = "per_step"
+
+    def __post_init__(self):
+        if self.threshold_on not in ("per_step", "per_window"):
+            raise ValueError(f"threshold_on must be 'per_step' or 'per_window', got {self.threshold_on!r}")
 
 
 @dataclass(frozen=True)
@@ -156,7 +166,7 @@ def window_sets(protocol: Protocol, fps: float, *, obs_len: int = 0) -> list[Win
     if protocol is PCPA:
         _check_fps(protocol, fps)
         return [WindowSet(label=name, spec=pcpa.spec(behavioural_only=beh, obs_len=obs_len or protocol.obs_len),
-                          trajectory_metrics=(), intention=True)
+                          trajectory_metrics=(), intention=True, threshold_on="per_window")
                 for name, beh in pcpa.SUBSETS.items()]
     if obs_len and obs_len != protocol.obs_len:
         raise ValueError(f"protocol {protocol.name!r} observes {protocol.obs_len} frames, not {obs_len}")

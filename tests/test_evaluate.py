@@ -383,3 +383,35 @@ def test_both_regressions_are_in_every_crossing_protocols_report(tmp_path, proto
 def replace_split(track: tuple, split: str) -> tuple:
     clip, ped, _, intention, crossing_point = track
     return clip, ped, split, intention, crossing_point
+
+
+def test_a_pcpa_threshold_is_chosen_on_vals_samples_not_their_steps(tmp_path):
+    """PCPA scores each sample once, by its highest step probability: the val threshold is the one of best
+    per-sample F1 (a per-step choice would cut inside the samples' rising probabilities)."""
+    from model import metrics as M
+    from model_shards import PCPA_TRACKS, make_pcpa_shards
+
+    tracks = [replace_split(t, "test") if t[1] == "0_4_4b" else t for t in PCPA_TRACKS]
+    tracks += [("video_0005", "0_5_5b", "val", 1.0, 10 + 150), ("video_0006", "0_6_6b", "val", 0.0, -1)]
+    make_pcpa_shards(tmp_path / "shards", tracks=tracks)
+
+    def rising(w):  # crossing samples rise from 0.2 to 0.6 over the horizon, the others from 0.1 to 0.4
+        top = np.where(w.future_crossing[:, :1] == 1, 0.6, 0.4)
+        return MethodOutput(crossing_prob=np.linspace(0.0, 1.0, w.future_crossing.shape[1])[None] * (top - top / 3) + top / 3)
+
+    calls = []
+
+    def recording(w):  # called on test, then on val for the threshold
+        calls.append(w)
+        return rising(w)
+
+    report = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", protocol="pcpa", baselines=("majority_class",),
+                                         samples=0, threshold=None, progress=False),
+                          extra_methods=[Method("rising", "checkpoint", recording)])
+    rows = {r["window_set"]: r for r in report.results if r["method"] == "rising"}
+    assert rows["JAAD_beh"]["threshold"] == pytest.approx(0.6)
+    assert rows["JAAD_beh"]["intention"]["per_window"]["f1"] == 1.0
+    val = calls[1]
+    assert set(np.unique(val.future_crossing)) == {0, 1}
+    per_step = M.f1_threshold(val.future_crossing, rising(val).crossing_prob)
+    assert per_step != pytest.approx(0.6)  # what the threshold was before: the test tells the two apart

@@ -158,7 +158,7 @@ def pcpa_section(by_inputs: dict) -> list[str]:
             *(f"{label} JAAD_all" for _, label in CALIBRATION)]
     return ["## PCPA crossing benchmark: JAAD test (default split)", "",
             f"Samples: {windows_line(first)}. A sample's score is the highest crossing probability over the next "
-            "60 frames; F1 at each method's threshold of best F1 on val, F1@0.5 at probability >= 0.5, ECE over 15 "
+            "60 frames; F1 at each method's threshold of best per-sample F1 on val's samples, F1@0.5 at probability >= 0.5, ECE over 15 "
             "bins (checkpoints calibrated on val, `ptinet calibrate`; '-': scored before calibration existed). "
             "Ours: mean over the seeds [min, max].", "",
             *table(head, rows), ""]
