@@ -14,6 +14,7 @@
 #   bash results/jaad/run.sh tries_ptinet    # what was tried on val for the joint model's goals (tries_ptinet.md)
 #   bash results/jaad/run.sh calibrate       # the committed crossing models calibrated on val, scored again on test
 #   bash results/jaad/run.sh realtime        # --preset realtime's model (issue 29) at PTINET_SEEDS, scored on test
+#   bash results/jaad/run.sh rescore_pcpa    # the committed pcpa reports scored again from their checkpoints (no training)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -497,6 +498,29 @@ TRIES_AFTER=(
     "pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1|${PCPA_RUN[*]} ${PCPA_BEH_FT[*]} --inputs observable --init-from $RUNS/try_pcpa-all_observable_epochs20_joint_seed1/best.pt --seed 1"
 )
 
+# The committed pcpa reports scored again from their committed checkpoints, nothing trained: after a change to
+# how the benchmark is scored (issue 28: the val threshold of best per-sample F1, model/protocols.py), with the
+# pcpa tries' val reports from their runs in $RUNS.
+rescore_pcpa() {
+    local json name inputs rest ckpt
+    for json in "$RES"/benchmarks/eval_pcpa_*.json; do
+        name=$(basename "$json" .json); name=${name#eval_pcpa_}  # INPUTS_RUN-sSEED, INPUTS_sSEED (pie) or the main model
+        inputs=${name%%_*}; rest=${name#*_}
+        case "$rest" in
+            ptinet-windows) ckpt=$RES/best_default.pt ;;
+            s[0-9]*) ckpt=$RES/benchmarks/best_pie_${inputs}_$rest.pt ;;
+            *) ckpt=$RES/benchmarks/best_${rest%-s*}_${inputs}_${rest##*-}.pt ;;
+        esac
+        evaluate "$ckpt" default pcpa test "$json"
+    done
+    for json in "$RES"/tries/pcpa-*.json; do
+        name=$(basename "$json" .json)
+        evaluate "$RUNS/try_$name/best.pt" default pcpa val "$json"
+    done
+    python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+}
+
 train_tries() {  # train_tries ROW...: each row's run, then wait for them all
     local row name switches
     for row in "$@"; do
@@ -530,6 +554,7 @@ case "$WHAT" in
     calibrate) calibrated ;;
     tries_ptinet) tries_ptinet ;;
     realtime) realtime ;;
+    rescore_pcpa) rescore_pcpa ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa]" >&2; exit 2 ;;
 esac
