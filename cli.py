@@ -852,7 +852,8 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
             from model.export import load_exported
             from pipeline.resume import sha256_file
 
-            predictor.forward, about = load_exported(Path(exported), device=str(predictor.device))
+            forward, about = load_exported(Path(exported), device=str(predictor.device))
+            predictor.run_exported(forward)
             if about.get("checkpoint_sha256") != sha256_file(Path(checkpoint)):
                 fail(f"{exported}: exported from another checkpoint than {checkpoint} (or from this one before it "
                      "was calibrated); export it again")

@@ -161,7 +161,7 @@ def online_rows(checkpoint: Path, windows, device: str, exported: dict[str, Path
         for n in (1, 10, 100):
             p = Predictor.from_checkpoint(checkpoint, device=device)
             if kind != "eager":
-                p.forward, _ = load_exported(exported[kind], device=str(p.device))
+                p.run_exported(load_exported(exported[kind], device=str(p.device))[0])
             m = p.obs_len
             times = []
             warm = 2 * m  # the first ready updates are not timed (TorchScript optimises its graph on them)

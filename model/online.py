@@ -56,7 +56,7 @@ from pipeline.device import model_device
 
 from .checkpoint import load_checkpoint, model_from_checkpoint
 from .config import SEQUENCE_GROUPS, TrainConfig
-from .infer import padded
+from .infer import MIN_ROWS, padded
 from .windows import horizon_frames
 
 PER_FRAME = tuple(g for g in SEQUENCE_GROUPS if g != "ego")  # per track and frame; ego is per frame
@@ -176,7 +176,11 @@ class Predictor:
     ``forward(batch) -> (boxes (B, horizon, 4) px, crossing_prob (B, horizon))`` runs the network on
     a batch of windows (``obs_boxes``, ``image_size`` and the groups the model reads, as
     :func:`model.infer.array_batch` holds them); by default the eager model,
-    or e.g. :func:`model.export.load_exported`'s module for an exported one.
+    or e.g. :func:`model.export.load_exported`'s module for an exported one (:meth:`run_exported`).
+
+    The eager model runs at least :data:`model.infer.MIN_ROWS` rows (fewer tracks are padded), so that
+    it gives ``ptinet predict``'s bits; another ``forward`` runs the ready tracks alone, within 1e-3 px
+    of it (tests/test_export.py): at 1 track, padding made the compiled update 8 times its arithmetic.
     """
 
     def __init__(self, *, model, config: TrainConfig, horizon: int, image_size: tuple[int, int], max_gap: int = 0,
@@ -201,6 +205,7 @@ class Predictor:
         if self.ego is not None:
             self._widths["ego"] = len(self.ego)
         self.forward = forward or self._eager
+        self.min_rows = MIN_ROWS if forward is None else 1
         self.device = next(model.parameters()).device
         self.tracks: dict = {}
         self.frame: int | None = None
@@ -223,6 +228,11 @@ class Predictor:
                        image_size=tuple(image_size or manifest.image_size))
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from None
+
+    def run_exported(self, forward: Callable[[dict], tuple[torch.Tensor, torch.Tensor]]) -> None:
+        """Run ``forward`` (an export of this checkpoint: :func:`model.export.load_exported`) in place of the
+        eager model, on the ready tracks' rows alone."""
+        self.forward, self.min_rows = forward, 1
 
     @torch.no_grad()
     def _eager(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -351,7 +361,7 @@ class Predictor:
         }
         if self.attributes is not None:
             batch["attributes"] = np.stack([t.attributes for t in tracks])
-        batch, rows = padded({k: torch.from_numpy(v).to(self.device) for k, v in batch.items()})
+        batch, rows = padded({k: torch.from_numpy(v).to(self.device) for k, v in batch.items()}, self.min_rows)
         boxes, prob = self.forward(batch)
         boxes, prob = boxes[:rows].double().cpu().numpy(), prob[:rows].double().cpu().numpy()
         return {t: TrackPrediction(frame, boxes[i], prob[i]) for i, t in enumerate(ready)}

@@ -94,6 +94,34 @@ def test_stream_runs_an_export_of_its_own_checkpoint_only(tmp_path):
     assert other.exit_code == 2 and "exported from another checkpoint" in other.output
 
 
+def test_an_exported_predictor_runs_the_ready_tracks_alone(tmp_path):
+    """Not padded to MIN_ROWS as the eager model is (issue 29: padding made a 1-track update 8 times its
+    arithmetic), and within 1e-3 px of the eager predictor."""
+    from model.infer import MIN_ROWS
+    from model.online import Predictor
+
+    export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.pt2", fmt="export")
+    forward, _ = load_exported(tmp_path / "m.pt2")
+    rows = []
+
+    def counting(batch):
+        rows.append(len(batch["obs_boxes"]))
+        return forward(batch)
+
+    eager, exported = Predictor.from_checkpoint(CHECKPOINTS["observable"]), Predictor.from_checkpoint(CHECKPOINTS["observable"])
+    exported.run_exported(counting)
+    for f in range(eager.obs_len + 2):
+        tracks = {"a": [100.0 + 3 * f, 400.0, 150.0 + 3 * f, 520.0]}
+        if f >= 2:
+            tracks["b"] = [900.0 - 2 * f, 380.0, 950.0 - 2 * f, 500.0]
+        want, got = (p.update(f, tracks, ego=[1]) for p in (eager, exported))
+        assert set(want) == set(got)
+        for t in want:
+            assert np.abs(want[t].boxes - got[t].boxes).max() <= 1e-3
+            assert np.abs(want[t].crossing_prob - got[t].crossing_prob).max() <= 1e-6
+    assert rows == [1, 1, 2] and MIN_ROWS > 2  # "a" ready alone, then "a" again, then both
+
+
 @pytest.mark.skipif(not HAS_ONNX, reason="onnx, onnxscript and onnxruntime are not installed (pip install 'ptinet[onnx]')")
 @pytest.mark.slow  # the dynamo export of 45 unrolled decoder steps takes minutes on a CPU
 def test_onnx_export_equals_eager_on_real_windows(jaad_test_clip, tmp_path):
