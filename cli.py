@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import signal
 import sys
+import time
 from dataclasses import MISSING
 from dataclasses import fields as dataclass_fields
 from pathlib import Path
@@ -904,12 +905,13 @@ def export_cmd(checkpoint, fmt, out, horizon_frames, threads):
     from pipeline.device import set_threads
 
     set_threads(threads)
+    started = time.perf_counter()
     try:
         about = export_checkpoint(Path(checkpoint), Path(out), fmt=fmt, horizon=horizon_frames)
     except ValueError as e:
         fail(str(e))
     click.echo(f"{fmt}: inputs {', '.join(about['inputs'])}; observe {about['obs_len']}, predict {about['horizon']} "
-               f"frames -> {out}")
+               f"frames -> {out} ({time.perf_counter() - started:.1f} s)")  # aoti: the compilation, done once here
 
 
 @main.group("render", context_settings={"help_option_names": ["-h", "--help"]})
