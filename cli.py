@@ -16,7 +16,7 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
+from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, CROSSING_HEADS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
                           INPUT_SETS, PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig,
                           ModelConfig, TrainConfig, config_from_fields, preset_values)
 from model.protocols import PROTOCOLS
@@ -554,6 +554,10 @@ def _choice(values) -> click.Choice:
 @field_option("crossing_reads_trajectory",
               help="The intention decoder also reads the box and velocity the trajectory decoder has just "
                    "predicted, at each step (the joint model: where the box goes says whether it crosses).")
+@field_option("crossing_head", type=_choice(CROSSING_HEADS),
+              help="steps: the intention decoder's crossing logit at every future step (the paper's); sample: "
+                   "one logit per window from the features (and, with --crossing-reads-trajectory, the "
+                   "trajectory decoder's last state), the same at every step: for PCPA's one label a sample.")
 @field_option("seed", help="Same seed, same parameters.")
 @field_option("device", help="auto (CUDA when present), cpu, cuda or cuda:N.")
 @field_option("threads", type=click.IntRange(min=0), help=THREADS_HELP)

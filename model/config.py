@@ -25,6 +25,7 @@ CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
 TRAJECTORY_OUTPUTS = ("velocity", "residual_cv")
 BOX_INPUTS = ("image", "last")
 DECODER_FEATURES = ("start", "every_step")
+CROSSING_HEADS = ("steps", "sample")
 FLOW_BACKBONES = ("resnet50", "resnet18")
 FLOW_TEMPORALS = ("mean", "lstm")
 TRAJECTORY_LOSSES = ("rmse", "displacement")
@@ -48,6 +49,10 @@ class ModelConfig:
     bags, phone...) is off by default: the paper does not read the group.
     ``crossing_reads_trajectory`` feeds the intention decoder, besides its last
     probability, the trajectory decoder's new ``[box, velocity]`` at each step.
+    ``crossing_head`` ``"steps"`` is the paper's intention decoder, a logit per future step;
+    ``"sample"`` is one logit per window (:class:`model.network.SampleHead`, from F and, with
+    ``crossing_reads_trajectory``, the trajectory decoder's last state), the same at every step: a
+    benchmark with one label per sample (PCPA) then scores that logit, not the highest of 60.
     """
 
     behaviour_columns: tuple[int, ...] = ()
@@ -90,6 +95,7 @@ class ModelConfig:
     # The joint claim made explicit: the intention decoder also reads, at each step, the box and velocity the
     # trajectory decoder has just predicted (where the pedestrian is going says whether they cross)
     crossing_reads_trajectory: bool = False
+    crossing_head: str = "steps"
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:
@@ -107,6 +113,8 @@ class ModelConfig:
         if self.decoder_feature not in DECODER_FEATURES:
             raise ValueError(f"ModelConfig.decoder_feature: expected one of {DECODER_FEATURES}, "
                              f"got {self.decoder_feature!r}")
+        if self.crossing_head not in CROSSING_HEADS:
+            raise ValueError(f"ModelConfig.crossing_head: expected one of {CROSSING_HEADS}, got {self.crossing_head!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
         for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample",

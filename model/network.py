@@ -75,6 +75,23 @@ class GroupCoder(nn.Module):
         return torch.cat(parts, dim=-1)
 
 
+class SampleHead(nn.Module):
+    """One crossing logit per window: ``forward(x (B, in_dim)) -> (B, 1)``, an MLP with one hidden layer.
+
+    ``x`` is F, and with ``crossing_reads_trajectory`` also the trajectory decoder's hidden state after
+    the last step (what it has decoded of the whole horizon). The PCPA benchmark gives a sample one label;
+    scored through the intention decoder, a sample's score is the highest of 60 step probabilities, each
+    trained on the same label (:mod:`model.pcpa`); this head is trained on, and scores, the sample once.
+    """
+
+    def __init__(self, *, in_dim: int, hidden: int):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
 class StepDecoder(nn.Module):
     """LSTM decoder whose initial state comes from F, fed its own output back step by step
     (``every_step``: F joins that input at every step too, so the context need not survive in the
@@ -189,8 +206,13 @@ class PTINet(nn.Module):
         self.dropout = nn.Dropout(cfg.dropout)  # on F, before both decoders: a regulariser beyond the paper
         decoder = dict(feature_dim=feature, hidden=cfg.decoder_hidden, every_step=cfg.decoder_feature == "every_step")
         self.trajectory_decoder = StepDecoder(in_dim=8, out_dim=4, **decoder)
-        self.intention_decoder = StepDecoder(in_dim=1 + (8 if cfg.crossing_reads_trajectory else 0), out_dim=1,
-                                             **decoder)
+        self.intention_decoder = self.sample_head = None
+        if cfg.crossing_head == "steps":
+            self.intention_decoder = StepDecoder(in_dim=1 + (8 if cfg.crossing_reads_trajectory else 0), out_dim=1,
+                                                 **decoder)
+        else:
+            reads = feature + (cfg.decoder_hidden if cfg.crossing_reads_trajectory else 0)
+            self.sample_head = SampleHead(in_dim=reads, hidden=cfg.decoder_hidden)
         if cfg.trajectory_output == "residual_cv":  # starts as the constant-velocity extrapolation exactly
             nn.init.zeros_(self.trajectory_decoder.head.weight)
             nn.init.zeros_(self.trajectory_decoder.head.bias)
@@ -294,13 +316,17 @@ class PTINet(nn.Module):
         the ptinet protocol's windows, which drop observations containing crossing, but not on the pie
         protocol's.) This is what :meth:`StepDecoder.forward` computes with those step functions, in
         fewer kernels a step (:meth:`StepDecoder.lean_step`; the head's bias and ``base`` are added once);
-        ``tests/test_network.py`` compares the two.
+        ``tests/test_network.py`` compares the two. With ``crossing_head="sample"`` there is no intention
+        decoder: :class:`SampleHead` reads F (and the trajectory decoder's last state) once.
         """
         traj, intent = self.trajectory_decoder, self.intention_decoder
-        (ht, ct), (hi, ci) = traj.initial_state(feature), intent.initial_state(feature)
-        (wt, bt), (wi, bi) = traj.lean(feature), intent.lean(feature)
+        ht, ct = traj.initial_state(feature)
+        wt, bt = traj.lean(feature)
         head_t, bias_t = traj.head.weight.t(), traj.head.bias + base  # the head's output plus base is the velocity
-        head_i, bias_i = intent.head.weight.t(), intent.head.bias
+        if intent is not None:
+            hi, ci = intent.initial_state(feature)
+            wi, bi = intent.lean(feature)
+            head_i, bias_i = intent.head.weight.t(), intent.head.bias
         x, box = last, last[:, :4]
         p = feature.new_zeros(feature.shape[0], 1)
         joint = self.config.crossing_reads_trajectory  # the step's new [box, vel] joins the intention input
@@ -310,11 +336,16 @@ class PTINet(nn.Module):
             vel = torch.addmm(bias_t, ht, head_t)
             box = torch.addcmul(box, vel, self.vel_std)
             x = torch.cat([box, vel], dim=1)
+            vels.append(vel)
+            if intent is None:
+                continue
             hi, ci = intent.lean_step(torch.cat([p, x], dim=1) if joint else p, hi, ci, wi, bi)
             logit = torch.addmm(bias_i, hi, head_i)
             p = torch.sigmoid(logit)
-            vels.append(vel)
             logits.append(logit)
+        if intent is None:  # crossing_head "sample": one logit per window, the same at every step
+            logit = self.sample_head(torch.cat([feature, ht], dim=1) if joint else feature)
+            return torch.stack(vels, dim=1), logit.expand(-1, horizon)
         return torch.stack(vels, dim=1), torch.cat(logits, dim=1)
 
 

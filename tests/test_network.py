@@ -393,11 +393,12 @@ def test_no_group_of_any_dataset_holds_a_label(dataset):
 @pytest.mark.parametrize("dataset", ["jaad", "pie", "titan"])
 @pytest.mark.parametrize("inputs", ["observable", "annotated"])
 @pytest.mark.parametrize("joint", [False, True], ids=["", "crossing_reads_trajectory"])
-def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs, joint):
+@pytest.mark.parametrize("head", ["steps", "sample"])
+def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs, joint, head):
     from model.config import ANNOTATED_GROUPS
 
     cfg = ModelConfig.for_manifest(data_manifest.load(dataset), **SMALL, use_appearance=True,
-                                   crossing_reads_trajectory=joint)
+                                   crossing_reads_trajectory=joint, crossing_head=head)
     if inputs == "observable":
         cfg = replace(cfg, **{f"use_{g}": False for g in ANNOTATED_GROUPS})
     assert cfg.input_set == inputs
@@ -482,3 +483,24 @@ def test_the_crossing_decoder_can_read_the_decoded_trajectory():
             net.trajectory_decoder.head.bias.add_(0.5)
         after = net(batch, horizon=6, sample=False)["cross_logit"]
         assert torch.equal(before, after) != joint
+
+
+def test_a_sample_head_gives_one_crossing_logit_a_window():
+    """crossing_head "sample": no intention decoder; the window's one logit at every step, read from F and,
+    with crossing_reads_trajectory, the trajectory decoder's last state (which a trajectory head moves)."""
+    for joint in (False, True):
+        cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, crossing_head="sample",
+                                       crossing_reads_trajectory=joint)
+        torch.manual_seed(0)
+        net = PTINet(config=cfg).eval()
+        assert net.intention_decoder is None and net.sample_head.net[0].in_features == net.feature_dim + 16 * joint  # decoder_hidden
+        batch = fake_batch(cfg, b=5)
+        before = net(batch, horizon=6, sample=False)["cross_logit"]
+        assert before.shape == (5, 6) and torch.equal(before, before[:, :1].expand(-1, 6))
+        assert before[:, 0].std() > 0  # windows differ
+        with torch.no_grad():
+            net.trajectory_decoder.cell.bias_hh.add_(0.5)  # another decoded trajectory, the same F
+        after = net(batch, horizon=6, sample=False)["cross_logit"]
+        assert torch.equal(before, after) != joint
+    with pytest.raises(ValueError, match="crossing_head: expected one of"):
+        ModelConfig(crossing_head="window")
