@@ -770,7 +770,7 @@ def predict_cmd(checkpoint, shards, out, cut, stride, split, split_scheme, batch
     """
     from pathlib import Path
 
-    from model.predict import PredictConfig, run_predict
+    from model.serving.predict import PredictConfig, run_predict
 
     try:
         result = run_predict(PredictConfig(checkpoint=Path(checkpoint), shards=tuple(map(Path, shards)), out=Path(out),
@@ -811,7 +811,7 @@ def _stream_interrupted(params) -> str:
 @click.option("--device", default="auto", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
 @click.option("--max-gap", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Frames a track may miss and go on (filled in); a longer gap restarts it (model/online.py).")
+              help="Frames a track may miss and go on (filled in); a longer gap restarts it (model/serving/online.py).")
 @click.option("--image-size", callback=_image_size, default=None, metavar="WxH",
               help="The camera's image size in pixels [default: the checkpoint's dataset's].")
 @click.option("--exported", type=click.Path(dir_okay=False, exists=True), default=None,
@@ -843,14 +843,14 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
     nothing. The exit status is 1 when any line had an error (a count goes
     to stderr) or no line came, 130 on Ctrl-C.
     """
-    from model.online import Predictor, serve
+    from model.serving.online import Predictor, serve
     from pipeline.device import set_threads
 
     set_threads(threads)
     try:
         predictor = Predictor.from_checkpoint(Path(checkpoint), device=device, image_size=image_size, max_gap=max_gap)
         if exported:
-            from model.export import load_exported
+            from model.serving.export import load_exported
             from pipeline.resume import sha256_file
 
             forward, about = load_exported(Path(exported), device=str(predictor.device))
@@ -897,11 +897,11 @@ def export_cmd(checkpoint, fmt, out, horizon_frames, threads):
 
     The batch size is free; the observation length and horizon are fixed. A
     model reading frames or flow does not export, nor do sampled (VAE) passes:
-    the graph is the deterministic prediction (model/export.py says why).
+    the graph is the deterministic prediction (model/serving/export.py says why).
     """
     from pathlib import Path
 
-    from model.export import export_checkpoint
+    from model.serving.export import export_checkpoint
     from pipeline.device import set_threads
 
     set_threads(threads)

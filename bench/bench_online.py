@@ -7,9 +7,9 @@ latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
 * batch: FLOPs per window of one forward pass at the checkpoint's horizon
   (``torch.utils.flop_counter.FlopCounterMode``, plus the LSTM encoders' FLOPs, which it does not count:
   :func:`recurrent_flops`), the achieved GFLOP/s of
-  :func:`model.infer.predict_windows` over ``--windows`` test windows (fastest of ``--repeat``),
+  :func:`model.serving.infer.predict_windows` over ``--windows`` test windows (fastest of ``--repeat``),
   the GFLOP/s of a 256x512 @ 512x512 float32 matmul on the same threads, and their ratio;
-* online: p50 and p99 of :meth:`model.online.Predictor.update` for 1, 10 and 100 tracked
+* online: p50 and p99 of :meth:`model.serving.online.Predictor.update` for 1, 10 and 100 tracked
   pedestrians (each track replays a real test track's boxes and context), eager and with the
   TorchScript and torch.export exports (ONNX Runtime with ``--onnx FILE``, an AOTInductor package of
   ``ptinet export --format aoti`` with ``--aoti FILE``), beside the floor: the update's FLOPs at the
@@ -17,8 +17,8 @@ latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
 * with ``--evaluate``: seconds of ``run_evaluate`` (ptinet protocol, test split, the command's
   defaults) with baselines only and with the checkpoint, in that order, in this process.
 
-``--only batch`` and ``--only evaluate`` need no :mod:`model.online`, so they also time an older
-checkout: ``PYTHONPATH=OLD python bench/bench_online.py ... --only batch``. Run from the repository
+``--only batch`` and ``--only evaluate`` need no :mod:`model.serving.online`, so they also time an older
+checkout (one with ``model/serving/``): ``PYTHONPATH=OLD python bench/bench_online.py ... --only batch``. Run from the repository
 root with ``PYTHONPATH=.`` (an installed ptinet may point at another checkout). Asserts nothing.
 """
 from __future__ import annotations
@@ -61,7 +61,7 @@ def test_windows(checkpoint: Path, shards: Path):
 
     model, config = model_from_checkpoint(load_checkpoint(checkpoint))
     index = index_shards(shards)
-    # the protocol's longest window set, as model.predict.window_spec cuts it (spelt out for older checkouts)
+    # the protocol's longest window set, as model.serving.predict.window_spec cuts it (spelt out for older checkouts)
     spec = replace(window_sets(get_protocol(config.protocol), index.fps())[-1].spec, obs_len=config.obs_len, horizon=45)
     tracks = read_tracks(h for h in index if h.split("default") == "test" and (h.behavioural or not spec.behavioural_only))
     return model, config, cut_windows(tracks, spec)
@@ -135,7 +135,7 @@ def _sync(device: torch.device) -> None:
 
 
 def batch_rows(model, config, windows, device, repeat: int, flops: float) -> list[tuple]:
-    from model.infer import predict_windows
+    from model.serving.infer import predict_windows
 
     rows = []
     for batch_size in (256, 1024):
@@ -153,8 +153,8 @@ def batch_rows(model, config, windows, device, repeat: int, flops: float) -> lis
 def online_rows(checkpoint: Path, windows, device: str, exported: dict[str, Path], frames: int) -> list[tuple]:
     """p50/p99 ms of Predictor.update for 1, 10 and 100 tracks; each track replays one test window's
     observed boxes and context over and over (shifted so that it moves on)."""
-    from model.online import Predictor
-    from model.export import load_exported
+    from model.serving.online import Predictor
+    from model.serving.export import load_exported
 
     rows = []
     for kind in ("eager", *exported):
@@ -237,13 +237,13 @@ def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, on
         if profile:
             from torch.profiler import ProfilerActivity, profile as prof
 
-            from model.infer import predict_windows
+            from model.serving.infer import predict_windows
 
             with prof(activities=[ProfilerActivity.CPU]) as p:
                 predict_windows(model, config, windows, horizon=45, batch_size=256)
             print(p.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))
     if only in ("all", "online"):
-        from model.export import export_checkpoint
+        from model.serving.export import export_checkpoint
 
         with tempfile.TemporaryDirectory() as tmp:
             exported = {"torchscript": Path(tmp) / "m.pt", "export": Path(tmp) / "m.pt2", **({"onnx": onnx} if onnx else {}),

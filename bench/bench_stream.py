@@ -8,8 +8,8 @@
 frames as JSON lines into one ``ptinet stream`` process (stdin to stdout, ``--threads`` torch threads) and
 times each frame from writing its line to reading its answer's line (parsing it is the client's time):
 frames/s over the whole run, p50 and p99 per frame, and the process's start (until its first answer).
-``--soak MINUTES`` runs the stream's own code in this process (:func:`model.online.answer` and
-:func:`~model.online.encode`, what ``ptinet stream`` calls for each line) for that long
+``--soak MINUTES`` runs the stream's own code in this process (:func:`model.serving.online.answer` and
+:func:`~model.serving.online.encode`, what ``ptinet stream`` calls for each line) for that long
 with ``--tracks`` ids, each live track lost at random and reborn later under the same id, gaps beyond
 ``--max-gap`` included, and prints per minute: the peak RSS (from ``/proc/self/status``), the tracks the
 state holds against the live ones, and the p99 of a frame. The goals: RSS within 5 % of its value after
@@ -95,7 +95,7 @@ def _rss_mb() -> float:
 
 
 def soak(args) -> None:
-    from model.online import Predictor, answer, encode
+    from model.serving.online import Predictor, answer, encode
 
     predictor = Predictor.from_checkpoint(Path(args.checkpoint), device="cpu", max_gap=args.max_gap)
     ego = predictor.ego is not None

@@ -30,7 +30,7 @@ def case(args) -> dict:
     import torch
 
     from model.config import ModelConfig, TrainConfig
-    from model.infer import predict_windows
+    from model.serving.infer import predict_windows
     from model.train import run_train
     from pipeline.device import set_threads
 

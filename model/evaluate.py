@@ -28,7 +28,7 @@ from . import baselines as B
 from . import metrics as M
 from .checkpoint import load_checkpoint, model_from_checkpoint
 from . import pcpa
-from .infer import predict_windows
+from .serving.infer import predict_windows
 from .protocols import DEFAULT_SPLIT_SCHEME, PCPA, WindowSet, get_protocol, window_sets
 from .windows import Windows, cut_windows
 
@@ -188,7 +188,7 @@ def baseline_methods(names: tuple[str, ...]) -> list[Method]:
 
 def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, ckpt: dict | None = None,
                       device: str = "cpu") -> Method:
-    """The model of a checkpoint (``model.checkpoint`` / ``model.infer``) on ``device`` as a scored method.
+    """The model of a checkpoint (``model.checkpoint`` / ``model.serving.infer``) on ``device`` as a scored method.
 
     ``ckpt`` is the already loaded checkpoint of ``path``, if any."""
     model, config = model_from_checkpoint(ckpt if ckpt is not None else load_checkpoint(path))

@@ -38,7 +38,7 @@ from .checkpoint import (CheckpointError, code_version, load_checkpoint, model_f
                          save_checkpoint, set_rng_state)
 from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
-from .infer import batch_to, batches, predict_windows
+from .serving.infer import batch_to, batches, predict_windows
 from .network import PTINet, ptinet_loss
 from . import pcpa
 from .protocols import PCPA, get_protocol

@@ -18,7 +18,7 @@ import torch
 import data_manifest
 from model.checkpoint import CheckpointWriteError, save_checkpoint
 from model.evaluate import MethodOutput
-from model.predict import write_predictions
+from model.serving.predict import write_predictions
 from model.render import plot_training_curves, write_mp4, write_png
 from model.windows import WindowSpec, load_windows
 from model_shards import make_segment, make_shards

@@ -157,9 +157,9 @@ def test_the_command(run, tmp_path):
 def test_every_path_from_the_checkpoint_applies_the_calibration(run, tmp_path):
     """predict_windows (evaluate, predict), the online Predictor and the TorchScript export: the stored
     scale and shift, not the raw logit."""
-    from model.export import export_checkpoint, load_exported
-    from model.infer import array_batch
-    from model.online import Predictor
+    from model.serving.export import export_checkpoint, load_exported
+    from model.serving.infer import array_batch
+    from model.serving.online import Predictor
     from model.windows import WindowSpec, load_windows
     from pipeline.schema import list_shards
 

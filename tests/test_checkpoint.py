@@ -12,7 +12,7 @@ import torch
 from model import checkpoint as checkpoint_module
 from model.checkpoint import CheckpointError, code_version, load_checkpoint, model_from_checkpoint, rng_state, save_checkpoint, set_rng_state
 from model.config import ModelConfig, TrainConfig
-from model.infer import predict_windows
+from model.serving.infer import predict_windows
 from model.train import run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import make_shards

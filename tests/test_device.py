@@ -52,10 +52,10 @@ def test_train_evaluate_and_predict_apply_threads_through_set_threads():
     import inspect
 
     import model.evaluate
-    import model.predict
+    import model.serving.predict
     import model.render
     import model.train
-    for module in (model.train, model.evaluate, model.predict, model.render):
+    for module in (model.train, model.evaluate, model.serving.predict, model.render):
         source = inspect.getsource(module)
         assert "set_threads(config.threads)" in source, module.__name__
         assert "torch.set_num_threads" not in source, f"{module.__name__} sets threads itself"

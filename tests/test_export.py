@@ -1,4 +1,4 @@
-"""model.export and `ptinet export`: TorchScript (and ONNX where installed) equal eager on real JAAD windows."""
+"""model.serving.export and `ptinet export`: TorchScript (and ONNX where installed) equal eager on real JAAD windows."""
 from __future__ import annotations
 
 import importlib.util
@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from model.checkpoint import load_checkpoint, model_from_checkpoint
-from model.export import SUFFIXES, export_checkpoint, load_exported
-from model.infer import array_batch
-from model.predict import window_spec
+from model.serving.export import SUFFIXES, export_checkpoint, load_exported
+from model.serving.infer import array_batch
+from model.serving.predict import window_spec
 
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINTS = {"observable": REPO / "results" / "jaad" / "benchmarks" / "best_pie_observable_s0.pt",
@@ -97,8 +97,8 @@ def test_stream_runs_an_export_of_its_own_checkpoint_only(tmp_path):
 def test_an_exported_predictor_runs_the_ready_tracks_alone(tmp_path):
     """Not padded to MIN_ROWS as the eager model is (issue 29: padding made a 1-track update 8 times its
     arithmetic), and within 1e-3 px of the eager predictor."""
-    from model.infer import MIN_ROWS
-    from model.online import Predictor
+    from model.serving.infer import MIN_ROWS
+    from model.serving.online import Predictor
 
     export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.pt2", fmt="export")
     forward, _ = load_exported(tmp_path / "m.pt2")
@@ -140,7 +140,7 @@ def test_the_command_line_and_what_does_not_export(tmp_path):
     forward, about = load_exported(tmp_path / "m.pt")
     assert about["horizon"] == 15 and about["input_set"] == "observable"
     from model.config import ModelConfig
-    from model.export import TensorPTINet
+    from model.serving.export import TensorPTINet
     from model.network import PTINet
 
     with pytest.raises(ValueError, match="reads frames"):

@@ -8,7 +8,7 @@ import torch
 import data_manifest
 from model.config import ModelConfig, TrainConfig
 from model.dataset import WindowDataset, window_loader
-from model.infer import Prediction, predict_windows
+from model.serving.infer import Prediction, predict_windows
 from model.network import PTINet
 from model.windows import WindowSpec, load_windows
 from model_shards import make_shards

@@ -1,4 +1,4 @@
-"""model.online.Predictor: the gap rule, bounded state, rejected updates, and equivalence with
+"""model.serving.online.Predictor: the gap rule, bounded state, rejected updates, and equivalence with
 `ptinet predict` on a real JAAD test clip replayed frame by frame."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from model.online import Predictor, UpdateError
+from model.serving.online import Predictor, UpdateError
 
 REPO = Path(__file__).resolve().parents[1]
 ANNOTATED = REPO / "results" / "jaad" / "best_default.pt"  # behaviour, scene, attributes, ego; obs 16, 45 frames
@@ -199,7 +199,7 @@ def test_ptinet_stream_answers_every_line_and_a_bad_track_changes_nothing_but_it
 
 
 def test_an_encoded_answer_reads_back_as_the_standard_librarys_numbers():
-    from model.online import encode
+    from model.serving.online import encode
 
     rng = np.random.default_rng(0)
     boxes, prob = rng.uniform(0, 1920, (45, 4)).round(3), rng.uniform(0, 1, 45).round(6)

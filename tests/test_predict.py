@@ -9,8 +9,8 @@ import torch
 
 from model.checkpoint import load_checkpoint, model_from_checkpoint
 from model.config import ModelConfig, TrainConfig
-from model.infer import predict_windows
-from model.predict import PredictConfig, run_predict
+from model.serving.infer import predict_windows
+from model.serving.predict import PredictConfig, run_predict
 from model.train import run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import PCPA_TRACKS, make_pcpa_shards, make_shards

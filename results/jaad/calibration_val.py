@@ -22,7 +22,7 @@ import numpy as np
 
 from model import calibration, metrics
 from model.checkpoint import load_checkpoint, model_from_checkpoint
-from model.infer import predict_windows
+from model.serving.infer import predict_windows
 from model.protocols import PTINET, window_sets
 from model.windows import cut_windows
 from pipeline.atomic import write_text_atomic

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from model.checkpoint import load_checkpoint, model_from_checkpoint
-from model.infer import predict_windows
+from model.serving.infer import predict_windows
 from model.metrics import ade, fde
 from model.protocols import PTINET, window_sets
 from model.windows import cut_windows

@@ -33,9 +33,9 @@ from torch import nn
 from pipeline.atomic import atomic_path, write_text_atomic
 from pipeline.resume import sha256_file
 
-from .checkpoint import load_checkpoint, model_from_checkpoint
-from .config import SEQUENCE_GROUPS
-from .windows import horizon_frames
+from ..checkpoint import load_checkpoint, model_from_checkpoint
+from ..config import SEQUENCE_GROUPS
+from ..windows import horizon_frames
 
 FORMATS = ("export", "aoti", "torchscript", "onnx")
 SUFFIXES = {"export": ".pt2", "aoti": ".pt2", "torchscript": ".pt", "onnx": ".onnx"}
@@ -56,7 +56,7 @@ class TensorPTINet(nn.Module):
         super().__init__()
         cfg = model.config
         if cfg.use_frames or cfg.use_flow:
-            raise ValueError("export: a model reading frames or flow does not export (see model/export.py); "
+            raise ValueError("export: a model reading frames or flow does not export (see model/serving/export.py); "
                              f"this one reads {' and '.join(n for n in ('frames', 'flow') if getattr(cfg, f'use_{n}'))}")
         self.model, self.horizon, self.names = model.eval(), horizon, input_names(model)
 
@@ -162,7 +162,7 @@ def _export_onnx(net: TensorPTINet, args: tuple, path: Path, about: dict) -> Non
 
 def load_exported(path: Path, *, device: str = "cpu"):
     """An exported file as ``(forward, about)``: ``forward(batch dict) -> (boxes, crossing_prob)`` tensors
-    (what :class:`model.online.Predictor` takes as ``forward``), and the file's description."""
+    (what :class:`model.serving.online.Predictor` takes as ``forward``), and the file's description."""
     path = Path(path)
     if path.suffix == ".onnx":
         try:

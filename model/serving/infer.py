@@ -14,14 +14,14 @@ from typing import Iterator
 import numpy as np
 import torch
 
-from .dataset import WindowDataset, require_media, window_loader
-from .windows import Windows
+from ..dataset import WindowDataset, require_media, window_loader
+from ..windows import Windows
 
 # Fewest rows a forward pass runs on the CPU. With fewer, the BLAS and oneDNN take other kernels whose
 # float32 rounding differs in the last bits (up to ~1e-4 px after 45 steps on this project's machines);
 # from 6 rows on, a window's output was the same bits whatever else its batch held. So a smaller batch
 # is padded (its last row repeated) and the extra rows are dropped: predict_windows and the online
-# predictor (model/online.py) then agree on a window exactly, however they batch it.
+# predictor (model/serving/online.py) then agree on a window exactly, however they batch it.
 MIN_ROWS = 8
 
 # Windows per forward pass when the model reads frames or flow: 16 frames of 240x420 through a

@@ -54,10 +54,10 @@ import torch
 import data_manifest
 from pipeline.device import model_device
 
-from .checkpoint import load_checkpoint, model_from_checkpoint
-from .config import SEQUENCE_GROUPS, TrainConfig
+from ..checkpoint import load_checkpoint, model_from_checkpoint
+from ..config import SEQUENCE_GROUPS, TrainConfig
 from .infer import MIN_ROWS, padded
-from .windows import horizon_frames
+from ..windows import horizon_frames
 
 PER_FRAME = tuple(g for g in SEQUENCE_GROUPS if g != "ego")  # per track and frame; ego is per frame
 
@@ -175,10 +175,10 @@ class Predictor:
 
     ``forward(batch) -> (boxes (B, horizon, 4) px, crossing_prob (B, horizon))`` runs the network on
     a batch of windows (``obs_boxes``, ``image_size`` and the groups the model reads, as
-    :func:`model.infer.array_batch` holds them); by default the eager model,
-    or e.g. :func:`model.export.load_exported`'s module for an exported one (:meth:`run_exported`).
+    :func:`model.serving.infer.array_batch` holds them); by default the eager model,
+    or e.g. :func:`model.serving.export.load_exported`'s module for an exported one (:meth:`run_exported`).
 
-    The eager model runs at least :data:`model.infer.MIN_ROWS` rows (fewer tracks are padded), so that
+    The eager model runs at least :data:`model.serving.infer.MIN_ROWS` rows (fewer tracks are padded), so that
     it gives ``ptinet predict``'s bits; another ``forward`` runs the ready tracks alone, within 1e-3 px
     of it (tests/test_export.py): at 1 track, padding made the compiled update 8 times its arithmetic.
     """
@@ -230,7 +230,7 @@ class Predictor:
             raise ValueError(f"{path}: {e}") from None
 
     def run_exported(self, forward: Callable[[dict], tuple[torch.Tensor, torch.Tensor]]) -> None:
-        """Run ``forward`` (an export of this checkpoint: :func:`model.export.load_exported`) in place of the
+        """Run ``forward`` (an export of this checkpoint: :func:`model.serving.export.load_exported`) in place of the
         eager model, on the ready tracks' rows alone."""
         self.forward, self.min_rows = forward, 1
 

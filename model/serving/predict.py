@@ -55,13 +55,13 @@ from pipeline.resume import sha256_file
 from pipeline.schema import list_shards
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
 
-from .checkpoint import load_checkpoint, model_from_checkpoint
-from .config import TrainConfig
-from .evaluate import MethodOutput, portable_path
+from ..checkpoint import load_checkpoint, model_from_checkpoint
+from ..config import TrainConfig
+from ..evaluate import MethodOutput, portable_path
 from .infer import predict_windows
-from . import pcpa
-from .protocols import PCPA, get_protocol
-from .windows import WindowColumns, WindowSpec, Windows, cut_windows, horizon_frames
+from .. import pcpa
+from ..protocols import PCPA, get_protocol
+from ..windows import WindowColumns, WindowSpec, Windows, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")
 WINDOW_KEYS = ("clip", "ped_id", "current_frame")  # the keys of a --windows row, all required, no others
