@@ -461,6 +461,9 @@ TRIES=(
     # and from there (issue 28's F1 goal): the trajectory weighed as the ptinet runs weigh it, or twice the width
     "pcpa-all_observable_epochs20_joint_lambda10|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --lambda-traj 10"
     "pcpa-all_observable_epochs20_joint_hidden256|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --hidden 256 --decoder-hidden 256"
+    # and the sample-level crossing head (one logit a sample, from F and the trajectory decoder's last state)
+    "pcpa-all_observable_epochs20_joint_sample|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-head sample"
+    "pcpa-all_observable_epochs20_joint_sample_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-head sample --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
