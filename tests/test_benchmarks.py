@@ -18,3 +18,31 @@ def test_into_readme_replaces_the_heading_and_table_and_keeps_the_prose_around_t
 def test_into_readme_without_the_heading_says_so():
     with pytest.raises(SystemExit, match="no heading '### pie protocol'"):
         benchmarks.into_readme("# Top\n", ["## pie protocol", "", "| a |", ""])
+
+
+def _pcpa_report(obs_len: int, n: int, auc: float, baseline_auc: float) -> dict:
+    """A pcpa report as ``ptinet evaluate`` writes it, cut to what the table reads."""
+    def row(source, method, inputs, value):
+        return {"source": source, "method": method, "inputs": inputs, "decoding": "deterministic",
+                "window_set": s, "intention": {"per_window": {"roc_auc": value, "f1": value, "f1_at_0.5": value,
+                                                              "ece": 0.1}}}
+    results = []
+    for s in benchmarks.PCPA_SETS:
+        results += [row("checkpoint", "ptinet[x]", "observable", auc),
+                    row("baseline", "logistic_regression_observable", "observable", baseline_auc)]
+    return {"data": {"split": "test"}, "results": results,
+            "window_sets": [{"label": s, "n_windows": {"test": n}, "index_hash": {"test": f"h{n}"},
+                             "spec": {"obs_len": obs_len}} for s in benchmarks.PCPA_SETS]}
+
+
+def test_pcpa_rows_on_other_samples_say_so_and_the_baselines_come_from_the_benchmarks_own():
+    by_inputs = {("observable", "pie windows"): {"s0": _pcpa_report(15, 300, 0.5, 0.11)},
+                 ("observable", "PCPA samples of JAAD_all"): {"s0": _pcpa_report(16, 200, 0.9, 0.84)}}
+    lines = benchmarks.pcpa_section(by_inputs)
+    text = "\n".join(lines)
+    assert "Samples (16 frames observed, the benchmark's): JAAD_beh: 200 windows" in text
+    assert "the rows scored on 15-frame samples: JAAD_beh: 300 windows" in text
+    assert "| ours, trained on pie windows (1 run), scored on 15-frame samples | observable | 0.50 |" in text
+    assert "| ours, trained on PCPA samples of JAAD_all (1 run) | observable | 0.90 |" in text
+    assert "| logistic_regression_observable | observable | 0.84 |" in text
+    assert "0.11" not in text

@@ -133,16 +133,28 @@ def ptinet_section(by_inputs: dict) -> list[str]:
             *table(head, rows), ""]
 
 
+# PCPA's own samples observe 16 frames; a model that observes fewer (the pie-window models' 15, pcpa-all-obs15)
+# is scored on samples of its own length, more of them (model/pcpa.py: the step is 2 at 15 frames, 3 at 16)
+PCPA_OBS_LEN = 16
+
+
+def obs_len(e: dict) -> int:
+    return e["window_sets"][0]["spec"]["obs_len"]
+
+
 def pcpa_section(by_inputs: dict) -> list[str]:
-    rows, first = [], None
+    rows, other_lengths = [], {}
     metrics = (("roc_auc", "AUC"), ("f1", "F1"))
     for (inputs, trained_on), evaluations in sorted(by_inputs.items(), reverse=True):
-        first = first or next(iter(evaluations.values()))
         cells = [spread_of(model_rows(evaluations, s), k, 2) for s in PCPA_SETS for k, _ in metrics]
         cells += [spread_of(model_rows(evaluations, "JAAD_all"), k, 2) for k, _ in CALIBRATION]
-        n = len(evaluations)
-        rows.append([f"ours, trained on {trained_on} ({n} run{'s' * (n > 1)})", inputs, *cells])
-    reports = [e for _, evaluations in sorted(by_inputs.items(), reverse=True) for _, e in sorted(evaluations.items())]
+        n, lengths = len(evaluations), sorted({obs_len(e) for e in evaluations.values()})
+        scored_on = "".join(f", scored on {k}-frame samples" for k in lengths if k != PCPA_OBS_LEN)
+        other_lengths.update({obs_len(e): e for e in evaluations.values() if obs_len(e) != PCPA_OBS_LEN})
+        rows.append([f"ours, trained on {trained_on} ({n} run{'s' * (n > 1)}){scored_on}", inputs, *cells])
+    # the baselines are scored on the benchmark's own samples, which most rows share
+    reports = [e for _, evaluations in sorted(by_inputs.items(), reverse=True) for _, e in sorted(evaluations.items())
+               if obs_len(e) == PCPA_OBS_LEN]
     for name in ("majority_class", "logistic_regression_observable", "logistic_regression"):
         found = {s: r for s, r in first_scored(reports, name).items() if r["intention"]}
         if found:
@@ -156,11 +168,13 @@ def pcpa_section(by_inputs: dict) -> list[str]:
                 for s in PCPA_SETS for k in (f"AUC {s}", f"F1 {s}")), "-", "-"])
     head = ["method", "inputs", *(f"{m} {s}" for s in PCPA_SETS for _, m in metrics),
             *(f"{label} JAAD_all" for _, label in CALIBRATION)]
+    samples = f"Samples ({PCPA_OBS_LEN} frames observed, the benchmark's): {windows_line(reports[0])}" + "".join(
+        f"; the rows scored on {k}-frame samples: {windows_line(e)}" for k, e in sorted(other_lengths.items()))
     return ["## PCPA crossing benchmark: JAAD test (default split)", "",
-            f"Samples: {windows_line(first)}. A sample's score is the highest crossing probability over the next "
-            "60 frames; F1 at each method's threshold of best per-sample F1 on val's samples, F1@0.5 at probability >= 0.5, ECE over 15 "
-            "bins (checkpoints calibrated on val, `ptinet calibrate`; '-': scored before calibration existed). "
-            "Ours: mean over the seeds [min, max].", "",
+            f"{samples}. A sample's score is the highest crossing probability over the next "
+            "60 frames; F1 at each method's threshold of best per-sample F1 on val's samples, F1@0.5 at probability "
+            ">= 0.5, ECE over 15 bins (of the probabilities as the checkpoint gives them: calibrated on val where "
+            "`ptinet calibrate` was run on it). Ours: mean over the seeds [min, max].", "",
             *table(head, rows), ""]
 
 
