@@ -6,8 +6,9 @@ from scriptkit import load_script
 tries = load_script("results/jaad/tries.py")
 
 
-def report(protocol, label, results):
-    return {"protocol": {"name": protocol}, "window_sets": [{"label": label, "index_hash": {"val": "abc123"}}], "results": results}
+def report(protocol, label, results, created="2026-12-21T10:00:00+0000"):
+    return {"protocol": {"name": protocol}, "created": created,
+            "window_sets": [{"label": label, "index_hash": {"val": "abc123"}}], "results": results}
 
 
 def test_each_try_gives_its_checkpoint_row_with_windows_and_index_hash(tmp_path):
@@ -53,3 +54,12 @@ def test_keep_earlier_carries_the_rows_of_tries_without_a_report_and_a_new_repor
     assert table == ["| pcpa-all_a | JAAD_beh | old a |", "| pcpa-all_a | JAAD_all | old a |",
                      "| pcpa-all_b | JAAD_all | observable | 5 | abc123 | 0.610 | 0.700 | 0.800 | 0.900 | 0.500 |"]
     assert "Tries kept from an earlier run of this command: 1 (" in out.read_text()
+
+
+def test_a_pcpa_try_scored_before_the_per_sample_threshold_says_so(tmp_path):
+    row = {"source": "checkpoint", "window_set": "JAAD_all", "n_windows": 5, "inputs": "observable", "threshold": 0.25,
+           "intention": {"per_window": {"roc_auc": 0.9, "f1": 0.7, "precision": 0.8, "recall": 0.6}}}
+    (tmp_path / "old.json").write_text(json.dumps(report("pcpa", "JAAD_all", [row], created="2026-12-20T10:28:15+0000")))
+    (tmp_path / "new.json").write_text(json.dumps(report("pcpa", "JAAD_all", [row], created="2026-12-20T12:47:45+0000")))
+    _, pcpa, _ = tries.rows(tmp_path)
+    assert [r.rsplit("|", 2)[1] for r in pcpa] == [" 0.250 ", " 0.250 (per step) "]

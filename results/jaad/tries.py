@@ -25,6 +25,9 @@ HERE = Path(__file__).resolve().parent
 
 PIE = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA = ("roc_auc", "f1", "precision", "recall")
+# when pcpa's val threshold became the one of best per-sample F1 (commit 6be68d0, issue 28); reports written
+# before were scored at the threshold of best per-step F1
+PER_SAMPLE_SINCE = "2026-12-20T12:25:29"
 
 
 def ptinet_row(name: str, report: dict) -> str | None:
@@ -66,8 +69,9 @@ def rows(folder: Path) -> tuple[list[str], list[str], list[str]]:
                            + " | ".join(f"{r['trajectory'][k]:.0f}" for k in PIE) + " |")
             elif protocol == "pcpa" and r["intention"]:
                 m = r["intention"]["per_window"]
+                rule = " (per step)" if report["created"][:19] < PER_SAMPLE_SINCE else ""
                 pcpa.append(f"| {path.stem} | {r['window_set']} | {r['inputs']} | {where} | "
-                            + " | ".join(f"{m[k]:.3f}" for k in PCPA) + f" | {r['threshold']:.3f} |")
+                            + " | ".join(f"{m[k]:.3f}" for k in PCPA) + f" | {r['threshold']:.3f}{rule} |")
     return pie, pcpa, ptinet
 
 
@@ -121,6 +125,9 @@ def main() -> None:
                  "|---" * (4 + len(PIE)) + "|", *pie, ""]
     if pcpa:
         text += ["## PCPA (goal on test: JAAD_all AUC >= 0.86, F1 >= 0.68; JAAD_beh AUC >= 0.65, F1 >= 0.75)", "",
+                 "F1, precision and recall at the val threshold of best per-sample F1; rows marked (per step), and "
+                 "rows kept from an earlier run, at the one of best per-step F1, as they were scored before issue 28 "
+                 "changed the rule (their runs are gone).", "",
                  "| try | subset | inputs | val samples | index hash | AUC | F1 | precision | recall | threshold |",
                  "|---" * 10 + "|", *pcpa, ""]
     if ptinet:
