@@ -516,9 +516,33 @@ rescore_pcpa() {
         esac
         evaluate "$ckpt" default pcpa test "$json"
     done
-    for json in "$RES"/tries/pcpa-*.json; do
-        name=$(basename "$json" .json)
-        evaluate "$RUNS/try_$name/best.pt" default pcpa val "$json"
+    # A try whose run is gone is scored from the benchmark checkpoint copied from it (the same weights: its
+    # val AUC is the try's to the last digit); one with neither keeps the threshold it was scored with.
+    local -A copied=(
+        [pcpa-all_observable]=$RES/benchmarks/best_pcpa-all_observable_s0.pt
+        [pcpa-all_observable_seed1]=$RES/benchmarks/best_pcpa-all_observable_s1.pt
+        [pcpa-all_observable_epochs10]=$RES/benchmarks/best_pcpa-all-e10_observable_s0.pt
+        [pcpa-all_observable_epochs10_seed1]=$RES/benchmarks/best_pcpa-all-e10_observable_s1.pt
+        [pcpa-all_observable_epochs20]=$RES/benchmarks/best_pcpa-all-e20_observable_s0.pt
+        [pcpa-all_observable_epochs20_seed1]=$RES/benchmarks/best_pcpa-all-e20_observable_s1.pt
+        [pcpa-beh_observable]=$RES/benchmarks/best_pcpa-beh_observable_s0.pt
+        [pcpa-beh_observable_epochs10_traj0]=$RES/benchmarks/best_pcpa-beh-e10t0_observable_s0.pt
+        [pcpa-all_observable_epochs20_joint]=$RES/benchmarks/best_pcpa-all-e20j_observable_s0.pt
+        [pcpa-all_observable_epochs20_joint_seed1]=$RES/benchmarks/best_pcpa-all-e20j_observable_s1.pt
+        [pcpa-beh_observable_from-all-e20-joint_lr1e-4]=$RES/benchmarks/best_pcpa-beh-ft-e20j_observable_s0.pt
+        [pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1]=$RES/benchmarks/best_pcpa-beh-ft-e20j_observable_s1.pt
+    )
+    local names=("${!copied[@]}")
+    for json in "$RES"/tries/pcpa-*.json; do names+=("$(basename "$json" .json)"); done
+    for name in $(printf '%s\n' "${names[@]}" | sort -u); do
+        json=$RES/tries/$name.json
+        ckpt=$RUNS/try_$name/best.pt
+        [ -f "$ckpt" ] || ckpt=${copied[$name]:-}
+        if [ -z "$ckpt" ]; then
+            echo "rescore_pcpa: $RUNS/try_$name is gone; $json keeps its earlier threshold" >&2
+            continue
+        fi
+        evaluate "$ckpt" default pcpa val "$json"
     done
     python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
