@@ -15,6 +15,7 @@
 #   bash results/jaad/run.sh calibrate       # the committed crossing models calibrated on val, scored again on test
 #   bash results/jaad/run.sh realtime        # --preset realtime's model (issue 29) at PTINET_SEEDS, scored on test
 #   bash results/jaad/run.sh rescore_pcpa    # the committed pcpa reports scored again from their checkpoints (no training)
+#   bash results/jaad/run.sh ptinet_joint    # issue 27: the observable ptinet model whose crossing reads the trajectory, 3 seeds
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -82,6 +83,10 @@ PCPA_BEH_FT=(--no-train-all-pedestrians --crossing-reads-trajectory --lr 1e-4)
 # The ptinet protocol's observable model with what made the pie row (issue 27's first try): 20 epochs, F at
 # every decoder step.
 PTINET_E20ES=(--epochs 20 --decoder-feature every_step)
+# and its intention decoder also reading the decoded trajectory (the joint claim; tries_ptinet.md at seeds 0 and 1:
+# val window AUC 0.753 -> 0.769 and 0.719 -> 0.752, ADE at 1.5 s 0.743 -> 0.772 and 0.743 -> 0.754 x constant
+# velocity: better crossing, the goal still open, for a worse trajectory)
+PTINET_E20ESJ=("${PTINET_E20ES[@]}" --crossing-reads-trajectory)
 # Issue 29: the real-time candidates, main's set-up with fewer units and one encoder layer (tries_ptinet.md)
 REALTIME_32=(--hidden 32 --decoder-hidden 32 --layers 1)
 REALTIME_64=(--hidden 64 --decoder-hidden 64 --layers 1)
@@ -473,8 +478,8 @@ TRIES_PTINET=(
     "ptinet_observable_epochs20_every_step|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]}"
     "ptinet_observable_epochs20_every_step_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --seed 1"
     # the joint claim: the intention decoder also reads the decoded trajectory
-    "ptinet_observable_epochs20_every_step_joint|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --crossing-reads-trajectory"
-    "ptinet_observable_epochs20_every_step_joint_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --crossing-reads-trajectory --seed 1"
+    "ptinet_observable_epochs20_every_step_joint|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]}"
+    "ptinet_observable_epochs20_every_step_joint_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} --seed 1"
     # the same two changes for the annotated model, whose base is main's own `default` run (val_default_ptinet.json)
     "ptinet_annotated_epochs20_every_step|${MAIN[*]} --scheme default ${PTINET_E20ES[*]}"
     "ptinet_annotated_epochs20_every_step_seed1|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --seed 1"
@@ -504,6 +509,28 @@ TRIES_AFTER=(
 # The committed pcpa reports scored again from their committed checkpoints, nothing trained: after a change to
 # how the benchmark is scored (issue 28: the val threshold of best per-sample F1, model/protocols.py), with the
 # pcpa tries' val reports from their runs in $RUNS.
+ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ at PTINET_SEEDS, scored on test
+    mkdir -p "$RUNS" "$RES/benchmarks" "$RES/tries_ptinet"
+    local seed ckpt
+    for seed in $PTINET_SEEDS; do
+        spawn "ptinet-e20esj_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable "${PTINET_E20ESJ[@]}" \
+            --seed "$seed"
+    done
+    wait_all
+    for seed in $PTINET_SEEDS; do
+        ckpt=$RES/benchmarks/best_ptinet-e20esj_observable_s$seed.pt
+        python "$RES/slim_checkpoint.py" "$RUNS/ptinet-e20esj_observable_s$seed/best.pt" "$ckpt"
+        evaluate "$ckpt" default ptinet test "$RES/benchmarks/eval_ptinet_observable_ptinet-e20esj-s$seed.json"
+    done
+    # seeds 0 and 1 are the tries that chose it (the same switches): their val reports, from these runs
+    evaluate "$RES/benchmarks/best_ptinet-e20esj_observable_s0.pt" default ptinet val \
+        "$RES/tries_ptinet/ptinet_observable_epochs20_every_step_joint.json"
+    evaluate "$RES/benchmarks/best_ptinet-e20esj_observable_s1.pt" default ptinet val \
+        "$RES/tries_ptinet/ptinet_observable_epochs20_every_step_joint_seed1.json"
+    python "$RES/tries.py" "$RES/tries_ptinet" --out "$RES/tries_ptinet.md" --keep-earlier > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+}
+
 rescore_pcpa() {
     local json name inputs rest ckpt
     for json in "$RES"/benchmarks/eval_pcpa_*.json; do
@@ -582,6 +609,7 @@ case "$WHAT" in
     tries_ptinet) tries_ptinet ;;
     realtime) realtime ;;
     rescore_pcpa) rescore_pcpa ;;
+    ptinet_joint) ptinet_joint ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint]" >&2; exit 2 ;;
 esac
