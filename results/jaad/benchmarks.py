@@ -31,6 +31,8 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)",
               "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)",
               "ptinet-e20es": "ptinet windows, 20 epochs, F at every decoder step (tries_ptinet.md)",
+              "ptinet-e20esj": "ptinet windows, 20 epochs, F at every decoder step, intention decoder reads the "
+                               "decoded trajectory (tries_ptinet.md)",
               "realtime": "ptinet windows, --preset realtime: 64 units, one layer per encoder (tries_ptinet.md)"}
 
 
