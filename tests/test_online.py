@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from model.serving.export import export_checkpoint, load_exported
 from model.serving.online import Predictor, UpdateError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -58,16 +59,21 @@ def replay(predictor: Predictor, shards: Path, until: int | None = None) -> dict
     return out
 
 
-def check_equivalence(clip_shards: Path, checkpoint: Path, tmp_path: Path, until: int | None) -> None:
+def check_equivalence(clip_shards: Path, checkpoint: Path, tmp_path: Path, until: int | None,
+                      exported: Path | None = None) -> None:
     """Replay the clip (frames before ``until``) and predict the windows it gave with `ptinet predict
-    --windows`: the same windows, boxes within 1e-4 px and probabilities within 1e-6."""
+    --windows`: the same windows, boxes within 1e-4 px (1e-3 px through an ``exported`` forward, which
+    runs the ready tracks unpadded) and probabilities within 1e-6."""
     from click.testing import CliRunner
 
     from cli import main
     from pipeline.shard_index import index_shards, read_tracks
 
     torch.set_num_threads(1)
-    predictor = Predictor.from_checkpoint(checkpoint)
+    predictor, tolerance = Predictor.from_checkpoint(checkpoint), 1e-4
+    if exported is not None:
+        predictor.run_exported(load_exported(exported)[0])
+        tolerance = 1e-3
     online = replay(predictor, clip_shards, until)
     m = predictor.obs_len
     # every frame of every segment from its m-th on, and no other: the gap restarted 0_71_367
@@ -85,7 +91,7 @@ def check_equivalence(clip_shards: Path, checkpoint: Path, tmp_path: Path, until
         assert [c.decode() for c in f["ped_id"][()]] == [p for p, _ in keys]
     ours = np.stack([online[k].boxes for k in keys])
     assert ours.shape == boxes.shape == (len(keys), predictor.horizon, 4)
-    assert np.abs(ours - boxes).max() <= 1e-4
+    assert np.abs(ours - boxes).max() <= tolerance
     assert np.abs(np.stack([online[k].crossing_prob for k in keys]) - prob).max() <= 1e-6
     assert np.abs(boxes[:, -1] - boxes[:, 0]).max() > 10  # the futures move: not a trivially equal output
 
@@ -93,6 +99,24 @@ def check_equivalence(clip_shards: Path, checkpoint: Path, tmp_path: Path, until
 @pytest.mark.parametrize("checkpoint", [ANNOTATED, OBSERVABLE], ids=["annotated", "observable"])
 def test_replaying_a_clip_equals_ptinet_predict_on_the_same_windows(clip_shards, checkpoint, tmp_path):
     check_equivalence(clip_shards, checkpoint, tmp_path, until=150)  # the gap and the track's return
+
+
+@pytest.fixture(scope="module")
+def exported_annotated(tmp_path_factory) -> Path:
+    """A torch.export program of ANNOTATED (about 15 s to write), shared by the tests below."""
+    out = tmp_path_factory.mktemp("exported") / "annotated.pt2"
+    export_checkpoint(ANNOTATED, out, fmt="export")
+    return out
+
+
+def test_an_exported_predictor_replaying_a_clip_equals_ptinet_predict(clip_shards, exported_annotated, tmp_path):
+    check_equivalence(clip_shards, ANNOTATED, tmp_path, until=150, exported=exported_annotated)
+
+
+@pytest.mark.slow  # AOTInductor compiles C++ for about 90 s
+def test_an_aoti_predictor_replaying_a_clip_equals_ptinet_predict(clip_shards, tmp_path):
+    export_checkpoint(ANNOTATED, tmp_path / "annotated.pt2", fmt="aoti")
+    check_equivalence(clip_shards, ANNOTATED, tmp_path, until=150, exported=tmp_path / "annotated.pt2")
 
 
 @pytest.mark.slow
@@ -145,9 +169,12 @@ BAD = [
 ]
 
 
+@pytest.mark.parametrize("engine", ["eager", "exported"])
 @pytest.mark.parametrize("spoil, message", BAD, ids=[m.split(":")[-1].strip()[:30] for _, m in BAD])
-def test_a_rejected_update_names_track_and_field_and_changes_nothing(spoil, message):
+def test_a_rejected_update_names_track_and_field_and_changes_nothing(spoil, message, engine, request):
     p = Predictor.from_checkpoint(ANNOTATED)
+    if engine == "exported":  # the checks come before the forward: an exported one rejects the same updates
+        p.run_exported(load_exported(request.getfixturevalue("exported_annotated"))[0])
     ctx = {"behaviour": [0, 1, 0, 2, 1], "scene": [0, 0, 1, 2, 0], "attributes": [0] * 12}
     for f in range(5):
         p.update(f, {"a": [10.0 + f, 20.0, 60.0 + f, 140.0]}, ego=[1], context={"a": ctx})
