@@ -506,9 +506,6 @@ TRIES_AFTER=(
     "pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1|${PCPA_RUN[*]} ${PCPA_BEH_FT[*]} --inputs observable --init-from $RUNS/try_pcpa-all_observable_epochs20_joint_seed1/best.pt --seed 1"
 )
 
-# The committed pcpa reports scored again from their committed checkpoints, nothing trained: after a change to
-# how the benchmark is scored (issue 28: the val threshold of best per-sample F1, model/protocols.py), with the
-# pcpa tries' val reports from their runs in $RUNS.
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ at PTINET_SEEDS, scored on test
     mkdir -p "$RUNS" "$RES/benchmarks" "$RES/tries_ptinet"
     local seed ckpt
@@ -531,6 +528,9 @@ ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
 }
 
+# The committed pcpa reports scored again from their committed checkpoints, nothing trained: after a change to
+# how the benchmark is scored (issue 28: the val threshold of best per-sample F1, model/protocols.py), with the
+# pcpa tries' val reports from their runs in $RUNS.
 rescore_pcpa() {
     local json name inputs rest ckpt
     for json in "$RES"/benchmarks/eval_pcpa_*.json; do
