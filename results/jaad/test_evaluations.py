@@ -5,7 +5,8 @@ Two sources, both listed:
 * the git history: each commit that added or changed an evaluation report of
   a test split under results/ (``eval_*.json``, ``benchmarks/eval_*.json``);
 * ``test_log.jsonl``: one line per test evaluation that ``run.sh`` ran (its
-  ``evaluate`` appends one whether or not the report was then committed).
+  ``evaluate`` appends one whether or not the report was then committed), or
+  that a person ran and logged with its own ``source``.
 
     python results/jaad/test_evaluations.py [--out results/jaad/test_evaluations.md]
 
@@ -55,7 +56,7 @@ def committed() -> list[dict]:
 def logged(path: Path) -> list[dict]:
     if not path.exists():
         return []
-    return [{**json.loads(line), "source": "run.sh"} for line in path.read_text(encoding="utf-8").splitlines() if line]
+    return [{"source": "run.sh", **json.loads(line)} for line in path.read_text(encoding="utf-8").splitlines() if line]
 
 
 def markdown(rows: list[dict]) -> str:
