@@ -234,7 +234,10 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
     and notes."""
     path = Path(config.checkpoint)
     about = {"path": portable_path(path), "sha256": sha256_file(path), "epoch": int(loaded["epoch"]),
-             "trained_windows": loaded.get("windows"), "trained_code": loaded.get("code")}
+             "trained_windows": loaded.get("windows"), "trained_code": loaded.get("code"),
+             # what the scored probabilities are (model.calibration): a calibration fitted after the report was
+             # made changes its ECE and F1@0.5, so the report says which it was; None: the raw probabilities
+             "calibration": loaded.get("calibration")}
     audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))
     trained_obs = loaded["config"].get("obs_len")
     if protocol is PCPA and sets[0].spec.obs_len != protocol.obs_len:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from pipeline.atomic import write_text_atomic
 
+from . import calibration
 from .evaluate import EvaluationResult
 
 PUBLISHED_SOURCE = (
@@ -270,11 +271,19 @@ def markdown(result: EvaluationResult) -> str:
         f"{result.data['fps']:g} fps)",
         f"- split scheme `{a['scheme']}`: clips per split {a['clips']}, shards per split {a['shards']}; no clip is in two splits",
         *ws_lines,
-        f"- checkpoint: `{ckpt['path']}` (sha256 {ckpt['sha256']})" if ckpt else "- checkpoint: none (baselines only)",
+        f"- checkpoint: `{ckpt['path']}` (sha256 {ckpt['sha256']}); {probabilities(ckpt)}" if ckpt
+        else "- checkpoint: none (baselines only)",
     ]
     if result.notes:
         parts += ["", "## Notes", "", *(f"- {n}" for n in result.notes)]
     return "\n".join(parts) + "\n"
+
+
+def probabilities(ckpt: dict) -> str:
+    """What the checkpoint's crossing probabilities were when scored: its calibration, or raw."""
+    if ckpt["calibration"] is None:
+        return "raw crossing probabilities (no calibration in the checkpoint)"
+    return calibration.describe(calibration.from_record(ckpt["calibration"]))
 
 
 def write_markdown(result: EvaluationResult, path: Path) -> None:

@@ -181,3 +181,24 @@ def test_every_path_from_the_checkpoint_applies_the_calibration(run, tmp_path):
     export_checkpoint(tmp_path / "c.pt", tmp_path / "c.ts", fmt="torchscript")
     forward, _ = load_exported(tmp_path / "c.ts")
     np.testing.assert_allclose(forward(batch)[1], expected, rtol=0, atol=1e-6)
+
+
+def test_the_evaluate_report_says_which_calibration_it_scored(run, tmp_path):
+    """A calibration fitted after a report was made changes its ECE and F1@0.5: the report records the one
+    its probabilities had (None: raw), in the JSON and the Markdown."""
+    from model.report import markdown
+
+    root, result = run
+    ckpt = load_checkpoint(result.best)
+    save_checkpoint(tmp_path / "raw.pt", {**ckpt, "calibration": None})
+    save_checkpoint(tmp_path / "calibrated.pt", ckpt)
+    scored = {name: run_evaluate(EvaluateConfig(shards=root / "shards", split="val", checkpoint=tmp_path / name,
+                                                samples=0, baselines=(), progress=False))
+              for name in ("raw.pt", "calibrated.pt")}
+    assert scored["raw.pt"].to_dict()["checkpoint"]["calibration"] is None
+    assert "raw crossing probabilities" in markdown(scored["raw.pt"])
+    assert scored["calibrated.pt"].to_dict()["checkpoint"]["calibration"] == ckpt["calibration"]
+    assert "crossing calibrated on" in markdown(scored["calibrated.pt"])
+    eces = [next(r for r in s.results if r["window_set"] == "1.5s")["intention"]["per_window"]["ece"]
+            for s in scored.values()]
+    assert eces[0] != eces[1]  # what the record says made a difference to the figures
