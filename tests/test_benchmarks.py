@@ -1,6 +1,9 @@
 """results/jaad/benchmarks.py: the README holds the same tables as benchmarks.md, its prose left as it is."""
 import pytest
+import torch
 
+from model.checkpoint import FORMAT, VERSION
+from pipeline.resume import sha256_file
 from scriptkit import load_script
 
 benchmarks = load_script("results/jaad/benchmarks.py")
@@ -30,7 +33,7 @@ def _pcpa_report(obs_len: int, n: int, auc: float, baseline_auc: float) -> dict:
     for s in benchmarks.PCPA_SETS:
         results += [row("checkpoint", "ptinet[x]", "observable", auc),
                     row("baseline", "logistic_regression_observable", "observable", baseline_auc)]
-    return {"data": {"split": "test"}, "results": results,
+    return {"data": {"split": "test"}, "results": results, "checkpoint": {"calibration": None},
             "window_sets": [{"label": s, "n_windows": {"test": n}, "index_hash": {"test": f"h{n}"},
                              "spec": {"obs_len": obs_len}} for s in benchmarks.PCPA_SETS]}
 
@@ -46,3 +49,17 @@ def test_pcpa_rows_on_other_samples_say_so_and_the_baselines_come_from_the_bench
     assert "| ours, trained on PCPA samples of JAAD_all (1 run) | observable | 0.90 |" in text
     assert "| logistic_regression_observable | observable | 0.84 |" in text
     assert "0.11" not in text
+
+
+def test_a_rows_calibrated_count_is_read_from_the_report_or_from_the_checkpoint_it_names(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # reports name checkpoints relative to where `ptinet evaluate` ran
+    for name, record in (("raw.pt", None), ("fitted.pt", {"method": "platt", "scale": 0.5, "shift": -1.0})):
+        torch.save({"format": FORMAT, "version": VERSION, "config": {}, "model": {}, "epoch": 1,
+                    "calibration": record}, tmp_path / name)
+    recorded = {"path": "raw.pt", "sha256": "0" * 64, "calibration": {"method": "platt"}}  # the record wins
+    older = {"path": "fitted.pt", "sha256": sha256_file(tmp_path / "fitted.pt")}  # before the record: its file
+    changed = {"path": "raw.pt", "sha256": "0" * 64}  # the file named is not the one scored: cannot tell
+    assert benchmarks.calibrated_count({"s0": {"checkpoint": recorded}, "s1": {"checkpoint": older}}) == "2/2"
+    assert benchmarks.calibrated_count({"s0": {"checkpoint": {**recorded, "calibration": None}},
+                                        "s1": {"checkpoint": older}}) == "1/2"
+    assert benchmarks.calibrated_count({"s0": {"checkpoint": older}, "s1": {"checkpoint": changed}}) == "?"

@@ -13,8 +13,10 @@ import re
 from collections import defaultdict
 from pathlib import Path
 
+from model.checkpoint import load_checkpoint
 from model.report import PUBLISHED
 from pipeline.atomic import write_text_atomic
+from pipeline.resume import sha256_file
 
 PIE_METRICS = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA_METRICS = ("accuracy", "roc_auc", "f1", "precision", "recall")
@@ -74,6 +76,30 @@ def first_scored(reports: list[dict], name: str) -> dict:
 CALIBRATION = (("f1_at_0.5", "F1@0.5"), ("ece", "ECE"))
 
 
+def calibrated(e: dict) -> bool | None:
+    """Whether the report's checkpoint was scored with a crossing calibration: the report's own record, or,
+    for a report from before it kept one, the record of the committed checkpoint whose sha256 it names
+    (relative paths: from the working directory, as ``ptinet evaluate`` wrote them); None where neither says."""
+    about = e["checkpoint"]
+    if "calibration" in about:
+        return about["calibration"] is not None
+    path = Path(about["path"])
+    if path.is_file() and sha256_file(path) == about["sha256"]:
+        return load_checkpoint(path).get("calibration") is not None
+    return None
+
+
+def calibrated_count(evaluations: dict[str, dict]) -> str:
+    """"k/n": k of the row's n runs scored with a calibration; "?" when one of them cannot be told."""
+    found = [calibrated(e) for e in evaluations.values()]
+    return "?" if None in found else f"{sum(found)}/{len(found)}"
+
+
+CALIBRATED_TEXT = ("calibrated: how many of the row's runs were scored with the crossing calibration fitted on val "
+                   "(`ptinet calibrate`; the report's record, or for a report older than that record the committed "
+                   "checkpoint of the sha256 it names; '?' where neither tells)")
+
+
 def table(head: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
 
@@ -116,7 +142,7 @@ def ptinet_section(by_inputs: dict) -> list[str]:
         found = {s: model_rows(evaluations, s) for s in sets}
         rows.append([f"ours, trained on {trained_on} ({len(evaluations)} run{'s' * (len(evaluations) > 1)})", inputs,
                      *(spread([r["trajectory"][m] for r in found[s]], 2) for m in ("ADE", "FDE") for s in sets),
-                     *(spread_of(found["1.5s"], k, 2) for k, _ in crossing)])
+                     *(spread_of(found["1.5s"], k, 2) for k, _ in crossing), calibrated_count(evaluations)])
     reports = [e for _, evaluations in sorted(by_inputs.items(), reverse=True) for _, e in sorted(evaluations.items())]
     for name in ("constant_velocity", "majority_class", "logistic_regression_observable", "logistic_regression"):
         found = first_scored(reports, name)
@@ -124,14 +150,14 @@ def ptinet_section(by_inputs: dict) -> list[str]:
             continue
         rows.append([name + (" (always crossing)" if name == "majority_class" else ""), found["1.5s"]["inputs"], *(
             f"{found[s]['trajectory'][m]:.2f}" if found[s]["trajectory"] else "-" for m in ("ADE", "FDE") for s in sets),
-            *(spread_of([found["1.5s"]], k, 2) for k, _ in crossing)])
+            *(spread_of([found["1.5s"]], k, 2) for k, _ in crossing), "-"])
     head = ["method", "inputs", *(f"{m} {s}" for m in ("ADE", "FDE") for s in sets),
-            *(f"{label} window 1.5s" for _, label in crossing)]
+            *(f"{label} window 1.5s" for _, label in crossing), "calibrated"]
     return ["## ptinet protocol: JAAD test (default split), behavioural pedestrians, px", "",
             f"Windows: {windows_line(first)}. The project's own protocol (docs/PROTOCOLS.md); the paper's PTINet "
             "figures are on ptinet70 (README). Ours: mean over the seeds [min, max]. Crossing per window at 1.5 s: "
             "F1 at each method's threshold of best F1 on val, F1@0.5 at probability >= 0.5, ECE over 15 bins "
-            "(checkpoints calibrated on val, `ptinet calibrate`; '-': scored before calibration existed).", "",
+            f"('-': scored before these metrics existed); {CALIBRATED_TEXT}.", "",
             *table(head, rows), ""]
 
 
@@ -153,7 +179,8 @@ def pcpa_section(by_inputs: dict) -> list[str]:
         n, lengths = len(evaluations), sorted({obs_len(e) for e in evaluations.values()})
         scored_on = "".join(f", scored on {k}-frame samples" for k in lengths if k != PCPA_OBS_LEN)
         other_lengths.update({obs_len(e): e for e in evaluations.values() if obs_len(e) != PCPA_OBS_LEN})
-        rows.append([f"ours, trained on {trained_on} ({n} run{'s' * (n > 1)}){scored_on}", inputs, *cells])
+        rows.append([f"ours, trained on {trained_on} ({n} run{'s' * (n > 1)}){scored_on}", inputs, *cells,
+                     calibrated_count(evaluations)])
     # the baselines are scored on the benchmark's own samples, which most rows share
     reports = [e for _, evaluations in sorted(by_inputs.items(), reverse=True) for _, e in sorted(evaluations.items())
                if obs_len(e) == PCPA_OBS_LEN]
@@ -162,21 +189,20 @@ def pcpa_section(by_inputs: dict) -> list[str]:
         if found:
             rows.append([name, found[PCPA_SETS[0]]["inputs"],
                          *(spread_of([found[s]], k, 2) for s in PCPA_SETS for k, _ in metrics),
-                         *(spread_of([found["JAAD_all"]], k, 2) for k, _ in CALIBRATION)])
+                         *(spread_of([found["JAAD_all"]], k, 2) for k, _ in CALIBRATION), "-"])
     for method, pub in PUBLISHED["jaad"].items():
         if pub["protocol"] == "pcpa":
             rows.append([f"published: {method}", pub["inputs"], *(
                 f"{pub['metrics'][k]:.2f}" if k in pub["metrics"] else "-"
-                for s in PCPA_SETS for k in (f"AUC {s}", f"F1 {s}")), "-", "-"])
+                for s in PCPA_SETS for k in (f"AUC {s}", f"F1 {s}")), "-", "-", "-"])
     head = ["method", "inputs", *(f"{m} {s}" for s in PCPA_SETS for _, m in metrics),
-            *(f"{label} JAAD_all" for _, label in CALIBRATION)]
+            *(f"{label} JAAD_all" for _, label in CALIBRATION), "calibrated"]
     samples = f"Samples ({PCPA_OBS_LEN} frames observed, the benchmark's): {windows_line(reports[0])}" + "".join(
         f"; the rows scored on {k}-frame samples: {windows_line(e)}" for k, e in sorted(other_lengths.items()))
     return ["## PCPA crossing benchmark: JAAD test (default split)", "",
             f"{samples}. A sample's score is the highest crossing probability over the next "
             "60 frames; F1 at each method's threshold of best per-sample F1 on val's samples, F1@0.5 at probability "
-            ">= 0.5, ECE over 15 bins (of the probabilities as the checkpoint gives them: calibrated on val where "
-            "`ptinet calibrate` was run on it). Ours: mean over the seeds [min, max].", "",
+            f">= 0.5, ECE over 15 bins; {CALIBRATED_TEXT}. Ours: mean over the seeds [min, max].", "",
             *table(head, rows), ""]
 
 
