@@ -16,6 +16,8 @@
 #   bash results/jaad/run.sh realtime        # --preset realtime's model (issue 29) at PTINET_SEEDS, scored on test
 #   bash results/jaad/run.sh rescore_pcpa    # the committed pcpa reports scored again from their checkpoints (no training)
 #   bash results/jaad/run.sh ptinet_joint    # issue 27: the observable ptinet model whose crossing reads the trajectory, 3 seeds
+#   bash results/jaad/run.sh ptinet_all      # issue 27: the annotated ptinet model also trained on bystanders, 3 seeds, on val
+#                                            # (PTINET_ALL_TEST=1: and on test)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -87,6 +89,8 @@ PTINET_E20ES=(--epochs 20 --decoder-feature every_step)
 # val window AUC 0.753 -> 0.769 and 0.719 -> 0.752, ADE at 1.5 s 0.743 -> 0.772 and 0.743 -> 0.754 x constant
 # velocity: better crossing, the goal still open, for a worse trajectory)
 PTINET_E20ESJ=("${PTINET_E20ES[@]}" --crossing-reads-trajectory)
+# Issue 27's annotated trajectory goal: MAIN also trained on the bystanders' windows (4x the windows at stride 2)
+PTINET_ALL=(--train-all-pedestrians)
 # Issue 29: the real-time candidates, main's set-up with fewer units and one encoder layer (tries_ptinet.md)
 REALTIME_32=(--hidden 32 --decoder-hidden 32 --layers 1)
 REALTIME_64=(--hidden 64 --decoder-hidden 64 --layers 1)
@@ -492,6 +496,11 @@ TRIES_PTINET=(
     "ptinet_annotated_hidden64_layers1_seed1|${MAIN[*]} --scheme default ${REALTIME_64[*]} --seed 1"
     "ptinet_annotated_hidden64|${MAIN[*]} --scheme default ${REALTIME_64L2[*]}"
     "ptinet_annotated_hidden64_seed1|${MAIN[*]} --scheme default ${REALTIME_64L2[*]} --seed 1"
+    # the datum in issue 27: the pie row's model, trained on every pedestrian's trajectories, beat every
+    # ptinet-protocol model's ADE on its test windows; main's annotated set-up with the bystanders' windows too
+    # (their trajectories only: no crossing labels, unknown context). `run.sh ptinet_all` trains these.
+    "ptinet_annotated_all|${MAIN[*]} --scheme default ${PTINET_ALL[*]}"
+    "ptinet_annotated_all_seed1|${MAIN[*]} --scheme default ${PTINET_ALL[*]} --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
@@ -505,6 +514,30 @@ TRIES_AFTER=(
     "pcpa-beh_observable_from-all-e20-joint_lr1e-4|${PCPA_RUN[*]} ${PCPA_BEH_FT[*]} --inputs observable --init-from $RUNS/try_pcpa-all_observable_epochs20_joint/best.pt"
     "pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1|${PCPA_RUN[*]} ${PCPA_BEH_FT[*]} --inputs observable --init-from $RUNS/try_pcpa-all_observable_epochs20_joint_seed1/best.pt --seed 1"
 )
+
+ptinet_all() {  # issue 27: MAIN (annotated) with PTINET_ALL at PTINET_SEEDS; seeds 0 and 1 scored on val (the
+    # tries); PTINET_ALL_TEST=1 also scores every seed on test, once val has chosen the set-up
+    mkdir -p "$RUNS" "$RES/benchmarks" "$RES/tries_ptinet"
+    local seed ckpt
+    for seed in $PTINET_SEEDS; do
+        spawn "ptinet-all_annotated_s$seed" "${MAIN[@]}" --scheme default "${PTINET_ALL[@]}" --seed "$seed"
+    done
+    wait_all
+    for seed in $PTINET_SEEDS; do
+        python "$RES/slim_checkpoint.py" "$RUNS/ptinet-all_annotated_s$seed/best.pt" \
+            "$RES/benchmarks/best_ptinet-all_annotated_s$seed.pt"
+    done
+    evaluate "$RES/benchmarks/best_ptinet-all_annotated_s0.pt" default ptinet val "$RES/tries_ptinet/ptinet_annotated_all.json"
+    evaluate "$RES/benchmarks/best_ptinet-all_annotated_s1.pt" default ptinet val \
+        "$RES/tries_ptinet/ptinet_annotated_all_seed1.json"
+    python "$RES/tries.py" "$RES/tries_ptinet" --out "$RES/tries_ptinet.md" --keep-earlier > /dev/null
+    [ "${PTINET_ALL_TEST:-0}" = 1 ] || return 0
+    for seed in $PTINET_SEEDS; do
+        ckpt=$RES/benchmarks/best_ptinet-all_annotated_s$seed.pt
+        evaluate "$ckpt" default ptinet test "$RES/benchmarks/eval_ptinet_annotated_ptinet-all-s$seed.json"
+    done
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+}
 
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ at PTINET_SEEDS, scored on test
     mkdir -p "$RUNS" "$RES/benchmarks" "$RES/tries_ptinet"
@@ -610,6 +643,7 @@ case "$WHAT" in
     realtime) realtime ;;
     rescore_pcpa) rescore_pcpa ;;
     ptinet_joint) ptinet_joint ;;
+    ptinet_all) ptinet_all ;;
     all) main_runs; seeds; ablations; unknown ;;
     *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint]" >&2; exit 2 ;;
 esac
