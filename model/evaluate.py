@@ -303,6 +303,7 @@ def set_unknown(windows: Windows, manifest: data_manifest.Manifest, names: tuple
 def _window_set_summary(ws: WindowSet, per_split: dict[str, Windows]) -> dict:
     return {
         "label": ws.label, "spec": ws.spec.__dict__.copy(),
+        "threshold_on": ws.threshold_on,  # the level whose F1 on val chooses a val threshold (--threshold val)
         "n_windows": {s: len(w) for s, w in per_split.items()},
         "index_hash": {s: w.index_hash() for s, w in per_split.items()},
         "dropped_crossing_in_obs": {s: w.dropped_crossing_in_obs for s, w in per_split.items()},

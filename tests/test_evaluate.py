@@ -53,6 +53,7 @@ def test_baselines_on_the_ptinet_protocol(shards):
     assert sets["0.5s"]["n_windows"] == {"train": 4 * 7, "val": 7, "test": 2 * 7}
     assert sets["0.5s"]["dropped_crossing_in_obs"]["test"] == 2 * 5
     assert all(len(h) == 16 for h in sets["1.5s"]["index_hash"].values())
+    assert sets["1.5s"]["threshold_on"] == "per_step"  # the paper's rule for a val threshold under ptinet
     rows = {(r["method"], r["window_set"]): r for r in result.results}
     cv = rows[("constant_velocity", "1.0s")]
     assert cv["trajectory"]["ADE"] == pytest.approx(0.0, abs=1e-4)  # straight lines: exact
@@ -415,3 +416,4 @@ def test_a_pcpa_threshold_is_chosen_on_vals_samples_not_their_steps(tmp_path):
     assert set(np.unique(val.future_crossing)) == {0, 1}
     per_step = M.f1_threshold(val.future_crossing, rising(val).crossing_prob)
     assert per_step != pytest.approx(0.6)  # what the threshold was before: the test tells the two apart
+    assert {w["threshold_on"] for w in report.window_sets} == {"per_window"}  # the report says which rule it was

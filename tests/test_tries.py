@@ -61,5 +61,8 @@ def test_a_pcpa_try_scored_before_the_per_sample_threshold_says_so(tmp_path):
            "intention": {"per_window": {"roc_auc": 0.9, "f1": 0.7, "precision": 0.8, "recall": 0.6}}}
     (tmp_path / "old.json").write_text(json.dumps(report("pcpa", "JAAD_all", [row], created="2026-12-20T10:28:15+0000")))
     (tmp_path / "new.json").write_text(json.dumps(report("pcpa", "JAAD_all", [row], created="2026-12-20T12:47:45+0000")))
+    recorded = report("pcpa", "JAAD_all", [row], created="2026-12-20T10:28:15+0000")
+    recorded["window_sets"][0]["threshold_on"] = "per_window"  # its own record outweighs its date
+    (tmp_path / "recorded.json").write_text(json.dumps(recorded))
     _, pcpa, _ = tries.rows(tmp_path)
-    assert [r.rsplit("|", 2)[1] for r in pcpa] == [" 0.250 ", " 0.250 (per step) "]
+    assert [r.rsplit("|", 2)[1] for r in pcpa] == [" 0.250 ", " 0.250 (per step) ", " 0.250 "]

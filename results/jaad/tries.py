@@ -26,8 +26,14 @@ HERE = Path(__file__).resolve().parent
 PIE = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA = ("roc_auc", "f1", "precision", "recall")
 # when pcpa's val threshold became the one of best per-sample F1 (commit 6be68d0, issue 28); reports written
-# before were scored at the threshold of best per-step F1
+# before were scored at the threshold of best per-step F1. Reports record their rule since (threshold_on).
 PER_SAMPLE_SINCE = "2026-12-20T12:25:29"
+
+
+def threshold_on(report: dict, window_set: str) -> str:
+    """The level whose val F1 chose the report's thresholds for ``window_set``: its record, else its date."""
+    summary = next(w for w in report["window_sets"] if w["label"] == window_set)
+    return summary.get("threshold_on") or ("per_step" if report["created"][:19] < PER_SAMPLE_SINCE else "per_window")
 
 
 def ptinet_row(name: str, report: dict) -> str | None:
@@ -69,7 +75,7 @@ def rows(folder: Path) -> tuple[list[str], list[str], list[str]]:
                            + " | ".join(f"{r['trajectory'][k]:.0f}" for k in PIE) + " |")
             elif protocol == "pcpa" and r["intention"]:
                 m = r["intention"]["per_window"]
-                rule = " (per step)" if report["created"][:19] < PER_SAMPLE_SINCE else ""
+                rule = " (per step)" if threshold_on(report, r["window_set"]) == "per_step" else ""
                 pcpa.append(f"| {path.stem} | {r['window_set']} | {r['inputs']} | {where} | "
                             + " | ".join(f"{m[k]:.3f}" for k in PCPA) + f" | {r['threshold']:.3f}{rule} |")
     return pie, pcpa, ptinet
