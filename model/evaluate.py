@@ -300,10 +300,12 @@ def set_unknown(windows: Windows, manifest: data_manifest.Manifest, names: tuple
     return replace(windows, attributes=attributes, groups=groups)
 
 
-def _window_set_summary(ws: WindowSet, per_split: dict[str, Windows]) -> dict:
+def _window_set_summary(ws: WindowSet, per_split: dict[str, Windows], config: EvaluateConfig) -> dict:
+    chosen_on_val = config.threshold is None and ws.intention
     return {
         "label": ws.label, "spec": ws.spec.__dict__.copy(),
-        "threshold_on": ws.threshold_on,  # the level whose F1 on val chooses a val threshold (--threshold val)
+        # the level whose F1 on val chose the thresholds (--threshold val); None: one fixed threshold, or none
+        "threshold_on": ws.threshold_on if chosen_on_val else None,
         "n_windows": {s: len(w) for s, w in per_split.items()},
         "index_hash": {s: w.index_hash() for s, w in per_split.items()},
         "dropped_crossing_in_obs": {s: w.dropped_crossing_in_obs for s, w in per_split.items()},
@@ -392,7 +394,7 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         per_split = _cut_splits(tracks, ws, config, index.dataset())
         if config.unknown_columns:
             per_split = {s: set_unknown(w, manifest, config.unknown_columns) for s, w in per_split.items()}
-        sets_out.append(_window_set_summary(ws, per_split))
+        sets_out.append(_window_set_summary(ws, per_split, config))
         if len(per_split[config.split]) == 0:
             notes.append(f"{ws.label}: the {config.split} split has no window; its metrics are undefined")
         results.extend(_score_methods(methods, ws, per_split, config, notes, bar=bar))

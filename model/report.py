@@ -271,7 +271,7 @@ def markdown(result: EvaluationResult) -> str:
         f"{result.data['fps']:g} fps)",
         f"- split scheme `{a['scheme']}`: clips per split {a['clips']}, shards per split {a['shards']}; no clip is in two splits",
         *ws_lines,
-        f"- checkpoint: `{ckpt['path']}` (sha256 {ckpt['sha256']}); {probabilities(ckpt)}" if ckpt
+        f"- checkpoint: `{ckpt['path']}` (sha256 {ckpt['sha256']}); {probabilities_line(ckpt)}" if ckpt
         else "- checkpoint: none (baselines only)",
     ]
     if result.notes:
@@ -279,7 +279,7 @@ def markdown(result: EvaluationResult) -> str:
     return "\n".join(parts) + "\n"
 
 
-def probabilities(ckpt: dict) -> str:
+def probabilities_line(ckpt: dict) -> str:
     """What the checkpoint's crossing probabilities were when scored: its calibration, or raw."""
     if ckpt["calibration"] is None:
         return "raw crossing probabilities (no calibration in the checkpoint)"

@@ -53,7 +53,7 @@ def test_baselines_on_the_ptinet_protocol(shards):
     assert sets["0.5s"]["n_windows"] == {"train": 4 * 7, "val": 7, "test": 2 * 7}
     assert sets["0.5s"]["dropped_crossing_in_obs"]["test"] == 2 * 5
     assert all(len(h) == 16 for h in sets["1.5s"]["index_hash"].values())
-    assert sets["1.5s"]["threshold_on"] == "per_step"  # the paper's rule for a val threshold under ptinet
+    assert sets["1.5s"]["threshold_on"] is None  # one fixed threshold (0.5), chosen by no rule
     rows = {(r["method"], r["window_set"]): r for r in result.results}
     cv = rows[("constant_velocity", "1.0s")]
     assert cv["trajectory"]["ADE"] == pytest.approx(0.0, abs=1e-4)  # straight lines: exact
@@ -239,6 +239,8 @@ def test_a_threshold_chosen_on_val_is_applied_to_test(shards):
     assert at["1.5s"]["threshold"] == 0.5 and at["1.5s"]["intention"]["per_step"]["f1"] == 0.0
     assert val["1.5s"]["threshold"] == pytest.approx(0.3)
     assert val["1.5s"]["intention"]["per_step"]["f1"] == 1.0
+    rule = {w["label"]: w["threshold_on"] for w in chosen.window_sets}
+    assert rule == {"0.5s": "per_step", "1.0s": "per_step", "1.5s": "per_step"}  # the paper's, under ptinet
     with pytest.raises(ValueError, match="threshold must be in"):
         EvaluateConfig(shards=shards, threshold=1.5)
 

@@ -30,10 +30,13 @@ PCPA = ("roc_auc", "f1", "precision", "recall")
 PER_SAMPLE_SINCE = "2026-12-20T12:25:29"
 
 
-def threshold_on(report: dict, window_set: str) -> str:
-    """The level whose val F1 chose the report's thresholds for ``window_set``: its record, else its date."""
+def threshold_on(report: dict, window_set: str) -> str | None:
+    """The level whose val F1 chose a pcpa report's thresholds for ``window_set`` (None: a fixed one): its
+    record, else its date."""
     summary = next(w for w in report["window_sets"] if w["label"] == window_set)
-    return summary.get("threshold_on") or ("per_step" if report["created"][:19] < PER_SAMPLE_SINCE else "per_window")
+    if "threshold_on" in summary:
+        return summary["threshold_on"]
+    return "per_step" if report["created"][:19] < PER_SAMPLE_SINCE else "per_window"
 
 
 def ptinet_row(name: str, report: dict) -> str | None:
