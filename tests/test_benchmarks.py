@@ -51,15 +51,27 @@ def test_pcpa_rows_on_other_samples_say_so_and_the_baselines_come_from_the_bench
     assert "0.11" not in text
 
 
-def test_a_rows_calibrated_count_is_read_from_the_report_or_from_the_checkpoint_it_names(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # reports name checkpoints relative to where `ptinet evaluate` ran
+def test_a_rows_calibrated_count_is_read_from_the_report_or_from_the_checkpoint_it_names(tmp_path):
     for name, record in (("raw.pt", None), ("fitted.pt", {"method": "platt", "scale": 0.5, "shift": -1.0})):
         torch.save({"format": FORMAT, "version": VERSION, "config": {}, "model": {}, "epoch": 1,
                     "calibration": record}, tmp_path / name)
-    recorded = {"path": "raw.pt", "sha256": "0" * 64, "calibration": {"method": "platt"}}  # the record wins
-    older = {"path": "fitted.pt", "sha256": sha256_file(tmp_path / "fitted.pt")}  # before the record: its file
-    changed = {"path": "raw.pt", "sha256": "0" * 64}  # the file named is not the one scored: cannot tell
+    raw, fitted = str(tmp_path / "raw.pt"), str(tmp_path / "fitted.pt")
+    recorded = {"path": raw, "sha256": "0" * 64, "calibration": {"method": "platt"}}  # the record wins
+    older = {"path": fitted, "sha256": sha256_file(fitted)}  # a report before the record: the file it names
+    changed = {"path": raw, "sha256": "0" * 64}  # the file named is not the one scored: cannot tell
+    gone = {"path": str(tmp_path / "gone.pt"), "sha256": "0" * 64}
     assert benchmarks.calibrated_count({"s0": {"checkpoint": recorded}, "s1": {"checkpoint": older}}) == "2/2"
     assert benchmarks.calibrated_count({"s0": {"checkpoint": {**recorded, "calibration": None}},
                                         "s1": {"checkpoint": older}}) == "1/2"
     assert benchmarks.calibrated_count({"s0": {"checkpoint": older}, "s1": {"checkpoint": changed}}) == "?"
+    assert benchmarks.calibrated_count({"s0": {"checkpoint": gone}}) == "?"
+
+
+def test_the_calibrated_column_closes_each_pcpa_row():
+    by_inputs = {("observable", "PCPA samples of JAAD_all"): {"s0": _pcpa_report(16, 200, 0.9, 0.84),
+                                                              "s1": _pcpa_report(16, 200, 0.9, 0.84)}}
+    lines = benchmarks.pcpa_section(by_inputs)
+    head = next(line for line in lines if line.startswith("| method"))
+    ours = next(line for line in lines if line.startswith("| ours"))
+    baseline = next(line for line in lines if line.startswith("| logistic_regression_observable"))
+    assert head.endswith("| calibrated |") and ours.endswith("| 0/2 |") and baseline.endswith("| - |")

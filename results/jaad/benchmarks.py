@@ -13,11 +13,12 @@ import re
 from collections import defaultdict
 from pathlib import Path
 
-from model.checkpoint import load_checkpoint
+from model.checkpoint import CheckpointError, load_checkpoint
 from model.report import PUBLISHED
 from pipeline.atomic import write_text_atomic
 from pipeline.resume import sha256_file
 
+ROOT = Path(__file__).resolve().parents[2]  # the checkout: run.sh evaluates from there, so reports name paths from it
 PIE_METRICS = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA_METRICS = ("accuracy", "roc_auc", "f1", "precision", "recall")
 PCPA_SETS = ("JAAD_beh", "JAAD_all")
@@ -35,6 +36,7 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "ptinet-e20es": "ptinet windows, 20 epochs, F at every decoder step (tries_ptinet.md)",
               "ptinet-e20esj": "ptinet windows, 20 epochs, F at every decoder step, intention decoder reads the "
                                "decoded trajectory (tries_ptinet.md)",
+              "ptinet-all": "ptinet windows and the bystanders' trajectories, --train-all-pedestrians (tries_ptinet.md)",
               "realtime": "ptinet windows, --preset realtime: 64 units, one layer per encoder (tries_ptinet.md)"}
 
 
@@ -79,14 +81,17 @@ CALIBRATION = (("f1_at_0.5", "F1@0.5"), ("ece", "ECE"))
 def calibrated(e: dict) -> bool | None:
     """Whether the report's checkpoint was scored with a crossing calibration: the report's own record, or,
     for a report from before it kept one, the record of the committed checkpoint whose sha256 it names
-    (relative paths: from the working directory, as ``ptinet evaluate`` wrote them); None where neither says."""
+    (a relative path is from the checkout, :data:`ROOT`); None where neither says."""
     about = e["checkpoint"]
     if "calibration" in about:
         return about["calibration"] is not None
-    path = Path(about["path"])
-    if path.is_file() and sha256_file(path) == about["sha256"]:
+    path = ROOT / about["path"]
+    if not (path.is_file() and sha256_file(path) == about["sha256"]):
+        return None
+    try:
         return load_checkpoint(path).get("calibration") is not None
-    return None
+    except CheckpointError:  # the same bytes, but a format this code no longer reads
+        return None
 
 
 def calibrated_count(evaluations: dict[str, dict]) -> str:
