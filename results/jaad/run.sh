@@ -316,8 +316,12 @@ CALIBRATED=(best_default best_default_s1 best_default_s2 benchmarks/best_ptinet_
 
 tries_ptinet() {
     mkdir -p "$RUNS" "$RES/tries_ptinet"
-    train_tries "${TRIES_PTINET[@]}"
-    local row name seed
+    local row name seed todo=()
+    # a try whose report is there is not trained again (ptinet_joint and ptinet_all write theirs from their runs)
+    for row in "${TRIES_PTINET[@]}"; do
+        [ -f "$RES/tries_ptinet/${row%%|*}.json" ] || todo+=("$row")
+    done
+    train_tries "${todo[@]}"
     for seed in "" _s1; do  # the annotated base: main's default run and its seed 1, scored on val by main and seeds
         cp "$RES/val_default${seed}_ptinet.json" "$RES/tries_ptinet/ptinet_annotated${seed/_s/_seed}.json"
     done
@@ -645,5 +649,5 @@ case "$WHAT" in
     ptinet_joint) ptinet_joint ;;
     ptinet_all) ptinet_all ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all]" >&2; exit 2 ;;
 esac
