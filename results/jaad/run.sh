@@ -505,6 +505,10 @@ TRIES_PTINET=(
     # (their trajectories only: no crossing labels, unknown context). `run.sh ptinet_all` trains these.
     "ptinet_annotated_all|${MAIN[*]} --scheme default ${PTINET_ALL[*]}"
     "ptinet_annotated_all_seed1|${MAIN[*]} --scheme default ${PTINET_ALL[*]} --seed 1"
+    # and its base, main's own set-up trained again beside it (the committed base runs predate the code record
+    # and were trained on another host, where tries did not reproduce to 0.5 px)
+    "ptinet_annotated_rerun|${MAIN[*]} --scheme default"
+    "ptinet_annotated_rerun_seed1|${MAIN[*]} --scheme default --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
