@@ -325,9 +325,9 @@ tries_ptinet() {
     for seed in "" _s1; do  # the annotated base: main's default run and its seed 1, scored on val by main and seeds
         cp "$RES/val_default${seed}_ptinet.json" "$RES/tries_ptinet/ptinet_annotated${seed/_s/_seed}.json"
     done
-    for row in "${TRIES_PTINET[@]}"; do
+    for row in "${todo[@]}"; do
         name=${row%%|*}
-        [ -f "$RES/tries_ptinet/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default ptinet val "$RES/tries_ptinet/$name.json"
+        evaluate "$RUNS/try_$name/best.pt" default ptinet val "$RES/tries_ptinet/$name.json"
     done
     python "$RES/tries.py" "$RES/tries_ptinet" --out "$RES/tries_ptinet.md" --keep-earlier > /dev/null
 }
@@ -523,50 +523,43 @@ TRIES_AFTER=(
     "pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1|${PCPA_RUN[*]} ${PCPA_BEH_FT[*]} --inputs observable --init-from $RUNS/try_pcpa-all_observable_epochs20_joint_seed1/best.pt --seed 1"
 )
 
-ptinet_all() {  # issue 27: MAIN (annotated) with PTINET_ALL at PTINET_SEEDS; seeds 0 and 1 scored on val (the
-    # tries); PTINET_ALL_TEST=1 also scores every seed on test, once val has chosen the set-up
+ptinet_row() {  # ptinet_row RUN TRY ARGS...: the ptinet-protocol row RUN (<set-up>_<inputs>) trained as MAIN with ARGS
+    # at PTINET_SEEDS into benchmarks/best_RUN_s<seed>.pt; seeds 0 and 1 are the tries TRY and TRY_seed1 that chose
+    # the set-up (the same switches), so their val reports in tries_ptinet/ come from these runs
+    local run=$1 try=$2 seed; shift 2
     mkdir -p "$RUNS" "$RES/benchmarks" "$RES/tries_ptinet"
-    local seed ckpt
     for seed in $PTINET_SEEDS; do
-        spawn "ptinet-all_annotated_s$seed" "${MAIN[@]}" --scheme default "${PTINET_ALL[@]}" --seed "$seed"
+        spawn "${run}_s$seed" "${MAIN[@]}" --scheme default "$@" --seed "$seed"
     done
     wait_all
     for seed in $PTINET_SEEDS; do
-        python "$RES/slim_checkpoint.py" "$RUNS/ptinet-all_annotated_s$seed/best.pt" \
-            "$RES/benchmarks/best_ptinet-all_annotated_s$seed.pt"
+        python "$RES/slim_checkpoint.py" "$RUNS/${run}_s$seed/best.pt" "$RES/benchmarks/best_${run}_s$seed.pt"
     done
-    evaluate "$RES/benchmarks/best_ptinet-all_annotated_s0.pt" default ptinet val "$RES/tries_ptinet/ptinet_annotated_all.json"
-    evaluate "$RES/benchmarks/best_ptinet-all_annotated_s1.pt" default ptinet val \
-        "$RES/tries_ptinet/ptinet_annotated_all_seed1.json"
+    evaluate "$RES/benchmarks/best_${run}_s0.pt" default ptinet val "$RES/tries_ptinet/$try.json"
+    evaluate "$RES/benchmarks/best_${run}_s1.pt" default ptinet val "$RES/tries_ptinet/${try}_seed1.json"
     python "$RES/tries.py" "$RES/tries_ptinet" --out "$RES/tries_ptinet.md" --keep-earlier > /dev/null
-    [ "${PTINET_ALL_TEST:-0}" = 1 ] || return 0
+}
+
+ptinet_row_test() {  # ptinet_row_test RUN: each seed of ptinet_row's RUN scored on test (benchmarks.md's row)
+    local run=$1 seed
     for seed in $PTINET_SEEDS; do
-        ckpt=$RES/benchmarks/best_ptinet-all_annotated_s$seed.pt
-        evaluate "$ckpt" default ptinet test "$RES/benchmarks/eval_ptinet_annotated_ptinet-all-s$seed.json"
+        evaluate "$RES/benchmarks/best_${run}_s$seed.pt" default ptinet test \
+            "$RES/benchmarks/eval_ptinet_${run##*_}_${run%_*}-s$seed.json"
     done
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
 }
 
-ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ at PTINET_SEEDS, scored on test
-    mkdir -p "$RUNS" "$RES/benchmarks" "$RES/tries_ptinet"
-    local seed ckpt
-    for seed in $PTINET_SEEDS; do
-        spawn "ptinet-e20esj_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable "${PTINET_E20ESJ[@]}" \
-            --seed "$seed"
-    done
-    wait_all
-    for seed in $PTINET_SEEDS; do
-        ckpt=$RES/benchmarks/best_ptinet-e20esj_observable_s$seed.pt
-        python "$RES/slim_checkpoint.py" "$RUNS/ptinet-e20esj_observable_s$seed/best.pt" "$ckpt"
-        evaluate "$ckpt" default ptinet test "$RES/benchmarks/eval_ptinet_observable_ptinet-e20esj-s$seed.json"
-    done
-    # seeds 0 and 1 are the tries that chose it (the same switches): their val reports, from these runs
-    evaluate "$RES/benchmarks/best_ptinet-e20esj_observable_s0.pt" default ptinet val \
-        "$RES/tries_ptinet/ptinet_observable_epochs20_every_step_joint.json"
-    evaluate "$RES/benchmarks/best_ptinet-e20esj_observable_s1.pt" default ptinet val \
-        "$RES/tries_ptinet/ptinet_observable_epochs20_every_step_joint_seed1.json"
-    python "$RES/tries.py" "$RES/tries_ptinet" --out "$RES/tries_ptinet.md" --keep-earlier > /dev/null
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+ptinet_all() {  # issue 27: MAIN (annotated) with PTINET_ALL; PTINET_ALL_TEST=1 also scores it on test, once val
+    # has chosen the set-up
+    ptinet_row ptinet-all_annotated ptinet_annotated_all "${PTINET_ALL[@]}"
+    if [ "${PTINET_ALL_TEST:-0}" = 1 ]; then
+        ptinet_row_test ptinet-all_annotated
+    fi
+}
+
+ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ, scored on test
+    ptinet_row ptinet-e20esj_observable ptinet_observable_epochs20_every_step_joint --inputs observable "${PTINET_E20ESJ[@]}"
+    ptinet_row_test ptinet-e20esj_observable
 }
 
 # The committed pcpa reports scored again from their committed checkpoints, nothing trained: after a change to
