@@ -16,9 +16,9 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, CROSSING_HEADS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
-                          INPUT_SETS, PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig,
-                          ModelConfig, TrainConfig, config_from_fields, preset_values)
+from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, CROSSING_HEADS, CROSSING_TARGETS, DECODER_FEATURES, FLOW_BACKBONES,
+                          FLOW_TEMPORALS, INPUT_SETS, PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS,
+                          LossConfig, ModelConfig, TrainConfig, config_from_fields, preset_values)
 from model.protocols import PROTOCOLS
 
 
@@ -514,6 +514,10 @@ def _choice(values) -> click.Choice:
 @field_option("onset_only", off="--all-windows-bce",
               help="Leave windows already crossing during observation out of the intention BCE "
                    "(the protocols score crossing onset only).")
+@field_option("crossing_target", type=_choice(CROSSING_TARGETS),
+              help="steps: the intention BCE of every future step against its crossing state (the paper's); "
+                   "window: one BCE a window, of its highest step logit against crossing anywhere in the "
+                   "horizon, the score and target the per-window metrics judge.")
 @field_option("beta", help="Weight of the VAE KL terms.")
 @field_option("lambda_recon", help="Weight of the VAE reconstruction NLL.")
 @field_option("frames", help="Use the paper's frame ConvLSTM on the shards' full frames.")

@@ -29,6 +29,7 @@ CROSSING_HEADS = ("steps", "sample")
 FLOW_BACKBONES = ("resnet50", "resnet18")
 FLOW_TEMPORALS = ("mean", "lstm")
 TRAJECTORY_LOSSES = ("rmse", "displacement")
+CROSSING_TARGETS = ("steps", "window")
 # Which inputs a model may read. Every set reads the tracked boxes (and their velocities) and, where the
 # shards have them, frames and flow. `observable` adds only what a vehicle has online: its own motion
 # (JAAD's vehicle actions, PIE's OBD). `annotated` adds the annotated behaviour, scene, attributes and
@@ -165,6 +166,10 @@ class LossConfig:
     becomes the mean of the trajectory loss over the first steps up to each
     of these horizons and up to the whole one, the way the results table
     weighs ADE at 0.5, 1.0 and 1.5 s equally; () scores the whole horizon only.
+    ``crossing_target`` ``"steps"`` is the paper's BCE of every future step's logit against that step's
+    state; ``"window"`` is one BCE a window, of its highest step logit against "crossing anywhere in the
+    horizon" (unknown when no step crosses and some are unknown): the score and target that the per-window
+    crossing metrics use (docs/PROTOCOLS.md), so the head is trained on what it is judged by.
     """
 
     lambda_traj: float = 1.0
@@ -175,6 +180,7 @@ class LossConfig:
     pos_weight: float = 1.0
     onset_only: bool = False
     horizons_s: tuple[float, ...] = ()
+    crossing_target: str = "steps"
 
     def __post_init__(self):
         object.__setattr__(self, "horizons_s", tuple(float(h) for h in self.horizons_s))  # lists from JSON
@@ -184,6 +190,8 @@ class LossConfig:
             raise ValueError(f"LossConfig.trajectory: expected one of {TRAJECTORY_LOSSES}, got {self.trajectory!r}")
         if not self.pos_weight > 0:
             raise ValueError(f"LossConfig.pos_weight must be > 0, got {self.pos_weight}")
+        if self.crossing_target not in CROSSING_TARGETS:
+            raise ValueError(f"LossConfig.crossing_target: expected one of {CROSSING_TARGETS}, got {self.crossing_target!r}")
 
 
 BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")

@@ -381,18 +381,22 @@ def ptinet_loss(out: dict, batch: dict, config: LossConfig, *, prefixes: tuple[i
     BCE is over future steps whose crossing code is 0 or 1 (code -1, unknown,
     is masked out; so are windows crossing during observation with
     ``onset_only``), positives weighted by ``pos_weight``; KL and the
-    reconstruction NLL are averaged over the batch. ``prefixes``: ``config.horizons_s`` in steps
+    reconstruction NLL are averaged over the batch. With ``crossing_target="window"`` the BCE is over
+    windows instead (see :class:`LossConfig`). ``prefixes``: ``config.horizons_s`` in steps
     (see :func:`trajectory_loss`).
     """
     traj = trajectory_loss(out["boxes_norm"], batch, config.trajectory, prefixes=prefixes)
-    cross = batch["future_crossing"]
+    cross, logit = batch["future_crossing"], out["cross_logit"]
+    if config.crossing_target == "window":  # as model.metrics.window_targets / window_scores, in torch
+        known_negative = (cross == 0).all(dim=1, keepdim=True)
+        cross = torch.where((cross == 1).any(dim=1, keepdim=True), 1, torch.where(known_negative, 0, -1))
+        logit = logit.max(dim=1, keepdim=True).values
     mask = cross >= 0
     if config.onset_only:
         mask = mask & ~(batch["obs_crossing"] == 1).any(dim=1, keepdim=True)
     if mask.any():
         target = cross[mask].float()
-        bce = F.binary_cross_entropy_with_logits(out["cross_logit"][mask], target,
-                                                 weight=1.0 + (config.pos_weight - 1.0) * target)
+        bce = F.binary_cross_entropy_with_logits(logit[mask], target, weight=1.0 + (config.pos_weight - 1.0) * target)
     else:
         bce = out["cross_logit"].sum() * 0.0
     kl, recon = out["kl"].mean(), out["recon"].mean()

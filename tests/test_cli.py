@@ -10,7 +10,7 @@ import pytest
 
 import cli
 import data_manifest
-from model.config import (BEST_BY, BOX_INPUTS, CROSSING_HEADS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
+from model.config import (BEST_BY, BOX_INPUTS, CROSSING_HEADS, CROSSING_TARGETS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
                           INPUT_SETS, PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig,
                           TrainConfig, preset_values)
 
@@ -131,7 +131,7 @@ def test_choices_are_the_configs():
     choices = {p.name: tuple(p.type.choices) for p in options() if isinstance(p.type, click.Choice)}
     assert choices == {"best_by": BEST_BY, "trajectory": TRAJECTORY_LOSSES, "box_input": BOX_INPUTS,
                        "trajectory_output": TRAJECTORY_OUTPUTS, "decoder_feature": DECODER_FEATURES,
-                       "crossing_head": CROSSING_HEADS,
+                       "crossing_head": CROSSING_HEADS, "crossing_target": CROSSING_TARGETS,
                        "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS, "inputs": tuple(INPUT_SETS),
                        "protocol": TRAIN_PROTOCOLS, "scheme": tuple(cli.SPLIT_SCHEMES),
                        "train_split": data_manifest.SPLITS, "val_split": data_manifest.SPLITS}

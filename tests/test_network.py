@@ -241,6 +241,24 @@ def test_pos_weight_and_onset_only_change_the_bce_as_documented():
         LossConfig(trajectory="huber")
 
 
+
+def test_the_window_crossing_target_is_one_bce_a_window_of_its_highest_step_logit():
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    batch = fake_batch(cfg, b=4, n=3)
+    # crossing at one step; known and never crossing; unknown steps and no crossing (left out); already
+    # crossing during observation (left out with onset_only)
+    batch["future_crossing"] = torch.tensor([[0, 1, 0], [0, 0, 0], [0, -1, 0], [1, 1, 1]])
+    batch["obs_crossing"] = torch.zeros_like(batch["obs_crossing"])
+    batch["obs_crossing"][3, -1] = 1
+    logits = torch.tensor([[0.3, -0.2, 0.1], [1.0, 2.0, -1.0], [5.0, 5.0, 5.0], [-3.0, -3.0, -3.0]])
+    out = {"boxes_norm": batch["future_boxes"] / 1000, "cross_logit": logits, "kl": torch.zeros(4), "recon": torch.zeros(4)}
+    loss = LossConfig(crossing_target="window", pos_weight=4.0, onset_only=True)
+    bce = ptinet_loss(out, batch, loss)["bce"].item()
+    assert bce == pytest.approx(((4 * F.softplus(torch.tensor(-0.3)) + F.softplus(torch.tensor(2.0))) / 2).item(), rel=1e-5)
+    assert bce != pytest.approx(ptinet_loss(out, batch, replace(loss, crossing_target="steps"))["bce"].item())
+    with pytest.raises(ValueError, match="crossing_target"):
+        LossConfig(crossing_target="sample")
+
 @pytest.mark.parametrize("switch", ["use_vae", "use_behaviour", "use_scene", "use_attributes", "use_ego"])
 def test_ablation_switches_remove_their_part(switch):
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, **{switch: False})

@@ -91,6 +91,9 @@ PTINET_E20ES=(--epochs 20 --decoder-feature every_step)
 PTINET_E20ESJ=("${PTINET_E20ES[@]}" --crossing-reads-trajectory)
 # Issue 27's annotated trajectory goal: MAIN also trained on the bystanders' windows (4x the windows at stride 2)
 PTINET_ALL=(--train-all-pedestrians)
+# Issue 27's crossing goals: the crossing head trained on what the per-window metrics judge, one BCE a window of its
+# highest step logit against crossing anywhere in the horizon, in place of a BCE at each of the 45 steps
+PTINET_WINDOW=(--crossing-target window)
 # Issue 29: the real-time candidates, main's set-up with fewer units and one encoder layer (tries_ptinet.md)
 REALTIME_32=(--hidden 32 --decoder-hidden 32 --layers 1)
 REALTIME_64=(--hidden 64 --decoder-hidden 64 --layers 1)
@@ -509,6 +512,12 @@ TRIES_PTINET=(
     # and were trained on another host, where tries did not reproduce to 0.5 px)
     "ptinet_annotated_rerun|${MAIN[*]} --scheme default"
     "ptinet_annotated_rerun_seed1|${MAIN[*]} --scheme default --seed 1"
+    # the crossing head trained on the per-window target, for main's annotated set-up (base: the rerun rows,
+    # trained on this host) and the observable set-up of best val crossing (base: ..._joint)
+    "ptinet_annotated_window|${MAIN[*]} --scheme default ${PTINET_WINDOW[*]}"
+    "ptinet_annotated_window_seed1|${MAIN[*]} --scheme default ${PTINET_WINDOW[*]} --seed 1"
+    "ptinet_observable_epochs20_every_step_joint_window|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]}"
+    "ptinet_observable_epochs20_every_step_joint_window_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]} --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
