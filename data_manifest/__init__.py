@@ -75,7 +75,10 @@ class SplitScheme:
       * ``lists``: explicit clip lists (``members`` maps split -> clips);
       * ``sets``: PIE-style, a clip belongs to the split listing its set;
       * ``fraction``: the sorted clip list cut at ``int(r * N)`` (``fractions``);
-      * ``files``: read from the dataset's own split files (TITAN).
+      * ``files``: read from the dataset's own split files (TITAN);
+      * ``folds``: cross-validation inside a ``lists`` scheme (``base``): its test clips stay test, and its
+        train and val clips, sorted, are dealt in turn into ``folds`` folds; fold ``fold`` is val and the
+        others train. Dealt in turn, not cut in blocks, as the default split interleaves its clips.
     """
 
     name: str
@@ -84,6 +87,9 @@ class SplitScheme:
     fractions: tuple[float, ...] = ()
     files: dict[str, str] = field(default_factory=dict, hash=False, compare=False)
     note: str = ""
+    base: str = ""
+    folds: int = 0
+    fold: int = 0
 
 
 @dataclass(frozen=True)
@@ -153,6 +159,14 @@ class Manifest:
             return "none"
         if s.kind == "files":
             return (listed or {}).get(clip, "none")
+        if s.kind == "folds":
+            base = self.split_schemes[s.base]
+            if clip in base.members.get("test", ()):
+                return "test"
+            pool = sorted(set(base.members.get("train", ())) | set(base.members.get("val", ())))
+            if clip not in pool:
+                return "none"
+            return "val" if pool.index(clip) % s.folds == s.fold else "train"
         raise ValueError(f"{self.dataset}: split scheme {scheme!r} has unknown kind {s.kind!r}")
 
 
@@ -179,7 +193,14 @@ def load(dataset: str) -> Manifest:
             fractions=tuple(s.get("fractions", ())),
             files=dict(s.get("files", {})),
             note=s.get("note", ""),
+            base=s.get("base", ""),
+            folds=int(s.get("folds", 0)),
+            fold=int(s.get("fold", 0)),
         )
+    for name, s in schemes.items():
+        if s.kind == "folds" and (schemes.get(s.base, s).kind != "lists" or not 0 <= s.fold < s.folds or s.folds < 2):
+            raise ValueError(f"{path}: split scheme {name!r}: a folds scheme needs a lists scheme as base, folds >= 2 "
+                             f"and 0 <= fold < folds; got base {s.base!r}, folds {s.folds}, fold {s.fold}")
     return Manifest(
         dataset=raw["dataset"],
         version=int(raw["version"]),

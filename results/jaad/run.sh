@@ -18,6 +18,7 @@
 #   bash results/jaad/run.sh ptinet_joint    # issue 27: the observable ptinet model whose crossing reads the trajectory, 3 seeds
 #   bash results/jaad/run.sh ptinet_all      # issue 27: the annotated ptinet model also trained on bystanders, 3 seeds, on val
 #                                            # (PTINET_ALL_TEST=1: and on test)
+#   bash results/jaad/run.sh cv              # issue 27: CV_TRIES set-ups on the default split's 4 cross-validation folds (cv.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -622,6 +623,35 @@ rescore_pcpa() {
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
 }
 
+# Issue 27: selection on more than val's 29 clips. Each CV_TRIES set-up (name|switches, as TRIES_PTINET's rows less
+# the scheme) trained once a fold of the default split's cross-validation folds (default_cv0..3 in
+# data_manifest/jaad.json: three folds of its train and val clips train, the fourth is val; test stays test) and
+# scored on that fold's val windows, never on test -> cv.md
+CV_FOLDS=${CV_FOLDS:-0 1 2 3}
+CV_TRIES=(
+    "ptinet_annotated|${MAIN[*]}"
+    "ptinet_annotated_window|${MAIN[*]} ${PTINET_WINDOW[*]}"
+)
+
+cv() {
+    mkdir -p "$RUNS" "$RES/cv"
+    local row name fold
+    for row in "${CV_TRIES[@]}"; do
+        for fold in $CV_FOLDS; do
+            [ -f "$RES/cv/${row%%|*}_f$fold.json" ] || spawn "cv_${row%%|*}_f$fold" ${row#*|} --split-scheme "default_cv$fold"
+        done
+    done
+    wait_all
+    for row in "${CV_TRIES[@]}"; do
+        name=${row%%|*}
+        for fold in $CV_FOLDS; do
+            [ -f "$RES/cv/${name}_f$fold.json" ] \
+                || evaluate "$RUNS/cv_${name}_f$fold/best.pt" "default_cv$fold" ptinet val "$RES/cv/${name}_f$fold.json"
+        done
+    done
+    python "$RES/cv.py" "$RES/cv" --out "$RES/cv.md" > /dev/null
+}
+
 train_tries() {  # train_tries ROW...: each row's run, then wait for them all
     local row name switches
     for row in "$@"; do
@@ -658,6 +688,7 @@ case "$WHAT" in
     rescore_pcpa) rescore_pcpa ;;
     ptinet_joint) ptinet_joint ;;
     ptinet_all) ptinet_all ;;
+    cv) cv ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|cv]" >&2; exit 2 ;;
 esac
