@@ -517,7 +517,9 @@ def _choice(values) -> click.Choice:
 @field_option("crossing_target", type=_choice(CROSSING_TARGETS),
               help="steps: the intention BCE of every future step against its crossing state (the paper's); "
                    "window: one BCE a window, of its highest step logit against crossing anywhere in the "
-                   "horizon, the score and target the per-window metrics judge.")
+                   "horizon, the score and target the per-window metrics judge (its lower step probabilities are not "
+                   "trained: `ptinet evaluate` picks the ptinet protocol's threshold on val's per-step F1, so "
+                   "compare such a model by AUC or pass --threshold).")
 @field_option("beta", help="Weight of the VAE KL terms.")
 @field_option("lambda_recon", help="Weight of the VAE reconstruction NLL.")
 @field_option("frames", help="Use the paper's frame ConvLSTM on the shards' full frames.")
