@@ -58,3 +58,13 @@ def test_a_seed_file_on_other_windows_is_refused(tmp_path):
     write(tmp_path / "eval_default_s1_ptinet.json", 12.0, n=99)
     with pytest.raises(ValueError, match="eval_default_s1_ptinet.json.*expected 100 windows.*got 99"):
         summary.trajectory(tmp_path)
+
+
+def test_the_set_up_also_trained_on_bystanders_gets_its_own_row_over_its_seeds(tmp_path):
+    write(tmp_path / "eval_ptinet70_ptinet.json", 12.0)
+    write(tmp_path / "eval_ptinet70_all_ptinet.json", 9.0)
+    write(tmp_path / "eval_ptinet70_all_s2_ptinet.json", 11.0)
+    table = "\n".join(summary.trajectory(tmp_path))
+    assert "| ptinet70 | model | annotated | 1 seed: 0 | 12.00 (-40.0 %) |" in table  # its own seed files only
+    assert (f"| ptinet70 | model {summary.ALL} | annotated | 2 seeds: 0, 2 | 10.00 [9.00, 11.00] (-50.0 %) |"
+            in table)

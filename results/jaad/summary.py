@@ -25,6 +25,8 @@ SPLITS = ("default", "ptinet70")
 SETS = ("0.5s", "1.0s", "1.5s")
 PAPER = {"ADE": (11.25, 22.26, 42.05), "FDE": (20.60, 46.30, 98.23)}  # PTINet, JAAD, full model
 INTENTION = ("majority_class", "logistic_regression", "model")
+# ``eval_<split>_all[_s<k>]_ptinet.json``: the 1.5 s set-up also trained on the bystanders' windows (run.sh ptinet_all70)
+ALL = "also trained on the bystanders' trajectories (--train-all-pedestrians)"
 ALTERNATIVES = (  # run suffix, what it is, the window set it is for
     ("h05", "trained for 0.5 s", "0.5s"),  # `ptinet train --horizon 0.5`
     ("lh", "trained on the loss over 0.5, 1.0 and 1.5 s", "1.0s"),  # `--loss-horizon 0.5 --loss-horizon 1.0`
@@ -129,6 +131,10 @@ def trajectory(res: Path) -> list[str]:
                                 for s in SETS)]))
         out.append(table_row([split, "model", inputs(rs[0], "model"), seeds_text(seeds),
                               *(against_cv(rs, m, s) for m in ("ADE", "FDE") for s in SETS)]))
+        all_seeds, all_rs = seed_rows(res, "eval", f"{split}_all", "ptinet")
+        if all_seeds:  # the set-up val chose for the trajectory (issue 27, tries_ptinet.md): one more row
+            out.append(table_row([split, f"model {ALL}", inputs(all_rs[0], "model"), seeds_text(all_seeds),
+                                  *(against_cv(all_rs, m, s) for m in ("ADE", "FDE") for s in SETS)]))
         for run, what, chosen_at in chosen(res, split):  # only where validation chose it
             r_alt = [rows(res / f"eval_{split}_{run}_ptinet.json")]
             out.append(table_row([split, f"model {what}", inputs(r_alt[0], "model"), seeds_text([0]), *(
