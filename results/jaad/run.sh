@@ -18,6 +18,7 @@
 #   bash results/jaad/run.sh ptinet_joint    # issue 27: the observable ptinet model whose crossing reads the trajectory, 3 seeds
 #   bash results/jaad/run.sh ptinet_all      # issue 27: the annotated ptinet model also trained on bystanders, 3 seeds, on val
 #                                            # (PTINET_ALL_TEST=1: and on test)
+#   bash results/jaad/run.sh ptinet_all70    # issue 27: ptinet_all's set-up on ptinet70, 3 seeds, on test (summary.md)
 #   bash results/jaad/run.sh cv              # issue 27: CV_TRIES set-ups on the default split's 4 cross-validation folds (cv.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
@@ -571,6 +572,20 @@ ptinet_all() {  # issue 27: MAIN (annotated) with PTINET_ALL; PTINET_ALL_TEST=1 
     fi
 }
 
+ptinet_all70() {  # issue 27's goal 4: ptinet_all's set-up on ptinet70 (the paper's split) at PTINET_SEEDS, scored on
+    # its test split beside main's ptinet70 model and the paper's figures (summary.md's trajectory table)
+    local seed suffix
+    for seed in $PTINET_SEEDS; do
+        spawn "ptinet70_all_s$seed" "${MAIN[@]}" "${PTINET_ALL[@]}" --scheme ptinet70 --seed "$seed"
+    done
+    wait_all
+    for seed in $PTINET_SEEDS; do
+        suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+        evaluate "$RUNS/ptinet70_all_s$seed/best.pt" ptinet70 ptinet test "$RES/eval_ptinet70_all${suffix}_ptinet.json"
+    done
+    python "$RES/summary.py" "$RES" > /dev/null
+}
+
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ, scored on test
     ptinet_row ptinet-e20esj_observable ptinet_observable_epochs20_every_step_joint --inputs observable "${PTINET_E20ESJ[@]}"
     ptinet_row_test ptinet-e20esj_observable
@@ -688,7 +703,8 @@ case "$WHAT" in
     rescore_pcpa) rescore_pcpa ;;
     ptinet_joint) ptinet_joint ;;
     ptinet_all) ptinet_all ;;
+    ptinet_all70) ptinet_all70 ;;
     cv) cv ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|cv]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|cv]" >&2; exit 2 ;;
 esac
