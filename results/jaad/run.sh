@@ -581,7 +581,8 @@ ptinet_all70() {  # issue 27's goal 4: ptinet_all's set-up on ptinet70 (the pape
     wait_all
     for seed in $PTINET_SEEDS; do
         suffix=$([ "$seed" = 0 ] || echo "_s$seed")
-        evaluate "$RUNS/ptinet70_all_s$seed/best.pt" ptinet70 ptinet test "$RES/eval_ptinet70_all${suffix}_ptinet.json"
+        python "$RES/slim_checkpoint.py" "$RUNS/ptinet70_all_s$seed/best.pt" "$RES/best_ptinet70_all$suffix.pt"
+        evaluate "$RES/best_ptinet70_all$suffix.pt" ptinet70 ptinet test "$RES/eval_ptinet70_all${suffix}_ptinet.json"
     done
     python "$RES/summary.py" "$RES" > /dev/null
 }
