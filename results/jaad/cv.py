@@ -76,7 +76,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     text = ("# Set-ups across the default split's cross-validation folds (ptinet protocol, JAAD, never test)\n\n"
-            + " ".join(p.strip().replace("\n", " ") for p in __doc__.split("\n\n")[1:3]) + "\n\n"
+            + "\n\n".join(p.strip().replace("\n", " ") for p in __doc__.split("\n\n")[2:4])
+            + " (`bash results/jaad/run.sh cv`)\n\n"
             + "\n".join(table(args.folder)) + "\n")
     write_text_atomic(args.out, text)
     print(text)
