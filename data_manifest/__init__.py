@@ -198,7 +198,8 @@ def load(dataset: str) -> Manifest:
             fold=int(s.get("fold", 0)),
         )
     for name, s in schemes.items():
-        if s.kind == "folds" and (schemes.get(s.base, s).kind != "lists" or not 0 <= s.fold < s.folds or s.folds < 2):
+        base = schemes.get(s.base)
+        if s.kind == "folds" and (base is None or base.kind != "lists" or not 0 <= s.fold < s.folds or s.folds < 2):
             raise ValueError(f"{path}: split scheme {name!r}: a folds scheme needs a lists scheme as base, folds >= 2 "
                              f"and 0 <= fold < folds; got base {s.base!r}, folds {s.folds}, fold {s.fold}")
     return Manifest(

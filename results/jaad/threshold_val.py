@@ -31,22 +31,17 @@ from pipeline.shard_index import index_shards, read_tracks
 REGRESSIONS = ("logistic_regression", "logistic_regression_observable")
 
 
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-z))
-
-
 def row(name: str, calibrated: str, future_crossing: np.ndarray, prob: np.ndarray) -> str:
     """One table row from val per-step targets (N, n) and probabilities (N, n) of windows with a known target."""
     target, score = metrics.window_targets(future_crossing), metrics.window_scores(prob)
     best = metrics.f1_threshold(target, score)
-    f1 = {t: metrics.binary_metrics(target, score, threshold=t)["f1"] for t in (best, 0.5)}
     per_step = metrics.f1_threshold(future_crossing, prob)  # the threshold `ptinet evaluate` applies (threshold_on)
+    m = {t: metrics.binary_metrics(target, score, threshold=t) for t in (best, 0.5, per_step)}
     between = (score >= best) & (score < 0.5)
-    ece = metrics.expected_calibration_error(target, score)
-    return (f"| {name} | {calibrated} | {ece:.3f} | {f1[best]:.3f} | {best:.3f} | {f1[best] / 2:.3f} | {f1[0.5]:.3f} "
-            f"| {f1[best] - f1[0.5]:+.3f} | {between.mean():.3f} | "
+    return (f"| {name} | {calibrated} | {m[0.5]['ece']:.3f} | {m[best]['f1']:.3f} | {best:.3f} | {m[best]['f1'] / 2:.3f} "
+            f"| {m[0.5]['f1']:.3f} | {m[best]['f1'] - m[0.5]['f1']:+.3f} | {between.mean():.3f} | "
             + (f"{target[between].mean():.2f}" if between.any() else "-")
-            + f" | {per_step:.3f} | {metrics.binary_metrics(target, score, threshold=per_step)['f1']:.3f} |")
+            + f" | {per_step:.3f} | {m[per_step]['f1']:.3f} |")
 
 
 def main() -> None:
@@ -71,10 +66,10 @@ def main() -> None:
     for path in args.checkpoints:
         ckpt = load_checkpoint(path)
         model, config = model_from_checkpoint(ckpt)
-        logit = predict_windows(model, config, val, horizon=spec.horizon).crossing_logit
+        prob = predict_windows(model, config, val, horizon=spec.horizon).crossing_prob
         record = ckpt.get("calibration")
         calibrated = f"{record['method']} on val" if record else "no (raw)"
-        lines.append(row(path.name, calibrated, val.future_crossing[known], _sigmoid(logit)[known]))
+        lines.append(row(path.name, calibrated, val.future_crossing[known], prob[known]))
     text = ("# Where a calibrated crossing model puts its threshold of best F1 (ptinet protocol, JAAD default "
             "split, val, 1.5 s windows)\n\n" + __doc__.split("\n\n")[2].strip().replace("\n", " ") + "\n\n"
             + f"Val: {int(known.sum())} windows, positive rate {float(target[known].mean()):.3f}. "
