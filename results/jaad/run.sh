@@ -19,6 +19,7 @@
 #   bash results/jaad/run.sh ptinet_all      # issue 27: the annotated ptinet model also trained on bystanders, 3 seeds, on val
 #                                            # (PTINET_ALL_TEST=1: and on test)
 #   bash results/jaad/run.sh ptinet_all70    # issue 27: ptinet_all's set-up on ptinet70, 3 seeds, on test (summary.md)
+#   bash results/jaad/run.sh horizons        # issue 27's goal 4: the 0.5 s and 1.0 s alternatives at PTINET_SEEDS on HORIZON_SPLITS
 #   bash results/jaad/run.sh cv              # issue 27: CV_TRIES set-ups on the default split's 4 cross-validation folds (cv.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
@@ -103,6 +104,7 @@ REALTIME_64L2=(--hidden 64 --decoder-hidden 64)  # two encoder layers, as lean
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
 SEEDS=${SEEDS:-0 1}
 PTINET_SEEDS=${PTINET_SEEDS:-0 1 2}                 # the ptinet-protocol rows' seeds (issue 27 asks for 3)
+HORIZON_SPLITS=${HORIZON_SPLITS:-ptinet70}          # `horizons`: the splits whose alternatives get PTINET_SEEDS
 JOBS=${JOBS:-1}                                     # trainings at once (1 thread each); JOBS=2 on 2 cores
 
 shards() {  # extract resumes: a rerun redoes only clips whose inputs or the shards' contents changed
@@ -587,6 +589,36 @@ ptinet_all70() {  # issue 27's goal 4: ptinet_all's set-up on ptinet70 (the pape
     python "$RES/summary.py" "$RES" > /dev/null
 }
 
+horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_SPLITS, every seed at one commit (in
+    # its checkpoint), each scored on val (what chooses them, summary.py) and on test; seed 0 replaces main_runs' one
+    local split seed suffix alt md
+    for alt in h05 lh; do
+        for split in $HORIZON_SPLITS; do
+            for seed in $PTINET_SEEDS; do
+                if [ "$alt" = h05 ]; then
+                    spawn "${split}_h05_s$seed" "${SHORT[@]}" --scheme "$split" --seed "$seed"
+                else
+                    spawn "${split}_lh_s$seed" "${MIDDLE[@]}" --scheme "$split" --seed "$seed"
+                fi
+            done
+        done
+    done
+    wait_all
+    for alt in h05 lh; do
+        for split in $HORIZON_SPLITS; do
+            for seed in $PTINET_SEEDS; do
+                suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+                md=$([ "$seed" != 0 ] || echo "$RES/eval_${split}_${alt}_ptinet.md")  # as evaluations() writes it
+                python "$RES/slim_checkpoint.py" "$RUNS/${split}_${alt}_s$seed/best.pt" "$RES/best_${split}_$alt$suffix.pt"
+                evaluate "$RES/best_${split}_$alt$suffix.pt" "$split" ptinet val "$RES/val_${split}_$alt${suffix}_ptinet.json"
+                evaluate "$RES/best_${split}_$alt$suffix.pt" "$split" ptinet test \
+                    "$RES/eval_${split}_$alt${suffix}_ptinet.json" "$md"
+            done
+        done
+    done
+    python "$RES/summary.py" "$RES" > /dev/null
+}
+
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ, scored on test
     ptinet_row ptinet-e20esj_observable ptinet_observable_epochs20_every_step_joint --inputs observable "${PTINET_E20ESJ[@]}"
     ptinet_row_test ptinet-e20esj_observable
@@ -705,7 +737,8 @@ case "$WHAT" in
     ptinet_joint) ptinet_joint ;;
     ptinet_all) ptinet_all ;;
     ptinet_all70) ptinet_all70 ;;
+    horizons) horizons ;;
     cv) cv ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|cv]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|cv]" >&2; exit 2 ;;
 esac
