@@ -50,7 +50,24 @@ def test_an_alternative_is_chosen_against_the_mean_of_the_seeds(tmp_path):
     assert summary.chosen(tmp_path, "default") == [("h05", "trained for 0.5 s", "0.5s")]
     val = "\n".join(summary.validation(tmp_path))
     assert "| default | 0.5s | trained for 0.5 s | 1 seed: 0 | 10.50 (-4.5 %) |" in val
-    assert "1 seed against the mean of 2" in val
+    assert "the mean of 1 seed against the mean of 2" in val
+
+
+def test_an_alternative_with_seeds_is_chosen_and_shown_on_the_mean_of_its_seeds(tmp_path):
+    write(tmp_path / "eval_ptinet70_ptinet.json", 10.0)
+    write(tmp_path / "val_ptinet70_ptinet.json", 11.0)
+    write(tmp_path / "eval_ptinet70_h05_ptinet.json", 8.0)
+    write(tmp_path / "eval_ptinet70_h05_s1_ptinet.json", 9.0)
+    write(tmp_path / "val_ptinet70_h05_ptinet.json", 10.0)  # seed 0 alone is below 11; the mean, 11.5, is not
+    write(tmp_path / "val_ptinet70_h05_s1_ptinet.json", 13.0)
+    assert summary.chosen(tmp_path, "ptinet70") == []
+    val = "\n".join(summary.validation(tmp_path))
+    assert "| ptinet70 | 0.5s | trained for 0.5 s | 2 seeds: 0, 1 | 11.50 [10.00, 13.00] (+4.5 %) | " in val
+    assert "the mean of 2 seeds against the mean of 1" in val
+    write(tmp_path / "val_ptinet70_h05_s1_ptinet.json", 11.5)  # now 10.75 against 11: chosen, test on its 2 seeds
+    table = "\n".join(summary.trajectory(tmp_path))
+    assert ("| ptinet70 | model trained for 0.5 s | annotated | 2 seeds: 0, 1 | 8.50 [8.00, 9.00] (-57.5 %) | - | - |"
+            in table)
 
 
 def test_a_seed_file_on_other_windows_is_refused(tmp_path):

@@ -8,10 +8,10 @@ seeds: seed 0 is ``eval_<split>_<protocol>.json`` / ``val_<split>_ptinet.json``,
 seeds a row has, and changes against constant velocity are those of the mean.
 
 The model is the one trained for 1.5 s; an alternative trained for one horizon (ALTERNATIVES:
-``eval_<split>_<run>_ptinet.json`` on test, ``val_<split>_<run>_ptinet.json`` on val) gives that
-horizon's figures of a split where its val ADE there is lower than the 1.5 s model's
-(the mean over the seeds of ``val_<split>[_s<k>]_ptinet.json``; the alternatives have one seed each):
-validation chooses, by this rule, and the table of val figures says how and on how many seeds."""
+``eval_<split>_<run>[_s<k>]_ptinet.json`` on test, ``val_<split>_<run>[_s<k>]_ptinet.json`` on val, seeds as
+above: ``run.sh horizons``) gives that horizon's figures of a split where the mean of its seeds' val ADE there is
+lower than the 1.5 s model's mean: validation chooses, by this rule, and the table of val figures says how and on
+how many seeds."""
 from __future__ import annotations
 
 import json
@@ -101,9 +101,9 @@ def f(v, digits=2) -> str:
     return "n/a" if v is None else f"{v:.{digits}f}"
 
 
-def with_change(v: float, ref: float) -> str:
-    """``v`` and its change against ``ref`` in per cent."""
-    return f"{f(v)} ({100 * (v - ref) / ref:+.1f} %)"
+def with_change(vs: list[float], ref: float) -> str:
+    """``vs`` over the seeds (``spread``) and the change of their mean against ``ref`` in per cent."""
+    return f"{spread(vs)} ({100 * (mean(vs) - ref) / ref:+.1f} %)"
 
 
 def trajectory_of(rs: list[dict], name: str, metric: str, s: str) -> list[float]:
@@ -113,8 +113,7 @@ def trajectory_of(rs: list[dict], name: str, metric: str, s: str) -> list[float]
 def against_cv(rs: list[dict], metric: str, s: str) -> str:
     """The model's ``metric`` at window set ``s`` over the seeds, and the change of its mean against the mean
     of constant velocity in the same files."""
-    model, cv = trajectory_of(rs, "model", metric, s), trajectory_of(rs, "constant_velocity", metric, s)
-    return f"{spread(model)} ({100 * (mean(model) - mean(cv)) / mean(cv):+.1f} %)"
+    return with_change(trajectory_of(rs, "model", metric, s), mean(trajectory_of(rs, "constant_velocity", metric, s)))
 
 
 def inputs(r: dict, name: str) -> str:
@@ -136,9 +135,9 @@ def trajectory(res: Path) -> list[str]:
             out.append(table_row([split, f"model {ALL}", inputs(all_rs[0], "model"), seeds_text(all_seeds),
                                   *(against_cv(all_rs, m, s) for m in ("ADE", "FDE") for s in SETS)]))
         for run, what, chosen_at in chosen(res, split):  # only where validation chose it
-            r_alt = [rows(res / f"eval_{split}_{run}_ptinet.json")]
-            out.append(table_row([split, f"model {what}", inputs(r_alt[0], "model"), seeds_text([0]), *(
-                against_cv(r_alt, m, s) if s == chosen_at else "-" for m in ("ADE", "FDE") for s in SETS)]))
+            alt_seeds, alt_rs = seed_rows(res, "eval", f"{split}_{run}", "ptinet")
+            out.append(table_row([split, f"model {what}", inputs(alt_rs[0], "model"), seeds_text(alt_seeds), *(
+                against_cv(alt_rs, m, s) if s == chosen_at else "-" for m in ("ADE", "FDE") for s in SETS)]))
         n = ", ".join(f"{s}: {rs[0][('model', s)]['n_windows']}" for s in SETS)
         out.append(f"| {split} | windows | | | {n} |" + " |" * 5)
     out.append("| ptinet70 (paper) | PTINet full model | annotated + frames + flow | | "
@@ -146,20 +145,16 @@ def trajectory(res: Path) -> list[str]:
     return out
 
 
-def val_at(path: Path, s: str) -> dict | None:
-    """The model's val trajectory figures at window set ``s`` in ``path``, or None when it is absent."""
-    return rows(path)[("model", s)]["trajectory"] if path.exists() else None
-
-
 def compared(res: Path, split: str):
-    """(run, what, window set, its val figures there, the 1.5 s model's mean over its seeds, those seeds, whether
-    validation chose it: val ADE below that mean) for each alternative with a val file and a test file."""
+    """(run, what, window set, its seeds and their val figures there, the 1.5 s model's seeds and theirs, whether
+    validation chose it: the mean val ADE below the 1.5 s model's) for each alternative with val and test files."""
     seeds, base_rows = seed_rows(res, "val", split, "ptinet")
     for run, what, s in ALTERNATIVES:
-        alt = val_at(res / f"val_{split}_{run}_ptinet.json", s)
-        if alt is not None and seeds and (res / f"eval_{split}_{run}_ptinet.json").exists():
+        alt_seeds, alt_rows = seed_rows(res, "val", f"{split}_{run}", "ptinet")
+        if alt_seeds and seeds and (res / f"eval_{split}_{run}_ptinet.json").exists():
             base = {m: trajectory_of(base_rows, "model", m, s) for m in ("ADE", "FDE")}
-            yield run, what, s, alt, base, seeds, alt["ADE"] < mean(base["ADE"])
+            alt = {m: trajectory_of(alt_rows, "model", m, s) for m in ("ADE", "FDE")}
+            yield run, what, s, alt_seeds, alt, seeds, base, mean(alt["ADE"]) < mean(base["ADE"])
 
 
 def chosen(res: Path, split: str):
@@ -172,11 +167,12 @@ def validation(res: Path) -> list[str]:
     out = table_head(["split", "horizon", "model", "seeds", "val ADE (vs the 1.5 s model's mean)",
                       "val FDE (vs the 1.5 s model's mean)", "chosen", "judged on"])
     for split in SPLITS:
-        for run, what, s, alt, base, seeds, alt_chosen in compared(res, split):
-            judged = f"val ADE at {s}: 1 seed against the mean of {len(seeds)}"
+        for run, what, s, alt_seeds, alt, seeds, base, alt_chosen in compared(res, split):
+            n = len(alt_seeds)
+            judged = f"val ADE at {s}: the mean of {n} seed{'s' if n > 1 else ''} against the mean of {len(seeds)}"
             out.append(table_row([split, s, "trained for 1.5 s", seeds_text(seeds), *(
                 f"{spread(base[m])} (+0.0 %)" for m in ("ADE", "FDE")), "no" if alt_chosen else "yes", judged]))
-            out.append(table_row([split, s, what, seeds_text([0]), *(
+            out.append(table_row([split, s, what, seeds_text(alt_seeds), *(
                 with_change(alt[m], mean(base[m])) for m in ("ADE", "FDE")), "yes" if alt_chosen else "no", judged]))
     return out
 
@@ -219,7 +215,8 @@ def main() -> None:
         "(percentages: the model against it). Paper figures: PTINet full model (frames + flow), ptinet70 split.", "",
         "One training run is one draw: the model trained for 1.5 s is given as the mean [min, max] over the seeds "
         "named in its row (the same command with `--seed k`), and its change against constant velocity is that of "
-        "the mean; a single value is one all seeds agree on. The alternatives trained for one horizon have 1 seed.", "",
+        "the mean; a single value is one all seeds agree on. The alternatives trained for one horizon are given the same way, "
+        "over the seeds in their rows.", "",
         "## Trajectory (ptinet protocol, pixels)", "", *trajectory(res), "",
         "Each horizon's model is the one of lower ADE there on the val split (ptinet protocol), an alternative "
         "being chosen where its val ADE is below the mean of the 1.5 s model's seeds:", "",
