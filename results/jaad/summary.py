@@ -215,11 +215,11 @@ def main() -> None:
         "(percentages: the model against it). Paper figures: PTINet full model (frames + flow), ptinet70 split.", "",
         "One training run is one draw: the model trained for 1.5 s is given as the mean [min, max] over the seeds "
         "named in its row (the same command with `--seed k`), and its change against constant velocity is that of "
-        "the mean; a single value is one all seeds agree on. The alternatives trained for one horizon are given the same way, "
-        "over the seeds in their rows.", "",
+        "the mean; a single value is one all seeds agree on. The alternatives trained for one horizon are given the "
+        "same way, over the seeds in their rows.", "",
         "## Trajectory (ptinet protocol, pixels)", "", *trajectory(res), "",
         "Each horizon's model is the one of lower ADE there on the val split (ptinet protocol), an alternative "
-        "being chosen where its val ADE is below the mean of the 1.5 s model's seeds:", "",
+        "being chosen where the mean of its seeds' val ADE is below the mean of the 1.5 s model's seeds:", "",
         *validation(res), "",
         "## Intention (ptinet protocol, pooled over the whole test set)", "",
         "Each method's crossing threshold is the one of best per-step F1 on the val split "
