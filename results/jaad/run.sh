@@ -7,6 +7,7 @@
 #   JOBS=2 bash results/jaad/run.sh          # everything (about 3 h on a 2-core CPU: ~310 min of one-core training, and 4 more runs of MAIN for `seeds`; JOBS=1: twice that)
 #   bash results/jaad/run.sh main            # only shards + the chosen runs (1.5 s, 0.5 s, loss-averaged; two splits) + their evaluations
 #   bash results/jaad/run.sh seeds           # MAIN again with seeds 1 and 2 (MAIN_SEEDS="1 2"), both splits: summary.py's mean [min, max]
+#                                            # (MAIN_SEEDS="0 1 2" SEED_SPLITS=ptinet70: every seed of one split anew, at one commit)
 #   bash results/jaad/run.sh evaluate        # only the evaluations of the committed checkpoints (after an evaluator change)
 #   bash results/jaad/run.sh benchmarks      # the ptinet, pie and pcpa benchmarks, both input sets, SEEDS="0 1" (benchmarks.md; PTINET_SEEDS="0 1 2" for ptinet-e20es)
 #   bash results/jaad/run.sh unknown         # the chosen model on val with motion_direction unknown (ablation_unknown.md)
@@ -102,6 +103,7 @@ REALTIME_32=(--hidden 32 --decoder-hidden 32 --layers 1)
 REALTIME_64=(--hidden 64 --decoder-hidden 64 --layers 1)
 REALTIME_64L2=(--hidden 64 --decoder-hidden 64)  # two encoder layers, as lean
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
+SEED_SPLITS=${SEED_SPLITS:-default ptinet70}        # `seeds`: the splits MAIN_SEEDS are trained on
 SEEDS=${SEEDS:-0 1}
 PTINET_SEEDS=${PTINET_SEEDS:-0 1 2}                 # the ptinet-protocol rows' seeds (issue 27 asks for 3)
 HORIZON_SPLITS=${HORIZON_SPLITS:-ptinet70}          # `horizons`: the splits whose alternatives get PTINET_SEEDS
@@ -186,22 +188,29 @@ evaluations() {  # the committed checkpoints scored as the results report them (
     python "$RES/summary.py" "$RES" > /dev/null
 }
 
-seeds() {  # MAIN with the seeds of MAIN_SEEDS on both splits: one run is one draw (issue 20), summary.py averages them
+seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one draw (issue 20), summary.py averages them;
+    # seed 0 here replaces main_runs' own (issue 27: every seed of a row at one commit, MAIN_SEEDS="0 1 2")
     mkdir -p "$RUNS"
-    local seed run
+    local seed run suffix md protocol
     for seed in $MAIN_SEEDS; do
-        for run in default ptinet70; do
+        for run in $SEED_SPLITS; do
             spawn "${run}_s$seed" "${MAIN[@]}" --scheme "$run" --seed "$seed"
         done
     done
     wait_all
     for seed in $MAIN_SEEDS; do
-        for run in default ptinet70; do
-            python "$RES/slim_checkpoint.py" "$RUNS/${run}_s$seed/best.pt" "$RES/best_${run}_s$seed.pt"
-            evaluate "$RES/best_${run}_s$seed.pt" "$run" ptinet val "$RES/val_${run}_s${seed}_ptinet.json"
+        for run in $SEED_SPLITS; do
+            suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+            python "$RES/slim_checkpoint.py" "$RUNS/${run}_s$seed/best.pt" "$RES/best_$run$suffix.pt"
+            evaluate "$RES/best_$run$suffix.pt" "$run" ptinet val "$RES/val_$run${suffix}_ptinet.json"
             for protocol in ptinet pie; do
-                evaluate "$RES/best_${run}_s$seed.pt" "$run" "$protocol" test "$RES/eval_${run}_s${seed}_${protocol}.json"
+                md=$([ "$seed" != 0 ] || echo "$RES/eval_${run}_$protocol.md")  # as evaluations() writes it
+                evaluate "$RES/best_$run$suffix.pt" "$run" "$protocol" test "$RES/eval_$run${suffix}_$protocol.json" "$md"
             done
+            if [ "$seed" = 0 ]; then  # the curves of seed 0's run, as main_runs writes them
+                cp "$RUNS/${run}_s0/metrics.jsonl" "$RES/metrics_$run.jsonl"
+                ptinet render curves "$RUNS/${run}_s0/metrics.jsonl" --out "$RES/curves_$run.png"
+            fi
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
