@@ -50,7 +50,7 @@ def test_an_alternative_is_chosen_against_the_mean_of_the_seeds(tmp_path):
     assert summary.chosen(tmp_path, "default") == [("h05", "trained for 0.5 s", "0.5s")]
     val = "\n".join(summary.validation(tmp_path))
     assert "| default | 0.5s | trained for 0.5 s | 1 seed: 0 | 10.50 (-4.5 %) |" in val
-    assert "the mean of 1 seed against the mean of 2" in val
+    assert "val ADE at 0.5s: 1 seed against the mean of 2" in val
 
 
 def test_an_alternative_with_seeds_is_chosen_and_shown_on_the_mean_of_its_seeds(tmp_path):
@@ -68,6 +68,21 @@ def test_an_alternative_with_seeds_is_chosen_and_shown_on_the_mean_of_its_seeds(
     table = "\n".join(summary.trajectory(tmp_path))
     assert ("| ptinet70 | model trained for 0.5 s | annotated | 2 seeds: 0, 1 | 8.50 [8.00, 9.00] (-57.5 %) | - | - |"
             in table)
+
+
+def test_an_alternative_whose_val_and_test_seeds_differ_is_refused(tmp_path):
+    write(tmp_path / "val_ptinet70_ptinet.json", 11.0)
+    write(tmp_path / "val_ptinet70_h05_ptinet.json", 10.0)
+    write(tmp_path / "val_ptinet70_h05_s1_ptinet.json", 10.0)
+    write(tmp_path / "eval_ptinet70_h05_ptinet.json", 8.0)  # seed 1's test look is missing
+    with pytest.raises(ValueError, match=r"ptinet70_h05 has val files for seeds \[0, 1\], test files for \[0\]"):
+        summary.chosen(tmp_path, "ptinet70")
+
+
+def test_seed_files_without_seed_0s_are_refused(tmp_path):
+    write(tmp_path / "eval_default_s1_ptinet.json", 12.0)
+    with pytest.raises(ValueError, match="eval_default_s1_ptinet.json without seed 0's eval_default_ptinet.json"):
+        summary.trajectory(tmp_path)
 
 
 def test_a_seed_file_on_other_windows_is_refused(tmp_path):

@@ -102,7 +102,7 @@ PTINET_WINDOW=(--crossing-target window)
 REALTIME_32=(--hidden 32 --decoder-hidden 32 --layers 1)
 REALTIME_64=(--hidden 64 --decoder-hidden 64 --layers 1)
 REALTIME_64L2=(--hidden 64 --decoder-hidden 64)  # two encoder layers, as lean
-MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds beside seed 0 (runs default_s1, ptinet70_s1, ...)
+MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds (runs default_s1, ...; seed 0 replaces main_runs')
 SEED_SPLITS=${SEED_SPLITS:-default ptinet70}        # `seeds`: the splits MAIN_SEEDS are trained on
 SEEDS=${SEEDS:-0 1}
 PTINET_SEEDS=${PTINET_SEEDS:-0 1 2}                 # the ptinet-protocol rows' seeds (issue 27 asks for 3)
@@ -189,7 +189,8 @@ evaluations() {  # the committed checkpoints scored as the results report them (
 }
 
 seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one draw (issue 20), summary.py averages them;
-    # seed 0 here replaces main_runs' own (issue 27: every seed of a row at one commit, MAIN_SEEDS="0 1 2")
+    # seed 0 here replaces main_runs' own (issue 27: every seed of a row at one commit, MAIN_SEEDS="0 1 2"); on default,
+    # window_default.png, `ablations` and `unknown` stay on main_runs' run until they are run again
     mkdir -p "$RUNS"
     local seed run suffix md protocol
     for seed in $MAIN_SEEDS; do

@@ -42,12 +42,15 @@ def rows(path: Path) -> dict:
 
 
 def seed_files(res: Path, stem: str, split: str, protocol: str) -> list[tuple[int, Path]]:
-    """(seed, path) of the 1.5 s model's ``<stem>_<split>[_s<k>]_<protocol>.json``, by seed; [] without seed 0's."""
+    """(seed, path) of a model's ``<stem>_<split>[_s<k>]_<protocol>.json``, by seed; [] where there are none. Seed 0's
+    file names the row (a half-written family would otherwise show as fewer seeds), so the others need it."""
     first = res / f"{stem}_{split}_{protocol}.json"
-    if not first.exists():
-        return []
     pattern = re.compile(rf"{stem}_{split}_s(\d+)_{protocol}\.json")
     more = [(int(m[1]), p) for p in res.glob(f"{stem}_{split}_s*_{protocol}.json") if (m := pattern.fullmatch(p.name))]
+    if not first.exists():
+        if more:
+            raise ValueError(f"{res}: {', '.join(sorted(p.name for _, p in more))} without seed 0's {first.name}")
+        return []
     return [(0, first), *sorted(more)]
 
 
@@ -151,7 +154,10 @@ def compared(res: Path, split: str):
     seeds, base_rows = seed_rows(res, "val", split, "ptinet")
     for run, what, s in ALTERNATIVES:
         alt_seeds, alt_rows = seed_rows(res, "val", f"{split}_{run}", "ptinet")
-        if alt_seeds and seeds and (res / f"eval_{split}_{run}_ptinet.json").exists():
+        test_seeds = [seed for seed, _ in seed_files(res, "eval", f"{split}_{run}", "ptinet")]
+        if alt_seeds and test_seeds and alt_seeds != test_seeds:  # chosen on some seeds, shown on others
+            raise ValueError(f"{res}: {split}_{run} has val files for seeds {alt_seeds}, test files for {test_seeds}")
+        if alt_seeds and seeds and test_seeds:
             base = {m: trajectory_of(base_rows, "model", m, s) for m in ("ADE", "FDE")}
             alt = {m: trajectory_of(alt_rows, "model", m, s) for m in ("ADE", "FDE")}
             yield run, what, s, alt_seeds, alt, seeds, base, mean(alt["ADE"]) < mean(base["ADE"])
@@ -168,8 +174,8 @@ def validation(res: Path) -> list[str]:
                       "val FDE (vs the 1.5 s model's mean)", "chosen", "judged on"])
     for split in SPLITS:
         for run, what, s, alt_seeds, alt, seeds, base, alt_chosen in compared(res, split):
-            n = len(alt_seeds)
-            judged = f"val ADE at {s}: the mean of {n} seed{'s' if n > 1 else ''} against the mean of {len(seeds)}"
+            judged = (f"val ADE at {s}: {'1 seed' if len(alt_seeds) == 1 else f'the mean of {len(alt_seeds)} seeds'} "
+                      f"against the mean of {len(seeds)}")
             out.append(table_row([split, s, "trained for 1.5 s", seeds_text(seeds), *(
                 f"{spread(base[m])} (+0.0 %)" for m in ("ADE", "FDE")), "no" if alt_chosen else "yes", judged]))
             out.append(table_row([split, s, what, seeds_text(alt_seeds), *(
