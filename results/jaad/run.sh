@@ -171,18 +171,30 @@ main_runs() {
     ptinet render window "$SHARDS" --checkpoint "$RES/best_default.pt" --clip "$FIGURE_CLIP" --out "$RES/window_default.png"
 }
 
-evaluations() {  # the committed checkpoints scored as the results report them (alone: `run.sh evaluate`)
+score() {  # score MODEL SCHEME SUFFIX PROTOCOL...: best_MODEL[SUFFIX].pt (SUFFIX "" for seed 0, _sK) on val, ptinet
+    # protocol (what chooses between models, summary.py), and on test under each PROTOCOL, named as summary.py reads
+    # them; seed 0's test reports also get their markdown
+    local model=$1 scheme=$2 suffix=$3 protocol md; shift 3
+    evaluate "$RES/best_$model$suffix.pt" "$scheme" ptinet val "$RES/val_$model${suffix}_ptinet.json"
+    for protocol in "$@"; do
+        md=$([ -n "$suffix" ] || echo "$RES/eval_${model}_$protocol.md")
+        evaluate "$RES/best_$model$suffix.pt" "$scheme" "$protocol" test "$RES/eval_$model${suffix}_$protocol.json" "$md"
+    done
+}
+
+evaluations() {  # the committed checkpoints of every seed scored as the results report them (alone: `run.sh evaluate`)
+    local run model ckpt suffix
     for run in default ptinet70; do
-        for model in "$run" "${run}_h05" "${run}_lh"; do  # what chooses between them (summary.py): the val split
-            evaluate "$RES/best_$model.pt" "$run" ptinet val "$RES/val_${model}_ptinet.json"
-        done
-        for alt in h05 lh; do  # the one-horizon alternatives: the ptinet protocol only
-            evaluate "$RES/best_${run}_$alt.pt" "$run" ptinet test "$RES/eval_${run}_${alt}_ptinet.json" \
-                "$RES/eval_${run}_${alt}_ptinet.md"
-        done
-        for protocol in ptinet pie; do
-            evaluate "$RES/best_${run}.pt" "$run" "$protocol" test "$RES/eval_${run}_${protocol}.json" \
-                "$RES/eval_${run}_${protocol}.md"
+        for model in "$run" "${run}_h05" "${run}_lh"; do
+            for ckpt in "$RES/best_$model.pt" "$RES/best_${model}"_s[0-9]*.pt; do
+                [ -f "$ckpt" ] || continue  # the glob itself where no seed k was committed
+                suffix=${ckpt#"$RES/best_$model"}
+                if [ "$model" = "$run" ]; then
+                    score "$model" "$run" "${suffix%.pt}" ptinet pie
+                else  # the one-horizon alternatives: the ptinet protocol only
+                    score "$model" "$run" "${suffix%.pt}" ptinet
+                fi
+            done
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
@@ -192,7 +204,7 @@ seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one dr
     # seed 0 here replaces main_runs' own (issue 27: every seed of a row at one commit, MAIN_SEEDS="0 1 2"); on default,
     # window_default.png, `ablations` and `unknown` stay on main_runs' run until they are run again
     mkdir -p "$RUNS"
-    local seed run suffix md protocol
+    local seed run suffix
     for seed in $MAIN_SEEDS; do
         for run in $SEED_SPLITS; do
             spawn "${run}_s$seed" "${MAIN[@]}" --scheme "$run" --seed "$seed"
@@ -203,11 +215,7 @@ seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one dr
         for run in $SEED_SPLITS; do
             suffix=$([ "$seed" = 0 ] || echo "_s$seed")
             python "$RES/slim_checkpoint.py" "$RUNS/${run}_s$seed/best.pt" "$RES/best_$run$suffix.pt"
-            evaluate "$RES/best_$run$suffix.pt" "$run" ptinet val "$RES/val_$run${suffix}_ptinet.json"
-            for protocol in ptinet pie; do
-                md=$([ "$seed" != 0 ] || echo "$RES/eval_${run}_$protocol.md")  # as evaluations() writes it
-                evaluate "$RES/best_$run$suffix.pt" "$run" "$protocol" test "$RES/eval_$run${suffix}_$protocol.json" "$md"
-            done
+            score "$run" "$run" "$suffix" ptinet pie
             if [ "$seed" = 0 ]; then  # the curves of seed 0's run, as main_runs writes them
                 cp "$RUNS/${run}_s0/metrics.jsonl" "$RES/metrics_$run.jsonl"
                 ptinet render curves "$RUNS/${run}_s0/metrics.jsonl" --out "$RES/curves_$run.png"
@@ -601,7 +609,7 @@ ptinet_all70() {  # issue 27's goal 4: ptinet_all's set-up on ptinet70 (the pape
 
 horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_SPLITS, every seed at one commit (in
     # its checkpoint), each scored on val (what chooses them, summary.py) and on test; seed 0 replaces main_runs' one
-    local split seed suffix alt md
+    local split seed suffix alt
     for alt in h05 lh; do
         for split in $HORIZON_SPLITS; do
             for seed in $PTINET_SEEDS; do
@@ -618,11 +626,8 @@ horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_S
         for split in $HORIZON_SPLITS; do
             for seed in $PTINET_SEEDS; do
                 suffix=$([ "$seed" = 0 ] || echo "_s$seed")
-                md=$([ "$seed" != 0 ] || echo "$RES/eval_${split}_${alt}_ptinet.md")  # as evaluations() writes it
                 python "$RES/slim_checkpoint.py" "$RUNS/${split}_${alt}_s$seed/best.pt" "$RES/best_${split}_$alt$suffix.pt"
-                evaluate "$RES/best_${split}_$alt$suffix.pt" "$split" ptinet val "$RES/val_${split}_$alt${suffix}_ptinet.json"
-                evaluate "$RES/best_${split}_$alt$suffix.pt" "$split" ptinet test \
-                    "$RES/eval_${split}_$alt${suffix}_ptinet.json" "$md"
+                score "${split}_$alt" "$split" "$suffix" ptinet
             done
         done
     done
