@@ -139,6 +139,15 @@ wait_all() {  # wait for every spawned training; fail if one failed
     wait
 }
 
+seed_suffix() {  # seed_suffix SEED: "" for seed 0, "_sK" for seed K (best_<model>[_sK].pt, its reports)
+    [ "$1" = 0 ] || echo "_s$1"
+}
+
+keep_curves() {  # keep_curves RUN_DIR SPLIT: the run's metrics and their curves, committed as the split's
+    cp "$1/metrics.jsonl" "$RES/metrics_$2.jsonl"
+    ptinet render curves "$1/metrics.jsonl" --out "$RES/curves_$2.png"
+}
+
 evaluate() {  # evaluate CHECKPOINT SCHEME PROTOCOL SPLIT JSON [MARKDOWN]
     local md=()
     [ -n "${6:-}" ] && md=(--markdown "$6")
@@ -165,8 +174,7 @@ main_runs() {
     done
     evaluations
     for run in default ptinet70; do
-        cp "$RUNS/$run/metrics.jsonl" "$RES/metrics_${run}.jsonl"
-        ptinet render curves "$RUNS/$run/metrics.jsonl" --out "$RES/curves_${run}.png"
+        keep_curves "$RUNS/$run" "$run"
     done
     ptinet render window "$SHARDS" --checkpoint "$RES/best_default.pt" --clip "$FIGURE_CLIP" --out "$RES/window_default.png"
 }
@@ -213,13 +221,10 @@ seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one dr
     wait_all
     for seed in $MAIN_SEEDS; do
         for run in $SEED_SPLITS; do
-            suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+            suffix=$(seed_suffix "$seed")
             python "$RES/slim_checkpoint.py" "$RUNS/${run}_s$seed/best.pt" "$RES/best_$run$suffix.pt"
             score "$run" "$run" "$suffix" ptinet pie
-            if [ "$seed" = 0 ]; then  # the curves of seed 0's run, as main_runs writes them
-                cp "$RUNS/${run}_s0/metrics.jsonl" "$RES/metrics_$run.jsonl"
-                ptinet render curves "$RUNS/${run}_s0/metrics.jsonl" --out "$RES/curves_$run.png"
-            fi
+            [ "$seed" != 0 ] || keep_curves "$RUNS/${run}_s0" "$run"  # seed 0's curves, as main_runs keeps them
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
@@ -236,7 +241,7 @@ realtime() {  # issue 29: --preset realtime's set-up (MAIN with REALTIME_64) on 
     done
     wait_all
     for seed in $PTINET_SEEDS; do
-        suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+        suffix=$(seed_suffix "$seed")
         python "$RES/slim_checkpoint.py" "$RUNS/realtime_s$seed/best.pt" "$RES/best_realtime$suffix.pt"
         evaluate "$RES/best_realtime$suffix.pt" default ptinet test "$RES/benchmarks/eval_ptinet_annotated_realtime-s$seed.json"
         python "$RES/slim_checkpoint.py" "$RUNS/realtime_observable_s$seed/best.pt" "$RES/best_realtime_observable$suffix.pt"
@@ -364,7 +369,7 @@ calibrated() {
         ptinet calibrate "$RES/$model.pt" "$SHARDS" --no-progress
     done
     for seed in 0 1 2; do
-        suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+        suffix=$(seed_suffix "$seed")
         evaluate "$RES/best_default$suffix.pt" default ptinet test "$RES/eval_default${suffix}_ptinet.json" \
             "$([ "$seed" = 0 ] && echo "$RES/eval_default_ptinet.md")"
         cp "$RES/eval_default${suffix}_ptinet.json" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s$seed.json"
@@ -600,7 +605,7 @@ ptinet_all70() {  # issue 27's goal 4: ptinet_all's set-up on ptinet70 (the pape
     done
     wait_all
     for seed in $PTINET_SEEDS; do
-        suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+        suffix=$(seed_suffix "$seed")
         python "$RES/slim_checkpoint.py" "$RUNS/ptinet70_all_s$seed/best.pt" "$RES/best_ptinet70_all$suffix.pt"
         evaluate "$RES/best_ptinet70_all$suffix.pt" ptinet70 ptinet test "$RES/eval_ptinet70_all${suffix}_ptinet.json"
     done
@@ -625,7 +630,7 @@ horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_S
     for alt in h05 lh; do
         for split in $HORIZON_SPLITS; do
             for seed in $PTINET_SEEDS; do
-                suffix=$([ "$seed" = 0 ] || echo "_s$seed")
+                suffix=$(seed_suffix "$seed")
                 python "$RES/slim_checkpoint.py" "$RUNS/${split}_${alt}_s$seed/best.pt" "$RES/best_${split}_$alt$suffix.pt"
                 score "${split}_$alt" "$split" "$suffix" ptinet
             done
