@@ -344,13 +344,19 @@ CALIBRATED=(best_default best_default_s1 best_default_s2 benchmarks/best_ptinet_
             benchmarks/best_pcpa-all-e20_observable_s1 benchmarks/best_pcpa-all-obs15_observable_s0
             benchmarks/best_pcpa-all-obs15_observable_s1)
 
+untried() {  # untried DIR ROW...: the rows with neither a report DIR/<name>.json nor a row in DIR.md (tries.py keeps
+    # rows whose reports are gone): a try is trained once, and a rerun trains only what was added
+    local dir=$1 row name; shift
+    for row in "$@"; do
+        name=${row%%|*}
+        [ -f "$dir/$name.json" ] || grep -qF "| $name |" "$dir.md" 2>/dev/null || printf '%s\n' "$row"
+    done
+}
+
 tries_ptinet() {
     mkdir -p "$RUNS" "$RES/tries_ptinet"
-    local row name seed todo=()
-    # a try whose report is there is not trained again (ptinet_joint and ptinet_all write theirs from their runs)
-    for row in "${TRIES_PTINET[@]}"; do
-        [ -f "$RES/tries_ptinet/${row%%|*}.json" ] || todo+=("$row")
-    done
+    local row name seed todo  # ptinet_joint and ptinet_all write their reports from their own runs
+    mapfile -t todo < <(untried "$RES/tries_ptinet" "${TRIES_PTINET[@]}")
     train_tries "${todo[@]}"
     for seed in "" _s1; do  # the annotated base: main's default run and its seed 1, scored on val by main and seeds
         cp "$RES/val_default${seed}_ptinet.json" "$RES/tries_ptinet/ptinet_annotated${seed/_s/_seed}.json"
@@ -511,6 +517,9 @@ TRIES=(
     # and the sample-level crossing head (one logit a sample, from F and the trajectory decoder's last state)
     "pcpa-all_observable_epochs20_joint_sample|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-head sample"
     "pcpa-all_observable_epochs20_joint_sample_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-head sample --seed 1"
+    # and the steps' decoder kept, its BCE taken on each sample's highest step logit: the score the benchmark reads
+    "pcpa-all_observable_epochs20_joint_window|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PTINET_WINDOW[*]}"
+    "pcpa-all_observable_epochs20_joint_window_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PTINET_WINDOW[*]} --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
@@ -731,12 +740,14 @@ train_tries() {  # train_tries ROW...: each row's run, then wait for them all
 
 tries() {
     mkdir -p "$RUNS" "$RES/tries"
-    train_tries "${TRIES[@]}"
-    train_tries "${TRIES_AFTER[@]}"
-    local row name
-    for row in "${TRIES[@]}" "${TRIES_AFTER[@]}"; do
+    local row name todo after
+    mapfile -t todo < <(untried "$RES/tries" "${TRIES[@]}")
+    mapfile -t after < <(untried "$RES/tries" "${TRIES_AFTER[@]}")
+    train_tries "${todo[@]}"
+    train_tries "${after[@]}"
+    for row in "${todo[@]}" "${after[@]}"; do
         name=${row%%|*}
-        [ -f "$RES/tries/$name.json" ] || evaluate "$RUNS/try_$name/best.pt" default "${name%%[-_]*}" val "$RES/tries/$name.json"
+        evaluate "$RUNS/try_$name/best.pt" default "${name%%[-_]*}" val "$RES/tries/$name.json"
     done
     python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
 }
