@@ -21,6 +21,7 @@
 #                                            # (PTINET_ALL_TEST=1: and on test)
 #   bash results/jaad/run.sh ptinet_all70    # issue 27: ptinet_all's set-up on ptinet70, 3 seeds, on test (summary.md)
 #   bash results/jaad/run.sh horizons        # issue 27's goal 4: the 0.5 s and 1.0 s alternatives at PTINET_SEEDS on HORIZON_SPLITS
+#   bash results/jaad/run.sh default_readers # the figure, benchmark rows and val studies that read best_default*.pt, again
 #   bash results/jaad/run.sh cv              # issue 27: CV_TRIES set-ups on the default split's 4 cross-validation folds (cv.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
@@ -176,7 +177,19 @@ main_runs() {
     for run in default ptinet70; do
         keep_curves "$RUNS/$run" "$run"
     done
+    window_figure
+}
+
+window_figure() {
     ptinet render window "$SHARDS" --checkpoint "$RES/best_default.pt" --clip "$FIGURE_CLIP" --out "$RES/window_default.png"
+}
+
+default_readers() {  # what reads best_default*.pt beside its own reports, redone after `seeds` trains them anew on
+    # default (MAIN_SEEDS="0 1 2" SEED_SPLITS=default); `ablations` is not (it trains its 40 runs again)
+    window_figure
+    benchmark_main
+    unknown
+    calibration_studies
 }
 
 score() {  # score MODEL SCHEME SUFFIX PROTOCOL...: best_MODEL[SUFFIX].pt (SUFFIX "" for seed 0, _sK) on val, ptinet
@@ -210,7 +223,7 @@ evaluations() {  # the committed checkpoints of every seed scored as the results
 
 seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one draw (issue 20), summary.py averages them;
     # seed 0 here replaces main_runs' own (issue 27: every seed of a row at one commit, MAIN_SEEDS="0 1 2"); on default,
-    # window_default.png, `ablations` and `unknown` stay on main_runs' run until they are run again
+    # what else reads best_default*.pt stays on the replaced checkpoints until `run.sh default_readers`
     mkdir -p "$RUNS"
     local seed run suffix
     for seed in $MAIN_SEEDS; do
@@ -322,12 +335,17 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
         evaluate "$RES/benchmarks/best_ptinet-e20es_observable_s$seed.pt" default ptinet test \
             "$RES/benchmarks/eval_ptinet_observable_ptinet-e20es-s$seed.json"
     done
-    for protocol in pie pcpa; do  # beside them: the chosen ptinet-protocol model (annotated inputs)
+    benchmark_main
+}
+
+benchmark_main() {  # benchmarks.md's rows of the chosen ptinet-protocol model (annotated, best_default*.pt): its
+    # ptinet reports (scored by main_runs and seeds) and seed 0 under the pie and pcpa protocols
+    for protocol in pie pcpa; do
         evaluate "$RES/best_default.pt" default "$protocol" test "$RES/benchmarks/eval_${protocol}_annotated_ptinet-windows.json"
     done
-    cp "$RES/eval_default_ptinet.json" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s0.json"  # scored by main
+    cp "$RES/eval_default_ptinet.json" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s0.json"
     local scored seed_of
-    for scored in "$RES"/eval_default_s[0-9]*_ptinet.json; do  # and its other seeds, scored by `seeds`
+    for scored in "$RES"/eval_default_s[0-9]*_ptinet.json; do
         [ -f "$scored" ] || continue
         seed_of=${scored##*_s}; seed_of=${seed_of%%_*}
         cp "$scored" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s$seed_of.json"
@@ -390,6 +408,10 @@ calibrated() {
     done
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
     python "$RES/summary.py" "$RES" > /dev/null
+    calibration_studies
+}
+
+calibration_studies() {  # val only, from the committed checkpoints
     # could val have chosen a better calibration for the ptinet-protocol models? (cross-fitted on val only)
     python "$RES/calibration_val.py" "$SHARDS" "$RES"/best_default{,_s1,_s2}.pt \
         "$RES"/benchmarks/best_ptinet-e20es_observable_s{0,1}.pt --out "$RES/calibration_val.md" > /dev/null
@@ -769,7 +791,8 @@ case "$WHAT" in
     ptinet_all) ptinet_all ;;
     ptinet_all70) ptinet_all70 ;;
     horizons) horizons ;;
+    default_readers) default_readers ;;
     cv) cv ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|cv]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv]" >&2; exit 2 ;;
 esac
