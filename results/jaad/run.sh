@@ -730,6 +730,8 @@ CV_FOLDS=${CV_FOLDS:-0 1 2 3}
 CV_TRIES=(
     "ptinet_annotated|${MAIN[*]}"
     "ptinet_annotated_window|${MAIN[*]} ${PTINET_WINDOW[*]}"
+    # the joint claim on top of the window target: the intention decoder also reads the decoded trajectory
+    "ptinet_annotated_window_joint|${MAIN[*]} ${PTINET_WINDOW[*]} --crossing-reads-trajectory"
 )
 
 cv() {
