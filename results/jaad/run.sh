@@ -339,10 +339,16 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
 }
 
 benchmark_main() {  # benchmarks.md's rows of the chosen ptinet-protocol model (annotated, best_default*.pt): its
-    # ptinet reports (scored by main_runs and seeds) and seed 0 under the pie and pcpa protocols
+    # ptinet reports and seed 0 under the pie and pcpa protocols
     for protocol in pie pcpa; do
         evaluate "$RES/best_default.pt" default "$protocol" test "$RES/benchmarks/eval_${protocol}_annotated_ptinet-windows.json"
     done
+    main_ptinet_reports
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+}
+
+main_ptinet_reports() {  # every seed's ptinet test report of best_default*.pt (scored by main_runs, seeds or
+    # calibrate) copied under the name benchmarks.py reads
     cp "$RES/eval_default_ptinet.json" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s0.json"
     local scored seed_of
     for scored in "$RES"/eval_default_s[0-9]*_ptinet.json; do
@@ -350,7 +356,6 @@ benchmark_main() {  # benchmarks.md's rows of the chosen ptinet-protocol model (
         seed_of=${scored##*_s}; seed_of=${seed_of%%_*}
         cp "$scored" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s$seed_of.json"
     done
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
 }
 
 # Issue 28: the committed crossing models calibrated on val (`ptinet calibrate`: Platt scaling of the crossing
@@ -396,8 +401,8 @@ calibrated() {
         suffix=$(seed_suffix "$seed")
         evaluate "$RES/best_default$suffix.pt" default ptinet test "$RES/eval_default${suffix}_ptinet.json" \
             "$([ "$seed" = 0 ] && echo "$RES/eval_default_ptinet.md")"
-        cp "$RES/eval_default${suffix}_ptinet.json" "$RES/benchmarks/eval_ptinet_annotated_ptinet-s$seed.json"
     done
+    main_ptinet_reports
     for seed in 0 1; do
         evaluate "$RES/benchmarks/best_ptinet_observable_s$seed.pt" default ptinet test \
             "$RES/benchmarks/eval_ptinet_observable_ptinet-s$seed.json"
