@@ -41,6 +41,9 @@ from pipeline.schema import CROP_SIZE, FLOW_STATS_COLUMNS, FRAME_HEIGHT, FRAME_W
 from .config import CONTEXT_GROUPS, SEQUENCE_GROUPS, LossConfig, ModelConfig
 from .encoders import AttributeMLP, CropEncoder, FlowEncoder, FlowStatsEncoder, FrameEncoder, LSTMEncoder, LSTMVAE
 
+WIDE_MOTION = 7  # the motion cues and the last box :meth:`PTINet.wide_input` adds to the coded groups
+
+
 class GroupCoder(nn.Module):
     """Raw codes (..., C) -> model inputs (..., width): one-hot categorical, standardised numeric."""
 
@@ -90,6 +93,28 @@ class SampleHead(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+
+class WideCrossing(nn.Module):
+    """A linear crossing logit from the last observed step, ``forward(x (B, in_dim)) -> (B, 1)``, added to the
+    crossing head's logit at every step: a logistic regression inside the network, the "wide" part of a
+    wide-and-deep model (Cheng et al., 2016). On the default split's CV folds a regularised logistic regression
+    on such inputs ranked windows better than the network's crossing head, and an average of the two's logits
+    better than either (issue 27), so the network learns both at once.
+
+    ``x`` is :meth:`PTINet.wide_input`. The layer starts at zero: untrained, it leaves the logits as they were.
+    """
+
+    def __init__(self, *, in_dim: int):
+        super().__init__()
+        self.linear = nn.Linear(in_dim, 1)
+        nn.init.zeros_(self.linear.weight)
+        nn.init.zeros_(self.linear.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-1] != self.linear.in_features:
+            raise ValueError(f"WideCrossing: expected {self.linear.in_features} inputs, got shape {tuple(x.shape)}")
+        return self.linear(x)
 
 
 class StepDecoder(nn.Module):
@@ -213,6 +238,9 @@ class PTINet(nn.Module):
         else:
             reads = feature + (cfg.decoder_hidden if cfg.crossing_reads_trajectory else 0)
             self.sample_head = SampleHead(in_dim=reads, hidden=cfg.decoder_hidden)
+        self.wide = None  # built last, so that a seed gives every other module the same weights with it or without
+        if cfg.crossing_wide:
+            self.wide = WideCrossing(in_dim=WIDE_MOTION + sum(cfg.width(g) for g in self.coders))
         if cfg.trajectory_output == "residual_cv":  # starts as the constant-velocity extrapolation exactly
             nn.init.zeros_(self.trajectory_decoder.head.weight)
             nn.init.zeros_(self.trajectory_decoder.head.bias)
@@ -271,6 +299,22 @@ class PTINet(nn.Module):
         parts += self.media_features(batch) if media is None else media
         return self.dropout(torch.cat(parts, dim=-1)), traj[:, -1], kl, recon
 
+    def wide_input(self, batch: dict) -> torch.Tensor:
+        """What :class:`WideCrossing` reads, (B, WIDE_MOTION + coded widths): every active context group's
+        last observed step (attributes: the window's), coded as the encoders see it, then the motion cues of
+        :class:`model.baselines.ContextEncoder` (the centre's mean velocity per frame in x and y over the
+        observation and the log ratio of the last to the first box height, relative to the mean box height)
+        and the last box in image-normalised coordinates (where the pedestrian is and how near)."""
+        parts = [coder(batch[g].float() if g == "attributes" else batch[g][:, -1].float())
+                 for g, coder in self.coders.items()]
+        obs = batch["obs_boxes"].float()
+        height = (obs[..., 3] - obs[..., 1]).clamp(min=1.0)
+        centre = (obs[..., :2] + obs[..., 2:4]) / 2
+        velocity = (centre[:, -1] - centre[:, 0]) / max(obs.shape[1] - 1, 1) / height.mean(dim=1, keepdim=True)
+        growth = torch.log(height[:, -1] / height[:, 0]).unsqueeze(1)
+        parts += [velocity, growth, obs[:, -1] / self._scale(batch)[:, 0]]
+        return torch.cat(parts, dim=1)
+
     def base_velocity(self, batch: dict) -> torch.Tensor:
         """What the trajectory decoder's output is added to, (B, 4) in ``vel_std`` units: zeros for
         ``trajectory_output="velocity"``; for ``"residual_cv"`` the observation's mean velocity
@@ -294,6 +338,8 @@ class PTINet(nn.Module):
         # 1.2e-4 px, more than the float noise between two batchings of the same window.
         scale = self._scale(batch).double()
         boxes = batch["obs_boxes"][:, -1:].double() + steps.double() * scale
+        if self.wide is not None:  # after the decoder, whose next step reads its own probability alone
+            logits = logits + self.wide(self.wide_input(batch))
         # calibrated after the decoder, whose next step reads the uncalibrated probability it was trained on
         logits = logits * self.crossing_calibration[0] + self.crossing_calibration[1]
         return {"boxes": boxes, "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}

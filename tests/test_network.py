@@ -12,7 +12,7 @@ from torch.nn import functional as F
 
 import data_manifest
 from model.config import LossConfig, ModelConfig
-from model.network import GroupCoder, PTINet, StepDecoder, ptinet_loss
+from model.network import GroupCoder, PTINet, StepDecoder, WideCrossing, ptinet_loss
 
 SMALL = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
 
@@ -412,16 +412,20 @@ def test_no_group_of_any_dataset_holds_a_label(dataset):
 @pytest.mark.parametrize("inputs", ["observable", "annotated"])
 @pytest.mark.parametrize("joint", [False, True], ids=["", "crossing_reads_trajectory"])
 @pytest.mark.parametrize("head", ["steps", "sample"])
-def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs, joint, head):
+@pytest.mark.parametrize("wide", [False, True], ids=["", "crossing_wide"])
+def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs, joint, head, wide):
     from model.config import ANNOTATED_GROUPS
 
     cfg = ModelConfig.for_manifest(data_manifest.load(dataset), **SMALL, use_appearance=True,
-                                   crossing_reads_trajectory=joint, crossing_head=head)
+                                   crossing_reads_trajectory=joint, crossing_head=head, crossing_wide=wide)
     if inputs == "observable":
         cfg = replace(cfg, **{f"use_{g}": False for g in ANNOTATED_GROUPS})
     assert cfg.input_set == inputs
     torch.manual_seed(0)
     net = PTINet(config=cfg).eval()
+    if wide:  # a trained wide part: every input it reads moves the logit
+        with torch.no_grad():
+            net.wide.linear.weight.normal_()
     batch = fake_batch(cfg)
     before = net(batch, horizon=15, sample=False)
     changed = dict(batch, obs_crossing=torch.ones_like(batch["obs_crossing"]),
@@ -522,3 +526,33 @@ def test_a_sample_head_gives_one_crossing_logit_a_window():
         assert torch.equal(before, after) != joint
     with pytest.raises(ValueError, match="crossing_head: expected one of"):
         ModelConfig(crossing_head="window")
+
+
+def test_an_untrained_wide_part_leaves_the_logits_and_a_trained_one_reads_the_last_step():
+    """crossing_wide: the same seed gives the same other weights, and the zero-initialised linear logit adds
+    nothing; once trained it reads the last observed step's context (not an earlier one's), and its gradient
+    comes from the crossing loss."""
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    nets = []
+    for wide in (False, True):
+        torch.manual_seed(0)
+        nets.append(PTINet(config=replace(cfg, crossing_wide=wide)).eval())
+    plain, net = nets
+    batch = fake_batch(cfg, b=5)
+    torch.testing.assert_close(net(batch, horizon=6)["cross_logit"], plain(batch, horizon=6)["cross_logit"], rtol=0, atol=0)
+    width = sum(cfg.width(g) for g in ("attributes", "behaviour", "scene", "ego"))
+    assert net.wide_input(batch).shape == (5, width + 7)
+    with torch.no_grad():
+        net.wide.linear.weight.normal_()
+    before = net(batch, horizon=6)["cross_logit"]
+    earlier, last = dict(batch), dict(batch)
+    earlier["behaviour"] = batch["behaviour"].clone()
+    earlier["behaviour"][:, 0] = 1 - earlier["behaviour"][:, 0].clamp(0, 1)
+    last["behaviour"] = batch["behaviour"].clone()
+    last["behaviour"][:, -1] = 1 - last["behaviour"][:, -1].clamp(0, 1)
+    assert torch.equal(net.wide(net.wide_input(earlier)), net.wide(net.wide_input(batch)))
+    assert not torch.equal(net(last, horizon=6)["cross_logit"], before)
+    ptinet_loss(net.train()(batch, horizon=15, sample=False), batch, LossConfig())["bce"].backward()
+    assert net.wide.linear.weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="WideCrossing: expected 4 inputs"):
+        WideCrossing(in_dim=4)(torch.zeros(2, 3))

@@ -737,6 +737,9 @@ CV_TRIES=(
     "ptinet_annotated_window|${MAIN[*]} ${PTINET_WINDOW[*]}"
     # the joint claim on top of the window target: the intention decoder also reads the decoded trajectory
     "ptinet_annotated_window_joint|${MAIN[*]} ${PTINET_WINDOW[*]} --crossing-reads-trajectory"
+    # a linear logit from the last observed step added to the crossing head's: on these folds a regularised
+    # logistic regression averaged with the window_joint models' logits ranked windows better than either
+    "ptinet_annotated_wide|${MAIN[*]} --crossing-wide"
 )
 
 cv() {
