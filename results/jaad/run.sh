@@ -547,6 +547,9 @@ TRIES=(
     # and the steps' decoder kept, its BCE taken on each sample's highest step logit: the score the benchmark reads
     "pcpa-all_observable_epochs20_joint_window|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PTINET_WINDOW[*]}"
     "pcpa-all_observable_epochs20_joint_window_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PTINET_WINDOW[*]} --seed 1"
+    # and a linear logit from the last observed step (ego, motion, box) added to the crossing head's (--crossing-wide)
+    "pcpa-all_observable_epochs20_joint_wide|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-wide"
+    "pcpa-all_observable_epochs20_joint_wide_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-wide --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
@@ -585,6 +588,10 @@ TRIES_PTINET=(
     "ptinet_annotated_window_seed1|${MAIN[*]} --scheme default ${PTINET_WINDOW[*]} --seed 1"
     "ptinet_observable_epochs20_every_step_joint_window|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]}"
     "ptinet_observable_epochs20_every_step_joint_window_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]} --seed 1"
+    # a linear crossing logit from the last observed step beside the head's (cv.md's ptinet_annotated_wide);
+    # `run.sh ptinet_wide` trains these
+    "ptinet_annotated_wide|${MAIN[*]} --scheme default --crossing-wide"
+    "ptinet_annotated_wide_seed1|${MAIN[*]} --scheme default --crossing-wide --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
@@ -675,6 +682,14 @@ horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_S
     python "$RES/summary.py" "$RES" > /dev/null
 }
 
+ptinet_wide() {  # issue 27: MAIN (annotated) with --crossing-wide at PTINET_SEEDS; PTINET_WIDE_TEST=1 also scores it
+    # on test, once cv.md and its val seeds 0 and 1 have chosen it
+    ptinet_row ptinet-wide_annotated ptinet_annotated_wide --crossing-wide
+    if [ "${PTINET_WIDE_TEST:-0}" = 1 ]; then
+        ptinet_row_test ptinet-wide_annotated
+    fi
+}
+
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ, scored on test
     ptinet_row ptinet-e20esj_observable ptinet_observable_epochs20_every_step_joint --inputs observable "${PTINET_E20ESJ[@]}"
     ptinet_row_test ptinet-e20esj_observable
@@ -761,6 +776,11 @@ cv() {
     python "$RES/cv.py" "$RES/cv" --out "$RES/cv.md" > /dev/null
 }
 
+cv_blend() {  # could a linear crossing logit add to the network's? From cv's window_joint fold models -> cv_blend.md
+    python "$RES/cv_blend.py" "$SHARDS" --checkpoint "$RUNS/cv_ptinet_annotated_window_joint_f{fold}/best.pt" \
+        --folds $CV_FOLDS --out "$RES/cv_blend.md" > /dev/null
+}
+
 train_tries() {  # train_tries ROW...: each row's run, then wait for them all
     local row name switches
     for row in "$@"; do
@@ -803,6 +823,8 @@ case "$WHAT" in
     horizons) horizons ;;
     default_readers) default_readers ;;
     cv) cv ;;
+    cv_blend) cv_blend ;;
+    ptinet_wide) ptinet_wide ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ptinet_wide]" >&2; exit 2 ;;
 esac
