@@ -37,8 +37,6 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "ptinet-e20esj": "ptinet windows, 20 epochs, F at every decoder step, intention decoder reads the "
                                "decoded trajectory (tries_ptinet.md)",
               "ptinet-all": "ptinet windows and the bystanders' trajectories, --train-all-pedestrians (tries_ptinet.md)",
-              "ptinet-wide": "ptinet windows, a linear crossing logit from the last observed step added to the "
-                             "head's, --crossing-wide (cv.md)",
               "realtime": "ptinet windows, --preset realtime: 64 units, one layer per encoder (tries_ptinet.md)"}
 
 

@@ -588,10 +588,6 @@ TRIES_PTINET=(
     "ptinet_annotated_window_seed1|${MAIN[*]} --scheme default ${PTINET_WINDOW[*]} --seed 1"
     "ptinet_observable_epochs20_every_step_joint_window|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]}"
     "ptinet_observable_epochs20_every_step_joint_window_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]} --seed 1"
-    # a linear crossing logit from the last observed step beside the head's (cv.md's ptinet_annotated_wide);
-    # `run.sh ptinet_wide` trains these
-    "ptinet_annotated_wide|${MAIN[*]} --scheme default --crossing-wide"
-    "ptinet_annotated_wide_seed1|${MAIN[*]} --scheme default --crossing-wide --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
@@ -680,14 +676,6 @@ horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_S
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
-}
-
-ptinet_wide() {  # issue 27: MAIN (annotated) with --crossing-wide at PTINET_SEEDS; PTINET_WIDE_TEST=1 also scores it
-    # on test, once cv.md and its val seeds 0 and 1 have chosen it
-    ptinet_row ptinet-wide_annotated ptinet_annotated_wide --crossing-wide
-    if [ "${PTINET_WIDE_TEST:-0}" = 1 ]; then
-        ptinet_row_test ptinet-wide_annotated
-    fi
 }
 
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ, scored on test
@@ -824,7 +812,6 @@ case "$WHAT" in
     default_readers) default_readers ;;
     cv) cv ;;
     cv_blend) cv_blend ;;
-    ptinet_wide) ptinet_wide ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ptinet_wide]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend]" >&2; exit 2 ;;
 esac
