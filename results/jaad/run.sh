@@ -743,6 +743,8 @@ CV_TRIES=(
     # a linear logit from the last observed step added to the crossing head's: on these folds a regularised
     # logistic regression averaged with the window_joint models' logits ranked windows better than either
     "ptinet_annotated_wide|${MAIN[*]} --crossing-wide"
+    # both changes that closed some of the gap to the regression over the folds
+    "ptinet_annotated_window_wide|${MAIN[*]} ${PTINET_WINDOW[*]} --crossing-wide"
 )
 
 cv() {
