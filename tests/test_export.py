@@ -30,9 +30,9 @@ def real_windows(shards: Path, checkpoint: Path):
     return model, windows
 
 
-def check(fmt: str, name: str, shards: Path, tmp_path: Path) -> None:
+def check(fmt: str, name: str, shards: Path, tmp_path: Path, checkpoint: Path | None = None) -> None:
     torch.set_num_threads(1)
-    checkpoint = CHECKPOINTS[name]
+    checkpoint = checkpoint or CHECKPOINTS[name]
     out = tmp_path / ("m" + SUFFIXES[fmt])
     about = export_checkpoint(checkpoint, out, fmt=fmt)
     model, windows = real_windows(shards, checkpoint)
@@ -69,6 +69,31 @@ def test_a_format_is_known_by_its_file_name(tmp_path):
     with pytest.raises(ValueError, match="a torchscript file's name ends in .pt"):
         export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.onnx", fmt="torchscript")
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("fmt", ["torchscript", "export"])
+def test_a_wide_crossing_logit_exports(jaad_test_clip, fmt, tmp_path):
+    """--crossing-wide: the annotated checkpoint with a linear crossing logit of random weights added
+    (model.network.WideCrossing) exports, and its graph equals eager."""
+    from dataclasses import replace
+
+    from model.checkpoint import save_checkpoint
+    from model.network import PTINet
+
+    ckpt = load_checkpoint(CHECKPOINTS["annotated"])
+    plain, _ = model_from_checkpoint(ckpt)
+    model = PTINet(config=replace(plain.config, crossing_wide=True))
+    missing = model.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == ["wide.linear.bias", "wide.linear.weight"]
+    ckpt["config"]["model"]["crossing_wide"] = True
+    with torch.no_grad():
+        model.wide.linear.weight.normal_(0, 0.3, generator=torch.Generator().manual_seed(0))
+    _, windows = real_windows(jaad_test_clip[1], CHECKPOINTS["annotated"])
+    with torch.no_grad():  # the wide part moves the logits the graph must reproduce
+        assert model.wide(model.wide_input(array_batch(windows, slice(0, len(windows))))).std() > 0.1
+    ckpt["model"] = model.state_dict()
+    save_checkpoint(tmp_path / "wide.pt", ckpt)
+    check(fmt, "annotated", jaad_test_clip[1], tmp_path, checkpoint=tmp_path / "wide.pt")
 
 
 def test_stream_runs_an_export_of_its_own_checkpoint_only(tmp_path):
