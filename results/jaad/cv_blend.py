@@ -47,8 +47,14 @@ def fold_aucs(shards: Path, fold: int, checkpoint: Path, cs: list[float], weight
             return MethodOutput(crossing_prob=np.repeat((1 / (1 + np.exp(-z)))[:, None], w.future_crossing.shape[1], 1))
         return Method(name, "baseline", predict, fit=lambda train: None, needs_train=True, inputs="annotated")
 
+    # the network's window logits of each Windows object, predicted once for all the rows that read them (the
+    # object is kept beside them so that its id is not reused)
+    logits: dict[int, tuple] = {}
+
     def network(w):
-        return _logit(M.window_scores(net.predict(w, samples=0).crossing_prob))
+        if id(w) not in logits:
+            logits[id(w)] = (w, _logit(M.window_scores(net.predict(w, samples=0).crossing_prob)))
+        return logits[id(w)][1]
 
     methods = [Method(f"regression C={c}", "baseline", lambda w, c=c: MethodOutput(crossing_prob=regressions[c].predict(w)),
                       fit=lambda train, c=c: regressions[c].fit(train), needs_train=True, inputs="annotated") for c in cs]

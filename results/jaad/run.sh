@@ -23,6 +23,7 @@
 #   bash results/jaad/run.sh horizons        # issue 27's goal 4: the 0.5 s and 1.0 s alternatives at PTINET_SEEDS on HORIZON_SPLITS
 #   bash results/jaad/run.sh default_readers # the figure, benchmark rows and val studies that read best_default*.pt, again
 #   bash results/jaad/run.sh cv              # issue 27: CV_TRIES set-ups on the default split's 4 cross-validation folds (cv.md)
+#   bash results/jaad/run.sh cv_blend        # issue 27: a regression's logit averaged with cv's window_joint fold models' (cv_blend.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
