@@ -551,6 +551,9 @@ TRIES=(
     # and a linear logit from the last observed step (ego, motion, box) added to the crossing head's (--crossing-wide)
     "pcpa-all_observable_epochs20_joint_wide|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-wide"
     "pcpa-all_observable_epochs20_joint_wide_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-wide --seed 1"
+    # and twice as long again: 10 -> 20 epochs lifted val F1 0.68 -> 0.74 and 0.65 -> 0.68 (~30 min a run)
+    "pcpa-all_observable_epochs40_joint|${PCPA_RUN[*]} --inputs observable --epochs 40 ${PCPA_JOINT[*]}"
+    "pcpa-all_observable_epochs40_joint_seed1|${PCPA_RUN[*]} --inputs observable --epochs 40 ${PCPA_JOINT[*]} --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
