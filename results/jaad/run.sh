@@ -24,6 +24,7 @@
 #   bash results/jaad/run.sh default_readers # the figure, benchmark rows and val studies that read best_default*.pt, again
 #   bash results/jaad/run.sh cv              # issue 27: CV_TRIES set-ups on the default split's 4 cross-validation folds (cv.md)
 #   bash results/jaad/run.sh cv_blend        # issue 27: a regression's logit averaged with cv's window_joint fold models' (cv_blend.md)
+#   bash results/jaad/run.sh ece_floor       # issue 28: each ptinet-protocol test ECE beside its sampling floor (ece_floor.md)
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -775,6 +776,10 @@ cv_blend() {  # could a linear crossing logit add to the network's? From cv's wi
         --folds $CV_FOLDS --out "$RES/cv_blend.md" > /dev/null
 }
 
+ece_floor() {  # the test ECE beside what the test windows' number alone would give a calibrated model -> ece_floor.md
+    python "$RES/ece_floor.py" "$RES"/benchmarks/eval_ptinet_*-s[0-9].json --out "$RES/ece_floor.md" > /dev/null
+}
+
 train_tries() {  # train_tries ROW...: each row's run, then wait for them all
     local row name switches
     for row in "$@"; do
@@ -818,6 +823,7 @@ case "$WHAT" in
     default_readers) default_readers ;;
     cv) cv ;;
     cv_blend) cv_blend ;;
+    ece_floor) ece_floor ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor]" >&2; exit 2 ;;
 esac
