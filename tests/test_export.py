@@ -13,6 +13,8 @@ from model.serving.export import SUFFIXES, export_checkpoint, load_exported
 from model.serving.infer import array_batch
 from model.serving.predict import window_spec
 
+from checkpointkit import widen_checkpoint
+
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINTS = {"observable": REPO / "results" / "jaad" / "benchmarks" / "best_pie_observable_s0.pt",
                "annotated": REPO / "results" / "jaad" / "best_default.pt"}
@@ -75,25 +77,11 @@ def test_a_format_is_known_by_its_file_name(tmp_path):
 def test_a_wide_crossing_logit_exports(jaad_test_clip, fmt, tmp_path):
     """--crossing-wide: the annotated checkpoint with a linear crossing logit of random weights added
     (model.network.WideCrossing) exports, and its graph equals eager."""
-    from dataclasses import replace
-
-    from model.checkpoint import save_checkpoint
-    from model.network import PTINet
-
-    ckpt = load_checkpoint(CHECKPOINTS["annotated"])
-    plain, _ = model_from_checkpoint(ckpt)
-    model = PTINet(config=replace(plain.config, crossing_wide=True))
-    missing = model.load_state_dict(plain.state_dict(), strict=False).missing_keys
-    assert sorted(missing) == ["wide.linear.bias", "wide.linear.weight"]
-    ckpt["config"]["model"]["crossing_wide"] = True
-    with torch.no_grad():
-        model.wide.linear.weight.normal_(0, 0.3, generator=torch.Generator().manual_seed(0))
-    _, windows = real_windows(jaad_test_clip[1], CHECKPOINTS["annotated"])
+    wide = widen_checkpoint(CHECKPOINTS["annotated"], tmp_path / "wide.pt")
+    model, windows = real_windows(jaad_test_clip[1], wide)
     with torch.no_grad():  # the wide part moves the logits the graph must reproduce
         assert model.wide(model.wide_input(array_batch(windows, slice(0, len(windows))))).std() > 0.1
-    ckpt["model"] = model.state_dict()
-    save_checkpoint(tmp_path / "wide.pt", ckpt)
-    check(fmt, "annotated", jaad_test_clip[1], tmp_path, checkpoint=tmp_path / "wide.pt")
+    check(fmt, "annotated", jaad_test_clip[1], tmp_path, checkpoint=wide)
 
 
 def test_stream_runs_an_export_of_its_own_checkpoint_only(tmp_path):
