@@ -555,6 +555,12 @@ TRIES=(
     # and twice as long again: 10 -> 20 epochs lifted val F1 0.68 -> 0.74 and 0.65 -> 0.68 (~30 min a run)
     "pcpa-all_observable_epochs40_joint|${PCPA_RUN[*]} --inputs observable --epochs 40 ${PCPA_JOINT[*]}"
     "pcpa-all_observable_epochs40_joint_seed1|${PCPA_RUN[*]} --inputs observable --epochs 40 ${PCPA_JOINT[*]} --seed 1"
+    # it was not better, and its val BCE jumped between epochs (0.43 -> 0.74 at seed 0): at 20 epochs, a third of
+    # the learning rate; and the crossing BCE unweighted (PCPA weighs classes; the threshold is chosen on val anyway)
+    "pcpa-all_observable_epochs20_joint_lr3e-4|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --lr 3e-4"
+    "pcpa-all_observable_epochs20_joint_lr3e-4_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --lr 3e-4 --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --no-class-weights"
+    "pcpa-all_observable_epochs20_joint_unweighted_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --no-class-weights --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
