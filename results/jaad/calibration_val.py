@@ -8,7 +8,9 @@ so each candidate is judged by cross-fitting inside val: the val clips are split
 (ROUNDS times), a calibration is fitted on one half and its ECE (15 bins) measured on the other half's
 protocol windows. Candidates: the network's own probabilities, Platt scaling on the protocol's windows
 (what `ptinet train` and `ptinet calibrate` do), Platt on denser windows (val cut at strides 8, 4 and 2:
-more windows of the same tracks), and one temperature (Platt without the shift). "floor" is the ECE
+more windows of the same tracks), one temperature (Platt without the shift), and Platt fitted on the train
+split's protocol windows (the network's own training windows: five times val's, but seen in training, so
+scored too confidently), the same map for every half. "floor" is the ECE
 the held-out half would show if the Platt-calibrated probabilities were exactly right (labels drawn
 from them): what the half's size alone costs. Never touches test.
 """
@@ -41,10 +43,12 @@ def _temperature(x: np.ndarray, y: np.ndarray) -> float:
     return float(min(np.linspace(0.02, 3.0, 300), key=lambda a: calibration._nll(x, y, a, 0.0)))
 
 
-def held_out(score: np.ndarray, target: np.ndarray, clip: np.ndarray, start: np.ndarray, seed: int = 0) -> dict:
-    """Per candidate, the held-out ECEs of ROUNDS random clip halves (window scores are logits)."""
+def held_out(score: np.ndarray, target: np.ndarray, clip: np.ndarray, start: np.ndarray,
+             train_map: tuple[float, float], seed: int = 0) -> dict:
+    """Per candidate, the held-out ECEs of ROUNDS random clip halves (window scores are logits;
+    ``train_map``: the Platt map fitted on the train split)."""
     rng, clips = np.random.default_rng(seed), np.unique(clip)
-    out = {k: [] for k in ("network", *(f"platt_{s}" for s in STRIDES), "temperature_2", "floor")}
+    out = {k: [] for k in ("network", *(f"platt_{s}" for s in STRIDES), "temperature_2", "platt_train", "floor")}
     for _ in range(ROUNDS):
         fit_half = np.isin(clip, rng.choice(clips, len(clips) // 2, replace=False))
         scored = ~fit_half & (start % STRIDES[0] == 0)
@@ -65,6 +69,7 @@ def held_out(score: np.ndarray, target: np.ndarray, clip: np.ndarray, start: np.
                 p = _sigmoid(a * score[scored] + b)
                 out["floor"].append(metrics.expected_calibration_error(rng.random(len(p)) < p, p))
         out["temperature_2"].append(ece(_temperature(score[fit_half], target[fit_half].astype(float)), 0.0))
+        out["platt_train"].append(ece(*train_map))
     return out
 
 
@@ -80,17 +85,20 @@ def main() -> None:
     if spec.stride != STRIDES[0]:
         raise SystemExit(f"the ptinet protocol's stride is {spec.stride}, this table assumes {STRIDES[0]}")
     windows = cut_windows(tracks, replace(spec, stride=STRIDES[-1]), scheme="default", split="val")
+    train = cut_windows(tracks, spec, scheme="default", split="train")
+    train_target = metrics.window_targets(train.future_crossing)
     target = metrics.window_targets(windows.future_crossing)
     known = target != -1
     clip, start = np.asarray(windows.clip)[known], np.asarray(windows.start)[known]
-    header = ["network", *(f"Platt, stride {s}" for s in STRIDES), "temperature, stride 2", "floor"]
+    header = ["network", *(f"Platt, stride {s}" for s in STRIDES), "temperature, stride 2", "Platt on train", "floor"]
     lines = ["| checkpoint | " + " | ".join(header) + " |", "|---|" + "---|" * len(header)]
     for path in args.checkpoints:
         model, config = model_from_checkpoint(load_checkpoint(path))
         model.set_calibration(1.0, 0.0)  # the network's own logits, whatever the checkpoint records
         logit = predict_windows(model, config, windows, horizon=spec.horizon).crossing_logit
         score = metrics.window_scores(logit)[known]
-        result = held_out(score, target[known], clip, start)
+        train_score = metrics.window_scores(predict_windows(model, config, train, horizon=spec.horizon).crossing_logit)
+        result = held_out(score, target[known], clip, start, calibration.fit_platt(train_score, train_target))
         cells = [f"{np.nanmean(v):.3f} ± {np.nanstd(v):.3f}" for v in result.values()]
         lines.append(f"| {path.name} | " + " | ".join(cells) + " |")
     n16 = int((start % STRIDES[0] == 0).sum())
