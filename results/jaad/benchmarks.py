@@ -30,6 +30,8 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "pcpa-all-e20": "PCPA samples of JAAD_all, 20 epochs (tries.md)",
               "pcpa-all-obs15": "PCPA samples of JAAD_all observing 15 frames, 20 epochs",
               "pcpa-all-e20j": "PCPA samples of JAAD_all, 20 epochs, intention decoder reads the decoded trajectory (tries.md)",
+              "pcpa-all-e20ju": "PCPA samples of JAAD_all, 20 epochs, intention decoder reads the decoded trajectory, "
+                                "crossing BCE unweighted (tries.md)",
               "pcpa-beh-ft-e20j": "PCPA samples of JAAD_beh, fine-tuned at lr 1e-4 from pcpa-all-e20j (tries.md)",
               "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)",
               "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)",

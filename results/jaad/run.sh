@@ -25,6 +25,7 @@
 #   bash results/jaad/run.sh cv              # issue 27: CV_TRIES set-ups on the default split's 4 cross-validation folds (cv.md)
 #   bash results/jaad/run.sh cv_blend        # issue 27: a regression's logit averaged with cv's window_joint fold models' (cv_blend.md)
 #   bash results/jaad/run.sh ece_floor       # issue 28: each ptinet-protocol test ECE beside its sampling floor (ece_floor.md)
+#   bash results/jaad/run.sh pcpa_unweighted # issue 28: the JAAD_all joint model with unweighted crossing BCE, 2 seeds, val and test
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -88,6 +89,9 @@ PCPA_OBS15=(--obs-len 15)
 # the JAAD_beh model fine-tuned from it at lr 1e-4 on JAAD_beh's own samples (val JAAD_beh AUC 0.78 at both
 # seeds; the best JAAD_beh model before, pcpa-beh-e10t0, 0.68 at seed 0).
 PCPA_JOINT=(--crossing-reads-trajectory)
+# and its crossing BCE unweighted, in place of the benchmark's class weights (tries.md: val JAAD_all F1 0.734 -> 0.745
+# at seed 0, 0.715 -> 0.719 at seed 1; AUC 0.941 -> 0.955, 0.956 -> 0.948): `run.sh pcpa_unweighted` scores it on test
+PCPA_UNWEIGHTED=(--no-class-weights)
 PCPA_BEH_FT=(--no-train-all-pedestrians --crossing-reads-trajectory --lr 1e-4)
 # The ptinet protocol's observable model with what made the pie row (issue 27's first try): 20 epochs, F at
 # every decoder step.
@@ -559,8 +563,8 @@ TRIES=(
     # the learning rate; and the crossing BCE unweighted (PCPA weighs classes; the threshold is chosen on val anyway)
     "pcpa-all_observable_epochs20_joint_lr3e-4|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --lr 3e-4"
     "pcpa-all_observable_epochs20_joint_lr3e-4_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --lr 3e-4 --seed 1"
-    "pcpa-all_observable_epochs20_joint_unweighted|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --no-class-weights"
-    "pcpa-all_observable_epochs20_joint_unweighted_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --no-class-weights --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]}"
+    "pcpa-all_observable_epochs20_joint_unweighted_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
@@ -689,6 +693,31 @@ horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_S
     python "$RES/summary.py" "$RES" > /dev/null
 }
 
+pcpa_row() {  # pcpa_row RUN TRY ARGS...: the pcpa-protocol row RUN (<set-up>_<inputs>) trained as PCPA_RUN with ARGS
+    # at SEEDS into benchmarks/best_RUN_s<seed>.pt, scored on val (seeds 0 and 1 are the tries TRY and TRY_seed1 that
+    # chose it: the same switches) and on test (benchmarks.md's row)
+    local run=$1 try=$2 seed name; shift 2
+    mkdir -p "$RUNS" "$RES/benchmarks" "$RES/tries"
+    for seed in $SEEDS; do
+        spawn "${run}_s$seed" "${PCPA_RUN[@]}" "$@" --seed "$seed"
+    done
+    wait_all
+    for seed in $SEEDS; do
+        python "$RES/slim_checkpoint.py" "$RUNS/${run}_s$seed/best.pt" "$RES/benchmarks/best_${run}_s$seed.pt"
+        name=$try; [ "$seed" = 0 ] || name=${try}_seed$seed
+        evaluate "$RES/benchmarks/best_${run}_s$seed.pt" default pcpa val "$RES/tries/$name.json"
+        evaluate "$RES/benchmarks/best_${run}_s$seed.pt" default pcpa test \
+            "$RES/benchmarks/eval_pcpa_${run##*_}_${run%_*}-s$seed.json"
+    done
+    python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+}
+
+pcpa_unweighted() {  # issue 28's JAAD_all F1 goal: pcpa-all-e20j with PCPA_UNWEIGHTED, which val chose (tries.md)
+    pcpa_row pcpa-all-e20ju_observable pcpa-all_observable_epochs20_joint_unweighted --inputs observable \
+        "${PCPA_ALL_TRIED_20[@]}" "${PCPA_JOINT[@]}" "${PCPA_UNWEIGHTED[@]}"
+}
+
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ, scored on test
     ptinet_row ptinet-e20esj_observable ptinet_observable_epochs20_every_step_joint --inputs observable "${PTINET_E20ESJ[@]}"
     ptinet_row_test ptinet-e20esj_observable
@@ -724,6 +753,8 @@ rescore_pcpa() {
         [pcpa-all_observable_epochs20_joint_seed1]=$RES/benchmarks/best_pcpa-all-e20j_observable_s1.pt
         [pcpa-beh_observable_from-all-e20-joint_lr1e-4]=$RES/benchmarks/best_pcpa-beh-ft-e20j_observable_s0.pt
         [pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1]=$RES/benchmarks/best_pcpa-beh-ft-e20j_observable_s1.pt
+        [pcpa-all_observable_epochs20_joint_unweighted]=$RES/benchmarks/best_pcpa-all-e20ju_observable_s0.pt
+        [pcpa-all_observable_epochs20_joint_unweighted_seed1]=$RES/benchmarks/best_pcpa-all-e20ju_observable_s1.pt
     )
     local names=("${!copied[@]}")
     for json in "$RES"/tries/pcpa-*.json; do names+=("$(basename "$json" .json)"); done
@@ -830,6 +861,7 @@ case "$WHAT" in
     cv) cv ;;
     cv_blend) cv_blend ;;
     ece_floor) ece_floor ;;
+    pcpa_unweighted) pcpa_unweighted ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor|pcpa_unweighted]" >&2; exit 2 ;;
 esac
