@@ -565,6 +565,12 @@ TRIES=(
     "pcpa-all_observable_epochs20_joint_lr3e-4_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --lr 3e-4 --seed 1"
     "pcpa-all_observable_epochs20_joint_unweighted|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]}"
     "pcpa-all_observable_epochs20_joint_unweighted_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --seed 1"
+    # and from there (chosen, pcpa-all-e20ju): crossing weighed twice, between the class weight (about 5) and none;
+    # and the BCE on each sample's highest step logit (the score the benchmark reads), unweighted
+    "pcpa-all_observable_epochs20_joint_pos2|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --pos-weight 2"
+    "pcpa-all_observable_epochs20_joint_pos2_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --pos-weight 2 --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_window|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} ${PTINET_WINDOW[*]}"
+    "pcpa-all_observable_epochs20_joint_unweighted_window_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} ${PTINET_WINDOW[*]} --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
