@@ -24,7 +24,7 @@
 #   bash results/jaad/run.sh default_readers # the figure, benchmark rows and val studies that read best_default*.pt, again
 #   bash results/jaad/run.sh cv              # issue 27: CV_TRIES set-ups on the default split's 4 cross-validation folds (cv.md)
 #   bash results/jaad/run.sh cv_blend        # issue 27: a regression's logit averaged with cv's window_joint fold models' (cv_blend.md)
-#   bash results/jaad/run.sh ece_floor       # issue 28: each ptinet-protocol test ECE beside its sampling floor (ece_floor.md)
+#   bash results/jaad/run.sh ece_floor       # issue 28: each ptinet-protocol test ECE, its sampling floor, a Platt fit on test (ece_floor.md)
 #   bash results/jaad/run.sh pcpa_unweighted # issue 28: the JAAD_all joint model with unweighted crossing BCE, 2 seeds, val and test
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
@@ -556,7 +556,7 @@ TRIES=(
     # and a linear logit from the last observed step (ego, motion, box) added to the crossing head's (--crossing-wide)
     "pcpa-all_observable_epochs20_joint_wide|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-wide"
     "pcpa-all_observable_epochs20_joint_wide_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-wide --seed 1"
-    # and twice as long again: 10 -> 20 epochs lifted val F1 0.68 -> 0.74 and 0.65 -> 0.68 (~30 min a run)
+    # and twice as long again: 10 -> 20 epochs lifted val F1 0.68 -> 0.74 and 0.65 -> 0.68 (~21 min a run, two at once)
     "pcpa-all_observable_epochs40_joint|${PCPA_RUN[*]} --inputs observable --epochs 40 ${PCPA_JOINT[*]}"
     "pcpa-all_observable_epochs40_joint_seed1|${PCPA_RUN[*]} --inputs observable --epochs 40 ${PCPA_JOINT[*]} --seed 1"
     # it was not better, and its val BCE jumped between epochs (0.43 -> 0.74 at seed 0): at 20 epochs, a third of
@@ -819,7 +819,7 @@ cv_blend() {  # could a linear crossing logit add to the network's? From cv's wi
         --folds $CV_FOLDS --out "$RES/cv_blend.md" > /dev/null
 }
 
-ece_floor() {  # the test ECE beside what the test windows' number alone would give a calibrated model -> ece_floor.md
+ece_floor() {  # each test ECE beside its sampling floor and a Platt map fitted on test (reports only) -> ece_floor.md
     python "$RES/ece_floor.py" "$RES"/benchmarks/eval_ptinet_*-s[0-9].json --out "$RES/ece_floor.md" > /dev/null
 }
 
