@@ -63,18 +63,18 @@ def platt_on_bins(count: np.ndarray, predicted: np.ndarray, observed: np.ndarray
 def report_rows(path: Path) -> list[tuple[str, int, float, np.ndarray, float]]:
     """(method, windows, ECE, floor draws, ECE after Platt on these windows) of each row of ``path`` with a
     per-window reliability at 1.5 s."""
-    try:
-        results = json.loads(path.read_text())["results"]
-    except (OSError, ValueError, KeyError) as err:
-        raise SystemExit(f"{path}: not an evaluate report ({err})") from err
     rows = []
-    for r in results:
-        per_window = (r.get("intention") or {}).get("per_window") or {}
-        if r["window_set"] != WINDOW_SET or "reliability" not in per_window or r["method"] == "majority_class":
-            continue
-        rel = per_window["reliability"]
-        rows.append((r["method"], per_window["n"], per_window["ece"], sampling_floor(rel["count"], rel["predicted"]),
-                     platt_on_bins(rel["count"], rel["predicted"], rel["observed"])))
+    try:  # a file that is not a report, or a row without the fields read here, is named with its file
+        for r in json.loads(path.read_text())["results"]:
+            per_window = (r.get("intention") or {}).get("per_window") or {}
+            if r["window_set"] != WINDOW_SET or "reliability" not in per_window or r["method"] == "majority_class":
+                continue
+            rel = per_window["reliability"]
+            rows.append((r["method"], per_window["n"], per_window["ece"],
+                         sampling_floor(rel["count"], rel["predicted"]),
+                         platt_on_bins(rel["count"], rel["predicted"], rel["observed"])))
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise SystemExit(f"{path}: not an evaluate report ({err!r})") from err
     return rows
 
 
