@@ -571,6 +571,10 @@ TRIES=(
     "pcpa-all_observable_epochs20_joint_pos2_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --pos-weight 2 --seed 1"
     "pcpa-all_observable_epochs20_joint_unweighted_window|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} ${PTINET_WINDOW[*]}"
     "pcpa-all_observable_epochs20_joint_unweighted_window_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} ${PTINET_WINDOW[*]} --seed 1"
+    # and dropout 0.2 on the features before the decoders: the 40-epoch try's best val BCE came at epochs 16 and 9
+    # (then it rose), and no try so far regularised beyond weight decay 1e-4
+    "pcpa-all_observable_epochs20_joint_unweighted_dropout02|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --dropout 0.2"
+    "pcpa-all_observable_epochs20_joint_unweighted_dropout02_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --dropout 0.2 --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
