@@ -13,6 +13,14 @@ split's protocol windows (the network's own training windows: five times val's, 
 scored too confidently), the same map for every half. "floor" is the ECE
 the held-out half would show if the Platt-calibrated probabilities were exactly right (labels drawn
 from them): what the half's size alone costs. Never touches test.
+
+The halves compare a map fitted on 110 windows with one fitted on the train split, while `ptinet calibrate`
+fits on all 220. The second table compares the two maps a user could deploy on the same windows: each val
+clip's protocol windows are scored by a Platt map fitted on the other clips' (leave one clip out: about 95 %
+of val, close to the deployed fit), and by the map fitted on the train split; the ECE is taken over all val
+protocol windows at once, each scored by a map that did not see it. Fixed before the table was first made:
+a map fitted on train is only worth offering (`ptinet calibrate --fit-on train`, issue 28's ECE goal) if
+its ECE there is lower than the leave-one-clip-out val map's for every checkpoint listed.
 """
 from __future__ import annotations
 
@@ -73,6 +81,30 @@ def held_out(score: np.ndarray, target: np.ndarray, clip: np.ndarray, start: np.
     return out
 
 
+def loco_probabilities(score: np.ndarray, target: np.ndarray, clip: np.ndarray, fit_on: np.ndarray) -> np.ndarray:
+    """Each window's probability under the Platt map fitted on the ``fit_on`` windows of the other clips."""
+    p = np.empty(len(score))
+    for c in np.unique(clip):
+        a, b = calibration.fit_platt(score[fit_on & (clip != c)], target[fit_on & (clip != c)])
+        p[clip == c] = _sigmoid(a * score[clip == c] + b)
+    return p
+
+
+def leave_one_clip_out(score: np.ndarray, target: np.ndarray, clip: np.ndarray, start: np.ndarray,
+                       train_map: tuple[float, float], seed: int = 0) -> dict:
+    """ECE over all protocol windows (``start`` on the protocol's stride) of the network's own probabilities,
+    of each clip's windows mapped by the Platt map fitted on the other clips' protocol windows, and of the
+    ``train_map``; "floor": the mean ECE of labels drawn from the leave-one-clip-out probabilities."""
+    protocol = start % STRIDES[0] == 0
+    y, p = target[protocol], loco_probabilities(score, target, clip, protocol)[protocol]
+    rng = np.random.default_rng(seed)
+    floor = [metrics.expected_calibration_error(rng.random(len(p)) < p, p) for _ in range(ROUNDS)]
+    return {"network": metrics.expected_calibration_error(y, _sigmoid(score[protocol])),
+            "platt_val_loco": metrics.expected_calibration_error(y, p),
+            "platt_train": metrics.expected_calibration_error(y, _sigmoid(train_map[0] * score[protocol] + train_map[1])),
+            "floor": float(np.mean(floor))}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("shards", type=Path)
@@ -92,21 +124,29 @@ def main() -> None:
     clip, start = np.asarray(windows.clip)[known], np.asarray(windows.start)[known]
     header = ["network", *(f"Platt, stride {s}" for s in STRIDES), "temperature, stride 2", "Platt on train", "floor"]
     lines = ["| checkpoint | " + " | ".join(header) + " |", "|---|" + "---|" * len(header)]
+    loco_header = ["network", "Platt on val, leave one clip out", "Platt on train", "floor"]
+    loco_lines = ["| checkpoint | " + " | ".join(loco_header) + " |", "|---|" + "---|" * len(loco_header)]
     for path in args.checkpoints:
         model, config = model_from_checkpoint(load_checkpoint(path))
         model.set_calibration(1.0, 0.0)  # the network's own logits, whatever the checkpoint records
         logit = predict_windows(model, config, windows, horizon=spec.horizon).crossing_logit
         score = metrics.window_scores(logit)[known]
         train_score = metrics.window_scores(predict_windows(model, config, train, horizon=spec.horizon).crossing_logit)
-        result = held_out(score, target[known], clip, start, calibration.fit_platt(train_score, train_target))
+        train_map = calibration.fit_platt(train_score, train_target)
+        result = held_out(score, target[known], clip, start, train_map)
         cells = [f"{np.nanmean(v):.3f} ± {np.nanstd(v):.3f}" for v in result.values()]
         lines.append(f"| {path.name} | " + " | ".join(cells) + " |")
+        loco = leave_one_clip_out(score, target[known], clip, start, train_map)
+        loco_lines.append(f"| {path.name} | " + " | ".join(f"{v:.3f}" for v in loco.values()) + " |")
     n16 = int((start % STRIDES[0] == 0).sum())
     text = ("# Choosing the crossing calibration on val (ptinet protocol, JAAD default split, 1.5 s windows)\n\n"
             + __doc__.split("\n\n")[2].strip().replace("\n", " ") + "\n\n"
             + f"Val: {n16} protocol windows ({int(known.sum())} at stride 2, {len(np.unique(clip))} clips), "
             f"positive rate {float(target[known][start % STRIDES[0] == 0].mean()):.3f}; held-out ECE mean ± sd over "
-            f"{ROUNDS} clip halves (`python results/jaad/calibration_val.py`).\n\n" + "\n".join(lines) + "\n")
+            f"{ROUNDS} clip halves (`python results/jaad/calibration_val.py`).\n\n" + "\n".join(lines) + "\n\n"
+            + __doc__.split("\n\n")[3].strip().replace("\n", " ") + "\n\n"
+            + f"ECE over the {n16} val protocol windows; floor: mean of {ROUNDS} draws.\n\n"
+            + "\n".join(loco_lines) + "\n")
     write_text_atomic(args.out, text)
     print(text)
 

@@ -425,7 +425,8 @@ calibrated() {
 calibration_studies() {  # val only, from the committed checkpoints
     # could val have chosen a better calibration for the ptinet-protocol models? (cross-fitted on val only)
     python "$RES/calibration_val.py" "$SHARDS" "$RES"/best_default{,_s1,_s2}.pt \
-        "$RES"/benchmarks/best_ptinet-e20es_observable_s{0,1}.pt --out "$RES/calibration_val.md" > /dev/null
+        "$RES"/benchmarks/best_ptinet-e20es_observable_s{0,1}.pt "$RES"/benchmarks/best_ptinet-e20esj_observable_s{0,1,2}.pt \
+        "$RES"/benchmarks/best_ptinet-all_annotated_s{0,1,2}.pt --out "$RES/calibration_val.md" > /dev/null
     # where those calibrated models put their threshold of best F1 (about half that F1, below 0.5; val only)
     python "$RES/threshold_val.py" "$SHARDS" "$RES"/benchmarks/best_ptinet-all_annotated_s{0,1,2}.pt \
         "$RES"/benchmarks/best_ptinet-e20esj_observable_s{0,1,2}.pt "$RES"/best_default{,_s1,_s2}.pt \
