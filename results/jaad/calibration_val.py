@@ -2,7 +2,7 @@
 
     python results/jaad/calibration_val.py SHARDS CHECKPOINT... --out results/jaad/calibration_val.md
 
-The ptinet-protocol models miss issue 28's ECE goal on test (0.10-0.12 after Platt scaling on val) while
+The ptinet-protocol models miss issue 28's ECE goal on test (0.05-0.12 after Platt scaling on val, ece_floor.md) while
 the PCPA JAAD_all ones meet it. The ptinet protocol's val split holds 220 windows at 1.5 s (stride 16),
 so each candidate is judged by cross-fitting inside val: the val clips are split in random halves
 (ROUNDS times), a calibration is fitted on one half and its ECE (15 bins) measured on the other half's
