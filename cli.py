@@ -476,6 +476,10 @@ def _choice(values) -> click.Choice:
 @field_option("obs_len", type=click.IntRange(min=0), help="Observed frames per window; 0 = the protocol's.")
 @field_option("train_stride", type=click.IntRange(min=0),
               help="Frames between training window starts; 0 = the protocol's.")
+@field_option("train_max_time_to_event", type=click.IntRange(min=0),
+              help="--protocol pcpa only: the earliest training sample's observation ends up to this many frames "
+                   "before the event (the benchmark's samples: 30-60); above 60 it also trains on earlier samples "
+                   "of the same tracks. Validation and evaluation keep the benchmark's. 0 = the benchmark's 60.")
 @field_option("val_stride", type=click.IntRange(min=0), help="Validation stride; 0 = the protocol's.")
 @field_option("train_min_horizon_s", type=click.FloatRange(min=0),
               help="Multi-horizon training: also train on windows with only this many seconds "

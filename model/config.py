@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from .pcpa import TIME_TO_EVENT as PCPA_TIME_TO_EVENT
 from .protocols import get_protocol
 
 TRAIN_PROTOCOLS = ("ptinet", "pie", "pcpa")  # whose windows a run can train on
@@ -275,7 +276,11 @@ class TrainConfig:
     validation alike;
     ``train_stride`` and ``drop_crossing_in_obs`` do not apply and
     ``train_all_pedestrians`` picks the subset (True: JAAD_all, False:
-    JAAD_beh). ``val_stride`` 0 means the protocol's stride.
+    JAAD_beh). ``train_max_time_to_event`` (pcpa only; 0: the benchmark's 60)
+    is how many frames before the event the earliest training sample's
+    observation may end: above 60 it also trains on earlier samples of the
+    same tracks, while validation keeps the benchmark's 30-60.
+    ``val_stride`` 0 means the protocol's stride.
     ``class_weights`` (None: the protocol's, on under ``pcpa`` only) sets
     ``loss.pos_weight`` to the training windows' negatives / positives before
     the first step, as the benchmark's code weighs its classes; the stored
@@ -306,6 +311,7 @@ class TrainConfig:
     horizon_s: float = 0.0
     train_stride: int = 0
     train_min_horizon_s: float = 0.0
+    train_max_time_to_event: int = 0
     val_stride: int = 0
     best_by: str = "val_loss"
     drop_crossing_in_obs: bool | None = None
@@ -370,7 +376,16 @@ class TrainConfig:
                 object.__setattr__(self, name, value)
         if self.class_weights is None:
             object.__setattr__(self, "class_weights", p.name == "pcpa")
+        if p.name != "pcpa" and self.train_max_time_to_event:
+            raise ValueError(f"TrainConfig.train_max_time_to_event applies to protocol pcpa's samples only, got "
+                             f"{self.train_max_time_to_event} under {p.name!r}")
         if p.name == "pcpa":
+            if self.train_max_time_to_event == 0:
+                object.__setattr__(self, "train_max_time_to_event", PCPA_TIME_TO_EVENT[1])
+            if self.train_max_time_to_event < PCPA_TIME_TO_EVENT[0]:
+                raise ValueError(f"TrainConfig.train_max_time_to_event must be >= {PCPA_TIME_TO_EVENT[0]} (the "
+                                 f"benchmark's samples end at least that many frames before the event), "
+                                 f"got {self.train_max_time_to_event}")
             fixed = {"train_stride": 0, "horizon_s": p.horizon_s, "train_min_horizon_s": 0.0}
             wrong = [f"{k} {getattr(self, k)!r} (its samples have {v!r})" for k, v in fixed.items() if getattr(self, k) != v]
             if wrong:

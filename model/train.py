@@ -124,8 +124,9 @@ def _data(config: TrainConfig, *, progress: bool) -> _Data:
     if protocol is PCPA:  # the benchmark's samples, for training and validation alike, at its horizon
         horizon = pcpa.HORIZON
         train, val = (pcpa.cut_samples(tracks, dataset=manifest.dataset, behavioural_only=not config.train_all_pedestrians,
-                                       scheme=config.scheme, split=split, obs_len=config.obs_len)
-                      for split in used)
+                                       scheme=config.scheme, split=split, obs_len=config.obs_len,
+                                       max_time_to_event=tte)
+                      for split, tte in zip(used, (config.train_max_time_to_event, pcpa.TIME_TO_EVENT[1])))
     else:
         horizon = horizon_frames(config.horizon_s, manifest.fps)
         shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0

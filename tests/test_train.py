@@ -304,5 +304,14 @@ def test_the_pcpa_protocol_trains_on_its_samples_with_class_weights(tmp_path):
     obs15 = run_train(tiny(root, tmp_path / "obs15", protocol="pcpa", obs_len=15))
     assert (obs15.train_windows, obs15.val_windows) == (48, 16)  # starts n-75 .. n-45, every int((1-0.8) * 15) = 2
     assert load_checkpoint(obs15.best)["config"]["obs_len"] == 15
+    # earlier training samples of the same tracks (ending up to 90 frames before the event), the benchmark's val
+    earlier = run_train(tiny(root, tmp_path / "earlier", protocol="pcpa", train_max_time_to_event=90))
+    assert (earlier.train_windows, earlier.val_windows) == (3 * len(range(0, 61, 3)), 11)
+    assert load_checkpoint(earlier.best)["config"]["train_max_time_to_event"] == 90
+    assert stored["train_max_time_to_event"] == 60  # the benchmark's, written out
+    with pytest.raises(ValueError, match="train_max_time_to_event must be >= 30"):
+        tiny(root, tmp_path / "x", protocol="pcpa", train_max_time_to_event=20)
+    with pytest.raises(ValueError, match="applies to protocol pcpa's samples only"):
+        tiny(root, tmp_path / "x", protocol="ptinet", train_max_time_to_event=90)
     plain = run_train(tiny(root, tmp_path / "plain", protocol="pcpa", class_weights=False, loss=LossConfig(pos_weight=3.0)))
     assert load_checkpoint(plain.best)["config"]["loss"]["pos_weight"] == 3.0
