@@ -576,6 +576,10 @@ TRIES=(
     # (then it rose), and no try so far regularised beyond weight decay 1e-4
     "pcpa-all_observable_epochs20_joint_unweighted_dropout02|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --dropout 0.2"
     "pcpa-all_observable_epochs20_joint_unweighted_dropout02_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --dropout 0.2 --seed 1"
+    # it was worse (0.720 / 0.711); and from pcpa-all-e20ju, training samples ending up to 90 frames before the
+    # event, not 60 only: the earlier parts of the same tracks (about twice the samples; val keeps the benchmark's)
+    "pcpa-all_observable_epochs20_joint_unweighted_tte90|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-max-time-to-event 90"
+    "pcpa-all_observable_epochs20_joint_unweighted_tte90_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-max-time-to-event 90 --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
