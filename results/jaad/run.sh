@@ -580,6 +580,11 @@ TRIES=(
     # event, not 60 only: the earlier parts of the same tracks (about twice the samples; val keeps the benchmark's)
     "pcpa-all_observable_epochs20_joint_unweighted_tte90|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-max-time-to-event 90"
     "pcpa-all_observable_epochs20_joint_unweighted_tte90_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-max-time-to-event 90 --seed 1"
+    # lower on the mean (0.687 / 0.740); and from pcpa-all-e20ju without the mirror augmentation: JAAD's car drives on
+    # the right, so where a pedestrian stands left or right of it is a crossing cue that mirroring half the
+    # training samples blurs
+    "pcpa-all_observable_epochs20_joint_unweighted_nomirror|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --no-mirror"
+    "pcpa-all_observable_epochs20_joint_unweighted_nomirror_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --no-mirror --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
