@@ -585,6 +585,10 @@ TRIES=(
     # training samples blurs
     "pcpa-all_observable_epochs20_joint_unweighted_nomirror|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --no-mirror"
     "pcpa-all_observable_epochs20_joint_unweighted_nomirror_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --no-mirror --seed 1"
+    # worse at both seeds (0.677 / 0.695): the mirrored samples help. From pcpa-all-e20ju, half the batch (16): twice
+    # the optimiser steps an epoch, each on fewer samples
+    "pcpa-all_observable_epochs20_joint_unweighted_batch16|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --batch-size 16"
+    "pcpa-all_observable_epochs20_joint_unweighted_batch16_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --batch-size 16 --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
