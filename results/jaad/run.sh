@@ -589,6 +589,10 @@ TRIES=(
     # the optimiser steps an epoch, each on fewer samples
     "pcpa-all_observable_epochs20_joint_unweighted_batch16|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --batch-size 16"
     "pcpa-all_observable_epochs20_joint_unweighted_batch16_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --batch-size 16 --seed 1"
+    # worse at both (0.690 / 0.708). The sample-level crossing head, close to the steps head when both were weighted
+    # (0.733 / 0.693 against 0.734 / 0.715), with the unweighted BCE that lifted the steps head
+    "pcpa-all_observable_epochs20_joint_unweighted_sample|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --crossing-head sample"
+    "pcpa-all_observable_epochs20_joint_unweighted_sample_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --crossing-head sample --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
