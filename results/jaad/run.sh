@@ -577,7 +577,7 @@ TRIES=(
     "pcpa-all_observable_epochs20_joint_unweighted_dropout02|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --dropout 0.2"
     "pcpa-all_observable_epochs20_joint_unweighted_dropout02_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --dropout 0.2 --seed 1"
     # it was worse (0.720 / 0.711); and from pcpa-all-e20ju, training samples ending up to 90 frames before the
-    # event, not 60 only: the earlier parts of the same tracks (about twice the samples; val keeps the benchmark's)
+    # event, not 60 only: the earlier parts of the same tracks (16465 training samples against 9547; val keeps the benchmark's)
     "pcpa-all_observable_epochs20_joint_unweighted_tte90|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-max-time-to-event 90"
     "pcpa-all_observable_epochs20_joint_unweighted_tte90_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-max-time-to-event 90 --seed 1"
     # lower on the mean (0.687 / 0.740); and from pcpa-all-e20ju without the mirror augmentation: JAAD's car drives on
