@@ -32,6 +32,8 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "pcpa-all-e20j": "PCPA samples of JAAD_all, 20 epochs, intention decoder reads the decoded trajectory (tries.md)",
               "pcpa-all-e20ju": "PCPA samples of JAAD_all, 20 epochs, intention decoder reads the decoded trajectory, "
                                 "crossing BCE unweighted (tries.md)",
+              "pcpa-all-e20jus": "PCPA samples of JAAD_all, 20 epochs, intention decoder reads the decoded trajectory, "
+                                 "crossing BCE unweighted, one crossing logit a sample (tries.md)",
               "pcpa-beh-ft-e20j": "PCPA samples of JAAD_beh, fine-tuned at lr 1e-4 from pcpa-all-e20j (tries.md)",
               "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)",
               "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)",

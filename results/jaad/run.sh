@@ -26,6 +26,7 @@
 #   bash results/jaad/run.sh cv_blend        # issue 27: a regression's logit averaged with cv's window_joint fold models' (cv_blend.md)
 #   bash results/jaad/run.sh ece_floor       # issue 28: each ptinet-protocol test ECE, its sampling floor, a Platt fit on test (ece_floor.md)
 #   bash results/jaad/run.sh pcpa_unweighted # issue 28: the JAAD_all joint model with unweighted crossing BCE, 2 seeds, val and test
+#   bash results/jaad/run.sh pcpa_sample     # issue 28: that model with the sample-level crossing head, 2 seeds, val and test
 #   JAAD_TAR=path/JAAD-annotations.tar.xz WORK=/tmp/jaad_work bash results/jaad/run.sh
 #
 # Same command, same seed -> same numbers on one machine and build (torch version, CPU kind, thread count;
@@ -92,6 +93,10 @@ PCPA_JOINT=(--crossing-reads-trajectory)
 # and its crossing BCE unweighted, in place of the benchmark's class weights (tries.md: val JAAD_all F1 0.734 -> 0.745
 # at seed 0, 0.715 -> 0.719 at seed 1; AUC 0.941 -> 0.955, 0.956 -> 0.948): `run.sh pcpa_unweighted` scores it on test
 PCPA_UNWEIGHTED=(--no-class-weights)
+# and with the sample-level crossing head (one logit a sample, from F and the trajectory decoder's last state; tries.md:
+# val JAAD_all F1 0.745 -> 0.717 at seed 0, 0.719 -> 0.751 at seed 1, the mean 0.732 -> 0.734; AUC 0.955 -> 0.937,
+# 0.948 -> 0.947): higher on the mean F1, the rule the earlier choices followed, so `run.sh pcpa_sample` scores it on test
+PCPA_SAMPLE=(--crossing-head sample)
 PCPA_BEH_FT=(--no-train-all-pedestrians --crossing-reads-trajectory --lr 1e-4)
 # The ptinet protocol's observable model with what made the pie row (issue 27's first try): 20 epochs, F at
 # every decoder step.
@@ -746,6 +751,11 @@ pcpa_unweighted() {  # issue 28's JAAD_all F1 goal: pcpa-all-e20j with PCPA_UNWE
         "${PCPA_ALL_TRIED_20[@]}" "${PCPA_JOINT[@]}" "${PCPA_UNWEIGHTED[@]}"
 }
 
+pcpa_sample() {  # issue 28's JAAD_all F1 goal: pcpa-all-e20ju with PCPA_SAMPLE, which val chose (tries.md)
+    pcpa_row pcpa-all-e20jus_observable pcpa-all_observable_epochs20_joint_unweighted_sample --inputs observable \
+        "${PCPA_ALL_TRIED_20[@]}" "${PCPA_JOINT[@]}" "${PCPA_UNWEIGHTED[@]}" "${PCPA_SAMPLE[@]}"
+}
+
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ, scored on test
     ptinet_row ptinet-e20esj_observable ptinet_observable_epochs20_every_step_joint --inputs observable "${PTINET_E20ESJ[@]}"
     ptinet_row_test ptinet-e20esj_observable
@@ -890,6 +900,7 @@ case "$WHAT" in
     cv_blend) cv_blend ;;
     ece_floor) ece_floor ;;
     pcpa_unweighted) pcpa_unweighted ;;
+    pcpa_sample) pcpa_sample ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor|pcpa_unweighted]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor|pcpa_unweighted|pcpa_sample]" >&2; exit 2 ;;
 esac
