@@ -878,7 +878,7 @@ tries() {
     python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
 }
 
-shards
+[ "$WHAT" = ece_floor ] || shards  # ece_floor reads the committed reports alone
 case "$WHAT" in
     main) main_runs ;;
     seeds) seeds ;;
