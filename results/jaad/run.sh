@@ -598,6 +598,10 @@ TRIES=(
     # (0.733 / 0.693 against 0.734 / 0.715), with the unweighted BCE that lifted the steps head
     "pcpa-all_observable_epochs20_joint_unweighted_sample|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --crossing-head sample"
     "pcpa-all_observable_epochs20_joint_unweighted_sample_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --crossing-head sample --seed 1"
+    # higher on the mean by 0.002 (0.717 / 0.751), chosen, and below e20ju on test (pcpa-all-e20jus). From e20ju, the
+    # trajectory weighed 3 times: without it crossing was worse (traj0), weighed 10 times too (lambda10, one seed)
+    "pcpa-all_observable_epochs20_joint_unweighted_lambda3|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --lambda-traj 3"
+    "pcpa-all_observable_epochs20_joint_unweighted_lambda3_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --lambda-traj 3 --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
