@@ -123,10 +123,12 @@ def _data(config: TrainConfig, *, progress: bool) -> _Data:
     tracks = read_tracks(wanted, verify=True, progress=progress)
     if protocol is PCPA:  # the benchmark's samples, for training and validation alike, at its horizon
         horizon = pcpa.HORIZON
-        train, val = (pcpa.cut_samples(tracks, dataset=manifest.dataset, behavioural_only=not config.train_all_pedestrians,
-                                       scheme=config.scheme, split=split, obs_len=config.obs_len,
-                                       max_time_to_event=tte)
-                      for split, tte in zip(used, (config.train_max_time_to_event, pcpa.TIME_TO_EVENT[1])))
+        def samples(split: str, **kw) -> Windows:
+            return pcpa.cut_samples(tracks, dataset=manifest.dataset, behavioural_only=not config.train_all_pedestrians,
+                                    scheme=config.scheme, split=split, obs_len=config.obs_len, **kw)
+
+        train = samples(config.train_split, max_time_to_event=config.train_max_time_to_event)
+        val = samples(config.val_split)  # always the benchmark's own samples
     else:
         horizon = horizon_frames(config.horizon_s, manifest.fps)
         shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
