@@ -797,6 +797,8 @@ rescore_pcpa() {
         [pcpa-beh_observable_from-all-e20-joint_lr1e-4_seed1]=$RES/benchmarks/best_pcpa-beh-ft-e20j_observable_s1.pt
         [pcpa-all_observable_epochs20_joint_unweighted]=$RES/benchmarks/best_pcpa-all-e20ju_observable_s0.pt
         [pcpa-all_observable_epochs20_joint_unweighted_seed1]=$RES/benchmarks/best_pcpa-all-e20ju_observable_s1.pt
+        [pcpa-all_observable_epochs20_joint_unweighted_sample]=$RES/benchmarks/best_pcpa-all-e20jus_observable_s0.pt
+        [pcpa-all_observable_epochs20_joint_unweighted_sample_seed1]=$RES/benchmarks/best_pcpa-all-e20jus_observable_s1.pt
     )
     local names=("${!copied[@]}")
     for json in "$RES"/tries/pcpa-*.json; do names+=("$(basename "$json" .json)"); done
