@@ -602,6 +602,11 @@ TRIES=(
     # trajectory weighed 3 times: without it crossing was worse (traj0), weighed 10 times too (lambda10, one seed)
     "pcpa-all_observable_epochs20_joint_unweighted_lambda3|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --lambda-traj 3"
     "pcpa-all_observable_epochs20_joint_unweighted_lambda3_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --lambda-traj 3 --seed 1"
+    # worse at both (0.718 / 0.700). From e20ju, half the width (64 units, the realtime preset's): 256 was worse than
+    # 128 (hidden256), the 40-epoch try's val BCE rose after epoch 16, and averaging the two e20ju seeds' probabilities
+    # on val gave F1 0.733, no better than their mean (0.732): what is left looks like over-fitting, not seed noise
+    "pcpa-all_observable_epochs20_joint_unweighted_hidden64|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64"
+    "pcpa-all_observable_epochs20_joint_unweighted_hidden64_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64 --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
