@@ -765,6 +765,11 @@ pcpa_sample() {  # issue 28's JAAD_all F1 goal: pcpa-all-e20ju with PCPA_SAMPLE,
         "${PCPA_ALL_TRIED_20[@]}" "${PCPA_JOINT[@]}" "${PCPA_UNWEIGHTED[@]}" "${PCPA_SAMPLE[@]}"
 }
 
+pcpa_ensemble() {  # issue 28: does averaging the two e20ju seeds' crossing probabilities lift val F1? -> seed_ensemble_pcpa.md
+    python "$RES/seed_ensemble.py" "$SHARDS" "$RES"/benchmarks/best_pcpa-all-e20ju_observable_s{0,1}.pt --protocol pcpa \
+        --out "$RES/seed_ensemble_pcpa.md" > /dev/null
+}
+
 ptinet_joint() {  # issue 27: the observable ptinet-e20es row with PTINET_E20ESJ, scored on test
     ptinet_row ptinet-e20esj_observable ptinet_observable_epochs20_every_step_joint --inputs observable "${PTINET_E20ESJ[@]}"
     ptinet_row_test ptinet-e20esj_observable
@@ -912,6 +917,7 @@ case "$WHAT" in
     ece_floor) ece_floor ;;
     pcpa_unweighted) pcpa_unweighted ;;
     pcpa_sample) pcpa_sample ;;
+    pcpa_ensemble) pcpa_ensemble ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor|pcpa_unweighted|pcpa_sample]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor|pcpa_unweighted|pcpa_sample|pcpa_ensemble]" >&2; exit 2 ;;
 esac
