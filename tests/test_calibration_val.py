@@ -41,3 +41,19 @@ def test_the_leave_one_clip_out_map_undoes_a_miscalibration_the_identity_map_kee
     assert loco["platt_val_loco"] < 2 * loco["floor"]  # near what the windows' number alone costs
     right = cv.leave_one_clip_out(score, target, clip, start, train_map=(2.0, -1.0))  # the true map
     assert right["platt_train"] < loco["network"] - 0.05
+
+
+def test_the_shift_alone_is_found_and_the_prior_correction_undoes_a_class_weight(cv):
+    rng = np.random.default_rng(1)
+    x = rng.normal(0, 1.5, 4000)
+    y = (rng.random(4000) < 1 / (1 + np.exp(-(x - 1.2)))).astype(np.int64)
+    y[:50] = -1  # unknown targets are left out of the fit
+    a, b = cv.fit_shift(x, y)
+    assert a == 1.0 and b == pytest.approx(-1.2, abs=0.1)
+    score, target, clip, start = _windows(clips=40, per_clip=64)  # labels from sigmoid(2 * score - 1)
+    weighted = 2 * score - 1 + np.log(4.0)  # the true logits shifted as a BCE with pos_weight 4 shifts them
+    loco = cv.leave_one_clip_out(weighted, target, clip, start, train_map=(1.0, 0.0), pos_weight=4.0)
+    assert loco["prior_correction"] < loco["network"] - 0.05  # less log 4: the true logits again
+    assert loco["shift_val_loco"] < loco["network"] - 0.05
+    unweighted = cv.leave_one_clip_out(score, target, clip, start, train_map=(1.0, 0.0))
+    assert unweighted["prior_correction"] == unweighted["network"]  # pos_weight 1: nothing to correct

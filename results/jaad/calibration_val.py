@@ -20,7 +20,13 @@ clip's protocol windows are scored by a Platt map fitted on the other clips' (le
 of val, close to the deployed fit), and by the map fitted on the train split; the ECE is taken over all val
 protocol windows at once, each scored by a map that did not see it. Fixed before the table was first made:
 a map fitted on train is only worth offering (`ptinet calibrate --fit-on train`, issue 28's ECE goal) if
-its ECE there is lower than the leave-one-clip-out val map's for every checkpoint listed.
+its ECE there is lower than the leave-one-clip-out val map's for every checkpoint listed. It was not (5 of 11).
+Two maps with fewer parameters fitted on val joined that table later, under the same rule fixed before they were
+first measured (the commit that added them): the shift alone with the slope held at 1 (one parameter fitted on
+val, leave one clip out), and no fit at all, the logit less log(pos_weight), the prior correction that training
+with a class weight calls for (Elkan, "The foundations of cost-sensitive learning", IJCAI 2001). Either is only
+worth offering (`ptinet calibrate --method`) if its ECE is lower than the two-parameter leave-one-clip-out map's
+for every checkpoint listed.
 """
 from __future__ import annotations
 
@@ -81,26 +87,47 @@ def held_out(score: np.ndarray, target: np.ndarray, clip: np.ndarray, start: np.
     return out
 
 
-def loco_probabilities(score: np.ndarray, target: np.ndarray, clip: np.ndarray, fit_on: np.ndarray) -> np.ndarray:
-    """Each window's probability under the Platt map fitted on the ``fit_on`` windows of the other clips."""
+def fit_shift(x: np.ndarray, target: np.ndarray, *, iterations: int = 100) -> tuple[float, float]:
+    """``(1, shift)``: the shift maximising the likelihood of ``target`` (1/0; -1 left out) under
+    ``sigmoid(x + shift)``, the slope held at 1 (Newton's method on a convex one-parameter loss)."""
+    known = target != -1
+    x, y = x[known], (target[known] == 1).astype(np.float64)
+    b = 0.0
+    for _ in range(iterations):
+        p = _sigmoid(x + b)
+        step = (p - y).sum() / max((p * (1 - p)).sum(), 1e-12)
+        b -= step
+        if abs(step) < 1e-10:
+            break
+    return 1.0, float(b)
+
+
+def loco_probabilities(score: np.ndarray, target: np.ndarray, clip: np.ndarray, fit_on: np.ndarray,
+                       fit=calibration.fit_platt) -> np.ndarray:
+    """Each window's probability under the map ``fit`` (scores, targets -> (scale, shift); Platt's by default)
+    fitted on the ``fit_on`` windows of the other clips."""
     p = np.empty(len(score))
     for c in np.unique(clip):
-        a, b = calibration.fit_platt(score[fit_on & (clip != c)], target[fit_on & (clip != c)])
+        a, b = fit(score[fit_on & (clip != c)], target[fit_on & (clip != c)])
         p[clip == c] = _sigmoid(a * score[clip == c] + b)
     return p
 
 
 def leave_one_clip_out(score: np.ndarray, target: np.ndarray, clip: np.ndarray, start: np.ndarray,
-                       train_map: tuple[float, float], seed: int = 0) -> dict:
-    """ECE over all protocol windows (``start`` on the protocol's stride) of the network's own probabilities,
-    of each clip's windows mapped by the Platt map fitted on the other clips' protocol windows, and of the
-    ``train_map``; "floor": the mean ECE of labels drawn from the leave-one-clip-out probabilities."""
+                       train_map: tuple[float, float], pos_weight: float = 1.0, seed: int = 0) -> dict:
+    """ECE over all protocol windows (``start`` on the protocol's stride) of the network's own probabilities;
+    of each clip's windows mapped by the Platt map, and by the shift alone, fitted on the other clips'
+    protocol windows; of the logits less log(``pos_weight``), the BCE's class weight; and of the ``train_map``.
+    "floor": the mean ECE of labels drawn from the leave-one-clip-out Platt probabilities."""
     protocol = start % STRIDES[0] == 0
     y, p = target[protocol], loco_probabilities(score, target, clip, protocol)[protocol]
+    shifted = loco_probabilities(score, target, clip, protocol, fit=fit_shift)[protocol]
     rng = np.random.default_rng(seed)
     floor = [metrics.expected_calibration_error(rng.random(len(p)) < p, p) for _ in range(ROUNDS)]
     return {"network": metrics.expected_calibration_error(y, _sigmoid(score[protocol])),
             "platt_val_loco": metrics.expected_calibration_error(y, p),
+            "shift_val_loco": metrics.expected_calibration_error(y, shifted),
+            "prior_correction": metrics.expected_calibration_error(y, _sigmoid(score[protocol] - np.log(pos_weight))),
             "platt_train": metrics.expected_calibration_error(y, _sigmoid(train_map[0] * score[protocol] + train_map[1])),
             "floor": float(np.mean(floor))}
 
@@ -124,7 +151,8 @@ def main() -> None:
     clip, start = np.asarray(windows.clip)[known], np.asarray(windows.start)[known]
     header = ["network", *(f"Platt, stride {s}" for s in STRIDES), "temperature, stride 2", "Platt on train", "floor"]
     lines = ["| checkpoint | " + " | ".join(header) + " |", "|---|" + "---|" * len(header)]
-    loco_header = ["network", "Platt on val, leave one clip out", "Platt on train", "floor"]
+    loco_header = ["network", "Platt on val, leave one clip out", "shift on val, leave one clip out",
+                   "logit - log(pos_weight)", "Platt on train", "floor"]
     loco_lines = ["| checkpoint | " + " | ".join(loco_header) + " |", "|---|" + "---|" * len(loco_header)]
     for path in args.checkpoints:
         model, config = model_from_checkpoint(load_checkpoint(path))
@@ -136,7 +164,7 @@ def main() -> None:
         result = held_out(score, target[known], clip, start, train_map)
         cells = [f"{np.nanmean(v):.3f} ± {np.nanstd(v):.3f}" for v in result.values()]
         lines.append(f"| {path.name} | " + " | ".join(cells) + " |")
-        loco = leave_one_clip_out(score, target[known], clip, start, train_map)
+        loco = leave_one_clip_out(score, target[known], clip, start, train_map, pos_weight=config.loss.pos_weight)
         loco_lines.append(f"| {path.name} | " + " | ".join(f"{v:.3f}" for v in loco.values()) + " |")
     n16 = int((start % STRIDES[0] == 0).sum())
     text = ("# Choosing the crossing calibration on val (ptinet protocol, JAAD default split, 1.5 s windows)\n\n"
