@@ -607,6 +607,7 @@ TRIES=(
     # on val gave F1 0.733, no better than their mean (0.732): what is left looks like over-fitting, not seed noise
     "pcpa-all_observable_epochs20_joint_unweighted_hidden64|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64"
     "pcpa-all_observable_epochs20_joint_unweighted_hidden64_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64 --seed 1"
+    # worse at both (0.724 / 0.691)
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
