@@ -475,7 +475,8 @@ def _choice(values) -> click.Choice:
                                 "dataset's fps; 0 = the protocol's.")
 @field_option("obs_len", type=click.IntRange(min=0), help="Observed frames per window; 0 = the protocol's.")
 @field_option("train_stride", type=click.IntRange(min=0),
-              help="Frames between training window starts; 0 = the protocol's.")
+              help="Frames between training window starts; 0 = the protocol's (--protocol pcpa: the benchmark's "
+                   "step between samples, 3 frames on JAAD at 16 observed; validation keeps the benchmark's).")
 @field_option("train_max_time_to_event", type=click.IntRange(min=0),
               help="--protocol pcpa only: the earliest training sample's observation ends up to this many frames "
                    "before the event (the benchmark's samples: 30-60); above 60 it also trains on earlier samples "

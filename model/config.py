@@ -274,12 +274,14 @@ class TrainConfig:
     frames, 16 by default, ending 30-60 frames before the event, each labelled
     with its pedestrian's ``crossing`` attribute at every step), training and
     validation alike;
-    ``train_stride`` and ``drop_crossing_in_obs`` do not apply and
+    ``drop_crossing_in_obs`` does not apply,
     ``train_all_pedestrians`` picks the subset (True: JAAD_all, False:
-    JAAD_beh). ``train_max_time_to_event`` (pcpa only; 0: the benchmark's 60)
+    JAAD_beh) and ``train_stride`` is the frames between training samples (0:
+    the benchmark's step, 3 on JAAD at 16 frames; stored as 0).
+    ``train_max_time_to_event`` (pcpa only; 0: the benchmark's 60)
     is how many frames before the event the earliest training sample's
     observation may end: above 60 it also trains on earlier samples of the
-    same tracks, while validation keeps the benchmark's 30-60.
+    same tracks. Validation keeps the benchmark's samples either way.
     ``val_stride`` 0 means the protocol's stride.
     ``class_weights`` (None: the protocol's, on under ``pcpa`` only) sets
     ``loss.pos_weight`` to the training windows' negatives / positives before
@@ -346,10 +348,9 @@ class TrainConfig:
                              "(train on ptinet windows and score with `ptinet evaluate --protocol pcpa`)")
         self._take_the_protocols_windows()
         for name in ("obs_len", "train_stride", "epochs", "batch_size"):
-            if name == "train_stride" and self.protocol == "pcpa":
-                continue
-            if getattr(self, name) < 1:
-                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+            least = 0 if name == "train_stride" and self.protocol == "pcpa" else 1  # pcpa: 0 is the benchmark's step
+            if getattr(self, name) < least:
+                raise ValueError(f"TrainConfig.{name} must be >= {least}, got {getattr(self, name)}")
         for name in ("val_stride", "threads", "workers", "max_batches"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -386,7 +387,7 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.train_max_time_to_event must be >= {PCPA_TIME_TO_EVENT[0]} (the "
                                  f"benchmark's samples end at least that many frames before the event), "
                                  f"got {self.train_max_time_to_event}")
-            fixed = {"train_stride": 0, "horizon_s": p.horizon_s, "train_min_horizon_s": 0.0}
+            fixed = {"horizon_s": p.horizon_s, "train_min_horizon_s": 0.0}
             wrong = [f"{k} {getattr(self, k)!r} (its samples have {v!r})" for k, v in fixed.items() if getattr(self, k) != v]
             if wrong:
                 raise ValueError("TrainConfig: protocol pcpa trains on the benchmark's own samples (model/pcpa.py); "

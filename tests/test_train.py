@@ -309,6 +309,13 @@ def test_the_pcpa_protocol_trains_on_its_samples_with_class_weights(tmp_path):
     assert (earlier.train_windows, earlier.val_windows) == (3 * len(range(0, 61, 3)), 11)
     assert load_checkpoint(earlier.best)["config"]["train_max_time_to_event"] == 90
     assert stored["train_max_time_to_event"] == 60  # the benchmark's, written out
+    # training samples every frame in place of the benchmark's 3 (the same 30-60 frames), the benchmark's val
+    dense = run_train(tiny(root, tmp_path / "dense", protocol="pcpa", train_stride=1))
+    assert (dense.train_windows, dense.val_windows) == (3 * 31, 11)
+    assert load_checkpoint(dense.best)["config"]["train_stride"] == 1
+    assert stored["train_stride"] == 0  # the benchmark's step
+    with pytest.raises(ValueError, match="train_stride must be >= 0"):
+        tiny(root, tmp_path / "x", protocol="pcpa", train_stride=-1)
     with pytest.raises(ValueError, match="train_max_time_to_event must be >= 30"):
         tiny(root, tmp_path / "x", protocol="pcpa", train_max_time_to_event=20)
     with pytest.raises(ValueError, match="applies to protocol pcpa's samples only"):

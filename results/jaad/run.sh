@@ -607,7 +607,11 @@ TRIES=(
     # on val gave F1 0.733, no better than their mean (0.732): what is left looks like over-fitting, not seed noise
     "pcpa-all_observable_epochs20_joint_unweighted_hidden64|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64"
     "pcpa-all_observable_epochs20_joint_unweighted_hidden64_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64 --seed 1"
-    # worse at both (0.724 / 0.691)
+    # worse at both (0.724 / 0.691) From e20ju, training samples every frame in place of the benchmark's 3 (`--train-stride 1`):
+    # three times the samples from the same 30-60 frames before the event, as stride 2 in place of 16 helped the ptinet
+    # protocol's windows (ablation.md's p3); tte90 added samples from earlier frames instead, a shifted task
+    "pcpa-all_observable_epochs20_joint_unweighted_stride1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_stride1_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1 --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
