@@ -612,7 +612,11 @@ TRIES=(
     # protocol's windows (ablation.md's p3); tte90 added samples from earlier frames instead, a shifted task
     "pcpa-all_observable_epochs20_joint_unweighted_stride1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1"
     "pcpa-all_observable_epochs20_joint_unweighted_stride1_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1 --seed 1"
-    # lower on the mean (0.751 / 0.686, 0.719 against 0.732); val BCE lowest at epoch 8-9 of 20, then rising
+    # lower on the mean (0.751 / 0.686, 0.719 against 0.732); val BCE lowest at epoch 8-9 of 20, then rising: the same
+    # samples for 7 epochs, about e20ju's number of optimiser steps (26900 samples an epoch against 9547), so that what
+    # differs from e20ju is the samples' density, not three times the training
+    "pcpa-all_observable_epochs7_joint_unweighted_stride1|${PCPA_RUN[*]} --inputs observable --epochs 7 ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1"
+    "pcpa-all_observable_epochs7_joint_unweighted_stride1_seed1|${PCPA_RUN[*]} --inputs observable --epochs 7 ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1 --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
