@@ -740,7 +740,9 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
               help="Output file: .h5 (datasets) or .jsonl (one JSON object per window).")
 @click.option("--cut", type=click.Choice(["protocol", "training"]), default="protocol", show_default=True,
               help="Which windows: the checkpoint's protocol's, as `ptinet evaluate` cuts them (ptinet: no window "
-                   "already crossing during its observation), or as its training windows were cut.")
+                   "already crossing during its observation), or as its training windows were cut. pcpa: every "
+                   "start of its pedestrians either way (its samples lie at events, not on a grid), the training "
+                   "cut every --train-stride frames where the run set one.")
 @click.option("--stride", type=click.IntRange(min=0), default=0, show_default=True,
               help="Frames between window starts (0: the --cut's own stride).")
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default=None,

@@ -10,7 +10,7 @@ import torch
 from model.checkpoint import load_checkpoint, model_from_checkpoint
 from model.config import ModelConfig, TrainConfig
 from model.serving.infer import predict_windows
-from model.serving.predict import PredictConfig, run_predict
+from model.serving.predict import CUTS, PredictConfig, run_predict
 from model.train import run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import PCPA_TRACKS, make_pcpa_shards, make_shards
@@ -317,6 +317,21 @@ def test_windows_for_every_protocol_and_input_set(pcpa_shards, tmp_path, protoco
     assert [r["current_frame"] for r in out] == [60, 150, 209, 100]
     assert all(r["obs_first_frame"] == r["current_frame"] - obs + 1 and len(r["crossing_prob"]) == horizon
                for r in out)
+
+
+def test_a_pcpa_checkpoint_is_cut_at_every_start_or_its_training_stride(pcpa_shards, tmp_path):
+    """pcpa samples lie at events, not on a grid: both cuts are every start; the training cut keeps the run's
+    --train-stride. (Before, --cut training stopped with "WindowSpec.stride must be >= 1, got 0".)"""
+    every = _tiny_run(pcpa_shards, tmp_path / "every", protocol="pcpa", inputs="observable")
+    dense = _tiny_run(pcpa_shards, tmp_path / "dense", protocol="pcpa", inputs="observable", train_stride=4)
+    counts = {}
+    for name, ckpt in (("every", every), ("dense", dense)):
+        for cut in CUTS:
+            counts[name, cut] = run_predict(PredictConfig(checkpoint=ckpt, shards=(pcpa_shards,), cut=cut,
+                                                          out=tmp_path / f"{name}_{cut}.h5")).windows
+    starts = sum(200 - 16 - 60 + 1 for _ in PCPA_TRACKS)  # every start with 16 frames observed and 60 to come
+    assert counts["every", "protocol"] == counts["every", "training"] == counts["dense", "protocol"] == starts
+    assert counts["dense", "training"] == sum(len(range(0, 200 - 16 - 60 + 1, 4)) for _ in PCPA_TRACKS)
 
 
 def test_a_15_frame_list_is_scored_in_full_by_a_15_frame_model(pcpa_shards, tmp_path):

@@ -277,20 +277,23 @@ def write_predictions(path: Path, windows: Windows, out: MethodOutput, *, meta: 
 def window_spec(train_config: TrainConfig, horizon: int, *, cut: str, stride: int = 0) -> WindowSpec:
     """The windows ``ptinet predict`` cuts for a checkpoint of ``train_config``: its ``obs_len`` and
     ``horizon``, the rest from its protocol (``cut="protocol"``, as :func:`model.protocols.window_sets`)
-    or its training windows (``"training"``); ``stride`` > 0 overrides the stride."""
+    or its training windows (``"training"``); ``stride`` > 0 overrides the stride. A pcpa checkpoint's samples
+    end 30-60 frames before an event rather than lie on a grid: either cut is every start of its pedestrians
+    (the training cut: every ``train_stride`` frames where the run set one)."""
+    if cut not in CUTS:
+        raise ValueError(f"cut must be one of {CUTS}, got {cut!r}")
+    p = get_protocol(train_config.protocol)
+    if p is PCPA:
+        every = stride or (train_config.train_stride if cut == "training" else 0) or 1
+        return replace(pcpa.spec(behavioural_only=not train_config.train_all_pedestrians,
+                                 obs_len=train_config.obs_len), horizon=horizon, stride=every)
     if cut == "protocol":
-        p = get_protocol(train_config.protocol)
-        if p is PCPA:  # the benchmark has no stride (its samples end 30-60 frames before an event): every start
-            return replace(pcpa.spec(behavioural_only=not train_config.train_all_pedestrians,
-                                     obs_len=train_config.obs_len), horizon=horizon, stride=stride or 1)
         return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or p.stride,
                           min_track_len=p.min_track_len, drop_crossing_in_obs=p.drop_crossing_in_obs,
                           behavioural_only=p.behavioural_only)
-    if cut == "training":
-        return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or train_config.train_stride,
-                          drop_crossing_in_obs=train_config.drop_crossing_in_obs,
-                          behavioural_only=not train_config.train_all_pedestrians)
-    raise ValueError(f"cut must be one of {CUTS}, got {cut!r}")
+    return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or train_config.train_stride,
+                      drop_crossing_in_obs=train_config.drop_crossing_in_obs,
+                      behavioural_only=not train_config.train_all_pedestrians)
 
 
 def run_predict(config: PredictConfig) -> PredictResult:
