@@ -460,6 +460,8 @@ def _choice(values) -> click.Choice:
               help="Start from this checkpoint's weights instead of random ones (fine-tuning: e.g. a JAAD_beh "
                    "model from a JAAD_all one); its model options must be this run's. The optimiser and the "
                    "learning-rate schedule start anew.")
+@field_option("freeze_encoders", help="With --init-from: keep its input encoders as they are and train the decoders "
+                                      "and heads alone (e.g. a crossing head on a trajectory model's features).")
 @field_option("scheme", "--scheme", type=click.Choice(SPLIT_SCHEMES), help=f"{SCHEME_HELP} (--scheme: its old name).")
 @field_option("train_split", type=click.Choice(SPLIT_NAMES), help="Split to train on.")
 @field_option("val_split", type=click.Choice(SPLIT_NAMES), help="Split for validation loss, best.pt and metrics.")

@@ -301,6 +301,9 @@ class TrainConfig:
     normalisation statistics instead of a random draw (fine-tuning, e.g. a
     JAAD_beh model from a JAAD_all one); its model configuration must equal
     this run's. The optimiser and the learning-rate schedule start anew.
+    ``freeze_encoders`` (with ``init_from`` only) keeps that run's input
+    encoders (:meth:`model.network.PTINet.encoders`) as they are and trains
+    the decoders and heads alone, on the features the other run learnt.
     """
 
     shards: str
@@ -337,6 +340,7 @@ class TrainConfig:
     flow_stats: bool | None = None
     max_batches: int = 0
     init_from: str | None = None
+    freeze_encoders: bool = False
     resume: bool = False
     progress: bool = True
     loss: LossConfig = field(default_factory=LossConfig)
@@ -358,6 +362,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.inputs: expected one of {tuple(INPUT_SETS)}, got {self.inputs!r}")
         if self.best_by not in BEST_BY:
             raise ValueError(f"TrainConfig.best_by: expected one of {BEST_BY}, got {self.best_by!r}")
+        if self.freeze_encoders and not self.init_from:
+            raise ValueError("TrainConfig.freeze_encoders needs init_from: frozen encoders would keep their random draw")
         if not self.lr > 0:
             raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
         if self.horizon_s <= 0:

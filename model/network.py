@@ -246,6 +246,11 @@ class PTINet(nn.Module):
             nn.init.zeros_(self.trajectory_decoder.head.weight)
             nn.init.zeros_(self.trajectory_decoder.head.bias)
 
+    def encoders(self) -> list[nn.Module]:
+        """The modules that build F from the observation (every input encoder), not the decoders or heads."""
+        return [m for m in (self.trajectory, self.coders, self.context, self.attributes, self.frames, self.flow,
+                            self.crop, self.flow_stats) if m is not None]
+
     def fit_normalisation(self, windows) -> None:
         """Set ``vel_std`` and the numeric columns' statistics from training windows (a :class:`Windows`)."""
         if len(windows) == 0:

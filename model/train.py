@@ -321,8 +321,12 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
     torch.manual_seed(config.seed)
     model = PTINet(config=config.model)
     model.fit_normalisation(data.train)
+    if config.freeze_encoders:
+        for encoder in model.encoders():
+            encoder.requires_grad_(False)
     model.to(d.device)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr, eps=config.eps, weight_decay=config.weight_decay)
+    trained = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(trained, lr=config.lr, eps=config.eps, weight_decay=config.weight_decay)
     start, best, init = _start(config, out, model, opt)
     net = DistributedDataParallel(model, device_ids=[d.device.index] if d.device.type == "cuda" else None) if d.world > 1 else model
     history = _prepare_out(config, out, data, start) if main else []

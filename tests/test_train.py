@@ -134,6 +134,23 @@ def test_init_from_starts_from_that_checkpoints_weights_and_records_it(shards, t
     assert load_checkpoint(resumed.last)["init"] == init  # a resumed run keeps what it started from
 
 
+def test_frozen_encoders_keep_the_initial_checkpoints_and_the_decoders_learn(shards, tmp_path):
+    first = run_train(tiny(shards, tmp_path / "first", seed=3))
+    frozen = run_train(replace(tiny(shards, tmp_path / "frozen", seed=5), init_from=str(first.last), freeze_encoders=True,
+                               lr=1e-2, epochs=2))
+    a, b = params(first.last), params(frozen.last)
+    encoders = ("trajectory.", "coders.", "context.", "attributes.")
+    assert any(k.startswith("context.") for k in a) and any(k.startswith("attributes.") for k in a)
+    for k in a:
+        if k.startswith(encoders):
+            torch.testing.assert_close(b[k], a[k], rtol=0, atol=0, msg=k)
+    moved = [k for k in a if k.startswith(("trajectory_decoder.", "intention_decoder.")) and not torch.equal(a[k], b[k])]
+    assert moved  # the decoders trained
+    assert load_checkpoint(frozen.last)["config"]["freeze_encoders"] is True
+    with pytest.raises(ValueError, match="freeze_encoders needs init_from"):
+        tiny(shards, tmp_path / "x", freeze_encoders=True)
+
+
 def test_init_from_a_model_of_another_configuration_names_the_differences(shards, tmp_path):
     other = run_train(replace(tiny(shards, tmp_path / "small"), model=replace(TINY, hidden=8)))
     with pytest.raises(CheckpointError, match=r"small/last.pt: cannot start from a model of another "
