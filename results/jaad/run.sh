@@ -617,6 +617,14 @@ TRIES=(
     # differs from e20ju is the samples' density, not three times the training
     "pcpa-all_observable_epochs7_joint_unweighted_stride1|${PCPA_RUN[*]} --inputs observable --epochs 7 ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1"
     "pcpa-all_observable_epochs7_joint_unweighted_stride1_seed1|${PCPA_RUN[*]} --inputs observable --epochs 7 ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1 --seed 1"
+    # From e20ju, started from the observable ptinet-protocol model of the same architecture (ptinet-e20esj, its seed for
+    # each seed; trained on the ptinet windows at stride 2, whose trajectories and per-step crossing come from more
+    # frames of the tracks than PCPA's samples), all of it fine-tuned; and with its encoders frozen, the decoders alone
+    # trained on its features (issue 28 lists pretraining and a frozen encoder as not yet tried)
+    "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $RES/benchmarks/best_ptinet-e20esj_observable_s0.pt"
+    "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $RES/benchmarks/best_ptinet-e20esj_observable_s1.pt --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_frozen|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $RES/benchmarks/best_ptinet-e20esj_observable_s0.pt --freeze-encoders"
+    "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_frozen_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $RES/benchmarks/best_ptinet-e20esj_observable_s1.pt --freeze-encoders --seed 1"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
