@@ -617,6 +617,7 @@ TRIES=(
     # differs from e20ju is the samples' density, not three times the training
     "pcpa-all_observable_epochs7_joint_unweighted_stride1|${PCPA_RUN[*]} --inputs observable --epochs 7 ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1"
     "pcpa-all_observable_epochs7_joint_unweighted_stride1_seed1|${PCPA_RUN[*]} --inputs observable --epochs 7 ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1 --seed 1"
+    # lower on the mean too (0.739 / 0.695): denser samples do not help, at either length of training
     # From e20ju, started from the observable ptinet-protocol model of the same architecture (ptinet-e20esj, its seed for
     # each seed; trained on the ptinet windows at stride 2, whose trajectories and per-step crossing come from more
     # frames of the tracks than PCPA's samples), all of it fine-tuned; and with its encoders frozen, the decoders alone
