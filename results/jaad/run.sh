@@ -627,6 +627,10 @@ TRIES=(
     "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_frozen|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $RES/benchmarks/best_ptinet-e20esj_observable_s0.pt --freeze-encoders"
     "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_frozen_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $RES/benchmarks/best_ptinet-e20esj_observable_s1.pt --freeze-encoders --seed 1"
     # none better: fine-tuned whole 0.720 / 0.692, frozen 0.681 / 0.730 (means 0.706 and 0.706 against 0.732)
+    # pcpa-all-e20ju itself at seeds 2 and 3, unchanged: how far its val F1 moves with the seed alone, the yardstick the
+    # tries' differences from it (0.01-0.05) are read against (val only: its test row stays seeds 0 and 1)
+    "pcpa-all_observable_epochs20_joint_unweighted_seed2|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --seed 2"
+    "pcpa-all_observable_epochs20_joint_unweighted_seed3|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --seed 3"
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.

@@ -123,7 +123,7 @@ def main() -> None:
     command = "tries_ptinet" if ptinet and not pie and not pcpa else "tries"
     text = ["# What was tried on val for the unmet benchmark goals", "",
             f"`bash results/jaad/run.sh {command}`: each try is one change from its benchmark row's set-up (the "
-            "first row of its group), seed 0 (seed 1 where the name ends in `_seed1`), scored on the default "
+            "first row of its group), seed 0 (seed k where the name ends in `_seedk`), scored on the default "
             "split's **val** set, never on test."
             + (f" Tries kept from an earlier run of this command: {kept} (their reports were in a work folder "
                "that is gone); the others' reports are in `results/jaad/" + args.folder.name + "/`."
