@@ -631,6 +631,7 @@ TRIES=(
     # tries' differences from it (0.01-0.05) are read against (val only: its test row stays seeds 0 and 1)
     "pcpa-all_observable_epochs20_joint_unweighted_seed2|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --seed 2"
     "pcpa-all_observable_epochs20_joint_unweighted_seed3|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --seed 3"
+    # 0.715 and 0.682: over seeds 0-3, 0.745, 0.719, 0.715, 0.682 (mean 0.715), as wide as every try's difference
 )
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
