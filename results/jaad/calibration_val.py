@@ -20,7 +20,7 @@ clip's protocol windows are scored by a Platt map fitted on the other clips' (le
 of val, close to the deployed fit), and by the map fitted on the train split; the ECE is taken over all val
 protocol windows at once, each scored by a map that did not see it. Fixed before the table was first made:
 a map fitted on train is only worth offering (`ptinet calibrate --fit-on train`, issue 28's ECE goal) if
-its ECE there is lower than the leave-one-clip-out val map's for every checkpoint listed. It was not (5 of 11).
+its ECE there is lower than the leave-one-clip-out val map's for every checkpoint listed. It was lower for 5 of 11.
 Two maps with fewer parameters fitted on val joined that table later, under the same rule fixed before they were
 first measured (the commit that added them): the shift alone with the slope held at 1 (one parameter fitted on
 val, leave one clip out), and no fit at all, the logit less log(pos_weight), the prior correction that training
