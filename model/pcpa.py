@@ -88,14 +88,14 @@ def label(track: ShardTrack) -> int:
 
 
 def sample_starts(n: int, dataset: str, obs_len: int = OBS_LEN, max_time_to_event: int = TIME_TO_EVENT[1],
-                  every: int = 0) -> range:
+                  stride: int = 0) -> range:
     """Starts of the ``obs_len``-frame observations of a track of ``n`` frames up to its event, each ending
-    ``TIME_TO_EVENT[0]`` to ``max_time_to_event`` frames before it (the benchmark's: 60), ``every`` frames
+    ``TIME_TO_EVENT[0]`` to ``max_time_to_event`` frames before it (the benchmark's: 60), ``stride`` frames
     apart (0: the benchmark's :func:`step`)."""
     if n < obs_len:
         return range(0)
     first, last = n - obs_len - max_time_to_event, n - obs_len - TIME_TO_EVENT[0]
-    return range(max(first, 0), last + 1, every or step(dataset, obs_len))
+    return range(max(first, 0), last + 1, stride or step(dataset, obs_len))
 
 
 def pedestrians(segments: list[TrackSegment], *, behavioural_only: bool, scheme: str) -> Counter:
@@ -105,10 +105,10 @@ def pedestrians(segments: list[TrackSegment], *, behavioural_only: bool, scheme:
 
 
 def cut_samples(tracks: list[ShardTrack], *, dataset: str, behavioural_only: bool, scheme: str,
-                split: str, obs_len: int = OBS_LEN, max_time_to_event: int = TIME_TO_EVENT[1], every: int = 0) -> Windows:
+                split: str, obs_len: int = OBS_LEN, max_time_to_event: int = TIME_TO_EVENT[1], stride: int = 0) -> Windows:
     """The benchmark's samples of ``split`` observing ``obs_len`` frames, each labelled with its pedestrian's
     label at every future step. A ``max_time_to_event`` above the benchmark's 60 frames also cuts earlier
-    samples of the same tracks, and ``every`` > 0 cuts them that many frames apart in place of the benchmark's
+    samples of the same tracks, and ``stride`` > 0 cuts them that many frames apart in place of the benchmark's
     step (both for training only: the benchmark's own are scored)."""
     window_spec = spec(behavioural_only=behavioural_only, obs_len=obs_len)
     cols, labels, headers = WindowColumns(), [], {}
@@ -121,7 +121,7 @@ def cut_samples(tracks: list[ShardTrack], *, dataset: str, behavioural_only: boo
         if cut is None:
             continue
         track, n = cut
-        for s in sample_starts(n, dataset, obs_len, max_time_to_event, every):
+        for s in sample_starts(n, dataset, obs_len, max_time_to_event, stride):
             cols.add(track, s, window_spec)
             labels.append(label(track))
             headers[str(track.header.path)] = track.header

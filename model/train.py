@@ -127,7 +127,7 @@ def _data(config: TrainConfig, *, progress: bool) -> _Data:
             return pcpa.cut_samples(tracks, dataset=manifest.dataset, behavioural_only=not config.train_all_pedestrians,
                                     scheme=config.scheme, split=split, obs_len=config.obs_len, **kw)
 
-        train = samples(config.train_split, max_time_to_event=config.train_max_time_to_event, every=config.train_stride)
+        train = samples(config.train_split, max_time_to_event=config.train_max_time_to_event, stride=config.train_stride)
         val = samples(config.val_split)  # always the benchmark's own samples
     else:
         horizon = horizon_frames(config.horizon_s, manifest.fps)

@@ -38,8 +38,8 @@ def test_training_samples_can_also_end_earlier_before_the_event_or_lie_closer():
     assert pcpa.sample_starts(151, "jaad", max_time_to_event=90) == range(151 - 16 - 90, 151 - 16 - 30 + 1, 3)
     assert pcpa.sample_starts(100, "jaad", max_time_to_event=90).start == 0  # no start before the track's first frame
     assert pcpa.sample_starts(151, "jaad") == pcpa.sample_starts(151, "jaad", max_time_to_event=60)
-    assert pcpa.sample_starts(151, "jaad", every=1) == range(151 - 16 - 60, 151 - 16 - 30 + 1)  # every frame
-    assert pcpa.sample_starts(151, "jaad", every=0) == pcpa.sample_starts(151, "jaad")  # 0: the benchmark's step
+    assert pcpa.sample_starts(151, "jaad", stride=1) == range(151 - 16 - 60, 151 - 16 - 30 + 1)  # every frame
+    assert pcpa.sample_starts(151, "jaad", stride=0) == pcpa.sample_starts(151, "jaad")  # 0: the benchmark's step
 
 
 def test_samples_end_30_to_60_frames_before_the_crossing_point(tmp_path):

@@ -284,9 +284,9 @@ def window_spec(train_config: TrainConfig, horizon: int, *, cut: str, stride: in
         raise ValueError(f"cut must be one of {CUTS}, got {cut!r}")
     p = get_protocol(train_config.protocol)
     if p is PCPA:
-        every = stride or (train_config.train_stride if cut == "training" else 0) or 1
+        own = train_config.train_stride if cut == "training" else 0  # 0: the run kept the benchmark's step
         return replace(pcpa.spec(behavioural_only=not train_config.train_all_pedestrians,
-                                 obs_len=train_config.obs_len), horizon=horizon, stride=every)
+                                 obs_len=train_config.obs_len), horizon=horizon, stride=stride or own or 1)
     if cut == "protocol":
         return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or p.stride,
                           min_track_len=p.min_track_len, drop_crossing_in_obs=p.drop_crossing_in_obs,
