@@ -604,10 +604,10 @@ TRIES=(
     "pcpa-all_observable_epochs20_joint_unweighted_lambda3_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --lambda-traj 3 --seed 1"
     # worse at both (0.718 / 0.700). From e20ju, half the width (64 units, the realtime preset's): 256 was worse than
     # 128 (hidden256), the 40-epoch try's val BCE rose after epoch 16, and averaging the two e20ju seeds' probabilities
-    # on val gave F1 0.733, no better than their mean (0.732): what is left looks like over-fitting, not seed noise
+    # on val gave F1 0.733, no better than their mean (0.732; seed_ensemble_pcpa.md): a smaller model, not more members
     "pcpa-all_observable_epochs20_joint_unweighted_hidden64|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64"
     "pcpa-all_observable_epochs20_joint_unweighted_hidden64_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64 --seed 1"
-    # worse at both (0.724 / 0.691) From e20ju, training samples every frame in place of the benchmark's 3 (`--train-stride 1`):
+    # worse at both (0.724 / 0.691). From e20ju, training samples every frame in place of the benchmark's 3 (`--train-stride 1`):
     # three times the samples from the same 30-60 frames before the event, as stride 2 in place of 16 helped the ptinet
     # protocol's windows (ablation.md's p3); tte90 added samples from earlier frames instead, a shifted task
     "pcpa-all_observable_epochs20_joint_unweighted_stride1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-stride 1"
