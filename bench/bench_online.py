@@ -2,7 +2,7 @@
 latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
 
 ``python bench/bench_online.py CHECKPOINT SHARDS`` (annotation-only shards, e.g. the JAAD ones of
-``results/jaad/run.sh``) prints, in one run and on ``--threads`` torch threads (default 1):
+``experiments/jaad/run.sh``) prints, in one run and on ``--threads`` torch threads (default 1):
 
 * batch: FLOPs per window of one forward pass at the checkpoint's horizon
   (``torch.utils.flop_counter.FlopCounterMode``, plus the LSTM encoders' FLOPs, which it does not count:

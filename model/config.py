@@ -203,8 +203,8 @@ BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 
 # ``ptinet train --preset``: named sets of field values that stand in for the options not given.
 # paper: the classes' defaults (the paper's sizes: about 10 h a JAAD run on a 2-core CPU, 44-120 days with
-# frames and flow). lean: what validation chose on JAAD for each protocol's windows, as results/jaad/run.sh
-# trains it (MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN with PCPA_ALL_TRIED_20; results/jaad/ablation.md and
+# frames and flow). lean: what validation chose on JAAD for each protocol's windows, as experiments/jaad/run.sh
+# trains it (MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN with PCPA_ALL_TRIED_20; experiments/jaad/ablation.md and
 # tries.md give the path there, one change at a time):
 # 128 units, no VAE, a correction to constant velocity, the displacement loss, mirrored windows, 10 epochs
 # (a JAAD run in 9-17 min on one core; pie and pcpa: 20, 30-40 min). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
@@ -219,7 +219,7 @@ _LEAN_FOR_PROTOCOL = {
     # BCE, crossing weighted 4 (ablation.md's p3, p5 and the chosen `default` run)
     "ptinet": {"train_stride": 2, "drop_crossing_in_obs": False, "onset_only": True, "pos_weight": 4.0},
     # F joins every decoder step (45 of them) and 20 epochs over the protocol's 16923 windows: val MSE@45
-    # 1273 -> 1137 -> 911 and 1256 -> 1088 -> 940 at two seeds for 3 -> 10 -> 20 epochs (results/jaad/tries.md;
+    # 1273 -> 1137 -> 911 and 1256 -> 1088 -> 940 at two seeds for 3 -> 10 -> 20 epochs (experiments/jaad/tries.md;
     # benchmarks.md's pie-e20es); about 40 min a run on one core
     "pie": {"epochs": 20, "decoder_feature": "every_step"},
     # scored by crossing alone: the trajectory weighs as the paper's; F joins every decoder step, else the
@@ -232,7 +232,7 @@ _LEAN_FOR_PROTOCOL = {
 
 # realtime: lean, narrower and with one layer per encoder LSTM, for online prediction of many pedestrians
 # on one CPU thread (issue 29: 100 tracks within one 30 fps frame). Of the sizes tried on val
-# (results/jaad/tries_ptinet.md, annotated, two seeds; lean: ADE at 1.5 s 32.80 px, AUC 0.886), 64 units and
+# (experiments/jaad/tries_ptinet.md, annotated, two seeds; lean: ADE at 1.5 s 32.80 px, AUC 0.886), 64 units and
 # one layer was the most accurate whose 100-track update fits a frame (ADE 32.63, AUC 0.836; p99 26 ms eager,
 # 26 ms TorchScript on one AMD EPYC thread); 32 units and one layer: 32.95, 0.829, 19 ms; 64 units and two
 # layers: 32.81, 0.857, 33 ms; lean: 59 ms (bench/bench_online.py). None kept the AUC within 0.02 of lean's.

@@ -100,7 +100,7 @@ class WideCrossing(nn.Module):
     crossing head's logit at every step: a logistic regression inside the network, the "wide" part of a
     wide-and-deep model (Cheng et al., 2016). On the default split's CV folds a regularised logistic regression
     on such inputs ranked windows better than the network's crossing head, and an average of the two's logits
-    better than either (results/jaad/cv_blend.md). Trained with the network, it closed most of that gap over
+    better than either (experiments/jaad/cv_blend.md). Trained with the network, it closed most of that gap over
     the folds but did not pass the regression, and cost trajectory ADE (cv.md); so it is off by default.
 
     ``x`` is :meth:`PTINet.wide_input`. The layer starts at zero: untrained, it leaves the logits as they were.

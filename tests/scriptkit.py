@@ -1,4 +1,4 @@
-"""Load one of the repository's scripts (bench/, results/), which are not packages, as a module for its tests."""
+"""Load one of the repository's scripts (bench/), which are not packages, as a module for its tests."""
 import importlib.util
 from pathlib import Path
 
