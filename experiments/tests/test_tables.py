@@ -1,6 +1,7 @@
 """experiments/tables.py: the README's headline tables are what the committed reports give, and a row cannot
 claim more than its reports."""
 import json
+import re
 
 import pytest
 from labkit import REPO, load_script
@@ -78,3 +79,35 @@ def test_reports_on_other_windows_splits_or_protocols_are_refused(tmp_path, othe
 def test_a_row_without_reports_says_which(tmp_path):
     with pytest.raises(tables.TableError, match="no report for the row 'ours'"):
         tables.render(_table(tables.Row("ours", "observable", ("gone_s*.json",))), tmp_path)
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation but - and _ dropped, spaces to -."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower().replace("`", ""))
+    return text.replace(" ", "-")
+
+
+def _anchors(path) -> set[str]:
+    text = re.sub(r"```.*?```", "", path.read_text(encoding="utf-8"), flags=re.S)
+    return {_slug(m[1]) for m in re.finditer(r"^#+ (.*)$", text, flags=re.M)}
+
+
+DOCS = ["README.md", "docs/pipeline.md", "docs/training.md", "docs/evaluation.md", "docs/serving.md",
+        "docs/faults.md", "docs/benchmarks.md", "experiments/jaad/RESULTS.md", "bench/README.md"]
+
+
+@pytest.mark.parametrize("doc", DOCS)
+def test_every_relative_link_resolves_to_a_file_and_heading(doc):
+    path = REPO / doc
+    text = re.sub(r"```.*?```", "", path.read_text(encoding="utf-8"), flags=re.S)
+    bad = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        if re.match(r"[a-z]+:", target):
+            continue
+        file, _, anchor = target.partition("#")
+        linked = (path.parent / file).resolve() if file else path
+        if not linked.exists():
+            bad.append(f"{target}: no such file")
+        elif anchor and linked.suffix == ".md" and anchor not in _anchors(linked):
+            bad.append(f"{target}: no heading with that anchor")
+    assert bad == [], f"{doc}: " + "; ".join(bad)
