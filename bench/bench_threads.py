@@ -1,5 +1,5 @@
 """Torch threads on a shared CPU: training and inference samples/s at 1 and 2 threads, with and without
-a competing busy loop on one core. The measurement behind the default of ``--threads`` (README, "Threads").
+a competing busy loop on one core. The measurement behind the default of ``--threads`` (docs/benchmarks.md, "Threads").
 
     python bench/bench_threads.py /tmp/jw/shards_all          # ~5-15 min on 2 cores
     python bench/bench_threads.py SHARDS --batches 10 --threads 1 --threads 2

@@ -4,7 +4,7 @@
 windows, ``pcpa-all-s<seed>`` / ``pcpa-beh-s<seed>`` for those trained on the PCPA samples of JAAD_all /
 JAAD_beh, or a name such as ``ptinet-windows`` for another model): each model's mean over its seeds with
 the smallest and largest beside it, the baselines of the same run, and the published rows with their
-input sets. ``--readme README.md`` puts the same tables in the README under their headings."""
+input sets. The README's headline tables, chosen rows of these, are experiments/tables.py's."""
 from __future__ import annotations
 
 import argparse
@@ -215,27 +215,10 @@ def pcpa_section(by_inputs: dict) -> list[str]:
             *table(head, rows), ""]
 
 
-def into_readme(readme: str, section: list[str]) -> str:
-    """``readme`` with the table of ``section`` in place of its copy: from the section's heading (one level
-    down, ``###``) to the last table row after it; the prose that follows the table is the README's own."""
-    lines, heading = readme.split("\n"), "#" + section[0]
-    if heading not in lines:
-        raise SystemExit(f"README: no heading {heading!r} to put the table under")
-    start = lines.index(heading)
-    end = next((i for i in range(start, len(lines)) if lines[i].startswith("|")), None)
-    if end is None:
-        raise SystemExit(f"README: no table after the heading {heading!r}")
-    while end < len(lines) and lines[end].startswith("|"):
-        end += 1
-    body = section[1:-1] if section[-1] == "" else section[1:]  # the README's own blank line follows the table
-    return "\n".join(lines[:start] + [heading, *body] + lines[end:])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", type=Path)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--readme", type=Path, help="also put each table in this README, under its own heading")
     args = ap.parse_args()
     found = runs(args.folder)
     parts = ["# Standard benchmarks on JAAD", "",
@@ -246,11 +229,6 @@ def main() -> None:
                                                  ("pcpa", pcpa_section)) if p in found]
     text = "\n".join(parts + [line for section in sections for line in section])
     write_text_atomic(args.out, text)
-    if args.readme:
-        readme = args.readme.read_text(encoding="utf-8")
-        for section in sections:
-            readme = into_readme(readme, section)
-        write_text_atomic(args.readme, readme)
     print(text)
 
 

@@ -231,6 +231,7 @@ evaluations() {  # the committed checkpoints of every seed scored as the results
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one draw (issue 20), summary.py averages them;
@@ -253,6 +254,7 @@ seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one dr
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 realtime() {  # issue 29: --preset realtime's set-up (MAIN with REALTIME_64) on the default split at PTINET_SEEDS,
@@ -273,7 +275,8 @@ realtime() {  # issue 29: --preset realtime's set-up (MAIN with REALTIME_64) on 
         evaluate "$CKPT/best_realtime_observable$suffix.pt" default ptinet test \
             "$RES/benchmarks/eval_ptinet_observable_realtime-s$seed.json"
     done
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test set, both input sets -> benchmarks.md
@@ -356,7 +359,8 @@ benchmark_main() {  # benchmarks.md's rows of the chosen ptinet-protocol model (
         evaluate "$CKPT/best_default.pt" default "$protocol" test "$RES/benchmarks/eval_${protocol}_annotated_ptinet-windows.json"
     done
     main_ptinet_reports
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 main_ptinet_reports() {  # every seed's ptinet test report of best_default*.pt (scored by main_runs, seeds or
@@ -423,8 +427,9 @@ calibrated() {
                 "$RES/benchmarks/eval_pcpa_observable_${model}-s$seed.json"
         done
     done
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
     python "$RES/summary.py" "$RES" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
     calibration_studies
 }
 
@@ -708,7 +713,8 @@ ptinet_row_test() {  # ptinet_row_test RUN: each seed of ptinet_row's RUN scored
         evaluate "$CKPT/benchmarks/best_${run}_s$seed.pt" default ptinet test \
             "$RES/benchmarks/eval_ptinet_${run##*_}_${run%_*}-s$seed.json"
     done
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 ptinet_all() {  # issue 27: MAIN (annotated) with PTINET_ALL; PTINET_ALL_TEST=1 also scores it on test, once val
@@ -732,6 +738,7 @@ ptinet_all70() {  # issue 27's goal 4: ptinet_all's set-up on ptinet70 (the pape
         evaluate "$CKPT/best_ptinet70_all$suffix.pt" ptinet70 ptinet test "$RES/eval_ptinet70_all${suffix}_ptinet.json"
     done
     python "$RES/summary.py" "$RES" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_SPLITS, every seed at one commit (in
@@ -759,6 +766,7 @@ horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_S
         done
     done
     python "$RES/summary.py" "$RES" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 pcpa_row() {  # pcpa_row RUN TRY ARGS...: the pcpa-protocol row RUN (<set-up>_<inputs>) trained as PCPA_RUN with ARGS
@@ -778,7 +786,8 @@ pcpa_row() {  # pcpa_row RUN TRY ARGS...: the pcpa-protocol row RUN (<set-up>_<i
             "$RES/benchmarks/eval_pcpa_${run##*_}_${run%_*}-s$seed.json"
     done
     python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 pcpa_unweighted() {  # issue 28's JAAD_all F1 goal: pcpa-all-e20j with PCPA_UNWEIGHTED, which val chose (tries.md)
@@ -849,7 +858,8 @@ rescore_pcpa() {
         evaluate "$ckpt" default pcpa val "$json"
     done
     python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
-    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null
+    python experiments/tables.py --write  # the README's headline tables
 }
 
 # Issue 27: selection on more than val's 29 clips. Each CV_TRIES set-up (name|switches, as TRIES_PTINET's rows less
