@@ -105,10 +105,6 @@ TABLES = (
           ("majority_class", "logistic_regression_observable", "logistic_regression"), 2),
 )
 
-INPUTS_NOTE = ("Inputs: `observable` is what a car has online (the tracked boxes and the vehicle's own motion); "
-               "`annotated` adds JAAD's annotated behaviour, scene and attributes.")
-
-
 class TableError(ValueError):
     """A report that does not fit its table, or a README without a table's markers."""
 
@@ -189,7 +185,7 @@ def render(table: Table, folder: Path = REPORTS) -> list[str]:
         label = f"{name} (always crossing)" if name == "majority_class" else name
         rows.append([label, next(iter(found.values()))["inputs"], "-",
                      *("-" if v is None else f"{v:.{table.digits}f}" for v in values)])
-    unstated = []
+    unstated, elsewhere = [], []
     for method, pub in PUBLISHED["jaad"].items():
         split = pub["split"]
         if pub["protocol"] != table.protocol:
@@ -197,6 +193,7 @@ def render(table: Table, folder: Path = REPORTS) -> list[str]:
         if "not stated" in split:
             unstated.append(method)
         elif table.split_scheme not in split.replace("`", "").split():
+            elsewhere.append(f"{method} (split: {split})")
             continue
         metrics = pub["metrics"]
         rows.append([f"published: {method}" + ("" if pub["decoding"] == "deterministic" else f" ({pub['decoding']})"),
@@ -205,10 +202,12 @@ def render(table: Table, folder: Path = REPORTS) -> list[str]:
     counts = "; ".join(f"{label}: {n}" for label, (n, _) in windows.items())
     caption = f"{table.caption} Test windows: {counts}. Ours: mean [min, max] over the runs (seeds)."
     if unstated:
-        caption += (f" The split of {', '.join(unstated)} is not stated in their papers as docs/PROTOCOLS.md "
-                    "records them.")
+        caption += (f" The split behind the published figures of {', '.join(unstated)} (and on JAAD their "
+                    "pedestrian selection) is not known: docs/PROTOCOLS.md.")
+    if elsewhere:
+        caption += f" Published on another split, so not shown: {'; '.join(elsewhere)}."
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    return [caption, "", *lines, *("| " + " | ".join(r) + " |" for r in rows), "", INPUTS_NOTE]
+    return [caption, "", *lines, *("| " + " | ".join(r) + " |" for r in rows)]
 
 
 def markers(name: str) -> tuple[str, str]:

@@ -58,7 +58,8 @@ def test_a_row_is_the_mean_min_and_max_of_its_seeds_beside_the_baseline(tmp_path
     lines = tables.render(_table(tables.Row("ours", "observable", ("a_s*.json",))), tmp_path)
     assert "| ours | observable | 2 | 12.00 [10.00, 14.00] |" in "\n".join(lines)
     assert "| constant_velocity | observable | - | 20.00 |" in "\n".join(lines)
-    assert not any("published" in line for line in lines)  # PTINet's figures are on ptinet70, not default
+    assert not any(line.startswith("| published") for line in lines)  # PTINet's figures are on ptinet70
+    assert "Published on another split, so not shown: PTINet (split: ptinet70" in lines[0]
 
 
 def test_a_row_whose_report_read_other_inputs_than_it_says_is_refused(tmp_path):
