@@ -125,6 +125,8 @@ def _load(path: Path, table: Table) -> dict:
     if (protocol, scheme, report["data"]["split"]) != (table.protocol, table.split_scheme, "test"):
         raise TableError(f"{path}: expected a {table.protocol} report on the test split of {table.split_scheme}, "
                          f"got {protocol} on {report['data']['split']} of {scheme}")
+    if not report["protocol"].get("published", True):  # a cut of our own never sits beside published figures
+        raise TableError(f"{path}: its windows are not the published protocol's cut (protocol published: false)")
     return report
 
 

@@ -77,6 +77,15 @@ def test_reports_on_other_windows_splits_or_protocols_are_refused(tmp_path, othe
                              tables.Row("other", "observable", ("b.json",))), tmp_path)
 
 
+def test_a_report_on_windows_of_our_own_cut_is_never_put_beside_the_published_figures(tmp_path):
+    _report(tmp_path / "a.json")
+    report = json.loads((tmp_path / "a.json").read_text(encoding="utf-8"))
+    report["protocol"]["published"] = False
+    (tmp_path / "a.json").write_text(json.dumps(report), encoding="utf-8")
+    with pytest.raises(tables.TableError, match="not the published protocol's cut"):
+        tables.render(_table(tables.Row("ours", "observable", ("a.json",))), tmp_path)
+
+
 def test_a_row_without_reports_says_which(tmp_path):
     with pytest.raises(tables.TableError, match="no report for the row 'ours'"):
         tables.render(_table(tables.Row("ours", "observable", ("gone_s*.json",))), tmp_path)
