@@ -88,7 +88,7 @@ TABLES = (
           "`pie` protocol (PIEPredict's, also BiTraP's and SGNet's: every pedestrian, 15 frames observed, 45 "
           "predicted), JAAD test of the `default` split, MSE in px².",
           tuple(Column(m, "45f", m, m) for m in ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")),
-          (Row("ours, pie windows, 20 epochs, encoder features at every decoder step", "observable",
+          (Row("ours (`pie-observable`): pie windows, 20 epochs, encoder features at every decoder step", "observable",
                ("benchmarks/eval_pie_observable_pie-e20es-s*.json",)),
            Row("ours, pie windows", "annotated", ("benchmarks/eval_pie_annotated_s*.json",))),
           ("constant_velocity", "linear_regression"), 0),
@@ -97,9 +97,9 @@ TABLES = (
           "crossing point; one label a pedestrian), JAAD test of the `default` split; AUC and F1 per sample, F1 at "
           "each method's threshold of best F1 on val.",
           _pcpa_columns(),
-          (Row("ours, JAAD_all samples, 20 epochs, crossing reads the decoded trajectory, BCE unweighted",
-               "observable", ("benchmarks/eval_pcpa_observable_pcpa-all-e20ju-s*.json",)),
-           Row("ours, JAAD_beh samples, fine-tuned from the JAAD_all model", "observable",
+          (Row("ours (`pcpa-all-observable`): JAAD_all samples, 20 epochs, one crossing logit a sample",
+               "observable", ("benchmarks/eval_pcpa_observable_pcpa-all-e20jus-s*.json",)),
+           Row("ours: JAAD_beh samples, fine-tuned from a 20-epoch JAAD_all model", "observable",
                ("benchmarks/eval_pcpa_observable_pcpa-beh-ft-e20j-s*.json",)),
            Row("ours, JAAD_all samples", "annotated", ("benchmarks/eval_pcpa_annotated_pcpa-all-s*.json",))),
           ("majority_class", "logistic_regression_observable", "logistic_regression"), 2),
