@@ -571,9 +571,6 @@ def _choice(values) -> click.Choice:
               help="steps: the intention decoder's crossing logit at every future step (the paper's); sample: "
                    "one logit per window from the features (and, with --crossing-reads-trajectory, the "
                    "trajectory decoder's last state), the same at every step: for PCPA's one label a sample.")
-@field_option("crossing_wide",
-              help="Add to the crossing logit a linear one from the last observed step's context, motion and "
-                   "box (a logistic regression inside the network, trained with it).")
 @field_option("seed", help="Same seed, same parameters.")
 @field_option("device", help="auto (CUDA when present), cpu, cuda or cuda:N.")
 @field_option("threads", type=click.IntRange(min=0), help=THREADS_HELP)

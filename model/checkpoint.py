@@ -27,7 +27,7 @@ from pipeline.atomic import atomic_path
 
 from . import calibration
 from .config import TrainConfig
-from .network import PTINet
+from .network import PTINet, build_ptinet
 
 FORMAT = "ptinet-checkpoint"
 VERSION = 1
@@ -123,14 +123,35 @@ def load_checkpoint(path: Path) -> dict:
     missing = [k for k in ("config", "model", "epoch") if k not in ckpt]
     if missing:
         raise CheckpointError(path, f"checkpoint lacks {missing}")
+    _drop_removed_options(path, ckpt)
     return ckpt
+
+
+# Model options this ptinet no longer has: the value that left the network as it is today, and what the option did.
+REMOVED_MODEL_OPTIONS = {
+    "crossing_wide": (False, "--crossing-wide, a linear crossing logit from the last observed step added to the "
+                             "crossing head's"),
+}
+
+
+def _drop_removed_options(path: Path, ckpt: dict) -> None:
+    """Remove from ``ckpt``'s model config the removed options (:data:`REMOVED_MODEL_OPTIONS`) it has at their
+    neutral value; a :class:`CheckpointError` naming the option when it used one."""
+    model = ckpt["config"].get("model") if isinstance(ckpt["config"], dict) else None
+    for name, (neutral, what) in REMOVED_MODEL_OPTIONS.items():
+        if not isinstance(model, dict) or name not in model:
+            continue
+        if model[name] != neutral:
+            raise CheckpointError(path, f"trained with {name}={model[name]!r} ({what}), an option this ptinet no "
+                                        f"longer has; retrain without it to use the model")
+        del model[name]
 
 
 def model_from_checkpoint(ckpt: dict) -> tuple[PTINet, TrainConfig]:
     """The trained model (eval mode, CPU) and its configuration, from the checkpoint alone, with the
     crossing calibration it records (``calibration``; none: raw probabilities)."""
     config = TrainConfig.from_dict(ckpt["config"])
-    model = PTINet(config=config.model)
+    model = build_ptinet(config.model)
     model.load_state_dict(ckpt["model"])
     c = calibration.from_record(ckpt.get("calibration"))
     model.set_calibration(c.scale, c.shift)

@@ -52,11 +52,9 @@ class ModelConfig:
     ``crossing_reads_trajectory`` feeds the intention decoder, besides its last
     probability, the trajectory decoder's new ``[box, velocity]`` at each step.
     ``crossing_head`` ``"steps"`` is the paper's intention decoder, a logit per future step;
-    ``"sample"`` is one logit per window (:class:`model.network.SampleHead`, from F and, with
+    ``"sample"`` is one logit per window (:class:`model.network.SampleCrossingHead`, from F and, with
     ``crossing_reads_trajectory``, the trajectory decoder's last state), the same at every step: a
     benchmark with one label per sample (PCPA) then scores that logit, not the highest of 60.
-    ``crossing_wide`` adds to that logit a linear one from the last observed step's inputs
-    (:class:`model.network.WideCrossing`).
     """
 
     behaviour_columns: tuple[int, ...] = ()
@@ -100,8 +98,6 @@ class ModelConfig:
     # trajectory decoder has just predicted (where the pedestrian is going says whether they cross)
     crossing_reads_trajectory: bool = False
     crossing_head: str = "steps"
-    # A linear logit from the last observed step added to the crossing head's (model.network.WideCrossing)
-    crossing_wide: bool = False
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:

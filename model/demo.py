@@ -138,12 +138,12 @@ def disk_estimate(config: DemoConfig) -> tuple[float, float]:
     import data_manifest
 
     from .config import ModelConfig
-    from .network import PTINet
+    from .network import build_ptinet
 
     cfg = config.train_config(Path("shards"), Path("run")).model
     arch = {k: v for k, v in cfg.__dict__.items() if not k.endswith("_columns")}
-    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **{**arch, "use_crop": True,
-                                                                              "use_flow_stats": True}))
+    net = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **{**arch, "use_crop": True,
+                                                                             "use_flow_stats": True}))
     params = sum(p.numel() for p in net.parameters())
     shards = config.clips * PEDESTRIANS_PER_CLIP * config.frames * SHARD_BYTES_PER_TRACK_FRAME
     return shards, 2 * 3 * 4 * params

@@ -104,7 +104,7 @@ class AttributeMLP(nn.Module):
 
     def __init__(self, *, input_dim: int, hidden: int = 64):
         super().__init__()
-        self.input_dim = input_dim
+        self.input_dim, self.out_dim = input_dim, hidden
         self.net = nn.Sequential(nn.Linear(input_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -158,6 +158,7 @@ class FrameEncoder(nn.Module):
             h, w = math.ceil(h / 2), math.ceil(w / 2)
             if i < 2:
                 h, w = h // 2, w // 2
+        self.out_dim = out_dim
         self.fc = nn.Linear(filters * h * w, out_dim)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
@@ -203,6 +204,7 @@ class FlowEncoder(nn.Module):
         self.temporal, self.downsample = temporal, downsample
         self.backbone, width = _resnet(backbone, 2)
         self.lstm = nn.LSTM(width, width, batch_first=True) if temporal == "lstm" else None
+        self.out_dim = out_dim
         self.fc = nn.Linear(width, out_dim)
 
     def forward(self, flow: torch.Tensor) -> torch.Tensor:
@@ -241,6 +243,7 @@ class CropEncoder(nn.Module):
         # LSTM after them to tell crops apart and learn from.
         self.cnn = nn.Sequential(*layers, nn.AdaptiveMaxPool2d(1), nn.Flatten(), nn.LayerNorm(filters))
         self.lstm = nn.LSTM(filters, hidden, batch_first=True)
+        self.out_dim = out_dim
         self.fc = nn.Linear(hidden, out_dim)
 
     def forward(self, crops: torch.Tensor) -> torch.Tensor:
@@ -264,6 +267,7 @@ class FlowStatsEncoder(nn.Module):
         super().__init__()
         self.input_dim, self.scale = input_dim, scale
         self.lstm = nn.LSTM(input_dim, hidden, batch_first=True)
+        self.out_dim = out_dim
         self.fc = nn.Linear(hidden, out_dim)
 
     def forward(self, stats: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,5 @@
-"""PTINet: encoders -> concatenated features F -> trajectory and intention decoders.
+"""PTINet: encoders -> concatenated features F -> a trajectory decoder and a crossing head, built by
+:func:`build_ptinet` from a :class:`model.config.ModelConfig`.
 
 Inputs are the raw window arrays (see :mod:`model.dataset`); the model does its
 own normalisation so that a checkpoint alone turns windows into pixels:
@@ -25,11 +26,15 @@ float32, because bf16's 8-bit mantissa on image-normalised boxes alone is a
 few pixels. ``channels_last`` stores those encoders' convolutions channels-last.
 See ``bench/bench_train.py`` for what each buys.
 
+The decoders run fused LSTM steps (:meth:`StepDecoder.fused_step`: one matmul a step, where
+``nn.LSTMCell`` launches more kernels); ``tests/test_network.py`` keeps the plain cell loop as their oracle.
+
 The normalisation statistics are buffers, so they travel in the state dict.
 """
 from __future__ import annotations
 
 from contextlib import nullcontext
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -40,8 +45,6 @@ from pipeline.schema import CROP_SIZE, FLOW_STATS_COLUMNS, FRAME_HEIGHT, FRAME_W
 
 from .config import CONTEXT_GROUPS, SEQUENCE_GROUPS, LossConfig, ModelConfig
 from .encoders import AttributeMLP, CropEncoder, FlowEncoder, FlowStatsEncoder, FrameEncoder, LSTMEncoder, LSTMVAE
-
-WIDE_MOTION = 7  # the motion cues and the last box :meth:`PTINet.wide_input` adds to the coded groups
 
 
 class GroupCoder(nn.Module):
@@ -78,79 +81,113 @@ class GroupCoder(nn.Module):
         return torch.cat(parts, dim=-1)
 
 
-class SampleHead(nn.Module):
-    """One crossing logit per window: ``forward(x (B, in_dim)) -> (B, 1)``, an MLP with one hidden layer.
+class ObservationEncoder(nn.Module):
+    """Every input encoder, their features concatenated into F.
 
-    ``x`` is F, and with ``crossing_reads_trajectory`` also the trajectory decoder's hidden state after
-    the last step (what it has decoded of the whole horizon). The PCPA benchmark gives a sample one label;
-    scored through the intention decoder, a sample's score is the highest of 60 step probabilities, each
-    trained on the same label (:mod:`model.pcpa`); this head is trained on, and scores, the sample once.
+    ``forward(batch, *, trajectory (B, m, 8), sample, media=None) -> (F (B, feature_dim), kl (B,), recon (B,))``:
+    ``trajectory`` is the observation's image-normalised boxes and standardised velocities (what
+    :meth:`PTINet.encode` makes of the pixels), ``batch`` holds the raw codes and the media the parts read.
+    ``kl`` and ``recon`` are sums over the VAE blocks (zeros without VAE).
+
+    ``trajectory_encoder`` reads ``trajectory`` (``box_input="last"``: its boxes minus the last observed one);
+    ``coders`` turn each context group's raw codes into model inputs; ``context`` holds one sequence encoder a
+    group, ``attributes`` (or None) the static attributes' MLP; ``frames``, ``flow``, ``crop`` and
+    ``flow_stats`` (each or None) the media encoders. F is dropped out at ``dropout``.
     """
 
-    def __init__(self, *, in_dim: int, hidden: int):
+    def __init__(self, *, trajectory: nn.Module, coders: nn.ModuleDict, context: nn.ModuleDict,
+                 attributes: nn.Module | None = None, frames: nn.Module | None = None, flow: nn.Module | None = None,
+                 crop: nn.Module | None = None, flow_stats: nn.Module | None = None, box_input: str = "image",
+                 dropout: float = 0.0, media_bf16: bool = False, flow_scale: float = 10.0):
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        if trajectory.input_dim != 8:
+            raise ValueError(f"ObservationEncoder: expected a trajectory encoder of 8 inputs ([box, vel]), "
+                             f"got {trajectory.input_dim}")
+        missing = sorted(set(context) - set(coders)) + (["attributes"] if attributes is not None and "attributes" not in coders else [])
+        if missing:
+            raise ValueError(f"ObservationEncoder: expected a coder for every encoded group, got none for {missing}")
+        for g, enc in context.items():
+            if enc.input_dim != coders[g].width:
+                raise ValueError(f"ObservationEncoder: the {g} encoder expected {enc.input_dim} inputs, "
+                                 f"its coder gives {coders[g].width}")
+        if box_input not in ("image", "last"):
+            raise ValueError(f"ObservationEncoder: box_input expected 'image' or 'last', got {box_input!r}")
+        self.trajectory, self.coders, self.context, self.attributes = trajectory, coders, context, attributes
+        self.frames, self.flow, self.crop, self.flow_stats = frames, flow, crop, flow_stats
+        self.box_input, self.media_bf16, self.flow_scale = box_input, media_bf16, flow_scale
+        self.dropout = nn.Dropout(dropout)  # on F, before both decoders: a regulariser beyond the paper
+        media = (frames, flow, crop, flow_stats)
+        self.feature_dim = (trajectory.latent + sum(enc.latent for enc in context.values())
+                            + (attributes.out_dim if attributes is not None else 0)
+                            + sum(enc.out_dim for enc in media if enc is not None))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x)
+    def media_features(self, batch: dict) -> list[torch.Tensor]:
+        """Frame, flow, crop and flow-statistics features, (B, frame_feature), (B, flow_feature),
+        (B, crop_feature) and (B, flow_stats_feature), for the encoders in use.
 
+        They are deterministic, so a caller that decodes one batch several times (best-of-K
+        sampling) computes them once and passes them to :meth:`forward` as ``media``.
+        """
+        parts = []
+        # autocast only where it does something: even disabled, it is a node torch.export cannot carry
+        bf16 = (torch.autocast(next(self.parameters()).device.type, dtype=torch.bfloat16) if self.media_bf16
+                else nullcontext())
+        with bf16:
+            if self.frames is not None:
+                frames = batch["frames"].permute(0, 1, 4, 2, 3).float() / 255.0
+                parts.append(self.frames(frames).float())
+            if self.flow is not None:
+                parts.append(self.flow(batch["flow"].float() / self.flow_scale).float())
+        if self.crop is not None:
+            parts.append(self.crop(batch["crop"]))
+        if self.flow_stats is not None:
+            parts.append(self.flow_stats(batch["flow_stats"]))
+        return parts
 
-class WideCrossing(nn.Module):
-    """A linear crossing logit from the last observed step, ``forward(x (B, in_dim)) -> (B, 1)``, added to the
-    crossing head's logit at every step: a logistic regression inside the network, the "wide" part of a
-    wide-and-deep model (Cheng et al., 2016). On the default split's CV folds a regularised logistic regression
-    on such inputs ranked windows better than the network's crossing head, and an average of the two's logits
-    better than either (experiments/jaad/cv_blend.md). Trained with the network, it closed most of that gap over
-    the folds but did not pass the regression, and cost trajectory ADE (cv.md); so it is off by default.
-
-    ``x`` is :meth:`PTINet.wide_input`. The layer starts at zero: untrained, it leaves the logits as they were.
-    """
-
-    def __init__(self, *, in_dim: int):
-        super().__init__()
-        self.linear = nn.Linear(in_dim, 1)
-        nn.init.zeros_(self.linear.weight)
-        nn.init.zeros_(self.linear.bias)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.shape[-1] != self.linear.in_features:
-            raise ValueError(f"WideCrossing: expected {self.linear.in_features} inputs, got shape {tuple(x.shape)}")
-        return self.linear(x)
+    def forward(self, batch: dict, *, trajectory: torch.Tensor, sample: bool,
+                media: list[torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        if trajectory.ndim != 3 or trajectory.shape[-1] != 8:
+            raise ValueError(f"ObservationEncoder: expected a trajectory of shape (B, m, 8), got {tuple(trajectory.shape)}")
+        boxes, vel = trajectory[..., :4], trajectory[..., 4:]
+        seen = trajectory if self.box_input == "image" else torch.cat([boxes - boxes[:, -1:], vel], dim=-1)
+        z, _, kl, recon = self.trajectory(seen, sample=sample)
+        parts = [z]
+        for g, enc in self.context.items():
+            zg, _, klg, recg = enc(self.coders[g](batch[g].float()), sample=sample)
+            parts.append(zg)
+            kl, recon = kl + klg, recon + recg
+        if self.attributes is not None:
+            parts.append(self.attributes(self.coders["attributes"](batch["attributes"].float())))
+        parts += self.media_features(batch) if media is None else media
+        return self.dropout(torch.cat(parts, dim=-1)), kl, recon
 
 
 class StepDecoder(nn.Module):
-    """LSTM decoder whose initial state comes from F, fed its own output back step by step
-    (``every_step``: F joins that input at every step too, so the context need not survive in the
-    state alone over the horizon, as in Rasouli et al.'s PIE trajectory decoder).
+    """An LSTM decoder whose initial state comes from F, stepped by its owner one fused step at a time
+    (``every_step``: F joins the input at every step too, so the context need not survive in the state
+    alone over the horizon, as in Rasouli et al.'s PIE trajectory decoder).
 
-    ``forward(feature (B, D), first (B, in_dim), horizon, step) -> (B, horizon, out_dim)``
-    where ``step(prev_input, output) -> next_input`` closes the loop.
+    Parts: ``init_h`` and ``init_c`` (F (B, feature_dim) -> (B, hidden)), ``cell`` (an ``nn.LSTMCell`` of
+    ``in_dim`` (+ ``feature_dim``) inputs, kept for its weights) and ``head`` ((B, hidden) -> (B, out_dim)).
     """
 
     def __init__(self, *, feature_dim: int, in_dim: int, out_dim: int, hidden: int = 512, every_step: bool = False):
         super().__init__()
-        self.every_step = every_step
+        self.feature_dim, self.in_dim, self.every_step = feature_dim, in_dim, every_step
         self.init_h = nn.Linear(feature_dim, hidden)
         self.init_c = nn.Linear(feature_dim, hidden)
         self.cell = nn.LSTMCell(in_dim + (feature_dim if every_step else 0), hidden)
         self.head = nn.Linear(hidden, out_dim)
 
-    def forward(self, feature: torch.Tensor, first: torch.Tensor, horizon: int, step) -> torch.Tensor:
-        h, c = self.initial_state(feature)
-        x, outs = first, []
-        for _ in range(horizon):
-            h, c = self.cell(torch.cat([x, feature], dim=-1) if self.every_step else x, (h, c))
-            y = self.head(h)
-            outs.append(y)
-            x = step(x, y)
-        return torch.stack(outs, dim=1)
-
     def initial_state(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(h, c)``, each (B, hidden), from F (B, D)."""
+        if feature.ndim != 2 or feature.shape[1] != self.feature_dim:
+            raise ValueError(f"{type(self).__name__}: expected F of shape (B, {self.feature_dim}), "
+                             f"got {tuple(feature.shape)}")
         return torch.tanh(self.init_h(feature)), self.init_c(feature)
 
-    def lean(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """What :meth:`lean_step` needs for one batch: the weights ``w`` (in_dim + hidden, 4 hidden) that map
+    def fused_weights(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """What :meth:`fused_step` needs for one batch: the weights ``w`` (in_dim + hidden, 4 hidden) that map
         ``[x, h]`` to the gates, and their bias ``b`` (4 hidden,) or, with ``every_step``, (B, 4 hidden),
         F's constant share of the gates folded in. The gate rows are reordered from LSTMCell's
         (i, f, g, o) to (i, f, o, g), so that one sigmoid covers three gates."""
@@ -165,7 +202,7 @@ class StepDecoder(nn.Module):
         return torch.cat([w_ih[:, :k], w_hh], dim=1).t(), b
 
     @staticmethod
-    def lean_step(x: torch.Tensor, h: torch.Tensor, c: torch.Tensor, w: torch.Tensor, b: torch.Tensor):
+    def fused_step(x: torch.Tensor, h: torch.Tensor, c: torch.Tensor, w: torch.Tensor, b: torch.Tensor):
         """One LSTMCell step in the fewest kernels: one matmul and six pointwise ops, the same arithmetic as
         ``self.cell`` up to float rounding. ``x`` (B, in_dim), ``h`` and ``c`` (B, hidden) -> ``(h, c)``."""
         n = h.shape[1]
@@ -175,11 +212,162 @@ class StepDecoder(nn.Module):
         return o * c.tanh(), c
 
 
-class PTINet(nn.Module):
-    """The multi-task model. ``forward(batch, horizon=n)`` returns
+class TrajectoryState(NamedTuple):
+    """The trajectory decoder between steps: its input ``x`` (B, 8) (the last ``[box, vel]``), ``h`` and ``c``
+    (B, hidden), and the batch's fused weights and head (:meth:`StepDecoder.fused_weights`)."""
 
-    ``boxes`` (B, n, 4) float64 pixels, ``boxes_norm`` (B, n, 4) image-normalised,
-    ``cross_logit`` (B, n), ``kl`` (B,) and ``recon`` (B,) (sums over the VAE
+    x: torch.Tensor
+    h: torch.Tensor
+    c: torch.Tensor
+    w: torch.Tensor
+    b: torch.Tensor
+    head_w: torch.Tensor
+    head_b: torch.Tensor
+
+
+class TrajectoryDecoder(StepDecoder):
+    """Velocities from F, fed its own ``[box, vel]`` back: ``start(feature (B, D), last (B, 8), base (B, 4))``
+    then ``step(state, vel_std (4,)) -> (state, vel (B, 4))`` once a future step, ``vel`` in ``vel_std`` units.
+
+    ``output="velocity"``: the head's output is the velocity; ``"residual_cv"``: it is added to the
+    observation's mean velocity (:meth:`base`), and the head starts at zero, so that an untrained decoder
+    is the constant-velocity extrapolation exactly.
+    """
+
+    def __init__(self, *, feature_dim: int, hidden: int = 512, every_step: bool = False, output: str = "velocity"):
+        super().__init__(feature_dim=feature_dim, in_dim=8, out_dim=4, hidden=hidden, every_step=every_step)
+        if output not in ("velocity", "residual_cv"):
+            raise ValueError(f"TrajectoryDecoder: output expected 'velocity' or 'residual_cv', got {output!r}")
+        self.output = output
+        if output == "residual_cv":
+            nn.init.zeros_(self.head.weight)
+            nn.init.zeros_(self.head.bias)
+
+    def base(self, boxes: torch.Tensor, vel_std: torch.Tensor) -> torch.Tensor:
+        """What the head's output is added to, (B, 4) in ``vel_std`` units, from the observed image-normalised
+        ``boxes`` (B, m, 4): zeros, or for ``"residual_cv"`` the mean velocity (last minus first box over
+        m - 1 frames, as the constant-velocity baseline)."""
+        if self.output == "velocity" or boxes.shape[1] < 2:
+            return boxes.new_zeros(boxes.shape[0], 4)
+        return (boxes[:, -1] - boxes[:, 0]) / (boxes.shape[1] - 1) / vel_std
+
+    def start(self, feature: torch.Tensor, *, last: torch.Tensor, base: torch.Tensor) -> TrajectoryState:
+        h, c = self.initial_state(feature)
+        w, b = self.fused_weights(feature)
+        # the head's bias and base are added once: the head's output plus base is the velocity
+        return TrajectoryState(last, h, c, w, b, self.head.weight.t(), self.head.bias + base)
+
+    def step(self, state: TrajectoryState, *, vel_std: torch.Tensor) -> tuple[TrajectoryState, torch.Tensor]:
+        h, c = self.fused_step(state.x, state.h, state.c, state.w, state.b)
+        vel = torch.addmm(state.head_b, h, state.head_w)
+        box = torch.addcmul(state.x[:, :4], vel, vel_std)
+        return state._replace(x=torch.cat([box, vel], dim=1), h=h, c=c), vel
+
+
+class CrossingHead(nn.Module):
+    """The interface :meth:`PTINet.decode` steps beside the trajectory decoder.
+
+    * ``start(feature (B, D)) -> state``;
+    * ``step(state, x (B, 8)) -> state``, once a future step, with the trajectory decoder's new ``[box, vel]``;
+    * ``logits(state, *, feature (B, D), trajectory_hidden (B, H), horizon) -> (B, horizon)``, after the last step.
+
+    ``reads_trajectory``: the head also reads what the trajectory decoder has decoded.
+    """
+
+    def __init__(self, *, feature_dim: int, reads_trajectory: bool):
+        super().__init__()
+        self.feature_dim, self.reads_trajectory = feature_dim, reads_trajectory
+
+    def start(self, feature: torch.Tensor):
+        raise NotImplementedError
+
+    def step(self, state, x: torch.Tensor):
+        raise NotImplementedError
+
+    def logits(self, state, *, feature: torch.Tensor, trajectory_hidden: torch.Tensor, horizon: int) -> torch.Tensor:
+        raise NotImplementedError
+
+
+class StepCrossingHead(CrossingHead):
+    """The paper's intention decoder: a logit per future step from a :class:`StepDecoder` (``decoder``,
+    1 output) fed the sigmoid of its last logit (and, with ``reads_trajectory``, the trajectory decoder's new
+    ``[box, vel]``). It starts from "not crossing", never from the observed crossing label: a vehicle is
+    not told whether someone is crossing."""
+
+    def __init__(self, *, decoder: StepDecoder, reads_trajectory: bool):
+        super().__init__(feature_dim=decoder.feature_dim, reads_trajectory=reads_trajectory)
+        expected = 1 + (8 if reads_trajectory else 0)
+        if decoder.in_dim != expected or decoder.head.out_features != 1:
+            raise ValueError(f"StepCrossingHead: expected a decoder of {expected} inputs and 1 output, "
+                             f"got {decoder.in_dim} and {decoder.head.out_features}")
+        self.decoder = decoder
+
+    def start(self, feature: torch.Tensor):
+        h, c = self.decoder.initial_state(feature)
+        w, b = self.decoder.fused_weights(feature)
+        return h, c, w, b, feature.new_zeros(feature.shape[0], 1), []
+
+    def step(self, state, x: torch.Tensor):
+        h, c, w, b, p, logits = state
+        h, c = self.decoder.fused_step(torch.cat([p, x], dim=1) if self.reads_trajectory else p, h, c, w, b)
+        logit = torch.addmm(self.decoder.head.bias, h, self.decoder.head.weight.t())
+        return h, c, w, b, torch.sigmoid(logit), [*logits, logit]
+
+    def logits(self, state, *, feature: torch.Tensor, trajectory_hidden: torch.Tensor, horizon: int) -> torch.Tensor:
+        return torch.cat(state[-1], dim=1)
+
+
+class SampleCrossingHead(CrossingHead):
+    """One crossing logit per window, the same at every step: an MLP with one hidden layer (``net``) read
+    once after the last step, from F and, with ``reads_trajectory``, the trajectory decoder's last hidden
+    state (what it has decoded of the whole horizon). A benchmark with one label per sample (PCPA) then
+    trains on, and scores, the sample once, where the intention decoder gives it the highest of its steps."""
+
+    def __init__(self, *, feature_dim: int, hidden: int, reads_trajectory: bool, trajectory_hidden: int = 0):
+        super().__init__(feature_dim=feature_dim, reads_trajectory=reads_trajectory)
+        if reads_trajectory and trajectory_hidden < 1:
+            raise ValueError(f"SampleCrossingHead: reads_trajectory expected the trajectory decoder's hidden size, "
+                             f"got {trajectory_hidden}")
+        self.in_dim = feature_dim + (trajectory_hidden if reads_trajectory else 0)
+        self.net = nn.Sequential(nn.Linear(self.in_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def start(self, feature: torch.Tensor):
+        return None
+
+    def step(self, state, x: torch.Tensor):
+        return state
+
+    def logits(self, state, *, feature: torch.Tensor, trajectory_hidden: torch.Tensor, horizon: int) -> torch.Tensor:
+        x = torch.cat([feature, trajectory_hidden], dim=1) if self.reads_trajectory else feature
+        if x.shape[1] != self.in_dim:
+            raise ValueError(f"SampleCrossingHead: expected {self.in_dim} inputs, got shape {tuple(x.shape)}")
+        return self.net(x).expand(-1, horizon)
+
+
+# State-dict prefixes of checkpoints written before the network was composed of parts -> today's.
+LEGACY_PREFIXES = {
+    **{name: f"encoders.{name}" for name in ("trajectory", "coders", "context", "attributes", "frames", "flow",
+                                             "crop", "flow_stats")},
+    "intention_decoder": "crossing_head.decoder",
+    "sample_head": "crossing_head",
+}
+
+
+def _rename_legacy_keys(module, state_dict, prefix, *args) -> None:
+    for key in [k for k in state_dict if k.startswith(prefix)]:
+        first, _, rest = key[len(prefix):].partition(".")
+        if first in LEGACY_PREFIXES and rest:
+            state_dict[f"{prefix}{LEGACY_PREFIXES[first]}.{rest}"] = state_dict.pop(key)
+
+
+class PTINet(nn.Module):
+    """The multi-task model: ``encoders`` (:class:`ObservationEncoder`) -> F -> ``trajectory_decoder``
+    (:class:`TrajectoryDecoder`) and ``crossing_head`` (a :class:`CrossingHead`), stepped together.
+    Build it from a :class:`ModelConfig` with :func:`build_ptinet`; ``config`` is the one it was built from
+    (what its callers read the input layout from).
+
+    ``forward(batch, horizon=n)`` returns ``boxes`` (B, n, 4) float64 pixels, ``boxes_norm`` (B, n, 4)
+    image-normalised, ``cross_logit`` (B, n), ``kl`` (B,) and ``recon`` (B,) (sums over the VAE
     blocks; zeros without VAE).
 
     ``batch`` holds ``obs_boxes`` (B, m, 4) pixels, ``image_size`` (B, 2)
@@ -190,66 +378,24 @@ class PTINet(nn.Module):
     labels (``obs_crossing``, ``future_crossing``) are read by the loss alone, never by the model.
     """
 
-    def __init__(self, *, config: ModelConfig):
+    def __init__(self, *, encoders: ObservationEncoder, trajectory_decoder: TrajectoryDecoder,
+                 crossing_head: CrossingHead, config: ModelConfig):
         super().__init__()
-        self.config = cfg = config
+        for name, part in (("trajectory_decoder", trajectory_decoder), ("crossing_head", crossing_head)):
+            if part.feature_dim != encoders.feature_dim:
+                raise ValueError(f"PTINet: the {name} expected F of {part.feature_dim} features, "
+                                 f"the encoders give {encoders.feature_dim}")
+        self.config = config
         self.register_buffer("vel_std", torch.ones(4))
         # (scale, shift) of the crossing logit (model.calibration): the identity while training; set from the
         # checkpoint's record, not its state dict, so that weights and calibration are loaded and fitted apart
         self.register_buffer("crossing_calibration", torch.tensor([1.0, 0.0]), persistent=False)
-        encoder = LSTMVAE if cfg.use_vae else LSTMEncoder
-        size = dict(hidden=cfg.hidden, latent=cfg.latent, layers=cfg.layers)
-        self.trajectory = encoder(input_dim=8, **size)
-        self.coders = nn.ModuleDict({g: GroupCoder(columns=getattr(cfg, f"{g}_columns")) for g in CONTEXT_GROUPS if cfg.active(g)})
-        self.context = nn.ModuleDict({g: encoder(input_dim=cfg.width(g), **size) for g in SEQUENCE_GROUPS if cfg.active(g)})
-        feature = cfg.latent * (1 + len(self.context))
-        self.attributes = None
-        if cfg.active("attributes"):
-            self.attributes = AttributeMLP(input_dim=cfg.width("attributes"), hidden=cfg.attributes_hidden)
-            feature += cfg.attributes_hidden
-        self.frames = self.flow = None
-        if cfg.use_frames:
-            self.frames = FrameEncoder(height=FRAME_HEIGHT, width=FRAME_WIDTH, filters=cfg.conv_filters, kernel=cfg.conv_kernel,
-                                       out_dim=cfg.frame_feature, downsample=cfg.frame_downsample)
-            feature += cfg.frame_feature
-        if cfg.use_flow:
-            self.flow = FlowEncoder(backbone=cfg.flow_backbone, out_dim=cfg.flow_feature, temporal=cfg.flow_temporal,
-                                    downsample=cfg.flow_downsample)
-            feature += cfg.flow_feature
-        self.crop = self.flow_stats = None  # the lean visual encoders (``ptinet-prep visual``'s inputs)
-        if cfg.use_crop:
-            self.crop = CropEncoder(size=CROP_SIZE, out_dim=cfg.crop_feature)
-            feature += cfg.crop_feature
-        if cfg.use_flow_stats:
-            self.flow_stats = FlowStatsEncoder(input_dim=len(FLOW_STATS_COLUMNS), out_dim=cfg.flow_stats_feature,
-                                               scale=cfg.flow_scale)
-            feature += cfg.flow_stats_feature
-        if cfg.channels_last:
-            for enc in (self.frames, self.flow):
-                if enc is not None:
-                    enc.to(memory_format=torch.channels_last)
-        self.feature_dim = feature
-        self.dropout = nn.Dropout(cfg.dropout)  # on F, before both decoders: a regulariser beyond the paper
-        decoder = dict(feature_dim=feature, hidden=cfg.decoder_hidden, every_step=cfg.decoder_feature == "every_step")
-        self.trajectory_decoder = StepDecoder(in_dim=8, out_dim=4, **decoder)
-        self.intention_decoder = self.sample_head = None
-        if cfg.crossing_head == "steps":
-            self.intention_decoder = StepDecoder(in_dim=1 + (8 if cfg.crossing_reads_trajectory else 0), out_dim=1,
-                                                 **decoder)
-        else:
-            reads = feature + (cfg.decoder_hidden if cfg.crossing_reads_trajectory else 0)
-            self.sample_head = SampleHead(in_dim=reads, hidden=cfg.decoder_hidden)
-        self.wide = None  # built last, so that a seed gives every other module the same weights with it or without
-        if cfg.crossing_wide:
-            self.wide = WideCrossing(in_dim=WIDE_MOTION + sum(cfg.width(g) for g in self.coders))
-        if cfg.trajectory_output == "residual_cv":  # starts as the constant-velocity extrapolation exactly
-            nn.init.zeros_(self.trajectory_decoder.head.weight)
-            nn.init.zeros_(self.trajectory_decoder.head.bias)
+        self.encoders, self.trajectory_decoder, self.crossing_head = encoders, trajectory_decoder, crossing_head
+        self.register_load_state_dict_pre_hook(_rename_legacy_keys)
 
-    def encoders(self) -> list[nn.Module]:
-        """The modules that build F from the observation (every input encoder), not the decoders or heads."""
-        return [m for m in (self.trajectory, self.coders, self.context, self.attributes, self.frames, self.flow,
-                            self.crop, self.flow_stats) if m is not None]
+    @property
+    def feature_dim(self) -> int:
+        return self.encoders.feature_dim
 
     def fit_normalisation(self, windows) -> None:
         """Set ``vel_std`` and the numeric columns' statistics from training windows (a :class:`Windows`)."""
@@ -260,76 +406,27 @@ class PTINet(nn.Module):
         vel = np.diff(boxes, axis=1).reshape(-1, 4)
         std = vel[np.isfinite(vel).all(axis=1)].std(axis=0)  # futures may end early (multi-horizon windows)
         self.vel_std.copy_(torch.as_tensor(np.where(std > 1e-8, std, 1.0), dtype=torch.float32))
-        for g, coder in self.coders.items():
+        for g, coder in self.encoders.coders.items():
             coder.fit(windows.attributes if g == "attributes" else windows.groups[g])
 
     def _scale(self, batch) -> torch.Tensor:
         return batch["image_size"].to(self.vel_std.dtype).repeat(1, 2).unsqueeze(1)  # (B, 1, 4)
 
     def media_features(self, batch: dict) -> list[torch.Tensor]:
-        """Frame, flow, crop and flow-statistics features, (B, frame_feature), (B, flow_feature),
-        (B, crop_feature) and (B, flow_stats_feature), for the encoders in use.
-
-        They are deterministic, so a caller that decodes one batch several times (best-of-K
-        sampling) computes them once and passes them to :meth:`forward` as ``media``.
-        """
-        parts = []
-        # autocast only where it does something: even disabled, it is a node torch.export cannot carry
-        bf16 = torch.autocast(self.vel_std.device.type, dtype=torch.bfloat16) if self.config.media_bf16 else nullcontext()
-        with bf16:
-            if self.frames is not None:
-                frames = batch["frames"].permute(0, 1, 4, 2, 3).float() / 255.0
-                parts.append(self.frames(frames).float())
-            if self.flow is not None:
-                parts.append(self.flow(batch["flow"].float() / self.config.flow_scale).float())
-        if self.crop is not None:
-            parts.append(self.crop(batch["crop"]))
-        if self.flow_stats is not None:
-            parts.append(self.flow_stats(batch["flow_stats"]))
-        return parts
+        """:meth:`ObservationEncoder.media_features`: computed once, passed to :meth:`forward` as ``media``."""
+        return self.encoders.media_features(batch)
 
     def encode(self, batch: dict, *, sample: bool, media: list[torch.Tensor] | None = None):
         """Concatenated features ``F`` (B, D), the last observed input (B, 8), KL (B,) and recon NLL (B,)."""
         boxes = batch["obs_boxes"].float() / self._scale(batch)
         vel = torch.cat([torch.zeros_like(boxes[:, :1]), boxes.diff(dim=1)], dim=1) / self.vel_std
         traj = torch.cat([boxes, vel], dim=-1)
-        seen = traj if self.config.box_input == "image" else torch.cat([boxes - boxes[:, -1:], vel], dim=-1)
-        z, _, kl, recon = self.trajectory(seen, sample=sample)
-        parts = [z]
-        for g, enc in self.context.items():
-            zg, _, klg, recg = enc(self.coders[g](batch[g].float()), sample=sample)
-            parts.append(zg)
-            kl, recon = kl + klg, recon + recg
-        if self.attributes is not None:
-            parts.append(self.attributes(self.coders["attributes"](batch["attributes"].float())))
-        parts += self.media_features(batch) if media is None else media
-        return self.dropout(torch.cat(parts, dim=-1)), traj[:, -1], kl, recon
-
-    def wide_input(self, batch: dict) -> torch.Tensor:
-        """What :class:`WideCrossing` reads, (B, WIDE_MOTION + coded widths): every active context group's
-        last observed step (attributes: the window's), coded as the encoders see it, then the motion cues of
-        :class:`model.baselines.ContextEncoder` (the centre's mean velocity per frame in x and y over the
-        observation and the log ratio of the last to the first box height, relative to the mean box height)
-        and the last box in image-normalised coordinates (where the pedestrian is and how near)."""
-        parts = [coder(batch[g].float() if g == "attributes" else batch[g][:, -1].float())
-                 for g, coder in self.coders.items()]
-        obs = batch["obs_boxes"].float()
-        height = (obs[..., 3] - obs[..., 1]).clamp(min=1.0)
-        centre = (obs[..., :2] + obs[..., 2:4]) / 2
-        velocity = (centre[:, -1] - centre[:, 0]) / max(obs.shape[1] - 1, 1) / height.mean(dim=1, keepdim=True)
-        growth = torch.log(height[:, -1] / height[:, 0]).unsqueeze(1)
-        parts += [velocity, growth, obs[:, -1] / self._scale(batch)[:, 0]]
-        return torch.cat(parts, dim=1)
+        feature, kl, recon = self.encoders(batch, trajectory=traj, sample=sample, media=media)
+        return feature, traj[:, -1], kl, recon
 
     def base_velocity(self, batch: dict) -> torch.Tensor:
-        """What the trajectory decoder's output is added to, (B, 4) in ``vel_std`` units: zeros for
-        ``trajectory_output="velocity"``; for ``"residual_cv"`` the observation's mean velocity
-        (last minus first box over m - 1 frames, as the constant-velocity baseline), so the decoder
-        learns a correction to constant velocity."""
-        boxes = batch["obs_boxes"].float() / self._scale(batch)
-        if self.config.trajectory_output == "velocity" or boxes.shape[1] < 2:
-            return boxes.new_zeros(boxes.shape[0], 4)
-        return (boxes[:, -1] - boxes[:, 0]) / (boxes.shape[1] - 1) / self.vel_std
+        """:meth:`TrajectoryDecoder.base` of the batch's observed boxes, (B, 4) in ``vel_std`` units."""
+        return self.trajectory_decoder.base(batch["obs_boxes"].float() / self._scale(batch), self.vel_std)
 
     def forward(self, batch: dict, *, horizon: int, sample: bool | None = None,
                 media: list[torch.Tensor] | None = None) -> dict:
@@ -340,12 +437,10 @@ class PTINet(nn.Module):
         vel, logits = self.decode(feature, last, self.base_velocity(batch), horizon)
         steps = torch.cumsum(vel * self.vel_std, dim=1)
         boxes_norm = last[:, None, :4] + steps
-        # Pixels in float64, from the last observed pixel box: a float32 coordinate near 1920 px has a step of
-        # 1.2e-4 px, more than the float noise between two batchings of the same window.
+        # Pixels in float64, from the last observed pixel box: a float32 coordinate near 1920 px is too coarse
+        # to keep two batchings of the same window equal.
         scale = self._scale(batch).double()
         boxes = batch["obs_boxes"][:, -1:].double() + steps.double() * scale
-        if self.wide is not None:  # after the decoder, whose next step reads its own probability alone
-            logits = logits + self.wide(self.wide_input(batch))
         # calibrated after the decoder, whose next step reads the uncalibrated probability it was trained on
         logits = logits * self.crossing_calibration[0] + self.crossing_calibration[1]
         return {"boxes": boxes, "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
@@ -358,47 +453,69 @@ class PTINet(nn.Module):
                horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Both decoders, stepped together: F (B, D), the last observed ``[box, vel]`` (B, 8) and
         :meth:`base_velocity` (B, 4) -> velocities (B, horizon, 4) in ``vel_std`` units and crossing
-        logits (B, horizon).
-
-        The trajectory decoder's output plus ``base`` is the velocity that moves its next input box
-        (its input is ``[box + vel * vel_std, vel]``); the intention decoder is fed the sigmoid of its
-        last logit (and, with ``crossing_reads_trajectory``, the trajectory decoder's new ``[box, vel]``)
-        and starts from "not crossing", never from the observed crossing label: a vehicle is
-        not told whether someone is crossing. (Earlier versions fed the last observed label: always 0 on
-        the ptinet protocol's windows, which drop observations containing crossing, but not on the pie
-        protocol's.) This is what :meth:`StepDecoder.forward` computes with those step functions, in
-        fewer kernels a step (:meth:`StepDecoder.lean_step`; the head's bias and ``base`` are added once);
-        ``tests/test_network.py`` compares the two. With ``crossing_head="sample"`` there is no intention
-        decoder: :class:`SampleHead` reads F (and the trajectory decoder's last state) once.
-        """
-        traj, intent = self.trajectory_decoder, self.intention_decoder
-        ht, ct = traj.initial_state(feature)
-        wt, bt = traj.lean(feature)
-        head_t, bias_t = traj.head.weight.t(), traj.head.bias + base  # the head's output plus base is the velocity
-        if intent is not None:
-            hi, ci = intent.initial_state(feature)
-            wi, bi = intent.lean(feature)
-            head_i, bias_i = intent.head.weight.t(), intent.head.bias
-        x, box = last, last[:, :4]
-        p = feature.new_zeros(feature.shape[0], 1)
-        joint = self.config.crossing_reads_trajectory  # the step's new [box, vel] joins the intention input
-        vels, logits = [], []
+        logits (B, horizon)."""
+        trajectory = self.trajectory_decoder.start(feature, last=last, base=base)
+        crossing = self.crossing_head.start(feature)
+        vels = []
         for _ in range(horizon):
-            ht, ct = traj.lean_step(x, ht, ct, wt, bt)
-            vel = torch.addmm(bias_t, ht, head_t)
-            box = torch.addcmul(box, vel, self.vel_std)
-            x = torch.cat([box, vel], dim=1)
+            trajectory, vel = self.trajectory_decoder.step(trajectory, vel_std=self.vel_std)
+            crossing = self.crossing_head.step(crossing, trajectory.x)
             vels.append(vel)
-            if intent is None:
-                continue
-            hi, ci = intent.lean_step(torch.cat([p, x], dim=1) if joint else p, hi, ci, wi, bi)
-            logit = torch.addmm(bias_i, hi, head_i)
-            p = torch.sigmoid(logit)
-            logits.append(logit)
-        if intent is None:  # crossing_head "sample": one logit per window, the same at every step
-            logit = self.sample_head(torch.cat([feature, ht], dim=1) if joint else feature)
-            return torch.stack(vels, dim=1), logit.expand(-1, horizon)
-        return torch.stack(vels, dim=1), torch.cat(logits, dim=1)
+        logits = self.crossing_head.logits(crossing, feature=feature, trajectory_hidden=trajectory.h, horizon=horizon)
+        return torch.stack(vels, dim=1), logits
+
+
+def build_encoders(config: ModelConfig) -> ObservationEncoder:
+    """The :class:`ObservationEncoder` of ``config``: the sequence encoders are LSTM-VAEs (``use_vae``) or plain
+    LSTMs, one for the trajectory and one for each active sequence group; then the attributes' MLP and the
+    media encoders in use."""
+    cfg = config
+    sequence = LSTMVAE if cfg.use_vae else LSTMEncoder
+    size = dict(hidden=cfg.hidden, latent=cfg.latent, layers=cfg.layers)
+    trajectory = sequence(input_dim=8, **size)
+    coders = nn.ModuleDict({g: GroupCoder(columns=getattr(cfg, f"{g}_columns")) for g in CONTEXT_GROUPS if cfg.active(g)})
+    context = nn.ModuleDict({g: sequence(input_dim=cfg.width(g), **size) for g in SEQUENCE_GROUPS if cfg.active(g)})
+    attributes = (AttributeMLP(input_dim=cfg.width("attributes"), hidden=cfg.attributes_hidden)
+                  if cfg.active("attributes") else None)
+    frames = (FrameEncoder(height=FRAME_HEIGHT, width=FRAME_WIDTH, filters=cfg.conv_filters, kernel=cfg.conv_kernel,
+                           out_dim=cfg.frame_feature, downsample=cfg.frame_downsample) if cfg.use_frames else None)
+    flow = (FlowEncoder(backbone=cfg.flow_backbone, out_dim=cfg.flow_feature, temporal=cfg.flow_temporal,
+                        downsample=cfg.flow_downsample) if cfg.use_flow else None)
+    crop = CropEncoder(size=CROP_SIZE, out_dim=cfg.crop_feature) if cfg.use_crop else None
+    flow_stats = (FlowStatsEncoder(input_dim=len(FLOW_STATS_COLUMNS), out_dim=cfg.flow_stats_feature,
+                                   scale=cfg.flow_scale) if cfg.use_flow_stats else None)
+    if cfg.channels_last:
+        for enc in (frames, flow):
+            if enc is not None:
+                enc.to(memory_format=torch.channels_last)
+    return ObservationEncoder(trajectory=trajectory, coders=coders, context=context, attributes=attributes,
+                              frames=frames, flow=flow, crop=crop, flow_stats=flow_stats, box_input=cfg.box_input,
+                              dropout=cfg.dropout, media_bf16=cfg.media_bf16, flow_scale=cfg.flow_scale)
+
+
+def build_crossing_head(config: ModelConfig, *, feature_dim: int) -> CrossingHead:
+    """``config.crossing_head``'s head: ``"steps"`` a :class:`StepCrossingHead`, ``"sample"`` a
+    :class:`SampleCrossingHead`."""
+    cfg, joint = config, config.crossing_reads_trajectory
+    if cfg.crossing_head == "steps":
+        decoder = StepDecoder(feature_dim=feature_dim, in_dim=1 + (8 if joint else 0), out_dim=1,
+                              hidden=cfg.decoder_hidden, every_step=cfg.decoder_feature == "every_step")
+        return StepCrossingHead(decoder=decoder, reads_trajectory=joint)
+    if cfg.crossing_head == "sample":
+        return SampleCrossingHead(feature_dim=feature_dim, hidden=cfg.decoder_hidden, reads_trajectory=joint,
+                                  trajectory_hidden=cfg.decoder_hidden)
+    raise ValueError(f"build_crossing_head: expected crossing_head 'steps' or 'sample', got {cfg.crossing_head!r}")
+
+
+def build_ptinet(config: ModelConfig) -> PTINet:
+    """The :class:`PTINet` that ``config`` describes. The parts are built in a fixed order (encoders, trajectory
+    decoder, crossing head), so that one seed gives one set of initial weights."""
+    encoders = build_encoders(config)
+    trajectory_decoder = TrajectoryDecoder(feature_dim=encoders.feature_dim, hidden=config.decoder_hidden,
+                                           every_step=config.decoder_feature == "every_step",
+                                           output=config.trajectory_output)
+    crossing_head = build_crossing_head(config, feature_dim=encoders.feature_dim)
+    return PTINet(encoders=encoders, trajectory_decoder=trajectory_decoder, crossing_head=crossing_head, config=config)
 
 
 def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str, *, prefixes: tuple[int, ...] = ()) -> torch.Tensor:

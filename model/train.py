@@ -39,7 +39,7 @@ from .checkpoint import (CheckpointError, code_version, load_checkpoint, model_f
 from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
 from .serving.infer import batch_to, batches, predict_windows
-from .network import PTINet, ptinet_loss
+from .network import PTINet, build_ptinet, ptinet_loss
 from . import pcpa
 from .protocols import PCPA, get_protocol
 from .windows import WindowSpec, Windows, cut_windows, horizon_frames
@@ -319,11 +319,10 @@ def _train(config: TrainConfig, d: _Dist) -> TrainResult:
         check_mirrorable(config.model, data.manifest)
         swaps = side_swaps(config.model, data.manifest)
     torch.manual_seed(config.seed)
-    model = PTINet(config=config.model)
+    model = build_ptinet(config.model)
     model.fit_normalisation(data.train)
     if config.freeze_encoders:
-        for encoder in model.encoders():
-            encoder.requires_grad_(False)
+        model.encoders.requires_grad_(False)
     model.to(d.device)
     trained = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(trained, lr=config.lr, eps=config.eps, weight_decay=config.weight_decay)
