@@ -55,7 +55,7 @@ sys.path.insert(0, str(REPO))
 
 import data_manifest  # noqa: E402
 from model.config import LossConfig, ModelConfig
-from model.network import PTINet, ptinet_loss  # noqa: E402
+from model.network import build_ptinet, ptinet_loss  # noqa: E402
 from pipeline.device import model_device  # noqa: E402
 
 BOX_TOL_PX, PROB_TOL = 2.0, 0.01  # bf16 / channels_last outputs must stay this close to fp32
@@ -184,7 +184,7 @@ def case_full(args) -> dict:
 
     def build(**kw):
         torch.manual_seed(0)  # the same initial weights for every variant
-        net = PTINet(config=ModelConfig(**{**base.__dict__, **kw}))
+        net = build_ptinet(ModelConfig(**{**base.__dict__, **kw}))
         net.vel_std.fill_(args.vel_std)  # JAAD's, as fit_normalisation sets it: predicted motion of a realistic scale
         return net
 
@@ -232,7 +232,7 @@ def case_lean(args) -> dict:
     cfg = ModelConfig.for_manifest(jaad, hidden=128, decoder_hidden=128, use_vae=False, use_behaviour=False,
                                    use_scene=False, use_attributes=False, trajectory_output="residual_cv",
                                    use_crop=True, use_flow_stats=True)
-    net = PTINet(config=cfg)
+    net = build_ptinet(cfg)
     net.vel_std.fill_(args.vel_std)
     g = torch.Generator().manual_seed(0)
     n, b = args.lean_windows, args.lean_batch

@@ -41,9 +41,9 @@ def test_two_gloo_ranks_agree_on_parameters(tmp_path):
     # rank 0 alone wrote the checkpoint, and it holds the trained (not the initial) parameters
     ckpt = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
     torch.manual_seed(0)
-    from model.network import PTINet
+    from model.network import build_ptinet
 
-    init = PTINet(config=TrainConfig.from_dict(ckpt["config"]).model).state_dict()
+    init = build_ptinet(TrainConfig.from_dict(ckpt["config"]).model).state_dict()
     assert any(not torch.equal(init[k], ckpt["model"][k]) for k in init if not k.endswith(("mean", "std", "vel_std")))
     for k in a["state"]:
         torch.testing.assert_close(a["state"][k], ckpt["model"][k], rtol=0, atol=0, msg=k)

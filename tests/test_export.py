@@ -13,7 +13,6 @@ from model.serving.export import SUFFIXES, export_checkpoint, load_exported
 from model.serving.infer import array_batch
 from model.serving.predict import window_spec
 
-from checkpointkit import widen_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINTS = {"observable": REPO / "results" / "jaad" / "benchmarks" / "best_pie_observable_s0.pt",
@@ -71,17 +70,6 @@ def test_a_format_is_known_by_its_file_name(tmp_path):
     with pytest.raises(ValueError, match="a torchscript file's name ends in .pt"):
         export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.onnx", fmt="torchscript")
     assert not list(tmp_path.iterdir())
-
-
-@pytest.mark.parametrize("fmt", ["torchscript", "export"])
-def test_a_wide_crossing_logit_exports(jaad_test_clip, fmt, tmp_path):
-    """--crossing-wide: the annotated checkpoint with a linear crossing logit of random weights added
-    (model.network.WideCrossing) exports, and its graph equals eager."""
-    wide = widen_checkpoint(CHECKPOINTS["annotated"], tmp_path / "wide.pt")
-    model, windows = real_windows(jaad_test_clip[1], wide)
-    with torch.no_grad():  # the wide part moves the logits the graph must reproduce
-        assert model.wide(model.wide_input(array_batch(windows, slice(0, len(windows))))).std() > 0.1
-    check(fmt, "annotated", jaad_test_clip[1], tmp_path, checkpoint=wide)
 
 
 def test_stream_runs_an_export_of_its_own_checkpoint_only(tmp_path):
@@ -154,11 +142,11 @@ def test_the_command_line_and_what_does_not_export(tmp_path):
     assert about["horizon"] == 15 and about["input_set"] == "observable"
     from model.config import ModelConfig
     from model.serving.export import TensorPTINet
-    from model.network import PTINet
+    from model.network import build_ptinet
 
     with pytest.raises(ValueError, match="reads frames"):
-        TensorPTINet(model=PTINet(config=ModelConfig(hidden=8, latent=4, decoder_hidden=8, use_frames=True,
-                                                     conv_filters=2, frame_feature=4, frame_downsample=8)), horizon=3)
+        TensorPTINet(model=build_ptinet(ModelConfig(hidden=8, latent=4, decoder_hidden=8, use_frames=True,
+                                                    conv_filters=2, frame_feature=4, frame_downsample=8)), horizon=3)
 
 
 @pytest.mark.parametrize("fmt", ["torchscript", "export"])

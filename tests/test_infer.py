@@ -9,7 +9,7 @@ import data_manifest
 from model.config import ModelConfig, TrainConfig
 from model.dataset import WindowDataset, window_loader
 from model.serving.infer import Prediction, predict_windows
-from model.network import PTINet
+from model.network import build_ptinet
 from model.windows import WindowSpec, load_windows
 from model_shards import make_shards
 from pipeline.schema import ShardError
@@ -23,7 +23,7 @@ def setup(tmp_path_factory):
     make_shards(root, tracks=3, length=80, val=0)
     windows = load_windows(sorted(root.rglob("*.h5")), WindowSpec(obs_len=16, horizon=30, stride=8))
     torch.manual_seed(0)
-    model = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL))
+    model = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL))
     model.fit_normalisation(windows)
     return model, TrainConfig(shards=str(root), out="unused", model=model.config), windows
 
@@ -89,7 +89,7 @@ def test_model_needing_frames_names_the_shard_without_them(setup):
     _, config, windows = setup
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_frames=True, conv_filters=2, frame_downsample=8)
     with pytest.raises(ShardError, match=r"\.h5: the model uses frames but this shard has none"):
-        predict_windows(PTINet(config=cfg), config, windows, horizon=3)
+        predict_windows(build_ptinet(cfg), config, windows, horizon=3)
 
 
 def test_frame_and_flow_features_are_computed_once_per_batch(tmp_path):
@@ -100,10 +100,10 @@ def test_frame_and_flow_features_are_computed_once_per_batch(tmp_path):
                                    frame_feature=4, frame_downsample=8, flow_backbone="resnet18", flow_feature=4,
                                    flow_downsample=8)
     torch.manual_seed(0)
-    model = PTINet(config=cfg)
+    model = build_ptinet(cfg)
     calls = []
-    model.frames.register_forward_hook(lambda *a: calls.append("frames"))
-    model.flow.register_forward_hook(lambda *a: calls.append("flow"))
+    model.encoders.frames.register_forward_hook(lambda *a: calls.append("frames"))
+    model.encoders.flow.register_forward_hook(lambda *a: calls.append("flow"))
     pred = predict_windows(model, TrainConfig(shards=str(root), out="unused", model=cfg), windows, horizon=15, samples=3)
     assert calls == ["frames", "flow"]  # one batch (2 windows), three samples: the encoders ran once
     assert pred.sampled_boxes.shape == (3, 2, 15, 4)
@@ -117,7 +117,7 @@ def test_a_model_without_vae_gets_no_sampled_pass(setup):
     """Its passes would all equal the deterministic one: none is drawn, whatever ``samples`` says."""
     _, config, windows = setup
     torch.manual_seed(0)
-    plain = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_vae=False))
+    plain = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_vae=False))
     plain.fit_normalisation(windows)
     pred = predict_windows(plain, config, windows, horizon=12, samples=5)
     assert pred.sampled_boxes is None

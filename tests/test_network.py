@@ -12,9 +12,24 @@ from torch.nn import functional as F
 
 import data_manifest
 from model.config import LossConfig, ModelConfig
-from model.network import GroupCoder, PTINet, StepDecoder, WideCrossing, ptinet_loss
+from model.network import (CrossingHead, GroupCoder, ObservationEncoder, PTINet, SampleCrossingHead, StepCrossingHead,
+                           StepDecoder, TrajectoryDecoder, build_ptinet, ptinet_loss)
 
 SMALL = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
+
+
+def reference_step_loop(decoder: StepDecoder, feature: torch.Tensor, first: torch.Tensor, horizon: int, step):
+    """The oracle of the fused decoders: ``decoder``'s own ``nn.LSTMCell`` and head stepped ``horizon`` times from
+    F (B, D) and the first input (B, in_dim), ``step(prev_input, output) -> next_input`` closing the loop;
+    (B, horizon, out_dim)."""
+    h, c = decoder.initial_state(feature)
+    x, outs = first, []
+    for _ in range(horizon):
+        h, c = decoder.cell(torch.cat([x, feature], dim=-1) if decoder.every_step else x, (h, c))
+        y = decoder.head(h)
+        outs.append(y)
+        x = step(x, y)
+    return torch.stack(outs, dim=1)
 
 
 def fake_batch(cfg: ModelConfig, *, b: int = 3, m: int = 16, n: int = 15, size=(1920, 1080), seed: int = 0) -> dict:
@@ -42,22 +57,22 @@ def fake_batch(cfg: ModelConfig, *, b: int = 3, m: int = 16, n: int = 15, size=(
 def test_output_shapes_per_dataset(dataset):
     manifest = data_manifest.load(dataset)
     cfg = ModelConfig.for_manifest(manifest, **SMALL)
-    net = PTINet(config=cfg)
+    net = build_ptinet(cfg)
     n = {"jaad": 45, "pie": 45, "titan": 15}[dataset]
     out = net(fake_batch(cfg, n=n), horizon=n)
     assert out["boxes"].shape == out["boxes_norm"].shape == (3, n, 4)
     assert out["cross_logit"].shape == (3, n) and out["kl"].shape == out["recon"].shape == (3,)
     # Input widths follow the manifest; a group with no columns has no encoder.
     for g in ("behaviour", "scene", "ego"):
-        assert (g in net.context) == (manifest.width(g) > 0)
-        if g in net.context:
-            assert net.context[g].input_dim == manifest.width(g)
-    assert net.attributes.input_dim == manifest.width("attributes")
+        assert (g in net.encoders.context) == (manifest.width(g) > 0)
+        if g in net.encoders.context:
+            assert net.encoders.context[g].input_dim == manifest.width(g)
+    assert net.encoders.attributes.input_dim == manifest.width("attributes")
 
 
 def test_titan_has_no_scene_or_ego_encoder():
-    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("titan"), **SMALL))
-    assert sorted(net.context) == ["behaviour"]
+    net = build_ptinet(ModelConfig.for_manifest(data_manifest.load("titan"), **SMALL))
+    assert sorted(net.encoders.context) == ["behaviour"]
 
 
 def test_widths_from_manifest_columns():
@@ -78,7 +93,7 @@ def test_group_coder_one_hot_unknown_and_numeric():
 
 def test_zero_velocity_decoder_predicts_the_last_box_in_pixels():
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
-    net = PTINet(config=cfg).eval()
+    net = build_ptinet(cfg).eval()
     nn_head = net.trajectory_decoder.head
     torch.nn.init.zeros_(nn_head.weight)
     torch.nn.init.zeros_(nn_head.bias)
@@ -91,7 +106,7 @@ def test_zero_velocity_decoder_predicts_the_last_box_in_pixels():
 def test_constant_velocity_head_extrapolates_in_pixels():
     """A head that outputs the (normalised) observed velocity continues the straight line exactly."""
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
-    net = PTINet(config=cfg).eval()
+    net = build_ptinet(cfg).eval()
     net.vel_std.fill_(0.5)
     head = net.trajectory_decoder.head
     torch.nn.init.zeros_(head.weight)
@@ -110,7 +125,7 @@ def test_residual_cv_starts_as_the_constant_velocity_baseline():
 
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, trajectory_output="residual_cv")
     torch.manual_seed(0)
-    net = PTINet(config=cfg).eval()
+    net = build_ptinet(cfg).eval()
     net.vel_std.fill_(0.01)
     batch = fake_batch(cfg)
     t = torch.arange(16, dtype=torch.float32)[None, :, None]
@@ -122,7 +137,7 @@ def test_residual_cv_starts_as_the_constant_velocity_baseline():
     with torch.no_grad():
         net.trajectory_decoder.head.bias.fill_(1.0)
         assert (net(batch, horizon=15)["boxes"] - torch.as_tensor(cv, dtype=torch.float32)).abs().max() > 1.0
-    plain = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)).eval()
+    plain = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)).eval()
     assert plain.trajectory_decoder.head.weight.abs().sum() > 0
 
 
@@ -143,18 +158,18 @@ def test_fit_normalisation_sets_velocity_std_and_numeric_stats():
             return 2
 
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
-    net = PTINet(config=cfg)
+    net = build_ptinet(cfg)
     net.fit_normalisation(W())
     assert net.vel_std.tolist() == [1.0] * 4  # constant steps have zero spread: falls back to 1
-    assert net.coders["attributes"].mean[2].item() == pytest.approx(2.0)  # group_size column
+    assert net.encoders.coders["attributes"].mean[2].item() == pytest.approx(2.0)  # group_size column
 
 
 def test_appearance_is_read_only_when_asked():
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
-    assert "appearance" not in PTINet(config=cfg).context  # the paper's inputs by default
+    assert "appearance" not in build_ptinet(cfg).encoders.context  # the paper's inputs by default
     torch.manual_seed(0)
-    net = PTINet(config=replace(cfg, use_appearance=True)).eval()
-    assert net.context["appearance"].encoder.input_size == 48  # 24 binary flags, one-hot
+    net = build_ptinet(replace(cfg, use_appearance=True)).eval()
+    assert net.encoders.context["appearance"].encoder.input_size == 48  # 24 binary flags, one-hot
     batch = fake_batch(cfg)
     before = net(batch, horizon=15, sample=False)["cross_logit"]
     batch["appearance"] = 1 - batch["appearance"].clamp(min=0)  # every flag flipped
@@ -163,7 +178,7 @@ def test_appearance_is_read_only_when_asked():
 
 def test_loss_masks_unknown_intention_and_weights_terms():
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
-    net = PTINet(config=cfg)
+    net = build_ptinet(cfg)
     batch = fake_batch(cfg)
     out = net(batch, horizon=15)
     batch["future_crossing"] = torch.full((3, 15), -1)
@@ -262,16 +277,16 @@ def test_the_window_crossing_target_is_one_bce_a_window_of_its_highest_step_logi
 @pytest.mark.parametrize("switch", ["use_vae", "use_behaviour", "use_scene", "use_attributes", "use_ego"])
 def test_ablation_switches_remove_their_part(switch):
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, **{switch: False})
-    net = PTINet(config=cfg)
+    net = build_ptinet(cfg)
     out = net(fake_batch(cfg), horizon=5)
     assert out["boxes"].shape == (3, 5, 4)
     if switch == "use_vae":
         assert out["kl"].abs().sum() == 0 and not any("to_gaussian" in k for k in net.state_dict())
     elif switch == "use_attributes":
-        assert net.attributes is None
+        assert net.encoders.attributes is None
     else:
-        assert switch[4:] not in net.context
-    full = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL))
+        assert switch[4:] not in net.encoders.context
+    full = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL))
     assert (net.feature_dim < full.feature_dim) == (switch != "use_vae")
 
 
@@ -279,25 +294,12 @@ def test_frames_and_flow_inputs():
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_frames=True, use_flow=True,
                                    conv_filters=2, frame_feature=8, frame_downsample=4, flow_backbone="resnet18",
                                    flow_feature=8, flow_downsample=8)
-    net = PTINet(config=cfg).eval()
+    net = build_ptinet(cfg).eval()
     batch = fake_batch(cfg, b=1, m=2)
     batch["frames"] = torch.randint(0, 256, (1, 2, 240, 420, 3), dtype=torch.uint8)
     batch["flow"] = torch.randn(1, 2, 2, 240, 420)
     assert net(batch, horizon=3)["boxes"].shape == (1, 3, 4)
     assert net.feature_dim == 8 * 4 + 8 + 8 + 8
-
-
-def test_step_decoder_feeds_its_output_back():
-    dec = StepDecoder(feature_dim=4, in_dim=1, out_dim=1, hidden=8)
-    seen = []
-
-    def step(x, y):
-        seen.append(x)
-        return y
-
-    ys = dec(torch.randn(2, 4), torch.zeros(2, 1), 4, step)
-    assert ys.shape == (2, 4, 1)
-    torch.testing.assert_close(seen[1], ys[:, 0])
 
 
 def test_every_step_decoder_reads_the_feature_at_every_step():
@@ -309,11 +311,11 @@ def test_every_step_decoder_reads_the_feature_at_every_step():
     for layer in (dec.init_h, dec.init_c):  # the state no longer depends on F
         nn.init.zeros_(layer.weight)
     f = torch.randn(2, 4)
-    a, b = (dec(feature, torch.zeros(2, 1), 3, lambda x, y: y) for feature in (f, f + 1))
+    a, b = (reference_step_loop(dec, feature, torch.zeros(2, 1), 3, lambda x, y: y) for feature in (f, f + 1))
     assert (a - b).abs().min() > 0
-    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, decoder_feature="every_step"))
+    net = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, decoder_feature="every_step"))
     assert net.trajectory_decoder.cell.input_size == 8 + net.feature_dim
-    assert net.intention_decoder.cell.input_size == 1 + net.feature_dim
+    assert net.crossing_head.decoder.cell.input_size == 1 + net.feature_dim
     assert net(fake_batch(net.config), horizon=5)["boxes"].shape == (3, 5, 4)
     with pytest.raises(ValueError, match="decoder_feature: expected one of .* got 'never'"):
         ModelConfig(decoder_feature="never")
@@ -322,7 +324,7 @@ def test_every_step_decoder_reads_the_feature_at_every_step():
 def test_bad_config_and_horizon():
     with pytest.raises(ValueError, match="hidden must be >= 1, got 0"):
         ModelConfig(hidden=0)
-    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL))
+    net = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL))
     with pytest.raises(ValueError, match="horizon must be >= 1, got 0"):
         net(fake_batch(net.config), horizon=0)
 
@@ -344,14 +346,14 @@ def test_bf16_encoders_and_channels_last_keep_outputs_close():
     outs = {}
     for name, kw in {"fp32": {}, "bf16": {"media_bf16": True}, "cl": {"channels_last": True}}.items():
         torch.manual_seed(0)
-        net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, **kw)).eval()
+        net = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **base, **kw)).eval()
         with torch.no_grad():
             outs[name] = net(batch, horizon=5)["boxes"]
     assert outs["bf16"].dtype == torch.float64
     torch.testing.assert_close(outs["cl"], outs["fp32"], rtol=1e-4, atol=1e-2)
     assert (outs["bf16"] - outs["fp32"]).abs().max() < 2.0  # pixels; the bench states the same tolerance
-    assert PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **base, channels_last=True)) \
-        .flow.backbone.conv1.weight.is_contiguous(memory_format=torch.channels_last)
+    assert build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **base, channels_last=True)) \
+        .encoders.flow.backbone.conv1.weight.is_contiguous(memory_format=torch.channels_last)
 
 
 @pytest.mark.parametrize("kind", ["rmse", "displacement"])
@@ -371,7 +373,7 @@ def test_trajectory_loss_leaves_out_steps_past_the_tracks_end(kind):
 
 def test_dropout_acts_in_training_only():
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, dropout=0.5)
-    net = PTINet(config=cfg)
+    net = build_ptinet(cfg)
     batch = fake_batch(cfg)
     net.eval()
     a, b = (net(batch, horizon=5)["cross_logit"] for _ in range(2))
@@ -387,7 +389,7 @@ def test_dropout_acts_in_training_only():
 @pytest.mark.parametrize("box_input, invariant", [("image", False), ("last", True)])
 def test_box_input_last_hides_the_position_from_the_encoder(box_input, invariant):
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, box_input=box_input)
-    net = PTINet(config=cfg).eval()
+    net = build_ptinet(cfg).eval()
     batch = fake_batch(cfg)
     moved = {**batch, "obs_boxes": batch["obs_boxes"] + torch.tensor([300.0, 100, 300, 100])}
     a, b = net.encode(batch, sample=False)[0], net.encode(moved, sample=False)[0]
@@ -412,20 +414,16 @@ def test_no_group_of_any_dataset_holds_a_label(dataset):
 @pytest.mark.parametrize("inputs", ["observable", "annotated"])
 @pytest.mark.parametrize("joint", [False, True], ids=["", "crossing_reads_trajectory"])
 @pytest.mark.parametrize("head", ["steps", "sample"])
-@pytest.mark.parametrize("wide", [False, True], ids=["", "crossing_wide"])
-def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs, joint, head, wide):
+def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs, joint, head):
     from model.config import ANNOTATED_GROUPS
 
     cfg = ModelConfig.for_manifest(data_manifest.load(dataset), **SMALL, use_appearance=True,
-                                   crossing_reads_trajectory=joint, crossing_head=head, crossing_wide=wide)
+                                   crossing_reads_trajectory=joint, crossing_head=head)
     if inputs == "observable":
         cfg = replace(cfg, **{f"use_{g}": False for g in ANNOTATED_GROUPS})
     assert cfg.input_set == inputs
     torch.manual_seed(0)
-    net = PTINet(config=cfg).eval()
-    if wide:  # a trained wide part: every input it reads moves the logit
-        with torch.no_grad():
-            net.wide.linear.weight.normal_()
+    net = build_ptinet(cfg).eval()
     batch = fake_batch(cfg)
     before = net(batch, horizon=15, sample=False)
     changed = dict(batch, obs_crossing=torch.ones_like(batch["obs_crossing"]),
@@ -440,8 +438,8 @@ def test_lean_visual_inputs_reach_the_decoders():
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, use_crop=True, use_flow_stats=True,
                                    crop_feature=8, flow_stats_feature=8)
     torch.manual_seed(0)
-    net = PTINet(config=cfg).eval()
-    assert net.feature_dim == 8 * 4 + 8 + 8 + 8 and net.frames is None and net.flow is None
+    net = build_ptinet(cfg).eval()
+    assert net.feature_dim == 8 * 4 + 8 + 8 + 8 and net.encoders.frames is None and net.encoders.flow is None
     batch = fake_batch(cfg, b=2, m=4)
     g = torch.Generator().manual_seed(3)
     batch["crop"] = torch.randint(0, 256, (2, 4, 32, 32, 3), generator=g, dtype=torch.uint8)
@@ -455,31 +453,43 @@ def test_lean_visual_inputs_reach_the_decoders():
 
 
 def _reference_decode(net: PTINet, batch: dict, horizon: int) -> dict:
-    """The decoders as they were before :meth:`PTINet.decode`: each :meth:`StepDecoder.forward` (nn.LSTMCell,
-    then the head) with its step function, the velocity added to the box after the head."""
+    """The decoders as a plain loop: :func:`reference_step_loop` of each decoder (nn.LSTMCell, then the head)
+    with its step function, the velocity added to the box after the head; the intention decoder reads its
+    last probability and, with ``crossing_reads_trajectory``, the trajectory decoder's new ``[box, vel]``."""
     feature, last, _, _ = net.encode(batch, sample=False)
     base = net.base_velocity(batch)
+    xs = []
 
     def next_box(x, out):
         vel = out + base
-        return torch.cat([x[:, :4] + vel * net.vel_std, vel], dim=-1)
+        xs.append(torch.cat([x[:, :4] + vel * net.vel_std, vel], dim=-1))
+        return xs[-1]
 
-    vel = net.trajectory_decoder(feature, last, horizon, next_box) + base[:, None]
+    vel = reference_step_loop(net.trajectory_decoder, feature, last, horizon, next_box) + base[:, None]
     boxes_norm = last[:, None, :4] + torch.cumsum(vel * net.vel_std, dim=1)
+    joint = net.config.crossing_reads_trajectory
     start = feature.new_zeros(feature.shape[0], 1)
-    logits = net.intention_decoder(feature, start, horizon, lambda x, y: torch.sigmoid(y)).squeeze(-1)
+    step = iter(range(1, horizon + 1))
+
+    def next_p(p, out):
+        k = next(step)
+        return torch.cat([torch.sigmoid(out), xs[k]], dim=1) if joint and k < horizon else torch.sigmoid(out)
+
+    first = torch.cat([start, xs[0]], dim=1) if joint else start
+    logits = reference_step_loop(net.crossing_head.decoder, feature, first, horizon, next_p).squeeze(-1)
     return {"boxes": boxes_norm * net._scale(batch), "cross_logit": logits}
 
 
 @pytest.mark.parametrize("switches", [dict(), dict(trajectory_output="residual_cv"), dict(decoder_feature="every_step"),
-                                      dict(trajectory_output="residual_cv", decoder_feature="every_step", use_vae=False)])
-def test_lean_decoders_equal_the_reference_step_loop(switches):
+                                      dict(trajectory_output="residual_cv", decoder_feature="every_step", use_vae=False),
+                                      dict(crossing_reads_trajectory=True, decoder_feature="every_step")])
+def test_fused_decoders_equal_the_reference_step_loop(switches):
     """PTINet.decode (fused gates, one sigmoid for three gates) gives the reference loop's boxes and
     logits within float32 rounding, with random (non-zero) heads so that the fed-back output matters."""
     torch.manual_seed(0)
-    net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, **switches)).eval()
+    net = build_ptinet(ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, **switches)).eval()
     with torch.no_grad():
-        for head in (net.trajectory_decoder.head, net.intention_decoder.head):
+        for head in (net.trajectory_decoder.head, net.crossing_head.decoder.head):
             head.weight.normal_(0, 0.3)
             head.bias.normal_(0, 0.3)
         net.vel_std.copy_(torch.tensor([0.002, 0.001, 0.002, 0.001]))
@@ -497,8 +507,8 @@ def test_the_crossing_decoder_can_read_the_decoded_trajectory():
     for joint in (False, True):
         cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, crossing_reads_trajectory=joint)
         torch.manual_seed(0)
-        net = PTINet(config=cfg).eval()
-        assert net.intention_decoder.cell.input_size == 1 + 8 * joint
+        net = build_ptinet(cfg).eval()
+        assert net.crossing_head.decoder.cell.input_size == 1 + 8 * joint
         batch = fake_batch(cfg)
         before = net(batch, horizon=6, sample=False)["cross_logit"]
         with torch.no_grad():
@@ -514,8 +524,9 @@ def test_a_sample_head_gives_one_crossing_logit_a_window():
         cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, crossing_head="sample",
                                        crossing_reads_trajectory=joint)
         torch.manual_seed(0)
-        net = PTINet(config=cfg).eval()
-        assert net.intention_decoder is None and net.sample_head.net[0].in_features == net.feature_dim + 16 * joint  # decoder_hidden
+        net = build_ptinet(cfg).eval()
+        assert isinstance(net.crossing_head, SampleCrossingHead)
+        assert net.crossing_head.net[0].in_features == net.feature_dim + 16 * joint  # decoder_hidden
         batch = fake_batch(cfg, b=5)
         before = net(batch, horizon=6, sample=False)["cross_logit"]
         assert before.shape == (5, 6) and torch.equal(before, before[:, :1].expand(-1, 6))
@@ -528,31 +539,138 @@ def test_a_sample_head_gives_one_crossing_logit_a_window():
         ModelConfig(crossing_head="window")
 
 
-def test_an_untrained_wide_part_leaves_the_logits_and_a_trained_one_reads_the_last_step():
-    """crossing_wide: the same seed gives the same other weights, and the zero-initialised linear logit adds
-    nothing; once trained it reads the last observed step's context (not an earlier one's), and its gradient
-    comes from the crossing loss."""
+def test_the_builder_composes_the_parts_the_config_names_in_a_fixed_order():
+    """build_ptinet: an ObservationEncoder, a TrajectoryDecoder and the crossing head the config names, sized to
+    each other; the same seed gives the same weights, and the parts built by hand in the builder's order give
+    the same network."""
+    jaad = data_manifest.load("jaad")
+    for head, kind in (("steps", StepCrossingHead), ("sample", SampleCrossingHead)):
+        cfg = ModelConfig.for_manifest(jaad, **SMALL, crossing_head=head)
+        net = build_ptinet(cfg)
+        assert isinstance(net.encoders, ObservationEncoder) and isinstance(net.trajectory_decoder, TrajectoryDecoder)
+        assert isinstance(net.crossing_head, kind) and isinstance(net.crossing_head, CrossingHead)
+        assert net.config is cfg and net.feature_dim == net.trajectory_decoder.feature_dim == net.crossing_head.feature_dim
+        assert sorted({k.split(".")[0] for k in net.state_dict()}) == ["crossing_head", "encoders", "trajectory_decoder",
+                                                                       "vel_std"]
+    from model.network import build_crossing_head, build_encoders
+
+    cfg = ModelConfig.for_manifest(jaad, **SMALL)
+    torch.manual_seed(0)
+    built = build_ptinet(cfg)
+    torch.manual_seed(0)
+    encoders = build_encoders(cfg)
+    by_hand = PTINet(encoders=encoders, config=cfg,
+                     trajectory_decoder=TrajectoryDecoder(feature_dim=encoders.feature_dim, hidden=cfg.decoder_hidden),
+                     crossing_head=build_crossing_head(cfg, feature_dim=encoders.feature_dim))
+    a, b = built.state_dict(), by_hand.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_parts_that_do_not_fit_are_refused_with_what_was_expected():
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
-    nets = []
-    for wide in (False, True):
-        torch.manual_seed(0)
-        nets.append(PTINet(config=replace(cfg, crossing_wide=wide)).eval())
-    plain, net = nets
-    batch = fake_batch(cfg, b=5)
-    torch.testing.assert_close(net(batch, horizon=6)["cross_logit"], plain(batch, horizon=6)["cross_logit"], rtol=0, atol=0)
-    width = sum(cfg.width(g) for g in ("attributes", "behaviour", "scene", "ego"))
-    assert net.wide_input(batch).shape == (5, width + 7)
+    net = build_ptinet(cfg)
+    with pytest.raises(ValueError, match=r"PTINet: the trajectory_decoder expected F of 7 features, the encoders give 40"):
+        PTINet(encoders=net.encoders, trajectory_decoder=TrajectoryDecoder(feature_dim=7, hidden=4),
+               crossing_head=net.crossing_head, config=cfg)
+    with pytest.raises(ValueError, match=r"PTINet: the crossing_head expected F of 3 features"):
+        PTINet(encoders=net.encoders, trajectory_decoder=net.trajectory_decoder, config=cfg,
+               crossing_head=SampleCrossingHead(feature_dim=3, hidden=4, reads_trajectory=False))
+    with pytest.raises(ValueError, match=r"StepCrossingHead: expected a decoder of 9 inputs and 1 output, got 1 and 1"):
+        StepCrossingHead(decoder=StepDecoder(feature_dim=4, in_dim=1, out_dim=1, hidden=4), reads_trajectory=True)
+    with pytest.raises(ValueError, match=r"the behaviour encoder expected 3 inputs, its coder gives 15"):
+        ObservationEncoder(trajectory=net.encoders.trajectory, coders=net.encoders.coders,
+                           context=nn.ModuleDict({"behaviour": type(net.encoders.trajectory)(input_dim=3, hidden=4, latent=2)}))
+    with pytest.raises(ValueError, match=r"expected a trajectory of shape \(B, m, 8\), got \(2, 16, 4\)"):
+        net.encoders(fake_batch(cfg, b=2), trajectory=torch.zeros(2, 16, 4), sample=False)
+    with pytest.raises(ValueError, match=r"TrajectoryDecoder: expected F of shape \(B, 40\), got \(2, 5\)"):
+        net.trajectory_decoder.start(torch.zeros(2, 5), last=torch.zeros(2, 8), base=torch.zeros(2, 4))
+    with pytest.raises(ValueError, match="output expected 'velocity' or 'residual_cv', got 'position'"):
+        TrajectoryDecoder(feature_dim=4, output="position")
+
+
+def test_a_crossing_head_is_anything_with_the_interface():
+    """decode steps whatever CrossingHead it is given, with the trajectory decoder's new [box, vel] at every step
+    and its last hidden state at the end: a head that records what it is handed sees exactly that."""
+
+    class Recording(CrossingHead):
+        def start(self, feature):
+            return []
+
+        def step(self, state, x):
+            return [*state, x]
+
+        def logits(self, state, *, feature, trajectory_hidden, horizon):
+            self.seen, self.hidden = state, trajectory_hidden
+            return torch.stack([x[:, 0] for x in state], dim=1)  # each step's predicted x1
+
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    torch.manual_seed(0)
+    net = build_ptinet(cfg).eval()
+    head = Recording(feature_dim=net.feature_dim, reads_trajectory=True)
+    mine = PTINet(encoders=net.encoders, trajectory_decoder=net.trajectory_decoder, crossing_head=head, config=cfg).eval()
+    batch = fake_batch(cfg)
     with torch.no_grad():
-        net.wide.linear.weight.normal_()
-    before = net(batch, horizon=6)["cross_logit"]
-    earlier, last = dict(batch), dict(batch)
-    earlier["behaviour"] = batch["behaviour"].clone()
-    earlier["behaviour"][:, 0] = 1 - earlier["behaviour"][:, 0].clamp(0, 1)
-    last["behaviour"] = batch["behaviour"].clone()
-    last["behaviour"][:, -1] = 1 - last["behaviour"][:, -1].clamp(0, 1)
-    assert torch.equal(net.wide(net.wide_input(earlier)), net.wide(net.wide_input(batch)))
-    assert not torch.equal(net(last, horizon=6)["cross_logit"], before)
-    ptinet_loss(net.train()(batch, horizon=15, sample=False), batch, LossConfig())["bce"].backward()
-    assert net.wide.linear.weight.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="WideCrossing: expected 4 inputs"):
-        WideCrossing(in_dim=4)(torch.zeros(2, 3))
+        out, ref = mine(batch, horizon=6), net(batch, horizon=6)
+    assert len(head.seen) == 6 and head.hidden.shape == (3, 16)  # decoder_hidden
+    # the boxes it is handed are the predicted ones (summed step by step there, by cumsum in forward)
+    torch.testing.assert_close(out["cross_logit"], out["boxes_norm"][..., 0])
+    assert (out["boxes_norm"][:, -1, 0] - out["boxes_norm"][:, 0, 0]).abs().min() > 1e-4  # and they move
+    assert torch.equal(out["boxes"], ref["boxes"])  # the head does not touch the trajectory
+    for real in (net.crossing_head, build_ptinet(replace(cfg, crossing_head="sample")).crossing_head):
+        state = real.start(torch.zeros(3, net.feature_dim))
+        for _ in range(4):
+            state = real.step(state, torch.zeros(3, 8))
+        logits = real.logits(state, feature=torch.zeros(3, net.feature_dim), trajectory_hidden=torch.zeros(3, 16), horizon=4)
+        assert logits.shape == (3, 4)
+
+
+def _legacy_keys(state: dict) -> dict:
+    """``state`` with the keys checkpoints had before the network was composed of parts."""
+    from model.network import LEGACY_PREFIXES
+
+    back = {new: old for old, new in LEGACY_PREFIXES.items()}
+    out = {}
+    for key, value in state.items():
+        prefix = max((p for p in back if key.startswith(p + ".")), key=len, default=None)
+        out[f"{back[prefix]}{key[len(prefix):]}" if prefix else key] = value
+    return out
+
+
+@pytest.mark.parametrize("head", ["steps", "sample"])
+def test_a_state_dict_of_the_old_layout_loads(head):
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, crossing_head=head)
+    torch.manual_seed(0)
+    net = build_ptinet(cfg).eval()
+    old = _legacy_keys(net.state_dict())
+    assert {"trajectory.encoder.weight_ih_l0", "context.ego.to_gaussian.bias", "coders.attributes.mean"} <= set(old)
+    assert ("intention_decoder.cell.weight_ih" if head == "steps" else "sample_head.net.0.weight") in old
+    fresh = build_ptinet(cfg).eval()
+    fresh.load_state_dict(old)  # strict
+    batch = fake_batch(cfg)
+    a, b = net(batch, horizon=5), fresh(batch, horizon=5)
+    assert torch.equal(a["boxes"], b["boxes"]) and torch.equal(a["cross_logit"], b["cross_logit"])
+
+
+def test_a_checkpoint_that_used_the_removed_wide_head_is_refused_by_name(tmp_path):
+    """A checkpoint whose config has crossing_wide (an option that left the network) loads when it was off
+    and is refused, naming the option, when it was on."""
+    from model.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
+    from model.config import TrainConfig
+
+    cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
+    torch.manual_seed(0)
+    net = build_ptinet(cfg).eval()
+    config = TrainConfig(shards="s", out="o", model=cfg).to_dict()
+    for wide in (False, True):
+        config["model"]["crossing_wide"] = wide
+        path = tmp_path / f"wide_{wide}.pt"
+        torch.save({"format": "ptinet-checkpoint", "version": 1, "config": config, "epoch": 1,
+                    "model": _legacy_keys(net.state_dict())}, path)
+        if wide:
+            with pytest.raises(CheckpointError, match=r"wide_True.pt: trained with crossing_wide=True \(--crossing-wide, "
+                                                      r"a linear crossing logit .*\), an option this ptinet no longer has"):
+                load_checkpoint(path)
+        else:
+            model, _ = model_from_checkpoint(load_checkpoint(path))
+            batch = fake_batch(cfg)
+            assert torch.equal(model(batch, horizon=5)["boxes"], net(batch, horizon=5)["boxes"])

@@ -15,7 +15,6 @@ import torch
 from model.serving.export import export_checkpoint, load_exported
 from model.serving.online import Predictor, UpdateError
 
-from checkpointkit import widen_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 ANNOTATED = REPO / "results" / "jaad" / "best_default.pt"  # behaviour, scene, attributes, ego; obs 16, 45 frames
@@ -101,16 +100,6 @@ def check_equivalence(clip_shards: Path, checkpoint: Path, tmp_path: Path, until
 @pytest.mark.parametrize("checkpoint", [ANNOTATED, OBSERVABLE], ids=["annotated", "observable"])
 def test_replaying_a_clip_equals_ptinet_predict_on_the_same_windows(clip_shards, checkpoint, tmp_path):
     check_equivalence(clip_shards, checkpoint, tmp_path, until=150)  # the gap and the track's return
-
-
-def test_a_wide_checkpoint_replaying_a_clip_equals_ptinet_predict(clip_shards, tmp_path):
-    """--crossing-wide (random weights in its linear logit): the online predictor builds the wide part's
-    last-step input as `ptinet predict` does, and the wide part moves the probabilities it must match."""
-    wide = widen_checkpoint(ANNOTATED, tmp_path / "wide.pt")
-    check_equivalence(clip_shards, wide, tmp_path, until=150)
-    plain, widened = (replay(Predictor.from_checkpoint(c), clip_shards, until=40) for c in (ANNOTATED, wide))
-    moved = [abs(widened[k].crossing_prob - plain[k].crossing_prob).max() for k in plain]
-    assert max(moved) > 0.01
 
 
 @pytest.fixture(scope="module")
@@ -306,11 +295,11 @@ def test_a_jump_is_answered_with_a_warning():
 
 def test_a_checkpoint_reading_frames_is_refused_when_loaded():
     from model.config import ModelConfig, TrainConfig
-    from model.network import PTINet
+    from model.network import build_ptinet
 
     cfg = ModelConfig(hidden=8, latent=4, decoder_hidden=8, use_crop=True)
     with pytest.raises(ValueError, match="reads crop, which an update does not carry"):
-        Predictor(model=PTINet(config=cfg), config=TrainConfig(shards="s", out="o"), horizon=45, image_size=(1920, 1080))
+        Predictor(model=build_ptinet(cfg), config=TrainConfig(shards="s", out="o"), horizon=45, image_size=(1920, 1080))
 
 
 def test_the_stream_exit_status_and_messages():

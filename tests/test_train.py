@@ -17,7 +17,7 @@ import model.train as train_mod
 from model.checkpoint import CheckpointError, load_checkpoint
 from model.config import LossConfig, ModelConfig, TrainConfig
 from model.dataset import WindowDataset, window_loader
-from model.network import PTINet, ptinet_loss
+from model.network import build_ptinet, ptinet_loss
 from model.train import TrainingDiverged, run_train
 from model.windows import WindowSpec, load_windows
 from model_shards import make_pcpa_shards, make_segment, make_shards
@@ -47,7 +47,7 @@ def test_loss_falls_when_overfitting_a_few_windows(shards):
     torch.manual_seed(0)
     windows = load_windows(sorted(shards.rglob("*.h5")), WindowSpec(obs_len=16, horizon=15, stride=16))
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
-    net = PTINet(config=cfg)
+    net = build_ptinet(cfg)
     net.fit_normalisation(windows)
     batch = next(iter(window_loader(WindowDataset(windows), batch_size=len(windows), shuffle=False)))
     opt = torch.optim.Adam(net.parameters(), lr=1e-2)
@@ -139,12 +139,11 @@ def test_frozen_encoders_keep_the_initial_checkpoints_and_the_decoders_learn(sha
     frozen = run_train(replace(tiny(shards, tmp_path / "frozen", seed=5), init_from=str(first.last), freeze_encoders=True,
                                lr=1e-2, epochs=2))
     a, b = params(first.last), params(frozen.last)
-    encoders = ("trajectory.", "coders.", "context.", "attributes.")
-    assert any(k.startswith("context.") for k in a) and any(k.startswith("attributes.") for k in a)
+    assert any(k.startswith("encoders.context.") for k in a) and any(k.startswith("encoders.attributes.") for k in a)
     for k in a:
-        if k.startswith(encoders):
+        if k.startswith("encoders."):
             torch.testing.assert_close(b[k], a[k], rtol=0, atol=0, msg=k)
-    moved = [k for k in a if k.startswith(("trajectory_decoder.", "intention_decoder.")) and not torch.equal(a[k], b[k])]
+    moved = [k for k in a if k.startswith(("trajectory_decoder.", "crossing_head.")) and not torch.equal(a[k], b[k])]
     assert moved  # the decoders trained
     assert load_checkpoint(frozen.last)["config"]["freeze_encoders"] is True
     with pytest.raises(ValueError, match="freeze_encoders needs init_from"):
@@ -195,8 +194,8 @@ def test_end_to_end_with_frames_and_flow(tmp_path):
     assert result.model_config.use_frames and result.model_config.use_flow  # auto: every shard has them
     assert result.train_windows == 2 and result.val_windows == 1
     ckpt = load_checkpoint(result.last)
-    assert ckpt["horizon"] == 15 and any(k.startswith("flow.backbone") for k in ckpt["model"])
-    assert any(k.startswith("frames.cells") for k in ckpt["model"])
+    assert ckpt["horizon"] == 15 and any(k.startswith("encoders.flow.backbone") for k in ckpt["model"])
+    assert any(k.startswith("encoders.frames.cells") for k in ckpt["model"])
 
 
 def test_cli_train_runs_and_reports(shards, tmp_path):
