@@ -89,7 +89,7 @@ class ObservationEncoder(nn.Module):
     :meth:`PTINet.encode` makes of the pixels), ``batch`` holds the raw codes and the media the parts read.
     ``kl`` and ``recon`` are sums over the VAE blocks (zeros without VAE).
 
-    ``trajectory_encoder`` reads ``trajectory`` (``box_input="last"``: its boxes minus the last observed one);
+    The ``trajectory`` encoder reads it (``box_input="last"``: its boxes minus the last observed one);
     ``coders`` turn each context group's raw codes into model inputs; ``context`` holds one sequence encoder a
     group, ``attributes`` (or None) the static attributes' MLP; ``frames``, ``flow``, ``crop`` and
     ``flow_stats`` (each or None) the media encoders. F is dropped out at ``dropout``.
@@ -103,10 +103,10 @@ class ObservationEncoder(nn.Module):
         if trajectory.input_dim != 8:
             raise ValueError(f"ObservationEncoder: expected a trajectory encoder of 8 inputs ([box, vel]), "
                              f"got {trajectory.input_dim}")
-        missing = sorted(set(context) - set(coders)) + (["attributes"] if attributes is not None and "attributes" not in coders else [])
+        missing = sorted({*context, *(["attributes"] if attributes is not None else [])} - set(coders))
         if missing:
             raise ValueError(f"ObservationEncoder: expected a coder for every encoded group, got none for {missing}")
-        for g, enc in context.items():
+        for g, enc in [*context.items(), *([("attributes", attributes)] if attributes is not None else [])]:
             if enc.input_dim != coders[g].width:
                 raise ValueError(f"ObservationEncoder: the {g} encoder expected {enc.input_dim} inputs, "
                                  f"its coder gives {coders[g].width}")
