@@ -248,6 +248,10 @@ class Runner:
             return
         argv = run.train + (["--resume"] if (folder / "last.pt").exists() else [])
         if not self.dry_run:
+            start = argv[argv.index("--init-from") + 1] if "--init-from" in argv else None
+            if start and not Path(REPO, start).exists():
+                raise StudyError(f"{run.study.name}: starts from {start}, which does not exist: run "
+                                 f"{', '.join(run.study.spec.get('needs', [])) or 'the study that makes it'} first")
             folder.parent.mkdir(parents=True, exist_ok=True)
         self.call(argv, stdout=f"{self.dirs.runs}/{run.name}.log")
         if not self.dry_run:

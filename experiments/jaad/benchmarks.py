@@ -1,6 +1,6 @@
 """``python experiments/jaad/benchmarks.py DIR --out benchmarks.md``: the standard benchmarks' table from the
 ``ptinet evaluate`` JSON files in DIR (``eval_<protocol>_<inputs>_<run>.json``, written by
-``experiments/jaad/run.sh benchmarks``; ``<run>`` is ``s<seed>`` for the runs trained on the pie protocol's
+the studies that score test (``python experiments/run_study.py``); ``<run>`` is ``s<seed>`` for the runs trained on the pie protocol's
 windows, ``pcpa-all-s<seed>`` / ``pcpa-beh-s<seed>`` for those trained on the PCPA samples of JAAD_all /
 JAAD_beh, or a name such as ``ptinet-windows`` for another model): each model's mean over its seeds with
 the smallest and largest beside it, the baselines of the same run, and the published rows with their
@@ -18,7 +18,7 @@ from model.report import PUBLISHED
 from pipeline.atomic import write_text_atomic
 from pipeline.resume import sha256_file
 
-ROOT = Path(__file__).resolve().parents[2]  # the checkout: run.sh evaluates from there, so reports name paths from it
+ROOT = Path(__file__).resolve().parents[2]  # the checkout: run_study.py evaluates from there, so reports name paths from it
 PIE_METRICS = ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")
 PCPA_METRICS = ("accuracy", "roc_auc", "f1", "precision", "recall")
 PCPA_SETS = ("JAAD_beh", "JAAD_all")
@@ -239,7 +239,7 @@ def main() -> None:
     args = ap.parse_args()
     found = runs(args.folder)
     parts = ["# Standard benchmarks on JAAD", "",
-             "Produced by `experiments/jaad/run.sh benchmarks` (2-core CPU). Every row names the inputs its method "
+             "Produced by `python experiments/run_study.py` (the studies that score test; 2-core CPU). Every row names the inputs its method "
              "needs: `observable` is what a vehicle has online (boxes, its own motion), `annotated` adds the "
              "annotated behaviour, scene and attributes.", ""]
     sections = [make(found[p]) for p, make in (("pie", pie_section), ("ptinet", ptinet_section),

@@ -1,4 +1,4 @@
-"""cv.md: set-ups compared across the default split's cross-validation folds (run.sh `cv`, issue 27)
+"""cv.md: set-ups compared across the default split's cross-validation folds (run_study.py `--group cv`, issue 27)
 
     python experiments/jaad/cv.py experiments/jaad/cv --out experiments/jaad/cv.md
 
@@ -77,7 +77,7 @@ def main() -> None:
     args = parser.parse_args()
     text = ("# Set-ups across the default split's cross-validation folds (ptinet protocol, JAAD, never test)\n\n"
             + "\n\n".join(p.strip().replace("\n", " ") for p in __doc__.split("\n\n")[2:4])
-            + " (`bash experiments/jaad/run.sh cv`)\n\n"
+            + " (`python experiments/run_study.py --group cv`)\n\n"
             + "\n".join(table(args.folder)) + "\n")
     write_text_atomic(args.out, text)
     print(text)

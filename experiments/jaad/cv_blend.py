@@ -84,7 +84,7 @@ def main() -> None:
         print(f"fold {fold}: " + ", ".join(f"{k} {v:.3f}" for k, v in per_fold[fold].items()), flush=True)
     names = list(per_fold[args.folds[0]])
     lines = ["# A linear crossing logit beside the network's, across the default split's CV folds (never test)", "",
-             f"`bash experiments/jaad/run.sh cv_blend`: the fold models `{Path(args.checkpoint).parent.name}` (cv.md), "
+             f"`python experiments/run_study.py --tables cv_blend`: the fold models `{Path(args.checkpoint).parent.name}` (cv.md), "
              "and the rows as experiments/jaad/cv_blend.py's docstring says. Per-window ROC-AUC at 1.5 s on each fold's "
              "val windows, annotated inputs.", "",
              "| method | " + " | ".join(f"fold {f}" for f in args.folds) + " | mean |",

@@ -96,7 +96,7 @@ def main() -> None:
     head = "\n\n".join(part.strip().replace("\n", " ") for part in __doc__.split("\n\n")[2:4])
     title = f"# The test ECE beside its sampling floor and a Platt map fitted on test (per window, {WINDOW_SET})"
     text = (f"{title}\n\n{head}\n\n"
-            f"`bash experiments/jaad/run.sh ece_floor`.\n\n" + "\n".join(lines) + "\n")
+            f"`python experiments/run_study.py --tables ece_floor`.\n\n" + "\n".join(lines) + "\n")
     write_text_atomic(args.out, text)
     print(text)
 

@@ -3,15 +3,15 @@ JSON files (``eval_<split>_ptinet.json``, ``eval_<split>_pie.json``): the model 
 (same windows, same run) and the paper's figures, and the intention metrics beside the baselines.
 
 One training run is one draw (issue 20), so the 1.5 s model's figures are the mean [min, max] over its
-seeds: seed 0 is ``eval_<split>_<protocol>.json`` / ``val_<split>_ptinet.json``, seed k (``run.sh seeds``)
-``eval_<split>_s<k>_<protocol>.json`` / ``val_<split>_s<k>_ptinet.json``; every table says how many
+seeds: seed 0 is ``eval_<split>_<protocol>.json`` / ``val_<split>_ptinet.json``, seed k (the studies ``default``,
+``ptinet70``) ``eval_<split>_s<k>_<protocol>.json`` / ``val_<split>_s<k>_ptinet.json``; every table says how many
 seeds a row has, and changes against constant velocity are those of the mean.
 
 The model is the one trained for 1.5 s; an alternative trained for one horizon (ALTERNATIVES:
 ``eval_<split>_<run>[_s<k>]_ptinet.json`` on test, ``val_<split>_<run>[_s<k>]_ptinet.json`` on val, seeds as
-above: ``run.sh horizons``) gives that horizon's figures of a split where the mean of its seeds' val ADE there is
-lower than the 1.5 s model's mean: validation chooses, by this rule, and the table of val figures says how and on
-how many seeds."""
+above: the studies ``<split>_h05``, ``<split>_lh``) gives that horizon's figures of a split where the mean of its
+seeds' val ADE there is lower than the 1.5 s model's mean: validation chooses, by this rule, and the table of val
+figures says how and on how many seeds."""
 from __future__ import annotations
 
 import json
@@ -25,7 +25,7 @@ SPLITS = ("default", "ptinet70")
 SETS = ("0.5s", "1.0s", "1.5s")
 PAPER = {"ADE": (11.25, 22.26, 42.05), "FDE": (20.60, 46.30, 98.23)}  # PTINet, JAAD, full model
 INTENTION = ("majority_class", "logistic_regression", "model")
-# ``eval_<split>_all[_s<k>]_ptinet.json``: the 1.5 s set-up also trained on the bystanders' windows (run.sh ptinet_all70)
+# ``eval_<split>_all[_s<k>]_ptinet.json``: the 1.5 s set-up also trained on the bystanders' windows (the study ptinet70_all)
 ALL = "also trained on the bystanders' trajectories (--train-all-pedestrians)"
 ALTERNATIVES = (  # run suffix, what it is, the window set it is for
     ("h05", "trained for 0.5 s", "0.5s"),  # `ptinet train --horizon 0.5`

@@ -4,8 +4,8 @@ Two sources, both listed:
 
 * the git history: each commit that added or changed an evaluation report of
   a test split under results/ (``eval_*.json``, ``benchmarks/eval_*.json``);
-* ``test_log.jsonl``: one line per test evaluation that ``run.sh`` ran (its
-  ``evaluate`` appends one whether or not the report was then committed), or
+* ``test_log.jsonl``: one line per test evaluation that ``run_study.py`` (before
+  it, ``run.sh``) ran, whether or not the report was then committed, or
   that a person ran and logged with its own ``source``.
 
     python experiments/jaad/test_evaluations.py [--out experiments/jaad/test_evaluations.md]
@@ -64,7 +64,7 @@ def markdown(rows: list[dict]) -> str:
     names = {r["sha256"] or r["checkpoint"]: r["checkpoint"] for r in rows}
     out = ["# Test evaluations", "",
            "Every scoring of a test split under experiments/jaad/ that left a trace: commits that added or changed a "
-           "test report, and the lines `run.sh` appends to `test_log.jsonl` (made by "
+           "test report, and the lines `run_study.py` (before it, `run.sh`) appends to `test_log.jsonl` (made by "
            "`python experiments/jaad/test_evaluations.py`).", "",
            "## Looks per checkpoint", "", "| checkpoint | sha256 | test looks |", "|---|---|---:|"]
     out += [f"| {names[k]} | {k if k != names[k] else '-'} | {n} |" for k, n in looks.most_common()]

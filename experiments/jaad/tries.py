@@ -1,18 +1,18 @@
-"""tries.md: what was tried on val for the benchmark goals that are not met (run.sh `tries`, issue 15;
+"""tries.md: what was tried on val for the benchmark goals that are not met (run_study.py `--group tries`, issue 15;
 `tries_ptinet`, issue 27).
 
     python experiments/jaad/tries.py experiments/jaad/tries --out experiments/jaad/tries.md --keep-earlier
     python experiments/jaad/tries.py experiments/jaad/tries_ptinet --out experiments/jaad/tries_ptinet.md --keep-earlier
 
 Each JSON is one `ptinet evaluate --split val` report of one try (its file name is the try's name in
-run.sh's TRIES or TRIES_PTINET). pie tries give the pie protocol's MSE figures, pcpa tries the PCPA
+the studies experiments/studies/try_*.toml). pie tries give the pie protocol's MSE figures, pcpa tries the PCPA
 metrics of both subsets, ptinet tries ADE against constant velocity and crossing against the regressions,
 for the checkpoint's row. Rows go by name, so each benchmark row's own set-up comes first and
 the tries whose names extend it follow.
 
 With ``--keep-earlier``, the rows of the ``--out`` file already there whose try has no report in the
 folder are kept as they were (the reports of earlier sessions lived in a work folder that is gone;
-run.sh now writes them beside this script, experiments/jaad/tries*/, so that they stay).
+run_study.py now writes them beside this script, experiments/jaad/tries*/, so that they stay).
 """
 from __future__ import annotations
 
@@ -104,7 +104,7 @@ def _name(row: str) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folder", type=Path, help="the val reports (run.sh: experiments/jaad/tries or tries_ptinet)")
+    ap.add_argument("folder", type=Path, help="the val reports (experiments/jaad/tries or tries_ptinet)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--keep-earlier", action="store_true",
                     help="keep the rows of --out's tries that have no report in FOLDER")
@@ -122,7 +122,7 @@ def main() -> None:
         raise SystemExit(f"{args.folder}: no val report of a checkpoint")
     command = "tries_ptinet" if ptinet and not pie and not pcpa else "tries"
     text = ["# What was tried on val for the unmet benchmark goals", "",
-            f"`bash experiments/jaad/run.sh {command}`: each try is one change from its benchmark row's set-up (the "
+            f"`python experiments/run_study.py --group {command}`: each try is one change from its benchmark row's set-up (the "
             "first row of its group), seed 0 (seed k where the name ends in `_seedk`), scored on the default "
             "split's **val** set, never on test."
             + (f" Tries kept from an earlier run of this command: {kept} (their reports were in a work folder "

@@ -3,7 +3,7 @@
     python experiments/jaad/unknown_ablation.py FULL.json BLANKED.json [--out experiments/jaad/ablation_unknown.md]
 
 Both reports come from ``ptinet evaluate`` on the same split and windows, the
-second with ``--unknown GROUP.COLUMN`` (run.sh's ``unknown`` mode). Prints a
+second with ``--unknown GROUP.COLUMN`` (run_study.py's ``unknown`` table). Prints a
 Markdown table per window set of ADE/FDE (px) and the crossing metrics, and
 the change.
 """
@@ -40,10 +40,11 @@ def markdown(full: dict, blanked: dict) -> str:
     ckpt = Path(full["checkpoint"]["path"]).name
     lines = [f"# Input ablation: {ckpt}, {unknown[0].removeprefix('ablation: ') if unknown else 'nothing blanked'}", "",
              f"`{full['protocol']['name']}` protocol, {full['data']['split']} split of "
-             f"`{full['data']['split_scheme']}`, deterministic; F1 at each run's own threshold (run.sh: "
+             f"`{full['data']['split_scheme']}`, deterministic; F1 at each run's own threshold (run_study.py: "
              "`--threshold val`, chosen on this same split, so optimistic alike for both). "
              "The same trained model scores the same windows twice: as it is, and with the named input "
-             "set to unknown in every window (`ptinet evaluate --unknown`). Made by `bash experiments/jaad/run.sh unknown`.", ""]
+             "set to unknown in every window (`ptinet evaluate --unknown`). Made by "
+             "`python experiments/run_study.py --tables unknown`.", ""]
     for ws in a:
         fa, fb = _figures(a[ws]), _figures(b[ws])
         lines += [f"## {ws} ({a[ws]['n_windows']} windows)", "", "| inputs | " + " | ".join(fa) + " |",

@@ -1,4 +1,4 @@
-"""experiments/jaad/tries.py: the val reports of run.sh `tries` as one table per protocol, checkpoint rows only."""
+"""experiments/jaad/tries.py: the val reports of the try studies as one table per protocol, checkpoint rows only."""
 import json
 
 from labkit import load_script
