@@ -358,6 +358,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--score-only", action="store_true", help="score the existing checkpoints again, train nothing")
     p.add_argument("--calibrate", action="store_true", help="with --score-only: `ptinet calibrate` the checkpoints "
                    "of studies that keep calibrated ones (calibrate = true) first")
+    p.add_argument("--seeds", type=int, nargs="+", help="only these of each study's seeds")
     p.add_argument("--split", choices=("val", "test"), help="score only this split")
     p.add_argument("--protocol", help="score only this protocol")
     p.add_argument("--tables", nargs="*", metavar="TABLE", help="regenerate these tables (tables.toml) and no "
@@ -396,6 +397,8 @@ def main(argv: list[str] | None = None) -> None:
         tables: list[str] = []
         for name in names:
             study = load(name)
+            if a.seeds is not None:
+                study.seeds = [seed for seed in study.seeds if seed in a.seeds]
             runner.study(study, a.redo, a.score_only, a.calibrate, a.split, a.protocol)
             tables += [t for t in study.spec.get("tables", []) if t not in tables]
         for argv in table_commands(tables if a.tables is None else a.tables, dirs):
