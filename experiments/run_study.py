@@ -289,9 +289,10 @@ class Runner:
         for run in runs_of(study, self.dirs):
             scores = [s for s in run.scores if (split is None or s["split"] == split)
                       and (protocol is None or s["protocol"] == protocol)]
-            reported = all(_reported(s) for s in run.scores)
-            if reported and not (redo or score_only):
-                continue
+            if not (redo or score_only):  # a report made is not made again (a test split is not looked at twice)
+                scores = [s for s in scores if not _reported(s)]
+                if all(_reported(s) for s in run.scores):
+                    continue
             if score_only:
                 ckpt = run.checkpoint
                 if not Path(REPO, ckpt).exists() and run.fallback and (Path(REPO, run.fallback).exists()
@@ -306,6 +307,8 @@ class Runner:
             else:
                 self.train(run)
                 if run.slim:
+                    if not self.dry_run:
+                        Path(REPO, run.slim).parent.mkdir(parents=True, exist_ok=True)
                     self.call(["python", "experiments/jaad/slim_checkpoint.py",
                                f"{self.dirs.runs}/{run.name}/best.pt", run.slim])
                     if study.spec.get("calibrate"):

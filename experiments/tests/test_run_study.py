@@ -161,6 +161,14 @@ def test_a_test_look_is_logged_and_a_finished_study_left_alone(tmp_path, monkeyp
     called.clear()
     runner.study(s, redo=False, score_only=False, calibrate=False, split=None, protocol=None)
     assert called == []
+    val = next(sc["report"] for sc in study.runs_of(s, dirs)[0].scores if sc["split"] == "val")
+    (tmp_path / val).unlink()  # one report gone: the run is kept (done) and only that report is made again
+    (tmp_path / "work" / "runs" / "pcpa-all-e20ju_observable_s0").mkdir(parents=True)
+    (tmp_path / "work" / "runs" / "pcpa-all-e20ju_observable_s0" / "done").touch()
+    runner.study(s, redo=False, score_only=False, calibrate=False, split=None, protocol=None)
+    evaluated = [a for a in called if a[:2] == ["ptinet", "evaluate"]]
+    assert [a[a.index("--json") + 1] for a in evaluated] == [val]
+    assert not any(a[:2] == ["ptinet", "train"] for a in called)
 
 
 @pytest.mark.slow
