@@ -237,7 +237,7 @@ class Runner:
             raise SystemExit(f"failed ({done.returncode}): {shlex.join(argv)}" + (f"; see {stdout}" if stdout else ""))
 
     def shards(self) -> None:
-        if self.dry_run or Path(REPO, self.dirs.shards).is_dir():
+        if Path(REPO, self.dirs.shards).is_dir():
             return
         for argv in table_commands(["shards"], self.dirs):
             self.call(argv)
