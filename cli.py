@@ -6,19 +6,18 @@ prints their results; the stages know nothing of click.
 from __future__ import annotations
 
 import functools
+import os
+import re
 import signal
 import sys
 import time
-from dataclasses import MISSING
-from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
 import click
 from click.core import ParameterSource
 
-from model.config import (BEST_BY, BOX_INPUTS, CONTEXT_GROUPS, CROSSING_HEADS, CROSSING_TARGETS, DECODER_FEATURES, FLOW_BACKBONES,
-                          FLOW_TEMPORALS, INPUT_SETS, PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS,
-                          LossConfig, ModelConfig, TrainConfig, config_from_fields, preset_values)
+from model.config import (PRESETS, TRAIN_PROTOCOLS, TrainConfig, config_fields, config_from_fields, field_default,
+                          ignored_fields, parse_value, preset_values, read_config_file)
 from model.protocols import PROTOCOLS
 
 
@@ -31,7 +30,6 @@ def _manifest_choices() -> tuple[list[str], list[str]]:
 
 
 SPLIT_SCHEMES, SPLIT_NAMES = _manifest_choices()
-SCHEME_HELP = "Split scheme of the data manifest (data_manifest/<dataset>.json)"
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -69,9 +67,87 @@ def fail(message: str, code: int = 2) -> None:
     sys.exit(code)
 
 
-# pipeline.device.DEFAULT_THREADS, measured by bench/bench_threads.py (README, "Threads").
-THREADS_HELP = ("Torch CPU threads; 0 = the default, 1 (on a shared 2-core machine 2 threads ran 5-10x slower; "
-                "README, Threads).")
+# --- options shared by the commands: each declared once here, with one meaning everywhere ----------
+
+def field_help(name: str) -> str:
+    """Field ``name``'s help with its unit: what every option that sets it shows."""
+    meta = config_fields()[name].metadata
+    return meta["help"] + (f" [{meta['unit']}]" if meta["unit"] else "")
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _threads(ctx, param, value: int) -> int:
+    if value > _cores():
+        click.echo(f"warning: --threads {value} is above this machine's {plural(_cores(), 'core')}: threads beyond "
+                   "the cores only wait on each other", err=True)
+    return value
+
+
+class DeviceType(click.ParamType):
+    """``auto``, ``cpu``, ``cuda`` or ``cuda:N``; whether CUDA is there is checked where the network is built."""
+
+    name = "device"
+
+    def get_metavar(self, param, ctx=None):
+        return "auto|cpu|cuda[:N]"
+
+    def convert(self, value, param, ctx):
+        if value in ("auto", "cpu", "cuda") or re.fullmatch(r"cuda:\d+", str(value)):
+            return value
+        self.fail(f"expected auto, cpu, cuda or cuda:N, got {value!r}", param, ctx)
+
+
+def threads_option(dest: str = "threads"):
+    return click.option("--threads", dest, type=click.IntRange(min=0), default=0, show_default=True, callback=_threads,
+                        help=field_help("threads"))
+
+
+def device_option(dest: str = "device"):
+    return click.option("--device", dest, type=DeviceType(), default="auto", show_default=True,
+                        help=field_help("device"))
+
+
+def progress_option(dest: str = "progress"):
+    return click.option("--progress/--no-progress", dest, default=True, show_default=True, help=field_help("progress"))
+
+
+def split_scheme_option(dest: str = "split_scheme"):
+    return click.option("--split-scheme", dest, type=click.Choice(SPLIT_SCHEMES), default="default", show_default=True,
+                        help=field_help("scheme"))
+
+
+def _part(ctx, param, value: str) -> tuple[int, int]:
+    try:
+        k, n = (int(x) for x in value.split("/"))
+    except ValueError:
+        raise click.BadParameter(f"expected K/N such as 1/4, got {value!r}") from None
+    if not (n >= 1 and 1 <= k <= n):
+        raise click.BadParameter(f"expected 1 <= K <= N, got {value!r}")
+    return k, n
+
+
+def part_option(dest: str = "part"):
+    return click.option("--part", dest, default="1/1", show_default=True, callback=_part, metavar="K/N",
+                        help="Do part K of N: item i of the sorted work (clips; shards for visual) goes to part "
+                             "i % N + 1, so N array jobs together do everything once.")
+
+
+# Train's fields that are shared options: declared once above, reused by `ptinet train` as by every command.
+SHARED_OPTIONS = {"threads": threads_option, "device": device_option, "progress": progress_option,
+                  "scheme": split_scheme_option}
+
+
+def resolve_threads(threads: int) -> int:
+    """``--threads`` as a count: 0 is pipeline.device.DEFAULT_THREADS, one thread (README, Threads)."""
+    from pipeline.device import DEFAULT_THREADS
+
+    return threads or DEFAULT_THREADS
 
 
 def interruptible(what):
@@ -103,16 +179,6 @@ def _stage_interrupted(stage: str, out) -> str:
 
 # --- prep: extract, status, verify -------------------------------------------------------------
 
-def _part(ctx, param, value: str) -> tuple[int, int]:
-    try:
-        k, n = (int(x) for x in value.split("/"))
-    except ValueError:
-        raise click.BadParameter(f"expected K/N such as 1/4, got {value!r}") from None
-    if not (n >= 1 and 1 <= k <= n):
-        raise click.BadParameter(f"expected 1 <= K <= N, got {value!r}")
-    return k, n
-
-
 @prep.command("extract")
 @click.option("--dataset", type=click.Choice(["jaad", "pie", "titan"]), required=True, help="Which dataset.")
 @click.option("--root", type=click.Path(file_okay=False), default=None,
@@ -121,8 +187,7 @@ def _part(ctx, param, value: str) -> tuple[int, int]:
               help="Output folder for the shards and the resume records.")
 @click.option("--split", "splits", multiple=True, type=click.Choice(["train", "val", "test", "none"]),
               help="Keep clips of this split (repeatable) [default: every clip].")
-@click.option("--split-scheme", type=click.Choice(SPLIT_SCHEMES), default="default", show_default=True,
-              help=f"{SCHEME_HELP} that --split refers to.")
+@split_scheme_option()
 @click.option("--clips", multiple=True, help="Only these clips (repeatable or comma-separated).")
 @click.option("--all-pedestrians/--behavioural-only", default=False, show_default=True,
               help="Also write bystanders (JAAD 'ped'), with unknown behaviour codes.")
@@ -134,9 +199,8 @@ def _part(ctx, param, value: str) -> tuple[int, int]:
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Parallel workers, one video each.")
 @click.option("--backend", type=click.Choice(["loky", "threading", "multiprocessing", "dask"]), default="loky",
               show_default=True, help="joblib backend (dask needs: pip install 'ptinet[dask]').")
-@click.option("--part", default="1/1", show_default=True, callback=_part,
-              help="Do part K of N: clip i of the sorted selection goes to part i % N + 1.")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Plan summary and progress bars.")
+@part_option()
+@progress_option()
 @click.option("--shard-delay", type=float, default=0.0, hidden=True)  # test aid: sleep after each shard
 @interruptible(lambda p: _stage_interrupted("extract", p["out"]))
 def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians, titan_crossing_rule, frames, jobs,
@@ -167,30 +231,32 @@ def extract_cmd(dataset, root, out, splits, split_scheme, clips, all_pedestrians
 
 
 @prep.command("status")
-@click.argument("out", type=click.Path(file_okay=False), default="shards")
+@click.argument("shards", type=click.Path(file_okay=False), default="shards")
 @click.option("--json", "as_json", is_flag=True, help="Print the same as JSON, for scripts.")
 @click.option("--tracks", is_flag=True,
               help="List every pedestrian segment instead: clip, ped_id, first and last annotated frame, split "
-                   "(default scheme) and behavioural; the rows a `ptinet predict --windows` file may name.")
-def status_cmd(out, as_json, tracks):
-    """Show what each stage has done in OUT, and what the shards hold.
+                   "(of --split-scheme) and behavioural; the rows a `ptinet predict --windows` file may name.")
+@split_scheme_option()
+def status_cmd(shards, as_json, tracks, split_scheme):
+    """Show what each stage has done in SHARDS, and what the shards hold.
 
     Per stage: done, failed (with the error) and pending clips; per split of
-    the default scheme: clips, pedestrians, segments and frames. OUT defaults
-    to shards/. A missing OUT is an error (exit 2); one that holds neither
-    shards nor stage records says so and exits 1.
+    the default scheme: clips, pedestrians, segments and frames. SHARDS
+    defaults to shards/. A missing SHARDS is an error (exit 2); one that
+    holds neither shards nor stage records says so and exits 1.
     """
     import json
 
     from pipeline.status import format_status, format_tracks, stage_status, track_table
 
+    out = shards
     if not Path(out).is_dir():
-        fail(f"{out}: no such folder (expected the output of `ptinet-prep extract`; give its folder as OUT)")
+        fail(f"{out}: no such folder (expected the output of `ptinet-prep extract`; give its folder as SHARDS)")
     if tracks:
-        rows = track_table(Path(out))
+        rows = track_table(Path(out), scheme=split_scheme)
         if not rows:
             fail(f"{out}: no shards (*.h5)", code=1)
-        click.echo(json.dumps(rows, indent=1) if as_json else format_tracks(rows))
+        click.echo(json.dumps(rows, indent=1) if as_json else format_tracks(rows, scheme=split_scheme))
         return
     st = stage_status(out)
     click.echo(json.dumps(st, indent=1) if as_json else format_status(st))
@@ -200,20 +266,20 @@ def status_cmd(out, as_json, tracks):
 
 
 @prep.command("verify")
-@click.argument("out", type=click.Path(file_okay=False), default="shards")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the shards.")
-def verify_cmd(out, progress):
-    """Check every shard in OUT against its checksum, and the stages' records for clips not finished.
+@click.argument("shards", type=click.Path(file_okay=False), default="shards")
+@progress_option()
+def verify_cmd(shards, progress):
+    """Check every shard in SHARDS against its checksum, and the stages' records for clips not finished.
 
     Names the corrupt or truncated shards, and the clips an interrupted or
     failed extract or flow run left pending or failed (shards never written
-    cannot fail a checksum); exit code 1 when any is bad or unfinished. OUT
-    defaults to shards/.
+    cannot fail a checksum); exit code 1 when any is bad or unfinished.
+    SHARDS defaults to shards/.
     """
     from pipeline.status import verify_shards
 
     try:
-        report = verify_shards(out, progress=progress)
+        report = verify_shards(shards, progress=progress)
     except FileNotFoundError as e:
         fail(str(e))
     click.echo(report.summary())
@@ -224,7 +290,7 @@ def verify_cmd(out, progress):
 # --- prep: flow --------------------------------------------------------------------------------
 
 @prep.command("flow")
-@click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="shards")
+@click.argument("shards", type=click.Path(file_okay=False, path_type=Path), default="shards")
 @click.option("--method", type=click.Choice(["raft", "farneback", "dis"]), default="raft", show_default=True,
               help="RAFT (torchvision, needs weights) or OpenCV Farneback / DIS (no weights).")
 @click.option("--model", type=click.Choice(["raft_large", "raft_small"]), default="raft_large", show_default=True,
@@ -232,18 +298,16 @@ def verify_cmd(out, progress):
 @click.option("--weights", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="A torchvision RAFT state dict [default: torchvision's cached file under $TORCH_HOME/hub/"
                    "checkpoints]. Nothing is downloaded.")
-@click.option("--device", default="auto", show_default=True, help="Where RAFT runs: cpu, cuda, cuda:N or auto.")
+@device_option()
 @click.option("--batch-size", type=click.IntRange(min=1), default=4, show_default=True, help="Frame pairs per RAFT call.")
 @click.option("--num-flow-updates", type=click.IntRange(min=1), default=12, show_default=True,
               help="RAFT refinement iterations (12 as in torchvision; fewer is faster and coarser).")
-@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
-              help="CPU threads for torch and OpenCV (0: leave their defaults).")
-@click.option("--part", default="1/1", show_default=True, callback=_part,
-              help="Do part K of N: clip i of the sorted clips with frames goes to part i % N + 1.")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
-@interruptible(lambda p: _stage_interrupted("flow", p["out"]))
-def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, threads, part, progress):
-    """Optical flow between consecutive frames into every shard with frames in OUT [default: shards/].
+@threads_option()
+@part_option()
+@progress_option()
+@interruptible(lambda p: _stage_interrupted("flow", p["shards"]))
+def flow_cmd(shards, method, model, weights, device, batch_size, num_flow_updates, threads, part, progress):
+    """Optical flow between consecutive frames into every shard with frames in SHARDS [default: shards/].
 
     flow[t] is the (dx, dy) pixel flow from frame t-1 to frame t of the 240x420
     frames; flow[0] is zero. Each frame pair is computed once per clip and
@@ -256,8 +320,9 @@ def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, 
     from pipeline.resume import StageBusy
 
     try:
-        config = FlowConfig(out=out, method=method, model=model, weights=weights, device=device,
-                            batch_size=batch_size, num_flow_updates=num_flow_updates, threads=threads,
+        config = FlowConfig(out=shards, method=method, model=model, weights=weights, device=device,
+                            batch_size=batch_size, num_flow_updates=num_flow_updates,
+                            threads=resolve_threads(threads),
                             part=part, progress=progress)
         result = run_flow(config)
     except (StageBusy, ValueError) as e:
@@ -266,12 +331,11 @@ def flow_cmd(out, method, model, weights, device, batch_size, num_flow_updates, 
     sys.exit(0 if result.ok else 1)
 
 @prep.command("visual")
-@click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="shards")
-@click.option("--part", default="1/1", show_default=True, callback=_part,
-              help="Do part K of N: shard i of the sorted shards goes to part i % N + 1.")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar.")
-def visual_cmd(out, part, progress):
-    """Compact visual inputs for the lean encoders into every shard with frames in OUT [default: shards/].
+@click.argument("shards", type=click.Path(file_okay=False, path_type=Path), default="shards")
+@part_option()
+@progress_option()
+def visual_cmd(shards, part, progress):
+    """Compact visual inputs for the lean encoders into every shard with frames in SHARDS [default: shards/].
 
     crop: a 32x32 RGB crop centred on the pedestrian per frame; flow_stats (where
     the shard has flow, so run `flow` first): mean flow over the image's quadrants
@@ -282,7 +346,7 @@ def visual_cmd(out, part, progress):
     from pipeline.visual import VisualConfig, run_visual
 
     try:
-        result = run_visual(VisualConfig(out=out, part=part, progress=progress))
+        result = run_visual(VisualConfig(out=shards, part=part, progress=progress))
     except (StageBusy, ValueError) as e:
         fail(str(e))
     click.echo(result.summary())
@@ -328,94 +392,81 @@ def sample_cmd(out, clips, frames, size, seed, visual_cue):
 
 
 # --- ptinet: train -----------------------------------------------------------------------------
-# Every `ptinet train` option is one field of TrainConfig, LossConfig or ModelConfig (model/config.py):
-# the parameter is named as the field and takes the field's default, so the two cannot disagree
-# (tests/test_cli.py checks it). An option is spelt as its field (`use_` dropped, `-` for `_`) unless
-# TRAIN_OPTION_NAMES spells it otherwise; fields with no option are in TRAIN_FIELDS_NOT_OPTIONS.
+# `ptinet train`'s options are generated from the config fields' metadata (model/config.py: help, unit,
+# choices), so the help cannot drift from the classes. TRAIN_FLAGS are the fields that a preset or the README's
+# walkthrough sets, each a first-class flag; every other field is `--set FIELD=VALUE` or a key of a --config
+# file, parsed and checked by the same metadata.
 
-TRAIN_OPTION_NAMES = {
-    "scheme": "--split-scheme",  # as every other command names it
-    "horizon_s": "--horizon",  # seconds, as every horizon on the command line
-    "train_min_horizon_s": "--train-min-horizon",
-    "horizons_s": "--loss-horizon",  # repeatable: one horizon per use
-    "trajectory": "--trajectory-loss",  # LossConfig.trajectory alone would not say it is a loss
-}
-TRAIN_FIELDS_NOT_OPTIONS = {
-    "shards": "the SHARDS argument",
-    "use_frames": "set from --frames/--no-frames and what the shards hold",
-    "use_flow": "set from --flow/--no-flow and what the shards hold",
-    "use_crop": "set from --crop/--no-crop and what the shards hold",
-    "use_flow_stats": "set from --flow-stats/--no-flow-stats and what the shards hold",
-    **{name: "the lean visual encoders' size, kept fixed" for name in ("crop_feature", "flow_stats_feature")},
-    **{f"{g}_columns": "from the data manifest" for g in CONTEXT_GROUPS},
-    **{name: "the paper's size, kept fixed" for name in ("attributes_hidden", "conv_filters", "conv_kernel",
-                                                           "frame_feature", "flow_feature", "flow_scale")},
-}
-_TRAIN_CLASSES = (TrainConfig, LossConfig, ModelConfig)
-
-
-def _field(name: str):
-    for cls in _TRAIN_CLASSES:
-        for f in dataclass_fields(cls):
-            if f.name == name:
-                return f
-    raise KeyError(f"no config field {name!r}")
-
-
-def _field_default(name: str):
-    f = _field(name)
-    return f.default_factory() if f.default is MISSING else f.default
+TRAIN_FLAGS = ("protocol", "inputs", "scheme", "train_all_pedestrians", "epochs", "batch_size", "lr", "seed",
+               "train_stride", "horizon_s", "hidden", "use_vae", "frames", "flow", "crop", "flow_stats", "init_from",
+               "resume", "device", "threads", "progress")
+TRAIN_OPTION_NAMES = {"scheme": "--split-scheme", "horizon_s": "--horizon"}  # as the other commands spell them
 
 
 def train_option_name(name: str) -> str:
-    """The option that sets config field ``name``: ``--hidden``, ``--vae`` (for ``use_vae``), or as renamed."""
+    """The flag of config field ``name``: ``--hidden``, ``--vae`` (for ``use_vae``), or as renamed."""
     return TRAIN_OPTION_NAMES.get(name, "--" + name.removeprefix("use_").replace("_", "-"))
 
 
-def field_option(name: str, *aliases: str, off: str | None = None, **kwargs):
-    """``click.option`` for config field ``name``: named as the field, with its default. A bool
-    field is an on/off pair, ``--x/--no-x`` unless ``off`` names the off switch; ``aliases`` are
-    older spellings that still work. Where ``--preset lean`` sets the field, the help shows both
-    presets' values."""
-    flag = train_option_name(name)
-    default = _field_default(name)
-    if "bool" in str(_field(name).type) and not kwargs.get("is_flag"):  # bool | None: None (neither) = decide
-        flag = f"{flag}/{off or '--no-' + flag[2:]}"
-    if default == () and "multiple" not in kwargs:
-        kwargs["multiple"] = True
-    if not isinstance(default, bool) and default is not None and "type" not in kwargs:
-        kwargs["type"] = type(default if default != () else 0.0)
-    presets = _preset_defaults(name, default)
-    if name in LEAN_IDLE:
-        kwargs["help"] = f"{kwargs.get('help', '')} Not used by --preset lean ({LEAN_IDLE[name]})."
-    if presets:  # click would bracket a string default in parentheses
-        kwargs["help"] = f"{kwargs.get('help', '')}  [default: {presets}]"
-    shown = not presets and default not in (None, ())
-    return click.option(flag, *aliases, name, default=default, show_default=shown, **kwargs)
+# Flags of earlier versions whose field is now set with --set, where the old spelling is not the field's own
+# (`--no-ego` is `--set use_ego=false` by the rule in retired_flag); each maps to FIELD=VALUE, VALUE None: given.
+RETIRED_FLAGS = {"--scheme": ("scheme", None), "--loss-horizon": ("horizons_s", None),
+                 "--trajectory-loss": ("trajectory", None), "--train-min-horizon": ("train_min_horizon_s", None),
+                 "--keep-crossing-obs": ("drop_crossing_in_obs", False),
+                 "--keep-crossing-in-obs": ("drop_crossing_in_obs", False),
+                 "--drop-crossing-obs": ("drop_crossing_in_obs", True),
+                 "--bf16-encoders": ("media_bf16", True), "--fp32-encoders": ("media_bf16", False),
+                 "--media-fp32": ("media_bf16", False), "--all-windows-bce": ("onset_only", False),
+                 "--json": ("--out FILE.json", None), "--markdown": ("--out FILE.md", None)}
 
 
-# Fields whose 0 means "the protocol's", as their help says.
-_ZERO_IS_PROTOCOLS = ("obs_len", "train_stride", "val_stride", "horizon_s")
-# Options the lean preset has no use for (it sets what makes them idle), said in their help.
-LEAN_IDLE = {"latent": "the lean preset has no VAE", "flow_backbone": "the lean preset reads no full flow",
-             "flow_temporal": "the lean preset reads no full flow", "flow_downsample": "the lean preset reads no full flow",
-             "frame_downsample": "the lean preset reads no full frames"}
+def retired_flag(flag: str) -> str | None:
+    """What replaces ``flag``, a flag of an earlier version (``--decoder-hidden``): ``--set decoder_hidden=VALUE``."""
+    if flag in RETIRED_FLAGS:
+        name, value = RETIRED_FLAGS[flag]
+        if name.startswith("--"):
+            return name
+    else:
+        stem = flag.removeprefix("--").replace("-", "_")
+        value = None
+        if stem.startswith("no_"):
+            stem, value = stem[3:], False
+        known = config_fields()
+        name = next((n for n in (stem, f"use_{stem}") if n in known), None)
+        if name is None:
+            return None
+        if value is None and str(known[name].type).startswith("bool"):
+            value = True
+    if name == "scheme":
+        return "--split-scheme VALUE"
+    return f"--set {name}={'VALUE' if value is None else str(value).lower()}"
+
+
+class Command(click.Command):
+    """A click command that answers a flag of an earlier version with its new spelling."""
+
+    def parse_args(self, ctx, args):
+        try:
+            return super().parse_args(ctx, args)
+        except click.NoSuchOption as e:
+            new = retired_flag(e.option_name)
+            if new:
+                raise click.UsageError(f"{e.option_name} is no longer a flag of {ctx.info_name}: use {new} "
+                                       "(docs/config.md)", ctx) from None
+            raise
 
 
 def _preset_defaults(name: str, paper) -> str | None:
-    """``--preset lean: 128; --preset realtime: 64; --preset paper: 512`` (realtime only where it differs from
-    lean), each preset's per-protocol values where they differ (``10 for ptinet, 20 for pie and pcpa``), for a
-    field a preset sets; None for one they leave alone."""
+    """``lean: 128; realtime: 64; paper: 512`` (realtime only where it differs from lean; each protocol's value
+    where they differ, ``10 for ptinet, 20 for pie and pcpa``) for a field a preset sets; None otherwise."""
     lean, realtime = ({p: preset_values(preset, p).get(name, paper) for p in TRAIN_PROTOCOLS}
                       for preset in ("lean", "realtime"))
     if all(v == paper for v in (*lean.values(), *realtime.values())):
         return None
 
     def words(v) -> str:
-        if v is None:
-            return "when every shard has it" if name in ("frames", "flow") else "the protocol's"
-        if v == 0 and name in _ZERO_IS_PROTOCOLS:
-            return "the protocol's"
+        if v is None or (v == 0 and name in ("train_stride", "horizon_s")):
+            return "unset"
         return str(v).lower() if isinstance(v, bool) else str(v)
 
     def shown(values: dict) -> str:
@@ -430,160 +481,106 @@ def _preset_defaults(name: str, paper) -> str | None:
     return "; ".join(parts + [f"--preset paper: {words(paper)}"])
 
 
+def field_option(name: str):
+    """``click.option`` for config field ``name`` from its metadata: its type, choices, default and help (with
+    the presets' values where one sets it). A bool field is ``--x/--no-x``, or a plain flag where it is off
+    unless given (``--resume``); a shared option (:data:`SHARED_OPTIONS`) is declared once, there."""
+    if name in SHARED_OPTIONS:
+        return SHARED_OPTIONS[name](name)
+    f = config_fields()[name]
+    flag, default, kind, kwargs = train_option_name(name), field_default(name), str(f.type), {}
+    presets = _preset_defaults(name, default)
+    if kind.startswith("bool"):
+        if default is False and presets is None:
+            kwargs["is_flag"] = True
+        else:
+            flag = f"{flag}/--no-{flag[2:]}"
+    elif f.metadata["choices"]:
+        kwargs["type"] = click.Choice(f.metadata["choices"])
+    elif name == "init_from":
+        kwargs["type"] = click.Path(exists=True, dir_okay=False)
+    else:
+        kwargs["type"] = {"int": int, "float": float}.get(kind, str)
+    text = field_help(name) + (f"  [default: {presets}]" if presets else "")
+    return click.option(flag, name, default=default, show_default=presets is None and default is not None,
+                        help=text, **kwargs)
+
+
+def _set_item(ctx, param, items: tuple[str, ...]) -> dict:
+    values = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        name = name.strip().removeprefix("loss.").removeprefix("model.")
+        if not eq:
+            raise click.BadParameter(f"expected FIELD=VALUE, got {item!r}")
+        try:
+            values[name] = parse_value(name, value)
+        except ValueError as e:
+            raise click.BadParameter(str(e)) from None
+    return values
+
+
+def _run_folder() -> str:
+    return time.strftime("runs/%Y%m%d-%H%M%S")
+
+
 def train_config(ctx: click.Context) -> TrainConfig:
-    """The run ``ptinet train``'s options ask for: each option not given takes ``--preset``'s value."""
-    values = dict(ctx.params)
-    for name, value in preset_values(values.pop("preset"), values["protocol"]).items():
-        if ctx.get_parameter_source(name) in (ParameterSource.DEFAULT, ParameterSource.DEFAULT_MAP):
-            values[name] = value
-    return config_from_fields(values)
+    """The run ``ptinet train``'s options ask for: the preset's values, then the --config file's, then the
+    flags given, then --set. A flag or --set naming a field that this run never reads is refused."""
+    p = ctx.params
+    from_file = read_config_file(p["config"]) if p["config"] else {}
+    flags = {n: p[n] for n in TRAIN_FLAGS if ctx.get_parameter_source(n) not in (ParameterSource.DEFAULT,
+                                                                              ParameterSource.DEFAULT_MAP)}
+    both = sorted(set(flags) & set(p["set"]))
+    if both:
+        raise click.UsageError(f"{', '.join(both)} given both as a flag and with --set", ctx)
+    given = {**flags, **p["set"]}
+    protocol = {**from_file, **given}.get("protocol", "ptinet")
+    values = {**preset_values(p["preset"], protocol), **from_file, **given, "shards": p["shards"], "out": p["out"]}
+    config = config_from_fields(values)
+    ignored = ignored_fields(config)
+    refused = [f"{train_option_name(n) if n in flags else n} ({ignored[n]})" for n in given if n in ignored]
+    if refused:
+        raise click.UsageError(f"this run never reads {'; '.join(refused)}: leave it out", ctx)
+    return config
 
 
-def _choice(values) -> click.Choice:
-    return click.Choice(list(values))
+def _train_header(preset: str, config_file: str | None):
+    """The line ``ptinet train`` opens with, once the windows are cut: what runs, on what, where."""
+    def say(config: TrainConfig, facts: dict) -> None:
+        source = f"preset {preset}" + (f" + {config_file}" if config_file else "")
+        click.echo(f"train: {source}, protocol {config.protocol}, inputs {config.model.inputs_label}, split scheme "
+                   f"{config.scheme}, {plural(facts['shards'], 'shard')}, {facts['train_windows']} training windows "
+                   f"(val {facts['val_windows']}), {plural(config.epochs, 'epoch')}, device {facts['device']}, "
+                   f"{plural(facts['threads'], 'thread')} -> {config.out}")
+    return say
 
 
+def _train_options(fn):
+    for name in reversed(TRAIN_FLAGS):
+        fn = field_option(name)(fn)
+    return fn
 
 
-@main.command("train")
+@main.command("train", cls=Command)
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
-@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Run folder, e.g. runs/NAME.")
-@click.option("--preset", type=_choice(PRESETS), default="lean", show_default=True,
-              help="Values for the options not given. lean: the set-up measured best on JAAD for the protocol "
-                   "(128 units, no VAE, 10 epochs, 20 for pie and pcpa: 10-40 min a JAAD run on a CPU core; the lean "
-                   "visual encoders, never the full frames or flow); realtime: lean with 64 units and one layer per "
-                   "encoder, for online prediction of many pedestrians on one CPU thread; paper: the paper's (512 "
-                   "units, VAEs, batch 4, 200 epochs, frames and flow when the shards have them: hours to days on a "
-                   "CPU, for GPUs). Each option's help gives their values.")
-@field_option("resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")
-@field_option("init_from", type=click.Path(exists=True, dir_okay=False),
-              help="Start from this checkpoint's weights instead of random ones (fine-tuning: e.g. a JAAD_beh "
-                   "model from a JAAD_all one); its model options must be this run's. The optimiser and the "
-                   "learning-rate schedule start anew.")
-@field_option("freeze_encoders", help="With --init-from: keep its input encoders as they are and train the decoders "
-                                      "and heads alone (e.g. a crossing head on a trajectory model's features).")
-@field_option("scheme", "--scheme", type=click.Choice(SPLIT_SCHEMES), help=f"{SCHEME_HELP} (--scheme: its old name).")
-@field_option("train_split", type=click.Choice(SPLIT_NAMES), help="Split to train on.")
-@field_option("val_split", type=click.Choice(SPLIT_NAMES), help="Split for validation loss, best.pt and metrics.")
-@field_option("protocol", type=_choice(TRAIN_PROTOCOLS),
-              help="The benchmark to train for (docs/PROTOCOLS.md): its windows cut the validation set, and "
-                   "--horizon, --obs-len, --train-stride, --drop-crossing-in-obs, --train-all-pedestrians and "
-                   "--class-weights default to its (ptinet: 1.5 s, 16, 16, drop, behavioural only, no; pie: 1.5 s, "
-                   "15, 7, keep, all pedestrians, no; the lean preset trains ptinet at stride 2, keeping windows "
-                   "already crossing). pcpa trains and validates on the benchmark's own samples "
-                   "(2 s, 16 frames or --obs-len, JAAD_all; --no-train-all-pedestrians for JAAD_beh) with class "
-                   "weights.")
-@field_option("horizon_s", help="Prediction horizon in seconds (e.g. 0.5/1.0/1.5), turned into frames by the "
-                                "dataset's fps; 0 = the protocol's.")
-@field_option("obs_len", type=click.IntRange(min=0), help="Observed frames per window; 0 = the protocol's.")
-@field_option("train_stride", type=click.IntRange(min=0),
-              help="Frames between training window starts; 0 = the protocol's (--protocol pcpa: the benchmark's "
-                   "step between samples, 3 frames on JAAD at 16 observed; validation keeps the benchmark's).")
-@field_option("train_max_time_to_event", type=click.IntRange(min=0),
-              help="--protocol pcpa only: the earliest training sample's observation ends up to this many frames "
-                   "before the event (the benchmark's samples: 30-60); above 60 it also trains on earlier samples "
-                   "of the same tracks. Validation and evaluation keep the benchmark's. 0 = the benchmark's 60.")
-@field_option("val_stride", type=click.IntRange(min=0), help="Validation stride; 0 = the protocol's.")
-@field_option("train_min_horizon_s", type=click.FloatRange(min=0),
-              help="Multi-horizon training: also train on windows with only this many seconds "
-                   "of future left (scored on the steps they have); 0 = --horizon.")
-@field_option("best_by", type=_choice(BEST_BY), help="Validation metric (lower is better) that picks best.pt.")
-@field_option("mirror", help="Mirror half of the training windows left to right (each batch drawn anew).")
-@field_option("drop_crossing_in_obs", "--drop-crossing-obs/--keep-crossing-obs", off="--keep-crossing-in-obs",
-              help="Drop training windows whose observation already contains crossing (the protocol's: ptinet "
-                   "drops them, pie keeps them).")
-@field_option("inputs", type=_choice(INPUT_SETS),
-              help="Input set. observable: boxes, the ego vehicle's motion, frames/flow when the shards have them "
-                   "(what a car has online); annotated: also the annotated behaviour, scene, attributes and "
-                   "appearance groups (which --behaviour/--scene/... then select). Labels are in neither.")
-@field_option("train_all_pedestrians", help="Also train on bystanders (shards from `ptinet-prep extract "
-              "--all-pedestrians`): their trajectories, unknown context, no crossing labels [default: as the "
-              "protocol scores: ptinet behavioural only, pie everyone].")
-@field_option("epochs", type=click.IntRange(min=1), help="Passes over the training windows.")
-@field_option("batch_size", type=click.IntRange(min=1), help="Training windows per optimiser step.")
-@field_option("lr", help="Adam learning rate, decayed lr*(1-epoch/epochs)^power.")
-@field_option("lr_power", help="Power of the polynomial decay.")
-@field_option("eps", help="Adam epsilon.")
-@field_option("weight_decay", help="Adam's L2 weight decay.")
-@field_option("lambda_traj", help="Weight of beta*KL + trajectory loss + recon.")
-@field_option("trajectory", type=_choice(TRAJECTORY_LOSSES),
-              help="RMSE of image-normalised boxes (the paper's), or mean centre + size displacement "
-                   "in image heights (what ADE scores).")
-@field_option("horizons_s", type=click.FloatRange(min=0, min_open=True),
-              help="Seconds (repeatable, each < --horizon): the trajectory loss becomes the mean of its values "
-                   "over the first steps up to each of these and up to --horizon, weighing short horizons as "
-                   "the results table does (e.g. --loss-horizon 0.5 --loss-horizon 1.0).")
-@field_option("lambda_int", help="Weight of the intention BCE.")
-@field_option("class_weights", help="Weigh crossing targets by the training windows' negatives/positives "
-              "(replaces --pos-weight) [default: as the protocol does: pcpa yes, ptinet and pie no].")
-@field_option("pos_weight", type=click.FloatRange(min=0, min_open=True),
-              help="BCE weight of crossing targets (e.g. negatives/positives of the training steps).")
-@field_option("onset_only", off="--all-windows-bce",
-              help="Leave windows already crossing during observation out of the intention BCE "
-                   "(the protocols score crossing onset only).")
-@field_option("crossing_target", type=_choice(CROSSING_TARGETS),
-              help="steps: the intention BCE of every future step against its crossing state (the paper's); "
-                   "window: one BCE a window, of its highest step logit against crossing anywhere in the "
-                   "horizon, the score and target the per-window metrics judge (its lower step probabilities are not "
-                   "trained: `ptinet evaluate` picks the ptinet protocol's threshold on val's per-step F1, so "
-                   "compare such a model by AUC or pass --threshold).")
-@field_option("beta", help="Weight of the VAE KL terms.")
-@field_option("lambda_recon", help="Weight of the VAE reconstruction NLL.")
-@field_option("frames", help="Use the paper's frame ConvLSTM on the shards' full frames.")
-@field_option("flow", help="Use the paper's flow ResNet on the shards' full flow fields.")
-@field_option("crop", help="Use the lean crop encoder on `ptinet-prep visual`'s pedestrian crops "
-                           "[default: when every shard has them].")
-@field_option("flow_stats", help="Use the lean encoder of `ptinet-prep visual`'s pooled flow statistics "
-                                 "[default: when every shard has them].")
-@field_option("use_vae", help="LSTM-VAE encoders, or plain LSTMs (ablation).")
-@field_option("use_behaviour", help="Per-frame behaviour context.")
-@field_option("use_scene", help="Per-frame scene context.")
-@field_option("use_attributes", help="Static pedestrian attributes.")
-@field_option("use_ego", help="Per-frame ego-vehicle state (beyond the paper).")
-@field_option("use_appearance", help="JAAD's per-frame appearance flags: facing left/right/front/back, clothes, "
-              "bags, phone (beyond the paper; --mirror swaps the left and right ones).")
-@field_option("hidden", type=click.IntRange(min=1), help="Encoder LSTM units.")
-@field_option("layers", type=click.IntRange(min=1), help="Layers of each encoder LSTM.")
-@field_option("latent", type=click.IntRange(min=1), help="VAE latent size.")
-@field_option("decoder_hidden", type=click.IntRange(min=1), help="Decoder LSTM units.")
-@field_option("flow_backbone", type=_choice(FLOW_BACKBONES),
-              help="ResNet that encodes each flow frame (2 input channels, no pretrained weights).")
-@field_option("flow_temporal", type=_choice(FLOW_TEMPORALS), help="How per-frame flow features are aggregated over time.")
-@field_option("frame_downsample", type=click.IntRange(min=1),
-              help="Average-pool frames by this factor before the ConvLSTM (1 = full 240x420).")
-@field_option("flow_downsample", type=click.IntRange(min=1), help="Average-pool flow by this factor before the ResNet.")
-@field_option("media_bf16", "--bf16-encoders/--fp32-encoders", off="--media-fp32",
-              help="bf16 autocast for the frame and flow encoders only (CPUs with AVX512-BF16/AMX, GPUs).")
-@field_option("channels_last", help="Channels-last convolutions in the frame and flow encoders.")
-@field_option("dropout", type=click.FloatRange(min=0, max=1, max_open=True),
-              help="Dropout on the concatenated features before the decoders (training only).")
-@field_option("box_input", type=_choice(BOX_INPUTS),
-              help="Encoder sees boxes in image-normalised coordinates, or relative to the last observed box.")
-@field_option("trajectory_output", type=_choice(TRAJECTORY_OUTPUTS),
-              help="Decoder predicts velocities, or a correction to constant velocity (residual_cv).")
-@field_option("decoder_feature", type=_choice(DECODER_FEATURES),
-              help="The encoders' features set the decoders' initial state (the paper's), or also join "
-                   "their input at every step.")
-@field_option("crossing_reads_trajectory",
-              help="The intention decoder also reads the box and velocity the trajectory decoder has just "
-                   "predicted, at each step (the joint model: where the box goes says whether it crosses).")
-@field_option("crossing_head", type=_choice(CROSSING_HEADS),
-              help="steps: the intention decoder's crossing logit at every future step (the paper's); sample: "
-                   "one logit per window from the features (and, with --crossing-reads-trajectory, the "
-                   "trajectory decoder's last state), the same at every step: for PCPA's one label a sample.")
-@field_option("crossing_wide",
-              help="Add to the crossing logit a linear one from the last observed step's context, motion and "
-                   "box (a logistic regression inside the network, trained with it).")
-@field_option("seed", help="Same seed, same parameters.")
-@field_option("device", help="auto (CUDA when present), cpu, cuda or cuda:N.")
-@field_option("threads", type=click.IntRange(min=0), help=THREADS_HELP)
-@field_option("workers", type=click.IntRange(min=0), help="DataLoader worker processes.")
-@field_option("max_batches", type=click.IntRange(min=0),
-              help="Stop each epoch after this many batches (smoke runs); 0 = all.")
-@field_option("progress", help="Progress bar.")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help=f"{field_help('out')} [default: runs/<date>-<time>, printed]")
+@click.option("--preset", type=click.Choice(PRESETS), default="lean", show_default=True,
+              help="Values for the fields not given. lean: the CPU set-up validation chose on JAAD for the "
+                   "protocol (no VAE, the lean visual encoders, never the full frames or flow); realtime: lean "
+                   "narrower, for online prediction of many pedestrians on one CPU thread; paper: the paper's "
+                   "(hours to days on a CPU). Each flag's help gives their values.")
+@click.option("--config", "config", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="A TOML or JSON file of fields (as --set names them), e.g. a run's config.json to train it "
+                   "again; flags and --set given beside it win.")
+@click.option("--set", "set", multiple=True, callback=_set_item, metavar="FIELD=VALUE",
+              help="Set any other config field (repeatable), e.g. --set decoder_hidden=64 --set use_ego=false; "
+                   "`ptinet fields` lists them.")
+@_train_options
 @interruptible(lambda p: _train_interrupted(p["out"]))
 def train_cmd(**options):
-    """Train PTINet on the shards in SHARDS; writes last.pt, best.pt and metrics.jsonl into --out.
+    """Train PTINet on the shards in SHARDS; writes config.json, last.pt, best.pt and metrics.jsonl into --out.
 
     Several GPUs or nodes: run under torchrun (one process per GPU, each
     reading its own part of the windows), e.g.
@@ -596,11 +593,19 @@ def train_cmd(**options):
     from model.train import TrainingDiverged, run_train
     from pipeline.schema import ShardError
 
+    ctx = click.get_current_context()
+    if options["out"] is None:
+        if options["resume"]:
+            fail("--resume needs --out, the run folder to continue")
+        ctx.params["out"] = options["out"] = _run_folder()
     try:
-        result = run_train(train_config(click.get_current_context()))
+        config = train_config(ctx)
+        result = run_train(config, announce=_train_header(options["preset"], options["config"]))
     except (TrainingDiverged, CheckpointWriteError) as e:
         fail(str(e), code=1)
-    except (CheckpointError, ShardError, ValueError) as e:
+    except CheckpointError as e:
+        fail(_resume_hint(str(e), options) if options["resume"] else str(e))
+    except (ShardError, ValueError) as e:
         fail(str(e))
     last = result.history[-1] if result.history else {}
     click.echo(f"trained {plural(result.epochs_done, 'epoch')} on {result.train_windows} windows "
@@ -612,13 +617,52 @@ def train_cmd(**options):
     click.echo(f"best.pt: {result.calibration}")
 
 
+def _resume_hint(error: str, options: dict) -> str:
+    """A --resume that cannot read last.pt: the reader's error and the two ways on."""
+    out = Path(options["out"])
+    best = out / "best.pt"
+    hint = (f"resume from the best epoch instead with --init-from {best} and another --out, " if best.exists()
+            else "")
+    return (f"{error}\n{hint}or start over: remove {out / 'last.pt'} and rerun without --resume")
+
+
+@main.command("fields")
+@click.option("--markdown", "as_markdown", is_flag=True, help="A markdown table, as docs/config.md holds.")
+def fields_cmd(as_markdown):
+    """Every config field `ptinet train --set` and --config take: name, type, default, unit, help."""
+    click.echo(field_table(markdown=as_markdown))
+
+
+def field_table(*, markdown: bool = False) -> str:
+    """The fields of :func:`model.config.config_fields` a person sets, one a row (flags named where one sets it)."""
+    rows = []
+    for name, f in config_fields().items():
+        if f.metadata["derived"]:
+            continue
+        default = field_default(name)
+        if name == "out":
+            default = "runs/<date>-<time>"
+        shown = str(default).lower() if isinstance(default, bool) or default is None else str(default)
+        flag = train_option_name(name) if name in (*TRAIN_FLAGS, "out") else ""
+        kind = str(f.type).replace(" | None", " or none")
+        choices = ", ".join(f.metadata["choices"])
+        rows.append((name, flag, kind + (f": {choices}" if choices else ""), shown, f.metadata["unit"],
+                     f.metadata["help"]))
+    if markdown:
+        head = "| field | flag | type | default | unit | help |\n|---|---|---|---|---|---|\n"
+        return head + "\n".join("| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows)
+    return "\n".join(f"{r[0]:<26} {r[2]:<40} {r[3]:<10} {r[5]}" for r in rows)
+
+
 @main.command("calibrate")
 @click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Write the calibrated checkpoint here [default: CHECKPOINT itself, replaced atomically].")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar while reading shards.")
-def calibrate_cmd(checkpoint, shards, out, progress):
+@device_option()
+@threads_option()
+@progress_option()
+def calibrate_cmd(checkpoint, shards, out, device, threads, progress):
     """Fit CHECKPOINT's crossing calibration on the val windows it was validated on (cut from SHARDS as
     its run cut them) and store it in the checkpoint.
 
@@ -632,10 +676,13 @@ def calibrate_cmd(checkpoint, shards, out, progress):
     """
     from model.checkpoint import CheckpointError, CheckpointWriteError
     from model.train import calibrate_checkpoint
+    from pipeline.device import set_threads
     from pipeline.schema import ShardError
 
     try:
-        click.echo(calibrate_checkpoint(Path(checkpoint), shards, out=Path(out) if out else None, progress=progress))
+        set_threads(threads)
+        click.echo(calibrate_checkpoint(Path(checkpoint), shards, out=Path(out) if out else None, progress=progress,
+                                        device=device))
     except CheckpointWriteError as e:
         fail(str(e), code=1)
     except (CheckpointError, ShardError, ValueError) as e:
@@ -666,7 +713,17 @@ def _threshold(text: str) -> float | None:
                                  param_hint="--threshold") from None
 
 
-@main.command("evaluate")
+def _threshold_reason(text: str, split: str) -> str:
+    """Which crossing threshold evaluate applies, and why, in words."""
+    if text != "val":
+        return f"{text} for every method (--threshold {text})"
+    why = "the default, as the README's tables are scored"
+    if split == "val":
+        why += "; chosen on the split it scores, so optimistic"
+    return f"each method's threshold of best F1 on the val split ({why}; --threshold P fixes one)"
+
+
+@main.command("evaluate", cls=Command)
 @click.argument("shards", type=click.Path(file_okay=False, exists=True))
 @click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
               help="A trained model (best.pt / last.pt of `ptinet train`).")
@@ -680,30 +737,29 @@ def _threshold(text: str) -> float | None:
                    "crossing samples, JAAD_beh and JAAD_all (docs/PROTOCOLS.md).")
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default="test", show_default=True,
               help="The split scored (the train split fits the baselines; val chooses --threshold val).")
-@click.option("--split-scheme", type=click.Choice(SPLIT_SCHEMES), default="default", show_default=True,
-              help=f"{SCHEME_HELP}.")
+@split_scheme_option()
 @click.option("--samples", type=click.IntRange(min=0), default=20, show_default=True,
               help="K for the model's best-of-K (0: deterministic only).")
 @click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True,
               help="Windows per forward pass of the checkpoint (results do not depend on it).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the model's samples.")
-@click.option("--threshold", default="0.5", show_default=True, metavar="P|val",
-              help="Crossing probability at which a step counts as crossing, or `val`: each method's "
-                   "threshold of best F1 on the val split (same window set; per step, under pcpa per sample), "
-                   "then applied as is.")
-@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write every number here.")
-@click.option("--markdown", "md_out", type=click.Path(dir_okay=False), default=None, help="Write the tables here.")
-@click.option("--device", default="auto", show_default=True, help="Where the checkpoint runs: cpu, cuda, cuda:N or auto.")
-@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
-@click.option("--progress/--no-progress", default=True, show_default=True,
-              help="Progress bar counting the methods scored on each window set.")
+@click.option("--threshold", default="val", show_default=True, metavar="P|val",
+              help="val: each method's threshold of best F1 on the val split (same window set; per step, under "
+                   "pcpa per sample), then applied as is, as the README's tables are scored; or a crossing "
+                   "probability at which a step counts as crossing.")
+@click.option("--out", "outs", multiple=True, type=click.Path(dir_okay=False),
+              help="Write the report here, its format by the name: .json (every number) or .md (the tables); "
+                   "repeatable. The tables go to stdout either way.")
+@device_option()
+@threads_option()
+@progress_option()
 @click.option("--unknown", "unknown_columns", multiple=True, metavar="GROUP.COLUMN",
               help="Ablation: set this input column to unknown in every window before any method sees it "
                    "(repeatable), e.g. attributes.motion_direction; the report's notes name it.")
 @interruptible(lambda p: "nothing was written (the reports are written when the evaluation ends); rerun the "
                "same command to evaluate again")
 def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, split_scheme, samples, batch_size, seed,
-                 threshold, json_out, md_out, device, threads, progress, unknown_columns):
+                 threshold, outs, device, threads, progress, unknown_columns):
     """Score a checkpoint and/or baselines on SHARDS under a named protocol.
 
     Every method runs on the same windows; every metric is pooled over the
@@ -716,6 +772,11 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
     from model.evaluate import EvaluateConfig, run_evaluate
     from model.report import markdown, write_json, write_markdown
 
+    writers = {".json": write_json, ".md": write_markdown}
+    bad = [o for o in outs if Path(o).suffix not in writers]
+    if bad:
+        fail(f"--out {bad[0]}: expected a name ending in .json or .md")
+    click.echo(f"threshold: {_threshold_reason(threshold, split)}", err=True)
     try:
         config = EvaluateConfig(shards=Path(shards), protocol=protocol, split=split, split_scheme=split_scheme,
                                 checkpoint=Path(checkpoint) if checkpoint else None,
@@ -726,10 +787,8 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
         result = run_evaluate(config)
     except ValueError as e:
         fail(str(e))
-    if json_out:
-        write_json(result, Path(json_out))
-    if md_out:
-        write_markdown(result, Path(md_out))
+    for o in outs:
+        writers[Path(o).suffix](result, Path(o))
     click.echo(markdown(result))
 
 
@@ -749,13 +808,12 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
               help="Frames between window starts (0: the --cut's own stride).")
 @click.option("--split", type=click.Choice(["train", "val", "test"]), default=None,
               help="Only windows of this split [default: every window].")
-@click.option("--split-scheme", type=click.Choice(SPLIT_SCHEMES), default="default", show_default=True,
-              help=f"{SCHEME_HELP} that --split refers to.")
+@split_scheme_option()
 @click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True,
               help="Windows per forward pass (results do not depend on it).")
-@click.option("--device", default="auto", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
-@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar counting windows.")
+@device_option()
+@threads_option()
+@progress_option()
 @click.option("--windows", "windows_file", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Predict the windows this .jsonl lists (row format above), in its order, instead of cutting "
                    "every window; not with --stride or --split.")
@@ -830,8 +888,8 @@ def _stream_interrupted(params) -> str:
 
 @main.command("stream")
 @click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
-@click.option("--device", default="auto", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
-@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
+@device_option()
+@threads_option()
 @click.option("--max-gap", type=click.IntRange(min=0), default=0, show_default=True,
               help="Frames a track may miss and go on (filled in); a longer gap restarts it (model/serving/online.py).")
 @click.option("--image-size", callback=_image_size, default=None, metavar="WxH",
@@ -910,7 +968,7 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
               help="The file to write: .pt2 (export, aoti), .pt (torchscript) or .onnx.")
 @click.option("--horizon-frames", type=click.IntRange(min=1), default=None,
               help="Future frames the graph predicts [default: the checkpoint's training horizon].")
-@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
+@threads_option()
 def export_cmd(checkpoint, fmt, out, horizon_frames, threads):
     """Write the checkpoint's network as a torch.export program, an AOTInductor package, a TorchScript or
     an ONNX graph: tensors in (boxes, image size, the context groups it reads), future boxes in pixels
@@ -959,7 +1017,7 @@ def render_grp():
               help="Prediction horizon in seconds.")
 @click.option("--threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.5,
               show_default=True, help="Crossing threshold drawn on the probability scale.")
-@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
+@threads_option()
 def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, index, horizon_s, threshold, threads):
     """The paper's qualitative figure: a title (clip, pedestrian, current frame), the observed
     past box centres (blue), the current box (white), the true (green) and predicted (red) future
@@ -1006,7 +1064,7 @@ def render_curves_cmd(log, out):
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="The PNG to write.")
 @click.option("--method", default=None, help="The method drawn [default: the report's checkpoint].")
 def render_calibration_cmd(report, out, method):
-    """The reliability diagram of crossing probabilities from REPORT, a `ptinet evaluate --json` file:
+    """The reliability diagram of crossing probabilities from REPORT, a `ptinet evaluate --out FILE.json` report:
     per window set, observed crossing frequency against predicted probability in 15 equal-width bins,
     with the windows per bin, ECE, Brier and F1 at 0.5."""
     from model.render import plot_calibration
@@ -1033,10 +1091,8 @@ def render_calibration_cmd(report, out, method):
                    "costs one more pass of the network).")
 @click.option("--tiny/--no-tiny", default=False, show_default=True,
               help="A smaller network than the lean preset's (fastest; for tests).")
-@click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Torch threads for training, evaluation and the figure, and OpenCV's for the flow; 0 = the "
-                   "default (torch: 1, see README, Threads; OpenCV: its own).")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bars.")
+@threads_option()
+@progress_option()
 @interruptible(lambda p: f"the stages finished so far are kept in {p['out']}; rerunning the same command resumes "
                "each stage (training from its last.pt)")
 def demo_cmd(out, epochs, clips, frames, samples, tiny, threads, progress):
@@ -1056,7 +1112,7 @@ def demo_cmd(out, epochs, clips, frames, samples, tiny, threads, progress):
 
     try:
         result = run_demo(DemoConfig(out=Path(out), epochs=epochs, clips=clips, frames=frames, samples=samples,
-                                     tiny=tiny, threads=threads, progress=progress), say=click.echo)
+                                     tiny=tiny, threads=resolve_threads(threads), progress=progress), say=click.echo)
     except (RuntimeError, ValueError) as e:
         fail(str(e), code=1)
     click.echo(result.summary().split("\n\n", 1)[1])

@@ -1,20 +1,21 @@
 """Configuration of the model, its loss and the trainer: frozen dataclasses, stored in every checkpoint as plain data.
 
 This module imports no torch, so that the command line (``cli.py``) takes its
-defaults and choice lists from here without loading the network; every
-``ptinet train`` option is one field of these classes (``tests/test_cli.py``
-checks that names and defaults do not drift).
+options from here without loading the network. Each field carries its help,
+unit and choices (:func:`setting`): ``ptinet train --help``, ``--set
+FIELD=VALUE`` and ``--config FILE`` are generated from them and checked
+against them (:func:`parse_value`, :func:`ignored_fields`, docs/config.md).
 
 The classes' defaults are the paper's (Adam, lr 1e-4, eps 1e-9, weight decay
 1e-4, polynomial decay with power 0.9, 200 epochs, batch size 4, 512 hidden
 units, LSTM-VAEs) and the ``ptinet`` protocol's windows (16 observed frames,
 longest horizon 1.5 s, stride 16, windows whose observation contains crossing
 dropped): ``ptinet train --preset paper``. ``ptinet train``'s own default is
-the ``lean`` preset (:func:`preset_values`), the set-up measured best so far.
+the ``lean`` preset (:func:`preset_values`).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 
 from .pcpa import TIME_TO_EVENT as PCPA_TIME_TO_EVENT
 from .protocols import get_protocol
@@ -40,6 +41,16 @@ INPUT_SETS = {"observable": ("ego",), "annotated": ("ego", "behaviour", "scene",
 ANNOTATED_GROUPS = tuple(g for g in INPUT_SETS["annotated"] if g not in INPUT_SETS["observable"])
 
 
+def setting(default=MISSING, *, help: str, unit: str = "", choices: tuple = (), derived: str = "",
+            factory=MISSING):
+    """A config field that carries what the command line shows and checks: ``help``, its ``unit``
+    (seconds, frames...), its ``choices``; ``derived`` names where a field no option sets comes from."""
+    meta = {"help": help, "unit": unit, "choices": tuple(choices), "derived": derived}
+    if factory is not MISSING:
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Architecture and input layout. Defaults are the paper's sizes.
@@ -59,49 +70,64 @@ class ModelConfig:
     (:class:`model.network.WideCrossing`).
     """
 
-    behaviour_columns: tuple[int, ...] = ()
-    scene_columns: tuple[int, ...] = ()
-    ego_columns: tuple[int, ...] = ()
-    attributes_columns: tuple[int, ...] = ()
-    appearance_columns: tuple[int, ...] = ()
-    hidden: int = 512
-    latent: int = 64
-    layers: int = 2
-    attributes_hidden: int = 64
-    decoder_hidden: int = 512
-    use_vae: bool = True
-    use_behaviour: bool = True
-    use_scene: bool = True
-    use_attributes: bool = True
-    use_ego: bool = True
-    use_appearance: bool = False
-    use_frames: bool = False
-    use_flow: bool = False
-    use_crop: bool = False
-    use_flow_stats: bool = False
-    conv_filters: int = 32
-    conv_kernel: int = 5
-    frame_feature: int = 256
-    frame_downsample: int = 1
-    flow_backbone: str = "resnet50"
-    flow_feature: int = 256
-    flow_temporal: str = "mean"
-    flow_downsample: int = 1
-    flow_scale: float = 10.0
-    crop_feature: int = 64
-    flow_stats_feature: int = 64
-    media_bf16: bool = False
-    channels_last: bool = False
-    trajectory_output: str = "velocity"
-    dropout: float = 0.0
-    box_input: str = "image"
-    decoder_feature: str = "start"
-    # The joint claim made explicit: the intention decoder also reads, at each step, the box and velocity the
-    # trajectory decoder has just predicted (where the pedestrian is going says whether they cross)
-    crossing_reads_trajectory: bool = False
-    crossing_head: str = "steps"
-    # A linear logit from the last observed step added to the crossing head's (model.network.WideCrossing)
-    crossing_wide: bool = False
+    behaviour_columns: tuple[int, ...] = setting((), help="One-hot width of each behaviour column (0: numeric).",
+                                                 derived="the data manifest")
+    scene_columns: tuple[int, ...] = setting((), help="One-hot width of each scene column.", derived="the data manifest")
+    ego_columns: tuple[int, ...] = setting((), help="One-hot width of each ego column.", derived="the data manifest")
+    attributes_columns: tuple[int, ...] = setting((), help="One-hot width of each attribute.",
+                                                  derived="the data manifest")
+    appearance_columns: tuple[int, ...] = setting((), help="One-hot width of each appearance column.",
+                                                  derived="the data manifest")
+    hidden: int = setting(512, help="Encoder LSTM units.")
+    latent: int = setting(64, help="VAE latent size.")
+    layers: int = setting(2, help="Layers of each encoder LSTM.")
+    attributes_hidden: int = setting(64, help="Units of the static attributes' encoder.")
+    decoder_hidden: int = setting(512, help="Decoder LSTM units.")
+    use_vae: bool = setting(True, help="LSTM-VAE encoders, or plain LSTMs (ablation).")
+    use_behaviour: bool = setting(True, help="Read the per-frame behaviour context (annotated inputs).")
+    use_scene: bool = setting(True, help="Read the per-frame scene context (annotated inputs).")
+    use_attributes: bool = setting(True, help="Read the static pedestrian attributes (annotated inputs).")
+    use_ego: bool = setting(True, help="Read the per-frame ego-vehicle state (beyond the paper).")
+    use_appearance: bool = setting(False, help="Read JAAD's per-frame appearance flags: facing left/right/front/back, "
+                                               "clothes, bags, phone (beyond the paper; mirror swaps left and right).")
+    use_frames: bool = setting(False, help="The frame ConvLSTM is built.", derived="frames and what the shards hold")
+    use_flow: bool = setting(False, help="The flow ResNet is built.", derived="flow and what the shards hold")
+    use_crop: bool = setting(False, help="The crop encoder is built.", derived="crop and what the shards hold")
+    use_flow_stats: bool = setting(False, help="The flow-statistics encoder is built.",
+                                   derived="flow_stats and what the shards hold")
+    conv_filters: int = setting(32, help="Filters of the frame ConvLSTM.")
+    conv_kernel: int = setting(5, help="Kernel size of the frame ConvLSTM.")
+    frame_feature: int = setting(256, help="Width of the frame encoder's feature.")
+    frame_downsample: int = setting(1, help="Average-pool frames by this factor before the ConvLSTM (1: full 240x420).")
+    flow_backbone: str = setting("resnet50", help="ResNet that encodes each flow frame (2 input channels, no "
+                                                  "pretrained weights).", choices=FLOW_BACKBONES)
+    flow_feature: int = setting(256, help="Width of the flow encoder's feature.")
+    flow_temporal: str = setting("mean", help="How per-frame flow features are aggregated over time.",
+                                 choices=FLOW_TEMPORALS)
+    flow_downsample: int = setting(1, help="Average-pool flow by this factor before the ResNet.")
+    flow_scale: float = setting(10.0, help="Flow is divided by this before the ResNet.", unit="px")
+    crop_feature: int = setting(64, help="Width of the lean crop encoder's feature.")
+    flow_stats_feature: int = setting(64, help="Width of the lean flow-statistics encoder's feature.")
+    media_bf16: bool = setting(False, help="bf16 autocast for the frame and flow encoders only (CPUs with "
+                                           "AVX512-BF16/AMX, GPUs).")
+    channels_last: bool = setting(False, help="Channels-last convolutions in the frame and flow encoders.")
+    trajectory_output: str = setting("velocity", help="The decoder predicts velocities, or a correction to constant "
+                                                      "velocity (residual_cv).", choices=TRAJECTORY_OUTPUTS)
+    dropout: float = setting(0.0, help="Dropout on the concatenated features before the decoders (training only), "
+                                       "in [0, 1).")
+    box_input: str = setting("image", help="The encoder sees boxes in image-normalised coordinates, or relative to the "
+                                           "last observed box.", choices=BOX_INPUTS)
+    decoder_feature: str = setting("start", help="The encoders' features set the decoders' initial state (the "
+                                                 "paper's), or also join their input at every step.",
+                                   choices=DECODER_FEATURES)
+    crossing_reads_trajectory: bool = setting(False, help="The intention decoder also reads, at each step, the box and "
+                                                          "velocity the trajectory decoder has just predicted (the "
+                                                          "joint model).")
+    crossing_head: str = setting("steps", help="steps: a crossing logit at every future step (the paper's); sample: "
+                                               "one logit per window, the same at every step (PCPA's one label a "
+                                               "sample).", choices=CROSSING_HEADS)
+    crossing_wide: bool = setting(False, help="Add to the crossing logit a linear one from the last observed step's "
+                                              "context, motion and box (model.network.WideCrossing).")
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:
@@ -177,15 +203,24 @@ class LossConfig:
     crossing metrics use (docs/PROTOCOLS.md), so the head is trained on what it is judged by.
     """
 
-    lambda_traj: float = 1.0
-    lambda_int: float = 1.0
-    beta: float = 1.0
-    lambda_recon: float = 1.0
-    trajectory: str = "rmse"
-    pos_weight: float = 1.0
-    onset_only: bool = False
-    horizons_s: tuple[float, ...] = ()
-    crossing_target: str = "steps"
+    lambda_traj: float = setting(1.0, help="Weight of beta * KL + trajectory loss + lambda_recon * recon.")
+    lambda_int: float = setting(1.0, help="Weight of the intention BCE.")
+    beta: float = setting(1.0, help="Weight of the VAE KL terms.")
+    lambda_recon: float = setting(1.0, help="Weight of the VAE reconstruction NLL.")
+    trajectory: str = setting("rmse", help="Trajectory loss: RMSE of image-normalised boxes (the paper's), or mean "
+                                           "centre + size displacement in image heights (what ADE scores).",
+                              choices=TRAJECTORY_LOSSES)
+    pos_weight: float = setting(1.0, help="BCE weight of crossing targets, > 0 (e.g. negatives / positives of the "
+                                          "training steps).")
+    onset_only: bool = setting(False, help="Leave windows already crossing during observation out of the intention "
+                                           "BCE (the protocols score crossing onset only).")
+    horizons_s: tuple[float, ...] = setting((), help="Each < horizon_s: the trajectory loss becomes the mean of its "
+                                                     "values up to each of these and up to horizon_s (comma-separated: "
+                                                     "0.5,1.0).", unit="s")
+    crossing_target: str = setting("steps", help="steps: the BCE of every future step against its state (the "
+                                                 "paper's); window: one BCE a window, of its highest step logit "
+                                                 "against crossing anywhere in the horizon.",
+                                   choices=CROSSING_TARGETS)
 
     def __post_init__(self):
         object.__setattr__(self, "horizons_s", tuple(float(h) for h in self.horizons_s))  # lists from JSON
@@ -201,41 +236,19 @@ class LossConfig:
 
 BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 
-# ``ptinet train --preset``: named sets of field values that stand in for the options not given.
-# paper: the classes' defaults (the paper's sizes: about 10 h a JAAD run on a 2-core CPU, 44-120 days with
-# frames and flow). lean: what validation chose on JAAD for each protocol's windows, as experiments/jaad/run.sh
-# trains it (MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN with PCPA_ALL_TRIED_20; experiments/jaad/ablation.md and
-# tries.md give the path there, one change at a time):
-# 128 units, no VAE, a correction to constant velocity, the displacement loss, mirrored windows, 10 epochs
-# (a JAAD run in 9-17 min on one core; pie and pcpa: 20, 30-40 min). It reads no full frames or flow (the paper's ConvLSTM and ResNet-50:
-# about a minute a window on a CPU, issue 16) but the lean crop and flow-statistics encoders wherever
-# `ptinet-prep visual` wrote their inputs (crop and flow_stats stay None: on when every shard has them).
+# ``ptinet train --preset``: named sets of field values that stand in for the fields not given. paper: the
+# classes' defaults. lean: the CPU set-up validation chose on JAAD for each protocol's windows (its record, with
+# the figures behind each value, is experiments/jaad/, which this module does not restate so that it cannot
+# drift from it). realtime: lean, narrower, for online prediction of many pedestrians on one CPU thread.
 PRESETS = ("lean", "realtime", "paper")
 _LEAN = {"hidden": 128, "decoder_hidden": 128, "batch_size": 32, "lr": 1e-3, "epochs": 10, "use_vae": False,
          "trajectory_output": "residual_cv", "trajectory": "displacement", "mirror": True, "lambda_traj": 10.0,
          "best_by": "val_ade", "frames": False, "flow": False}
 _LEAN_FOR_PROTOCOL = {
-    # 4x the windows (stride 2), windows already crossing kept for the trajectory but left out of the
-    # BCE, crossing weighted 4 (ablation.md's p3, p5 and the chosen `default` run)
     "ptinet": {"train_stride": 2, "drop_crossing_in_obs": False, "onset_only": True, "pos_weight": 4.0},
-    # F joins every decoder step (45 of them) and 20 epochs over the protocol's 16923 windows: val MSE@45
-    # 1273 -> 1137 -> 911 and 1256 -> 1088 -> 940 at two seeds for 3 -> 10 -> 20 epochs (experiments/jaad/tries.md;
-    # benchmarks.md's pie-e20es); about 40 min a run on one core
     "pie": {"epochs": 20, "decoder_feature": "every_step"},
-    # scored by crossing alone: the trajectory weighs as the paper's; F joins every decoder step, else the
-    # 60-step intention decoder forgets it (run.sh, PCPA_RUN); class weights are the protocol's; 20 epochs
-    # rather than PCPA_RUN's 3 (val F1 on JAAD_all 0.61 -> 0.68 -> 0.74 and 0.61 -> 0.65 -> 0.67 at two seeds
-    # for 3 -> 10 -> 20 epochs: pcpa-all-e10, pcpa-all-e20); about 30 min a JAAD_all run on one core
     "pcpa": {"epochs": 20, "best_by": "val_bce", "decoder_feature": "every_step", "lambda_traj": 1.0},
 }
-
-
-# realtime: lean, narrower and with one layer per encoder LSTM, for online prediction of many pedestrians
-# on one CPU thread (issue 29: 100 tracks within one 30 fps frame). Of the sizes tried on val
-# (experiments/jaad/tries_ptinet.md, annotated, two seeds; lean: ADE at 1.5 s 32.80 px, AUC 0.886), 64 units and
-# one layer was the most accurate whose 100-track update fits a frame (ADE 32.63, AUC 0.836; p99 26 ms eager,
-# 26 ms TorchScript on one AMD EPYC thread); 32 units and one layer: 32.95, 0.829, 19 ms; 64 units and two
-# layers: 32.81, 0.857, 33 ms; lean: 59 ms (bench/bench_online.py). None kept the AUC within 0.02 of lean's.
 _REALTIME = {"hidden": 64, "decoder_hidden": 64, "layers": 1}
 
 
@@ -306,45 +319,71 @@ class TrainConfig:
     the decoders and heads alone, on the features the other run learnt.
     """
 
-    shards: str
-    out: str
-    scheme: str = "default"
-    train_split: str = "train"
-    val_split: str = "val"
-    protocol: str = "ptinet"
-    obs_len: int = 0
-    horizon_s: float = 0.0
-    train_stride: int = 0
-    train_min_horizon_s: float = 0.0
-    train_max_time_to_event: int = 0
-    val_stride: int = 0
-    best_by: str = "val_loss"
-    drop_crossing_in_obs: bool | None = None
-    inputs: str = "annotated"
-    train_all_pedestrians: bool | None = None
-    class_weights: bool | None = None
-    mirror: bool = False
-    epochs: int = 200
-    batch_size: int = 4
-    lr: float = 1e-4
-    eps: float = 1e-9
-    weight_decay: float = 1e-4
-    lr_power: float = 0.9
-    seed: int = 0
-    device: str = "auto"
-    threads: int = 0
-    workers: int = 0
-    frames: bool | None = None
-    flow: bool | None = None
-    crop: bool | None = None
-    flow_stats: bool | None = None
-    max_batches: int = 0
-    init_from: str | None = None
-    freeze_encoders: bool = False
-    resume: bool = False
-    progress: bool = True
-    loss: LossConfig = field(default_factory=LossConfig)
-    model: ModelConfig = field(default_factory=ModelConfig)
+    shards: str = setting(help="Folder of shards (`ptinet-prep extract`).", derived="the SHARDS argument")
+    out: str = setting(help="Run folder: config.json, last.pt, best.pt, metrics.jsonl.")
+    scheme: str = setting("default", help="Split scheme of the data manifest (data_manifest/<dataset>.json).")
+    train_split: str = setting("train", help="Split to train on.", choices=("train", "val", "test"))
+    val_split: str = setting("val", help="Split for the validation loss, best.pt and the calibration.",
+                             choices=("train", "val", "test"))
+    protocol: str = setting("ptinet", help="The benchmark to train for (docs/PROTOCOLS.md): its windows cut the "
+                                           "validation set, and horizon_s, obs_len, train_stride, "
+                                           "drop_crossing_in_obs, train_all_pedestrians and class_weights default "
+                                           "to its values; pcpa trains on the benchmark's own samples.",
+                            choices=TRAIN_PROTOCOLS)
+    obs_len: int = setting(0, help="Observed frames per window; 0: the protocol's.", unit="frames")
+    horizon_s: float = setting(0.0, help="Prediction horizon, turned into frames by the dataset's fps; 0: the "
+                                         "protocol's.", unit="s")
+    train_stride: int = setting(0, help="Frames between training window starts; 0: the protocol's (pcpa: the "
+                                        "benchmark's step between samples).", unit="frames")
+    train_min_horizon_s: float = setting(0.0, help="Multi-horizon training: also train on windows with only this much "
+                                                   "future left, scored on the steps they have; 0: horizon_s.",
+                                         unit="s")
+    train_max_time_to_event: int = setting(0, help="pcpa only: the earliest training sample's observation ends up to "
+                                                   "this many frames before the event (above 60 it also trains on "
+                                                   "earlier samples); 0: the benchmark's 60.", unit="frames")
+    val_stride: int = setting(0, help="Frames between validation window starts; 0: the protocol's.", unit="frames")
+    best_by: str = setting("val_loss", help="Validation metric (lower is better) that picks best.pt.", choices=BEST_BY)
+    drop_crossing_in_obs: bool | None = setting(None, help="Drop training windows whose observation already contains "
+                                                           "crossing; unset: the protocol's.")
+    inputs: str = setting("annotated", help="Input set. observable: boxes, the ego vehicle's motion, visual inputs "
+                                            "(what a car has online); annotated: also the annotated behaviour, "
+                                            "scene, attributes and appearance groups (use_* select them). Labels "
+                                            "are in neither.", choices=tuple(INPUT_SETS))
+    train_all_pedestrians: bool | None = setting(None, help="Also train on bystanders (`ptinet-prep extract "
+                                                            "--all-pedestrians`): their trajectories, unknown context, "
+                                                            "no crossing labels; unset: as the protocol scores.")
+    class_weights: bool | None = setting(None, help="Weigh crossing targets by the training windows' negatives / "
+                                                    "positives (replaces pos_weight); unset: the protocol's (pcpa "
+                                                    "only).")
+    mirror: bool = setting(False, help="Mirror half of the training windows left to right (each batch drawn anew).")
+    epochs: int = setting(200, help="Passes over the training windows.")
+    batch_size: int = setting(4, help="Training windows per optimiser step.")
+    lr: float = setting(1e-4, help="Adam learning rate, decayed lr * (1 - epoch / epochs) ^ lr_power.")
+    eps: float = setting(1e-9, help="Adam epsilon.")
+    weight_decay: float = setting(1e-4, help="Adam's L2 weight decay.")
+    lr_power: float = setting(0.9, help="Power of the polynomial decay.")
+    seed: int = setting(0, help="Same seed, same parameters.")
+    device: str = setting("auto", help="Where the network runs: auto (CUDA when present), cpu, cuda or cuda:N.")
+    threads: int = setting(0, help="Torch CPU threads; 0: one thread everywhere (README, Threads, says why).")
+    workers: int = setting(0, help="DataLoader worker processes.")
+    frames: bool | None = setting(None, help="Read the shards' full frames with the paper's ConvLSTM; unset: when "
+                                             "every shard has them.")
+    flow: bool | None = setting(None, help="Read the shards' full flow with the paper's ResNet; unset: when every "
+                                           "shard has it.")
+    crop: bool | None = setting(None, help="Read `ptinet-prep visual`'s pedestrian crops with the lean crop encoder; "
+                                           "unset: when every shard has them.")
+    flow_stats: bool | None = setting(None, help="Read `ptinet-prep visual`'s pooled flow statistics with the lean "
+                                                 "encoder; unset: when every shard has them.")
+    max_batches: int = setting(0, help="Stop each epoch after this many batches (smoke runs); 0: all.")
+    init_from: str | None = setting(None, help="Start from this checkpoint's weights and normalisation instead of a "
+                                               "random draw (fine-tuning); its model configuration must be this "
+                                               "run's. The optimiser and schedule start anew.")
+    freeze_encoders: bool = setting(False, help="With init_from: keep its input encoders as they are and train the "
+                                                "decoders and heads alone.")
+    resume: bool = setting(False, help="Continue the run in --out from its last.pt (same configuration).")
+    progress: bool = setting(True, help="Progress bars and plans as the work goes (--no-progress: the results alone).")
+    loss: LossConfig = setting(help="The loss.", factory=LossConfig, derived="its own fields")
+    model: ModelConfig = setting(help="The network.", factory=ModelConfig, derived="its own fields")
 
     def __post_init__(self):
         if self.protocol not in TRAIN_PROTOCOLS:
@@ -456,3 +495,143 @@ def preset_config(preset: str, *, protocol: str = "ptinet", **values) -> TrainCo
     values, as :func:`config_from_fields`) in place of the preset's."""
     return config_from_fields({**preset_values(preset, protocol), "protocol": protocol, **values})
 
+
+
+FIELD_CLASSES = (TrainConfig, LossConfig, ModelConfig)
+
+
+def config_fields() -> dict:
+    """Every field of :data:`FIELD_CLASSES` by its flat name (``hidden``, ``beta``, ``epochs``), in class order."""
+    return {f.name: f for cls in FIELD_CLASSES for f in fields(cls) if f.name not in ("loss", "model")}
+
+
+def field_default(name: str):
+    f = config_fields()[name]
+    if f.default is MISSING:
+        return None if f.default_factory is MISSING else f.default_factory()
+    return f.default
+
+
+def closest_fields(name: str, n: int = 3) -> list[str]:
+    import difflib
+
+    names = [k for k, f in config_fields().items() if not f.metadata["derived"]]
+    return difflib.get_close_matches(name, names, n=n, cutoff=0.5) or sorted(
+        k for k in names if name.split("_")[0] in k)[:n]
+
+
+def settable(name: str) -> None:
+    """A ValueError unless ``name`` is a field a person sets: naming the closest fields, or where it comes from."""
+    known = config_fields()
+    if name not in known:
+        close = closest_fields(name)
+        hint = f"; closest: {', '.join(close)}" if close else ""
+        raise ValueError(f"no config field {name!r}{hint} (`ptinet fields` lists them)")
+    if known[name].metadata["derived"]:
+        raise ValueError(f"{name} is not set by hand: it comes from {known[name].metadata['derived']}")
+
+
+_TRUE, _FALSE, _UNSET = ("true", "yes", "on", "1"), ("false", "no", "off", "0"), ("none", "null", "auto", "")
+
+
+def parse_value(name: str, value):
+    """``value`` (a command-line string, or a JSON/TOML value) as field ``name``'s type; a ValueError that
+    names the field, its type and the value otherwise. Choices are checked here, ranges by the classes."""
+    settable(name)
+    f = config_fields()[name]
+    kind, choices = str(f.type), f.metadata["choices"]
+    text = value.strip() if isinstance(value, str) else None
+    try:
+        if kind.startswith("tuple"):
+            items = ([x for x in text.split(",") if x.strip()] if text is not None else list(value))
+            item = float if "float" in kind else int
+            return tuple(item(x) for x in items)
+        if value is None or (text is not None and text.lower() in _UNSET and "None" in kind):
+            if "None" not in kind:
+                raise ValueError
+            return None
+        if kind.startswith("bool"):
+            if isinstance(value, bool):
+                return value
+            if text is not None and text.lower() in _TRUE + _FALSE:
+                return text.lower() in _TRUE
+            raise ValueError
+        if kind.startswith("int"):
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError
+            return int(text if text is not None else value)
+        if kind.startswith("float"):
+            if isinstance(value, bool):
+                raise ValueError
+            return float(text if text is not None else value)
+        got = text if text is not None else value
+        if not isinstance(got, str):
+            raise ValueError
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {kind.replace(' | None', ' or none')}, got {value!r}") from None
+    if choices and got not in choices:
+        raise ValueError(f"{name}: expected one of {', '.join(choices)}, got {got!r}")
+    return got
+
+
+def ignored_fields(config: TrainConfig) -> dict[str, str]:
+    """The fields whose value ``config``'s run never reads, each with the reason: setting one is a mistake
+    (a try that changes nothing), so the command line refuses it."""
+    m, why = config.model, {}
+    if not m.use_vae:
+        why.update(dict.fromkeys(("latent", "beta", "lambda_recon"), "use_vae is off: no VAE"))
+    if config.frames is False:
+        why.update(dict.fromkeys(("frame_downsample", "frame_feature", "conv_filters", "conv_kernel"), "frames is off"))
+    if config.flow is False:
+        why.update(dict.fromkeys(("flow_backbone", "flow_temporal", "flow_downsample", "flow_feature", "flow_scale"),
+                                 "flow is off"))
+    if config.frames is False and config.flow is False:
+        why.update(dict.fromkeys(("media_bf16", "channels_last"), "frames and flow are off"))
+    if config.crop is False:
+        why["crop_feature"] = "crop is off"
+    if config.flow_stats is False:
+        why["flow_stats_feature"] = "flow_stats is off"
+    if config.inputs == "observable":
+        why.update({f"use_{g}": "inputs observable reads no annotated group" for g in ANNOTATED_GROUPS})
+    if config.protocol == "pcpa":
+        why.update(dict.fromkeys(("drop_crossing_in_obs", "val_stride"), "protocol pcpa's windows are the "
+                                                                           "benchmark's own samples"))
+    else:
+        why["train_max_time_to_event"] = "it applies to protocol pcpa's samples only"
+    if config.class_weights:
+        why["pos_weight"] = "class_weights sets it from the training windows"
+    if not config.init_from:
+        why["freeze_encoders"] = "it needs init_from"
+    return why
+
+
+def read_config_file(path) -> dict:
+    """The flat field values a ``--config`` file gives: TOML (``.toml``) or JSON, flat (``hidden = 64``) or
+    nested as a run's ``config.json`` (``{"config": {..., "loss": {...}, "model": {...}}}``). Where the run
+    reads and writes (``shards``, ``out``), ``resume`` and the fields a run derives (column layouts, built
+    encoders) are left to the command line and the run; any other unknown key is a ValueError naming it."""
+    import json
+    import tomllib
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8")) if path.suffix == ".toml" else \
+            json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: cannot read a config ({e})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a table of fields, got {type(data).__name__}")
+    data = data.get("config", data)
+    flat = {k: v for k, v in data.items() if k not in ("loss", "model")}
+    for group in ("loss", "model"):
+        flat.update(data.get(group, {}))
+    known, values = config_fields(), {}
+    for name, value in flat.items():
+        if name in ("shards", "out", "resume") or (name in known and known[name].metadata["derived"]):
+            continue
+        try:
+            values[name] = parse_value(name, value)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+    return values

@@ -257,11 +257,13 @@ def _log(path: Path, epoch_done: int, row: dict | None) -> list[dict]:
     return rows
 
 
-def run_train(config: TrainConfig) -> TrainResult:
-    """Train PTINet as ``config`` says; see the module docstring for what is written where."""
+def run_train(config: TrainConfig, *, announce=None) -> TrainResult:
+    """Train PTINet as ``config`` says; see the module docstring for what is written where. ``announce``
+    (rank 0 only) is called once the windows are cut, with the resolved config and the run's facts
+    (``shards``, ``train_windows``, ``val_windows``, ``device``, ``threads``), before the first epoch."""
     d = _setup(config)
     try:
-        return _train(config, d)
+        return _train(config, d, announce=announce)
     finally:
         if d.owns_group:
             dist.destroy_process_group()
@@ -309,11 +311,14 @@ def _train_epoch(net, opt, loader, config: TrainConfig, data: _Data, d: _Dist, *
     return sums, seen
 
 
-def _train(config: TrainConfig, d: _Dist) -> TrainResult:
+def _train(config: TrainConfig, d: _Dist, *, announce=None) -> TrainResult:
     out, main = Path(config.out), d.rank == 0
     data = _data(config, progress=main and config.progress)
     config = replace(config, model=_resolve_model(config, data),
                      loss=replace(config.loss, pos_weight=_class_weight(config, data)))
+    if main and announce:
+        announce(config, {"shards": len(data.headers), "train_windows": len(data.train), "val_windows": len(data.val),
+                          "device": str(d.device), "threads": torch.get_num_threads()})
     swaps = {}
     if config.mirror:
         check_mirrorable(config.model, data.manifest)
@@ -389,16 +394,18 @@ def _calibrate_best(path: Path, data: _Data) -> str:
     return calibration.describe(fitted)
 
 
-def fit_calibration(ckpt: dict, val: Windows, *, horizon: int) -> calibration.Calibration:
+def fit_calibration(ckpt: dict, val: Windows, *, horizon: int, device: str = "cpu") -> calibration.Calibration:
     """The crossing calibration of ``ckpt``'s network fitted on ``val`` (its raw logits, whatever
-    calibration ``ckpt`` already records)."""
+    calibration ``ckpt`` already records), the network run on ``device``."""
     model, config = model_from_checkpoint(ckpt)
+    model.to(model_device(device))
     model.set_calibration(1.0, 0.0)
     p = predict_windows(model, config, val, horizon=horizon)
     return calibration.fit(p.crossing_logit, val.future_crossing, split=config.val_split, index_hash=val.index_hash())
 
 
-def calibrate_checkpoint(path: Path, shards: str, *, out: Path | None = None, progress: bool = False) -> str:
+def calibrate_checkpoint(path: Path, shards: str, *, out: Path | None = None, progress: bool = False,
+                         device: str = "cpu") -> str:
     """Fit ``path``'s crossing calibration on the val windows it was validated on, cut from ``shards``
     as its run cut them, and write the checkpoint with it to ``out`` (None: ``path`` itself, atomically).
     The shards must give the same val windows (index hash) as the run recorded: else a ValueError."""
@@ -409,7 +416,7 @@ def calibrate_checkpoint(path: Path, shards: str, *, out: Path | None = None, pr
     if recorded is not None and recorded != data.val.index_hash():
         raise ValueError(f"{path}: the {config.val_split!r} windows of {shards} (index hash {data.val.index_hash()}) "
                          f"are not the ones the run was validated on ({recorded}); calibrate on the run's own shards")
-    fitted = fit_calibration(ckpt, data.val, horizon=int(ckpt.get("horizon") or data.horizon))
+    fitted = fit_calibration(ckpt, data.val, horizon=int(ckpt.get("horizon") or data.horizon), device=device)
     ckpt["calibration"] = calibration.as_record(fitted)
     save_checkpoint(Path(out or path), ckpt)
     return f"{out or path}: {calibration.describe(fitted)}"

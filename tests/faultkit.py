@@ -340,7 +340,8 @@ class TrainScenario(_Scenario):
         # --preset paper: best by val_loss, which this tiny run improves every epoch, so that each epoch
         # writes best.pt too (the kill points need it); the lean preset's val_ade need not improve.
         return ["train", str(self.shards), "--out", str(out), "--preset", "paper", "--epochs", str(self.epochs),
-                "--batch-size", "2", "--hidden", "8", "--latent", "4", "--decoder-hidden", "8", "--threads", "1", "--no-progress"]
+                "--batch-size", "2", "--hidden", "8", "--set", "latent=4", "--set", "decoder_hidden=8", "--threads", "1",
+                "--no-progress"]
 
     def started(self, out: Path):
         return lambda pid: (lambda: (Path(out) / "config.json").exists())

@@ -1,30 +1,27 @@
-"""cli.py: every `ptinet train` option is a config field, named and defaulted as the field; --preset fills the rest."""
+"""cli.py: `ptinet train`'s options are generated from the config fields; --set and --config take the rest;
+the shared options mean one thing on every command."""
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
-from dataclasses import MISSING, fields
 
 import click
 import pytest
+import torch
+from click.testing import CliRunner
 
 import cli
-import data_manifest
-from model.config import (BEST_BY, BOX_INPUTS, CROSSING_HEADS, CROSSING_TARGETS, DECODER_FEATURES, FLOW_BACKBONES, FLOW_TEMPORALS,
-                          INPUT_SETS, PRESETS, TRAIN_PROTOCOLS, TRAJECTORY_LOSSES, TRAJECTORY_OUTPUTS, LossConfig, ModelConfig,
-                          TrainConfig, preset_values)
+from model.config import (PRESETS, TRAIN_PROTOCOLS, TrainConfig, config_fields, field_default, ignored_fields,
+                          parse_value, preset_values)
 
-CLASSES = (TrainConfig, LossConfig, ModelConfig)
-FIELDS = {f.name: f for cls in CLASSES for f in fields(cls) if f.name not in ("loss", "model")}
-
-
-def default(f):
-    return f.default_factory() if f.default is MISSING else f.default
+FIELDS = config_fields()
+SPECIAL = ("out", "preset", "config", "set")  # the train options that are not one field each
 
 
 def options():
-    """The options that set a config field: all but --preset, which picks the values of those not given."""
-    return [p for p in cli.train_cmd.params if isinstance(p, click.Option) and p.name != "preset"]
+    """The options that set one config field: all but those of SPECIAL."""
+    return [p for p in cli.train_cmd.params if isinstance(p, click.Option) and p.name not in SPECIAL]
 
 
 @pytest.fixture
@@ -35,130 +32,182 @@ def parse(tmp_path):
     return parse
 
 
+def invoke(*args: str, group=None) -> click.testing.Result:
+    return CliRunner().invoke(group or cli.main, list(args))
+
+
 def test_config_module_imports_no_torch():
     code = "import sys, cli, model.config; assert 'torch' not in sys.modules, 'torch was imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_every_option_is_a_field_with_its_name_and_default():
+def test_every_field_has_help_and_every_flag_is_a_field_with_its_name_default_and_help():
+    assert not [n for n, f in FIELDS.items() if not f.metadata.get("help")], "fields without help"
     for p in options():
-        assert p.name in FIELDS, f"--{p.name}: no config field of that name"
-        f = FIELDS[p.name]
-        expected = cli.TRAIN_OPTION_NAMES.get(p.name, "--" + p.name.removeprefix("use_").replace("_", "-"))
-        assert p.opts[0] == expected, f"{p.name}: option {p.opts[0]}, expected {expected}"
-        if p.name == "out":
-            assert p.required and f.default is MISSING
+        assert p.name in FIELDS, f"{p.opts[0]}: no config field of that name"
+        assert p.name in cli.TRAIN_FLAGS
+        assert p.opts[0] == cli.train_option_name(p.name)
+        assert p.default == field_default(p.name), f"{p.opts[0]}: default {p.default!r}"
+        assert p.help.startswith(cli.field_help(p.name)), f"{p.opts[0]}: help is not the field's"
+        if FIELDS[p.name].metadata["choices"]:
+            assert tuple(p.type.choices) == FIELDS[p.name].metadata["choices"]
+    assert {p.name for p in options()} == set(cli.TRAIN_FLAGS)
+
+
+def test_at_most_25_flags_and_every_other_field_is_settable_or_derived():
+    flags = [p for p in cli.train_cmd.params if isinstance(p, click.Option)]
+    assert len(flags) <= 25, [p.opts[0] for p in flags]
+    for name, f in FIELDS.items():
+        if name in cli.TRAIN_FLAGS or name == "out":
             continue
-        want = default(f)
-        got = tuple(p.default) if p.multiple else p.default
-        assert got == want, f"{p.opts[0]}: default {got!r}, field {p.name} has {want!r}"
+        if f.metadata["derived"]:
+            with pytest.raises(ValueError, match="not set by hand"):
+                parse_value(name, "1")
+        else:
+            parse_value(name, field_default(name) if field_default(name) is not None else "none")
 
 
-def test_every_field_is_an_option_or_says_why_not():
-    names = {p.name for p in cli.train_cmd.params}
-    missing = sorted(set(FIELDS) - names - set(cli.TRAIN_FIELDS_NOT_OPTIONS))
-    assert not missing, f"fields without an option: {missing}"
-    assert set(cli.TRAIN_FIELDS_NOT_OPTIONS) <= set(FIELDS)
-    assert not set(cli.TRAIN_FIELDS_NOT_OPTIONS) & {p.name for p in options()}
-
-
-def _config(preset: str, protocol: str, **fields) -> TrainConfig:
-    """TrainConfig of ``preset`` on ``protocol``, built from the preset table directly (not through click)."""
-    values = {"shards": fields.pop("shards"), "out": "run", "protocol": protocol, **preset_values(preset, protocol),
-              **fields}
-    return cli.config_from_fields(values)
+def test_generated_help_shows_every_flag_and_the_presets_values():
+    out = invoke("train", "--help").output
+    for p in options():
+        assert p.opts[0] in out
+    by_name = {p.name: p for p in options()}
+    assert "--preset lean: 128; --preset realtime: 64; --preset paper: 512" in by_name["hidden"].help
+    assert "--preset lean: 10 for ptinet, 20 for pie and pcpa; --preset paper: 200" in by_name["epochs"].help
+    assert "realtime" not in by_name["epochs"].help  # shown only where it differs from lean
+    assert "[s]" in by_name["horizon_s"].help  # the unit from the field's metadata
 
 
 @pytest.mark.parametrize("protocol", TRAIN_PROTOCOLS)
 def test_no_options_give_the_lean_preset_and_paper_the_classes_defaults(parse, tmp_path, protocol):
     lean = parse("--protocol", protocol)
-    assert lean == _config("lean", protocol, shards=str(tmp_path))
+    want = cli.config_from_fields({**preset_values("lean", protocol), "protocol": protocol, "shards": str(tmp_path),
+                                   "out": "run"})
+    assert lean == want
     assert (lean.model.hidden, lean.model.use_vae, lean.mirror, lean.frames) == (128, False, True, False)
     assert parse("--protocol", protocol, "--preset", "paper") == TrainConfig(shards=str(tmp_path), out="run",
                                                                            protocol=protocol)
 
 
-def test_an_option_given_beats_the_preset_even_at_the_classes_default(parse):
-    config = parse("--hidden", "512", "--no-mirror", "--epochs", "200", "--best-by", "val_loss")
+def test_a_flag_or_set_given_beats_the_preset_even_at_the_classes_default(parse):
+    config = parse("--hidden", "512", "--set", "mirror=false", "--epochs", "200", "--set", "best_by=val_loss")
     assert (config.model.hidden, config.mirror, config.epochs, config.best_by) == (512, False, 200, "val_loss")
     assert config.model.decoder_hidden == 128  # the rest is still the preset's
     assert parse("--preset", "paper", "--hidden", "64").model.hidden == 64
 
 
-def test_lean_follows_the_protocol():
-    ptinet, pcpa = preset_values("lean", "ptinet"), preset_values("lean", "pcpa")
-    assert ptinet["train_stride"] == 2 and "train_stride" not in pcpa  # pcpa's samples have no stride
-    assert pcpa["best_by"] == "val_bce"  # pcpa has no trajectory to score on val
-    assert preset_values("paper", "pie") == {}
-
-
-def test_every_preset_value_is_an_option_of_its_type():
-    by_name = {p.name: p for p in options()}
+def test_every_preset_value_is_a_field_of_its_type():
     for preset in PRESETS:
         for protocol in TRAIN_PROTOCOLS:
             for name, value in preset_values(preset, protocol).items():
-                assert name in by_name, f"{preset}/{protocol}: {name} is no option"
-                field_default = by_name[name].default
-                want = bool if field_default is None else type(field_default)  # None: a bool | None field
-                assert isinstance(value, want), f"{preset}/{protocol}: {name}={value!r}, expected a {want.__name__}"
-
-
-def test_realtime_is_lean_narrower_with_one_encoder_layer_and_help_shows_it():
-    for protocol in TRAIN_PROTOCOLS:
-        lean, realtime = preset_values("lean", protocol), preset_values("realtime", protocol)
-        changed = {k for k in realtime if realtime[k] != lean.get(k)}
-        assert changed == {"hidden", "decoder_hidden", "layers"}
-        assert realtime["hidden"] < lean["hidden"] and realtime["layers"] == 1
-    by_name = {p.name: p for p in options()}
-    assert "--preset lean: 2; --preset realtime: 1; --preset paper: 2" in by_name["layers"].help
-    assert "realtime" not in by_name["epochs"].help  # shown only where it differs from lean
-
-
-def test_help_gives_the_presets_values():
-    by_name = {p.name: p for p in options()}
-    assert "--preset lean: 128; --preset realtime: 64; --preset paper: 512" in by_name["hidden"].help
-    assert "--preset lean: 10 for ptinet, 20 for pie and pcpa; --preset paper: 200" in by_name["epochs"].help
-    assert "--preset lean: val_ade for ptinet and pie, val_bce for pcpa; --preset paper: val_loss" in by_name["best_by"].help
-    # a person can read what "unset" means, and which options the lean preset leaves idle
-    assert ("--preset lean: false for ptinet, the protocol's for pie and pcpa; --preset paper: the protocol's"
-            in by_name["drop_crossing_in_obs"].help)
-    assert "Not used by --preset lean (the lean preset has no VAE)" in by_name["latent"].help
+                assert parse_value(name, value) == value, f"{preset}/{protocol}: {name}={value!r}"
     with pytest.raises(ValueError, match="expected one of"):
         preset_values("fast", "ptinet")
 
 
-def test_choices_are_the_configs():
-    choices = {p.name: tuple(p.type.choices) for p in options() if isinstance(p.type, click.Choice)}
-    assert choices == {"best_by": BEST_BY, "trajectory": TRAJECTORY_LOSSES, "box_input": BOX_INPUTS,
-                       "trajectory_output": TRAJECTORY_OUTPUTS, "decoder_feature": DECODER_FEATURES,
-                       "crossing_head": CROSSING_HEADS, "crossing_target": CROSSING_TARGETS,
-                       "flow_backbone": FLOW_BACKBONES, "flow_temporal": FLOW_TEMPORALS, "inputs": tuple(INPUT_SETS),
-                       "protocol": TRAIN_PROTOCOLS, "scheme": tuple(cli.SPLIT_SCHEMES),
-                       "train_split": data_manifest.SPLITS, "val_split": data_manifest.SPLITS}
-    # the schemes are the manifests' own, so a typo is refused before any shard is read
-    assert set(data_manifest.load("jaad").split_schemes) <= set(cli.SPLIT_SCHEMES)
-
-
-@pytest.mark.parametrize("args, field, value", [
-    (("--keep-crossing-obs",), "drop_crossing_in_obs", False),
-    (("--keep-crossing-in-obs",), "drop_crossing_in_obs", False),
-    (("--bf16-encoders",), "media_bf16", True),
-    (("--media-bf16",), "media_bf16", True),
-    (("--no-vae",), "use_vae", False),
-    (("--no-frames",), "frames", False),
-    (("--loss-horizon", "0.5", "--loss-horizon", "1.0"), "horizons_s", (0.5, 1.0)),
-    (("--trajectory-loss", "displacement"), "trajectory", "displacement"),
-    (("--hidden", "128"), "hidden", 128),
-    (("--inputs", "observable"), "inputs", "observable"),
-    (("--protocol", "pie"), "obs_len", 15),
-    (("--protocol", "pie"), "train_all_pedestrians", True),
-    (("--protocol", "pie", "--obs-len", "12"), "obs_len", 12),
-    (("--protocol", "pie", "--drop-crossing-in-obs"), "drop_crossing_in_obs", True),
+@pytest.mark.parametrize("item, field, value", [
+    ("decoder_hidden=64", "decoder_hidden", 64),
+    ("horizons_s=0.5,1.0", "horizons_s", (0.5, 1.0)),
+    ("use_ego=false", "use_ego", False),
+    ("use_appearance=yes", "use_appearance", True),
+    ("drop_crossing_in_obs=none", "drop_crossing_in_obs", True),  # unset: the protocol's
+    ("model.dropout=0.25", "dropout", 0.25),
+    ("trajectory=rmse", "trajectory", "rmse"),
 ])
-def test_options_reach_their_field(parse, args, field, value):
-    config = parse(*args)
+def test_set_is_typed_from_the_dataclass(parse, item, field, value):
+    config = parse("--set", item)
     owner = config.model if hasattr(config.model, field) else config.loss if hasattr(config.loss, field) else config
     assert getattr(owner, field) == value
+
+
+@pytest.mark.parametrize("item, message", [
+    ("hiden=64", "no config field 'hiden'; closest: hidden"),
+    ("hidden=many", "hidden: expected int, got 'many'"),
+    ("trajectory=l2", "trajectory: expected one of rmse, displacement"),
+    ("use_frames=true", "use_frames is not set by hand"),
+    ("hidden", "expected FIELD=VALUE"),
+])
+def test_set_of_an_unknown_or_mistyped_field_exits_2_naming_it(tmp_path, item, message):
+    res = invoke("train", str(tmp_path), "--set", item)
+    assert res.exit_code == 2 and message in res.output, res.output
+    assert "Traceback" not in res.output
+
+
+@pytest.mark.parametrize("args, refused", [
+    (("--set", "latent=8"), "never reads latent (use_vae is off: no VAE)"),  # the lean preset has no VAE
+    (("--inputs", "observable", "--set", "use_scene=false"), "never reads use_scene (inputs observable"),
+    (("--set", "train_max_time_to_event=90"), "train_max_time_to_event applies to protocol pcpa's samples only"),
+    (("--protocol", "pcpa", "--set", "drop_crossing_in_obs=true"), "never reads drop_crossing_in_obs (protocol pcpa"),
+    (("--set", "flow_backbone=resnet18"), "never reads flow_backbone (flow is off)"),
+])
+def test_a_field_the_run_never_reads_is_refused(tmp_path, args, refused):
+    res = invoke("train", str(tmp_path), *args)
+    assert res.exit_code == 2 and refused in res.output, res.output
+
+
+def test_the_same_fields_are_read_once_their_switch_is_on(parse):
+    assert parse("--vae", "--set", "latent=8").model.latent == 8
+    assert parse("--protocol", "pcpa", "--set", "train_max_time_to_event=90").train_max_time_to_event == 90
+    assert "latent" in ignored_fields(parse()) and "latent" not in ignored_fields(parse("--preset", "paper"))
+
+
+@pytest.mark.parametrize("old, new", [
+    ("--decoder-hidden", "--set decoder_hidden=VALUE"), ("--no-ego", "--set use_ego=false"),
+    ("--mirror", "--set mirror=true"), ("--keep-crossing-obs", "--set drop_crossing_in_obs=false"),
+    ("--loss-horizon", "--set horizons_s=VALUE"), ("--scheme", "--split-scheme VALUE"),
+])
+def test_a_retired_flag_names_its_new_spelling(tmp_path, old, new):
+    res = invoke("train", str(tmp_path), old, "1")
+    assert res.exit_code == 2 and f"{old} is no longer a flag of train: use {new}" in res.output, res.output
+
+
+def test_config_files_toml_and_json_give_fields_and_flags_win(parse, tmp_path):
+    toml = tmp_path / "x.toml"
+    toml.write_text('hidden = 64\nepochs = 3\n[model]\ndecoder_hidden = 32\n[loss]\nhorizons_s = [0.5]\n')
+    c = parse("--config", str(toml), "--epochs", "5")
+    assert (c.model.hidden, c.model.decoder_hidden, c.loss.horizons_s, c.epochs) == (64, 32, (0.5,), 5)
+    flat = tmp_path / "x.json"
+    flat.write_text(json.dumps({"hidden": 16, "use_ego": False}))
+    assert parse("--config", str(flat)).model.use_ego is False
+    flat.write_text(json.dumps({"hiden": 16}))
+    res = invoke("train", str(tmp_path), "--config", str(flat))
+    assert res.exit_code == 2 and "x.json: no config field 'hiden'; closest: hidden" in res.output, res.output
+
+
+def test_config_json_of_a_run_trains_it_again_to_the_same_weights(tmp_path, monkeypatch):
+    from model_shards import make_shards
+
+    make_shards(tmp_path / "shards", tracks=4, length=80, val=1)
+    monkeypatch.chdir(tmp_path)
+    first = invoke("train", "shards", "--epochs", "1", "--hidden", "8", "--set", "decoder_hidden=8", "--seed", "3",
+                   "--threads", "1", "--no-progress")
+    assert first.exit_code == 0, first.output
+    run = next((tmp_path / "runs").iterdir())  # --out defaults to runs/<date>-<time>, and says so
+    assert first.output.startswith("train: preset lean, protocol ptinet, inputs annotated, split scheme default, "
+                                   "4 shards, ") and f"-> runs/{run.name}" in first.output
+    again = invoke("train", "shards", "--config", str(run / "config.json"), "--out", "again", "--no-progress")
+    assert again.exit_code == 0, again.output
+    a, b = (torch.load(p / "last.pt", weights_only=True)["model"] for p in (run, tmp_path / "again"))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    other = invoke("train", "shards", "--config", str(run / "config.json"), "--out", "other", "--seed", "4",
+                   "--no-progress")
+    assert other.exit_code == 0
+    c = torch.load(tmp_path / "other" / "last.pt", weights_only=True)["model"]
+    assert not all(torch.equal(a[k], c[k]) for k in a)  # the flag beside --config is what changed
+
+
+def test_resume_needs_out_and_a_truncated_last_pt_names_both_ways_on(tmp_path):
+    from model_shards import make_shards
+
+    assert "--resume needs --out" in invoke("train", str(tmp_path), "--resume").output
+    make_shards(tmp_path / "shards", tracks=3, length=61, val=1)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "last.pt").write_bytes(b"PK\x03\x04 truncated")
+    (run / "best.pt").write_bytes(b"")
+    res = invoke("train", str(tmp_path / "shards"), "--out", str(run), "--resume", "--no-progress")
+    assert res.exit_code == 2, res.output
+    assert f"--init-from {run / 'best.pt'}" in res.output and f"remove {run / 'last.pt'}" in res.output
 
 
 def _interrupt(args: list[str], started, *, cwd, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -205,7 +254,7 @@ def test_ctrl_c_during_train_exits_130_and_names_resume(tmp_path):
     make_shards(tmp_path / "shards", tracks=6, length=200, val=1)
     run = tmp_path / "run"
     res = _interrupt(["import cli; cli.main()", "train", str(tmp_path / "shards"), "--out", str(run), "--epochs", "500",
-                      "--batch-size", "1", "--hidden", "8", "--latent", "4", "--decoder-hidden", "8", "--no-progress"],
+                      "--batch-size", "1", "--hidden", "8", "--set", "decoder_hidden=8", "--no-progress"],
                      lambda: (run / "last.pt").exists(), cwd=REPO)
     assert res.returncode == 130, res.stderr
     assert "Traceback" not in res.stderr
@@ -227,9 +276,3 @@ def test_every_option_has_help():
     assert not missing, f"options without help: {missing}"
 
 
-@pytest.mark.parametrize("command", ["train", "evaluate", "predict", "demo", ("render", "window")])
-def test_every_command_that_runs_the_model_takes_threads(command):
-    cmd = cli.main.commands[command] if isinstance(command, str) else cli.main.commands[command[0]].commands[command[1]]
-    threads = next((p for p in cmd.params if p.name == "threads"), None)
-    assert threads is not None, f"{command}: no --threads"
-    assert threads.default == 0 and "0 = the default" in threads.help

@@ -135,7 +135,7 @@ def test_cli_train_on_a_full_disk_exits_1_naming_the_checkpoint(tmp_path, monkey
 
     monkeypatch.setattr(checkpoint_mod.torch, "save", full)
     r = CliRunner().invoke(cli.main, ["train", str(tmp_path / "shards"), "--out", str(tmp_path / "run"), "--epochs", "1",
-                                      "--batch-size", "2", "--hidden", "8", "--latent", "4", "--decoder-hidden", "8",
+                                      "--batch-size", "2", "--hidden", "8", "--set", "decoder_hidden=8",
                                       "--threads", "1", "--no-progress"])
     assert r.exit_code == 1, r.output
     assert re.search(rf"error: \S*best\.pt: cannot write the checkpoint \({NO_SPACE}\)", r.output), r.output

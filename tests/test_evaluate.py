@@ -209,8 +209,8 @@ def test_the_command_line(shards, tmp_path):
     choices = next(p for p in evaluate_cmd.params if p.name == "baselines").type.choices
     assert tuple(choices) == BASELINES
     out = tmp_path / "e.json"
-    res = CliRunner().invoke(main, ["evaluate", str(shards), "--baseline", "stationary", "--json", str(out),
-                                    "--markdown", str(tmp_path / "e.md")])
+    res = CliRunner().invoke(main, ["evaluate", str(shards), "--baseline", "stationary", "--out", str(out),
+                                    "--out", str(tmp_path / "e.md")])
     assert res.exit_code == 0, res.output
     assert "| stationary | observable | deterministic | 1.5s |" in res.output
     assert {r["method"] for r in json.loads(out.read_text())["results"]} == {"stationary"}

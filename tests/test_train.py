@@ -202,7 +202,7 @@ def test_end_to_end_with_frames_and_flow(tmp_path):
 def test_cli_train_runs_and_reports(shards, tmp_path):
     runner = CliRunner()
     args = ["train", str(shards), "--out", str(tmp_path / "run"), "--epochs", "1", "--batch-size", "3", "--hidden", "8",
-            "--latent", "4", "--decoder-hidden", "8", "--no-vae", "--no-ego", "--threads", "1", "--no-progress"]
+            "--set", "decoder_hidden=8", "--no-vae", "--set", "use_ego=false", "--threads", "1", "--no-progress"]
     res = runner.invoke(cli.main, args)
     assert res.exit_code == 0, res.output
     # one epoch, not "1 epochs"; 30 windows: the lean preset's stride 2 (the protocol's 16 gives 6)
@@ -217,9 +217,13 @@ def test_cli_train_runs_and_reports(shards, tmp_path):
 
 def test_cli_help_explains_the_switches():
     out = CliRunner().invoke(cli.main, ["train", "--help"]).output
-    for flag in ("--no-frames", "--no-flow", "--no-vae", "--no-behaviour", "--no-scene", "--no-attributes",
-                 "--no-ego", "--appearance", "--resume", "--init-from", "--train-stride", "--horizon", "--trajectory-output", "residual_cv"):
+    for flag in ("--no-frames", "--no-flow", "--no-vae", "--set FIELD=VALUE", "--config", "--resume", "--init-from",
+                 "--train-stride", "--horizon"):
         assert flag in out
+    fields = CliRunner().invoke(cli.main, ["fields"]).output  # what --set takes
+    for name in ("use_behaviour", "use_scene", "use_attributes", "use_ego", "use_appearance", "trajectory_output",
+                 "residual_cv"):
+        assert name in fields
 
 
 def test_multi_horizon_training_adds_windows_and_best_by_picks_the_metric(shards, tmp_path):

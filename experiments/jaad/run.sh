@@ -48,73 +48,73 @@ FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default spli
 # --preset paper: every switch that departs from the paper is written out below, so that these runs stay what
 # they were when `ptinet train`'s own default moves (the lean preset: MAIN, PIE_RUN with PIE_TRIED_20, PCPA_RUN
 # with PCPA_ALL_TRIED_20).
-SIZE=(--preset paper --hidden 128 --decoder-hidden 128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1
+SIZE=(--preset paper --hidden 128 --set decoder_hidden=128 --batch-size 32 --lr 1e-3 --epochs 10 --seed 0 --threads 1
       --no-progress)
 # What validation chose, step by step (ablation.md): each group of switches is one row of the path there.
-RESIDUAL=(--trajectory-output residual_cv)
-DENSE=(--train-stride 8 --keep-crossing-obs)
-INTENT=(--onset-only --pos-weight 4)
-REFERENCE=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae "${DENSE[@]}" --trajectory-loss displacement "${INTENT[@]}" --mirror
-           --lambda-traj 10 --best-by val_ade)      # the one-change ablations are measured around this one
+RESIDUAL=(--set trajectory_output=residual_cv)
+DENSE=(--train-stride 8 --set drop_crossing_in_obs=false)
+INTENT=(--set onset_only=true --set pos_weight=4)
+REFERENCE=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae "${DENSE[@]}" --set trajectory=displacement "${INTENT[@]}" --set mirror=true
+           --set lambda_traj=10 --set best_by=val_ade)      # the one-change ablations are measured around this one
 MAIN=("${REFERENCE[@]}" --train-stride 2)             # chosen: the reference with 4x the training windows
 SHORT=("${MAIN[@]}" --horizon 0.5)                   # the 0.5 s figures: the same, trained for 0.5 s (better on val)
-MIDDLE=("${MAIN[@]}" --loss-horizon 0.5 --loss-horizon 1.0)  # the 1.0 s figures where it is better on val (summary.py)
+MIDDLE=("${MAIN[@]}" --set horizons_s=0.5,1.0)  # the 1.0 s figures where it is better on val (summary.py)
 # The pie protocol's benchmark (benchmarks.md): the chosen set-up trained on the protocol's own windows
 # (obs 15, 45 future frames, every pedestrian, starts every 7 frames: 16923 windows) for 3 epochs, with
 # each input set and two seeds (SEEDS="0 1").
-PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --lambda-traj 10
-         --best-by val_ade --protocol pie --epochs 3 --scheme default)
+PIE_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --set trajectory=displacement --set mirror=true --set lambda_traj=10
+         --set best_by=val_ade --protocol pie --epochs 3 --split-scheme default)
 # The PCPA benchmark's own samples (16 frames ending 1-2 s before the event, class-weighted BCE), one model per
 # subset as the benchmark trains them: JAAD_all (every pedestrian) and JAAD_beh (--no-train-all-pedestrians).
 # F joins the decoders' input at every step: over the 60-step horizon the intention decoder otherwise forgets
 # F and its highest probability (the sample's score) drifts to one value for every sample (AUC 0.50 for the
 # observable pie-window model); on JAAD_all observable samples this lifted a 512-sample probe's AUC after
 # 100 steps from 0.62 to 0.77 (a check on train samples, not on val or test).
-PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --trajectory-loss displacement --mirror --best-by val_bce
-          --decoder-feature every_step --protocol pcpa --epochs 3 --scheme default)
+PCPA_RUN=("${SIZE[@]}" "${RESIDUAL[@]}" --no-vae --set trajectory=displacement --set mirror=true --set best_by=val_bce
+          --set decoder_feature=every_step --protocol pcpa --epochs 3 --split-scheme default)
 # The observable JAAD_beh model with what validation chose in `tries` (tries.md: val AUC 0.39 -> 0.68): 10 epochs
 # and no trajectory loss (with it, the 2283 samples' model stayed at the prior; why is not established). Its own
 # row (pcpa-beh-e10t0) beside the PCPA_RUN one, so benchmarks.md shows both.
-PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --lambda-traj 0)
+PCPA_BEH_TRIED=(--no-train-all-pedestrians --epochs 10 --set lambda_traj=0)
 # The same for the observable pie and JAAD_all rows (tries.md, where the tries use these arrays), each its own
 # row beside the set-up it extends: pie with 10 epochs and F at every decoder step (val MSE@45 1273 -> 1137 at
 # seed 0, 1256 -> 1088 at seed 1), JAAD_all with 10 epochs (val F1 0.61 -> 0.68 at seed 0, 0.61 -> 0.65 at seed 1).
-PIE_TRIED=(--epochs 10 --decoder-feature every_step)
-PIE_TRIED_20=(--epochs 20 --decoder-feature every_step)  # twice as long: val MSE@45 1137 -> 911, 1088 -> 940 (~40 min a run)
+PIE_TRIED=(--epochs 10 --set decoder_feature=every_step)
+PIE_TRIED_20=(--epochs 20 --set decoder_feature=every_step)  # twice as long: val MSE@45 1137 -> 911, 1088 -> 940 (~40 min a run)
 PCPA_ALL_TRIED=(--epochs 10)
 PCPA_ALL_TRIED_20=(--epochs 20)  # twice as long: val F1 0.68 -> 0.74 and 0.65 -> 0.67 (~30 min a run)
 # A JAAD_all model for lists that observe 15 frames (issue 28: 7 % of an outside list's rows had 15 frames of
 # history, too few for a 16-frame model): the pcpa-all-e20 set-up with PCPA's obs_length at 15.
-PCPA_OBS15=(--obs-len 15)
+PCPA_OBS15=(--set obs_len=15)
 # Issue 28's tries (tries.md): the JAAD_all model whose intention decoder also reads the decoded trajectory
 # (val JAAD_all F1 0.737 -> 0.727 at seed 0, 0.673 -> 0.709 at seed 1; AUC 0.940 -> 0.941, 0.945 -> 0.956), and
 # the JAAD_beh model fine-tuned from it at lr 1e-4 on JAAD_beh's own samples (val JAAD_beh AUC 0.78 at both
 # seeds; the best JAAD_beh model before, pcpa-beh-e10t0, 0.68 at seed 0).
-PCPA_JOINT=(--crossing-reads-trajectory)
+PCPA_JOINT=(--set crossing_reads_trajectory=true)
 # and its crossing BCE unweighted, in place of the benchmark's class weights (tries.md: val JAAD_all F1 0.734 -> 0.745
 # at seed 0, 0.715 -> 0.719 at seed 1; AUC 0.941 -> 0.955, 0.956 -> 0.948): `run.sh pcpa_unweighted` scores it on test
-PCPA_UNWEIGHTED=(--no-class-weights)
+PCPA_UNWEIGHTED=(--set class_weights=false)
 # and with the sample-level crossing head (one logit a sample, from F and the trajectory decoder's last state; tries.md:
 # val JAAD_all F1 0.745 -> 0.717 at seed 0, 0.719 -> 0.751 at seed 1, the mean 0.732 -> 0.734; AUC 0.955 -> 0.937,
 # 0.948 -> 0.947): higher on the mean F1, the rule the earlier choices followed, so `run.sh pcpa_sample` scores it on test
-PCPA_SAMPLE=(--crossing-head sample)
-PCPA_BEH_FT=(--no-train-all-pedestrians --crossing-reads-trajectory --lr 1e-4)
+PCPA_SAMPLE=(--set crossing_head=sample)
+PCPA_BEH_FT=(--no-train-all-pedestrians --set crossing_reads_trajectory=true --lr 1e-4)
 # The ptinet protocol's observable model with what made the pie row (issue 27's first try): 20 epochs, F at
 # every decoder step.
-PTINET_E20ES=(--epochs 20 --decoder-feature every_step)
+PTINET_E20ES=(--epochs 20 --set decoder_feature=every_step)
 # and its intention decoder also reading the decoded trajectory (the joint claim; tries_ptinet.md at seeds 0 and 1:
 # val window AUC 0.753 -> 0.769 and 0.719 -> 0.752, ADE at 1.5 s 0.743 -> 0.772 and 0.743 -> 0.754 x constant
 # velocity: better crossing, the goal still open, for a worse trajectory)
-PTINET_E20ESJ=("${PTINET_E20ES[@]}" --crossing-reads-trajectory)
+PTINET_E20ESJ=("${PTINET_E20ES[@]}" --set crossing_reads_trajectory=true)
 # Issue 27's annotated trajectory goal: MAIN also trained on the bystanders' windows (4x the windows at stride 2)
 PTINET_ALL=(--train-all-pedestrians)
 # Issue 27's crossing goals: the crossing head trained on what the per-window metrics judge, one BCE a window of its
 # highest step logit against crossing anywhere in the horizon, in place of a BCE at each of the 45 steps
-PTINET_WINDOW=(--crossing-target window)
+PTINET_WINDOW=(--set crossing_target=window)
 # Issue 29: the real-time candidates, main's set-up with fewer units and one encoder layer (tries_ptinet.md)
-REALTIME_32=(--hidden 32 --decoder-hidden 32 --layers 1)
-REALTIME_64=(--hidden 64 --decoder-hidden 64 --layers 1)
-REALTIME_64L2=(--hidden 64 --decoder-hidden 64)  # two encoder layers, as lean
+REALTIME_32=(--hidden 32 --set decoder_hidden=32 --set layers=1)
+REALTIME_64=(--hidden 64 --set decoder_hidden=64 --set layers=1)
+REALTIME_64L2=(--hidden 64 --set decoder_hidden=64)  # two encoder layers, as lean
 MAIN_SEEDS=${MAIN_SEEDS:-1 2}                  # `seeds`: MAIN's seeds (runs default_s1, ...; seed 0 replaces main_runs')
 SEED_SPLITS=${SEED_SPLITS:-default ptinet70}        # `seeds`: the splits MAIN_SEEDS are trained on
 SEEDS=${SEEDS:-0 1}
@@ -163,9 +163,9 @@ keep_curves() {  # keep_curves RUN_DIR SPLIT: the run's metrics and their curves
 
 evaluate() {  # evaluate CHECKPOINT SCHEME PROTOCOL SPLIT JSON [MARKDOWN]
     local md=()
-    [ -n "${6:-}" ] && md=(--markdown "$6")
+    [ -n "${6:-}" ] && md=(--out "$6")
     ptinet evaluate "$SHARDS" --checkpoint "$1" --split-scheme "$2" --protocol "$3" --split "$4" --samples 0 \
-        --threshold val --no-progress --json "$5" "${md[@]}" > /dev/null
+        --threshold val --no-progress --out "$5" "${md[@]}" > /dev/null
     if [ "$4" = test ]; then  # every look at test is counted (test_evaluations.py lists them)
         printf '{"when": "%s", "report": "%s", "protocol": "%s", "scheme": "%s", "checkpoint": "%s", "sha256": "%s"}\n' \
             "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$5" "$3" "$2" "$(basename "$1")" "$(sha256sum "$1" | cut -c1-12)" \
@@ -175,12 +175,12 @@ evaluate() {  # evaluate CHECKPOINT SCHEME PROTOCOL SPLIT JSON [MARKDOWN]
 
 main_runs() {
     mkdir -p "$RUNS"
-    spawn default "${MAIN[@]}" --scheme default
-    spawn ptinet70 "${MAIN[@]}" --scheme ptinet70
-    spawn default_h05 "${SHORT[@]}" --scheme default
-    spawn ptinet70_h05 "${SHORT[@]}" --scheme ptinet70
-    spawn default_lh "${MIDDLE[@]}" --scheme default
-    spawn ptinet70_lh "${MIDDLE[@]}" --scheme ptinet70
+    spawn default "${MAIN[@]}" --split-scheme default
+    spawn ptinet70 "${MAIN[@]}" --split-scheme ptinet70
+    spawn default_h05 "${SHORT[@]}" --split-scheme default
+    spawn ptinet70_h05 "${SHORT[@]}" --split-scheme ptinet70
+    spawn default_lh "${MIDDLE[@]}" --split-scheme default
+    spawn ptinet70_lh "${MIDDLE[@]}" --split-scheme ptinet70
     wait_all
     for model in default ptinet70 default_h05 ptinet70_h05 default_lh ptinet70_lh; do
         python "$RES/slim_checkpoint.py" "$RUNS/$model/best.pt" "$CKPT/best_$model.pt"  # no optimiser state: < 25 MB
@@ -240,7 +240,7 @@ seeds() {  # MAIN with the seeds of MAIN_SEEDS on SEED_SPLITS: one run is one dr
     local seed run suffix
     for seed in $MAIN_SEEDS; do
         for run in $SEED_SPLITS; do
-            spawn "${run}_s$seed" "${MAIN[@]}" --scheme "$run" --seed "$seed"
+            spawn "${run}_s$seed" "${MAIN[@]}" --split-scheme "$run" --seed "$seed"
         done
     done
     wait_all
@@ -260,8 +260,8 @@ realtime() {  # issue 29: --preset realtime's set-up (MAIN with REALTIME_64) on 
     mkdir -p "$RUNS" "$RES/benchmarks"
     local seed suffix
     for seed in $PTINET_SEEDS; do
-        spawn "realtime_s$seed" "${MAIN[@]}" --scheme default "${REALTIME_64[@]}" --seed "$seed"
-        spawn "realtime_observable_s$seed" "${MAIN[@]}" --scheme default "${REALTIME_64[@]}" --inputs observable \
+        spawn "realtime_s$seed" "${MAIN[@]}" --split-scheme default "${REALTIME_64[@]}" --seed "$seed"
+        spawn "realtime_observable_s$seed" "${MAIN[@]}" --split-scheme default "${REALTIME_64[@]}" --inputs observable \
             --seed "$seed"
     done
     wait_all
@@ -287,7 +287,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
     for seed in $SEEDS; do
         for inputs in observable annotated; do
             if [ "$inputs" = observable ]; then  # the ptinet protocol's observable row (annotated: main's)
-                spawn "ptinet_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable --seed "$seed"
+                spawn "ptinet_observable_s$seed" "${MAIN[@]}" --split-scheme default --inputs observable --seed "$seed"
             fi
             spawn "pcpa-all_${inputs}_s$seed" "${PCPA_RUN[@]}" --inputs "$inputs" --seed "$seed"
             spawn "pcpa-beh_${inputs}_s$seed" "${PCPA_RUN[@]}" --no-train-all-pedestrians --inputs "$inputs" --seed "$seed"
@@ -303,7 +303,7 @@ benchmarks() {  # the ptinet, pie and pcpa protocols on the default split's test
             --inputs observable --seed "$seed"
     done
     for seed in $PTINET_SEEDS; do  # what tries_ptinet chose on val at seeds 0 and 1 (issue 27: a mean of 3 seeds)
-        spawn "ptinet-e20es_observable_s$seed" "${MAIN[@]}" --scheme default --inputs observable "${PTINET_E20ES[@]}" \
+        spawn "ptinet-e20es_observable_s$seed" "${MAIN[@]}" --split-scheme default --inputs observable "${PTINET_E20ES[@]}" \
             --seed "$seed"
     done
     wait_all
@@ -449,45 +449,45 @@ ABLATIONS=(
     "p1_residual|${RESIDUAL[*]}"
     "p2_novae|${RESIDUAL[*]} --no-vae"
     "p3_dense|${RESIDUAL[*]} --no-vae ${DENSE[*]}"
-    "p4_displacement|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement"
-    "p5_onset|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]}"
-    "p6_mirror|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]} --mirror"
-    "p7_weight|${RESIDUAL[*]} --no-vae ${DENSE[*]} --trajectory-loss displacement ${INTENT[*]} --mirror --lambda-traj 10"
+    "p4_displacement|${RESIDUAL[*]} --no-vae ${DENSE[*]} --set trajectory=displacement"
+    "p5_onset|${RESIDUAL[*]} --no-vae ${DENSE[*]} --set trajectory=displacement ${INTENT[*]}"
+    "p6_mirror|${RESIDUAL[*]} --no-vae ${DENSE[*]} --set trajectory=displacement ${INTENT[*]} --set mirror=true"
+    "p7_weight|${RESIDUAL[*]} --no-vae ${DENSE[*]} --set trajectory=displacement ${INTENT[*]} --set mirror=true --set lambda_traj=10"
     "reference|"
     "c_vae|--vae"
-    "c_multihorizon|--train-min-horizon 0.5"
-    "c_box_last|--box-input last"
-    "c_velocity|--trajectory-output velocity"
-    "c_dropout|--dropout 0.2"
-    "c_noego|--no-ego"
-    "c_nobehaviour|--no-behaviour"
-    "c_noscene|--no-scene"
-    "c_noattributes|--no-attributes"
-    "c_nocontext|--no-behaviour --no-scene --no-attributes --no-ego"
-    "c_appearance|--appearance"
+    "c_multihorizon|--set train_min_horizon_s=0.5"
+    "c_box_last|--set box_input=last"
+    "c_velocity|--set trajectory_output=velocity"
+    "c_dropout|--set dropout=0.2"
+    "c_noego|--set use_ego=false"
+    "c_nobehaviour|--set use_behaviour=false"
+    "c_noscene|--set use_scene=false"
+    "c_noattributes|--set use_attributes=false"
+    "c_nocontext|--set use_behaviour=false --set use_scene=false --set use_attributes=false --set use_ego=false"
+    "c_appearance|--set use_appearance=true"
     "c_all_pedestrians|--train-all-pedestrians"
     "c_lr2|--lr 2e-3"
-    "c_weight_decay0|--weight-decay 0"
+    "c_weight_decay0|--set weight_decay=0"
     "c_batch64|--batch-size 64 --lr 2e-3"
-    "c_hidden64|--hidden 64 --decoder-hidden 64"
+    "c_hidden64|--hidden 64 --set decoder_hidden=64"
     "c_seed1|--seed 1"
     "c_seed2|--seed 2"
-    "c_loss_horizons|--loss-horizon 0.5 --loss-horizon 1.0"
-    "c_loss_horizons_seed1|--loss-horizon 0.5 --loss-horizon 1.0 --seed 1"
-    "c_loss_horizons_seed2|--loss-horizon 0.5 --loss-horizon 1.0 --seed 2"
+    "c_loss_horizons|--set horizons_s=0.5,1.0"
+    "c_loss_horizons_seed1|--set horizons_s=0.5,1.0 --seed 1"
+    "c_loss_horizons_seed2|--set horizons_s=0.5,1.0 --seed 2"
     "d_horizon10|--train-stride 2 --horizon 1.0"
     "d_epochs15|--train-stride 2 --epochs 15"
     "d_seed1|--train-stride 2 --seed 1"
     "d_horizon10_seed1|--train-stride 2 --horizon 1.0 --seed 1"
-    "d_loss_horizons_seed1|--train-stride 2 --loss-horizon 0.5 --loss-horizon 1.0 --seed 1"
-    "d_noscene|--train-stride 2 --no-scene"
-    "d_noscene_seed1|--train-stride 2 --no-scene --seed 1"
-    "d_every_step|--train-stride 2 --decoder-feature every_step"
-    "d_every_step_seed1|--train-stride 2 --decoder-feature every_step --seed 1"
-    "d_lambda30|--train-stride 2 --lambda-traj 30"
-    "d_lambda30_seed1|--train-stride 2 --lambda-traj 30 --seed 1"
-    "d_every_step_epochs5|--train-stride 2 --decoder-feature every_step --epochs 5"
-    "d_every_step_epochs5_seed1|--train-stride 2 --decoder-feature every_step --epochs 5 --seed 1"
+    "d_loss_horizons_seed1|--train-stride 2 --set horizons_s=0.5,1.0 --seed 1"
+    "d_noscene|--train-stride 2 --set use_scene=false"
+    "d_noscene_seed1|--train-stride 2 --set use_scene=false --seed 1"
+    "d_every_step|--train-stride 2 --set decoder_feature=every_step"
+    "d_every_step_seed1|--train-stride 2 --set decoder_feature=every_step --seed 1"
+    "d_lambda30|--train-stride 2 --set lambda_traj=30"
+    "d_lambda30_seed1|--train-stride 2 --set lambda_traj=30 --seed 1"
+    "d_every_step_epochs5|--train-stride 2 --set decoder_feature=every_step --epochs 5"
+    "d_every_step_epochs5_seed1|--train-stride 2 --set decoder_feature=every_step --epochs 5 --seed 1"
 )
 
 ablations() {
@@ -518,8 +518,8 @@ unknown() {  # the chosen model (annotated inputs) scored on val with JAAD's mot
     mkdir -p "$WORK/abl"
     local args=(--checkpoint "$CKPT/best_default.pt" --split-scheme default --protocol ptinet --split val --samples 0
                 --threshold val --no-progress)
-    ptinet evaluate "$SHARDS" "${args[@]}" --json "$WORK/abl/unknown_full.json" > /dev/null
-    ptinet evaluate "$SHARDS" "${args[@]}" --unknown attributes.motion_direction --json "$WORK/abl/unknown_blanked.json" > /dev/null
+    ptinet evaluate "$SHARDS" "${args[@]}" --out "$WORK/abl/unknown_full.json" > /dev/null
+    ptinet evaluate "$SHARDS" "${args[@]}" --unknown attributes.motion_direction --out "$WORK/abl/unknown_blanked.json" > /dev/null
     python "$RES/unknown_ablation.py" "$WORK/abl/unknown_full.json" "$WORK/abl/unknown_blanked.json" \
         --out "$RES/ablation_unknown.md" > /dev/null
 }
@@ -530,7 +530,7 @@ unknown() {  # the chosen model (annotated inputs) scored on val with JAAD's mot
 TRIES=(
     "pie_observable|${PIE_RUN[*]} --inputs observable"
     "pie_observable_epochs10|${PIE_RUN[*]} --inputs observable --epochs 10"
-    "pie_observable_every_step|${PIE_RUN[*]} --inputs observable --decoder-feature every_step"
+    "pie_observable_every_step|${PIE_RUN[*]} --inputs observable --set decoder_feature=every_step"
     "pie_observable_epochs10_every_step|${PIE_RUN[*]} --inputs observable ${PIE_TRIED[*]}"
     "pie_observable_seed1|${PIE_RUN[*]} --inputs observable --seed 1"
     "pie_observable_epochs10_every_step_seed1|${PIE_RUN[*]} --inputs observable ${PIE_TRIED[*]} --seed 1"
@@ -540,9 +540,9 @@ TRIES=(
     "pcpa-beh_observable_epochs10|${PCPA_RUN[*]} --no-train-all-pedestrians --inputs observable --epochs 10"
     "pcpa-beh_observable_epochs10_traj0|${PCPA_RUN[*]} ${PCPA_BEH_TRIED[*]} --inputs observable"
     "pcpa-all_observable|${PCPA_RUN[*]} --inputs observable"
-    "pcpa-all_observable_traj0|${PCPA_RUN[*]} --inputs observable --lambda-traj 0"
+    "pcpa-all_observable_traj0|${PCPA_RUN[*]} --inputs observable --set lambda_traj=0"
     "pcpa-all_observable_epochs10|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED[*]}"
-    "pcpa-all_observable_epochs10_traj0|${PCPA_RUN[*]} --inputs observable --epochs 10 --lambda-traj 0"
+    "pcpa-all_observable_epochs10_traj0|${PCPA_RUN[*]} --inputs observable --epochs 10 --set lambda_traj=0"
     # the one that helped on val, and its benchmark row, again with seed 1: is the gain more than a seed's draw?
     "pcpa-all_observable_seed1|${PCPA_RUN[*]} --inputs observable --seed 1"
     "pcpa-all_observable_epochs10_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED[*]} --seed 1"
@@ -552,17 +552,17 @@ TRIES=(
     "pcpa-all_observable_epochs20_joint|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]}"
     "pcpa-all_observable_epochs20_joint_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --seed 1"
     # and from there (issue 28's F1 goal): the trajectory weighed as the ptinet runs weigh it, or twice the width
-    "pcpa-all_observable_epochs20_joint_lambda10|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --lambda-traj 10"
-    "pcpa-all_observable_epochs20_joint_hidden256|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --hidden 256 --decoder-hidden 256"
+    "pcpa-all_observable_epochs20_joint_lambda10|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --set lambda_traj=10"
+    "pcpa-all_observable_epochs20_joint_hidden256|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --hidden 256 --set decoder_hidden=256"
     # and the sample-level crossing head (one logit a sample, from F and the trajectory decoder's last state)
-    "pcpa-all_observable_epochs20_joint_sample|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-head sample"
-    "pcpa-all_observable_epochs20_joint_sample_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-head sample --seed 1"
+    "pcpa-all_observable_epochs20_joint_sample|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --set crossing_head=sample"
+    "pcpa-all_observable_epochs20_joint_sample_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --set crossing_head=sample --seed 1"
     # and the steps' decoder kept, its BCE taken on each sample's highest step logit: the score the benchmark reads
     "pcpa-all_observable_epochs20_joint_window|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PTINET_WINDOW[*]}"
     "pcpa-all_observable_epochs20_joint_window_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PTINET_WINDOW[*]} --seed 1"
-    # and a linear logit from the last observed step (ego, motion, box) added to the crossing head's (--crossing-wide)
-    "pcpa-all_observable_epochs20_joint_wide|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-wide"
-    "pcpa-all_observable_epochs20_joint_wide_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --crossing-wide --seed 1"
+    # and a linear logit from the last observed step (ego, motion, box) added to the crossing head's (--set crossing_wide=true)
+    "pcpa-all_observable_epochs20_joint_wide|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --set crossing_wide=true"
+    "pcpa-all_observable_epochs20_joint_wide_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} --set crossing_wide=true --seed 1"
     # and twice as long again: 10 -> 20 epochs lifted val F1 0.68 -> 0.74 and 0.65 -> 0.68 (~21 min a run, two at once)
     "pcpa-all_observable_epochs40_joint|${PCPA_RUN[*]} --inputs observable --epochs 40 ${PCPA_JOINT[*]}"
     "pcpa-all_observable_epochs40_joint_seed1|${PCPA_RUN[*]} --inputs observable --epochs 40 ${PCPA_JOINT[*]} --seed 1"
@@ -574,40 +574,40 @@ TRIES=(
     "pcpa-all_observable_epochs20_joint_unweighted_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --seed 1"
     # and from there (chosen, pcpa-all-e20ju): crossing weighed twice, between the class weight (about 5) and none;
     # and the BCE on each sample's highest step logit (the score the benchmark reads), unweighted
-    "pcpa-all_observable_epochs20_joint_pos2|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --pos-weight 2"
-    "pcpa-all_observable_epochs20_joint_pos2_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --pos-weight 2 --seed 1"
+    "pcpa-all_observable_epochs20_joint_pos2|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set pos_weight=2"
+    "pcpa-all_observable_epochs20_joint_pos2_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set pos_weight=2 --seed 1"
     "pcpa-all_observable_epochs20_joint_unweighted_window|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} ${PTINET_WINDOW[*]}"
     "pcpa-all_observable_epochs20_joint_unweighted_window_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} ${PTINET_WINDOW[*]} --seed 1"
     # and dropout 0.2 on the features before the decoders: the 40-epoch try's best val BCE came at epochs 16 and 9
     # (then it rose), and no try so far regularised beyond weight decay 1e-4
-    "pcpa-all_observable_epochs20_joint_unweighted_dropout02|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --dropout 0.2"
-    "pcpa-all_observable_epochs20_joint_unweighted_dropout02_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --dropout 0.2 --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_dropout02|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set dropout=0.2"
+    "pcpa-all_observable_epochs20_joint_unweighted_dropout02_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set dropout=0.2 --seed 1"
     # it was worse (0.720 / 0.711); and from pcpa-all-e20ju, training samples ending up to 90 frames before the
     # event, not 60 only: the earlier parts of the same tracks (16465 training samples against 9547; val keeps the benchmark's)
-    "pcpa-all_observable_epochs20_joint_unweighted_tte90|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-max-time-to-event 90"
-    "pcpa-all_observable_epochs20_joint_unweighted_tte90_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --train-max-time-to-event 90 --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_tte90|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set train_max_time_to_event=90"
+    "pcpa-all_observable_epochs20_joint_unweighted_tte90_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set train_max_time_to_event=90 --seed 1"
     # lower on the mean (0.687 / 0.740); and from pcpa-all-e20ju without the mirror augmentation: JAAD's car drives on
     # the right, so where a pedestrian stands left or right of it is a crossing cue that mirroring half the
     # training samples blurs
-    "pcpa-all_observable_epochs20_joint_unweighted_nomirror|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --no-mirror"
-    "pcpa-all_observable_epochs20_joint_unweighted_nomirror_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --no-mirror --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_nomirror|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set mirror=false"
+    "pcpa-all_observable_epochs20_joint_unweighted_nomirror_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set mirror=false --seed 1"
     # worse at both seeds (0.677 / 0.695): the mirrored samples help. From pcpa-all-e20ju, half the batch (16): twice
     # the optimiser steps an epoch, each on fewer samples
     "pcpa-all_observable_epochs20_joint_unweighted_batch16|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --batch-size 16"
     "pcpa-all_observable_epochs20_joint_unweighted_batch16_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --batch-size 16 --seed 1"
     # worse at both (0.690 / 0.708). The sample-level crossing head, close to the steps head when both were weighted
     # (0.733 / 0.693 against 0.734 / 0.715), with the unweighted BCE that lifted the steps head
-    "pcpa-all_observable_epochs20_joint_unweighted_sample|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --crossing-head sample"
-    "pcpa-all_observable_epochs20_joint_unweighted_sample_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --crossing-head sample --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_sample|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set crossing_head=sample"
+    "pcpa-all_observable_epochs20_joint_unweighted_sample_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set crossing_head=sample --seed 1"
     # higher on the mean by 0.002 (0.717 / 0.751), chosen, and below e20ju on test (pcpa-all-e20jus). From e20ju, the
     # trajectory weighed 3 times: without it crossing was worse (traj0), weighed 10 times too (lambda10, one seed)
-    "pcpa-all_observable_epochs20_joint_unweighted_lambda3|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --lambda-traj 3"
-    "pcpa-all_observable_epochs20_joint_unweighted_lambda3_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --lambda-traj 3 --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_lambda3|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set lambda_traj=3"
+    "pcpa-all_observable_epochs20_joint_unweighted_lambda3_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --set lambda_traj=3 --seed 1"
     # worse at both (0.718 / 0.700). From e20ju, half the width (64 units, the realtime preset's): 256 was worse than
     # 128 (hidden256), the 40-epoch try's val BCE rose after epoch 16, and averaging the two e20ju seeds' probabilities
     # on val gave F1 0.733, no better than their mean (0.732; seed_ensemble_pcpa.md): a smaller model, not more members
-    "pcpa-all_observable_epochs20_joint_unweighted_hidden64|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64"
-    "pcpa-all_observable_epochs20_joint_unweighted_hidden64_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --decoder-hidden 64 --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_hidden64|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --set decoder_hidden=64"
+    "pcpa-all_observable_epochs20_joint_unweighted_hidden64_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --hidden 64 --set decoder_hidden=64 --seed 1"
     # worse at both (0.724 / 0.691). From e20ju, training samples every frame in place of the benchmark's 3 (`--train-stride 1`):
     # three times the samples from the same 30-60 frames before the event, as stride 2 in place of 16 helped the ptinet
     # protocol's windows (ablation.md's p3); tte90 added samples from earlier frames instead, a shifted task
@@ -625,8 +625,8 @@ TRIES=(
     # trained on its features (issue 28 lists pretraining and a frozen encoder as not yet tried)
     "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $CKPT/benchmarks/best_ptinet-e20esj_observable_s0.pt"
     "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $CKPT/benchmarks/best_ptinet-e20esj_observable_s1.pt --seed 1"
-    "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_frozen|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $CKPT/benchmarks/best_ptinet-e20esj_observable_s0.pt --freeze-encoders"
-    "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_frozen_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $CKPT/benchmarks/best_ptinet-e20esj_observable_s1.pt --freeze-encoders --seed 1"
+    "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_frozen|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $CKPT/benchmarks/best_ptinet-e20esj_observable_s0.pt --set freeze_encoders=true"
+    "pcpa-all_observable_epochs20_joint_unweighted_from-e20esj_frozen_seed1|${PCPA_RUN[*]} --inputs observable ${PCPA_ALL_TRIED_20[*]} ${PCPA_JOINT[*]} ${PCPA_UNWEIGHTED[*]} --init-from $CKPT/benchmarks/best_ptinet-e20esj_observable_s1.pt --set freeze_encoders=true --seed 1"
     # none better: fine-tuned whole 0.720 / 0.692, frozen 0.681 / 0.730 (means 0.706 and 0.706 against 0.732)
     # pcpa-all-e20ju itself at seeds 2 and 3, unchanged: how far its val F1 moves with the seed alone, the yardstick the
     # tries' differences from it (0.01-0.05) are read against (val only: its test row stays seeds 0 and 1)
@@ -637,40 +637,40 @@ TRIES=(
 # Issue 27 (the joint model on its own protocol), scored on the ptinet protocol's val windows -> tries_ptinet.md.
 # The first two rows are the benchmark's own observable runs (benchmarks: ptinet_observable_s0/_s1), the base.
 TRIES_PTINET=(
-    "ptinet_observable|${MAIN[*]} --scheme default --inputs observable"
-    "ptinet_observable_seed1|${MAIN[*]} --scheme default --inputs observable --seed 1"
-    "ptinet_observable_epochs20_every_step|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]}"
-    "ptinet_observable_epochs20_every_step_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ES[*]} --seed 1"
+    "ptinet_observable|${MAIN[*]} --split-scheme default --inputs observable"
+    "ptinet_observable_seed1|${MAIN[*]} --split-scheme default --inputs observable --seed 1"
+    "ptinet_observable_epochs20_every_step|${MAIN[*]} --split-scheme default --inputs observable ${PTINET_E20ES[*]}"
+    "ptinet_observable_epochs20_every_step_seed1|${MAIN[*]} --split-scheme default --inputs observable ${PTINET_E20ES[*]} --seed 1"
     # the joint claim: the intention decoder also reads the decoded trajectory
-    "ptinet_observable_epochs20_every_step_joint|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]}"
-    "ptinet_observable_epochs20_every_step_joint_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} --seed 1"
+    "ptinet_observable_epochs20_every_step_joint|${MAIN[*]} --split-scheme default --inputs observable ${PTINET_E20ESJ[*]}"
+    "ptinet_observable_epochs20_every_step_joint_seed1|${MAIN[*]} --split-scheme default --inputs observable ${PTINET_E20ESJ[*]} --seed 1"
     # the same two changes for the annotated model, whose base is main's own `default` run (val_default_ptinet.json)
-    "ptinet_annotated_epochs20_every_step|${MAIN[*]} --scheme default ${PTINET_E20ES[*]}"
-    "ptinet_annotated_epochs20_every_step_seed1|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --seed 1"
-    "ptinet_annotated_epochs20_every_step_joint|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --crossing-reads-trajectory"
-    "ptinet_annotated_epochs20_every_step_joint_seed1|${MAIN[*]} --scheme default ${PTINET_E20ES[*]} --crossing-reads-trajectory --seed 1"
+    "ptinet_annotated_epochs20_every_step|${MAIN[*]} --split-scheme default ${PTINET_E20ES[*]}"
+    "ptinet_annotated_epochs20_every_step_seed1|${MAIN[*]} --split-scheme default ${PTINET_E20ES[*]} --seed 1"
+    "ptinet_annotated_epochs20_every_step_joint|${MAIN[*]} --split-scheme default ${PTINET_E20ES[*]} --set crossing_reads_trajectory=true"
+    "ptinet_annotated_epochs20_every_step_joint_seed1|${MAIN[*]} --split-scheme default ${PTINET_E20ES[*]} --set crossing_reads_trajectory=true --seed 1"
     # issue 29's real-time model: main's set-up, narrower and with one encoder layer (what --preset realtime gives)
-    "ptinet_annotated_hidden32_layers1|${MAIN[*]} --scheme default ${REALTIME_32[*]}"
-    "ptinet_annotated_hidden32_layers1_seed1|${MAIN[*]} --scheme default ${REALTIME_32[*]} --seed 1"
-    "ptinet_annotated_hidden64_layers1|${MAIN[*]} --scheme default ${REALTIME_64[*]}"
-    "ptinet_annotated_hidden64_layers1_seed1|${MAIN[*]} --scheme default ${REALTIME_64[*]} --seed 1"
-    "ptinet_annotated_hidden64|${MAIN[*]} --scheme default ${REALTIME_64L2[*]}"
-    "ptinet_annotated_hidden64_seed1|${MAIN[*]} --scheme default ${REALTIME_64L2[*]} --seed 1"
+    "ptinet_annotated_hidden32_layers1|${MAIN[*]} --split-scheme default ${REALTIME_32[*]}"
+    "ptinet_annotated_hidden32_layers1_seed1|${MAIN[*]} --split-scheme default ${REALTIME_32[*]} --seed 1"
+    "ptinet_annotated_hidden64_layers1|${MAIN[*]} --split-scheme default ${REALTIME_64[*]}"
+    "ptinet_annotated_hidden64_layers1_seed1|${MAIN[*]} --split-scheme default ${REALTIME_64[*]} --seed 1"
+    "ptinet_annotated_hidden64|${MAIN[*]} --split-scheme default ${REALTIME_64L2[*]}"
+    "ptinet_annotated_hidden64_seed1|${MAIN[*]} --split-scheme default ${REALTIME_64L2[*]} --seed 1"
     # the datum in issue 27: the pie row's model, trained on every pedestrian's trajectories, beat every
     # ptinet-protocol model's ADE on its test windows; main's annotated set-up with the bystanders' windows too
     # (their trajectories only: no crossing labels, unknown context). `run.sh ptinet_all` trains these.
-    "ptinet_annotated_all|${MAIN[*]} --scheme default ${PTINET_ALL[*]}"
-    "ptinet_annotated_all_seed1|${MAIN[*]} --scheme default ${PTINET_ALL[*]} --seed 1"
+    "ptinet_annotated_all|${MAIN[*]} --split-scheme default ${PTINET_ALL[*]}"
+    "ptinet_annotated_all_seed1|${MAIN[*]} --split-scheme default ${PTINET_ALL[*]} --seed 1"
     # and its base, main's own set-up trained again beside it (the committed base runs predate the code record
     # and were trained on another host, where tries did not reproduce to 0.5 px)
-    "ptinet_annotated_rerun|${MAIN[*]} --scheme default"
-    "ptinet_annotated_rerun_seed1|${MAIN[*]} --scheme default --seed 1"
+    "ptinet_annotated_rerun|${MAIN[*]} --split-scheme default"
+    "ptinet_annotated_rerun_seed1|${MAIN[*]} --split-scheme default --seed 1"
     # the crossing head trained on the per-window target, for main's annotated set-up (base: the rerun rows,
     # trained on this host) and the observable set-up of best val crossing (base: ..._joint)
-    "ptinet_annotated_window|${MAIN[*]} --scheme default ${PTINET_WINDOW[*]}"
-    "ptinet_annotated_window_seed1|${MAIN[*]} --scheme default ${PTINET_WINDOW[*]} --seed 1"
-    "ptinet_observable_epochs20_every_step_joint_window|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]}"
-    "ptinet_observable_epochs20_every_step_joint_window_seed1|${MAIN[*]} --scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]} --seed 1"
+    "ptinet_annotated_window|${MAIN[*]} --split-scheme default ${PTINET_WINDOW[*]}"
+    "ptinet_annotated_window_seed1|${MAIN[*]} --split-scheme default ${PTINET_WINDOW[*]} --seed 1"
+    "ptinet_observable_epochs20_every_step_joint_window|${MAIN[*]} --split-scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]}"
+    "ptinet_observable_epochs20_every_step_joint_window_seed1|${MAIN[*]} --split-scheme default --inputs observable ${PTINET_E20ESJ[*]} ${PTINET_WINDOW[*]} --seed 1"
 )
 # Tries that start from the weights of a TRIES run (--init-from), trained after those: the JAAD_beh model
 # fine-tuned from the JAAD_all one, which already scores higher on JAAD_beh's val samples than any JAAD_beh model.
@@ -691,7 +691,7 @@ ptinet_row() {  # ptinet_row RUN TRY ARGS...: the ptinet-protocol row RUN (<set-
     local run=$1 try=$2 seed; shift 2
     mkdir -p "$RUNS" "$RES/benchmarks" "$RES/tries_ptinet"
     for seed in $PTINET_SEEDS; do
-        spawn "${run}_s$seed" "${MAIN[@]}" --scheme default "$@" --seed "$seed"
+        spawn "${run}_s$seed" "${MAIN[@]}" --split-scheme default "$@" --seed "$seed"
     done
     wait_all
     for seed in $PTINET_SEEDS; do
@@ -723,7 +723,7 @@ ptinet_all70() {  # issue 27's goal 4: ptinet_all's set-up on ptinet70 (the pape
     # its test split beside main's ptinet70 model and the paper's figures (summary.md's trajectory table)
     local seed suffix
     for seed in $PTINET_SEEDS; do
-        spawn "ptinet70_all_s$seed" "${MAIN[@]}" "${PTINET_ALL[@]}" --scheme ptinet70 --seed "$seed"
+        spawn "ptinet70_all_s$seed" "${MAIN[@]}" "${PTINET_ALL[@]}" --split-scheme ptinet70 --seed "$seed"
     done
     wait_all
     for seed in $PTINET_SEEDS; do
@@ -741,9 +741,9 @@ horizons() {  # issue 27's goal 4: SHORT and MIDDLE at PTINET_SEEDS on HORIZON_S
         for split in $HORIZON_SPLITS; do
             for seed in $PTINET_SEEDS; do
                 if [ "$alt" = h05 ]; then
-                    spawn "${split}_h05_s$seed" "${SHORT[@]}" --scheme "$split" --seed "$seed"
+                    spawn "${split}_h05_s$seed" "${SHORT[@]}" --split-scheme "$split" --seed "$seed"
                 else
-                    spawn "${split}_lh_s$seed" "${MIDDLE[@]}" --scheme "$split" --seed "$seed"
+                    spawn "${split}_lh_s$seed" "${MIDDLE[@]}" --split-scheme "$split" --seed "$seed"
                 fi
             done
         done
@@ -861,12 +861,12 @@ CV_TRIES=(
     "ptinet_annotated|${MAIN[*]}"
     "ptinet_annotated_window|${MAIN[*]} ${PTINET_WINDOW[*]}"
     # the joint claim on top of the window target: the intention decoder also reads the decoded trajectory
-    "ptinet_annotated_window_joint|${MAIN[*]} ${PTINET_WINDOW[*]} --crossing-reads-trajectory"
+    "ptinet_annotated_window_joint|${MAIN[*]} ${PTINET_WINDOW[*]} --set crossing_reads_trajectory=true"
     # a linear logit from the last observed step added to the crossing head's: on these folds a regularised
     # logistic regression averaged with the window_joint models' logits ranked windows better than either
-    "ptinet_annotated_wide|${MAIN[*]} --crossing-wide"
+    "ptinet_annotated_wide|${MAIN[*]} --set crossing_wide=true"
     # both changes that closed some of the gap to the regression over the folds
-    "ptinet_annotated_window_wide|${MAIN[*]} ${PTINET_WINDOW[*]} --crossing-wide"
+    "ptinet_annotated_window_wide|${MAIN[*]} ${PTINET_WINDOW[*]} --set crossing_wide=true"
 )
 
 cv() {
