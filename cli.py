@@ -968,8 +968,9 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
               help="The file to write: .pt2 (export, aoti), .pt (torchscript) or .onnx.")
 @click.option("--horizon-frames", type=click.IntRange(min=1), default=None,
               help="Future frames the graph predicts [default: the checkpoint's training horizon].")
+@device_option()
 @threads_option()
-def export_cmd(checkpoint, fmt, out, horizon_frames, threads):
+def export_cmd(checkpoint, fmt, out, horizon_frames, device, threads):
     """Write the checkpoint's network as a torch.export program, an AOTInductor package, a TorchScript or
     an ONNX graph: tensors in (boxes, image size, the context groups it reads), future boxes in pixels
     and crossing probabilities out (calibrated as the checkpoint says). `ptinet stream --exported`
@@ -987,7 +988,7 @@ def export_cmd(checkpoint, fmt, out, horizon_frames, threads):
     set_threads(threads)
     started = time.perf_counter()
     try:
-        about = export_checkpoint(Path(checkpoint), Path(out), fmt=fmt, horizon=horizon_frames)
+        about = export_checkpoint(Path(checkpoint), Path(out), fmt=fmt, horizon=horizon_frames, device=device)
     except ValueError as e:
         fail(str(e))
     click.echo(f"{fmt}: inputs {', '.join(about['inputs'])}; observe {about['obs_len']}, predict {about['horizon']} "
@@ -1017,8 +1018,10 @@ def render_grp():
               help="Prediction horizon in seconds.")
 @click.option("--threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.5,
               show_default=True, help="Crossing threshold drawn on the probability scale.")
+@device_option()
 @threads_option()
-def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, index, horizon_s, threshold, threads):
+def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, index, horizon_s, threshold, device,
+                      threads):
     """The paper's qualitative figure: a title (clip, pedestrian, current frame), the observed
     past box centres (blue), the current box (white), the true (green) and predicted (red) future
     box centres, a key, and (with a checkpoint) the crossing probability per future step on a
@@ -1035,7 +1038,7 @@ def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, in
         res = run_render(RenderConfig(shards=Path(shards), out=Path(out), video=Path(video) if video else None,
                                       checkpoint=Path(checkpoint) if checkpoint else None, baseline=baseline,
                                       clip=clip, ped_id=ped_id, index=index, horizon_s=float(horizon_s),
-                                      threshold=threshold, threads=threads))
+                                      threshold=threshold, threads=threads, device=device))
     except ValueError as e:
         fail(str(e))
     where = "stored frame" if res.on_frames else "plain canvas (the shard has no frames)"
@@ -1091,11 +1094,12 @@ def render_calibration_cmd(report, out, method):
                    "costs one more pass of the network).")
 @click.option("--tiny/--no-tiny", default=False, show_default=True,
               help="A smaller network than the lean preset's (fastest; for tests).")
+@device_option()
 @threads_option()
 @progress_option()
 @interruptible(lambda p: f"the stages finished so far are kept in {p['out']}; rerunning the same command resumes "
                "each stage (training from its last.pt)")
-def demo_cmd(out, epochs, clips, frames, samples, tiny, threads, progress):
+def demo_cmd(out, epochs, clips, frames, samples, tiny, device, threads, progress):
     """The whole job on a built-in synthetic sample, in a few minutes on a CPU, with no download:
     sample dataset -> extract (frames) -> optical flow (RAFT when its weights are on disk,
     otherwise Farneback) -> visual inputs (crops, flow statistics) -> train the lean preset
@@ -1112,7 +1116,8 @@ def demo_cmd(out, epochs, clips, frames, samples, tiny, threads, progress):
 
     try:
         result = run_demo(DemoConfig(out=Path(out), epochs=epochs, clips=clips, frames=frames, samples=samples,
-                                     tiny=tiny, threads=resolve_threads(threads), progress=progress), say=click.echo)
+                                     tiny=tiny, threads=resolve_threads(threads), device=device,
+                                     progress=progress), say=click.echo)
     except (RuntimeError, ValueError) as e:
         fail(str(e), code=1)
     click.echo(result.summary().split("\n\n", 1)[1])

@@ -54,6 +54,7 @@ class DemoConfig:
     samples: int = 0
     tiny: bool = False
     threads: int = 0
+    device: str = "auto"  # where the network (and RAFT) runs: auto, cpu, cuda or cuda:N
     progress: bool = True
     seed: int = 0
 
@@ -70,7 +71,7 @@ class DemoConfig:
         size = dict(hidden=16, decoder_hidden=16, attributes_hidden=8) if self.tiny else {}
         return preset_config("lean", shards=str(shards), out=str(run), inputs="observable", frames=False, flow=False,
                              crop=True, flow_stats=True, epochs=self.epochs or preset_values("lean", "ptinet")["epochs"],
-                             seed=self.seed, threads=self.threads, progress=self.progress,
+                             seed=self.seed, threads=self.threads, device=self.device, progress=self.progress,
                              resume=(run / "last.pt").exists(), **size)
 
 
@@ -107,6 +108,15 @@ def choose_flow() -> tuple[str, str]:
                          "Farneback is used instead; `ptinet-prep flow --method raft --weights FILE` uses RAFT")
 
 
+def ordered(a: float, b: float, *, digits: int, most: int = 4) -> tuple[str, str, str]:
+    """``a`` and ``b`` with the fewest digits (at least ``digits``, at most ``most``) that tell them apart, and
+    ``" (ties)"`` where even ``most`` do not: two figures printed alike must not look like a tie they are not."""
+    for d in range(digits, most + 1):
+        if round(a, d) != round(b, d):
+            return f"{a:.{d}f}", f"{b:.{d}f}", ""
+    return f"{a:.{digits}f}", f"{b:.{digits}f}", " (ties)"
+
+
 def beside_best_baseline(results: list[dict], window_set: str = WINDOW_SET) -> tuple[list[str], dict]:
     """The model beside the best baseline on the same ``window_set`` windows, each with what it read: per-window
     crossing F1 (at each method's val threshold) against the best intention baseline's and "always crossing"'s,
@@ -120,14 +130,16 @@ def beside_best_baseline(results: list[dict], window_set: str = WINDOW_SET) -> t
         always = 2 * model["intention"]["per_window"]["positive_rate"] / (1 + model["intention"]["per_window"]["positive_rate"])
         numbers = {"model": model["intention"]["per_window"]["f1"], "baseline": best["intention"]["per_window"]["f1"],
                    "always": always}
+        ours, theirs, tie = ordered(numbers["model"], numbers["baseline"], digits=2)
         lines.append(f"crossing F1 ({window_set}, per window, {model['n_windows']} windows): model "
-                     f"{numbers['model']:.2f} [reads {model['inputs']}]; best baseline {best['method']} "
-                     f"{numbers['baseline']:.2f} [reads {best['inputs']}]; always crossing {always:.2f}")
+                     f"{ours} [reads {model['inputs']}]; best baseline {best['method']} "
+                     f"{theirs} [reads {best['inputs']}]{tie}; always crossing {always:.2f}")
     traj = [r for r in rows if r["source"] == "baseline" and r["trajectory"]]
     if model["trajectory"] and traj:
         best = min(traj, key=lambda r: r["trajectory"]["ADE"])
-        lines.append(f"ADE ({window_set}): model {model['trajectory']['ADE']:.1f} px; best baseline {best['method']} "
-                     f"{best['trajectory']['ADE']:.1f} px [reads {best['inputs']}]")
+        ours, theirs, tie = ordered(model["trajectory"]["ADE"], best["trajectory"]["ADE"], digits=1)
+        lines.append(f"ADE ({window_set}): model {ours} px; best baseline {best['method']} "
+                     f"{theirs} px [reads {best['inputs']}]{tie}")
     return lines, numbers
 
 
@@ -137,11 +149,13 @@ def disk_estimate(config: DemoConfig) -> tuple[float, float]:
     Adam's two moments)."""
     import data_manifest
 
-    from .config import ModelConfig
+    from .config import ANNOTATED_GROUPS, ModelConfig
     from .network import PTINet
 
-    cfg = config.train_config(Path("shards"), Path("run")).model
-    arch = {k: v for k, v in cfg.__dict__.items() if not k.endswith("_columns")}
+    train = config.train_config(Path("shards"), Path("run"))
+    arch = {k: v for k, v in train.model.__dict__.items() if not k.endswith("_columns")}
+    if train.inputs == "observable":  # as the trainer builds it: no encoder of an annotated group
+        arch.update({f"use_{g}": False for g in ANNOTATED_GROUPS})
     net = PTINet(config=ModelConfig.for_manifest(data_manifest.load("jaad"), **{**arch, "use_crop": True,
                                                                               "use_flow_stats": True}))
     params = sum(p.numel() for p in net.parameters())
@@ -178,7 +192,7 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     method, why = choose_flow()
     note(why)
     flow = run_flow(FlowConfig(out=shards, method=method, model=RAFT_MODEL, threads=config.threads,
-                               progress=config.progress))
+                               device=config.device, progress=config.progress))
     if not flow.ok:
         raise RuntimeError("flow failed:\n" + flow.summary())
     note(flow.summary().splitlines()[0])
@@ -190,7 +204,8 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     note(f"train (the lean preset, observable inputs + crop + flow statistics): {trained.epochs_done} epoch{'s' * (trained.epochs_done != 1)} on "
          f"{trained.train_windows} windows (val {trained.val_windows}), best {trained.best_by} {trained.best_score:.4f}")
     result = run_evaluate(EvaluateConfig(shards=shards, checkpoint=trained.best, split="test", samples=config.samples,
-                                         threshold=None, progress=config.progress, threads=config.threads))
+                                         threshold=None, progress=config.progress, threads=config.threads,
+                                         device=config.device))
     eval_json, eval_md = out / "evaluation.json", out / "evaluation.md"
     write_json(result, eval_json)
     write_markdown(result, eval_md)
@@ -202,7 +217,8 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
     figure, video, curves = out / "figure.png", out / "figure.mp4", out / "curves.png"
     clip, ped_id, index = busiest_window(shards)
     rendered = run_render(RenderConfig(shards=shards, out=figure, video=video, checkpoint=trained.best, clip=clip,
-                                       ped_id=ped_id, index=index, threads=config.threads))
+                                       ped_id=ped_id, index=index, threads=config.threads,
+                                       device=config.device))
     plot_training_curves(run / "metrics.jsonl", curves)
     note(f"render: {rendered.clip} pedestrian {rendered.ped_id} from frame {rendered.first_frame} (the test window "
          f"that moves most) on the {'stored frame' if rendered.on_frames else 'plain canvas'}")

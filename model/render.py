@@ -67,6 +67,7 @@ class RenderConfig:
     video: Path | None = None
     threshold: float = 0.5  # the crossing decision's, drawn on the probability scale
     threads: int = 0  # torch CPU threads; 0: pipeline.device.DEFAULT_THREADS
+    device: str = "auto"  # where the checkpoint runs (pipeline.device.resolve_device)
 
     def __post_init__(self):
         if not 0.0 < self.threshold < 1.0:
@@ -265,7 +266,7 @@ def _frames_of(shard: str, first: int, count: int) -> np.ndarray | None:
 def _predict(config: RenderConfig, w: Windows) -> tuple[str, MethodOutput]:
     """The method's name in words (``PTINet (best.pt; observable + crop)``, ``constant velocity``) and output."""
     if config.checkpoint is not None:
-        method = checkpoint_method(Path(config.checkpoint), samples=0, batch_size=1, seed=0)
+        method = checkpoint_method(Path(config.checkpoint), samples=0, batch_size=1, seed=0, device=config.device)
         name = f"PTINet ({Path(config.checkpoint).name}; {method.inputs})"
     else:
         (method,) = baseline_methods((config.baseline,))

@@ -361,6 +361,11 @@ def run_flow(config: FlowConfig) -> FlowResult:
         # the input before the weights: a folder no stage has touched has nothing for flow to do (one that an
         # extract is writing has its records, and the lock below says who holds it)
         raise ValueError(f"{out}: no shards (*.h5); run `ptinet-prep extract --out {out}` first")
+    clips, without, failures = plan_clips(out)  # planned again under the lock, which an extract may be waiting on
+    if not clips and without and not failures:  # nothing flow could ever do here, whatever the method: say so first
+        raise ValueError(f"{out}: none of its {without} shards has frames (annotation-only shards), so there is no "
+                         "flow to compute; extract them again with the videos present (without --no-frames), "
+                         "then rerun flow")
     threads_before = _set_threads(config.threads)
     try:
         estimator = build_estimator(config)
@@ -377,10 +382,6 @@ def run_flow(config: FlowConfig) -> FlowResult:
 def _run(out: Path, config: FlowConfig, estimator, meta: dict, signature: str) -> FlowResult:
     log = ResumeLog(out, STAGE)
     clips, without, failures = plan_clips(out)
-    if not clips and without and not failures:  # nothing flow could ever do here: say why and how, and fail
-        raise ValueError(f"{out}: none of its {without} shards has frames (annotation-only shards), so there is no "
-                         "flow to compute; extract them again with the videos present (without --no-frames), "
-                         "then rerun flow")
     clips = part_of(clips, config.part)
     verify = _verifier(signature)
     counts = {"done": 0, "skipped": 0, "written": 0, "pairs": 0, "uses": 0}

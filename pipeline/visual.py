@@ -183,5 +183,10 @@ def run_visual(config: VisualConfig) -> VisualResult:
                 failures.append((path.relative_to(out).as_posix(), str(e)))
                 continue
             counts[status] += 1
+    if counts["no frames"] and not (counts["written"] or counts["skipped"] or failures):
+        # nothing visual could ever do here: the rule `flow` follows, an error that says why and how
+        raise ValueError(f"{out}: none of its {counts['no frames']} shards{'' if config.part == (1, 1) else ' of this part'} "
+                         "has frames (annotation-only shards), so there are no crops to write; extract them again "
+                         "with the videos present (without --no-frames), then rerun flow and visual")
     return VisualResult(written=counts["written"], skipped=counts["skipped"], without_frames=counts["no frames"],
                         without_flow=counts["no flow"], failures=tuple(failures))

@@ -276,3 +276,152 @@ def test_every_option_has_help():
     assert not missing, f"options without help: {missing}"
 
 
+
+
+# --- the shared options: one declaration, one meaning, on every command --------------------------
+
+def command(name: str) -> click.Command:
+    group, *path = name.split()
+    cmd = cli.prep if group == "ptinet-prep" else cli.main
+    for part in path:
+        cmd = cmd.commands[part]
+    return cmd
+
+
+def option(name: str, dest: str) -> click.Option:
+    found = [p for p in command(name).params if p.name == dest]
+    assert found, f"{name}: no --{dest.replace('_', '-')}"
+    return found[0]
+
+
+NETWORK = ["ptinet train", "ptinet evaluate", "ptinet predict", "ptinet calibrate", "ptinet stream", "ptinet export",
+           "ptinet demo", "ptinet render window"]
+
+
+@pytest.mark.parametrize("name", [*NETWORK, "ptinet-prep flow"])
+def test_every_command_that_runs_a_network_takes_threads_and_device_meaning_the_same(name):
+    threads, device = option(name, "threads"), option(name, "device")
+    assert (threads.default, threads.help, threads.type.min) == (0, cli.field_help("threads"), 0)
+    assert "0: one thread everywhere" in threads.help
+    assert (device.default, device.help, type(device.type)) == ("auto", cli.field_help("device"), cli.DeviceType)
+
+
+@pytest.mark.parametrize("name, dest", [(n, "progress") for n in (
+    "ptinet-prep extract", "ptinet-prep verify", "ptinet-prep flow", "ptinet-prep visual", "ptinet train",
+    "ptinet evaluate", "ptinet predict", "ptinet calibrate", "ptinet demo")] + [(n, "part") for n in (
+    "ptinet-prep extract", "ptinet-prep flow", "ptinet-prep visual")] + [(n, "split_scheme") for n in (
+    "ptinet-prep extract", "ptinet-prep status", "ptinet evaluate", "ptinet predict")] + [("ptinet train", "scheme")])
+def test_progress_part_and_split_scheme_are_one_declaration(name, dest):
+    reference = {"progress": option("ptinet train", "progress"), "part": option("ptinet-prep extract", "part"),
+                 "split_scheme": option("ptinet evaluate", "split_scheme"), "scheme": option("ptinet evaluate",
+                                                                                            "split_scheme")}[dest]
+    got = option(name, dest)
+    assert (got.opts, got.secondary_opts, got.default, got.help) == (reference.opts, reference.secondary_opts,
+                                                                    reference.default, reference.help)
+    if dest in ("split_scheme", "scheme"):
+        assert tuple(got.type.choices) == tuple(cli.SPLIT_SCHEMES)
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    """The config each stage would run with, the stage itself replaced."""
+    import model.demo
+    import pipeline.flow
+
+    seen = {}
+
+    class Done:
+        ok, summary = True, staticmethod(lambda: "done")
+
+    def keep(name):
+        def stage(config, **kw):
+            seen[name] = config
+            raise SystemExit(0)
+        return stage
+
+    monkeypatch.setattr(pipeline.flow, "run_flow", keep("flow"))
+    monkeypatch.setattr(model.demo, "run_demo", keep("demo"))
+    return seen
+
+
+def test_threads_0_is_one_thread_for_flow_and_the_demo_too(tmp_path, captured):
+    invoke("flow", str(tmp_path), "--method", "dis", group=cli.prep)
+    invoke("demo", "--out", str(tmp_path / "d"))
+    assert captured["flow"].threads == 1 and captured["demo"].threads == 1
+    invoke("flow", str(tmp_path), "--method", "dis", "--threads", "2", group=cli.prep)
+    assert captured["flow"].threads == 2
+
+
+def test_threads_above_the_core_count_warn_and_a_bad_device_is_refused(tmp_path, captured):
+    res = invoke("flow", str(tmp_path), "--method", "dis", "--threads", "4096", group=cli.prep)
+    assert f"warning: --threads 4096 is above this machine's {cli._cores()} core" in res.output
+    assert "warning" not in invoke("flow", str(tmp_path), "--method", "dis", "--threads", "1", group=cli.prep).output
+    bad = invoke("evaluate", str(tmp_path), "--device", "gpu")
+    assert bad.exit_code == 2 and "expected auto, cpu, cuda or cuda:N, got 'gpu'" in bad.output
+
+
+@pytest.mark.parametrize("name", ["ptinet-prep flow", "ptinet-prep visual", "ptinet-prep status", "ptinet-prep verify"])
+def test_the_folder_they_read_is_named_shards(name):
+    out = invoke(*name.split()[1:], "--help", group=cli.prep).output
+    assert "[SHARDS]" in out.splitlines()[0] and "SHARDS" in out.split("Options:")[0].split("\n", 1)[1]
+
+
+def test_status_tracks_takes_the_split_scheme(tmp_path):
+    from model_shards import make_shards
+
+    make_shards(tmp_path / "s", tracks=2, length=40, val=1)
+    res = invoke("status", str(tmp_path / "s"), "--tracks", "--split-scheme", "ptinet70", group=cli.prep)
+    assert res.exit_code == 0 and "ptinet70 split" in res.output, res.output
+    rows = json.loads(invoke("status", str(tmp_path / "s"), "--tracks", "--json", group=cli.prep).output)
+    assert {r["split"] for r in rows} <= {"train", "val", "test", "none"} and len(rows) == 2
+
+
+def test_evaluate_writes_one_report_per_out_by_its_suffix(tmp_path):
+    res = invoke("evaluate", str(tmp_path), "--out", str(tmp_path / "e.csv"))
+    assert res.exit_code == 2 and "--out" in res.output and ".json or .md" in res.output
+    assert "--json is no longer a flag of evaluate: use --out FILE.json" in invoke(
+        "evaluate", str(tmp_path), "--json", "e.json").output
+
+
+# --- the first hour's messages -----------------------------------------------------------------
+
+def test_flow_and_visual_on_annotation_only_shards_say_so_first_and_exit_2(tmp_path):
+    from model_shards import make_shards
+
+    make_shards(tmp_path / "s", tracks=2, length=40, val=1)  # annotation-only: no frames
+    for args in (["flow", str(tmp_path / "s"), "--weights", str(tmp_path / "missing.pth")],  # raft, no weights
+                 ["visual", str(tmp_path / "s")]):
+        res = invoke(*args, "--no-progress", group=cli.prep)
+        assert res.exit_code == 2, res.output
+        assert "none of its 2 shards has frames (annotation-only shards)" in res.output, res.output
+        assert "weights" not in res.output.lower()
+
+
+def test_evaluate_says_which_threshold_and_why(tmp_path, monkeypatch):
+    import model.evaluate
+
+    def stop(config):
+        raise ValueError("stopped")
+
+    monkeypatch.setattr(model.evaluate, "run_evaluate", stop)
+    res = invoke("evaluate", str(tmp_path))
+    assert "threshold: each method's threshold of best F1 on the val split (the default, as the README's tables" \
+        in res.output
+    assert option("ptinet evaluate", "threshold").default == "val"
+    assert "threshold: 0.5 for every method (--threshold 0.5)" in invoke("evaluate", str(tmp_path), "--threshold",
+                                                                         "0.5").output
+    assert "optimistic" in invoke("evaluate", str(tmp_path), "--split", "val").output
+
+
+def test_the_expected_cuda_home_note_is_silenced_and_other_notes_are_kept():
+    code = ("import logging; from model.serving.export import _quiet_cuda_home; _quiet_cuda_home(); "
+            "log = logging.getLogger('torch.utils.cpp_extension'); "
+            "log.warning(\"No CUDA runtime is found, using CUDA_HOME='/usr/local'\"); log.warning('another note')")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, check=True)
+    assert "No CUDA runtime" not in res.stderr and "another note" in res.stderr
+
+
+def test_docs_config_md_holds_the_generated_field_table():
+    text = (REPO / "docs" / "config.md").read_text(encoding="utf-8")
+    table = cli.field_table(markdown=True)
+    assert text.rstrip().endswith(table), "docs/config.md: regenerate its table with `ptinet fields --markdown`"

@@ -1,5 +1,6 @@
 """The demo end to end, cut down (3 short clips, 1 epoch, tiny network), through the command line."""
 import json
+import re
 
 import cv2
 import pytest
@@ -20,6 +21,9 @@ def test_demo_end_to_end(tmp_path):
     assert res.exit_code == 0, res.output
     assert "Farneback" in res.output or "RAFT" in res.output  # which flow method, said plainly
     assert res.output.startswith("disk: the demo writes about ")  # said before anything is written
+    estimate = float(re.search(r"(\d+) MB for best.pt and last.pt", res.output).group(1)) * 1e6
+    written = sum((out / "run" / name).stat().st_size for name in ("best.pt", "last.pt"))
+    assert abs(estimate - written) <= 0.15 * written + 1e6, (estimate, written)  # what it says is what it writes
     # the model beside the best baseline on the same windows, each with what it read
     assert "crossing F1 (1.5s, per window" in res.output and "[reads observable + crop + flow_stats]" in res.output
     assert "best baseline constant_velocity" in res.output or "best baseline linear_regression" in res.output
@@ -58,3 +62,11 @@ def test_the_default_demo_model_beats_its_best_baseline_on_crossing(tmp_path):
     result = run_demo(DemoConfig(out=tmp_path / "demo", threads=1, progress=False), say=lambda line: None)
     c = result.crossing
     assert c["model"] > max(c["baseline"], c["always"]) + 0.1, c
+
+
+def test_the_summary_prints_the_digits_that_order_two_figures_or_says_they_tie():
+    from model.demo import ordered
+
+    assert ordered(13.03, 13.0, digits=1) == ("13.03", "13.00", "")  # 13.0 and 13.0 would hide the order
+    assert ordered(13.4, 12.1, digits=1) == ("13.4", "12.1", "")
+    assert ordered(0.5, 0.5, digits=2) == ("0.50", "0.50", " (ties)")

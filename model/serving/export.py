@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import warnings
 from pathlib import Path
 
@@ -79,8 +80,9 @@ def example_inputs(model, obs_len: int, rows: int = EXAMPLE_BATCH) -> tuple[torc
     return tuple(out)
 
 
-def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | None = None) -> dict:
-    """Write ``checkpoint``'s network to ``out`` as ``fmt`` (:data:`FORMATS`); returns its description."""
+def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | None = None, device: str = "cpu") -> dict:
+    """Write ``checkpoint``'s network to ``out`` as ``fmt`` (:data:`FORMATS`), traced on ``device`` (a graph
+    runs where it was traced: stream it on the same device); returns its description."""
     if fmt not in FORMATS:
         raise ValueError(f"export: format must be one of {FORMATS}, got {fmt!r}")
     if (Path(out).suffix in (".pt2", ".onnx") or fmt != "torchscript") and Path(out).suffix != SUFFIXES[fmt]:
@@ -91,8 +93,11 @@ def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | N
     torch.set_flush_denormal(True)  # as pipeline.device.model_device: the weights hold subnormals
     if horizon is None:
         horizon = int(ckpt.get("horizon") or horizon_frames(config.horizon_s, data_manifest.load(ckpt["dataset"]).fps))
+    from pipeline.device import model_device
+
+    model.to(model_device(device))
     net = TensorPTINet(model=model, horizon=horizon).eval()  # the wrapper too: export warns of training mode
-    args = example_inputs(model, config.obs_len)
+    args = tuple(a.to(next(model.parameters()).device) for a in example_inputs(model, config.obs_len))
     about = {"format": fmt, "inputs": net.names, "outputs": ["boxes", "crossing_prob"], "obs_len": config.obs_len,
              "horizon": horizon, "input_set": model.config.input_set, "checkpoint_sha256": sha256_file(Path(checkpoint)),
              "dataset": ckpt.get("dataset"),
@@ -104,6 +109,7 @@ def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | N
             if fmt == "export":
                 torch.export.save(program, str(tmp), extra_files={"ptinet.json": json.dumps(about)})
             else:
+                _quiet_cuda_home()
                 torch._inductor.aoti_compile_and_package(program, package_path=str(tmp))
                 write_text_atomic(_about_path(Path(out)), json.dumps(about))
         elif fmt == "torchscript":
@@ -113,6 +119,20 @@ def export_checkpoint(checkpoint: Path, out: Path, *, fmt: str, horizon: int | N
         else:
             _export_onnx(net, args, tmp, about)
     return about
+
+
+class _NoCudaRuntimeNote(logging.Filter):
+    """Drops torch's note that a CPU-only machine has no CUDA runtime (its C++ builds need none); keeps the rest."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "No CUDA runtime is found" not in record.getMessage()
+
+
+def _quiet_cuda_home() -> None:
+    """AOTInductor imports torch.utils.cpp_extension, which logs that note on every CPU machine with a CUDA_HOME."""
+    log = logging.getLogger("torch.utils.cpp_extension")
+    if not any(isinstance(f, _NoCudaRuntimeNote) for f in log.filters):
+        log.addFilter(_NoCudaRuntimeNote())
 
 
 @contextlib.contextmanager
@@ -187,6 +207,7 @@ def load_exported(path: Path, *, device: str = "cpu"):
             if not _about_path(path).is_file():
                 raise ValueError(f"{path}: an AOTInductor package without its description {_about_path(path)}")
             about = json.loads(_about_path(path).read_text(encoding="utf-8"))
+            _quiet_cuda_home()
             runner = torch._inductor.aoti_load_package(str(path))
         else:
             files = {"ptinet.json": ""}
