@@ -416,16 +416,13 @@ RETIRED_FLAGS = {"--scheme": ("scheme", None), "--loss-horizon": ("horizons_s", 
                  "--keep-crossing-in-obs": ("drop_crossing_in_obs", False),
                  "--drop-crossing-obs": ("drop_crossing_in_obs", True),
                  "--bf16-encoders": ("media_bf16", True), "--fp32-encoders": ("media_bf16", False),
-                 "--media-fp32": ("media_bf16", False), "--all-windows-bce": ("onset_only", False),
-                 "--json": ("--out FILE.json", None), "--markdown": ("--out FILE.md", None)}
+                 "--media-fp32": ("media_bf16", False), "--all-windows-bce": ("onset_only", False)}
 
 
 def retired_flag(flag: str) -> str | None:
     """What replaces ``flag``, a flag of an earlier version (``--decoder-hidden``): ``--set decoder_hidden=VALUE``."""
     if flag in RETIRED_FLAGS:
         name, value = RETIRED_FLAGS[flag]
-        if name.startswith("--"):
-            return name
     else:
         stem = flag.removeprefix("--").replace("-", "_")
         value = None
@@ -443,13 +440,17 @@ def retired_flag(flag: str) -> str | None:
 
 
 class Command(click.Command):
-    """A click command that answers a flag of an earlier version with its new spelling."""
+    """A click command that answers a flag of an earlier version with its new spelling (``retired``)."""
+
+    def __init__(self, *args, retired=lambda flag: None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.retired = retired
 
     def parse_args(self, ctx, args):
         try:
             return super().parse_args(ctx, args)
         except click.NoSuchOption as e:
-            new = retired_flag(e.option_name)
+            new = self.retired(e.option_name)
             if new:
                 raise click.UsageError(f"{e.option_name} is no longer a flag of {ctx.info_name}: use {new} "
                                        "(docs/config.md)", ctx) from None
@@ -562,7 +563,7 @@ def _train_options(fn):
     return fn
 
 
-@main.command("train", cls=Command)
+@main.command("train", cls=Command, retired=retired_flag)
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help=f"{field_help('out')} [default: runs/<date>-<time>, printed]")
@@ -723,7 +724,8 @@ def _threshold_reason(text: str, split: str) -> str:
     return f"each method's threshold of best F1 on the val split ({why}; --threshold P fixes one)"
 
 
-@main.command("evaluate", cls=Command)
+@main.command("evaluate", cls=Command,
+              retired={"--json": "--out FILE.json", "--markdown": "--out FILE.md"}.get)
 @click.argument("shards", type=click.Path(file_okay=False, exists=True))
 @click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
               help="A trained model (best.pt / last.pt of `ptinet train`).")

@@ -425,3 +425,8 @@ def test_docs_config_md_holds_the_generated_field_table():
     text = (REPO / "docs" / "config.md").read_text(encoding="utf-8")
     table = cli.field_table(markdown=True)
     assert text.rstrip().endswith(table), "docs/config.md: regenerate its table with `ptinet fields --markdown`"
+
+
+def test_only_trains_retired_flags_point_at_set():
+    res = invoke("evaluate", ".", "--hidden", "8")
+    assert res.exit_code == 2 and "--set" not in res.output and "No such option" in res.output
