@@ -393,6 +393,9 @@ def _find_clips(parser, root: Path) -> list[str]:
             if others:
                 where += (f": its layout is {others[0].upper()}'s, not {parser.NAME.upper()}'s (use --dataset "
                           f"{others[0]}, or --root the {parser.NAME.upper()} folder)")
+            near = [p for p in (root.parent, *sorted(c for c in root.iterdir() if c.is_dir())) if parser.list_clips(p)]
+            if near and not others:  # one level off: the parent or a child holds the dataset
+                where += f"; {near[0]} does: use --root {near[0]}"
         raise DatasetNotFound(f"{root} {where} (set --root or ${datasets.ROOT_ENV.format(parser.NAME.upper())}). "
                               f"To get it: {parser.HOW_TO_GET}")
     return clips

@@ -430,3 +430,15 @@ def test_docs_config_md_holds_the_generated_field_table():
 def test_only_trains_retired_flags_point_at_set():
     res = invoke("evaluate", ".", "--hidden", "8")
     assert res.exit_code == 2 and "--set" not in res.output and "No such option" in res.output
+
+
+@pytest.mark.parametrize("given", ["data", "data/JAAD/annotations"])
+def test_a_root_one_level_off_names_the_folder_that_holds_the_annotations(tmp_path, given):
+    from pipeline.sample import SampleConfig, write_sample
+
+    write_sample(SampleConfig(out=tmp_path / "data" / "JAAD", clips=3, frames=48, width=320, height=180))
+    res = invoke("extract", "--dataset", "jaad", "--root", str(tmp_path / given), "--out", str(tmp_path / "s"),
+                 group=cli.prep)
+    assert res.exit_code == 2, res.output
+    assert f"has no JAAD annotations; {tmp_path / 'data' / 'JAAD'} does: use --root {tmp_path / 'data' / 'JAAD'}" \
+        in res.output, res.output
