@@ -532,6 +532,8 @@ def train_config(ctx: click.Context) -> TrainConfig:
     from_file = read_config_file(p["config"]) if p["config"] else {}
     flags = {n: p[n] for n in TRAIN_FLAGS if ctx.get_parameter_source(n) not in (ParameterSource.DEFAULT,
                                                                               ParameterSource.DEFAULT_MAP)}
+    if "out" in p["set"]:
+        raise click.UsageError("out is given with --out, not --set", ctx)
     both = sorted(set(flags) & set(p["set"]))
     if both:
         raise click.UsageError(f"{', '.join(both)} given both as a flag and with --set", ctx)

@@ -126,6 +126,7 @@ def test_set_is_typed_from_the_dataclass(parse, item, field, value):
     ("trajectory=l2", "trajectory: expected one of rmse, displacement"),
     ("use_frames=true", "use_frames is not set by hand"),
     ("hidden", "expected FIELD=VALUE"),
+    ("out=elsewhere", "out is given with --out"),
 ])
 def test_set_of_an_unknown_or_mistyped_field_exits_2_naming_it(tmp_path, item, message):
     res = invoke("train", str(tmp_path), "--set", item)
