@@ -28,27 +28,23 @@ STUDIES = REPO / "experiments" / "studies"
 # Config field -> today's `ptinet train` option, where it is not "--" + the field less "use_", "_" as "-". The one
 # place that says how a field reaches the command line (to be switched to `--set FIELD=VALUE` where that replaces
 # an option).
-OPTION = {"scheme": "--split-scheme", "horizon_s": "--horizon", "train_min_horizon_s": "--train-min-horizon",
-          "horizons_s": "--loss-horizon", "trajectory": "--trajectory-loss"}
-OFF_OPTION = {"drop_crossing_in_obs": "--keep-crossing-in-obs", "onset_only": "--all-windows-bce"}
 # Study keys that are config fields themselves, passed to every run.
 STUDY_FIELDS = ("scheme", "protocol", "inputs")
 KEYS = {"extends", "preset", "overrides", "seeds", "folds", "scheme", "protocol", "inputs", "group", "run",
-        "checkpoint", "fallback_checkpoint", "calibrate", "curves", "may_look_at_test", "score", "copy", "tables", "note", "needs"}
+        "checkpoint", "fallback_checkpoint", "calibrate", "curves", "may_look_at_test", "score", "copy", "tables", "note", "needs",
+        "retired"}
 
 
 def train_args(fields: dict) -> list[str]:
-    """The `ptinet train` options that set each config field of ``fields`` (in order)."""
+    """The `ptinet train` options that set each config field of ``fields`` (in order): one ``--set
+    FIELD=VALUE`` a field, as `ptinet train` takes every field (a list is comma-separated, a bool true/false)."""
     out: list[str] = []
     for name, value in fields.items():
-        option = OPTION.get(name, "--" + name.removeprefix("use_").replace("_", "-"))
         if isinstance(value, bool):
-            out.append(option if value else OFF_OPTION.get(name, "--no-" + option[2:]))
+            value = "true" if value else "false"
         elif isinstance(value, list):
-            for v in value:
-                out += [option, str(v)]
-        else:
-            out += [option, str(value)]
+            value = ",".join(str(v) for v in value)
+        out += ["--set", f"{name}={value}"]
     return out
 
 
@@ -92,6 +88,11 @@ class Study:
     @property
     def may_look_at_test(self) -> bool:
         return bool(self.spec.get("may_look_at_test", False))
+
+    @property
+    def retired(self) -> str | None:
+        """Why the study can no longer be trained (an option it needs left the product), or None."""
+        return self.spec.get("retired")
 
 
 def load(name: str) -> Study:
@@ -246,6 +247,8 @@ class Runner:
         folder = Path(REPO, self.dirs.runs, run.name)
         if (folder / "done").exists():
             return
+        if run.study.retired:
+            raise StudyError(f"{run.study.name}: retired, it cannot be trained again: {run.study.retired}")
         argv = run.train + (["--resume"] if (folder / "last.pt").exists() else [])
         if not self.dry_run:
             start = argv[argv.index("--init-from") + 1] if "--init-from" in argv else None

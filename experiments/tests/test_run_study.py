@@ -66,6 +66,9 @@ def test_every_run_sh_training_is_one_study_run_with_its_configuration(run_sh, p
     assert len(runs) == len(planned), "two study runs share a run folder"
     assert sorted(runs) == sorted(trained), "study runs and run.sh's trainings differ"
     for out, run in runs.items():
+        if run.study.retired:  # its option is gone: nothing parses its command any more
+            assert "crossing_wide=true" in run.train, f"{run.study.name}: retired, yet not for the wide head"
+            continue
         assert record.train_config(run.train[2:]) == trained[out], f"{run.study.name}: {out}"
 
 
@@ -100,11 +103,14 @@ def test_studies_read_as_written():
             study.load(need)
 
 
-def test_train_args_name_each_field_as_ptinet_train_does():
-    args = study.train_args({"train_stride": 8, "use_vae": False, "mirror": True, "drop_crossing_in_obs": False,
-                             "horizons_s": [0.5, 1.0], "scheme": "default", "trajectory": "displacement"})
-    assert args == ["--train-stride", "8", "--no-vae", "--mirror", "--keep-crossing-in-obs", "--loss-horizon", "0.5",
-                    "--loss-horizon", "1.0", "--split-scheme", "default", "--trajectory-loss", "displacement"]
+def test_train_args_set_each_field_as_ptinet_train_reads_it():
+    fields = {"train_stride": 8, "use_vae": False, "mirror": True, "drop_crossing_in_obs": False,
+              "horizons_s": [0.5, 1.0], "scheme": "ptinet70", "trajectory": "displacement"}
+    config = record.train_config(["shards", "--out", "o", *study.train_args(fields)])
+    assert {k: config.get(k) for k in ("train_stride", "scheme")} == {"train_stride": 8, "scheme": "ptinet70"}
+    assert config["model"]["use_vae"] is False and config["loss"]["trajectory"] == "displacement"
+    assert config["mirror"] is True and config["drop_crossing_in_obs"] is False
+    assert config["loss"]["horizons_s"] == [0.5, 1.0]
 
 
 def _studies_in(tmp_path, monkeypatch, text: str):
@@ -133,7 +139,7 @@ def test_dry_run_prints_the_commands_and_runs_none(tmp_path, capsys):
                 "pcpa-all-e20ju_observable"])
     out = capsys.readouterr().out.splitlines()
     trains = [line for line in out if line.startswith("ptinet train ")]
-    assert len(trains) == 2 and all("--no-class-weights" in t and "--protocol pcpa" in t for t in trains)
+    assert len(trains) == 2 and all("class_weights=false" in t and "protocol=pcpa" in t for t in trains)
     assert sum(line.startswith("# test look: ") for line in out) == 2
     assert any("benchmarks.py" in line for line in out)
     assert not res.exists() and not (tmp_path / "work").exists()
