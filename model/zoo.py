@@ -1,0 +1,109 @@
+"""The model zoo: named checkpoints installed with the package, each beside its card.
+
+``zoo/NAME.pt`` is a checkpoint and ``zoo/NAME.json`` its card: the task, protocol, split and input set,
+what the model reads online, its own test figures beside its study's mean [min, max] over seeds, the code
+commit that trained it and the file's sha256. :func:`resolve` turns what a command is given as its
+CHECKPOINT (a file, or a zoo name) into a file, refusing a zoo file whose bytes are not its card's.
+Nothing here imports torch, so listing the zoo stays fast.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.resume import sha256_file
+
+# the zoo folder sits beside this package, in a checkout and in site-packages alike
+ZOO = Path(__file__).resolve().parents[1] / "zoo"
+CARD_KEYS = ("name", "file", "sha256", "task", "protocol", "split", "inputs", "reads_online", "metrics", "headline",
+             "study", "code")
+
+
+class ZooError(ValueError):
+    """A CHECKPOINT that is neither a file nor a zoo name, a zoo file that differs from its card, or a card
+    that cannot be read; the message says which and, for an unknown name, lists the zoo."""
+
+
+@dataclass(frozen=True)
+class ZooModel:
+    """One zoo entry: ``name``, its ``card`` (the JSON as a dict) and ``path``, the checkpoint file."""
+
+    name: str
+    card: dict
+    path: Path
+
+
+def _card(path: Path) -> dict:
+    try:
+        card = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ZooError(f"{path}: cannot read the zoo card ({e})") from None
+    missing = [k for k in CARD_KEYS if not isinstance(card, dict) or k not in card]
+    if missing:
+        raise ZooError(f"{path}: zoo card lacks {missing}")
+    if card["name"] != path.stem:
+        raise ZooError(f"{path}: the card names {card['name']!r}, expected its file's name {path.stem!r}")
+    return card
+
+
+def models(folder: Path = ZOO) -> dict[str, ZooModel]:
+    """Every card in ``folder`` (``NAME.json``) with its checkpoint, by name; empty without the folder."""
+    found = {}
+    for path in sorted(Path(folder).glob("*.json")):
+        card = _card(path)
+        found[card["name"]] = ZooModel(name=card["name"], card=card, path=path.with_name(card["file"]))
+    return found
+
+
+def verified(model: ZooModel) -> Path:
+    """``model``'s checkpoint file, once its sha256 is the card's; a missing or changed file is a
+    :class:`ZooError`."""
+    if not model.path.is_file():
+        raise ZooError(f"zoo model {model.name!r}: its file {model.path} is missing")
+    got = sha256_file(model.path)
+    if got != model.card["sha256"]:
+        raise ZooError(f"zoo model {model.name!r}: {model.path} has sha256 {got}, its card says "
+                       f"{model.card['sha256']}; the file was changed or replaced, so it is not the model the card "
+                       "describes (reinstall ptinet, or give the file's path to use it anyway)")
+    return model.path
+
+
+def resolve(value: str | Path, folder: Path = ZOO) -> Path:
+    """The checkpoint file meant by ``value``: an existing file as it is (checked against its card when it is a
+    zoo file), else the zoo model of that name (checked). Neither is a :class:`ZooError` listing the zoo."""
+    path = Path(value)
+    if path.is_file():
+        zoo = Path(folder).resolve()
+        if path.resolve().parent == zoo:
+            for model in models(folder).values():
+                if model.path.resolve() == path.resolve():
+                    return verified(model)
+        return path
+    found = models(folder)
+    if str(value) in found:
+        return verified(found[str(value)])
+    names = ", ".join(found) or "none installed"
+    raise ZooError(f"{value}: no such checkpoint file, and not a zoo model (the zoo: {names}; `ptinet models` "
+                   "lists them)")
+
+
+def spread(metric: dict, *, digits: int | None = None) -> str:
+    """A card metric's study figure as the reports give it: ``mean [min, max]``, or one value for one seed."""
+    d = metric["digits"] if digits is None else digits
+    s = metric["study"]
+    if s["min"] == s["max"] == s["mean"]:
+        return f"{s['mean']:.{d}f}"
+    return f"{s['mean']:.{d}f} [{s['min']:.{d}f}, {s['max']:.{d}f}]"
+
+
+def headline(card: dict) -> str:
+    """The card's headline metrics in one line: this file's test figure, then its study's spread."""
+    by_name = {m["name"]: m for m in card["metrics"]}
+    n = len(card["study"]["seeds"])
+    parts = []
+    for name in card["headline"]:
+        m = by_name[name]
+        unit = f" {m['unit']}" if m.get("unit") else ""
+        parts.append(f"{name} {m['file']:.{m['digits']}f}{unit} (study, {n} seed{'s' * (n > 1)}: {spread(m)})")
+    return "; ".join(parts)
