@@ -69,6 +69,24 @@ def fail(message: str, code: int = 2) -> None:
     sys.exit(code)
 
 
+class CheckpointParam(click.ParamType):
+    """A checkpoint file or the name of a zoo model (`ptinet models`), passed on as the file's path; a name
+    that is neither, or a zoo file whose sha256 is not its card's, is a usage error (exit 2)."""
+
+    name = "checkpoint"
+
+    def convert(self, value, param, ctx):
+        from model.zoo import ZooError, resolve
+
+        try:
+            return str(resolve(value))
+        except ZooError as e:
+            self.fail(str(e), param, ctx)
+
+
+CHECKPOINT = CheckpointParam()
+
+
 # pipeline.device.DEFAULT_THREADS, measured by bench/bench_threads.py (README, "Threads").
 THREADS_HELP = ("Torch CPU threads; 0 = the default, 1 (on a shared 2-core machine 2 threads ran 5-10x slower; "
                 "README, Threads).")
@@ -456,7 +474,7 @@ def _choice(values) -> click.Choice:
                    "units, VAEs, batch 4, 200 epochs, frames and flow when the shards have them: hours to days on a "
                    "CPU, for GPUs). Each option's help gives their values.")
 @field_option("resume", is_flag=True, help="Continue the run in --out from its last.pt (same configuration).")
-@field_option("init_from", type=click.Path(exists=True, dir_okay=False),
+@field_option("init_from", type=CHECKPOINT,
               help="Start from this checkpoint's weights instead of random ones (fine-tuning: e.g. a JAAD_beh "
                    "model from a JAAD_all one); its model options must be this run's. The optimiser and the "
                    "learning-rate schedule start anew.")
@@ -613,7 +631,7 @@ def train_cmd(**options):
 
 
 @main.command("calibrate")
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("checkpoint", type=CHECKPOINT)
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Write the calibrated checkpoint here [default: CHECKPOINT itself, replaced atomically].")
@@ -632,8 +650,12 @@ def calibrate_cmd(checkpoint, shards, out, progress):
     """
     from model.checkpoint import CheckpointError, CheckpointWriteError
     from model.train import calibrate_checkpoint
+    from model.zoo import zoo_model_at
     from pipeline.schema import ShardError
 
+    if out is None and zoo_model_at(Path(checkpoint)):
+        fail(f"{checkpoint} is a zoo model, which stays as its card describes it: write the calibrated copy "
+             "elsewhere with --out")
     try:
         click.echo(calibrate_checkpoint(Path(checkpoint), shards, out=Path(out) if out else None, progress=progress))
     except CheckpointWriteError as e:
@@ -668,7 +690,7 @@ def _threshold(text: str) -> float | None:
 
 @main.command("evaluate")
 @click.argument("shards", type=click.Path(file_okay=False, exists=True))
-@click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
+@click.option("--checkpoint", type=CHECKPOINT, default=None,
               help="A trained model (best.pt / last.pt of `ptinet train`).")
 @click.option("--baseline", "baselines", multiple=True,
               type=click.Choice(["constant_velocity", "linear_regression", "stationary", "majority_class",
@@ -736,7 +758,7 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
 # --- ptinet: predict, render -------------------------------------------------------------------
 
 @main.command("predict")
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("checkpoint", type=CHECKPOINT)
 @click.argument("shards", nargs=-1, required=True, type=click.Path(exists=True))
 @click.option("--out", required=True, type=click.Path(dir_okay=False),
               help="Output file: .h5 (datasets) or .jsonl (one JSON object per window).")
@@ -829,7 +851,7 @@ def _stream_interrupted(params) -> str:
 
 
 @main.command("stream")
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("checkpoint", type=CHECKPOINT)
 @click.option("--device", default="auto", show_default=True, help="Where the model runs: cpu, cuda, cuda:N or auto.")
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True, help=THREADS_HELP)
 @click.option("--max-gap", type=click.IntRange(min=0), default=0, show_default=True,
@@ -900,7 +922,7 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
 
 
 @main.command("export")
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("checkpoint", type=CHECKPOINT)
 @click.option("--format", "fmt", type=click.Choice(["export", "aoti", "torchscript", "onnx"]), required=True,
               help="export: a torch.export program (.pt2); aoti: an AOTInductor package (.pt2, compiled C++ "
                    "without Python's per-operator overhead; needs gcc, and minutes, to build); torchscript "
@@ -947,7 +969,7 @@ def render_grp():
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="The PNG to write.")
 @click.option("--video", type=click.Path(dir_okay=False), default=None,
               help="Also an MP4 of the window's frames with the moving box.")
-@click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
+@click.option("--checkpoint", type=CHECKPOINT, default=None,
               help="The model to draw [default: the --baseline's trajectory, no crossing bar].")
 @click.option("--baseline", type=click.Choice(["constant_velocity", "linear_regression", "stationary"]),
               default="constant_velocity", show_default=True, help="Trajectory drawn when no checkpoint is given.")
@@ -1016,6 +1038,28 @@ def render_calibration_cmd(report, out, method):
     except ValueError as e:
         fail(str(e))
     click.echo(f"{', '.join(sets)} -> {out}")
+
+
+@main.command("models")
+@click.option("--json", "as_json", is_flag=True, help="Print every model's card as JSON, for scripts.")
+def models_cmd(as_json):
+    """List the model zoo: the named checkpoints installed with ptinet, one per role, each with its task,
+    protocol, input set and JAAD test figures (this file's, and its study's mean [min, max] over seeds).
+
+    Any command that takes a CHECKPOINT (evaluate, predict, stream, export, calibrate --out, render window,
+    train --init-from) also takes a zoo name, e.g. `ptinet stream realtime-observable`.
+    """
+    import json
+
+    from model.zoo import ZooError, models, table
+
+    try:
+        found = models()
+    except ZooError as e:
+        fail(str(e), code=1)
+    if not found:
+        fail("no zoo models installed", code=1)
+    click.echo(json.dumps([m.card for m in found.values()], indent=1, ensure_ascii=False) if as_json else table(found))
 
 
 # --- ptinet: demo ------------------------------------------------------------------------------

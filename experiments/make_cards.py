@@ -40,34 +40,39 @@ class Entry:
     inputs: str
     run: str
     task: str
+    predicts: str
     role: str
     chosen: str
     code_note: str | None = None
 
 
-PTINET_TASK = "future boxes (trajectory) and per-step crossing probability of each tracked pedestrian"
+PTINET_TASK = ("trajectory + crossing", "future boxes and per-step crossing probability of each tracked pedestrian")
 ENTRIES = (
-    Entry("ptinet-annotated", "ptinet", "annotated", "ptinet", PTINET_TASK,
+    Entry("ptinet-annotated", "ptinet", "annotated", "ptinet", *PTINET_TASK,
           "the joint model on the ptinet protocol from annotated inputs (the paper's setting, without frames or flow)",
-          "main's set-up (the lean preset's ptinet windows), 3 seeds; experiments/jaad/tries_ptinet.md scores the "
-          "annotated tries against it on val at seeds 0 and 1"),
-    Entry("ptinet-observable", "ptinet", "observable", "ptinet-e20es", PTINET_TASK,
+          "main's set-up (the lean preset on ptinet windows), seeds 0-2; of the annotated tries on val at seeds 0 and 1 "
+          "(experiments/jaad/tries_ptinet.md), each with a lower mean ADE at 1.5 s had a lower mean window AUC"),
+    Entry("ptinet-observable", "ptinet", "observable", "ptinet-e20es", *PTINET_TASK,
           "the same joint model from what a car has online (boxes and its own motion)",
           "20 epochs, encoder features at every decoder step (ptinet-e20es): val ADE at 1.5 s and window AUC above "
-          "the observable base at seeds 0 and 1 (experiments/jaad/tries_ptinet.md)"),
-    Entry("realtime-observable", "ptinet", "observable", "realtime", PTINET_TASK,
+          "the observable base at seeds 0 and 1 (experiments/jaad/tries_ptinet.md); ptinet-e20esj, its crossing also "
+          "reading the decoded trajectory, had a higher mean val window AUC (0.766 against 0.736) for a higher mean "
+          "ADE (33.21 against 32.43 px)"),
+    Entry("realtime-observable", "ptinet", "observable", "realtime", *PTINET_TASK,
           "the real-time observable model, the one recommended for `ptinet stream` (64 units, one layer per encoder)",
           "--preset realtime's set-up on observable inputs, 3 seeds (experiments/jaad/run.sh realtime)"),
-    Entry("pcpa-all-observable", "pcpa", "observable", "pcpa-all-e20jus",
+    Entry("pcpa-all-observable", "pcpa", "observable", "pcpa-all-e20jus", "crossing",
           "crossing of each tracked pedestrian within the next 60 frames (PCPA's sample score: the highest per-step "
           "crossing probability)",
           "the crossing model on the PCPA benchmark, trained on JAAD_all's samples from observable inputs",
           "pcpa-all-e20jus (one crossing logit a sample): mean val F1 on JAAD_all 0.734 against pcpa-all-e20ju's 0.732 "
-          "at seeds 0 and 1 (experiments/jaad/tries.md)"),
-    Entry("pie-observable", "pie", "observable", "pie-e20es", "future boxes (trajectory) of every tracked pedestrian",
+          "at seeds 0 and 1 (experiments/jaad/tries.md), a difference well inside e20ju's own spread over seeds 0-3 "
+          "(0.682-0.745)"),
+    Entry("pie-observable", "pie", "observable", "pie-e20es", "trajectory",
+          "future boxes of every tracked pedestrian",
           "the pie-protocol trajectory model from observable inputs",
           "20 epochs, encoder features at every decoder step (pie-e20es): val MSE@45 911 and 940 against 1137 and 1088 "
-          "for 10 epochs at seeds 0 and 1 (experiments/jaad/tries.md)",
+          "for 10 epochs with F at every step at seeds 0 and 1 (experiments/jaad/tries.md)",
           code_note="not recorded: trained before checkpoints kept their code commit; the file and its test reports "
                     "were committed in e7964ed3aac9cd8bd705d6fbd27f0600847e329b"),
 )
@@ -156,6 +161,7 @@ def card(entry: Entry, zoo: Path = ZOO, folder: Path = REPORTS) -> dict:
         "sha256": sha,
         "bytes": path.stat().st_size,
         "task": entry.task,
+        "predicts": entry.predicts,
         "role": entry.role,
         "dataset": ckpt.get("dataset") or data["dataset"],
         "protocol": entry.protocol,

@@ -47,10 +47,11 @@ def _card(path: Path) -> dict:
     return card
 
 
-def models(folder: Path = ZOO) -> dict[str, ZooModel]:
-    """Every card in ``folder`` (``NAME.json``) with its checkpoint, by name; empty without the folder."""
+def models(folder: Path | None = None) -> dict[str, ZooModel]:
+    """Every card in ``folder`` (``NAME.json``; default :data:`ZOO`) with its checkpoint, by name; empty without
+    the folder."""
     found = {}
-    for path in sorted(Path(folder).glob("*.json")):
+    for path in sorted(Path(folder or ZOO).glob("*.json")):
         card = _card(path)
         found[card["name"]] = ZooModel(name=card["name"], card=card, path=path.with_name(card["file"]))
     return found
@@ -69,23 +70,28 @@ def verified(model: ZooModel) -> Path:
     return model.path
 
 
-def resolve(value: str | Path, folder: Path = ZOO) -> Path:
+def resolve(value: str | Path, folder: Path | None = None) -> Path:
     """The checkpoint file meant by ``value``: an existing file as it is (checked against its card when it is a
     zoo file), else the zoo model of that name (checked). Neither is a :class:`ZooError` listing the zoo."""
     path = Path(value)
     if path.is_file():
-        zoo = Path(folder).resolve()
-        if path.resolve().parent == zoo:
-            for model in models(folder).values():
-                if model.path.resolve() == path.resolve():
-                    return verified(model)
-        return path
+        model = zoo_model_at(path, folder)
+        return verified(model) if model else path
+    if path.is_dir():
+        raise ZooError(f"{value}: a folder, expected a checkpoint file or a zoo name (`ptinet models` lists them)")
     found = models(folder)
     if str(value) in found:
         return verified(found[str(value)])
     names = ", ".join(found) or "none installed"
     raise ZooError(f"{value}: no such checkpoint file, and not a zoo model (the zoo: {names}; `ptinet models` "
                    "lists them)")
+
+
+def zoo_model_at(path: Path, folder: Path | None = None) -> ZooModel | None:
+    """The zoo model whose checkpoint is the file ``path``, or None."""
+    if Path(path).resolve().parent != Path(folder or ZOO).resolve():
+        return None
+    return next((m for m in models(folder).values() if m.path.resolve() == Path(path).resolve()), None)
 
 
 def spread(metric: dict, *, digits: int | None = None) -> str:
@@ -105,5 +111,14 @@ def headline(card: dict) -> str:
     for name in card["headline"]:
         m = by_name[name]
         unit = f" {m['unit']}" if m.get("unit") else ""
-        parts.append(f"{name} {m['file']:.{m['digits']}f}{unit} (study, {n} seed{'s' * (n > 1)}: {spread(m)})")
+        parts.append(f"{name} {m['file']:.{m['digits']}f}{unit} ({n} seed{'s' * (n > 1)}: {spread(m)})")
     return "; ".join(parts)
+
+
+def table(found: dict[str, ZooModel]) -> str:
+    """The zoo as a plain-text table, one model a line (what ``ptinet models`` prints)."""
+    head = ("name", "task", "protocol", "inputs", "MB", "JAAD test, default split: this file (its study's mean [min, max])")
+    rows = [(m.name, m.card["task"], m.card["protocol"], m.card["inputs"], f"{m.card.get('bytes', 0) / 1e6:.1f}",
+             headline(m.card)) for m in found.values()]
+    widths = [max(len(r[i]) for r in (head, *rows)) for i in range(len(head) - 1)]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) + "  " + r[-1] for r in (head, *rows))

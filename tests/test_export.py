@@ -12,12 +12,12 @@ from model.checkpoint import load_checkpoint, model_from_checkpoint
 from model.serving.export import SUFFIXES, export_checkpoint, load_exported
 from model.serving.infer import array_batch
 from model.serving.predict import window_spec
+from model.zoo import resolve
 
 from checkpointkit import widen_checkpoint
 
-REPO = Path(__file__).resolve().parents[1]
-CHECKPOINTS = {"observable": REPO / "results" / "jaad" / "benchmarks" / "best_pie_observable_s0.pt",
-               "annotated": REPO / "results" / "jaad" / "best_default.pt"}
+ZOO_NAMES = {"observable": "pie-observable", "annotated": "ptinet-annotated"}
+CHECKPOINTS = {k: resolve(name) for k, name in ZOO_NAMES.items()}
 HAS_ONNX = all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript", "onnxruntime"))
 
 
@@ -95,14 +95,14 @@ def test_stream_runs_an_export_of_its_own_checkpoint_only(tmp_path):
     export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.pt2", fmt="export")
     lines = "".join(json.dumps({"frame": f, "tracks": {"7": [100.0 + 3 * f, 400.0, 150.0 + 3 * f, 520.0]},
                                 "ego": [1]}) + "\n" for f in range(15))
-    eager = CliRunner().invoke(main, ["stream", str(CHECKPOINTS["observable"])], input=lines)
-    exported = CliRunner().invoke(main, ["stream", str(CHECKPOINTS["observable"]), "--exported", str(tmp_path / "m.pt2")],
+    eager = CliRunner().invoke(main, ["stream", ZOO_NAMES["observable"]], input=lines)
+    exported = CliRunner().invoke(main, ["stream", ZOO_NAMES["observable"], "--exported", str(tmp_path / "m.pt2")],
                                   input=lines)
     assert eager.exit_code == exported.exit_code == 0, exported.output
     a, b = (json.loads(r.stdout.splitlines()[-1])["predictions"]["7"] for r in (eager, exported))
     assert np.abs(np.asarray(a["boxes"]) - np.asarray(b["boxes"])).max() <= 1e-3
     assert sha256_file(CHECKPOINTS["observable"]) != sha256_file(CHECKPOINTS["annotated"])
-    other = CliRunner().invoke(main, ["stream", str(CHECKPOINTS["annotated"]), "--exported", str(tmp_path / "m.pt2")],
+    other = CliRunner().invoke(main, ["stream", ZOO_NAMES["annotated"], "--exported", str(tmp_path / "m.pt2")],
                                input=lines)
     assert other.exit_code == 2 and "exported from another checkpoint" in other.output
 
@@ -146,7 +146,7 @@ def test_the_command_line_and_what_does_not_export(tmp_path):
 
     from cli import main
 
-    res = CliRunner().invoke(main, ["export", str(CHECKPOINTS["observable"]), "--format", "torchscript",
+    res = CliRunner().invoke(main, ["export", ZOO_NAMES["observable"], "--format", "torchscript",
                                     "--out", str(tmp_path / "m.pt"), "--horizon-frames", "15"])
     assert res.exit_code == 0, res.output
     assert "inputs obs_boxes, image_size, ego; observe 15, predict 15 frames" in res.output

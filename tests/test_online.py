@@ -14,12 +14,14 @@ import torch
 
 from model.serving.export import export_checkpoint, load_exported
 from model.serving.online import Predictor, UpdateError
+from model.zoo import resolve
 
 from checkpointkit import widen_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
-ANNOTATED = REPO / "results" / "jaad" / "best_default.pt"  # behaviour, scene, attributes, ego; obs 16, 45 frames
-OBSERVABLE = REPO / "results" / "jaad" / "benchmarks" / "best_pie_observable_s0.pt"  # boxes and ego; obs 15
+ANNOTATED = resolve("ptinet-annotated")  # zoo models; this one reads behaviour, scene, attributes, ego; obs 16, 45 frames
+OBSERVABLE_NAME = "pie-observable"  # boxes and ego; obs 15; the stream tests name it as a user does
+OBSERVABLE = resolve(OBSERVABLE_NAME)
 CLIP = "video_0071"  # JAAD default test split: frames 0-329, 7 segments; pedestrian 0_71_367's breaks at 14-111
 
 
@@ -219,7 +221,7 @@ def test_ptinet_stream_answers_every_line_and_a_bad_track_changes_nothing_but_it
     lines = [line(f) for f in range(m - 1)]
     lines += [json.dumps({"frame": m - 1, "tracks": {"7": walk(m - 1, 100), "8": [200.0, 400.0, 150.0, 520.0]},
                           "ego": [1]}), "", "[1, 2]", line(m, speed=3), line(m)]
-    res = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input="\n".join(lines) + "\n")
+    res = CliRunner().invoke(main, ["stream", OBSERVABLE_NAME], input="\n".join(lines) + "\n")
     assert res.exit_code == 1, res.output  # some lines had errors
     out = [json.loads(x) for x in res.stdout.splitlines()]
     assert len(out) == len(lines) - 1  # the blank line gets no answer
@@ -255,7 +257,7 @@ def test_a_frame_number_beyond_64_bits_is_echoed_whole():
 
     from cli import main
 
-    res = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input=f'{{"frame": {2 ** 70}, "tracks": {{}}, "ego": [0]}}\n')
+    res = CliRunner().invoke(main, ["stream", OBSERVABLE_NAME], input=f'{{"frame": {2 ** 70}, "tracks": {{}}, "ego": [0]}}\n')
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout) == {"frame": 2 ** 70, "predictions": {}}
 
@@ -318,15 +320,15 @@ def test_the_stream_exit_status_and_messages():
 
     from cli import main
 
-    empty = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input="")
+    empty = CliRunner().invoke(main, ["stream", OBSERVABLE_NAME], input="")
     assert empty.exit_code == 1 and "no input" in empty.stderr
-    broken = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input='{"frame": 1,\n{"frame": 2, "ego": [0]}\n')
+    broken = CliRunner().invoke(main, ["stream", OBSERVABLE_NAME], input='{"frame": 1,\n{"frame": 2, "ego": [0]}\n')
     assert broken.exit_code == 1
     first, second = (json.loads(x) for x in broken.stdout.splitlines())
     assert first["line"] == 1 and first["error"].startswith("input line 1: not valid JSON")
     assert second == {"frame": 2, "predictions": {}}
     assert "stream: 1 of 2 lines had errors (1 whole-line, 0 with rejected tracks)" in broken.stderr
-    good = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input='{"frame": 1, "tracks": {}, "ego": [0]}\n')
+    good = CliRunner().invoke(main, ["stream", OBSERVABLE_NAME], input='{"frame": 1, "tracks": {}, "ego": [0]}\n')
     assert good.exit_code == 0 and good.stderr == ""
 
 
@@ -336,7 +338,7 @@ def test_ctrl_c_ends_the_stream_with_130_and_one_line():
     import subprocess
     import sys
 
-    p = subprocess.Popen([sys.executable, "-c", "import cli; cli.main()", "stream", str(OBSERVABLE)], cwd=REPO,
+    p = subprocess.Popen([sys.executable, "-c", "import cli; cli.main()", "stream", OBSERVABLE_NAME], cwd=REPO,
                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
