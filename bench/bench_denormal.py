@@ -7,7 +7,9 @@ training steps (forward, loss, backward, Adam step, from the checkpoint's
 weights, on its train windows, the same batches and seed both ways). It prints
 the largest output difference between the two settings. Asserts nothing.
 
-    python bench/bench_denormal.py SHARDS results/jaad/best_ptinet70.pt [--steps 30] [--threads 1]
+    python bench/bench_denormal.py SHARDS ptinet-annotated [--steps 30] [--threads 1]
+
+CHECKPOINT is a file or a zoo name (`ptinet models`).
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ from model.dataset import WindowDataset, window_loader  # noqa: E402
 from model.serving.infer import batch_to, predict_windows  # noqa: E402
 from model.network import ptinet_loss  # noqa: E402
 from model.windows import WindowSpec, cut_windows, horizon_frames  # noqa: E402
+from model.zoo import ZooError, resolve  # noqa: E402
 from pipeline.shard_index import index_shards, read_tracks  # noqa: E402
 
 TINY = torch.finfo(torch.float32).tiny
@@ -69,10 +72,14 @@ def train_steps(ckpt: dict, windows, horizon: int, prefixes, steps: int) -> tupl
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("shards", type=Path)
-    ap.add_argument("checkpoint", type=Path)
+    ap.add_argument("checkpoint", help="a checkpoint file or a zoo name (`ptinet models`)")
     ap.add_argument("--steps", type=int, default=30, help="training steps timed per setting")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
+    try:
+        args.checkpoint = resolve(args.checkpoint)
+    except ZooError as e:
+        ap.error(str(e))
     torch.set_num_threads(args.threads)
     ckpt = load_checkpoint(args.checkpoint)
     _, config = model_from_checkpoint(ckpt)

@@ -1,7 +1,7 @@
 """Inference cost of a checkpoint: batch throughput against the core's matmul rate, online update
 latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
 
-``python bench/bench_online.py CHECKPOINT SHARDS`` (annotation-only shards, e.g. the JAAD ones of
+``python bench/bench_online.py CHECKPOINT SHARDS`` (CHECKPOINT: a file or a zoo name, ``ptinet models``; annotation-only shards, e.g. the JAAD ones of
 ``experiments/jaad/run.sh``) prints, in one run and on ``--threads`` torch threads (default 1):
 
 * batch: FLOPs per window of one forward pass at the checkpoint's horizon
@@ -189,8 +189,22 @@ def online_rows(checkpoint: Path, windows, device: str, exported: dict[str, Path
     return rows
 
 
+def _checkpoint(ctx, param, value: str) -> Path:
+    """A checkpoint file or a zoo name (model/zoo.py); an older checkout, without the zoo, takes files alone."""
+    try:
+        from model.zoo import ZooError, resolve
+    except ImportError:
+        if not Path(value).is_file():
+            raise click.BadParameter(f"{value}: no such checkpoint file") from None
+        return Path(value)
+    try:
+        return resolve(value)
+    except ZooError as e:
+        raise click.BadParameter(str(e)) from None
+
+
 @click.command()
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.argument("checkpoint", callback=_checkpoint)
 @click.argument("shards", type=click.Path(file_okay=False, exists=True, path_type=Path))
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option("--only", type=click.Choice(["all", "batch", "online", "evaluate"]), default="all", show_default=True)

@@ -4,6 +4,8 @@
     python bench/bench_stream.py CHECKPOINT --exported m.pt2      # the same with an exported program
     python bench/bench_stream.py CHECKPOINT --soak 10             # 10 minutes of tracks born, lost and reborn
 
+CHECKPOINT is a file or a zoo name (`ptinet models`), e.g. ``realtime-observable``.
+
 ``throughput`` (the default) writes ``--tracks`` pedestrians walking across the image for ``--frames``
 frames as JSON lines into one ``ptinet stream`` process (stdin to stdout, ``--threads`` torch threads) and
 times each frame from writing its line to reading its answer's line (parsing it is the client's time):
@@ -148,7 +150,7 @@ def soak(args) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("checkpoint")
+    ap.add_argument("checkpoint", help="a checkpoint file or a zoo name (`ptinet models`)")
     ap.add_argument("--exported", default=None, help="an export of the checkpoint (`ptinet export`) to stream with")
     ap.add_argument("--tracks", type=int, default=100)
     ap.add_argument("--frames", type=int, default=300)
@@ -157,6 +159,12 @@ def main() -> None:
     ap.add_argument("--max-gap", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    from model.zoo import ZooError, resolve
+
+    try:
+        args.checkpoint = str(resolve(args.checkpoint))
+    except ZooError as e:
+        ap.error(str(e))
     if args.soak:
         import torch
 
