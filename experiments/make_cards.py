@@ -14,8 +14,8 @@ import argparse
 import json
 import re
 import sys
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -29,8 +29,7 @@ from pipeline.resume import sha256_file  # noqa: E402
 REPORTS = REPO / "experiments" / "jaad" / "benchmarks"
 
 
-@dataclass(frozen=True)
-class Entry:
+class Entry(NamedTuple):
     """One zoo model: ``name``, the study ``run`` (benchmarks.py's name for it) whose reports score it, and what the
     card says of it in words. ``code_note`` stands in for the code commit where neither the checkpoint nor its
     report records one."""
