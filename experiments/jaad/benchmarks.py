@@ -13,6 +13,7 @@ import re
 from collections import defaultdict
 from pathlib import Path
 
+from model import zoo
 from model.checkpoint import CheckpointError, load_checkpoint
 from model.report import PUBLISHED
 from pipeline.atomic import write_text_atomic
@@ -82,15 +83,24 @@ def first_scored(reports: list[dict], name: str) -> dict:
 CALIBRATION = (("f1_at_0.5", "F1@0.5"), ("ece", "ECE"))
 
 
+def committed_file(about: dict) -> Path | None:
+    """The committed checkpoint a report's ``checkpoint`` record names: the file at its path (from the checkout,
+    :data:`ROOT`) with its sha256, or the zoo model of that sha256 (a checkpoint moved into the zoo); else None."""
+    path = ROOT / about["path"]
+    if path.is_file() and sha256_file(path) == about["sha256"]:
+        return path
+    return next((m.path for m in zoo.models().values() if m.card["sha256"] == about["sha256"]), None)
+
+
 def calibrated(e: dict) -> bool | None:
     """Whether the report's checkpoint was scored with a crossing calibration: the report's own record, or,
     for a report from before it kept one, the record of the committed checkpoint whose sha256 it names
-    (a relative path is from the checkout, :data:`ROOT`); None where neither says."""
+    (:func:`committed_file`); None where neither says."""
     about = e["checkpoint"]
     if "calibration" in about:
         return about["calibration"] is not None
-    path = ROOT / about["path"]
-    if not (path.is_file() and sha256_file(path) == about["sha256"]):
+    path = committed_file(about)
+    if path is None:
         return None
     try:
         return load_checkpoint(path).get("calibration") is not None

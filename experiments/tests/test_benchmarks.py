@@ -1,4 +1,6 @@
 """experiments/jaad/benchmarks.py: the README holds the same tables as benchmarks.md, its prose left as it is."""
+import json
+
 import pytest
 import torch
 
@@ -75,3 +77,18 @@ def test_the_calibrated_column_closes_each_pcpa_row():
     ours = next(line for line in lines if line.startswith("| ours"))
     baseline = next(line for line in lines if line.startswith("| logistic_regression_observable"))
     assert head.endswith("| calibrated |") and ours.endswith("| 0/2 |") and baseline.endswith("| - |")
+
+
+def test_a_report_whose_checkpoint_moved_into_the_zoo_finds_it_there_by_sha256(tmp_path, monkeypatch):
+    from model import zoo
+
+    monkeypatch.setattr(zoo, "ZOO", tmp_path)
+    torch.save({"format": FORMAT, "version": VERSION, "config": {}, "model": {}, "epoch": 1,
+                "calibration": {"method": "platt", "scale": 0.5, "shift": -1.0}}, tmp_path / "named.pt")
+    sha = sha256_file(tmp_path / "named.pt")
+    (tmp_path / "named.json").write_text(json.dumps({k: None for k in zoo.CARD_KEYS} | {
+        "name": "named", "file": "named.pt", "sha256": sha}), encoding="utf-8")
+    moved = {"path": str(tmp_path / "gone" / "best.pt"), "sha256": sha}
+    assert benchmarks.committed_file(moved) == tmp_path / "named.pt"
+    assert benchmarks.calibrated_count({"s0": {"checkpoint": moved}}) == "1/1"
+    assert benchmarks.committed_file({**moved, "sha256": "0" * 64}) is None
