@@ -66,7 +66,7 @@ def verified(model: ZooModel) -> Path:
     if got != model.card["sha256"]:
         raise ZooError(f"zoo model {model.name!r}: {model.path} has sha256 {got}, its card says "
                        f"{model.card['sha256']}; the file was changed or replaced, so it is not the model the card "
-                       "describes (reinstall ptinet, or give the file's path to use it anyway)")
+                       "describes (reinstall ptinet, or in a checkout restore zoo/ from git)")
     return model.path
 
 
@@ -94,11 +94,11 @@ def zoo_model_at(path: Path, folder: Path | None = None) -> ZooModel | None:
     return next((m for m in models(folder).values() if m.path.resolve() == Path(path).resolve()), None)
 
 
-def spread(metric: dict, *, digits: int | None = None) -> str:
-    """A card metric's study figure as the reports give it: ``mean [min, max]``, or one value for one seed."""
-    d = metric["digits"] if digits is None else digits
-    s = metric["study"]
-    if s["min"] == s["max"] == s["mean"]:
+def spread(metric: dict, seeds: int) -> str:
+    """A card metric's study figure over ``seeds`` seeds as the reports give it: ``mean [min, max]``, or the
+    one value of one seed."""
+    d, s = metric["digits"], metric["study"]
+    if seeds == 1:
         return f"{s['mean']:.{d}f}"
     return f"{s['mean']:.{d}f} [{s['min']:.{d}f}, {s['max']:.{d}f}]"
 
@@ -111,7 +111,7 @@ def headline(card: dict) -> str:
     for name in card["headline"]:
         m = by_name[name]
         unit = f" {m['unit']}" if m.get("unit") else ""
-        parts.append(f"{name} {m['file']:.{m['digits']}f}{unit} ({n} seed{'s' * (n > 1)}: {spread(m)})")
+        parts.append(f"{name} {m['file']:.{m['digits']}f}{unit} ({n} seed{'s' * (n > 1)}: {spread(m, n)})")
     return "; ".join(parts)
 
 

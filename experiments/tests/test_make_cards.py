@@ -60,4 +60,4 @@ def test_each_cards_study_figures_are_its_row_of_benchmarks_md(cards):
         n = len(card["study"]["seeds"])
         assert rows[0]["method"].endswith(f"({n} run{'s' * (n > 1)})"), (name, rows[0]["method"])
         for metric in card["metrics"]:
-            assert rows[0][metric["name"]] == zoo.spread(metric), (name, metric["name"])
+            assert rows[0][metric["name"]] == zoo.spread(metric, n), (name, metric["name"])
