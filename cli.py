@@ -67,6 +67,24 @@ def fail(message: str, code: int = 2) -> None:
     sys.exit(code)
 
 
+class CheckpointParam(click.ParamType):
+    """A checkpoint file or the name of a zoo model (`ptinet models`), passed on as the file's path; a name
+    that is neither, or a zoo file whose sha256 is not its card's, is a usage error (exit 2)."""
+
+    name = "checkpoint"
+
+    def convert(self, value, param, ctx):
+        from model.zoo import ZooError, resolve
+
+        try:
+            return str(resolve(value))
+        except ZooError as e:
+            self.fail(str(e), param, ctx)
+
+
+CHECKPOINT = CheckpointParam()
+
+
 # --- options shared by the commands: each declared once here, with one meaning everywhere ----------
 
 def field_help(name: str) -> str:
@@ -499,7 +517,7 @@ def field_option(name: str):
     elif f.metadata["choices"]:
         kwargs["type"] = click.Choice(f.metadata["choices"])
     elif name == "init_from":
-        kwargs["type"] = click.Path(exists=True, dir_okay=False)
+        kwargs["type"] = CHECKPOINT
     else:
         kwargs["type"] = {"int": int, "float": float}.get(kind, str)
     text = field_help(name) + (f"  [default: {presets}]" if presets else "")
@@ -658,7 +676,7 @@ def field_table(*, markdown: bool = False) -> str:
 
 
 @main.command("calibrate")
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("checkpoint", type=CHECKPOINT)
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Write the calibrated checkpoint here [default: CHECKPOINT itself, replaced atomically].")
@@ -680,8 +698,12 @@ def calibrate_cmd(checkpoint, shards, out, device, threads, progress):
     from model.checkpoint import CheckpointError, CheckpointWriteError
     from model.train import calibrate_checkpoint
     from pipeline.device import set_threads
+    from model.zoo import zoo_model_at
     from pipeline.schema import ShardError
 
+    if out is None and zoo_model_at(Path(checkpoint)):
+        fail(f"{checkpoint} is a zoo model, which stays as its card describes it: write the calibrated copy "
+             "elsewhere with --out")
     try:
         set_threads(threads)
         click.echo(calibrate_checkpoint(Path(checkpoint), shards, out=Path(out) if out else None, progress=progress,
@@ -729,7 +751,7 @@ def _threshold_reason(text: str, split: str) -> str:
 @main.command("evaluate", cls=Command,
               retired={"--json": "--out FILE.json", "--markdown": "--out FILE.md"}.get)
 @click.argument("shards", type=click.Path(file_okay=False, exists=True))
-@click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
+@click.option("--checkpoint", type=CHECKPOINT, default=None,
               help="A trained model (best.pt / last.pt of `ptinet train`).")
 @click.option("--baseline", "baselines", multiple=True,
               type=click.Choice(["constant_velocity", "linear_regression", "stationary", "majority_class",
@@ -799,7 +821,7 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
 # --- ptinet: predict, render -------------------------------------------------------------------
 
 @main.command("predict")
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("checkpoint", type=CHECKPOINT)
 @click.argument("shards", nargs=-1, required=True, type=click.Path(exists=True))
 @click.option("--out", required=True, type=click.Path(dir_okay=False),
               help="Output file: .h5 (datasets) or .jsonl (one JSON object per window).")
@@ -891,7 +913,7 @@ def _stream_interrupted(params) -> str:
 
 
 @main.command("stream")
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("checkpoint", type=CHECKPOINT)
 @device_option()
 @threads_option()
 @click.option("--max-gap", type=click.IntRange(min=0), default=0, show_default=True,
@@ -962,7 +984,7 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
 
 
 @main.command("export")
-@click.argument("checkpoint", type=click.Path(dir_okay=False, exists=True))
+@click.argument("checkpoint", type=CHECKPOINT)
 @click.option("--format", "fmt", type=click.Choice(["export", "aoti", "torchscript", "onnx"]), required=True,
               help="export: a torch.export program (.pt2); aoti: an AOTInductor package (.pt2, compiled C++ "
                    "without Python's per-operator overhead; needs gcc, and minutes, to build); torchscript "
@@ -1010,7 +1032,7 @@ def render_grp():
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="The PNG to write.")
 @click.option("--video", type=click.Path(dir_okay=False), default=None,
               help="Also an MP4 of the window's frames with the moving box.")
-@click.option("--checkpoint", type=click.Path(dir_okay=False, exists=True), default=None,
+@click.option("--checkpoint", type=CHECKPOINT, default=None,
               help="The model to draw [default: the --baseline's trajectory, no crossing bar].")
 @click.option("--baseline", type=click.Choice(["constant_velocity", "linear_regression", "stationary"]),
               default="constant_velocity", show_default=True, help="Trajectory drawn when no checkpoint is given.")
@@ -1081,6 +1103,28 @@ def render_calibration_cmd(report, out, method):
     except ValueError as e:
         fail(str(e))
     click.echo(f"{', '.join(sets)} -> {out}")
+
+
+@main.command("models")
+@click.option("--json", "as_json", is_flag=True, help="Print every model's card as JSON, for scripts.")
+def models_cmd(as_json):
+    """List the model zoo: the named checkpoints installed with ptinet, one per role, each with its task,
+    protocol, input set and JAAD test figures (this file's, and its study's mean [min, max] over seeds).
+
+    Any command that takes a CHECKPOINT (evaluate, predict, stream, export, calibrate --out, render window,
+    train --init-from) also takes a zoo name, e.g. `ptinet stream realtime-observable`.
+    """
+    import json
+
+    from model.zoo import ZooError, models, table
+
+    try:
+        found = models()
+    except ZooError as e:
+        fail(str(e), code=1)
+    if not found:
+        fail("no zoo models installed", code=1)
+    click.echo(json.dumps([m.card for m in found.values()], indent=1, ensure_ascii=False) if as_json else table(found))
 
 
 # --- ptinet: demo ------------------------------------------------------------------------------
