@@ -838,8 +838,12 @@ def _stream_interrupted(params) -> str:
               help="The camera's image size in pixels [default: the checkpoint's dataset's].")
 @click.option("--exported", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Run this `ptinet export` file of the checkpoint instead of the eager model.")
+@click.option("--max-line-bytes", type=click.IntRange(min=1), default=1 << 20, show_default=True,
+              help="Refuse a longer input line (its length and the limit in the error) without reading it whole.")
+@click.option("--max-tracks", type=click.IntRange(min=1), default=1000, show_default=True,
+              help="Refuse a frame of more tracks (or context entries) than this, whole.")
 @interruptible(_stream_interrupted)
-def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
+def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported, max_line_bytes, max_tracks):
     """Online prediction: one JSON object a line on stdin per camera frame, one a line on stdout.
 
     \b
@@ -860,9 +864,12 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
     code) is rejected alone: the line answers the other tracks and adds
     "errors": {"7": "..."}; the rejected track's state is as if it was not
     seen. A box whose centre jumps more than its height a frame is accepted
-    with "warnings". An unreadable line, or a bad frame number or ego, gets
+    with "warnings", as is an unknown field ("warnings": {"/timestamp": ...}) or
+    a context group the model does not read. An unreadable line (not UTF-8,
+    not JSON, nested over 64 deep, a duplicate key, over --max-line-bytes), a
+    frame over --max-tracks, or a bad frame number or ego, gets
     {"line": N, "frame": ..., "error": "input line N: ..."} and changes
-    nothing. The exit status is 1 when any line had an error (a count goes
+    nothing (docs/input.md). The exit status is 1 when any line had an error (a count goes
     to stderr) or no line came, 130 on Ctrl-C.
     """
     from model.serving.online import Predictor, serve
@@ -890,7 +897,8 @@ def stream_cmd(checkpoint, device, threads, max_gap, image_size, exported):
         click.echo(text)
         sys.stdout.flush()
 
-    summary = serve(predictor, sys.stdin, emit)
+    summary = serve(predictor, click.get_binary_stream("stdin"), emit, max_line_bytes=max_line_bytes,
+                    max_tracks=max_tracks)
     if not summary.lines:
         fail("no input: expected one JSON object a line on stdin (ptinet stream --help)", code=1)
     if summary.with_errors:

@@ -218,7 +218,7 @@ def test_ptinet_stream_answers_every_line_and_a_bad_track_changes_nothing_but_it
 
     lines = [line(f) for f in range(m - 1)]
     lines += [json.dumps({"frame": m - 1, "tracks": {"7": walk(m - 1, 100), "8": [200.0, 400.0, 150.0, 520.0]},
-                          "ego": [1]}), "", "[1, 2]", line(m, speed=3), line(m)]
+                          "ego": [1]}), "", "[1, 2]", line(m, speed=3), line(m + 1)]
     res = CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input="\n".join(lines) + "\n")
     assert res.exit_code == 1, res.output  # some lines had errors
     out = [json.loads(x) for x in res.stdout.splitlines()]
@@ -231,10 +231,11 @@ def test_ptinet_stream_answers_every_line_and_a_bad_track_changes_nothing_but_it
     ready = bad["predictions"]["7"]
     assert np.asarray(ready["boxes"]).shape == (45, 4) and len(ready["crossing_prob"]) == 45
     assert out[m]["error"].startswith(f"input line {m + 2}: expected a JSON object")  # the blank line counts
-    assert "unknown field 'speed'" in out[m + 1]["error"]
-    # track 8 was not seen at frame m - 1: with --max-gap 0 its history restarts; track 7 goes on
+    # an unknown field is ignored with a warning: the line is answered (track 8 restarted at frame m)
+    assert set(out[m + 1]["predictions"]) == {"7"} and "unknown field 'speed' ignored" in out[m + 1]["warnings"]["/speed"]
+    assert "error" not in out[m + 1]
     assert set(out[m + 2]["predictions"]) == {"7"}
-    assert "stream: 3 of 18 lines had errors (2 whole-line, 1 with rejected tracks)" in res.stderr
+    assert "stream: 2 of 18 lines had errors (1 whole-line, 1 with rejected tracks)" in res.stderr
 
 
 def test_an_encoded_answer_reads_back_as_the_standard_librarys_numbers():

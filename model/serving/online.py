@@ -46,6 +46,7 @@ import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import orjson
@@ -53,6 +54,7 @@ import torch
 
 import data_manifest
 from pipeline.device import model_device
+from pipeline.userinput import MAX_LINE_BYTES, json_reason, read_lines
 
 from ..checkpoint import load_checkpoint, model_from_checkpoint
 from ..config import SEQUENCE_GROUPS, TrainConfig
@@ -108,9 +110,15 @@ def _numbers(values, *, where: str, what: str) -> np.ndarray:
     items = values if isinstance(values, (list, tuple)) else None
     if items is None or any(isinstance(v, (str, bytes, bool, list, tuple, dict)) for v in items):
         bad = values if items is None else next(v for v in items if isinstance(v, (str, bytes, bool, list, tuple, dict)))
-        raise UpdateError(f"{where}: expected {what}, got {values!r}" + (
-            f" ({bad!r} is a {type(bad).__name__}, not a number)" if items is not None else ""))
+        raise UpdateError(f"{where}: expected {what}, got {_short(values)}" + (
+            f" ({_short(bad)} is a {type(bad).__name__}, not a number)" if items is not None else ""))
     return np.array([math.nan if v is None else v for v in items], dtype=np.float64)
+
+
+def _short(value, limit: int = 80) -> str:
+    """``repr(value)`` cut to ``limit`` characters: an error echoes the input, not a megabyte of it."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def check_codes(values, columns: tuple[int, ...], *, where: str) -> np.ndarray:
@@ -252,7 +260,7 @@ class Predictor:
     def _checked(self, frame, tracks, ego, context):
         """Every value of one update, checked and converted; nothing is stored here."""
         if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
-            raise UpdateError(f"frame: expected an integer frame number, got {frame!r}")
+            raise UpdateError(f"frame: expected an integer frame number, got {_short(frame)}")
         frame = int(frame)
         if self.frame is not None and frame <= self.frame:
             raise UpdateError(f"frame {frame}: frame numbers must increase; the last update was frame {self.frame}")
@@ -287,9 +295,10 @@ class Predictor:
             raise UpdateError(f"{where}: context: expected {{group: codes}}, got {type(ctx).__name__}")
         wanted = set(self.groups) | ({"attributes"} if self.attributes is not None else set())
         other = sorted(set(ctx) - wanted)
-        if other:
-            raise UpdateError(f"{where}: context: {other[0]!r} is not a group this model reads "
-                              f"(it reads {sorted(wanted) or 'none'})")
+        note = None
+        if other:  # a tracker may send more than this model reads: warned of, not refused
+            note = (f"{where}: context: {', '.join(_short(k, 40) for k in other[:3])}{' ...' if len(other) > 3 else ''} "
+                    f"ignored: not a group this model reads (it reads {sorted(wanted) or 'none'})")
         codes = {}
         for g, cols in self.groups.items():
             if g not in ctx:
@@ -302,7 +311,7 @@ class Predictor:
             elif tid not in self.tracks or self._restarts(self.tracks[tid], frame):
                 raise UpdateError(f"{where}: attributes: missing for a new track; the model reads them "
                                   f"({len(self.attributes)} values)")
-        return b, codes, attrs
+        return b, codes, attrs, note
 
     def _restarts(self, track: _Track, frame: int) -> bool:
         return frame - track.last_frame - 1 > self.max_gap
@@ -327,7 +336,9 @@ class Predictor:
         for tid in [t for t, tr in self.tracks.items() if frame - tr.last_frame - 1 > self.max_gap]:
             del self.tracks[tid]  # it missed more than max_gap frames: it cannot go on
         ready = []
-        for tid, (box, codes, attrs) in rows.items():
+        for tid, (box, codes, attrs, note) in rows.items():
+            if note:
+                warnings[tid] = note
             track = self.tracks.get(tid)
             if track is None:
                 track = self.tracks[tid] = _Track(self.obs_len, self._widths)
@@ -337,7 +348,8 @@ class Predictor:
             if track.length:
                 warning = jump_warning(track.boxes[-1], box, missed + 1)
                 if warning:
-                    warnings[tid] = f"frame {frame}: track {tid!r}: {warning}"
+                    text = f"frame {frame}: track {tid!r}: {warning}"
+                    warnings[tid] = f"{warnings[tid]}; {text}" if tid in warnings else text
             if missed:  # within max_gap (a longer gap was dropped above): fill the missed frames in
                 last_box, held = track.boxes[-1].copy(), {g: a[-1].copy() for g, a in track.groups.items()}
                 for k in range(1, missed + 1):
@@ -382,34 +394,53 @@ class StreamSummary:
 
 
 FIELDS = ("frame", "tracks", "ego", "context")
+MAX_TRACKS = 1000  # a frame's tracks; one update's cost grows with them and stalls every other track
 
 
-def answer(predictor: Predictor, number: int, line: str) -> tuple[dict, str]:
+def _pointer(key: str) -> str:
+    """The JSON pointer (RFC 6901) of a top-level field: the key of its warning."""
+    return "/" + key.replace("~", "~0").replace("/", "~1")
+
+
+def refused(number: int, reason: str, frame=None) -> dict:
+    """The answer to a line refused whole: its number, its frame when that is an integer, and the reason."""
+    frame = frame if isinstance(frame, int) and not isinstance(frame, bool) else None
+    return {"line": number, "frame": frame, "error": f"input line {number}: {reason}"}
+
+
+def answer(predictor: Predictor, number: int, line: str | bytes, *, max_tracks: int = MAX_TRACKS) -> tuple[dict, str]:
     """The answer to input line ``number`` (``ptinet stream``'s format, its numbers as rounded numpy
     arrays: :func:`encode` writes it) and its kind: ``"ok"``, ``"rejected"`` (some track was rejected,
-    the rest answered) or ``"failed"`` (the whole line)."""
+    the rest answered) or ``"failed"`` (the whole line). Bytes are read as
+    :func:`pipeline.userinput.parse_json` reads them; a frame of more than ``max_tracks`` tracks (or
+    context entries) is refused whole. An unknown top-level field is ignored with a warning keyed by
+    its JSON pointer (``"/timestamp"``)."""
     frame = None
     try:
-        try:
-            msg = json.loads(line)
-        except json.JSONDecodeError as e:
-            raise UpdateError(f"not valid JSON: {e.msg} at character {e.pos + 1}") from None
+        msg, reason = json_reason(line)
+        if reason is not None:
+            raise UpdateError(reason)
         if not isinstance(msg, dict):
             raise UpdateError(f"expected a JSON object with frame and tracks, got {type(msg).__name__}")
         frame = msg.get("frame")
-        unknown = sorted(set(msg) - set(FIELDS))
-        if unknown:
-            raise UpdateError(f"unknown field {unknown[0]!r}; expected {', '.join(FIELDS)}")
-        got = predictor.step(frame, msg.get("tracks", {}), ego=msg.get("ego"), context=msg.get("context"))
+        tracks, context = msg.get("tracks", {}), msg.get("context")
+        for name, part in (("tracks", tracks), ("context", context)):
+            if isinstance(part, Mapping) and len(part) > max_tracks:
+                raise UpdateError(f"frame {_short(frame)}: {name}: {len(part)} entries, more than the limit of "
+                                  f"{max_tracks} tracks a frame (ptinet stream --max-tracks)")
+        got = predictor.step(frame, tracks, ego=msg.get("ego"), context=context)
     except UpdateError as e:
-        return {"line": number, "frame": frame, "error": f"input line {number}: {e}"}, "failed"
+        return refused(number, str(e), frame), "failed"
     out = {"frame": frame, "predictions": {str(t): {"boxes": p.boxes.round(3), "crossing_prob": p.crossing_prob.round(6)}
                                            for t, p in got.predictions.items()}}
     if got.rejected:
         out["line"] = number
         out["errors"] = {str(t): why for t, why in got.rejected.items()}
-    if got.warnings:
-        out["warnings"] = {str(t): why for t, why in got.warnings.items()}
+    warnings = {_pointer(k): f"frame {frame}: unknown field {_short(k, 40)} ignored (a line has {', '.join(FIELDS)})"
+                for k in msg if k not in FIELDS}
+    warnings.update((str(t), why) for t, why in got.warnings.items())
+    if warnings:
+        out["warnings"] = warnings
     return out, "rejected" if got.rejected else "ok"
 
 
@@ -425,16 +456,21 @@ def encode(out: dict) -> str:
         return json.dumps(out, default=np.ndarray.tolist)
 
 
-def serve(predictor: Predictor, lines: Iterable[str], emit: Callable[[str], None]) -> StreamSummary:
-    """Answer each non-blank line of ``lines`` (one JSON update) with one JSON line through ``emit``."""
+def serve(predictor: Predictor, source: BinaryIO | Iterable[str | bytes], emit: Callable[[str], None], *,
+          max_line_bytes: int = MAX_LINE_BYTES, max_tracks: int = MAX_TRACKS) -> StreamSummary:
+    """Answer each non-blank line of ``source`` (a binary stream, or lines; one JSON update each) with one
+    JSON line through ``emit``. A line over ``max_line_bytes`` is refused without being read whole
+    (:func:`pipeline.userinput.read_lines`); every refused line changes nothing."""
     summary = StreamSummary()
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
+    for line in read_lines(source, max_line_bytes=max_line_bytes):
+        if line.blank:
             continue
-        out, kind = answer(predictor, number, line)
+        if line.data is None:
+            out, kind = refused(line.number, line.too_long(max_line_bytes)), "failed"
+        else:
+            out, kind = answer(predictor, line.number, line.data, max_tracks=max_tracks)
         summary.lines += 1
         summary.failed += kind == "failed"
         summary.with_rejected += kind == "rejected"
         emit(encode(out))
     return summary
-
