@@ -135,7 +135,7 @@ BAD_ROWS = [
                   r"\(annotated frames: 10-89\)"),
     (_row(0, 5), "frame 5 is not annotated"),
     (_row(0, 20), r"too little history: .* has 11 contiguous annotated frame\(s\) up to frame 20 .* observes 16"),
-    ('{"clip": "video_0001", "ped_id": "0_0_0b", "current_frame": 40', "malformed JSON"),
+    ('{"clip": "video_0001", "ped_id": "0_0_0b", "current_frame": 40', "not valid JSON"),
     ('[1, 2, 3]', "expected a JSON object"),
     ({"clip": "video_0001", "ped_id": "0_0_0b"},
      "expected exactly the keys clip, ped_id, current_frame; missing current_frame"),
@@ -217,6 +217,46 @@ def test_history_is_counted_within_one_segment(trained, tmp_path):
     assert [(r["current_frame"], r["obs_first_frame"]) for r in out] == [(75, 60), (49, 34)]
 
 
+# One row of every class of bad bytes, and the reason its --windows line is skipped with.
+BAD_BYTES = [
+    (b'{"clip": "video_\xff0001", "ped_id": "0_0_0b", "current_frame": 40}', r"not UTF-8 text \(invalid start byte"),
+    (b'{"clip": "video_0001",\x00 "ped_id": "0_0_0b", "current_frame": 40}', "not valid JSON: unexpected character"),
+    (b"[" * 100_000 + b"]" * 100_000, "nested deeper than 64 levels"),
+    (b'{"clip": "video_0001", "ped_id": "0_0_0b", "current_frame": 1e400}', "a number beyond float64's range"),
+    (b'{"clip": "video_0001", "ped_id": "0_0_0b", "current_frame": NaN}', "NaN is not a JSON number"),
+    (b'{"clip": "video_0001", "ped_id": "0_0_0b", "current_frame": 40, "clip": "video_0002"}', "duplicate key 'clip'"),
+    (b'{"clip": "video_0001", "ped_id": "0_0_0b", "current_frame": "40"}', "current_frame must be an integer"),
+    (b'{"clip": "' + b"a" * (10 << 20) + b'", "ped_id": "0_0_0b", "current_frame": 40}',
+     r"line of 10485813 bytes, over the limit of 1048576 bytes; not read"),
+]
+
+
+@pytest.mark.parametrize("bad,reason", BAD_BYTES, ids=["utf8", "nul", "deep", "huge", "nan", "duplicate", "type", "10MB"])
+def test_a_row_of_any_bytes_is_a_bad_row_and_the_others_are_read(tmp_path, bad, reason):
+    from model.serving.predict import read_window_rows
+
+    good = json.dumps(_row(0, 40)).encode()
+    (tmp_path / "w.jsonl").write_bytes(b"\n".join([good, bad, good]) + b"\n")
+    rows, skipped = read_window_rows(tmp_path / "w.jsonl")
+    assert [r.line for r in rows] == [1, 3] and [b.line for b in skipped] == [2]
+    assert re.search(reason, skipped[0].reason), skipped[0].reason
+
+
+def test_a_deeply_nested_row_is_skipped_and_the_good_rows_written(trained, tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    shards, ckpt = trained
+    src = tmp_path / "w.jsonl"
+    src.write_bytes(b"\n".join([json.dumps(_row(0, 40)).encode(), b"[" * 100_000, json.dumps(_row(1, 40)).encode()]))
+    res = CliRunner().invoke(main, ["predict", str(ckpt), str(shards), "--out", str(tmp_path / "p.jsonl"),
+                                    "--windows", str(src), "--skip-bad"])
+    assert res.exit_code == 1 and res.exception is None or isinstance(res.exception, SystemExit), res.output
+    assert "Traceback" not in res.output and "w.jsonl line 2: nested deeper than 64 levels" in res.stderr
+    assert [json.loads(x)["ped_id"] for x in (tmp_path / "p.jsonl").read_text().splitlines()] == ["0_0_0b", "0_1_1b"]
+
+
 def test_windows_on_the_command_line(trained, tmp_path):
     from click.testing import CliRunner
 
@@ -231,7 +271,7 @@ def test_windows_on_the_command_line(trained, tmp_path):
     assert not (tmp_path / "p.jsonl").exists()
     ok = CliRunner().invoke(main, [*args, "--skip-bad"])
     assert ok.exit_code == 1, ok.output  # the good rows are written, and skipping is not success
-    assert "w.jsonl line 2: too little history" in ok.stderr and "w.jsonl line 3: malformed JSON" in ok.stderr
+    assert "w.jsonl line 2: too little history" in ok.stderr and "w.jsonl line 3: not valid JSON" in ok.stderr
     assert "2 windows (observe 16, predict 45 frames)" in ok.stdout and "2 bad row(s) skipped" in ok.stdout
     assert len((tmp_path / "p.jsonl").read_text().splitlines()) == 2
     both = CliRunner().invoke(main, [*args, "--stride", "4"])

@@ -54,6 +54,7 @@ from pipeline.device import model_device, resolve_device, set_threads
 from pipeline.resume import sha256_file
 from pipeline.schema import list_shards
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
+from pipeline.userinput import InputError, read_json_lines
 
 from ..checkpoint import load_checkpoint, model_from_checkpoint
 from ..config import TrainConfig
@@ -136,12 +137,8 @@ class BadRow:
     reason: str
 
 
-def _parse_row(text: str) -> dict:
-    """The row's values by :data:`WINDOW_KEYS`, or ValueError with the reason it is bad."""
-    try:
-        row = json.loads(text)
-    except ValueError as e:
-        raise ValueError(f"malformed JSON ({e})") from None
+def _check_row(row) -> dict:
+    """``row`` (a parsed JSON value) if it is a row of :data:`WINDOW_KEYS`, or ValueError with the reason."""
     if not isinstance(row, dict):
         raise ValueError(f"expected a JSON object with keys {', '.join(WINDOW_KEYS)}, got {type(row).__name__}")
     missing = [k for k in WINDOW_KEYS if k not in row]
@@ -149,37 +146,38 @@ def _parse_row(text: str) -> dict:
     if missing or other:
         raise ValueError(f"expected exactly the keys {', '.join(WINDOW_KEYS)}"
                          + (f"; missing {', '.join(missing)}" if missing else "")
-                         + (f"; unexpected {', '.join(map(repr, other))}" if other else ""))
+                         + (f"; unexpected {', '.join(repr(k[:40]) for k in other[:5])}" if other else ""))
     for k in ("clip", "ped_id"):
         if not isinstance(row[k], str) or not row[k]:
-            raise ValueError(f"{k} must be a non-empty string (the dataset's own id), got {row[k]!r}")
+            raise ValueError(f"{k} must be a non-empty string (the dataset's own id), got {_short(row[k])}")
     frame = row["current_frame"]
     if isinstance(frame, bool) or not isinstance(frame, int):
-        raise ValueError(f"current_frame must be an integer frame number, got {frame!r}")
+        raise ValueError(f"current_frame must be an integer frame number, got {_short(frame)}")
     return row
 
 
+def _short(value, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def read_window_rows(path: Path) -> tuple[list[WindowRow], list[BadRow]]:
-    """The rows of a ``--windows`` file in order, and its malformed rows (line, reason); blank lines are not rows."""
-    try:
-        data = Path(path).read_bytes()
-    except OSError as e:
-        raise ValueError(f"{path}: cannot read the windows file ({e.strerror or e})") from None
+    """The rows of a ``--windows`` file in order, and its malformed rows (line, reason); blank lines are
+    not rows. Each line is read by :func:`pipeline.userinput.read_json_lines` (bounded length and nesting)."""
     rows, bad = [], []
-    for line, raw in enumerate(data.splitlines(), start=1):
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as e:
-            bad.append(BadRow(line, f"not UTF-8 text ({e.reason} at byte {e.start})"))
-            continue
-        if not text.strip():
-            continue
-        try:
-            r = _parse_row(text)
-        except ValueError as e:
-            bad.append(BadRow(line, str(e)))
-            continue
-        rows.append(WindowRow(line, r["clip"], r["ped_id"], r["current_frame"]))
+    try:
+        for line, value in read_json_lines(path):
+            if isinstance(value, InputError):
+                bad.append(BadRow(line, value.reason))
+                continue
+            try:
+                r = _check_row(value)
+            except ValueError as e:
+                bad.append(BadRow(line, str(e)))
+                continue
+            rows.append(WindowRow(line, r["clip"], r["ped_id"], r["current_frame"]))
+    except InputError as e:
+        raise ValueError(str(e)) from None
     return rows, bad
 
 
