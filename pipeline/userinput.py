@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import tomllib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -213,13 +212,10 @@ def _read_bytes(path: Path, max_bytes: int) -> bytes:
     return data
 
 
-_TOML_KEY = re.compile(r"^\s*(\[\[?[^\]]*|[^=\[\"']*?)(?==|$)")
-
-
 def _toml_too_deep(text: str, max_depth: int) -> bool:
-    """Whether a key or table header of ``text`` has more than ``max_depth`` dotted parts (tomllib's
-    memory grows with the square of a key's parts)."""
-    return any(m.group(1).count(".") >= max_depth for m in map(_TOML_KEY.match, text.splitlines()) if m)
+    """Whether a line's key or table header (what comes before its first ``=``) has more than
+    ``max_depth`` dotted parts: tomllib's memory grows with the square of a key's parts."""
+    return any(line.split("=", 1)[0].count(".") >= max_depth for line in text.splitlines())
 
 
 def _non_finite(value, path: str = "") -> str | None:
