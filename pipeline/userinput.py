@@ -294,7 +294,8 @@ def check_fields(obj: Mapping, required: Mapping[str, type], *, source: str,
             got = repr(v) if isinstance(v, (int, float, bool, type(None))) else type(v).__name__
             if isinstance(v, str):
                 got = repr(_short(v))
-            raise InputError(source, f"key {key!r}: expected {'a non-empty string' if kind is str else TYPE_NAMES.get(kind, kind.__name__)}, got {got}")
+            wanted = "a non-empty string" if kind is str else TYPE_NAMES.get(kind, kind.__name__)
+            raise InputError(source, f"key {key!r}: expected {wanted}, got {got}")
 
 
 def read_card(path: Path, *, required: Mapping[str, type] | None = None, optional: Mapping[str, type] | None = None,

@@ -232,7 +232,8 @@ def test_ptinet_stream_answers_every_line_and_a_bad_track_changes_nothing_but_it
     assert np.asarray(ready["boxes"]).shape == (45, 4) and len(ready["crossing_prob"]) == 45
     assert out[m]["error"].startswith(f"input line {m + 2}: expected a JSON object")  # the blank line counts
     # an unknown field is ignored with a warning: the line is answered (track 8 restarted at frame m)
-    assert set(out[m + 1]["predictions"]) == {"7"} and "unknown field 'speed' ignored" in out[m + 1]["warnings"]["/speed"]
+    assert set(out[m + 1]["predictions"]) == {"7"}
+    assert "unknown field 'speed' ignored" in out[m + 1]["warnings"]["/speed"]
     assert "error" not in out[m + 1]
     assert set(out[m + 2]["predictions"]) == {"7"}
     assert "stream: 2 of 18 lines had errors (1 whole-line, 1 with rejected tracks)" in res.stderr

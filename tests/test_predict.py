@@ -231,7 +231,8 @@ BAD_BYTES = [
 ]
 
 
-@pytest.mark.parametrize("bad,reason", BAD_BYTES, ids=["utf8", "nul", "deep", "huge", "nan", "duplicate", "type", "10MB"])
+@pytest.mark.parametrize("bad,reason", BAD_BYTES,
+                         ids=["utf8", "nul", "deep", "huge", "nan", "duplicate", "type", "10MB"])
 def test_a_row_of_any_bytes_is_a_bad_row_and_the_others_are_read(tmp_path, bad, reason):
     from model.serving.predict import read_window_rows
 

@@ -297,8 +297,8 @@ class Predictor:
         other = sorted(set(ctx) - wanted)
         note = None
         if other:  # a tracker may send more than this model reads: warned of, not refused
-            note = (f"{where}: context: {', '.join(_short(k, 40) for k in other[:3])}{' ...' if len(other) > 3 else ''} "
-                    f"ignored: not a group this model reads (it reads {sorted(wanted) or 'none'})")
+            names = ", ".join(_short(k, 40) for k in other[:3]) + (" ..." if len(other) > 3 else "")
+            note = f"{where}: context: {names} ignored: not a group this model reads (it reads {sorted(wanted)})"
         codes = {}
         for g, cols in self.groups.items():
             if g not in ctx:
