@@ -352,3 +352,147 @@ def test_ctrl_c_ends_the_stream_with_130_and_one_line():
     assert p.returncode == 130, err
     assert "Traceback" not in err and "Aborted!" not in err
     assert err.strip().splitlines()[-1].startswith("interrupted: the stream stopped")
+
+
+def _walk(f, k):
+    return [100.0 + 300 * k + 3 * f, 400.0, 150.0 + 300 * k + 3 * f, 520.0]
+
+
+def _frame(f, tracks=3, **extra):
+    return json.dumps({"frame": f, "tracks": {str(k): _walk(f, k) for k in range(tracks)}, "ego": [1], **extra})
+
+
+# Lines refused whole at frame f (the frames before it were answered), one per class of bad input.
+def _refused_lines(f):
+    good = _frame(f).encode()
+    return {
+        "utf8": good.replace(b'"ego"', b'"eg\xff"'),
+        "nul": good.replace(b", ", b",\x00 ", 1),
+        "deep": b"[" * 100_000,
+        "huge": good.replace(b"[1]", b"[1e400]"),
+        "nan": good.replace(b"[1]", b"[NaN]"),
+        "duplicate": good.replace(b'{"frame": ', b'{"frame": 3, "frame": ', 1),
+        "types": _frame(f).replace('"ego": [1]', '"ego": "1"').encode(),
+        "stale": _frame(f - 1).encode(),
+        "truncated": good[:-2],
+        "10MB": good[:-1] + b', "pad": "' + b"a" * (10 << 20) + b'"}',
+        "tracks": _frame(f, tracks=1001).encode(),
+    }
+
+
+@pytest.fixture(scope="module")
+def observable():
+    torch.set_num_threads(1)
+    return Predictor.from_checkpoint(OBSERVABLE)
+
+
+@pytest.mark.parametrize("kind", list(_refused_lines(0)))
+def test_each_class_of_bad_line_is_refused_whole_and_changes_nothing(observable, kind):
+    from model.serving.online import answer
+
+    p = copy.deepcopy(observable)
+    for f in range(3):
+        p.update(f, {str(k): _walk(f, k) for k in range(3)}, ego=[1])
+    before = copy.deepcopy((p.frame, {t: (tr.boxes, tr.length, tr.last_frame) for t, tr in p.tracks.items()}))
+    raw = _refused_lines(3)[kind]
+    if kind == "10MB":  # the reader refuses it before answer sees it
+        from model.serving.online import serve
+
+        out = []
+        summary = serve(p, [raw], out.append)
+        assert summary.failed == 1 and f"line of {len(raw)} bytes, over the limit of 1048576 bytes" in out[0]
+    else:
+        got, outcome = answer(p, 4, raw)
+        assert outcome == "failed" and got["error"].startswith("input line 4: ") and got["line"] == 4, got
+    after = (p.frame, {t: (tr.boxes, tr.length, tr.last_frame) for t, tr in p.tracks.items()})
+    assert after[0] == before[0] == 2 and after[1].keys() == before[1].keys()
+    for t, (b, n, last) in after[1].items():
+        np.testing.assert_array_equal(b, before[1][t][0])
+        assert (n, last) == before[1][t][1:]
+
+
+def test_a_feed_with_bad_lines_answers_its_good_lines_as_the_feed_without_them():
+    """The rule after every bad line: the good tracks of a line with bad ones are answered, and every
+    good line is answered as it is in the same feed without the bad lines and tracks."""
+    from click.testing import CliRunner
+
+    from cli import main
+
+    m = 15
+    frames = range(m + 6)
+    clean = [_frame(f).encode() for f in frames]
+    spoiled, good_at = [], []
+    for f, line in zip(frames, clean):
+        if f % 3 == 0:  # bad lines before it: one of each class in turn
+            bad = list(_refused_lines(f).values())
+            spoiled += [bad[f % len(bad)], bad[(f + 1) % len(bad)]]
+        if f % 4 == 1:  # bad tracks and unknown fields beside the good tracks
+            msg = json.loads(line)
+            msg["tracks"].update(x=[1.0, 2.0, 3.0], y="680,400,730,520")
+            msg.update(timestamp=1735.5, scores={"0": 0.9}, context={"0": {"speed": 1}})
+            line = json.dumps(msg).encode()
+        good_at.append(len(spoiled))
+        spoiled.append(line)
+    run = [CliRunner().invoke(main, ["stream", str(OBSERVABLE)], input=b"\n".join(feed) + b"\n")
+           for feed in (clean, spoiled)]
+    assert run[0].exit_code == 0 and run[1].exit_code == 1, run[1].output
+    assert "Traceback" not in run[1].output
+    plain, mixed = ([json.loads(x) for x in r.stdout.splitlines()] for r in run)
+    assert len(plain) == len(clean) and len(mixed) == len(spoiled)  # one answer per line
+    assert all(mixed[i]["predictions"] == plain[j]["predictions"] for j, i in enumerate(good_at))
+    assert sum(len(p["predictions"]) for p in plain) == 3 * (len(frames) - m + 1)  # the good lines predict
+    for j, i in enumerate(good_at):
+        if j % 4 == 1:
+            assert set(mixed[i]["errors"]) == {"x", "y"} and {"/timestamp", "/scores", "0"} <= set(mixed[i]["warnings"])
+    assert all("error" in mixed[i] for i in set(range(len(spoiled))) - set(good_at))
+
+
+def test_the_stream_limits_on_the_command_line():
+    from click.testing import CliRunner
+
+    from cli import main
+
+    lines = [_frame(0), "x" * 300, _frame(1, tracks=3), _frame(2, tracks=2), "[" * 90 + "]" * 90, _frame(3, tracks=2)]
+    res = CliRunner().invoke(main, ["stream", str(OBSERVABLE), "--max-line-bytes", "200", "--max-tracks", "2"],
+                             input="\n".join(lines) + "\n")
+    assert res.exit_code == 1 and "Traceback" not in res.output, res.output
+    out = [json.loads(x) for x in res.stdout.splitlines()]
+    assert len(out) == 6
+    assert out[0]["error"] == ("input line 1: frame 0: tracks: 3 entries, more than the limit of 2 tracks a frame "
+                               "(ptinet stream --max-tracks)")
+    assert out[1]["error"] == ("input line 2: line of 300 bytes, over the limit of 200 bytes "
+                               "(ptinet stream --max-line-bytes); not read")
+    assert out[2]["frame"] == 1 and "error" in out[2] and out[3] == {"frame": 2, "predictions": {}}
+    assert out[4]["error"] == "input line 5: nested deeper than 64 levels"
+    assert out[5] == {"frame": 3, "predictions": {}}
+    assert "stream: 4 of 6 lines had errors (4 whole-line, 0 with rejected tracks)" in res.stderr
+    helptext = " ".join(CliRunner().invoke(main, ["stream", "--help"]).output.split())
+    assert "--max-line-bytes INTEGER RANGE Refuse a longer input line" in helptext and "default: 1048576" in helptext
+    assert "--max-tracks INTEGER RANGE Refuse a frame of more tracks" in helptext and "default: 1000" in helptext
+
+
+def test_unknown_fields_are_answered_with_a_warning_naming_them(observable):
+    from model.serving.online import answer
+
+    p = copy.deepcopy(observable)
+    line = json.dumps({"frame": 0, "tracks": {"7": _walk(0, 0)}, "ego": [1], "timestamp": 17.5, "a/b": 1,
+                       "context": {"7": {"speed": 1.2}}})
+    got, kind = answer(p, 1, line)
+    assert kind == "ok" and "error" not in got and p.tracks["7"].length == 1
+    assert got["warnings"] == {
+        "/timestamp": "frame 0: unknown field 'timestamp' ignored (a line has frame, tracks, ego, context)",
+        "/a~1b": "frame 0: unknown field 'a/b' ignored (a line has frame, tracks, ego, context)",
+        "7": "frame 0: track '7': context: 'speed' ignored: not a group this model reads (it reads [])"}
+
+
+def test_invalid_utf8_on_the_real_stdin_is_an_answered_line():
+    import subprocess
+    import sys
+
+    feed = b'{"frame": 1, "tracks": {}, "ego": [0]}\n{"frame": "\xff"}\n\x00\n{"frame": 2, "tracks": {}, "ego": [0]}\n'
+    res = subprocess.run([sys.executable, "-c", "import cli; cli.main()", "stream", str(OBSERVABLE), "--threads", "1"],
+                         cwd=REPO, input=feed, capture_output=True, timeout=120)
+    assert res.returncode == 1 and b"Traceback" not in res.stderr, res.stderr
+    out = [json.loads(x) for x in res.stdout.splitlines()]
+    assert [o.get("error", "")[:40] for o in out] == [
+        "", "input line 2: not UTF-8 text (invalid st", "input line 3: not valid JSON: unexpected", ""]

@@ -253,7 +253,7 @@ def test_a_deeply_nested_row_is_skipped_and_the_good_rows_written(trained, tmp_p
     src.write_bytes(b"\n".join([json.dumps(_row(0, 40)).encode(), b"[" * 100_000, json.dumps(_row(1, 40)).encode()]))
     res = CliRunner().invoke(main, ["predict", str(ckpt), str(shards), "--out", str(tmp_path / "p.jsonl"),
                                     "--windows", str(src), "--skip-bad"])
-    assert res.exit_code == 1 and res.exception is None or isinstance(res.exception, SystemExit), res.output
+    assert res.exit_code == 1, res.output
     assert "Traceback" not in res.output and "w.jsonl line 2: nested deeper than 64 levels" in res.stderr
     assert [json.loads(x)["ped_id"] for x in (tmp_path / "p.jsonl").read_text().splitlines()] == ["0_0_0b", "0_1_1b"]
 

@@ -1,0 +1,275 @@
+"""Generated user input for the readers' tests and ``bench/fuzz_readers.py``: valid stream frames,
+lines that must be refused whole, bad tracks inside good lines, unknown fields, and mutations of
+``--windows`` rows, run configs and cards.
+
+The stream's rule is checked against a *shadow*: a second predictor fed only what the first
+accepted (each line with its rejected tracks and unknown fields removed, the refused lines left
+out); the answers for the tracks that were good must be the same (:class:`StreamCheck`).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from hypothesis import strategies as st
+
+REPO = Path(__file__).resolve().parents[1]
+OBSERVABLE = REPO / "results" / "jaad" / "benchmarks" / "best_pie_observable_s0.pt"  # boxes and ego; obs 15
+LIMIT_BYTES = 4096  # the campaign's --max-line-bytes: over-long lines stay small enough to generate by thousands
+LIMIT_TRACKS = 20  # the campaign's --max-tracks
+
+TOKENS = [b"NaN", b"-Infinity", b"Infinity", b"1e400", b"-1e400", b"9" * 400, b"\x00", b"\xff", b"\xc3", b"\xed\xa0\x80",
+          b'"', b"\\", b"{", b"}", b"[", b"]", b",", b":", b"null", b"true", b'"\\ud800"', b"-", b"1_000", b"0x10",
+          b"01", b"1.", b".5", b"\t", b"\r", b"\x7f", b"'"]
+VALUES = st.sampled_from(["", "abc", -1, 0, 1.5, 1e308, 2 ** 70, -(2 ** 63), None, True, False, [], {}, [1, 2],
+                          {"a": 1}, "\u0000", "\u00e9t\u00e9", "1e400"]) | st.text(max_size=6) | st.integers()
+
+
+def tiny_checkpoint(out: Path, *, horizon: int = 8) -> Path:
+    """:data:`OBSERVABLE` (boxes and ego) with an 8-unit random model and a ``horizon``-frame future: the
+    readers' checks need a model, not a good one, and this one answers a frame in about a millisecond."""
+    import torch
+
+    from model.checkpoint import load_checkpoint, save_checkpoint
+    from model.config import TrainConfig
+    from model.network import PTINet
+
+    ckpt = load_checkpoint(OBSERVABLE)
+    config = TrainConfig.from_dict(ckpt["config"])
+    small = replace(config.model, hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
+    torch.manual_seed(0)
+    ckpt["config"]["model"].update(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
+    ckpt["model"] = PTINet(config=small).state_dict()
+    ckpt["horizon"] = horizon
+    ckpt.pop("calibration", None)
+    save_checkpoint(out, ckpt)
+    return out
+
+
+def box(f: int, k: int) -> list[float]:
+    """Track ``k``'s box at frame ``f``: a pedestrian walking 3 px a frame, each track in its own column."""
+    x = 40.0 + 90 * (k % 20) + 3 * (f % 40)
+    return [x, 400.0 + 7 * k % 50, x + 50.0, 520.0 + 7 * k % 50]
+
+
+def frame_line(f: int, tracks: int = 3) -> dict:
+    """A valid update of frame ``f`` for the observable model (boxes and ego)."""
+    return {"frame": f, "tracks": {str(k): box(f, k) for k in range(tracks)}, "ego": [1]}
+
+
+def dumps(msg) -> bytes:
+    return json.dumps(msg).encode()
+
+
+# Boxes a track may not have: each is rejected alone (model/serving/online.py check_box).
+BAD_BOXES = [[1.0, 2.0, 3.0], None, "680,400,730,520", [50.0, 2.0, 40.0, 9.0], [True, 400, 730, 520],
+             [5000.0, 400.0, 5050.0, 520.0], [[1, 2], [3, 4]], {"x": 1}, ["680", 400, 730, 520], [1, None, 3, 4], 7]
+
+
+def refused_line(data, f: int, last: int | None) -> tuple[str, bytes]:
+    """A line that must be refused whole, of a kind drawn from ``data``: (kind, bytes). ``f`` is the
+    next frame number, ``last`` the last accepted (None before the first)."""
+    kind = data.draw(st.sampled_from(["utf8", "nul", "deep", "huge", "nan", "duplicate", "types", "stale", "truncate",
+                                      "long", "tracks", "ego"]))
+    good = dumps(frame_line(f))
+    if kind in ("utf8", "nul"):
+        at = data.draw(st.integers(0, len(good)))
+        ins = data.draw(st.sampled_from([b"\xff", b"\xc3", b"\xed\xa0\x80", b"\x80"])) if kind == "utf8" else b"\x00"
+        return kind, good[:at] + ins + good[at:]
+    if kind == "deep":
+        n = data.draw(st.sampled_from([65, 100, 1025, 5000, 100_000]))
+        return kind, data.draw(st.sampled_from([b"[", b'{"a":'])) * n
+    if kind in ("huge", "nan"):
+        token = data.draw(st.sampled_from([b"1e400", b"-1e999", b"9" * 400] if kind == "huge" else
+                                          [b"NaN", b"Infinity", b"-Infinity"]))
+        return kind, good.replace(b"[1]", b"[" + token + b"]")
+    if kind == "duplicate":
+        return kind, good.replace(b'{"frame": ', b'{"frame": %d, "frame": ' % f, 1)
+    if kind == "types":
+        msg = frame_line(f)
+        spoil = data.draw(st.sampled_from(["frame", "tracks", "ego", "context", "top"]))
+        if spoil == "top":
+            return kind, dumps(data.draw(st.sampled_from([[1, 2], 3, "frame", None, True, [frame_line(f)]])))
+        bad = {"frame": [str(f), f + 0.5, True, None, [f]], "tracks": [[1, 2], "7", 3],
+               "ego": ["1", [9], [1, 1], True], "context": [[1], "x", 3]}[spoil]
+        msg[spoil] = data.draw(st.sampled_from(bad))
+        return kind, dumps(msg)
+    if kind == "stale":  # before any frame, every number is new: a frame that is no number instead
+        stale = "0" if last is None else data.draw(st.integers(min(0, last), last))
+        return kind, dumps({**frame_line(f), "frame": stale})
+    if kind == "truncate":
+        return kind, good[: data.draw(st.integers(1, len(good) - 1))]
+    if kind == "long":
+        pad = data.draw(st.integers(LIMIT_BYTES - len(good) + 1, 4 * LIMIT_BYTES))
+        return kind, good[:-1] + b', "pad": "' + b"a" * pad + b'"}'
+    if kind == "tracks":
+        return kind, dumps(frame_line(f, tracks=LIMIT_TRACKS + data.draw(st.integers(1, 20))))
+    return kind, dumps({**frame_line(f), "ego": [data.draw(st.sampled_from([9, -2, 1.5]))]})
+
+
+def spoiled_line(data, f: int) -> tuple[bytes, set[str], set[str]]:
+    """A valid frame with bad tracks of fresh ids and unknown fields added: (bytes, the ids that must be
+    rejected, the unknown top-level fields)."""
+    msg = frame_line(f)
+    bad = set()
+    for i in range(data.draw(st.integers(0, 3))):
+        tid = f"bad{i}"
+        if data.draw(st.booleans()):
+            msg["tracks"][tid] = data.draw(st.sampled_from(BAD_BOXES))
+        else:  # context for a track with no box
+            msg.setdefault("context", {})[tid] = {}
+        bad.add(tid)
+    unknown = set()
+    for name in data.draw(st.lists(st.sampled_from(["timestamp", "scores", "camera", "frame_id"]), max_size=2,
+                                   unique=True)):
+        msg[name] = data.draw(VALUES)
+        unknown.add(name)
+    if data.draw(st.booleans()):  # a context group this model does not read: a warning for that track
+        msg.setdefault("context", {})["0"] = {"behaviour": [0, 1, 0, 2, 1], "speed": 3}
+    return dumps(msg), bad, unknown
+
+
+def mutate_bytes(data, raw: bytes) -> bytes:
+    """``raw`` with one generic mutation: truncation, an inserted token or bytes, a dropped or doubled
+    slice, a replaced value, deep nesting or a 10x padding."""
+    kind = data.draw(st.sampled_from(["truncate", "token", "bytes", "drop", "double", "deep", "pad", "value"]))
+    at = data.draw(st.integers(0, len(raw)))
+    if kind == "truncate":
+        return raw[:at]
+    if kind == "token":
+        return raw[:at] + data.draw(st.sampled_from(TOKENS)) + raw[at:]
+    if kind == "bytes":
+        return raw[:at] + data.draw(st.binary(min_size=1, max_size=6)) + raw[at:]
+    if kind in ("drop", "double"):
+        end = data.draw(st.integers(at, min(len(raw), at + 40)))
+        return raw[:at] + (raw[at:end] * 2 if kind == "double" else b"") + raw[end:]
+    if kind == "deep":
+        n = data.draw(st.sampled_from([10, 65, 1025, 100_000]))
+        return raw[:at] + b"[" * n + raw[at:]
+    if kind == "pad":
+        return raw[:at] + b" " * (10 * len(raw)) + raw[at:]
+    return raw[:at] + json.dumps(data.draw(VALUES)).encode() + raw[at:]
+
+
+def answers_equal(a: dict, b: dict) -> bool:
+    """Whether two answers (decoded JSON) give the same predictions."""
+    return a.get("frame") == b.get("frame") and a.get("predictions") == b.get("predictions")
+
+
+@dataclass
+class StreamCheck:
+    """One stream run and its shadow (see the module docstring). :meth:`feed` takes one line and
+    returns its answer's kind (``"ok"``, ``"rejected"``, ``"failed"``, ``"blank"``); a broken rule is an
+    AssertionError naming the line."""
+
+    main: object
+    shadow: object
+    max_line_bytes: int = LIMIT_BYTES
+    max_tracks: int = LIMIT_TRACKS
+    lines: list[bytes] = field(default_factory=list)
+    answers: list[str] = field(default_factory=list)
+    shadow_lines: list[bytes] = field(default_factory=list)
+
+    def _serve(self, predictor, raw: bytes) -> list[str]:
+        import io
+
+        from model.serving.online import serve
+
+        out: list[str] = []
+        serve(predictor, io.BytesIO(raw + b"\n"), out.append, max_line_bytes=self.max_line_bytes,
+              max_tracks=self.max_tracks)
+        return out
+
+    def feed(self, raw: bytes, *, refused: bool = False, bad: set[str] | None = None,
+             unknown: set[str] | None = None) -> str:
+        """Answer ``raw`` (one line, no newline); ``refused``: it must be refused whole; ``bad``: these
+        track ids must be rejected and no other; ``unknown``: these fields must be warned of."""
+        self.lines.append(raw)
+        if b"\n" in raw:  # a mutation that made two lines: each is answered on its own
+            for part in raw.split(b"\n"):
+                self._one(part, refused=refused, bad=None, unknown=None)
+            return "split"
+        return self._one(raw, refused=refused, bad=bad, unknown=unknown)
+
+    def _one(self, raw: bytes, *, refused: bool, bad: set[str] | None, unknown: set[str] | None) -> str:
+        from pipeline.userinput import json_reason
+
+        out = self._serve(self.main, raw)
+        if not raw.strip():
+            assert out == [], f"a blank line was answered: {out}"
+            return "blank"
+        assert len(out) == 1, f"{len(out)} answers to one line {raw[:80]!r}"
+        self.answers.append(out[0])
+        got = json.loads(out[0])
+        if "error" in got:
+            assert got["error"].startswith("input line 1: "), got
+            return "failed"
+        assert not refused, f"a line that must be refused was answered: {raw[:120]!r} -> {out[0][:200]}"
+        rejected = set(got.get("errors", {}))
+        if bad is not None:
+            assert rejected == bad, f"rejected {sorted(rejected)}, expected {sorted(bad)}: {raw[:120]!r}"
+        warned = {k[1:] for k in got.get("warnings", {}) if k.startswith("/")}
+        if unknown is not None:
+            assert warned == unknown, f"warned of {sorted(warned)}, expected {sorted(unknown)}"
+        msg, _ = json_reason(raw)
+        clean = {k: v for k, v in msg.items() if k in ("frame", "tracks", "ego", "context")}
+        for part in ("tracks", "context"):
+            if isinstance(clean.get(part), dict):
+                clean[part] = {t: v for t, v in clean[part].items() if t not in rejected}
+        line = json.dumps(clean).encode()
+        self.shadow_lines.append(line)
+        shadow = self._serve(self.shadow, line)
+        assert len(shadow) == 1 and "error" not in json.loads(shadow[0]), f"the shadow refused {line[:120]!r}: {shadow}"
+        assert answers_equal(got, json.loads(shadow[0])), (
+            f"the answer differs from the one without the bad input: {raw[:120]!r}\n{out[0][:300]}\n{shadow[0][:300]}")
+        return "rejected" if rejected else "ok"
+
+
+def stream_example(data, check: StreamCheck) -> tuple[str, str]:
+    """One generated stream line through ``check``: 60 % a valid frame (some with bad tracks and unknown
+    fields), 25 % a line that must be refused, 15 % a generic mutation of a valid frame. Returns (what
+    was generated, the answer's kind)."""
+    last = check.main.frame
+    f = 0 if last is None else last + 1
+    roll = data.draw(st.integers(0, 99))
+    if roll < 60:
+        raw, bad, unknown = spoiled_line(data, f) if roll >= 30 else (dumps(frame_line(f)), set(), set())
+        return ("valid" if roll < 30 else "spoiled"), check.feed(raw, bad=bad, unknown=unknown)
+    if roll < 85:
+        kind, raw = refused_line(data, f, last)
+        return f"refused:{kind}", check.feed(raw, refused=True)
+    return "mutated", check.feed(mutate_bytes(data, dumps(frame_line(f))))
+
+
+# --- files: --windows rows, run configs, cards ---------------------------------------------------
+
+GOOD_ROW = {"clip": "video_0001", "ped_id": "0_1_3b", "current_frame": 120}
+GOOD_TOML = b"""# a run config
+epochs = 3
+protocol = "ptinet"
+lr = 1e-3
+inputs = ["boxes", "ego"]
+
+[model]
+hidden = 64
+use_vae = false
+"""
+GOOD_CONFIG = {"epochs": 3, "protocol": "ptinet", "lr": 1e-3, "inputs": ["boxes", "ego"],
+               "model": {"hidden": 64, "use_vae": False}}
+CARD_KEYS = {"name": str, "checkpoint": str, "dataset": str, "obs_len": int}
+GOOD_CARD = {"name": "jaad-observable", "checkpoint": "zoo/a.pt", "dataset": "jaad", "obs_len": 15,
+             "metrics": {"ade": 12.5}}
+
+
+def json_mutation(data, value: dict) -> bytes:
+    """``value`` as JSON with one mutation: a byte-level one (:func:`mutate_bytes`), a duplicated key, or
+    a key's value of another type."""
+    raw = dumps(value)
+    kind = data.draw(st.sampled_from(["bytes", "bytes", "duplicate", "type"]))
+    if kind == "bytes":
+        return mutate_bytes(data, raw)
+    key = data.draw(st.sampled_from(sorted(value)))
+    if kind == "duplicate":
+        return raw.replace(b"{", b"{%s: %s, " % (json.dumps(key).encode(), dumps(data.draw(VALUES))), 1)
+    return dumps({**value, key: data.draw(VALUES)})
