@@ -26,6 +26,12 @@ VALUES = st.sampled_from(["", "abc", -1, 0, 1.5, 1e308, 2 ** 70, -(2 ** 63), Non
                           {"a": 1}, "\u0000", "\u00e9t\u00e9", "1e400"]) | st.text(max_size=6) | st.integers()
 
 
+def _index(data, n: int) -> int:
+    """A position in ``0 .. n`` drawn with constraints that do not depend on ``n``: hypothesis requires
+    the same draws at the same point of every example, and ``n`` follows the stream's state."""
+    return min(n, data.draw(st.integers(0, 1 << 16)) * (n + 1) >> 16)
+
+
 def tiny_checkpoint(out: Path, *, horizon: int = 8) -> Path:
     """:data:`OBSERVABLE` (boxes and ego) with an 8-unit random model and a ``horizon``-frame future: the
     readers' checks need a model, not a good one, and this one answers a frame in about a millisecond."""
@@ -74,7 +80,7 @@ def refused_line(data, f: int, last: int | None) -> tuple[str, bytes]:
                                       "long", "tracks", "ego"]))
     good = dumps(frame_line(f))
     if kind in ("utf8", "nul"):
-        at = data.draw(st.integers(0, len(good)))
+        at = _index(data, len(good))
         ins = data.draw(st.sampled_from([b"\xff", b"\xc3", b"\xed\xa0\x80", b"\x80"])) if kind == "utf8" else b"\x00"
         return kind, good[:at] + ins + good[at:]
     if kind == "deep":
@@ -96,12 +102,12 @@ def refused_line(data, f: int, last: int | None) -> tuple[str, bytes]:
         msg[spoil] = data.draw(st.sampled_from(bad))
         return kind, dumps(msg)
     if kind == "stale":  # before any frame, every number is new: a frame that is no number instead
-        stale = "0" if last is None else data.draw(st.integers(min(0, last), last))
+        stale = "0" if last is None else last - _index(data, max(last, 0))
         return kind, dumps({**frame_line(f), "frame": stale})
     if kind == "truncate":
-        return kind, good[: data.draw(st.integers(1, len(good) - 1))]
+        return kind, good[: 1 + _index(data, len(good) - 2)]
     if kind == "long":
-        pad = data.draw(st.integers(LIMIT_BYTES - len(good) + 1, 4 * LIMIT_BYTES))
+        pad = LIMIT_BYTES - len(good) + data.draw(st.integers(1, 3 * LIMIT_BYTES))
         return kind, good[:-1] + b', "pad": "' + b"a" * pad + b'"}'
     if kind == "tracks":
         return kind, dumps(frame_line(f, tracks=LIMIT_TRACKS + data.draw(st.integers(1, 20))))
@@ -134,7 +140,7 @@ def mutate_bytes(data, raw: bytes) -> bytes:
     """``raw`` with one generic mutation: truncation, an inserted token or bytes, a dropped or doubled
     slice, a replaced value, deep nesting or a 10x padding."""
     kind = data.draw(st.sampled_from(["truncate", "token", "bytes", "drop", "double", "deep", "pad", "value"]))
-    at = data.draw(st.integers(0, len(raw)))
+    at = _index(data, len(raw))
     if kind == "truncate":
         return raw[:at]
     if kind == "token":
@@ -142,7 +148,7 @@ def mutate_bytes(data, raw: bytes) -> bytes:
     if kind == "bytes":
         return raw[:at] + data.draw(st.binary(min_size=1, max_size=6)) + raw[at:]
     if kind in ("drop", "double"):
-        end = data.draw(st.integers(at, min(len(raw), at + 40)))
+        end = min(len(raw), at + data.draw(st.integers(0, 40)))
         return raw[:at] + (raw[at:end] * 2 if kind == "double" else b"") + raw[end:]
     if kind == "deep":
         n = data.draw(st.sampled_from([10, 65, 1025, 100_000]))
@@ -227,12 +233,12 @@ class StreamCheck:
 
 
 def stream_example(data, check: StreamCheck) -> tuple[str, str]:
-    """One generated stream line through ``check``: 60 % a valid frame (some with bad tracks and unknown
-    fields), 25 % a line that must be refused, 15 % a generic mutation of a valid frame. Returns (what
-    was generated, the answer's kind)."""
+    """One generated stream line through ``check``: a valid frame (or one with bad tracks and unknown
+    fields beside the good), a line that must be refused, or a generic mutation of a valid frame.
+    Returns (what was generated, the answer's kind)."""
     last = check.main.frame
     f = 0 if last is None else last + 1
-    roll = data.draw(st.integers(0, 99))
+    roll = data.draw(st.sampled_from(range(100)))
     if roll < 60:
         raw, bad, unknown = spoiled_line(data, f) if roll >= 30 else (dumps(frame_line(f)), set(), set())
         return ("valid" if roll < 30 else "spoiled"), check.feed(raw, bad=bad, unknown=unknown)
@@ -273,3 +279,121 @@ def json_mutation(data, value: dict) -> bytes:
     if kind == "duplicate":
         return raw.replace(b"{", b"{%s: %s, " % (json.dumps(key).encode(), dumps(data.draw(VALUES))), 1)
     return dumps({**value, key: data.draw(VALUES)})
+
+
+def toml_mutation(data, raw: bytes) -> bytes:
+    """``raw`` (a TOML file) with one mutation: a byte-level one, a doubled line (a duplicate key), a
+    deeply dotted key, deep arrays, or a NaN, infinite or 5000-digit value."""
+    kind = data.draw(st.sampled_from(["bytes", "bytes", "dup_line", "dotted", "deep", "value"]))
+    if kind == "bytes":
+        return mutate_bytes(data, raw)
+    lines = raw.split(b"\n")
+    i = _index(data, len(lines) - 1)
+    if kind == "dup_line":
+        lines[i:i + 1] = [lines[i]] * 2
+    elif kind == "dotted":
+        lines.insert(i, b"a." * data.draw(st.sampled_from([3, 64, 1000, 10_000])) + b"b = 1")
+    elif kind == "deep":
+        n = data.draw(st.sampled_from([10, 65, 1000, 100_000]))
+        lines.insert(i, b"deep = " + b"[" * n + b"]" * n)
+    else:
+        value = data.draw(st.sampled_from([b"nan", b"inf", b"-inf", b"9" * 5000, b"1e400", b'"\\ud800"', b"0x",
+                                           b"1979-05-27T07:32:00Z", b"{a = 1, a = 2}"]))
+        lines.insert(i, b"x = " + value)
+    return b"\n".join(lines)
+
+
+@dataclass
+class FileCheck:
+    """One file reader's examples in a folder: each writes the (maybe mutated) bytes and reads them."""
+
+    name: str
+    folder: Path
+
+    def run(self, data) -> str:
+        """One example; returns ``"value"`` or ``"InputError"`` (an error that does not name the file
+        is an AssertionError; any other exception escapes)."""
+        from model.serving.predict import read_window_rows
+        from pipeline.userinput import InputError, read_card, read_config_file
+
+        mutate = data.draw(st.sampled_from(range(10))) < 7  # mostly mutated, else the valid file
+        if self.name == "windows":
+            path = self.folder / "w.jsonl"
+            row = json_mutation(data, GOOD_ROW) if mutate else dumps(GOOD_ROW)
+            path.write_bytes(b"\n".join([dumps(GOOD_ROW), row, dumps(GOOD_ROW)]) + b"\n")
+            rows, bad = read_window_rows(path)
+            assert rows and rows[0].line == 1 and rows[-1].line == len(path.read_bytes().split(b"\n")) - 1, rows
+            assert all(isinstance(b.reason, str) and b.reason for b in bad)
+            assert mutate or (len(rows) == 3 and not bad)
+            return "InputError" if bad else "value"
+        if self.name == "card":
+            path = self.folder / "card.json"
+            path.write_bytes(json_mutation(data, GOOD_CARD) if mutate else dumps(GOOD_CARD))
+            read = lambda: read_card(path, required=CARD_KEYS)  # noqa: E731
+        else:
+            path = self.folder / ("run.toml" if self.name == "config_toml" else "run.json")
+            if self.name == "config_toml":
+                path.write_bytes(toml_mutation(data, GOOD_TOML) if mutate else GOOD_TOML)
+            else:
+                path.write_bytes(json_mutation(data, GOOD_CONFIG) if mutate else dumps(GOOD_CONFIG))
+            read = lambda: read_config_file(path)  # noqa: E731
+        try:
+            value = read()
+        except InputError as e:
+            assert str(e).startswith(f"{path}: ") and e.reason, f"an error that does not name the file: {e}"
+            assert mutate, f"the valid file was refused: {e}"
+            return "InputError"
+        assert isinstance(value, dict)
+        assert mutate or value == (GOOD_CARD if self.name == "card" else GOOD_CONFIG), value
+        return "value"
+
+
+FILE_READERS = ("windows", "config_toml", "config_json", "card")
+
+
+def run_stream_process(checkpoint: Path, lines: list[bytes], *, flood_bytes: int = 0, max_line_bytes: int,
+                       max_tracks: int) -> tuple[int, list[str], str, int]:
+    """``ptinet stream`` in a child process fed ``lines`` through a pipe, with one line of ``flood_bytes``
+    bytes (made as it is written) in the middle when > 0. Returns (exit status, stdout lines, stderr,
+    the child's peak RSS in KiB: its VmHWM at exit, which unlike ru_maxrss starts afresh at exec)."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    import threading
+
+    peak = tempfile.NamedTemporaryFile(suffix=".status", delete=False)
+    peak.close()
+    report = (f"import atexit, cli; atexit.register(lambda: open({peak.name!r}, 'w')"
+              ".write(open('/proc/self/status').read())); cli.main()")
+    cmd = [sys.executable, "-c", report, "stream", str(checkpoint), "--threads", "1", "--device",
+           "cpu", "--max-line-bytes", str(max_line_bytes), "--max-tracks", str(max_tracks)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        p = subprocess.Popen(cmd, cwd=REPO, env=env, stdin=subprocess.PIPE, stdout=out, stderr=err)
+
+        def write():
+            try:
+                half = len(lines) // 2
+                p.stdin.write(b"\n".join(lines[:half]) + b"\n")
+                if flood_bytes:
+                    chunk = b"[" * (1 << 20)
+                    for start in range(0, flood_bytes, len(chunk)):
+                        p.stdin.write(chunk[: flood_bytes - start])
+                    p.stdin.write(b"\n")
+                p.stdin.write(b"\n".join(lines[half:]) + b"\n")
+            except BrokenPipeError:
+                pass
+            finally:
+                p.stdin.close()
+
+        writer = threading.Thread(target=write, daemon=True)
+        writer.start()
+        p.wait()
+        writer.join()
+        out.seek(0)
+        err.seek(0)
+        status = Path(peak.name).read_text()
+        os.unlink(peak.name)
+        hwm = next((int(x.split()[1]) for x in status.splitlines() if x.startswith("VmHWM:")), 0)
+        return p.returncode, out.read().decode().splitlines(), err.read().decode(errors="replace"), hwm
