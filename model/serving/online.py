@@ -37,7 +37,10 @@ increase, a missing or wrong-length context or ego field, a code outside its voc
 a track with no box) is an :class:`UpdateError` naming the track and the field; the predictor's state
 is unchanged by a rejected update (everything is checked before anything is stored). ``step`` (what
 ``ptinet stream`` calls, through :func:`answer`) rejects a bad track alone and answers the others, and
-warns of a box whose centre jumps more than its height a frame.
+warns of a box whose centre jumps more than its height a frame and of a context group the model does
+not read (ignored). :func:`serve` reads its lines with :mod:`pipeline.userinput` (bounded length and
+nesting, no exception for any bytes) and refuses a frame of more than ``max_tracks`` tracks; the
+limits and messages are in docs/input.md.
 """
 from __future__ import annotations
 
