@@ -483,6 +483,10 @@ def test_unknown_fields_are_answered_with_a_warning_naming_them(observable):
         "/timestamp": "frame 0: unknown field 'timestamp' ignored (a line has frame, tracks, ego, context)",
         "/a~1b": "frame 0: unknown field 'a/b' ignored (a line has frame, tracks, ego, context)",
         "7": "frame 0: track '7': context: 'speed' ignored: not a group this model reads (it reads [])"}
+    many = json.loads(line) | {f"f{i}": i for i in range(25)} | {"frame": 1}
+    got, kind = answer(p, 2, json.dumps(many))
+    assert kind == "ok" and len(got["warnings"]) == 10 + 1  # ten fields by name, then a count; and track 7's
+    assert got["warnings"]["/f7"].endswith("; and 17 more unknown fields ignored")
 
 
 def test_invalid_utf8_on_the_real_stdin_is_an_answered_line():

@@ -398,6 +398,7 @@ class StreamSummary:
 
 FIELDS = ("frame", "tracks", "ego", "context")
 MAX_TRACKS = 1000  # a frame's tracks; one update's cost grows with them and stalls every other track
+WARNED_FIELDS = 10  # unknown fields warned of one by one; more are counted, so an answer stays small
 
 
 def _pointer(key: str) -> str:
@@ -439,8 +440,12 @@ def answer(predictor: Predictor, number: int, line: str | bytes, *, max_tracks: 
     if got.rejected:
         out["line"] = number
         out["errors"] = {str(t): why for t, why in got.rejected.items()}
+    unknown = [k for k in msg if k not in FIELDS]
     warnings = {_pointer(k): f"frame {frame}: unknown field {_short(k, 40)} ignored (a line has {', '.join(FIELDS)})"
-                for k in msg if k not in FIELDS}
+                for k in unknown[:WARNED_FIELDS]}
+    if len(unknown) > WARNED_FIELDS:
+        last = _pointer(unknown[WARNED_FIELDS - 1])
+        warnings[last] += f"; and {len(unknown) - WARNED_FIELDS} more unknown fields ignored"
     warnings.update((str(t), why) for t, why in got.warnings.items())
     if warnings:
         out["warnings"] = warnings
