@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -122,14 +123,27 @@ def _no_duplicates(pairs: list[tuple[str, object]]) -> dict:
 
 def _too_deep(value, max_depth: int) -> bool:
     """Whether ``value`` nests containers more than ``max_depth`` deep (iteratively: no recursion)."""
-    stack = [(value, 1)]
-    while stack:
-        v, d = stack.pop()
-        if d > max_depth:
-            return True
-        items = v.values() if isinstance(v, dict) else v
-        stack.extend((x, d + 1) for x in items if isinstance(x, (dict, list)))
-    return False
+    return _shape(value, max_depth)[0]
+
+
+def _shape(value, max_depth: int) -> tuple[bool, int]:
+    """(whether ``value`` nests containers more than ``max_depth`` deep, how many keys its objects hold)."""
+    level, depth, keys = [value], 1, 0
+    while level:  # one nesting level at a time (orjson gives plain dicts and lists)
+        if depth > max_depth:
+            return True, keys
+        below = []
+        for v in level:
+            if type(v) is dict:
+                keys += len(v)
+                v = v.values()
+            below += [x for x in v if type(x) is list or type(x) is dict]
+        level, depth = below, depth + 1
+    return False, keys
+
+
+_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"')
+_LONG_DIGITS = re.compile(rb"\d{19}")  # an integer of 19 digits or more may not fit 64 bits
 
 
 def _short(text: str, limit: int = 40) -> str:
@@ -156,11 +170,19 @@ def json_reason(data: bytes | str, *, max_depth: int = MAX_DEPTH) -> tuple[objec
         if literal:
             return None, f"{literal} is not a JSON number at character {e.pos + 1} (write null for an unknown value)"
         return None, f"not valid JSON: {e.msg} at character {e.pos + 1}"
-    if isinstance(value, (dict, list)) and _too_deep(value, max_depth):
-        return None, f"nested deeper than {max_depth} levels"
-    try:  # orjson keeps the last of duplicate keys and reads integers beyond 64 bits as floats
-        text = bytes(data).decode("utf-8") if isinstance(data, (bytes, bytearray)) else data
-        value = json.loads(text, object_pairs_hook=_no_duplicates)
+    keys = 0
+    if isinstance(value, (dict, list)):
+        deep, keys = _shape(value, max_depth)
+        if deep:
+            return None, f"nested deeper than {max_depth} levels"
+    # orjson keeps the last of duplicate keys and reads integers beyond 64 bits as floats. Outside its
+    # strings, valid JSON has one colon per key: fewer keys than colons means a duplicate.
+    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    rest = _STRING.sub(b"", raw)
+    if rest.count(b":") == keys and not _LONG_DIGITS.search(rest):
+        return value, None
+    try:
+        value = json.loads(raw.decode("utf-8"), object_pairs_hook=_no_duplicates)
     except _Duplicate as d:
         return None, f"duplicate key {_short(d.key)!r}"
     except (ValueError, RecursionError) as e:
