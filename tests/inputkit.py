@@ -59,9 +59,11 @@ def box(f: int, k: int) -> list[float]:
     return [x, 400.0 + 7 * k % 50, x + 50.0, 520.0 + 7 * k % 50]
 
 
-def frame_line(f: int, tracks: int = 3) -> dict:
-    """A valid update of frame ``f`` for the observable model (boxes and ego)."""
-    return {"frame": f, "tracks": {str(k): box(f, k) for k in range(tracks)}, "ego": [1]}
+def frame_line(f: int, tracks: int = 3, jitter: float = 0.0) -> dict:
+    """A valid update of frame ``f`` for the observable model (boxes and ego), its boxes moved
+    ``jitter`` px sideways (a tracker's noise)."""
+    return {"frame": f, "tracks": {str(k): [v + jitter * (i % 2 == 0) for i, v in enumerate(box(f, k))]
+                                   for k in range(tracks)}, "ego": [1]}
 
 
 def dumps(msg) -> bytes:
@@ -73,12 +75,13 @@ BAD_BOXES = [[1.0, 2.0, 3.0], None, "680,400,730,520", [50.0, 2.0, 40.0, 9.0], [
              [5000.0, 400.0, 5050.0, 520.0], [[1, 2], [3, 4]], {"x": 1}, ["680", 400, 730, 520], [1, None, 3, 4], 7]
 
 
-def refused_line(data, f: int, last: int | None) -> tuple[str, bytes]:
-    """A line that must be refused whole, of a kind drawn from ``data``: (kind, bytes). ``f`` is the
-    next frame number, ``last`` the last accepted (None before the first)."""
+def refused_line(data, base: dict, last: int | None) -> tuple[str, bytes]:
+    """A line that must be refused whole, of a kind drawn from ``data``: (kind, bytes). ``base`` is the
+    next valid frame, ``last`` the last frame number accepted (None before the first)."""
+    f = base["frame"]
     kind = data.draw(st.sampled_from(["utf8", "nul", "deep", "huge", "nan", "duplicate", "types", "stale", "truncate",
                                       "long", "tracks", "ego"]))
-    good = dumps(frame_line(f))
+    good = dumps(base)
     if kind in ("utf8", "nul"):
         at = _index(data, len(good))
         ins = data.draw(st.sampled_from([b"\xff", b"\xc3", b"\xed\xa0\x80", b"\x80"])) if kind == "utf8" else b"\x00"
@@ -93,17 +96,17 @@ def refused_line(data, f: int, last: int | None) -> tuple[str, bytes]:
     if kind == "duplicate":
         return kind, good.replace(b'{"frame": ', b'{"frame": %d, "frame": ' % f, 1)
     if kind == "types":
-        msg = frame_line(f)
+        msg = json.loads(good)
         spoil = data.draw(st.sampled_from(["frame", "tracks", "ego", "context", "top"]))
         if spoil == "top":
-            return kind, dumps(data.draw(st.sampled_from([[1, 2], 3, "frame", None, True, [frame_line(f)]])))
+            return kind, dumps(data.draw(st.sampled_from([[1, 2], 3, "frame", None, True, [base]])))
         bad = {"frame": [str(f), f + 0.5, True, None, [f]], "tracks": [[1, 2], "7", 3],
                "ego": ["1", [9], [1, 1], True], "context": [[1], "x", 3]}[spoil]
         msg[spoil] = data.draw(st.sampled_from(bad))
         return kind, dumps(msg)
     if kind == "stale":  # before any frame, every number is new: a frame that is no number instead
         stale = "0" if last is None else last - _index(data, max(last, 0))
-        return kind, dumps({**frame_line(f), "frame": stale})
+        return kind, dumps({**base, "frame": stale})
     if kind == "truncate":
         return kind, good[: 1 + _index(data, len(good) - 2)]
     if kind == "long":
@@ -111,13 +114,13 @@ def refused_line(data, f: int, last: int | None) -> tuple[str, bytes]:
         return kind, good[:-1] + b', "pad": "' + b"a" * pad + b'"}'
     if kind == "tracks":
         return kind, dumps(frame_line(f, tracks=LIMIT_TRACKS + data.draw(st.integers(1, 20))))
-    return kind, dumps({**frame_line(f), "ego": [data.draw(st.sampled_from([9, -2, 1.5]))]})
+    return kind, dumps({**base, "ego": [data.draw(st.sampled_from([9, -2, 1.5]))]})
 
 
-def spoiled_line(data, f: int) -> tuple[bytes, set[str], set[str]]:
-    """A valid frame with bad tracks of fresh ids and unknown fields added: (bytes, the ids that must be
-    rejected, the unknown top-level fields)."""
-    msg = frame_line(f)
+def spoiled_line(data, base: dict) -> tuple[bytes, set[str], set[str]]:
+    """The valid frame ``base`` with bad tracks of fresh ids and unknown fields added: (bytes, the ids
+    that must be rejected, the unknown top-level fields)."""
+    msg = json.loads(dumps(base))
     bad = set()
     for i in range(data.draw(st.integers(0, 3))):
         tid = f"bad{i}"
@@ -238,14 +241,17 @@ def stream_example(data, check: StreamCheck) -> tuple[str, str]:
     Returns (what was generated, the answer's kind)."""
     last = check.main.frame
     f = 0 if last is None else last + 1
-    roll = data.draw(st.sampled_from(range(100)))
+    roll = data.draw(st.integers(0, 99))
+    # a drawn jitter makes every example's choices new: hypothesis stops drawing choice sequences it
+    # has run, and a valid line would otherwise be one of a hundred
+    base = frame_line(f, jitter=data.draw(st.integers(-2000, 2000)) / 1000)
     if roll < 60:
-        raw, bad, unknown = spoiled_line(data, f) if roll >= 30 else (dumps(frame_line(f)), set(), set())
+        raw, bad, unknown = spoiled_line(data, base) if roll >= 30 else (dumps(base), set(), set())
         return ("valid" if roll < 30 else "spoiled"), check.feed(raw, bad=bad, unknown=unknown)
     if roll < 85:
-        kind, raw = refused_line(data, f, last)
+        kind, raw = refused_line(data, base, last)
         return f"refused:{kind}", check.feed(raw, refused=True)
-    return "mutated", check.feed(mutate_bytes(data, dumps(frame_line(f))))
+    return "mutated", check.feed(mutate_bytes(data, dumps(base)))
 
 
 # --- files: --windows rows, run configs, cards ---------------------------------------------------
@@ -316,7 +322,7 @@ class FileCheck:
         from model.serving.predict import read_window_rows
         from pipeline.userinput import InputError, read_card, read_config_file
 
-        mutate = data.draw(st.sampled_from(range(10))) < 7  # mostly mutated, else the valid file
+        mutate = data.draw(st.integers(0, 9)) < 7  # mostly mutated, else the valid file
         if self.name == "windows":
             path = self.folder / "w.jsonl"
             row = json_mutation(data, GOOD_ROW) if mutate else dumps(GOOD_ROW)
