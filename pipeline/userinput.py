@@ -208,8 +208,8 @@ def read_json_lines(path: Path, *, max_line_bytes: int = MAX_LINE_BYTES,
     an unreadable file is an :class:`InputError` raised."""
     try:
         fh = open(path, "rb")
-    except OSError as e:
-        raise InputError(str(path), f"cannot read the file ({e.strerror or e})") from None
+    except (OSError, ValueError) as e:  # ValueError: a NUL byte in the path
+        raise InputError(str(path), f"cannot read the file ({getattr(e, 'strerror', None) or e})") from None
     with fh:
         try:
             for ln in read_lines(fh, max_line_bytes=max_line_bytes):
@@ -227,8 +227,8 @@ def _read_bytes(path: Path, max_bytes: int) -> bytes:
     try:
         with open(path, "rb") as fh:
             data = fh.read(max_bytes + 1)
-    except OSError as e:
-        raise InputError(str(path), f"cannot read the file ({e.strerror or e})") from None
+    except (OSError, ValueError) as e:  # ValueError: a NUL byte in the path
+        raise InputError(str(path), f"cannot read the file ({getattr(e, 'strerror', None) or e})") from None
     if len(data) > max_bytes:
         raise InputError(str(path), f"over {max_bytes} bytes; not a config or card file")
     return data

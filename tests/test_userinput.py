@@ -159,6 +159,10 @@ def test_a_config_file_reads_toml_and_json_alike_and_refuses_other_shapes(tmp_pa
         read_config_file(tmp_path / "a.yaml")
     with pytest.raises(InputError, match="nope.toml: cannot read the file"):
         read_config_file(tmp_path / "nope.toml")
+    with pytest.raises(InputError, match="cannot read the file \\(embedded null byte\\)"):
+        read_config_file(tmp_path / "a\x00.toml")
+    with pytest.raises(InputError, match="cannot read the file \\(Is a directory\\)"):
+        read_card(tmp_path)
     (tmp_path / "big.json").write_bytes(b'{"a": "' + b"a" * TEN_MB + b'"}')
     with pytest.raises(InputError, match="big.json: over 1048576 bytes"):
         read_config_file(tmp_path / "big.json", max_bytes=1 << 20)
