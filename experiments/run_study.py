@@ -18,16 +18,15 @@ import shutil
 import subprocess
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the product, run from a checkout
+
+from pipeline.userinput import InputError, read_config_file  # noqa: E402
 STUDIES = REPO / "experiments" / "studies"
 
-# Config field -> today's `ptinet train` option, where it is not "--" + the field less "use_", "_" as "-". The one
-# place that says how a field reaches the command line (to be switched to `--set FIELD=VALUE` where that replaces
-# an option).
 # Study keys that are config fields themselves, passed to every run.
 STUDY_FIELDS = ("scheme", "protocol", "inputs")
 KEYS = {"extends", "preset", "overrides", "seeds", "folds", "scheme", "protocol", "inputs", "group", "run",
@@ -54,9 +53,9 @@ class StudyError(ValueError):
 
 def _read_toml(path: Path) -> dict:
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as e:
-        raise StudyError(f"{path}: {e}") from e
+        return read_config_file(path)  # the product's reader of config files: any bytes, a named error
+    except InputError as e:
+        raise StudyError(str(e)) from None
 
 
 def bases() -> dict:

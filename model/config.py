@@ -601,27 +601,22 @@ def ignored_fields(config: TrainConfig) -> dict[str, str]:
     return why
 
 
-def read_config_file(path) -> dict:
+def fields_from_file(path) -> dict:
     """The flat field values a ``--config`` file gives: TOML (``.toml``) or JSON, flat (``hidden = 64``) or
     nested as a run's ``config.json`` (``{"config": {..., "loss": {...}, "model": {...}}}``). Where the run
     reads and writes (``shards``, ``out``), ``resume`` and the fields a run derives (column layouts, built
-    encoders) are left to the command line and the run; any other unknown key is a ValueError naming it."""
-    import json
-    import tomllib
-    from pathlib import Path
+    encoders) are left to the command line and the run; any other unknown key is a ValueError naming it,
+    as is a file :func:`pipeline.userinput.read_config_file` refuses."""
+    from pipeline.userinput import read_config_file
 
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8")) if path.suffix == ".toml" else \
-            json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path}: cannot read a config ({e})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a table of fields, got {type(data).__name__}")
+    data = read_config_file(path)
     data = data.get("config", data)
+    groups = [data] + [data.get(group, {}) for group in ("loss", "model")]
+    if not all(isinstance(g, dict) for g in groups):
+        raise ValueError(f"{path}: expected tables of fields (config, loss, model), got another value")
     flat = {k: v for k, v in data.items() if k not in ("loss", "model")}
-    for group in ("loss", "model"):
-        flat.update(data.get(group, {}))
+    for group in groups[1:]:
+        flat.update(group)
     known, values = config_fields(), {}
     for name, value in flat.items():
         if name in ("shards", "out", "resume") or (name in known and known[name].metadata["derived"]):

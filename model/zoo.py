@@ -8,11 +8,11 @@ Nothing here imports torch, so listing the zoo stays fast.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.resume import sha256_file
+from pipeline.userinput import InputError, read_card
 
 # the zoo folder sits beside this package, in a checkout and in site-packages alike
 ZOO = Path(__file__).resolve().parents[1] / "zoo"
@@ -36,10 +36,10 @@ class ZooModel:
 
 def _card(path: Path) -> dict:
     try:
-        card = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ZooError(f"{path}: cannot read the zoo card ({e})") from None
-    missing = [k for k in CARD_KEYS if not isinstance(card, dict) or k not in card]
+        card = read_card(path, required={k: str for k in ("name", "file", "sha256")})
+    except InputError as e:
+        raise ZooError(f"cannot read the zoo card: {e}") from None
+    missing = [k for k in CARD_KEYS if k not in card]
     if missing:
         raise ZooError(f"{path}: zoo card lacks {missing}")
     if card["name"] != path.stem:
