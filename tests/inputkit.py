@@ -41,14 +41,14 @@ def tiny_checkpoint(out: Path, *, horizon: int = 8) -> Path:
 
     from model.checkpoint import load_checkpoint, save_checkpoint
     from model.config import TrainConfig
-    from model.network import PTINet
+    from model.network import build_ptinet
 
     ckpt = load_checkpoint(OBSERVABLE)
     config = TrainConfig.from_dict(ckpt["config"])
     small = replace(config.model, hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
     torch.manual_seed(0)
     ckpt["config"]["model"].update(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
-    ckpt["model"] = PTINet(config=small).state_dict()
+    ckpt["model"] = build_ptinet(small).state_dict()
     ckpt["horizon"] = horizon
     ckpt.pop("calibration", None)
     save_checkpoint(out, ckpt)
