@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from model.report import PUBLISHED
+from model.zoo import models as zoo_models
 from pipeline.atomic import write_text_atomic
 
 REPO = Path(__file__).resolve().parents[1]
@@ -212,6 +213,36 @@ def render(table: Table, folder: Path = REPORTS) -> list[str]:
     return [caption, "", *lines, *("| " + " | ".join(r) + " |" for r in rows)]
 
 
+def _reads(card: dict) -> str:
+    online = card["reads_online"]
+    groups = [*online["per_track_and_frame"], *online["per_track"], *online["per_frame"]]
+    return f"{' + '.join(groups)}, {online['observed_frames']} frames"
+
+
+def render_zoo() -> list[str]:
+    """The README's zoo table from the cards (experiments/make_cards.py writes them from the reports): each
+    model's headline figures on its own test report beside its study's mean [min, max] over seeds."""
+    lines = ["| name | task | protocol | inputs | reads online | JAAD test, default split: this file "
+             "(its study over seeds: mean [min, max]) |", "|---|---|---|---|---|---|"]
+    for name, model in zoo_models().items():
+        card = model.card
+        by_name = {m["name"]: m for m in card["metrics"]}
+        figures = []
+        for metric in card["headline"]:
+            m = by_name[metric]
+            unit = f" {m['unit']}" if m["unit"] else ""
+            study = m["study"]
+            d = m["digits"]
+            figures.append(f"{metric} {m['file']:.{d}f}{unit} ({study['mean']:.{d}f} [{study['min']:.{d}f}, "
+                           f"{study['max']:.{d}f}], {len(card['study']['seeds'])} seeds)")
+        lines.append(f"| `{name}` | {card['task']} | `{card['protocol']}` | {card['inputs']} | {_reads(card)} | "
+                     f"{'; '.join(figures)} |")
+    return lines
+
+
+NAMES = (*(t.name for t in TABLES), "zoo")  # every table the README holds
+
+
 def markers(name: str) -> tuple[str, str]:
     return f"<!-- table:{name} -->", "<!-- /table -->"
 
@@ -232,12 +263,13 @@ def generated(readme: str, folder: Path = REPORTS, tables=TABLES) -> str:
     """``readme`` with every table of ``tables`` made from the reports in ``folder``."""
     for table in tables:
         readme = put(readme, table.name, render(table, folder))
-    return readme
+    return put(readme, "zoo", render_zoo())
 
 
 def differing(readme: str, folder: Path = REPORTS, tables=TABLES) -> list[str]:
     """The names of the tables whose README copy is not what the reports give."""
-    return [t.name for t in tables if put(readme, t.name, render(t, folder)) != readme]
+    stale = [t.name for t in tables if put(readme, t.name, render(t, folder)) != readme]
+    return stale + (["zoo"] if put(readme, "zoo", render_zoo()) != readme else [])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,12 +19,12 @@ def test_the_readmes_headline_tables_are_the_ones_the_committed_reports_give():
 def test_check_and_write_round_trip_through_a_readme(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text("# Top\n\n" + "".join(f"{a}\nold figures\n{b}\n\nprose kept\n"
-                                            for a, b in map(tables.markers, (t.name for t in tables.TABLES))),
+                                            for a, b in map(tables.markers, tables.NAMES)),
                       encoding="utf-8")
     assert tables.main(["--check", "--readme", str(readme)]) == 1
     assert tables.main(["--write", "--readme", str(readme)]) == 0
     text = readme.read_text(encoding="utf-8")
-    assert "old figures" not in text and text.count("prose kept") == len(tables.TABLES)
+    assert "old figures" not in text and text.count("prose kept") == len(tables.NAMES)
     assert tables.main(["--check", "--readme", str(readme)]) == 0
 
 
