@@ -7,6 +7,12 @@ with ``stride == obs_len`` (the ``ptinet`` protocol) observations do not
 overlap, and with ``stride = 7, obs_len = 15, horizon = 45`` this is exactly
 PIEPredict's ``range(0, len(track) - 60 + 1, 7)``.
 
+With ``join_gaps`` a pedestrian's segments are cut as one track, joined in
+track order (:class:`TrackInOrder`), so a window may straddle a jump in frame
+numbers: the published ``pie`` loaders (SGNet's ``jaad_data_layer.py``,
+BiTraP's ``datasets/JAAD.py``, over the official ``jaad_data.py``) take a
+track's boxes in order that way.
+
 With ``min_horizon`` below ``horizon`` (multi-horizon training) windows run on
 while ``min_horizon`` future frames remain; the missing end of such a future is
 NaN in ``future_boxes`` and -1 (unknown) in ``future_crossing``, which the loss
@@ -20,6 +26,7 @@ window by the trainer's dataset. :func:`load_windows` does both for a list of sh
 from __future__ import annotations
 
 import hashlib
+from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +38,8 @@ from pipeline.shard_index import ShardHeader, ShardTrack, index_shards, read_tra
 
 @dataclass(frozen=True)
 class WindowSpec:
-    """How windows are cut. Lengths in frames; ``min_horizon`` 0 means ``horizon``."""
+    """How windows are cut. Lengths in frames; ``min_horizon`` 0 means ``horizon``. ``join_gaps``: a
+    pedestrian's segments are one track in track order (``min_track_len`` then applies to the whole track)."""
 
     obs_len: int = 16
     horizon: int = 45
@@ -40,6 +48,7 @@ class WindowSpec:
     drop_crossing_in_obs: bool = True
     behavioural_only: bool = True
     min_horizon: int = 0
+    join_gaps: bool = False
 
     def __post_init__(self):
         for name in ("obs_len", "horizon", "stride"):
@@ -60,6 +69,78 @@ def horizon_frames(seconds: float, fps: float) -> int:
     if n < 1 or abs(n - seconds * fps) > 1e-6:
         raise ValueError(f"horizon {seconds} s is not a whole number of frames at {fps} fps")
     return n
+
+
+@dataclass(frozen=True)
+class JoinedSegment:
+    """A pedestrian's segments end to end in track order: the per-frame arrays of their
+    :class:`pipeline.record.TrackSegment` concatenated (``frames`` jumps at each gap), the per-track
+    fields of the first."""
+
+    clip: str
+    ped_id: str
+    behavioural: bool
+    intention: float
+    crossing_point: int | None
+    image_size: tuple[int, int]
+    attributes: np.ndarray
+    frames: np.ndarray
+    boxes: np.ndarray
+    crossing: np.ndarray
+    groups: dict[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+@dataclass(frozen=True)
+class TrackInOrder:
+    """One pedestrian's shards (``parts``, in segment order) read as one track, as the official
+    ``jaad_data.py`` lists a track's boxes: ``segment`` is their :class:`JoinedSegment`."""
+
+    parts: tuple[ShardTrack, ...]
+    segment: JoinedSegment
+
+    @property
+    def header(self) -> ShardHeader:
+        return self.parts[0].header
+
+    @classmethod
+    def of(cls, parts: list[ShardTrack]) -> "TrackInOrder":
+        """The track of ``parts``, shards of one pedestrian (ValueError for two pedestrians)."""
+        parts = sorted(parts, key=lambda t: t.segment.segment)
+        first = parts[0].segment
+        if len({(t.segment.clip, t.segment.ped_id) for t in parts}) != 1:
+            raise ValueError(f"TrackInOrder: the parts are of more than one pedestrian, the first {first.key}")
+        segs = [t.segment for t in parts]
+        return cls(parts=tuple(parts), segment=JoinedSegment(
+            clip=first.clip, ped_id=first.ped_id, behavioural=first.behavioural, intention=first.intention,
+            crossing_point=first.crossing_point, image_size=first.image_size, attributes=first.attributes,
+            frames=np.concatenate([s.frames for s in segs]), boxes=np.concatenate([s.boxes for s in segs]),
+            crossing=np.concatenate([s.crossing for s in segs]),
+            groups={g: np.concatenate([s.groups[g] for s in segs]) for g in PER_FRAME_GROUPS}))
+
+    def locate(self, i: int) -> tuple[ShardHeader, int]:
+        """The shard holding index ``i`` of the joined track, and ``i``'s index in it."""
+        for t in self.parts:
+            if i < t.header.n_frames:
+                return t.header, i
+            i -= t.header.n_frames
+        raise IndexError(f"index past the end of the track {self.parts[0].segment.key}")
+
+
+def in_track_order(tracks: list[ShardTrack]) -> list[TrackInOrder]:
+    """``tracks`` grouped by pedestrian (clip, id), each pedestrian's shards one :class:`TrackInOrder`,
+    in the order of each pedestrian's first shard."""
+    by_ped: dict[tuple[str, str], list[ShardTrack]] = defaultdict(list)
+    for t in tracks:
+        by_ped[(t.segment.clip, t.segment.ped_id)].append(t)
+    return [TrackInOrder.of(parts) for parts in by_ped.values()]
+
+
+def _where(track: ShardTrack | TrackInOrder, s: int) -> tuple[ShardHeader, int]:
+    """The shard a window starting at index ``s`` of ``track`` is read from, and its start there."""
+    return track.locate(s) if isinstance(track, TrackInOrder) else (track.header, s)
 
 
 @dataclass
@@ -131,9 +212,10 @@ class WindowColumns:
     start: list = field(default_factory=list)
     first_frame: list = field(default_factory=list)
 
-    def add(self, track: ShardTrack, s: int, spec: WindowSpec) -> None:
+    def add(self, track: ShardTrack | TrackInOrder, s: int, spec: WindowSpec) -> ShardHeader:
         """The window of ``track`` starting at index ``s``; a future past the track's end is padded
-        with NaN boxes and unknown (-1) crossing."""
+        with NaN boxes and unknown (-1) crossing. Returns the header of the shard its frames and flow
+        are read from (a joined track's: the one holding its first observed frame)."""
         seg, m, n = track.segment, spec.obs_len, spec.horizon
         short = max(0, s + m + n - len(seg.boxes))
         self.obs_boxes.append(seg.boxes[s : s + m])
@@ -146,11 +228,13 @@ class WindowColumns:
         self.attributes.append(seg.attributes)
         self.image_size.append(seg.image_size)
         self.intention.append(seg.intention)
-        self.shard.append(str(track.header.path))
+        header, local = _where(track, s)
+        self.shard.append(str(header.path))
         self.clip.append(seg.clip)
         self.ped_id.append(seg.ped_id)
-        self.start.append(s)
+        self.start.append(local)
         self.first_frame.append(int(seg.frames[s]))
+        return header
 
     def stack(self, spec: WindowSpec, *, dropped: int, headers: dict) -> "Windows":
         m, n = spec.obs_len, spec.horizon
@@ -178,19 +262,17 @@ class WindowColumns:
 def cut_windows(tracks: list[ShardTrack], spec: WindowSpec, *, scheme: str | None = None,
                 split: str | None = None) -> Windows:
     """Cut every window of ``spec`` from ``tracks`` (:func:`pipeline.shard_index.read_tracks`),
-    keeping the tracks in ``split`` of ``scheme`` (both None: every track)."""
+    keeping the tracks in ``split`` of ``scheme`` (both None: every track); with ``spec.join_gaps`` from
+    each pedestrian's shards joined in track order (:func:`in_track_order`)."""
     cols, dropped, headers = WindowColumns(), 0, {}
-    for track in tracks:
-        h = track.header
-        if spec.behavioural_only and not h.behavioural:
-            continue
-        if scheme is not None and split is not None and h.split(scheme) != split:
-            continue
-        for s in spec.starts(h.n_frames):
+    kept = [t for t in tracks if (t.header.behavioural or not spec.behavioural_only)
+            and (scheme is None or split is None or t.header.split(scheme) == split)]
+    for track in in_track_order(kept) if spec.join_gaps else kept:
+        for s in spec.starts(len(track.segment.frames)):
             if spec.drop_crossing_in_obs and np.any(track.segment.crossing[s : s + spec.obs_len] == 1):
                 dropped += 1
                 continue
-            cols.add(track, s, spec)
+            h = cols.add(track, s, spec)
             headers[str(h.path)] = h
     return cols.stack(spec, dropped=dropped, headers=headers)
 
