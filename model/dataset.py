@@ -108,6 +108,9 @@ class WindowDataset(Dataset):
             f = self._file(w.shard[i])
             if name not in f:
                 raise ShardError(w.shard[i], f"the model uses {name} but this shard has none")
+            if start + m > len(f[name]):  # a window of a track joined across a gap (WindowSpec.join_gaps)
+                raise ShardError(w.shard[i], f"window {i}'s observation runs past this segment's end, across a gap "
+                                 f"in the track; {name} is read per segment, so cut windows without join_gaps")
             item[name] = read_flow(f, slice(start, start + m)) if name == "flow" else f[name][start : start + m]
         return item
 

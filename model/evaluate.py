@@ -240,7 +240,7 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
              "calibration": loaded.get("calibration")}
     audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))
     trained_obs = loaded["config"].get("obs_len")
-    if protocol is PCPA and sets[0].spec.obs_len != protocol.obs_len:
+    if protocol.family == PCPA.family and sets[0].spec.obs_len != protocol.obs_len:
         notes.append(f"the samples observe {sets[0].spec.obs_len} frames, as the checkpoint was trained (the "
                      f"benchmark's code takes the length as a parameter; its published figures observe "
                      f"{protocol.obs_len})")
@@ -266,9 +266,11 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
 def _cut_splits(tracks: list[ShardTrack], ws: WindowSet, config: EvaluateConfig, dataset: str) -> dict[str, Windows]:
     """The window set's windows (PCPA: samples) of every split; :class:`LeakageError` when train and the
     evaluated split share a clip."""
-    if config.protocol == PCPA.name:
+    protocol = get_protocol(config.protocol)
+    if protocol.family == PCPA.family:
         per_split = {s: pcpa.cut_samples(tracks, dataset=dataset, behavioural_only=ws.spec.behavioural_only,
-                                         scheme=config.split_scheme, split=s, obs_len=ws.spec.obs_len)
+                                         scheme=config.split_scheme, split=s, obs_len=ws.spec.obs_len,
+                                         published=protocol.published)
                      for s in SPLITS}
     else:
         per_split = {s: cut_windows(tracks, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
@@ -370,9 +372,13 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
     index = _index(config)
     audit = audit_splits(index, config.split_scheme)
     notes: list[str] = []
+    if not protocol.published:
+        notes.append(f"{protocol.name!r} is not a published protocol ({protocol.description}); no published figure "
+                     f"was measured on its windows")
     loaded = load_checkpoint(Path(config.checkpoint)) if config.checkpoint is not None else None
     # PCPA's samples observe what the checkpoint observes; the other protocols fix their observation
-    obs_len = int(loaded["config"].get("obs_len") or 0) if loaded is not None and protocol is PCPA else 0
+    obs_len = (int(loaded["config"].get("obs_len") or 0) if loaded is not None and protocol.family == PCPA.family
+               else 0)
     sets = window_sets(protocol, index.fps(), obs_len=obs_len)
     methods = baseline_methods(B.BASELINES if config.baselines is None else tuple(config.baselines))
     ckpt = None

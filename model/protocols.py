@@ -7,7 +7,7 @@ dataset's frame rate into the :class:`~model.windows.WindowSpec` of each set.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from . import pcpa
 from .windows import WindowSpec, horizon_frames
@@ -43,6 +43,11 @@ class Protocol:
     dataset's fps (``ptinet``); ``horizon_frames`` is a single horizon fixed
     in frames (``pie``, defined at 30 fps). ``peers`` records, per published
     method, which pedestrians it was evaluated on, as far as it is known.
+    ``join_gaps``: a pedestrian's segments are one track in track order, as
+    the published code reads them. ``family`` is the benchmark whose metrics
+    and samples a protocol has (empty: its own name); ``published`` False
+    marks a cut that is not the one behind the published figures, which the
+    reports then never show beside it.
     """
 
     name: str
@@ -58,6 +63,13 @@ class Protocol:
     horizon_frames: int = 0
     defined_at_fps: float = 0.0
     peers: tuple[tuple[str, str], ...] = ()
+    join_gaps: bool = False
+    family: str = ""
+    published: bool = True
+
+    def __post_init__(self):
+        if not self.family:
+            object.__setattr__(self, "family", self.name)
 
     @property
     def horizon_s(self) -> float:
@@ -95,9 +107,10 @@ PTINET = Protocol(
 PIE = Protocol(
     name="pie",
     description=(
-        "PIEPredict (also BiTraP, SGNet): all pedestrians; observation 15 frames, prediction 45; tracks "
-        "shorter than 61 frames skipped; starts every 7 frames (range(0, len - 60 + 1, 7)); no window is "
-        "dropped. MSE@15/30/45 over the 4 box coordinates and C_MSE / CF_MSE over the 2 centre "
+        "PIEPredict (also BiTraP, SGNet): all pedestrians; a track is its boxes in track order, across gaps "
+        "in its frame numbers (SGNet's jaad_data_layer.py, BiTraP's datasets/JAAD.py over jaad_data.py); "
+        "observation 15 frames, prediction 45; tracks shorter than 61 frames skipped; starts every 7 frames "
+        "(range(0, len - 60 + 1, 7)); no window is dropped. MSE@15/30/45 over the 4 box coordinates and C_MSE / CF_MSE over the 2 centre "
         "coordinates, in pixels^2, pooled over all windows. Best-of-K (K = 20) for BiTraP and SGNet."
     ),
     obs_len=15,
@@ -109,6 +122,7 @@ PIE = Protocol(
     intention=False,
     horizon_frames=45,
     defined_at_fps=30.0,
+    join_gaps=True,
     peers=(
         ("PIEPredict", "PIE: all annotated pedestrians (every PIE pedestrian has intention annotations). "
          "JAAD: not stated in docs/PROTOCOLS.md; unknown here."),
@@ -126,8 +140,10 @@ PCPA = Protocol(
     name="pcpa",
     description=(
         "PCPA crossing-action benchmark (Kotseruba et al., WACV 2021): 16 observed frames ending 30-60 frames "
-        "before the pedestrian's crossing point (or, without one, 2 frames before the track's end); starts every "
-        "int((1 - overlap) * 16) frames, overlap 0.8 on JAAD; one label per pedestrian, JAAD's crossing "
+        "before the pedestrian's crossing point (or, without one, 2 frames before the track's end), the track's "
+        "boxes taken in order across gaps; tracks shorter than 76 frames up to the event skipped (train_test.py "
+        "57-60), so each kept track gives 11 samples; starts every int((1 - overlap) * 16) frames, overlap 0.8 on "
+        "JAAD; one label per pedestrian, JAAD's crossing "
         "attribute. Two sets: JAAD_beh (behavioural pedestrians) and JAAD_all (and the bystanders). Accuracy, "
         "ROC-AUC, F1, precision and recall over all samples; a sample's score is the model's highest crossing "
         "probability over the next 60 frames (see model/pcpa.py)."
@@ -141,10 +157,22 @@ PCPA = Protocol(
     intention=True,
     horizon_frames=pcpa.HORIZON,
     defined_at_fps=30.0,
+    join_gaps=True,
     peers=(("PCPA", "JAAD_beh and JAAD_all of the default split, as defined here"),),
 )
 
-PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (PTINET, PIE, PCPA)}
+# The cuts this project used before it read the published code, kept as options; not the published protocols.
+PIE_SEGMENTS = replace(
+    PIE, name="pie_segments", join_gaps=False, published=False, peers=(),
+    description="Not the published pie protocol: as pie, but each track cut at gaps in its frame numbers and "
+                "every segment of at least 61 frames windowed on its own, so no window straddles a gap.")
+PCPA_SHORT = replace(
+    PCPA, name="pcpa_short", join_gaps=False, published=False, min_track_len=pcpa.min_track_len(published=False),
+    peers=(), description="Not the published PCPA benchmark: as pcpa, but a track is its segment holding the event, "
+                          "and a track of 46 to 75 frames up to the event gives its 1 to 10 samples whose start is "
+                          "not below 0 rather than none.")
+
+PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (PTINET, PIE, PCPA, PIE_SEGMENTS, PCPA_SHORT)}
 
 
 def get_protocol(name: str) -> Protocol:
@@ -163,7 +191,7 @@ def _check_fps(protocol: Protocol, fps: float) -> None:
 def window_sets(protocol: Protocol, fps: float, *, obs_len: int = 0) -> list[WindowSet]:
     """The window sets of ``protocol`` on a dataset recorded at ``fps``. ``obs_len`` > 0 sets the PCPA
     samples' observation (its code takes the length as a parameter); the other protocols fix theirs."""
-    if protocol is PCPA:
+    if protocol.family == PCPA.family:
         _check_fps(protocol, fps)
         return [WindowSet(label=name, spec=pcpa.spec(behavioural_only=beh, obs_len=obs_len or protocol.obs_len),
                           trajectory_metrics=(), intention=True, threshold_on="per_window")
@@ -185,6 +213,7 @@ def window_sets(protocol: Protocol, fps: float, *, obs_len: int = 0) -> list[Win
                 min_track_len=protocol.min_track_len,
                 drop_crossing_in_obs=protocol.drop_crossing_in_obs,
                 behavioural_only=protocol.behavioural_only,
+                join_gaps=protocol.join_gaps,
             ),
             trajectory_metrics=protocol.trajectory_metrics,
             intention=protocol.intention,

@@ -143,11 +143,22 @@ TRAJECTORY_LEGEND = {
 }
 
 
+def family(protocol: dict) -> str:
+    """The benchmark a report's protocol belongs to (``pie_segments`` to ``pie``); a report written before
+    protocols had families names its own."""
+    return protocol.get("family") or protocol["name"]
+
+
+def published(protocol: dict) -> bool:
+    """Whether a report's protocol is the one behind the published figures (older reports: their name's)."""
+    return protocol.get("published", True)
+
+
 def table_legend(result: EvaluationResult) -> str:
     """What the columns of :func:`results_table` measure and in what units (printed under it)."""
     metrics = list(result.protocol["trajectory_metrics"])
     lines = [TRAJECTORY_LEGEND[m] for m in metrics if m in TRAJECTORY_LEGEND]
-    lines.append("N: windows scored" + (" (samples: one per pedestrian and set)" if result.protocol["name"] == "pcpa"
+    lines.append("N: windows scored" + (" (samples: one per pedestrian and set)" if family(result.protocol) == "pcpa"
                                          else "") + "; window set: the future horizon scored; decoding: "
                  "deterministic, or best_of_K (each window's best of K sampled futures)")
     if result.protocol["intention"]:
@@ -168,7 +179,7 @@ def results_table(result: EvaluationResult) -> str:
     metrics = list(result.protocol["trajectory_metrics"])
     intention = bool(result.protocol["intention"])
     header = ["method", "inputs", "decoding", "window set", "N", *metrics]
-    columns = [("per_window", c) for c in PCPA_COLUMNS] if result.protocol["name"] == "pcpa" else INTENTION_COLUMNS
+    columns = [("per_window", c) for c in PCPA_COLUMNS] if family(result.protocol) == "pcpa" else INTENTION_COLUMNS
     if intention:
         header += ["threshold"] + [f"{name} ({'step' if level == 'per_step' else 'window'})" for level, name in columns]
     rows = []
@@ -181,7 +192,8 @@ def results_table(result: EvaluationResult) -> str:
         rows.append(row)
     d = result.data
     counts = ", ".join(f"{w['label']}: {w['n_windows'][d['split']]} ({w['index_hash'][d['split']]})" for w in result.window_sets)
-    title = (f"**{result.protocol['name']}** protocol, {d['dataset']} `{d['split']}` split "
+    unpublished = "" if published(result.protocol) else " (not a published protocol)"
+    title = (f"**{result.protocol['name']}** protocol{unpublished}, {d['dataset']} `{d['split']}` split "
              f"(scheme `{d['split_scheme']}`); windows (index hash): {counts}")
     return title + "\n\n" + _table(header, rows) + "\n\n" + table_legend(result)
 
@@ -191,11 +203,11 @@ def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str, str], dict
     out: dict[tuple[str, str, str], dict] = {}
     for r in result.results:
         flat = out.setdefault((r["method"], r.get("inputs", "-"), r["decoding"]), {})
-        if result.protocol["name"] == "pcpa":
+        if family(result.protocol) == "pcpa":
             if r["intention"]:
                 flat[f"AUC {r['window_set']}"] = r["intention"]["per_window"]["roc_auc"]
                 flat[f"F1 {r['window_set']}"] = r["intention"]["per_window"]["f1"]
-        elif result.protocol["name"] == "ptinet":
+        elif family(result.protocol) == "ptinet":
             if r["trajectory"]:
                 for k, v in r["trajectory"].items():
                     flat[f"{k} {r['window_set']}"] = v
@@ -208,8 +220,10 @@ def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str, str], dict
 
 
 def comparison_table(result: EvaluationResult) -> str:
-    """Our numbers beside the published ones of the same dataset and protocol."""
-    name, dataset = result.protocol["name"], result.data["dataset"]
+    """Our numbers beside the published ones of the same dataset and protocol; a protocol that is not
+    published (``pie_segments``, ``pcpa_short``) gets none beside it."""
+    name, dataset = family(result.protocol), result.data["dataset"]
+    shown = published(result.protocol)
     if name == "ptinet":
         columns = [f"ADE {h}" for h in _H] + [f"FDE {h}" for h in _H] + ["F1", "accuracy"]
     elif name == "pcpa":
@@ -219,22 +233,25 @@ def comparison_table(result: EvaluationResult) -> str:
     split = f"{result.data['split']} of `{result.data['split_scheme']}`"
     rows = []
     for (method, inputs, decoding), flat in _ours_by_method(result).items():
-        rows.append([f"ours: {method}", inputs, name, decoding, split,
+        rows.append([f"ours: {method}", inputs, result.protocol["name"], decoding, split,
                      *(_fmt(flat.get(c)) if c in flat else "-" for c in columns)])
     for method, pub in PUBLISHED.get(dataset, {}).items():
-        if pub["protocol"] != name:
+        if pub["protocol"] != name or not shown:
             continue
         rows.append([f"published: {method}", pub["inputs"], pub["protocol"], pub["decoding"], pub["split"],
                      *(_fmt(pub["metrics"].get(c)) if c in pub["metrics"] else "-" for c in columns)])
-    other = sorted({p["protocol"] for p in PUBLISHED.get(dataset, {}).values()} - {name})
+    other = sorted({p["protocol"] for p in PUBLISHED.get(dataset, {}).values()} - ({name} if shown else set()))
     note = [("Units: ADE and FDE in px (box centres, original image), F1 and accuracy in [0, 1]" if name == "ptinet"
              else "Units: AUC and F1 in [0, 1], per sample" if name == "pcpa"
              else "Units: MSE@k (box corners over the first k frames), C_MSE and CF_MSE (box centres) in px²"),
-            f"Published figures: {PUBLISHED_SOURCE}"]
+            *([f"Published figures: {PUBLISHED_SOURCE}"] if shown else [])]
     if name == "ptinet":
         note.append("Our F1 and accuracy are per future step at the 1.5 s horizon; the paper does not say which "
                     "step or horizon its intention figures pool over.")
-    if other:
+    if not shown:
+        note.append(f"`{result.protocol['name']}` is not a published protocol: its windows are not the ones behind "
+                    f"any published figure, so none is shown; run with `--protocol {name}` to compare with them.")
+    elif other:
         note.append(f"Published {dataset} rows under the {', '.join(other)} protocol are not comparable with these "
                     f"and are left out; run with `--protocol {other[0]}` to compare with them.")
     return _table(["method", "inputs", "protocol", "decoding", "split", *columns], rows) + "\n\n" + "\n".join(f"- {n}" for n in note)

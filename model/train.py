@@ -134,7 +134,8 @@ def _data(config: TrainConfig, *, progress: bool) -> _Data:
         shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
         spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
                           min_track_len=protocol.min_track_len, drop_crossing_in_obs=config.drop_crossing_in_obs,
-                          min_horizon=shortest, behavioural_only=not config.train_all_pedestrians)
+                          min_horizon=shortest, behavioural_only=not config.train_all_pedestrians,
+                          join_gaps=protocol.join_gaps)
         train = cut_windows(tracks, spec, scheme=config.scheme, split=config.train_split)
         # Validation windows are cut as the protocol cuts test windows, whatever the training windows are,
         # so that best.pt is chosen on the task it is scored on.

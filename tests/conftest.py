@@ -41,6 +41,18 @@ def jaad_all_segments(jaad_root) -> list:
 
 
 @pytest.fixture(scope="session")
+def jaad_all_tracks(jaad_all_segments) -> list:
+    """:data:`jaad_all_segments` as the tracks ``read_tracks`` gives from their shards, without writing any:
+    each with a header of a shard that is never opened (annotations only)."""
+    from pipeline.shard_index import ShardHeader, ShardTrack
+
+    return [ShardTrack(ShardHeader(path=Path(f"{s.key}.h5"), dataset=s.dataset, clip=s.clip, ped_id=s.ped_id,
+                                   behavioural=s.behavioural, fps=s.fps, image_size=s.image_size, n_frames=len(s),
+                                   splits=s.splits, has_frames=False, flow_signature=None, has_checksum=False), s)
+            for s in jaad_all_segments]
+
+
+@pytest.fixture(scope="session")
 def pie_attributes_root(tmp_path_factory) -> Path:
     """The real PIE attribute files, unpacked: ROOT/annotations_attributes/setXX/..."""
     if not PIE_ZIP.exists():

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import replace
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -19,19 +20,21 @@ from pipeline.shard_index import index_shards, read_tracks
 MANIFEST = data_manifest.load("jaad")
 
 
-def write(root, *, ped, length, crossing_point, behavioural=True, intention=1.0, split="test", frames_from=10):
-    seg = make_segment(np.random.default_rng(0), MANIFEST, clip="video_0001", ped=ped, length=length, split=split)
+def write(root, *, ped, length, crossing_point, behavioural=True, intention=1.0, split="test", frames_from=10,
+          segment=0):
+    seg = make_segment(np.random.default_rng(segment), MANIFEST, clip="video_0001", ped=ped, length=length, split=split)
     seg = replace(seg, behavioural=behavioural, label="pedestrian" if behavioural else "ped", intention=intention,
-                  crossing_point=crossing_point, frames=np.arange(frames_from, frames_from + length, dtype=np.int32))
-    path = root / shard_relpath("jaad", seg.clip, seg.ped_id, 0)
+                  crossing_point=crossing_point, frames=np.arange(frames_from, frames_from + length, dtype=np.int32),
+                  segment=segment)
+    path = root / shard_relpath("jaad", seg.clip, seg.ped_id, segment)
     write_shard(path, seg, columns={g: list(MANIFEST.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")},
                 manifest_version=MANIFEST.version)
     return path
 
 
-def samples(root, *, behavioural_only=True):
+def samples(root, *, behavioural_only=True, published=True):
     return pcpa.cut_samples(read_tracks(index_shards(root)), dataset="jaad", behavioural_only=behavioural_only,
-                            scheme="default", split="test")
+                            scheme="default", split="test", published=published)
 
 
 def test_training_samples_can_also_end_earlier_before_the_event_or_lie_closer():
@@ -59,11 +62,34 @@ def test_without_a_crossing_point_the_track_ends_two_frames_early_and_bystanders
     assert len(everyone) == 2 * len(beh) and sorted(set(everyone.ped_id)) == ["0_1_2b", "0_1_3"]
 
 
-def test_short_tracks_give_only_observations_that_end_before_the_window(tmp_path):
+def test_the_benchmark_skips_tracks_shorter_than_76_frames_up_to_the_event_and_gives_the_rest_11(tmp_path):
+    write(tmp_path, ped="0_1_4b", length=100, crossing_point=10 + 74)  # n = 75 = 16 + 60 - 1
+    write(tmp_path, ped="0_1_5b", length=100, crossing_point=10 + 75)  # n = 76
+    w = samples(tmp_path)
+    assert "0_1_4b" not in w.ped_id and list(w.start) == list(range(0, 76 - 46 + 1, 3)) and len(w) == 11
+    assert pcpa.MIN_TRACK_LEN == 76 and pcpa.min_track_len(15) == 75  # obs_length + time_to_event[1]
+
+
+def test_pcpa_short_keeps_the_observations_of_short_tracks_that_start_in_the_track(tmp_path):
     write(tmp_path, ped="0_1_4b", length=60, crossing_point=10 + 59)  # n = 60: starts -16..-2+... only >= 0 kept
-    assert list(samples(tmp_path).start) == list(range(0, 60 - 16 - 30 + 1, 3))
+    assert list(samples(tmp_path, published=False).start) == list(range(0, 60 - 16 - 30 + 1, 3))
+    assert len(samples(tmp_path)) == 0  # not the benchmark's: 60 < 76
     write(tmp_path, ped="0_1_5b", length=40, crossing_point=10 + 39)  # n = 40 < 46: no observation ends early enough
-    assert "0_1_5b" not in samples(tmp_path).ped_id
+    assert "0_1_5b" not in samples(tmp_path, published=False).ped_id
+
+
+def test_a_track_is_read_across_its_gaps_in_track_order(tmp_path):
+    # frames 10-59, a gap, then 100-159 with the event at frame 140: 50 + 41 = 91 frames up to the event
+    write(tmp_path, ped="0_1_8b", length=50, crossing_point=140, frames_from=10, segment=0)
+    write(tmp_path, ped="0_1_8b", length=60, crossing_point=140, frames_from=100, segment=1)
+    w, starts = samples(tmp_path), range(91 - 76, 91 - 46 + 1, 3)
+    assert list(w.first_frame) == [10 + s if s < 50 else 100 + s - 50 for s in starts]
+    assert any(s < 50 < s + 16 for s in starts)  # some observations straddle the gap
+    # each sample's frames and flow are read from the shard holding its first observed frame
+    assert [(Path(p).name, int(k)) for p, k in zip(w.shard, w.start)] == [
+        ("0_1_8b_s0.h5", s) if s < 50 else ("0_1_8b_s1.h5", s - 50) for s in starts]
+    short = samples(tmp_path, published=False)  # the segment holding the event alone: 41 frames, none
+    assert len(short) == 0
 
 
 def test_a_shard_without_the_crossing_point_is_named(tmp_path):
@@ -108,3 +134,31 @@ def test_the_observation_length_is_a_parameter_as_in_the_benchmarks_code(tmp_pat
     assert list(w.start) == list(range(151 - 15 - 60, 151 - 15 - 30 + 1, 2))
     assert w.obs_boxes.shape[1] == 15 and w.spec.obs_len == 15
     assert pcpa.step("jaad", 15) == 2 and pcpa.step("jaad", 16) == 3 and pcpa.step("pie", 15) == 6
+
+
+# ../shared/docs/PROTOCOLS.md: the counts the benchmark's own code gives, samples (crossing)
+REAL_COUNTS = {"JAAD_all": {"train": (8613, 1760), "val": (1265, 176), "test": (6732, 1177)},
+               "JAAD_beh": {"train": (2134, 1760), "val": (242, 176), "test": (1881, 1177)}}
+
+
+def check_real_counts(tracks, splits):
+    for subset, behavioural_only in pcpa.SUBSETS.items():
+        for split in splits:
+            w = pcpa.cut_samples(tracks, dataset="jaad", behavioural_only=behavioural_only, scheme="default", split=split)
+            assert (len(w), int((w.future_crossing[:, 0] == 1).sum())) == REAL_COUNTS[subset][split], (subset, split)
+            assert set(Counter(zip(w.clip, w.ped_id)).values()) == {11}, (subset, split)  # 11 per kept track
+
+
+def test_real_jaad_test_samples_are_the_benchmarks(jaad_all_tracks):
+    check_real_counts(jaad_all_tracks, ("test",))
+
+
+@pytest.mark.slow
+def test_real_jaad_train_and_val_samples_are_the_benchmarks(jaad_all_tracks):
+    check_real_counts(jaad_all_tracks, ("train", "val"))
+
+
+def test_real_jaad_pcpa_short_samples_are_the_earlier_cut(jaad_all_tracks):
+    w = pcpa.cut_samples(jaad_all_tracks, dataset="jaad", behavioural_only=False, scheme="default", split="test",
+                         published=False)
+    assert (len(w), int((w.future_crossing[:, 0] == 1).sum())) == (7559, 1325)

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from model.protocols import PIE, PTINET, get_protocol, window_sets
+from model.protocols import PCPA, PCPA_SHORT, PIE, PIE_SEGMENTS, PTINET, get_protocol, window_sets
+from model.windows import cut_windows
 from model.windows import load_windows
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
@@ -76,3 +77,35 @@ def test_protocols_record_each_peers_pedestrian_selection():
     peers = PIE.to_dict()["peers"]
     assert {"PIEPredict", "BiTraP", "SGNet"} <= set(peers)
     assert all("unknown" in peers[p] for p in ("PIEPredict", "BiTraP", "SGNet"))  # JAAD selection not documented
+
+
+def test_the_earlier_cuts_are_named_protocols_marked_not_published():
+    assert PIE.published and PCPA.published and PTINET.published
+    for old, of in ((PIE_SEGMENTS, PIE), (PCPA_SHORT, PCPA)):
+        assert get_protocol(old.name) is old and not old.published and old.family == of.name
+        assert old.to_dict()["published"] is False and not old.join_gaps and of.join_gaps
+    assert PCPA.min_track_len == 76 and PCPA_SHORT.min_track_len == 16
+    (pie,), (segments,) = window_sets(PIE, 30.0), window_sets(PIE_SEGMENTS, 30.0)
+    assert pie.spec.join_gaps and not segments.spec.join_gaps
+    assert [s.label for s in window_sets(PCPA_SHORT, 30.0)] == ["JAAD_beh", "JAAD_all"]
+
+
+# ../shared/docs/PROTOCOLS.md: SGNet's and BiTraP's loaders over jaad_data.py give pie's, the cut at gaps pie_segments'
+REAL_PIE_COUNTS = {"pie": {"train": 16991, "val": 2815, "test": 13624},
+                   "pie_segments": {"train": 16923, "val": 2807, "test": 13606}}
+
+
+def check_real_pie_counts(tracks, split):
+    for name, counts in REAL_PIE_COUNTS.items():
+        (ws,) = window_sets(get_protocol(name), 30.0)
+        assert len(cut_windows(tracks, ws.spec, scheme="default", split=split)) == counts[split], (name, split)
+
+
+def test_real_jaad_pie_test_windows_are_the_published_loaders(jaad_all_tracks):
+    check_real_pie_counts(jaad_all_tracks, "test")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("split", ["train", "val"])
+def test_real_jaad_pie_train_and_val_windows_are_the_published_loaders(jaad_all_tracks, split):
+    check_real_pie_counts(jaad_all_tracks, split)

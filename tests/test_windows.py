@@ -9,19 +9,20 @@ from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 
 
-def write(tmp_path, ped, t, crossing_from=None, split="train", behavioural=True):
-    x = np.arange(t, dtype=np.float32)
+def write(tmp_path, ped, t, crossing_from=None, split="train", behavioural=True, segment=0, frames_from=100,
+          x_from=0):
+    x = np.arange(x_from, x_from + t, dtype=np.float32)
     cross = np.zeros(t, np.int8)
     if crossing_from is not None:
         cross[crossing_from:] = 1
     seg = TrackSegment(
-        dataset="jaad", clip=f"clip_{ped}", ped_id=ped, segment=0, label="pedestrian", behavioural=behavioural,
-        fps=30.0, image_size=(1920, 1080), frames=np.arange(100, 100 + t, dtype=np.int32),
+        dataset="jaad", clip=f"clip_{ped}", ped_id=ped, segment=segment, label="pedestrian", behavioural=behavioural,
+        fps=30.0, image_size=(1920, 1080), frames=np.arange(frames_from, frames_from + t, dtype=np.int32),
         boxes=np.stack([x, x, x + 10, x + 20], 1), occlusion=np.zeros(t, np.int8), crossing=cross,
         groups={g: np.zeros((t, 2), np.float32) for g in PER_FRAME_GROUPS}, attributes=np.ones(3, np.float32),
         intention=math.nan, splits={"default": split},
     )
-    p = tmp_path / schema.shard_relpath("jaad", seg.clip, ped, 0)
+    p = tmp_path / schema.shard_relpath("jaad", seg.clip, ped, segment)
     schema.write_shard(p, seg, columns={}, manifest_version=1)
     return p
 
@@ -72,3 +73,22 @@ def test_multi_horizon_windows_pad_the_missing_future(tmp_path):
     np.testing.assert_array_equal(w.future_boxes[1, :36, 0], np.arange(24, 60))
     with pytest.raises(ValueError, match="min_horizon"):
         WindowSpec(horizon=15, min_horizon=30)
+
+
+def test_join_gaps_cuts_a_pedestrians_segments_as_one_track_in_track_order(tmp_path):
+    # 40 frames (100-139), a gap, 30 frames (200-229): 70 boxes in track order, x running on across the gap
+    second = write(tmp_path, "a", 30, segment=1, frames_from=200, x_from=40)
+    first = write(tmp_path, "a", 40, segment=0, frames_from=100)
+    write(tmp_path, "b", 50, segment=0)
+    spec = WindowSpec(obs_len=15, horizon=45, stride=7, min_track_len=61, drop_crossing_in_obs=False)
+    shards = sorted(tmp_path.rglob("*.h5"))
+    assert len(load_windows(shards, spec)) == 0  # every segment is shorter than 61 frames
+    w = load_windows(shards, WindowSpec(**{**spec.__dict__, "join_gaps": True}))
+    assert list(w.first_frame) == [100, 107]  # starts 0, 7 of the 70-frame track; b stays too short
+    np.testing.assert_array_equal(w.obs_boxes[1, :, 0], np.arange(7, 22))
+    np.testing.assert_array_equal(w.future_boxes[0, :, 0], np.arange(15, 60))  # straddles the gap at index 40
+    assert w.shard == [str(first), str(first)] and list(w.start) == [0, 7]
+    w = load_windows(shards, WindowSpec(obs_len=16, horizon=5, stride=24, join_gaps=True))
+    a = [i for i, p in enumerate(w.ped_id) if p == "a"]  # starts 0, 24, 48: the last one in the second shard
+    assert [int(w.first_frame[i]) for i in a] == [100, 124, 200 + 48 - 40]
+    assert [(w.shard[i], int(w.start[i])) for i in a] == [(str(first), 0), (str(first), 24), (str(second), 8)]

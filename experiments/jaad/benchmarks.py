@@ -50,8 +50,11 @@ def runs(folder: Path) -> dict[str, dict[tuple[str, str], dict[str, dict]]]:
     for path in sorted(folder.glob("eval_*.json")):
         m = NAME.fullmatch(path.name)
         if m:
+            e = json.loads(path.read_text(encoding="utf-8"))
+            if not e["protocol"].get("published", True):  # never beside the published rows (docs/PROTOCOLS.md)
+                continue
             trained_on = TRAINED_ON.get(m["on"], str(m["on"])) if m["seed"] else m["name"].replace("-", " ")
-            out[m["protocol"]][(m["inputs"], trained_on)][m["seed"] or m["name"]] = json.loads(path.read_text(encoding="utf-8"))
+            out[m["protocol"]][(m["inputs"], trained_on)][m["seed"] or m["name"]] = e
     return out
 
 
