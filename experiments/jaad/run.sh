@@ -16,6 +16,8 @@
 #   bash experiments/jaad/run.sh calibrate       # the committed crossing models calibrated on val, scored again on test
 #   bash experiments/jaad/run.sh realtime        # --preset realtime's model (issue 29) at PTINET_SEEDS, scored on test
 #   bash experiments/jaad/run.sh rescore_pcpa    # the committed pcpa reports scored again from their checkpoints (no training)
+#   bash experiments/jaad/run.sh rescore_published # issue 46: the committed pcpa and pie test reports scored again on the
+#                                            # published code's samples and windows, headline rows first (no training)
 #   bash experiments/jaad/run.sh ptinet_joint    # issue 27: the observable ptinet model whose crossing reads the trajectory, 3 seeds
 #   bash experiments/jaad/run.sh ptinet_all      # issue 27: the annotated ptinet model also trained on bystanders, 3 seeds, on val
 #                                            # (PTINET_ALL_TEST=1: and on test)
@@ -37,10 +39,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RES=experiments/jaad
-CKPT=results/jaad  # the checkpoints stay outside the lab record (results/jaad/README.md)
+CKPT=${CKPT:-results/jaad}  # the checkpoints stay outside the lab record (results/jaad/README.md)
 WORK=${WORK:-$RES/work}                         # git-ignored (experiments/jaad/.gitignore)
 JAAD_TAR=${JAAD_TAR:-../shared/data/jaad/JAAD-annotations.tar.xz}
-SHARDS=$WORK/shards_all                         # every pedestrian: the pie protocol's; ptinet scores behavioural ones
+SHARDS=${SHARDS:-$WORK/shards_all}              # every pedestrian: the pie protocol's; ptinet scores behavioural ones
+                                                # (SHARDS_READY=1: given built, never extracted again)
 RUNS=$WORK/runs
 WHAT=${1:-all}
 FIGURE_CLIP=${FIGURE_CLIP:-video_0251}              # a clip of the default split's test set
@@ -165,11 +168,11 @@ evaluate() {  # evaluate CHECKPOINT SCHEME PROTOCOL SPLIT JSON [MARKDOWN]
     local md=()
     [ -n "${6:-}" ] && md=(--markdown "$6")
     ptinet evaluate "$SHARDS" --checkpoint "$1" --split-scheme "$2" --protocol "$3" --split "$4" --samples 0 \
-        --threshold val --no-progress --json "$5" "${md[@]}" > /dev/null
-    if [ "$4" = test ]; then  # every look at test is counted (test_evaluations.py lists them)
-        printf '{"when": "%s", "report": "%s", "protocol": "%s", "scheme": "%s", "checkpoint": "%s", "sha256": "%s"}\n' \
-            "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$5" "$3" "$2" "$(basename "$1")" "$(sha256sum "$1" | cut -c1-12)" \
-            >> "$RES/test_log.jsonl"
+        --threshold val --threads 1 --no-progress --json "$5" "${md[@]}" > /dev/null
+    if [ "$4" = test ]; then  # every look at test is counted (test_evaluations.py lists them); WHY says what for
+        printf '{"when": "%s", "report": "%s", "protocol": "%s", "scheme": "%s", "split": "%s", "checkpoint": "%s", "sha256": "%s", "why": "%s"}\n' \
+            "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$5" "$3" "$2" "$4" "$(basename "$1")" "$(sha256sum "$1" | cut -c1-12)" \
+            "${WHY:-}" >> "$RES/test_log.jsonl"
     fi
 }
 
@@ -852,6 +855,40 @@ rescore_pcpa() {
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" --readme README.md > /dev/null
 }
 
+report_checkpoint() {  # report_checkpoint PROTOCOL JSON: the checkpoint a benchmarks/ report scores, from its name
+    local name inputs rest
+    name=$(basename "$2" .json); name=${name#eval_$1_}  # INPUTS_RUN-sSEED, INPUTS_sSEED (pie) or the main model
+    inputs=${name%%_*}; rest=${name#*_}
+    case "$rest" in
+        ptinet-windows) echo "$CKPT/best_default.pt" ;;
+        s[0-9]*) echo "$CKPT/benchmarks/best_pie_${inputs}_$rest.pt" ;;
+        *) echo "$CKPT/benchmarks/best_${rest%-s*}_${inputs}_${rest##*-}.pt" ;;
+    esac
+}
+
+rescore_published() {  # issue 46: every committed pcpa and pie test report scored again on the published code's
+    # samples (PCPA: tracks of 76+ frames up to the event, 11 samples each) and windows (pie: tracks read across their
+    # gaps), from the same checkpoints, the headline rows first; and the pie-e20es models on the published val windows
+    local json protocol seed done=" " headline=(pcpa-all-e20ju pcpa-beh-ft-e20j pcpa-all-e20 pie-e20es)
+    local run todo=()
+    for run in "${headline[@]}"; do todo+=("$RES"/benchmarks/eval_p*_observable_$run-s[0-9].json); done
+    todo+=("$RES"/benchmarks/eval_pcpa_*.json "$RES"/benchmarks/eval_pie_*.json)
+    for json in "${todo[@]}"; do
+        [[ "$done" == *" $json "* ]] && continue
+        done+="$json "
+        protocol=$(basename "$json"); protocol=${protocol#eval_}; protocol=${protocol%%_*}
+        WHY="issue 46: rescored on the published $protocol set" \
+            evaluate "$(report_checkpoint "$protocol" "$json")" default "$protocol" test "$json"
+        if [[ "$json" == *_pie-e20es-s1.json ]]; then
+            for seed in 0 1; do
+                evaluate "$CKPT/benchmarks/best_pie-e20es_observable_s$seed.pt" default pie val \
+                    "$RES/benchmarks/val_pie_observable_pie-e20es-s$seed.json"
+            done
+        fi
+    done
+    python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null  # README: the lead's
+}
+
 # Issue 27: selection on more than val's 29 clips. Each CV_TRIES set-up (name|switches, as TRIES_PTINET's rows less
 # the scheme) trained once a fold of the default split's cross-validation folds (default_cv0..3 in
 # data_manifest/jaad.json: three folds of its train and val clips train, the fourth is val; test stays test) and
@@ -920,7 +957,7 @@ tries() {
     python "$RES/tries.py" "$RES/tries" --out "$RES/tries.md" --keep-earlier > /dev/null
 }
 
-[ "$WHAT" = ece_floor ] || shards  # ece_floor reads the committed reports alone
+[ "$WHAT" = ece_floor ] || [ -n "${SHARDS_READY:-}" ] || shards  # ece_floor reads the committed reports alone
 case "$WHAT" in
     main) main_runs ;;
     seeds) seeds ;;
@@ -933,6 +970,7 @@ case "$WHAT" in
     tries_ptinet) tries_ptinet ;;
     realtime) realtime ;;
     rescore_pcpa) rescore_pcpa ;;
+    rescore_published) rescore_published ;;
     ptinet_joint) ptinet_joint ;;
     ptinet_all) ptinet_all ;;
     ptinet_all70) ptinet_all70 ;;
@@ -945,5 +983,5 @@ case "$WHAT" in
     pcpa_sample) pcpa_sample ;;
     pcpa_ensemble) pcpa_ensemble ;;
     all) main_runs; seeds; ablations; unknown ;;
-    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor|pcpa_unweighted|pcpa_sample|pcpa_ensemble]" >&2; exit 2 ;;
+    *) echo "usage: run.sh [all|main|seeds|evaluate|benchmarks|ablations|unknown|tries|tries_ptinet|calibrate|realtime|rescore_pcpa|rescore_published|ptinet_joint|ptinet_all|ptinet_all70|horizons|default_readers|cv|cv_blend|ece_floor|pcpa_unweighted|pcpa_sample|pcpa_ensemble]" >&2; exit 2 ;;
 esac
