@@ -102,3 +102,16 @@ def test_a_report_on_the_datasets_own_shards_is_not_marked_synthetic(result):
     assert result.data["source"] == []
     text = markdown(result)
     assert "ynthetic" not in text and "## Beside the published figures" in text
+
+
+def test_an_unpublished_protocol_gets_no_published_figures_beside_it(tmp_path):
+    for i, split in enumerate(("train", "test")):
+        write_track(tmp_path / "shards", clip=f"video_{i + 1:04d}", ped="1b", t=96, split=split, crossing_from=80)
+    for name, published in (("pie", True), ("pie_segments", False)):
+        r = run_evaluate(EvaluateConfig(shards=tmp_path / "shards", protocol=name, baselines=("stationary",),
+                                        progress=False))
+        table = comparison_table(r)
+        assert r.protocol["published"] is published and r.protocol["family"] == "pie"
+        assert ("published: SGNet-ED" in table) is published
+        assert ("not a published protocol" in results_table(r)) is not published
+        assert any("not a published protocol" in n for n in r.notes) is not published
