@@ -101,3 +101,29 @@ def test_distributed_parts_cover_the_windows(plain_shards):
 
 def test_dataset_of(plain_shards):
     assert dataset_of(load_windows(plain_shards, SPEC)) == "jaad"
+
+
+def test_frames_of_a_window_straddling_a_gap_are_refused_by_name(tmp_path):
+    from dataclasses import replace
+
+    import data_manifest
+    from model_shards import make_segment
+    from pipeline.record import PER_FRAME_GROUPS
+    from pipeline.schema import FRAME_HEIGHT, FRAME_WIDTH, shard_relpath, write_shard
+
+    manifest = data_manifest.load("jaad")
+    columns = {g: list(manifest.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")}
+    for segment, first, length in ((0, 10, 16), (1, 50, 24)):  # frames 10-25, a gap, 50-73: one pedestrian
+        seg = replace(make_segment(np.random.default_rng(segment), manifest, clip="video_0001", ped="0_1_1b",
+                                   length=length, split="train"), segment=segment,
+                      frames=np.arange(first, first + length, dtype=np.int32))
+        write_shard(tmp_path / shard_relpath("jaad", seg.clip, seg.ped_id, segment), seg, columns=columns,
+                    manifest_version=manifest.version,
+                    frames=np.zeros((length, FRAME_HEIGHT, FRAME_WIDTH, 3), np.uint8))
+    w = load_windows(sorted(tmp_path.rglob("*.h5")), WindowSpec(obs_len=16, horizon=4, stride=8, join_gaps=True,
+                                                                          drop_crossing_in_obs=False))
+    assert list(w.start) == [0, 8, 0] and len(set(w.shard)) == 2  # starts 0, 8, 16 of the 40-frame track
+    data = WindowDataset(w, frames=True)
+    assert data[0]["frames"].shape[0] == 16 and data[2]["frames"].shape[0] == 16
+    with pytest.raises(ShardError, match="window 1's observation runs past this segment's end"):
+        data[1]
