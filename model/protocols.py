@@ -110,8 +110,8 @@ PIE = Protocol(
         "PIEPredict (also BiTraP, SGNet): all pedestrians; a track is its boxes in track order, across gaps "
         "in its frame numbers (SGNet's jaad_data_layer.py, BiTraP's datasets/JAAD.py over jaad_data.py); "
         "observation 15 frames, prediction 45; tracks shorter than 61 frames skipped; starts every 7 frames "
-        "(range(0, len - 60 + 1, 7)); no window is dropped. MSE@15/30/45 over the 4 box coordinates and C_MSE / CF_MSE over the 2 centre "
-        "coordinates, in pixels^2, pooled over all windows. Best-of-K (K = 20) for BiTraP and SGNet."
+        "(range(0, len - 60 + 1, 7)); no window is dropped. MSE@15/30/45 over the 4 box coordinates and "
+        "C_MSE / CF_MSE over the 2 centre coordinates, in pixels^2, pooled over all windows. Best-of-K (K = 20) for BiTraP and SGNet."
     ),
     obs_len=15,
     stride=7,
