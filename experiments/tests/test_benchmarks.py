@@ -75,3 +75,12 @@ def test_the_calibrated_column_closes_each_pcpa_row():
     ours = next(line for line in lines if line.startswith("| ours"))
     baseline = next(line for line in lines if line.startswith("| logistic_regression_observable"))
     assert head.endswith("| calibrated |") and ours.endswith("| 0/2 |") and baseline.endswith("| - |")
+
+
+def test_reports_of_an_unpublished_protocol_never_reach_the_tables(tmp_path):
+    import json
+
+    for seed, protocol in (("s0", {"name": "pie", "published": True}), ("s1", {"name": "pie_segments", "published": False}),
+                           ("s2", {"name": "pie"})):  # s2: a report written before protocols said so
+        (tmp_path / f"eval_pie_observable_{seed}.json").write_text(json.dumps({"protocol": protocol}))
+    assert sorted(benchmarks.runs(tmp_path)["pie"][("observable", "pie windows")]) == ["s0", "s2"]
