@@ -70,6 +70,8 @@ class WindowDataset(Dataset):
         self.windows, self.use = windows, {"frames": frames, "flow": flow, "crop": crop, "flow_stats": flow_stats}
         self._files: dict[str, object] = {}
         self._pid = None
+        if any(self.use.values()):
+            _check_within_segments(windows, [name for name, used in self.use.items() if used])
 
     def __len__(self) -> int:
         return len(self.windows)
@@ -108,11 +110,21 @@ class WindowDataset(Dataset):
             f = self._file(w.shard[i])
             if name not in f:
                 raise ShardError(w.shard[i], f"the model uses {name} but this shard has none")
-            if start + m > len(f[name]):  # a window of a track joined across a gap (WindowSpec.join_gaps)
-                raise ShardError(w.shard[i], f"window {i}'s observation runs past this segment's end, across a gap "
-                                 f"in the track; {name} is read per segment, so cut windows without join_gaps")
             item[name] = read_flow(f, slice(start, start + m)) if name == "flow" else f[name][start : start + m]
         return item
+
+
+def _check_within_segments(windows: Windows, media: list[str]) -> None:
+    """:class:`ShardError` naming the first window whose observation runs past its shard's end: a window of a
+    track joined across a gap (``WindowSpec.join_gaps``), whose media would come from two shards."""
+    ends = np.array([windows.headers[p].n_frames if p in windows.headers else np.iinfo(np.int64).max
+                     for p in windows.shard], dtype=np.int64)
+    past = np.flatnonzero(windows.start + windows.spec.obs_len > ends)
+    if len(past):
+        i = int(past[0])
+        raise ShardError(windows.shard[i], f"{len(past)} windows observe frames across a gap in their track (the "
+                         f"first: window {i}, from frame {int(windows.first_frame[i])}); {', '.join(media)} are read "
+                         "per segment, so cut the windows without join_gaps (`ptinet evaluate --protocol pie_segments`)")
 
 
 def window_loader(dataset: WindowDataset, *, batch_size: int, shuffle: bool, seed: int = 0, epoch: int = 0,

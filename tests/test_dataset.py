@@ -103,7 +103,7 @@ def test_dataset_of(plain_shards):
     assert dataset_of(load_windows(plain_shards, SPEC)) == "jaad"
 
 
-def test_frames_of_a_window_straddling_a_gap_are_refused_by_name(tmp_path):
+def test_frames_of_windows_straddling_a_gap_are_refused_up_front_by_name(tmp_path):
     from dataclasses import replace
 
     import data_manifest
@@ -123,7 +123,8 @@ def test_frames_of_a_window_straddling_a_gap_are_refused_by_name(tmp_path):
     w = load_windows(sorted(tmp_path.rglob("*.h5")), WindowSpec(obs_len=16, horizon=4, stride=8, join_gaps=True,
                                                                           drop_crossing_in_obs=False))
     assert list(w.start) == [0, 8, 0] and len(set(w.shard)) == 2  # starts 0, 8, 16 of the 40-frame track
-    data = WindowDataset(w, frames=True)
-    assert data[0]["frames"].shape[0] == 16 and data[2]["frames"].shape[0] == 16
-    with pytest.raises(ShardError, match="window 1's observation runs past this segment's end"):
-        data[1]
+    assert WindowDataset(w)[1]["obs_boxes"].shape == (16, 4)  # annotations alone are read across the gap
+    with pytest.raises(ShardError, match="1 windows observe frames across a gap.*window 1, from frame 18.*frames are"):
+        WindowDataset(w, frames=True)
+    data = WindowDataset(w.subset([0, 2]), frames=True)
+    assert data[0]["frames"].shape[0] == 16 and data[1]["frames"].shape[0] == 16
