@@ -886,6 +886,14 @@ rescore_published() {  # issue 46: every committed pcpa and pie test report scor
             done
         fi
     done
+    local model md
+    for json in "$RES"/eval_*_pie.json; do  # the chosen ptinet-protocol models' pie rows (summary.md)
+        model=$(basename "$json" _pie.json); model=${model#eval_}
+        md=$([[ "$model" == *_s[0-9] ]] || echo "${json%.json}.md")
+        WHY="issue 46: rescored on the published pie set" \
+            evaluate "$CKPT/best_$model.pt" "${model%%_*}" pie test "$json" "$md"
+    done
+    python "$RES/summary.py" "$RES" > /dev/null
     python "$RES/benchmarks.py" "$RES/benchmarks" --out "$RES/benchmarks.md" > /dev/null  # README: the lead's
 }
 
