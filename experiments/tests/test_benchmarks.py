@@ -78,3 +78,12 @@ def test_a_report_whose_checkpoint_moved_into_the_zoo_finds_it_there_by_sha256(t
     assert benchmarks.committed_file(moved) == tmp_path / "named.pt"
     assert benchmarks.calibrated_count({"s0": {"checkpoint": moved}}) == "1/1"
     assert benchmarks.committed_file({**moved, "sha256": "0" * 64}) is None
+
+
+def test_reports_of_an_unpublished_protocol_never_reach_the_tables(tmp_path):
+    import json
+
+    for seed, protocol in (("s0", {"name": "pie", "published": True}), ("s1", {"name": "pie_segments", "published": False}),
+                           ("s2", {"name": "pie"})):  # s2: a report written before protocols said so
+        (tmp_path / f"eval_pie_observable_{seed}.json").write_text(json.dumps({"protocol": protocol}))
+    assert sorted(benchmarks.runs(tmp_path)["pie"][("observable", "pie windows")]) == ["s0", "s2"]
