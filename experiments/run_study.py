@@ -197,10 +197,10 @@ def runs_of(study: Study, dirs: Dirs) -> list[Run]:
 
 def evaluate_args(score: dict, dirs: Dirs) -> list[str]:
     """The `ptinet evaluate` command of one score entry, as the committed reports were made."""
-    md = ["--markdown", score["markdown"]] if score["markdown"] else []
+    md = ["--out", score["markdown"]] if score["markdown"] else []  # --out's format is its suffix's
     return ["ptinet", "evaluate", dirs.shards, "--checkpoint", score["checkpoint"], "--split-scheme", score["scheme"],
             "--protocol", score["protocol"], "--split", score["split"], "--samples", "0", "--threshold", "val",
-            "--no-progress", *score["extra"], "--json", score["report"], *md]
+            "--no-progress", *score["extra"], "--out", score["report"], *md]
 
 
 def table_commands(names: list[str], dirs: Dirs) -> list[list[str]]:

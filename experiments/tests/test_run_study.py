@@ -45,10 +45,14 @@ def run_sh():
     return rows
 
 
+AFTER_RUN_SH = {"seed_spread"}  # groups of studies written after run.sh retired: nothing to hold them to
+
+
 @pytest.fixture(scope="module")
 def planned():
     dirs = study.Dirs()
-    return [run for name in study.all_studies() for run in study.runs_of(study.load(name), dirs)]
+    studies = [study.load(name) for name in study.all_studies()]
+    return [run for s in studies if s.spec.get("group") not in AFTER_RUN_SH for run in study.runs_of(s, dirs)]
 
 
 def _out(run) -> str:
@@ -84,7 +88,7 @@ def test_every_run_sh_evaluation_is_one_study_score(run_sh, planned):
         for score in run.scores:
             argv = study.evaluate_args(score, dirs)
             value = {k: argv[argv.index(k) + 1] for k in ("--checkpoint", "--split-scheme", "--protocol", "--split",
-                                                           "--json")}
+                                                           "--out")}
             md = [score["markdown"]] if score["markdown"] else []
             ours.append((*value.values(), *md))
     assert len(ours) == len(set(ours)), "a report is written by two scores"
@@ -173,7 +177,7 @@ def test_a_test_look_is_logged_and_a_finished_study_left_alone(tmp_path, monkeyp
     (tmp_path / "work" / "runs" / "pcpa-all-e20ju_observable_s0" / "done").touch()
     runner.study(s, redo=False, score_only=False, calibrate=False, split=None, protocol=None)
     evaluated = [a for a in called if a[:2] == ["ptinet", "evaluate"]]
-    assert [a[a.index("--json") + 1] for a in evaluated] == [val]
+    assert [a[a.index("--out") + 1] for a in evaluated] == [val]
     assert not any(a[:2] == ["ptinet", "train"] for a in called)
 
 
