@@ -149,7 +149,8 @@ def card(entry: Entry, zoo: Path = ZOO, folder: Path = REPORTS) -> dict:
     metrics = []
     for name, window_set, where, key, unit, digits in METRICS[entry.protocol]:
         values = [figure(r, window_set, where, key) for _, (_, r) in sorted(reports.items())]
-        metrics.append({"name": name, "unit": unit, "digits": digits, "file": figure(own_report, window_set, where, key),
+        metrics.append({"name": name, "window_set": window_set, "where": where, "key": key, "unit": unit,
+                        "digits": digits, "file": figure(own_report, window_set, where, key),
                         "study": {"mean": sum(values) / len(values), "min": min(values), "max": max(values)}})
     code = ckpt.get("code") or own_report["checkpoint"].get("trained_code")
     source = "checkpoint" if ckpt.get("code") else "report" if code else None

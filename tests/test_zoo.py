@@ -148,3 +148,37 @@ def test_the_wheel_carries_the_zoo_and_finds_it_installed(installed, tmp_path):
                           text=True, env={"PATH": "", "PYTHONPATH": str(tmp_path / "site")})
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == list(installed)
+
+
+@pytest.fixture(scope="module")
+def jaad_shards(jaad_root, tmp_path_factory) -> Path:
+    """Annotation-only shards of every pedestrian of the real JAAD annotations (what the zoo was scored on)."""
+    from pipeline.extract import ExtractConfig, run_extract
+
+    out = tmp_path_factory.mktemp("jaad_all") / "shards"
+    assert run_extract(ExtractConfig(dataset="jaad", root=jaad_root, out=out, all_pedestrians=True, frames=False,
+                                     verbose=False)).ok
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["pcpa-all-observable", "pie-observable"])
+def test_a_zoo_model_scores_its_cards_figures_on_the_real_annotations(name, installed, jaad_shards, tmp_path):
+    """The card's test figures, to the digits it prints, are what `ptinet evaluate` gives the file today on the
+    same windows (the card's window counts and index hashes): a change of code that moves a figure fails here."""
+    card = installed[name].card
+    report_path = tmp_path / "report.json"
+    res = CliRunner().invoke(main, ["evaluate", str(jaad_shards), "--checkpoint", name, "--split-scheme",
+                                    card["split"]["scheme"], "--protocol", card["protocol"], "--split", "test",
+                                    "--threads", "1", "--no-progress", "--out", str(report_path)])
+    assert res.exit_code == 0, res.output
+    report = json.loads(report_path.read_text(encoding="utf-8"))
+    windows = {w["label"]: {"n": w["n_windows"]["test"], "index_hash": w["index_hash"]["test"]}
+               for w in report["window_sets"]}
+    assert windows == card["test"]["windows"]
+    for metric in card["metrics"]:
+        (row,) = [r for r in report["results"] if r["source"] == "checkpoint" and r["decoding"] == "deterministic"
+                  and r["window_set"] == metric["window_set"]]
+        value = row["trajectory"][metric["key"]] if metric["where"] == "trajectory" else \
+            row["intention"][metric["where"]][metric["key"]]
+        assert f"{value:.{metric['digits']}f}" == f"{metric['file']:.{metric['digits']}f}", metric["name"]
