@@ -160,3 +160,17 @@ def test_an_export_says_nothing_it_always_says(tmp_path, fmt):
         export_checkpoint(CHECKPOINTS["observable"], tmp_path / f"m{SUFFIXES[fmt]}", fmt=fmt)
         load_exported(tmp_path / f"m{SUFFIXES[fmt]}")
     assert [str(w.message) for w in caught] == []
+
+
+@pytest.mark.skipif(not HAS_ONNX, reason="onnx, onnxscript and onnxruntime are not installed (pip install 'ptinet[onnx]')")
+@pytest.mark.slow  # the dynamo export takes about a minute on a CPU
+def test_an_onnx_export_says_nothing_it_always_says(tmp_path, capfd):
+    """The ONNX exporter's notes on this graph (its shape checks, the one batch dimension, its progress lines)
+    are expected; silenced, while any other warning would still show."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.onnx", fmt="onnx")
+    assert [str(w.message) for w in caught] == []
+    assert "[torch.onnx]" not in capfd.readouterr().out

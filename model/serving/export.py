@@ -173,8 +173,14 @@ def _export_onnx(net: TensorPTINet, args: tuple, path: Path, about: dict) -> Non
         import onnx
     except ImportError:
         raise ValueError("export --format onnx needs the onnx extra: pip install 'ptinet[onnx]'") from None
-    program = torch.onnx.export(net, args, input_names=net.names, output_names=about["outputs"],
-                                dynamic_shapes=(_batch_free(args),), dynamo=True)  # forward(*inputs): a tuple
+    with _expected_warnings(), warnings.catch_warnings():
+        # the exporter's own notes on this graph: torch's shape checks it rewrites, and one batch dimension
+        # named once for every input (as it is meant)
+        warnings.filterwarnings("ignore", message=r"_check_is_size will be removed", category=FutureWarning)
+        warnings.filterwarnings("ignore", message=r"# The axis name: batch will not be used", category=UserWarning)
+        program = torch.onnx.export(net, args, input_names=net.names, output_names=about["outputs"],
+                                    dynamic_shapes=(_batch_free(args),), dynamo=True,  # forward(*inputs): a tuple
+                                    verbose=False)
     proto = program.model_proto
     onnx.helper.set_model_props(proto, {"ptinet": json.dumps(about)})
     onnx.save(proto, str(path))
