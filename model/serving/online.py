@@ -220,7 +220,6 @@ class Predictor:
         self.device = next(model.parameters()).device
         self.tracks: dict = {}
         self.frame: int | None = None
-        self._ego_last: np.ndarray | None = None
 
     @classmethod
     def from_checkpoint(cls, path: Path, *, device: str = "auto", image_size: tuple[int, int] | None = None,
@@ -317,6 +316,7 @@ class Predictor:
         return b, codes, attrs, note
 
     def _restarts(self, track: _Track, frame: int) -> bool:
+        """The gap rule (module docstring): ``track`` missed more than ``max_gap`` frames before ``frame``."""
         return frame - track.last_frame - 1 > self.max_gap
 
     def update(self, frame: int, tracks: Mapping, *, ego: Sequence | None = None,
@@ -336,7 +336,7 @@ class Predictor:
             raise UpdateError(next(iter(bad.values())))
         self.frame = frame
         warnings = {}
-        for tid in [t for t, tr in self.tracks.items() if frame - tr.last_frame - 1 > self.max_gap]:
+        for tid in [t for t, tr in self.tracks.items() if self._restarts(tr, frame)]:
             del self.tracks[tid]  # it missed more than max_gap frames: it cannot go on
         ready = []
         for tid, (box, codes, attrs, note) in rows.items():
