@@ -17,10 +17,9 @@ from __future__ import annotations
 
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 
-from .pcpa import TIME_TO_EVENT as PCPA_TIME_TO_EVENT
-from .protocols import get_protocol
+from .protocols import TRAINABLE, get_protocol
 
-TRAIN_PROTOCOLS = ("ptinet", "pie", "pcpa")  # whose windows a run can train on
+TRAIN_PROTOCOLS = ("ptinet", "pie", "pcpa")  # the shipped protocols whose windows a run can train on
 
 SEQUENCE_GROUPS = ("behaviour", "scene", "ego", "appearance")
 CONTEXT_GROUPS = ("attributes", *SEQUENCE_GROUPS)
@@ -253,11 +252,11 @@ def preset_values(preset: str, protocol: str) -> dict:
     that ``preset`` gives a run on ``protocol``'s windows; ``paper`` gives none (the classes' defaults)."""
     if preset not in PRESETS:
         raise ValueError(f"preset: expected one of {PRESETS}, got {preset!r}")
-    if protocol not in TRAIN_PROTOCOLS:
-        raise ValueError(f"protocol: expected one of {TRAIN_PROTOCOLS}, got {protocol!r}")
+    if protocol not in TRAINABLE:
+        raise ValueError(f"protocol: expected one of {sorted(TRAINABLE)}, got {protocol!r}")
     if preset == "paper":
         return {}
-    lean = {**_LEAN, **_LEAN_FOR_PROTOCOL[protocol]}
+    lean = {**_LEAN, **_LEAN_FOR_PROTOCOL.get(protocol, {})}
     return {**lean, **_REALTIME} if preset == "realtime" else lean
 
 # Fields that may differ between a run and its --resume (where and how fast, not what is learnt).
@@ -382,12 +381,12 @@ class TrainConfig:
     model: ModelConfig = setting(help="The network.", factory=ModelConfig, derived="its own fields")
 
     def __post_init__(self):
-        if self.protocol not in TRAIN_PROTOCOLS:
-            raise ValueError(f"TrainConfig.protocol: expected one of {TRAIN_PROTOCOLS}, got {self.protocol!r} "
+        if self.protocol not in TRAINABLE:
+            raise ValueError(f"TrainConfig.protocol: expected one of {sorted(TRAINABLE)}, got {self.protocol!r} "
                              "(train on ptinet windows and score with `ptinet evaluate --protocol pcpa`)")
         self._take_the_protocols_windows()
         for name in ("obs_len", "train_stride", "epochs", "batch_size"):
-            least = 0 if name == "train_stride" and self.protocol == "pcpa" else 1  # pcpa: 0 is the benchmark's step
+            least = get_protocol(self.protocol).least_train_stride if name == "train_stride" else 1
             if getattr(self, name) < least:
                 raise ValueError(f"TrainConfig.{name} must be >= {least}, got {getattr(self, name)}")
         for name in ("val_stride", "threads", "workers", "max_batches"):
@@ -412,31 +411,8 @@ class TrainConfig:
 
     def _take_the_protocols_windows(self) -> None:
         """Fill the window fields left to the protocol (0 / None) with its values: the stored config is explicit."""
-        p = get_protocol(self.protocol)
-        for name, value in (("obs_len", p.obs_len), ("train_stride", p.stride), ("horizon_s", p.horizon_s)):
-            if getattr(self, name) == 0:
-                object.__setattr__(self, name, value)
-        if self.class_weights is None:
-            object.__setattr__(self, "class_weights", p.name == "pcpa")
-        if p.name != "pcpa" and self.train_max_time_to_event:
-            raise ValueError(f"TrainConfig.train_max_time_to_event applies to protocol pcpa's samples only, got "
-                             f"{self.train_max_time_to_event} under {p.name!r}")
-        if p.name == "pcpa":
-            if self.train_max_time_to_event == 0:
-                object.__setattr__(self, "train_max_time_to_event", PCPA_TIME_TO_EVENT[1])
-            if self.train_max_time_to_event < PCPA_TIME_TO_EVENT[0]:
-                raise ValueError(f"TrainConfig.train_max_time_to_event must be >= {PCPA_TIME_TO_EVENT[0]} (the "
-                                 f"benchmark's samples end at least that many frames before the event), "
-                                 f"got {self.train_max_time_to_event}")
-            fixed = {"horizon_s": p.horizon_s, "train_min_horizon_s": 0.0}
-            wrong = [f"{k} {getattr(self, k)!r} (its samples have {v!r})" for k, v in fixed.items() if getattr(self, k) != v]
-            if wrong:
-                raise ValueError("TrainConfig: protocol pcpa trains on the benchmark's own samples (model/pcpa.py); "
-                                 "leave these unset: " + ", ".join(wrong))
-        for name, value in (("drop_crossing_in_obs", p.drop_crossing_in_obs),
-                            ("train_all_pedestrians", not p.behavioural_only)):
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, value)
+        for name, value in get_protocol(self.protocol).train_defaults(self).items():
+            object.__setattr__(self, name, value)
 
     def lr_at(self, epoch: int) -> float:
         """Polynomial decay: ``lr * (1 - epoch / epochs) ** lr_power``."""
@@ -589,11 +565,7 @@ def ignored_fields(config: TrainConfig) -> dict[str, str]:
         why["flow_stats_feature"] = "flow_stats is off"
     if config.inputs == "observable":
         why.update({f"use_{g}": "inputs observable reads no annotated group" for g in ANNOTATED_GROUPS})
-    if config.protocol == "pcpa":
-        why.update(dict.fromkeys(("drop_crossing_in_obs", "val_stride"), "protocol pcpa's windows are the "
-                                                                           "benchmark's own samples"))
-    else:
-        why["train_max_time_to_event"] = "it applies to protocol pcpa's samples only"
+    why.update(get_protocol(config.protocol).ignored_train_fields())
     if config.class_weights:
         why["pos_weight"] = "class_weights sets it from the training windows"
     if not config.init_from:

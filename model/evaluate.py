@@ -27,10 +27,9 @@ from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_trac
 from . import baselines as B
 from . import metrics as M
 from .checkpoint import load_checkpoint, model_from_checkpoint
-from . import pcpa
 from .serving.infer import predict_windows
-from .protocols import DEFAULT_SPLIT_SCHEME, PCPA, WindowSet, get_protocol, window_sets
-from .windows import Windows, cut_windows
+from .protocols import DEFAULT_SPLIT_SCHEME, WindowSet, get_protocol, window_sets
+from .windows import Windows
 
 
 class LeakageError(ValueError):
@@ -239,14 +238,9 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
              # made changes its ECE and F1@0.5, so the report says which it was; None: the raw probabilities
              "calibration": loaded.get("calibration")}
     audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))
-    trained_obs = loaded["config"].get("obs_len")
-    if protocol.family == PCPA.family and sets[0].spec.obs_len != protocol.obs_len:
-        notes.append(f"the samples observe {sets[0].spec.obs_len} frames, as the checkpoint was trained (the "
-                     f"benchmark's code takes the length as a parameter; its published figures observe "
-                     f"{protocol.obs_len})")
-    elif trained_obs is not None and int(trained_obs) != protocol.obs_len:
-        notes.append(f"the checkpoint was trained on {trained_obs} observed frames; the {protocol.name!r} "
-                     f"protocol observes {protocol.obs_len}")
+    note = protocol.observation_note(sets, loaded["config"].get("obs_len"))
+    if note:
+        notes.append(note)
     trained_horizon = int(loaded["horizon"])
     for ws in sets:
         if ws.spec.horizon > trained_horizon:
@@ -267,13 +261,7 @@ def _cut_splits(tracks: list[ShardTrack], ws: WindowSet, config: EvaluateConfig,
     """The window set's windows (PCPA: samples) of every split; :class:`LeakageError` when train and the
     evaluated split share a clip."""
     protocol = get_protocol(config.protocol)
-    if protocol.family == PCPA.family:
-        per_split = {s: pcpa.cut_samples(tracks, dataset=dataset, behavioural_only=ws.spec.behavioural_only,
-                                         scheme=config.split_scheme, split=s, obs_len=ws.spec.obs_len,
-                                         published=protocol.published)
-                     for s in SPLITS}
-    else:
-        per_split = {s: cut_windows(tracks, ws.spec, scheme=config.split_scheme, split=s) for s in SPLITS}
+    per_split = {s: protocol.cut(tracks, ws, dataset=dataset, scheme=config.split_scheme, split=s) for s in SPLITS}
     if config.split != "train":
         shared = sorted(set(per_split["train"].clip) & set(per_split[config.split].clip))
         if shared:
@@ -376,9 +364,8 @@ def run_evaluate(config: EvaluateConfig, *, extra_methods: list[Method] | None =
         notes.append(f"{protocol.name!r} is not a published protocol ({protocol.description}); no published figure "
                      f"was measured on its windows")
     loaded = load_checkpoint(Path(config.checkpoint)) if config.checkpoint is not None else None
-    # PCPA's samples observe what the checkpoint observes; the other protocols fix their observation
-    obs_len = (int(loaded["config"].get("obs_len") or 0) if loaded is not None and protocol.family == PCPA.family
-               else 0)
+    # a sample protocol observes what the checkpoint observes; a grid protocol fixes its observation
+    obs_len = protocol.scoring_obs_len(int(loaded["config"].get("obs_len") or 0) if loaded is not None else 0)
     sets = window_sets(protocol, index.fps(), obs_len=obs_len)
     methods = baseline_methods(B.BASELINES if config.baselines is None else tuple(config.baselines))
     ckpt = None

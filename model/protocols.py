@@ -4,13 +4,23 @@ A protocol fixes which pedestrians and windows are scored and which metrics
 are reported. Each horizon of a protocol is its own window set (longer
 horizons have fewer windows); :func:`window_sets` turns a protocol and a
 dataset's frame rate into the :class:`~model.windows.WindowSpec` of each set.
+
+Each protocol also cuts its own windows: for training and validation
+(:meth:`Protocol.training_windows`, :meth:`Protocol.validation_windows`), for
+scoring (:meth:`Protocol.cut`) and for ``ptinet predict``
+(:meth:`Protocol.predict_spec`), and resolves the run settings it leaves open
+(:meth:`Protocol.train_defaults`). Grid protocols (:class:`Protocol`) start
+windows every ``stride`` frames; sample protocols (:class:`SampleProtocol`)
+cut the PCPA benchmark's samples before each pedestrian's event. Callers use
+these methods and never ask which protocol they hold; a new protocol is its
+definition plus :func:`register`.
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 
 from . import pcpa
-from .windows import WindowSpec, horizon_frames
+from .windows import WindowSpec, Windows, cut_windows, horizon_frames
 
 DEFAULT_SPLIT_SCHEME = "default"
 
@@ -81,6 +91,189 @@ class Protocol:
         d["peers"] = dict(self.peers)
         return d
 
+    # -- scoring -------------------------------------------------------------------------------------------
+    def window_sets(self, fps: float, *, obs_len: int = 0) -> list[WindowSet]:
+        """The scored window sets on a dataset at ``fps``, one per horizon; ``obs_len`` must be 0 or the
+        protocol's, which fixes its observation."""
+        if obs_len and obs_len != self.obs_len:
+            raise ValueError(f"protocol {self.name!r} observes {self.obs_len} frames, not {obs_len}")
+        if self.horizons_s:
+            horizons = [(f"{s:.1f}s", horizon_frames(s, fps)) for s in self.horizons_s]
+        else:
+            _check_fps(self, fps)
+            horizons = [(f"{self.horizon_frames}f", self.horizon_frames)]
+        return [
+            WindowSet(
+                label=label,
+                spec=WindowSpec(
+                    obs_len=self.obs_len,
+                    horizon=n,
+                    stride=self.stride,
+                    min_track_len=self.min_track_len,
+                    drop_crossing_in_obs=self.drop_crossing_in_obs,
+                    behavioural_only=self.behavioural_only,
+                    join_gaps=self.join_gaps,
+                ),
+                trajectory_metrics=self.trajectory_metrics,
+                intention=self.intention,
+            )
+            for label, n in horizons
+        ]
+
+    def scoring_obs_len(self, trained_obs_len: int) -> int:
+        """The observation its scored windows take for a checkpoint trained on ``trained_obs_len`` frames
+        (0: the protocol's own)."""
+        return 0
+
+    def observation_note(self, sets: list[WindowSet], trained_obs_len: int | None) -> str | None:
+        """A note for the report when the checkpoint observes other than the protocol scores, else None."""
+        if trained_obs_len is not None and int(trained_obs_len) != self.obs_len:
+            return (f"the checkpoint was trained on {trained_obs_len} observed frames; the {self.name!r} "
+                    f"protocol observes {self.obs_len}")
+        return None
+
+    def cut(self, tracks: list, ws: WindowSet, *, dataset: str, scheme: str, split: str) -> Windows:
+        """The windows of window set ``ws`` in ``split`` of ``scheme``."""
+        return cut_windows(tracks, ws.spec, scheme=scheme, split=split)
+
+    # -- training ------------------------------------------------------------------------------------------
+    def training_horizon(self, config, fps: float) -> int:
+        """Future frames a run of ``config`` (a resolved :class:`~model.config.TrainConfig`) trains for."""
+        return horizon_frames(config.horizon_s, fps)
+
+    def _training_spec(self, config, fps: float) -> WindowSpec:
+        shortest = horizon_frames(config.train_min_horizon_s, fps) if config.train_min_horizon_s else 0
+        return WindowSpec(obs_len=config.obs_len, horizon=self.training_horizon(config, fps),
+                          stride=config.train_stride, min_track_len=self.min_track_len,
+                          drop_crossing_in_obs=config.drop_crossing_in_obs, min_horizon=shortest,
+                          behavioural_only=not config.train_all_pedestrians, join_gaps=self.join_gaps)
+
+    def training_windows(self, tracks: list, config, *, dataset: str, fps: float) -> Windows:
+        """The windows a run of ``config`` trains on, from its ``train_split``."""
+        return cut_windows(tracks, self._training_spec(config, fps), scheme=config.scheme, split=config.train_split)
+
+    def validation_windows(self, tracks: list, config, *, dataset: str, fps: float) -> Windows:
+        """The windows a run of ``config`` validates on, from its ``val_split``: cut as the protocol cuts test
+        windows, whatever the training windows are, so that best.pt is chosen on the task it is scored on."""
+        spec = replace(self._training_spec(config, fps), stride=config.val_stride or self.stride, min_horizon=0,
+                       drop_crossing_in_obs=self.drop_crossing_in_obs, behavioural_only=self.behavioural_only)
+        return cut_windows(tracks, spec, scheme=config.scheme, split=config.val_split)
+
+    def train_defaults(self, config) -> dict:
+        """The values of the window fields ``config`` leaves to the protocol (0 / None), by field name; a
+        ValueError for a setting the protocol does not take."""
+        values = {name: value for name, value in (("obs_len", self.obs_len), ("train_stride", self.stride),
+                                                  ("horizon_s", self.horizon_s)) if getattr(config, name) == 0}
+        if config.class_weights is None:
+            values["class_weights"] = False
+        if config.train_max_time_to_event:
+            raise ValueError(f"TrainConfig.train_max_time_to_event applies to protocol pcpa's samples only, got "
+                             f"{config.train_max_time_to_event} under {self.name!r}")
+        return {**values, **self._fixed_defaults(config)}
+
+    def _fixed_defaults(self, config) -> dict:
+        return {name: value for name, value in (("drop_crossing_in_obs", self.drop_crossing_in_obs),
+                                                ("train_all_pedestrians", not self.behavioural_only))
+                if getattr(config, name) is None}
+
+    @property
+    def least_train_stride(self) -> int:
+        """The smallest ``train_stride`` a run may set."""
+        return 1
+
+    def ignored_train_fields(self) -> dict[str, str]:
+        """The run settings this protocol's windows do not read, each with why."""
+        return {"train_max_time_to_event": "it applies to protocol pcpa's samples only"}
+
+    # -- serving -------------------------------------------------------------------------------------------
+    def predict_spec(self, train_config, horizon: int, *, cut: str, stride: int = 0) -> WindowSpec:
+        """The windows ``ptinet predict`` cuts for a checkpoint of ``train_config``: the protocol's
+        (``cut="protocol"``) or its training windows' (``"training"``); ``stride`` > 0 overrides the stride."""
+        if cut == "protocol":
+            return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or self.stride,
+                              min_track_len=self.min_track_len, drop_crossing_in_obs=self.drop_crossing_in_obs,
+                              behavioural_only=self.behavioural_only)
+        return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or train_config.train_stride,
+                          drop_crossing_in_obs=train_config.drop_crossing_in_obs,
+                          behavioural_only=not train_config.train_all_pedestrians)
+
+
+@dataclass(frozen=True)
+class SampleProtocol(Protocol):
+    """A protocol of the PCPA benchmark's samples (:mod:`model.pcpa`): observations ending 30-60 frames before
+    each pedestrian's event, one label per pedestrian, scored on its behavioural and all-pedestrian subsets;
+    the observation length is a parameter of the benchmark's code, so its samples observe what the checkpoint
+    was trained on."""
+
+    def window_sets(self, fps: float, *, obs_len: int = 0) -> list[WindowSet]:
+        _check_fps(self, fps)
+        return [WindowSet(label=name, spec=pcpa.spec(behavioural_only=beh, obs_len=obs_len or self.obs_len),
+                          trajectory_metrics=(), intention=True, threshold_on="per_window")
+                for name, beh in pcpa.SUBSETS.items()]
+
+    def scoring_obs_len(self, trained_obs_len: int) -> int:
+        return trained_obs_len
+
+    def observation_note(self, sets: list[WindowSet], trained_obs_len: int | None) -> str | None:
+        if sets[0].spec.obs_len != self.obs_len:
+            return (f"the samples observe {sets[0].spec.obs_len} frames, as the checkpoint was trained (the "
+                    f"benchmark's code takes the length as a parameter; its published figures observe "
+                    f"{self.obs_len})")
+        return None
+
+    def cut(self, tracks: list, ws: WindowSet, *, dataset: str, scheme: str, split: str) -> Windows:
+        return pcpa.cut_samples(tracks, dataset=dataset, behavioural_only=ws.spec.behavioural_only, scheme=scheme,
+                                split=split, obs_len=ws.spec.obs_len, published=self.published)
+
+    def training_horizon(self, config, fps: float) -> int:
+        return self.horizon_frames
+
+    def training_windows(self, tracks: list, config, *, dataset: str, fps: float) -> Windows:
+        return pcpa.cut_samples(tracks, dataset=dataset, behavioural_only=not config.train_all_pedestrians,
+                                scheme=config.scheme, split=config.train_split, obs_len=config.obs_len,
+                                max_time_to_event=config.train_max_time_to_event, stride=config.train_stride,
+                                published=self.published)
+
+    def validation_windows(self, tracks: list, config, *, dataset: str, fps: float) -> Windows:
+        """Always the benchmark's own samples of ``val_split``."""
+        return pcpa.cut_samples(tracks, dataset=dataset, behavioural_only=not config.train_all_pedestrians,
+                                scheme=config.scheme, split=config.val_split, obs_len=config.obs_len,
+                                published=self.published)
+
+    def train_defaults(self, config) -> dict:
+        values = {name: value for name, value in (("obs_len", self.obs_len), ("train_stride", self.stride),
+                                                  ("horizon_s", self.horizon_s)) if getattr(config, name) == 0}
+        if config.class_weights is None:
+            values["class_weights"] = True
+        most = config.train_max_time_to_event or pcpa.TIME_TO_EVENT[1]
+        if config.train_max_time_to_event == 0:
+            values["train_max_time_to_event"] = most
+        if most < pcpa.TIME_TO_EVENT[0]:
+            raise ValueError(f"TrainConfig.train_max_time_to_event must be >= {pcpa.TIME_TO_EVENT[0]} (the "
+                             f"benchmark's samples end at least that many frames before the event), got {most}")
+        fixed = {"horizon_s": self.horizon_s, "train_min_horizon_s": 0.0}
+        wrong = [f"{k} {values.get(k, getattr(config, k))!r} (its samples have {v!r})" for k, v in fixed.items()
+                 if values.get(k, getattr(config, k)) != v]
+        if wrong:
+            raise ValueError(f"TrainConfig: protocol {self.name} trains on the benchmark's own samples (model/pcpa.py); "
+                             "leave these unset: " + ", ".join(wrong))
+        return {**values, **self._fixed_defaults(config)}
+
+    @property
+    def least_train_stride(self) -> int:
+        return 0  # the benchmark's step
+
+    def ignored_train_fields(self) -> dict[str, str]:
+        return dict.fromkeys(("drop_crossing_in_obs", "val_stride"),
+                             f"protocol {self.name}'s windows are the benchmark's own samples")
+
+    def predict_spec(self, train_config, horizon: int, *, cut: str, stride: int = 0) -> WindowSpec:
+        """Its samples end 30-60 frames before an event rather than lie on a grid: either cut is every start of
+        its pedestrians (the training cut: every ``train_stride`` frames where the run set one)."""
+        own = train_config.train_stride if cut == "training" else 0  # 0: the run kept the benchmark's step
+        return replace(pcpa.spec(behavioural_only=not train_config.train_all_pedestrians,
+                                 obs_len=train_config.obs_len), horizon=horizon, stride=stride or own or 1)
+
 
 PTINET = Protocol(
     name="ptinet",
@@ -136,7 +329,7 @@ PIE = Protocol(
     ),
 )
 
-PCPA = Protocol(
+PCPA = SampleProtocol(
     name="pcpa",
     description=(
         "PCPA crossing-action benchmark (Kotseruba et al., WACV 2021): 16 observed frames ending 30-60 frames "
@@ -172,7 +365,26 @@ PCPA_SHORT = replace(
                           "and a track of 46 to 75 frames up to the event gives its 1 to 10 samples whose start is "
                           "not below 0 rather than none.")
 
-PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (PTINET, PIE, PCPA, PIE_SEGMENTS, PCPA_SHORT)}
+PROTOCOLS: dict[str, Protocol] = {}
+TRAINABLE: set[str] = set()  # the protocols whose windows a run can train on
+
+
+def register(protocol: Protocol, *, trainable: bool = False) -> Protocol:
+    """Make ``protocol`` known by its name (to ``evaluate --protocol``, and with ``trainable`` to ``train``)."""
+    PROTOCOLS[protocol.name] = protocol
+    if trainable:
+        TRAINABLE.add(protocol.name)
+    return protocol
+
+
+def unregister(name: str) -> None:
+    """Forget the protocol ``name`` (a test's own)."""
+    PROTOCOLS.pop(name, None)
+    TRAINABLE.discard(name)
+
+
+for _p, _trainable in ((PTINET, True), (PIE, True), (PCPA, True), (PIE_SEGMENTS, False), (PCPA_SHORT, False)):
+    register(_p, trainable=_trainable)
 
 
 def get_protocol(name: str) -> Protocol:
@@ -191,32 +403,4 @@ def _check_fps(protocol: Protocol, fps: float) -> None:
 def window_sets(protocol: Protocol, fps: float, *, obs_len: int = 0) -> list[WindowSet]:
     """The window sets of ``protocol`` on a dataset recorded at ``fps``. ``obs_len`` > 0 sets the PCPA
     samples' observation (its code takes the length as a parameter); the other protocols fix theirs."""
-    if protocol.family == PCPA.family:
-        _check_fps(protocol, fps)
-        return [WindowSet(label=name, spec=pcpa.spec(behavioural_only=beh, obs_len=obs_len or protocol.obs_len),
-                          trajectory_metrics=(), intention=True, threshold_on="per_window")
-                for name, beh in pcpa.SUBSETS.items()]
-    if obs_len and obs_len != protocol.obs_len:
-        raise ValueError(f"protocol {protocol.name!r} observes {protocol.obs_len} frames, not {obs_len}")
-    if protocol.horizons_s:
-        horizons = [(f"{s:.1f}s", horizon_frames(s, fps)) for s in protocol.horizons_s]
-    else:
-        _check_fps(protocol, fps)
-        horizons = [(f"{protocol.horizon_frames}f", protocol.horizon_frames)]
-    return [
-        WindowSet(
-            label=label,
-            spec=WindowSpec(
-                obs_len=protocol.obs_len,
-                horizon=n,
-                stride=protocol.stride,
-                min_track_len=protocol.min_track_len,
-                drop_crossing_in_obs=protocol.drop_crossing_in_obs,
-                behavioural_only=protocol.behavioural_only,
-                join_gaps=protocol.join_gaps,
-            ),
-            trajectory_metrics=protocol.trajectory_metrics,
-            intention=protocol.intention,
-        )
-        for label, n in horizons
-    ]
+    return protocol.window_sets(fps, obs_len=obs_len)

@@ -40,9 +40,8 @@ from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
 from .serving.infer import batch_to, batches, predict_windows
 from .network import PTINet, build_ptinet, ptinet_loss
-from . import pcpa
-from .protocols import PCPA, get_protocol
-from .windows import WindowSpec, Windows, cut_windows, horizon_frames
+from .protocols import get_protocol
+from .windows import Windows, horizon_frames
 
 TERMS = ("loss", "traj", "bce", "kl", "recon")
 
@@ -121,28 +120,9 @@ def _data(config: TrainConfig, *, progress: bool) -> _Data:
     everyone = config.train_all_pedestrians or not protocol.behavioural_only
     wanted = [h for h in index if (h.behavioural or everyone) and h.split(config.scheme) in used]
     tracks = read_tracks(wanted, verify=True, progress=progress)
-    if protocol is PCPA:  # the benchmark's samples, for training and validation alike, at its horizon
-        horizon = pcpa.HORIZON
-        def samples(split: str, **kw) -> Windows:
-            return pcpa.cut_samples(tracks, dataset=manifest.dataset, behavioural_only=not config.train_all_pedestrians,
-                                    scheme=config.scheme, split=split, obs_len=config.obs_len, **kw)
-
-        train = samples(config.train_split, max_time_to_event=config.train_max_time_to_event, stride=config.train_stride)
-        val = samples(config.val_split)  # always the benchmark's own samples
-    else:
-        horizon = horizon_frames(config.horizon_s, manifest.fps)
-        shortest = horizon_frames(config.train_min_horizon_s, manifest.fps) if config.train_min_horizon_s else 0
-        spec = WindowSpec(obs_len=config.obs_len, horizon=horizon, stride=config.train_stride,
-                          min_track_len=protocol.min_track_len, drop_crossing_in_obs=config.drop_crossing_in_obs,
-                          min_horizon=shortest, behavioural_only=not config.train_all_pedestrians,
-                          join_gaps=protocol.join_gaps)
-        train = cut_windows(tracks, spec, scheme=config.scheme, split=config.train_split)
-        # Validation windows are cut as the protocol cuts test windows, whatever the training windows are,
-        # so that best.pt is chosen on the task it is scored on.
-        val = cut_windows(tracks, replace(spec, stride=config.val_stride or protocol.stride, min_horizon=0,
-                                          drop_crossing_in_obs=protocol.drop_crossing_in_obs,
-                                          behavioural_only=protocol.behavioural_only),
-                          scheme=config.scheme, split=config.val_split)
+    horizon = protocol.training_horizon(config, manifest.fps)
+    train = protocol.training_windows(tracks, config, dataset=manifest.dataset, fps=manifest.fps)
+    val = protocol.validation_windows(tracks, config, dataset=manifest.dataset, fps=manifest.fps)
     if len(train) == 0:
         raise ValueError(f"{config.shards}: no {config.train_split!r} windows of scheme {config.scheme!r} "
                          f"(obs {config.obs_len} + horizon {horizon} frames)")

@@ -1,10 +1,12 @@
 """Window counts of both protocols on small synthetic tracks written as shards."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from model.protocols import PCPA, PCPA_SHORT, PIE, PIE_SEGMENTS, PTINET, get_protocol, window_sets
+from model.protocols import (PCPA, PCPA_SHORT, PIE, PIE_SEGMENTS, PTINET, Protocol, get_protocol, register, unregister,
+                             window_sets)
 from model.windows import cut_windows
 from model.windows import load_windows
 from pipeline import schema
@@ -109,3 +111,58 @@ def test_real_jaad_pie_test_windows_are_the_published_loaders(jaad_all_tracks):
 @pytest.mark.parametrize("split", ["train", "val"])
 def test_real_jaad_pie_train_and_val_windows_are_the_published_loaders(jaad_all_tracks, split):
     check_real_pie_counts(jaad_all_tracks, split)
+
+
+# A protocol written as a fixture: its definition and its registration are all a new protocol takes.
+TEN_TWENTY = Protocol(
+    name="ten_twenty", description="A test's own: behavioural pedestrians, 10 frames observed, 20 predicted.",
+    obs_len=10, stride=10, min_track_len=0, behavioural_only=True, drop_crossing_in_obs=False,
+    trajectory_metrics=("ADE", "FDE"), intention=True, horizon_frames=20, defined_at_fps=30.0, published=False)
+
+
+@pytest.fixture
+def ten_twenty():
+    register(TEN_TWENTY, trainable=True)
+    yield TEN_TWENTY
+    unregister(TEN_TWENTY.name)
+
+
+def test_a_new_protocol_trains_evaluates_and_predicts_unchanged(ten_twenty, tmp_path):
+    from model.checkpoint import load_checkpoint
+    from model.config import ModelConfig, TrainConfig
+    from model.evaluate import EvaluateConfig, run_evaluate
+    from model.serving.predict import PredictConfig, run_predict
+    from model.train import run_train
+
+    import data_manifest
+    from model_shards import make_segment
+
+    manifest, rng, root = data_manifest.load("jaad"), np.random.default_rng(0), tmp_path / "shards"
+    columns = {g: list(manifest.column_names(g)) for g in (*PER_FRAME_GROUPS, "attributes")}
+    for i, split in enumerate(("train", "train", "val", "test")):
+        for ped, behavioural in ((f"0_{i}_{i}b", True), (f"0_{i}_{i}", False)):
+            seg = replace(make_segment(rng, manifest, clip=f"video_{i + 1:04d}", ped=ped, length=70, split=split),
+                          behavioural=behavioural, label="pedestrian" if behavioural else "ped")
+            schema.write_shard(root / schema.shard_relpath(seg.dataset, seg.clip, seg.ped_id, seg.segment), seg,
+                               columns=columns, manifest_version=manifest.version)
+    # a 70-frame track, 10 + 20 frames a window, starts every 10 frames: starts 0, 10, ..., 40 -> 5 windows
+    result = run_train(TrainConfig(shards=str(root), out=str(tmp_path / "run"), protocol="ten_twenty", epochs=1,
+                                   batch_size=2, threads=1, progress=False,
+                                   model=ModelConfig(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)))
+    assert (result.train_windows, result.val_windows) == (2 * 5, 5)  # behavioural pedestrians only
+    ckpt = load_checkpoint(result.best)
+    assert (ckpt["config"]["obs_len"], ckpt["horizon"]) == (10, 20)
+    evaluated = run_evaluate(EvaluateConfig(shards=root, protocol="ten_twenty", checkpoint=result.best,
+                                            baselines=("constant_velocity",), samples=0, progress=False))
+    (ws,) = evaluated.window_sets
+    assert ws["label"] == "20f" and ws["n_windows"] == {"train": 10, "val": 5, "test": 5}
+    assert {r["method"] for r in evaluated.results} >= {"constant_velocity"} and len(evaluated.results) == 2
+    predicted = run_predict(PredictConfig(checkpoint=result.best, shards=(root,), out=tmp_path / "p.h5", split="test"))
+    assert (predicted.windows, predicted.obs_len, predicted.horizon) == (5, 10, 20)
+
+
+def test_registering_makes_a_protocol_known_and_unregistering_forgets_it(ten_twenty):
+    assert get_protocol("ten_twenty") is ten_twenty
+    unregister("ten_twenty")
+    with pytest.raises(ValueError, match="unknown protocol 'ten_twenty'"):
+        get_protocol("ten_twenty")

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
@@ -60,8 +60,7 @@ from ..checkpoint import load_checkpoint, model_from_checkpoint
 from ..config import TrainConfig
 from ..evaluate import MethodOutput, portable_path
 from .infer import predict_windows
-from .. import pcpa
-from ..protocols import PCPA, get_protocol
+from ..protocols import get_protocol
 from ..windows import WindowColumns, WindowSpec, Windows, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")
@@ -275,23 +274,11 @@ def write_predictions(path: Path, windows: Windows, out: MethodOutput, *, meta: 
 def window_spec(train_config: TrainConfig, horizon: int, *, cut: str, stride: int = 0) -> WindowSpec:
     """The windows ``ptinet predict`` cuts for a checkpoint of ``train_config``: its ``obs_len`` and
     ``horizon``, the rest from its protocol (``cut="protocol"``, as :func:`model.protocols.window_sets`)
-    or its training windows (``"training"``); ``stride`` > 0 overrides the stride. A pcpa checkpoint's samples
-    end 30-60 frames before an event rather than lie on a grid: either cut is every start of its pedestrians
-    (the training cut: every ``train_stride`` frames where the run set one)."""
+    or its training windows (``"training"``); ``stride`` > 0 overrides the stride
+    (:meth:`model.protocols.Protocol.predict_spec`)."""
     if cut not in CUTS:
         raise ValueError(f"cut must be one of {CUTS}, got {cut!r}")
-    p = get_protocol(train_config.protocol)
-    if p is PCPA:
-        own = train_config.train_stride if cut == "training" else 0  # 0: the run kept the benchmark's step
-        return replace(pcpa.spec(behavioural_only=not train_config.train_all_pedestrians,
-                                 obs_len=train_config.obs_len), horizon=horizon, stride=stride or own or 1)
-    if cut == "protocol":
-        return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or p.stride,
-                          min_track_len=p.min_track_len, drop_crossing_in_obs=p.drop_crossing_in_obs,
-                          behavioural_only=p.behavioural_only)
-    return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or train_config.train_stride,
-                      drop_crossing_in_obs=train_config.drop_crossing_in_obs,
-                      behavioural_only=not train_config.train_all_pedestrians)
+    return get_protocol(train_config.protocol).predict_spec(train_config, horizon, cut=cut, stride=stride)
 
 
 def run_predict(config: PredictConfig) -> PredictResult:
