@@ -253,7 +253,7 @@ def preset_values(preset: str, protocol: str) -> dict:
     if preset not in PRESETS:
         raise ValueError(f"preset: expected one of {PRESETS}, got {preset!r}")
     if protocol not in TRAINABLE:
-        raise ValueError(f"protocol: expected one of {sorted(TRAINABLE)}, got {protocol!r}")
+        raise ValueError(f"protocol: expected one of {tuple(TRAINABLE)}, got {protocol!r}")
     if preset == "paper":
         return {}
     lean = {**_LEAN, **_LEAN_FOR_PROTOCOL.get(protocol, {})}
@@ -382,7 +382,7 @@ class TrainConfig:
 
     def __post_init__(self):
         if self.protocol not in TRAINABLE:
-            raise ValueError(f"TrainConfig.protocol: expected one of {sorted(TRAINABLE)}, got {self.protocol!r} "
+            raise ValueError(f"TrainConfig.protocol: expected one of {tuple(TRAINABLE)}, got {self.protocol!r} "
                              "(train on ptinet windows and score with `ptinet evaluate --protocol pcpa`)")
         self._take_the_protocols_windows()
         for name in ("obs_len", "train_stride", "epochs", "batch_size"):

@@ -366,21 +366,21 @@ PCPA_SHORT = replace(
                           "not below 0 rather than none.")
 
 PROTOCOLS: dict[str, Protocol] = {}
-TRAINABLE: set[str] = set()  # the protocols whose windows a run can train on
+TRAINABLE: dict[str, Protocol] = {}  # the protocols whose windows a run can train on, in registration order
 
 
 def register(protocol: Protocol, *, trainable: bool = False) -> Protocol:
     """Make ``protocol`` known by its name (to ``evaluate --protocol``, and with ``trainable`` to ``train``)."""
     PROTOCOLS[protocol.name] = protocol
     if trainable:
-        TRAINABLE.add(protocol.name)
+        TRAINABLE[protocol.name] = protocol
     return protocol
 
 
 def unregister(name: str) -> None:
     """Forget the protocol ``name`` (a test's own)."""
     PROTOCOLS.pop(name, None)
-    TRAINABLE.discard(name)
+    TRAINABLE.pop(name, None)
 
 
 for _p, _trainable in ((PTINET, True), (PIE, True), (PCPA, True), (PIE_SEGMENTS, False), (PCPA_SHORT, False)):
