@@ -166,3 +166,12 @@ def test_registering_makes_a_protocol_known_and_unregistering_forgets_it(ten_twe
     unregister("ten_twenty")
     with pytest.raises(ValueError, match="unknown protocol 'ten_twenty'"):
         get_protocol("ten_twenty")
+
+
+@pytest.mark.parametrize("caller", ["model/train.py", "model/evaluate.py", "model/serving/predict.py"])
+def test_the_callers_ask_their_protocol_rather_than_which_protocol_it_is(caller):
+    from pathlib import Path
+
+    source = (Path(__file__).resolve().parents[1] / caller).read_text(encoding="utf-8")
+    for asks in ("is PCPA", "PCPA.family", "family ==", "protocol.name ==", '== "pcpa"', "isinstance(protocol"):
+        assert asks not in source, f"{caller} asks which protocol it holds: {asks!r}"
