@@ -1,4 +1,4 @@
-"""Subnormal weights and what flushing them costs or saves (issue 20).
+"""Subnormal weights and what flushing them costs or saves.
 
 Loads a trained checkpoint, counts its subnormal float32 weights per module, then
 times on the checkpoint's own test windows, with ``torch.set_flush_denormal``

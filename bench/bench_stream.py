@@ -1,4 +1,4 @@
-"""Does ``ptinet stream`` keep up, and does it stay bounded over time? (issue 29, goals 5 and 6)
+"""Does ``ptinet stream`` keep up, and does it stay bounded over time?
 
     python bench/bench_stream.py CHECKPOINT                       # 100 tracks x 300 frames through `ptinet stream`
     python bench/bench_stream.py CHECKPOINT --exported m.pt2      # the same with an exported program

@@ -300,7 +300,7 @@ def main() -> None:
     ap.add_argument("--vel-std", type=float, default=1.0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
-        model_device("cpu")  # subnormals flushed, as `ptinet train` and `evaluate` run (issue 20)
+        model_device("cpu")  # subnormals flushed, as `ptinet train` and `evaluate` run
         cases = {"traj": case_traj, "full": case_full, "lean": case_lean}
         print(json.dumps(cases[args.case](args)))
         return

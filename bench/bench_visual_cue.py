@@ -20,7 +20,7 @@ of box centres in pixels of the 320x180 clips, and per-step crossing F1 at 0.5,
 with "always crossing" (the F1 a model with no information reaches) beside it.
 The last columns are the visual model's gains over the annotation-only model of
 the same seed: ADE below it, and crossing F1 above the better of it and
-"always crossing". The goal (issue 16) is >= 20 % in ADE or in crossing F1,
+"always crossing". The goal is >= 20 % in ADE or in crossing F1,
 whichever the cue drives, at every seed.
 
 ``tests/test_visual_cue.py`` (slow) runs :func:`compare` and asserts the goal.

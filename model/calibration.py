@@ -3,7 +3,7 @@
 A network trained with a weighted BCE (the pcpa protocol weighs crossing by
 negatives / positives, about 5 on JAAD_all; the lean ptinet run by 4) ranks
 windows well, but its probabilities are shifted: 0.5 does not mean even odds,
-and F1 at p > 0.5 falls far below F1 at a threshold chosen on val (issue 28).
+and F1 at p > 0.5 falls far below F1 at a threshold chosen on val.
 Platt scaling (Platt, 1999) maps each step's logit ``l`` to ``a * l + b``
 with ``a > 0``, fitted by maximum likelihood on the val split after training
 and stored in the checkpoint (key ``calibration``, :func:`as_record`); every

@@ -74,7 +74,7 @@ def _git(*args: str) -> str | None:
 
 
 def code_version() -> dict:
-    """What trained a checkpoint (key ``code``), so that a figure can be rerun at its commit (issue 27):
+    """What trained a checkpoint (key ``code``), so that a figure can be rerun at its commit:
     ``package`` (the installed version), ``commit`` (the git commit of the checkout, None outside one) and
     ``dirty`` (whether the code paths, :data:`CODE_PATHS`, differ from that commit; None outside a checkout)."""
     try:

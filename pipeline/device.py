@@ -26,7 +26,7 @@ def model_device(name: str) -> torch.device:
 
     Weight decay drives some weights (mostly the ego and scene LSTMs' recurrent ones) into the
     subnormal range; on x86 CPUs every multiply that touches one takes a slow microcode path, which
-    made epochs about 6x slower (issue 20). Flushing changes outputs by float noise only
+    made epochs about 6x slower. Flushing changes outputs by float noise only
     (``bench/bench_denormal.py`` measures both). The setting is process-wide and harmless on CUDA.
     """
     torch.set_flush_denormal(True)
