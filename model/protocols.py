@@ -192,10 +192,10 @@ class Protocol:
         if cut == "protocol":
             return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or self.stride,
                               min_track_len=self.min_track_len, drop_crossing_in_obs=self.drop_crossing_in_obs,
-                              behavioural_only=self.behavioural_only)
+                              behavioural_only=self.behavioural_only, join_gaps=self.join_gaps)
         return WindowSpec(obs_len=train_config.obs_len, horizon=horizon, stride=stride or train_config.train_stride,
-                          drop_crossing_in_obs=train_config.drop_crossing_in_obs,
-                          behavioural_only=not train_config.train_all_pedestrians)
+                          min_track_len=self.min_track_len, drop_crossing_in_obs=train_config.drop_crossing_in_obs,
+                          behavioural_only=not train_config.train_all_pedestrians, join_gaps=self.join_gaps)
 
 
 @dataclass(frozen=True)

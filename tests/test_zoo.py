@@ -182,3 +182,15 @@ def test_a_zoo_model_scores_its_cards_figures_on_the_real_annotations(name, inst
         value = row["trajectory"][metric["key"]] if metric["where"] == "trajectory" else \
             row["intention"][metric["where"]][metric["key"]]
         assert f"{value:.{metric['digits']}f}" == f"{metric['file']:.{metric['digits']}f}", metric["name"]
+
+
+@pytest.mark.slow
+def test_predict_cuts_the_windows_the_protocol_scores(installed, jaad_shards, tmp_path):
+    """`ptinet predict` on the pie model's test split gives one row per window of the protocol's scored set
+    (the published loaders' windows, read across a track's gaps), as its card counts them."""
+    out = tmp_path / "pred.jsonl"
+    res = CliRunner().invoke(main, ["predict", "pie-observable", str(jaad_shards), "--split", "test",
+                                    "--split-scheme", "default", "--threads", "1", "--no-progress", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    (scored,) = installed["pie-observable"].card["test"]["windows"].values()
+    assert len(out.read_text(encoding="utf-8").splitlines()) == scored["n"]
