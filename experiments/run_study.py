@@ -272,7 +272,14 @@ class Runner:
             print(f"# test look: {score['report']} >> {self.dirs.test_log}")
             return
         ckpt = Path(REPO, score["checkpoint"])
-        line = {"when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "report": score["report"],
+        report, where = Path(score["report"]), {}
+        if report.is_absolute():  # a --res outside the checkout: logged as the lab's path, said to be elsewhere
+            if report.is_relative_to(REPO):
+                report = report.relative_to(REPO)
+            else:
+                report = Path(Dirs.res) / report.resolve().relative_to(Path(self.dirs.res).resolve())
+                where = {"where": f"reports written outside the checkout (--res {Path(self.dirs.res).name})"}
+        line = {"when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "report": report.as_posix(), **where,
                 "protocol": score["protocol"], "scheme": score["scheme"], "checkpoint": ckpt.name,
                 "sha256": hashlib.sha256(ckpt.read_bytes()).hexdigest()[:12], "split": score["split"],
                 "study": run.study.name, "source": "run_study.py"}

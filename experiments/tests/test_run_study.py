@@ -165,6 +165,7 @@ def test_a_test_look_is_logged_and_a_finished_study_left_alone(tmp_path, monkeyp
     look = json.loads(line)
     assert look["study"] == "pcpa-all-e20ju_observable" and look["split"] == "test" and look["protocol"] == "pcpa"
     assert look["checkpoint"] == ckpt.name and look["report"].endswith("eval_pcpa_observable_pcpa-all-e20ju-s0.json")
+    assert look["report"] == "experiments/jaad/benchmarks/eval_pcpa_observable_pcpa-all-e20ju-s0.json"  # no machine path
     for score in study.runs_of(s, dirs)[0].scores:  # every report there: nothing is trained or scored again
         (tmp_path / score["report"]).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / score["report"]).write_text("{}")
