@@ -1,9 +1,10 @@
-"""Every time a chosen configuration was scored on a test split, so a reader can count the looks (issue 20).
+"""Every time a chosen configuration was scored on a test split, so a reader can count the looks.
 
 Two sources, both listed:
 
 * the git history: each commit that added or changed an evaluation report of
-  a test split under results/ (``eval_*.json``, ``benchmarks/eval_*.json``);
+  a test split under experiments/jaad/, or results/jaad/ before the lab moved (``eval_*.json``,
+  ``benchmarks/eval_*.json``);
 * ``test_log.jsonl``: one line per test evaluation that ``run_study.py`` (before
   it, ``run.sh``) ran, whether or not the report was then committed, or
   that a person ran and logged with its own ``source``.
@@ -23,7 +24,8 @@ from collections import Counter
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PATTERNS = ("experiments/jaad/eval_*.json", "experiments/jaad/benchmarks/eval_*.json")
+PATTERNS = tuple(f"{folder}/{name}" for folder in ("results/jaad", "experiments/jaad")  # the lab before and after its move
+                 for name in ("eval_*.json", "benchmarks/eval_*.json"))
 
 
 def _git(*args: str) -> str:
