@@ -2,7 +2,7 @@
 latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
 
 ``python bench/bench_online.py CHECKPOINT SHARDS`` (CHECKPOINT: a file or a zoo name, ``ptinet models``; annotation-only shards, e.g. the JAAD ones of
-``python experiments/run_study.py --tables shards``) prints, in one run and on ``--threads`` torch threads (default 1):
+``ptinet-prep extract --dataset jaad --no-frames --all-pedestrians``) prints, in one run and on ``--threads`` torch threads (default 1):
 
 * batch: FLOPs per window of one forward pass at the checkpoint's horizon
   (``torch.utils.flop_counter.FlopCounterMode``, plus the LSTM encoders' FLOPs, which it does not count:

@@ -5,7 +5,7 @@ its batches (the DataLoader is made); for evaluation, from ``run_evaluate``
 until the first method is fitted. Every ``h5py.File`` open is counted per
 shard path. Prints one Markdown table; asserts nothing.
 
-Run on the JAAD annotation shards (``python experiments/run_study.py --tables shards`` makes them, or
+Run on the JAAD annotation shards (``ptinet-prep extract --dataset jaad --no-frames --all-pedestrians`` makes them, or
 ``ptinet-prep extract --dataset jaad --no-frames --all-pedestrians``):
 
     python bench/bench_startup.py /tmp/jaad_work/shards_all [--repeat 3]

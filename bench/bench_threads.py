@@ -4,7 +4,7 @@ a competing busy loop on one core. The measurement behind the default of ``--thr
     python bench/bench_threads.py /tmp/jw/shards_all          # ~5-15 min on 2 cores
     python bench/bench_threads.py SHARDS --batches 10 --threads 1 --threads 2
 
-SHARDS: annotation-only JAAD shards (e.g. those of ``python experiments/run_study.py --tables shards``). Each case runs in its own
+SHARDS: annotation-only JAAD shards (``ptinet-prep extract --dataset jaad --no-frames --all-pedestrians``). Each case runs in its own
 process: ``run_train`` for ``--batches`` batches of 32 at the JAAD results' sizes (hidden 128, decoder
 hidden 128, annotated inputs, no frames or flow), then ``predict_windows`` on up to ``--predict-windows``
 validation windows with the trained model. "busy loop" starts one extra process spinning

@@ -62,7 +62,7 @@ def save_checkpoint(path: Path, ckpt: dict) -> None:
 
 
 SOURCE = Path(__file__).resolve().parents[1]  # the checkout (or site-packages) the code runs from
-CODE_PATHS = ("model", "pipeline", "data_manifest", "cli.py")  # what changes a run's numbers; results/ does not
+CODE_PATHS = ("model", "pipeline", "data_manifest", "cli.py")  # what changes a run's numbers; reports and docs do not
 
 
 def _git(*args: str) -> str | None:

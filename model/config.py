@@ -232,9 +232,9 @@ class LossConfig:
 BEST_BY = ("val_loss", "val_traj", "val_bce", "val_ade", "val_fde")
 
 # ``ptinet train --preset``: named sets of field values that stand in for the fields not given. paper: the
-# classes' defaults. lean: the CPU set-up validation chose on JAAD for each protocol's windows (its record, with
-# the figures behind each value, is experiments/jaad/, which this module does not restate so that it cannot
-# drift from it). realtime: lean, narrower, for online prediction of many pedestrians on one CPU thread.
+# classes' defaults. lean: the CPU set-up validation chose on JAAD for each protocol's windows (the figures
+# behind each value are not restated here, so that they cannot drift). realtime: lean, narrower, for online
+# prediction of many pedestrians on one CPU thread.
 PRESETS = ("lean", "realtime", "paper")
 _LEAN = {"hidden": 128, "decoder_hidden": 128, "batch_size": 32, "lr": 1e-3, "epochs": 10, "use_vae": False,
          "trajectory_output": "residual_cv", "trajectory": "displacement", "mirror": True, "lambda_traj": 10.0,

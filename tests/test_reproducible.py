@@ -23,7 +23,7 @@ def shards(tmp_path_factory):
 
 
 def scores(shards, out, *, seed: int) -> list[dict]:
-    """Train 2 epochs with the switches of experiments/jaad's chosen run (denser stride, crossing-in-observation
+    """Train 2 epochs with the switches of the lean preset's chosen run (denser stride, crossing-in-observation
     windows kept, displacement loss, onset-only weighted BCE, mirror, best.pt by val ADE) and evaluate on val."""
     loss = LossConfig(trajectory="displacement", onset_only=True, pos_weight=4.0, lambda_traj=10.0)
     ckpt = run_train(TrainConfig(shards=str(shards), out=str(out), epochs=2, batch_size=4, lr=1e-3, threads=1,
