@@ -8,6 +8,7 @@ input sets. The README's headline tables, chosen rows of these, are experiments/
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import re
 from collections import defaultdict
@@ -86,6 +87,18 @@ def first_scored(reports: list[dict], name: str) -> dict:
 CALIBRATION = (("f1_at_0.5", "F1@0.5"), ("ece", "ECE"))
 
 
+def _recorded_calibration() -> dict[str, bool]:
+    """sha256 -> whether the checkpoint carries a calibration, for each lab checkpoint in checkpoints.tsv."""
+    record = Path(__file__).with_name("checkpoints.tsv")
+    if not record.is_file():
+        return {}
+    with open(record, newline="", encoding="utf-8") as fh:
+        return {row["sha256"]: row["calibrated"] == "True" for row in csv.DictReader(fh, delimiter="\t")}
+
+
+RECORDED_CALIBRATION = _recorded_calibration()
+
+
 def committed_file(about: dict) -> Path | None:
     """The committed checkpoint a report's ``checkpoint`` record names: the file at its path (from the checkout,
     :data:`ROOT`) with its sha256, or the zoo model of that sha256 (a checkpoint moved into the zoo); else None."""
@@ -97,11 +110,14 @@ def committed_file(about: dict) -> Path | None:
 
 def calibrated(e: dict) -> bool | None:
     """Whether the report's checkpoint was scored with a crossing calibration: the report's own record, or,
-    for a report from before it kept one, the record of the committed checkpoint whose sha256 it names
-    (:func:`committed_file`); None where neither says."""
+    for a report from before it kept one, checkpoints.tsv's row or the committed checkpoint of the sha256 it
+    names (:func:`committed_file`); None where none says."""
     about = e["checkpoint"]
     if "calibration" in about:
         return about["calibration"] is not None
+    recorded = RECORDED_CALIBRATION.get(about["sha256"])
+    if recorded is not None:  # a checkpoint that left the tree: checkpoints.tsv kept whether it was calibrated
+        return recorded
     path = committed_file(about)
     if path is None:
         return None

@@ -1,7 +1,7 @@
 """``python experiments/jaad/checkpoints.py [--held-at COMMIT] CKPT...``: the record of the lab's checkpoints.
 
 Each checkpoint that leaves the tree keeps one row in ``checkpoints.tsv`` beside this script: its path, size,
-sha256, the code commit that trained it (the checkpoint's own ``code`` record), the last commit of this
+sha256, the code commit that trained it, whether it carries a crossing calibration (the checkpoint's own ``code`` record), the last commit of this
 repository that holds the file (``git show COMMIT:PATH`` brings it back) and the run that trains it (the run
 folder named in its config, which is the study row's name), so every report that names it can be remade.
 Rows already in the file are kept; a checkpoint listed again replaces its row.
@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import io
 import os
 import subprocess
 from pathlib import Path
@@ -18,19 +19,22 @@ from pathlib import Path
 import torch
 
 RECORD = Path(__file__).with_name("checkpoints.tsv")
-COLUMNS = ("path", "bytes", "sha256", "trained_at", "held_at", "run", "scheme", "protocol", "inputs", "seed")
+COLUMNS = ("path", "bytes", "sha256", "trained_at", "held_at", "run", "scheme", "protocol", "inputs", "seed",
+           "calibrated")
 
 
 def describe(path: Path, held_at: str) -> dict:
-    """One row of the record for the checkpoint at ``path`` (relative to the repository root)."""
-    ckpt = torch.load(path, weights_only=True, map_location="cpu")
+    """One row of the record for the checkpoint at ``path`` (relative to the repository root), read from the
+    checkout or, where it has left the tree, from commit ``held_at``."""
+    data = path.read_bytes() if path.is_file() else subprocess.run(
+        ["git", "show", f"{held_at}:{path.as_posix()}"], capture_output=True, check=True).stdout
+    ckpt = torch.load(io.BytesIO(data), weights_only=True, map_location="cpu")
     config = ckpt.get("config", {})
-    return {"path": path.as_posix(), "bytes": path.stat().st_size,
-            "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+    return {"path": path.as_posix(), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(),
             "trained_at": (ckpt.get("code") or {}).get("commit") or "unrecorded", "held_at": held_at,
             "run": Path(config.get("out", "")).name or "unrecorded", "scheme": config.get("scheme", ""),
             "protocol": config.get("protocol", ""), "inputs": config.get("inputs", ""),
-            "seed": config.get("seed", "")}
+            "seed": config.get("seed", ""), "calibrated": ckpt.get("calibration") is not None}
 
 
 def read_record() -> dict[str, dict]:
