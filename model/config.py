@@ -384,11 +384,13 @@ class TrainConfig:
         if self.protocol not in TRAINABLE:
             raise ValueError(f"TrainConfig.protocol: expected one of {tuple(TRAINABLE)}, got {self.protocol!r} "
                              "(train on ptinet windows and score with `ptinet evaluate --protocol pcpa`)")
-        self._take_the_protocols_windows()
-        for name in ("obs_len", "train_stride", "epochs", "batch_size"):
-            least = get_protocol(self.protocol).least_train_stride if name == "train_stride" else 1
-            if getattr(self, name) < least:
-                raise ValueError(f"TrainConfig.{name} must be >= {least}, got {getattr(self, name)}")
+        for name in ("epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name, least in (("obs_len", 1), ("train_stride", get_protocol(self.protocol).least_train_stride)):
+            if getattr(self, name) != 0 and getattr(self, name) < least:
+                raise ValueError(f"TrainConfig.{name} must be 0 (the protocol's) or >= {least}, "
+                                 f"got {getattr(self, name)}")
         for name in ("val_stride", "threads", "workers", "max_batches"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -400,19 +402,14 @@ class TrainConfig:
             raise ValueError("TrainConfig.freeze_encoders needs init_from: frozen encoders would keep their random draw")
         if not self.lr > 0:
             raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
-        if self.horizon_s <= 0:
-            raise ValueError(f"TrainConfig.horizon_s must be > 0, got {self.horizon_s}")
-        if not 0 <= self.train_min_horizon_s <= self.horizon_s:
+        if self.horizon_s < 0:
+            raise ValueError(f"TrainConfig.horizon_s must be 0 (the protocol's) or > 0, got {self.horizon_s}")
+        if self.train_min_horizon_s < 0 or (self.horizon_s and self.train_min_horizon_s > self.horizon_s):
             raise ValueError(f"TrainConfig.train_min_horizon_s must be in [0, horizon_s={self.horizon_s}], "
                              f"got {self.train_min_horizon_s}")
-        if any(h >= self.horizon_s for h in self.loss.horizons_s):
+        if self.horizon_s and any(h >= self.horizon_s for h in self.loss.horizons_s):
             raise ValueError(f"TrainConfig.loss.horizons_s must be shorter than horizon_s={self.horizon_s}, "
                              f"got {self.loss.horizons_s}")
-
-    def _take_the_protocols_windows(self) -> None:
-        """Fill the window fields left to the protocol (0 / None) with its values: the stored config is explicit."""
-        for name, value in get_protocol(self.protocol).train_defaults(self).items():
-            object.__setattr__(self, name, value)
 
     def lr_at(self, epoch: int) -> float:
         """Polynomial decay: ``lr * (1 - epoch / epochs) ** lr_power``."""
@@ -431,7 +428,7 @@ class TrainConfig:
         d = dict(d)
         d["loss"] = LossConfig(**d.get("loss", {}))
         d["model"] = ModelConfig(**d.get("model", {}))
-        return cls(**d)
+        return resolve(cls(**d))
 
     def differences(self, other: "TrainConfig") -> list[str]:
         """Fields (other than :data:`RESUMABLE_CHANGES`) whose values differ, as ``name: a != b``."""
@@ -450,6 +447,13 @@ class TrainConfig:
         return replace(self, model=replace(self.model, **changes))
 
 
+def resolve(config: TrainConfig) -> TrainConfig:
+    """``config`` with the fields it leaves to its protocol (0 / None) set as the protocol says
+    (:meth:`model.protocols.Protocol.resolve`): what a run trains and stores. A ValueError for a setting the
+    protocol does not take."""
+    return get_protocol(config.protocol).resolve(config)
+
+
 def config_from_fields(values: dict) -> TrainConfig:
     """A :class:`TrainConfig` from flat field values, each named as a :class:`TrainConfig`,
     :class:`LossConfig` or :class:`ModelConfig` field (as ``ptinet train``'s options are)."""
@@ -459,7 +463,7 @@ def config_from_fields(values: dict) -> TrainConfig:
         raise ValueError(f"config_from_fields: no config field {unknown}")
     train, loss, model = ({k: v for k, v in values.items() if k in {f.name for f in fields(cls)}}
                           for cls in (TrainConfig, LossConfig, ModelConfig))
-    return TrainConfig(**train, loss=LossConfig(**loss), model=ModelConfig(**model))
+    return resolve(TrainConfig(**train, loss=LossConfig(**loss), model=ModelConfig(**model)))
 
 
 def preset_config(preset: str, *, protocol: str = "ptinet", **values) -> TrainConfig:

@@ -159,6 +159,11 @@ class Protocol:
                        drop_crossing_in_obs=self.drop_crossing_in_obs, behavioural_only=self.behavioural_only)
         return cut_windows(tracks, spec, scheme=config.scheme, split=config.val_split)
 
+    def resolve(self, config):
+        """``config`` (a :class:`~model.config.TrainConfig`) with the fields it leaves to this protocol (0 /
+        None) set to :meth:`train_defaults`; a new config, as configs are frozen."""
+        return replace(config, **self.train_defaults(config))
+
     def train_defaults(self, config) -> dict:
         """The values of the window fields ``config`` leaves to the protocol (0 / None), by field name; a
         ValueError for a setting the protocol does not take."""

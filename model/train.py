@@ -36,7 +36,7 @@ from . import calibration, metrics
 from .augment import check_mirrorable, mirror, side_swaps
 from .checkpoint import (CheckpointError, code_version, load_checkpoint, model_from_checkpoint, rng_state,
                          save_checkpoint, set_rng_state)
-from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig
+from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig, resolve
 from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
 from .serving.infer import batch_to, batches, predict_windows
 from .network import PTINet, build_ptinet, ptinet_loss
@@ -242,6 +242,7 @@ def run_train(config: TrainConfig, *, announce=None) -> TrainResult:
     """Train PTINet as ``config`` says; see the module docstring for what is written where. ``announce``
     (rank 0 only) is called once the windows are cut, with the resolved config and the run's facts
     (``shards``, ``train_windows``, ``val_windows``, ``device``, ``threads``), before the first epoch."""
+    config = resolve(config)
     d = _setup(config)
     try:
         return _train(config, d, announce=announce)

@@ -12,7 +12,7 @@ import torch
 from click.testing import CliRunner
 
 import cli
-from model.config import (PRESETS, TRAIN_PROTOCOLS, TrainConfig, config_fields, field_default, ignored_fields,
+from model.config import (PRESETS, TRAIN_PROTOCOLS, TrainConfig, config_fields, field_default, ignored_fields, resolve,
                           parse_value, preset_values)
 
 FIELDS = config_fields()
@@ -85,8 +85,8 @@ def test_no_options_give_the_lean_preset_and_paper_the_classes_defaults(parse, t
                                    "out": "run"})
     assert lean == want
     assert (lean.model.hidden, lean.model.use_vae, lean.mirror, lean.frames) == (128, False, True, False)
-    assert parse("--protocol", protocol, "--preset", "paper") == TrainConfig(shards=str(tmp_path), out="run",
-                                                                           protocol=protocol)
+    assert parse("--protocol", protocol, "--preset", "paper") == resolve(TrainConfig(shards=str(tmp_path), out="run",
+                                                                                   protocol=protocol))
 
 
 def test_a_flag_or_set_given_beats_the_preset_even_at_the_classes_default(parse):

@@ -63,7 +63,7 @@ def train_config(argv: list[str]) -> dict:
     cli.py in a scratch folder where the paths it checks exist."""
     sys.path.insert(0, str(REPO))
     import cli
-    from model.config import TrainConfig
+    from model.config import TrainConfig, resolve
 
     here = os.getcwd()
     with tempfile.TemporaryDirectory() as scratch:
@@ -78,7 +78,7 @@ def train_config(argv: list[str]) -> dict:
                 config = cli.train_config(ctx)
         finally:
             os.chdir(here)
-    default = dataclasses.asdict(TrainConfig(shards="", out=""))
+    default = dataclasses.asdict(resolve(TrainConfig(shards="", out="")))
     return _differences(dataclasses.asdict(config), default)
 
 
