@@ -45,6 +45,44 @@ class WindowSet:
             raise ValueError(f"threshold_on must be 'per_step' or 'per_window', got {self.threshold_on!r}")
 
 
+# The crossing columns of a report's results table, (level, metric): per future step, then per window.
+INTENTION_COLUMNS = (("per_step", "f1"), ("per_step", "accuracy"), ("per_step", "balanced_accuracy"),
+                     ("per_step", "roc_auc"), ("per_step", "average_precision"), ("per_step", "positive_rate"),
+                     ("per_window", "f1"), ("per_window", "accuracy"), ("per_window", "roc_auc"),
+                     ("per_window", "f1_at_0.5"), ("per_window", "ece"), ("per_window", "brier"))
+
+
+@dataclass(frozen=True)
+class ReportRows:
+    """How a protocol's results sit in a report (:mod:`model.report`).
+
+    ``intention_columns`` are the results table's crossing columns, (level, metric). The comparison with
+    the published figures has ``columns`` (empty: every figure a row has, in order), each result row giving
+    :meth:`figures`: its trajectory metrics, named ``"ADE 1.0s"`` where ``by_window_set`` and ``"MSE@15"``
+    otherwise, and its ``crossing`` figures, (column, level, metric), taken at window set ``crossing_at``
+    alone or, where that is empty, at every set and named ``"AUC JAAD_all"``. ``n_legend`` says what the
+    results table's N counts; ``units`` and ``notes`` go under the comparison."""
+
+    intention_columns: tuple[tuple[str, str], ...] = INTENTION_COLUMNS
+    columns: tuple[str, ...] = ()
+    by_window_set: bool = True
+    crossing: tuple[tuple[str, str, str], ...] = ()
+    crossing_at: str = ""
+    n_legend: str = "N: windows scored"
+    units: str = ""
+    notes: tuple[str, ...] = ()
+
+    def figures(self, row: dict) -> dict:
+        """One result row's figures under the comparison's column names."""
+        out = {}
+        for metric, value in (row["trajectory"] or {}).items():
+            out[f"{metric} {row['window_set']}" if self.by_window_set else metric] = value
+        if row["intention"] and self.crossing_at in ("", row["window_set"]):
+            for column, level, metric in self.crossing:
+                out[column if self.crossing_at else f"{column} {row['window_set']}"] = row["intention"][level][metric]
+        return out
+
+
 @dataclass(frozen=True)
 class Protocol:
     """An evaluation protocol.
@@ -76,6 +114,7 @@ class Protocol:
     join_gaps: bool = False
     family: str = ""
     published: bool = True
+    report: ReportRows = ReportRows()
 
     def __post_init__(self):
         if not self.family:
@@ -87,8 +126,10 @@ class Protocol:
         return max(self.horizons_s) if self.horizons_s else self.horizon_frames / self.defined_at_fps
 
     def to_dict(self) -> dict:
+        """What a report records of the protocol: its definition (how its rows are laid out is not)."""
         d = asdict(self)
         d["peers"] = dict(self.peers)
+        del d["report"]
         return d
 
     # -- scoring -------------------------------------------------------------------------------------------
@@ -300,6 +341,12 @@ PTINET = Protocol(
     peers=(
         ("PTINet", "behavioural pedestrians (JAAD track label 'pedestrian'), split as in its own code (ptinet70 on JAAD)"),
     ),
+    report=ReportRows(
+        columns=("ADE 0.5s", "ADE 1.0s", "ADE 1.5s", "FDE 0.5s", "FDE 1.0s", "FDE 1.5s", "F1", "accuracy"),
+        crossing=(("F1", "per_step", "f1"), ("accuracy", "per_step", "accuracy")), crossing_at="1.5s",
+        units="Units: ADE and FDE in px (box centres, original image), F1 and accuracy in [0, 1]",
+        notes=("Our F1 and accuracy are per future step at the 1.5 s horizon; the paper does not say which step "
+               "or horizon its intention figures pool over.",)),
 )
 
 PIE = Protocol(
@@ -332,6 +379,9 @@ PIE = Protocol(
         ("ours", "every pedestrian present in the shards (behavioural_only False): on JAAD this includes "
          "bystanders only when the shards were extracted with all pedestrians."),
     ),
+    report=ReportRows(
+        columns=("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"), by_window_set=False,
+        units="Units: MSE@k (box corners over the first k frames), C_MSE and CF_MSE (box centres) in px²"),
 )
 
 PCPA = SampleProtocol(
@@ -357,6 +407,14 @@ PCPA = SampleProtocol(
     defined_at_fps=30.0,
     join_gaps=True,
     peers=(("PCPA", "JAAD_beh and JAAD_all of the default split, as defined here"),),
+    # per sample (the per-window metrics), then how far the probabilities mean what they say (model/calibration.py)
+    report=ReportRows(
+        intention_columns=tuple(("per_window", m) for m in ("accuracy", "roc_auc", "f1", "precision", "recall",
+                                                             "f1_at_0.5", "ece", "brier")),
+        columns=("AUC JAAD_beh", "F1 JAAD_beh", "AUC JAAD_all", "F1 JAAD_all"),
+        crossing=(("AUC", "per_window", "roc_auc"), ("F1", "per_window", "f1")),
+        n_legend="N: windows scored (samples: one per pedestrian and set)",
+        units="Units: AUC and F1 in [0, 1], per sample"),
 )
 
 # The cuts this project used before it read the published code, kept as options; not the published protocols.

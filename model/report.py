@@ -16,6 +16,7 @@ from pipeline.atomic import write_text_atomic
 
 from . import calibration
 from .evaluate import EvaluationResult
+from .protocols import ReportRows, get_protocol
 
 PUBLISHED_SOURCE = (
     "Munir & Kucner, 'Context-aware Multi-task Learning for Pedestrian Intent and Trajectory Prediction' "
@@ -81,9 +82,6 @@ PUBLISHED: dict[str, dict[str, dict]] = {
 }
 
 
-# per sample (the per-window metrics), then how far the probabilities mean what they say (model/calibration.py)
-PCPA_COLUMNS = ("accuracy", "roc_auc", "f1", "precision", "recall", "f1_at_0.5", "ece", "brier")
-
 
 def _clean(obj):
     """JSON-safe copy: NaN/inf -> None, numpy scalars -> Python numbers, paths -> str."""
@@ -127,12 +125,6 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-INTENTION_COLUMNS = (("per_step", "f1"), ("per_step", "accuracy"), ("per_step", "balanced_accuracy"),
-                     ("per_step", "roc_auc"), ("per_step", "average_precision"), ("per_step", "positive_rate"),
-                     ("per_window", "f1"), ("per_window", "accuracy"), ("per_window", "roc_auc"),
-                     ("per_window", "f1_at_0.5"), ("per_window", "ece"), ("per_window", "brier"))
-
-
 TRAJECTORY_LEGEND = {
     "ADE": "ADE: mean Euclidean distance between predicted and true box centres over every future step of every "
            "window, in pixels of the original image (px)",
@@ -154,12 +146,16 @@ def published(protocol: dict) -> bool:
     return protocol.get("published", True)
 
 
+def _rows(result: EvaluationResult) -> ReportRows:
+    """How the result's protocol lays out its rows (the registered protocol of the report's name)."""
+    return get_protocol(result.protocol["name"]).report
+
+
 def table_legend(result: EvaluationResult) -> str:
     """What the columns of :func:`results_table` measure and in what units (printed under it)."""
     metrics = list(result.protocol["trajectory_metrics"])
     lines = [TRAJECTORY_LEGEND[m] for m in metrics if m in TRAJECTORY_LEGEND]
-    lines.append("N: windows scored" + (" (samples: one per pedestrian and set)" if family(result.protocol) == "pcpa"
-                                         else "") + "; window set: the future horizon scored; decoding: "
+    lines.append(f"{_rows(result).n_legend}; window set: the future horizon scored; decoding: "
                  "deterministic, or best_of_K (each window's best of K sampled futures)")
     if result.protocol["intention"]:
         lines.append("crossing columns: (step) pooled over every future step with a known label of every window; "
@@ -179,7 +175,7 @@ def results_table(result: EvaluationResult) -> str:
     metrics = list(result.protocol["trajectory_metrics"])
     intention = bool(result.protocol["intention"])
     header = ["method", "inputs", "decoding", "window set", "N", *metrics]
-    columns = [("per_window", c) for c in PCPA_COLUMNS] if family(result.protocol) == "pcpa" else INTENTION_COLUMNS
+    columns = _rows(result).intention_columns
     if intention:
         header += ["threshold"] + [f"{name} ({'step' if level == 'per_step' else 'window'})" for level, name in columns]
     rows = []
@@ -199,40 +195,23 @@ def results_table(result: EvaluationResult) -> str:
 
 
 def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str, str], dict]:
-    """(method, input set, decoding) -> flat metric dict in the published rows' naming."""
+    """(method, input set, decoding) -> its figures under the comparison's column names."""
     out: dict[tuple[str, str, str], dict] = {}
     for r in result.results:
-        flat = out.setdefault((r["method"], r.get("inputs", "-"), r["decoding"]), {})
-        if family(result.protocol) == "pcpa":
-            if r["intention"]:
-                flat[f"AUC {r['window_set']}"] = r["intention"]["per_window"]["roc_auc"]
-                flat[f"F1 {r['window_set']}"] = r["intention"]["per_window"]["f1"]
-        elif family(result.protocol) == "ptinet":
-            if r["trajectory"]:
-                for k, v in r["trajectory"].items():
-                    flat[f"{k} {r['window_set']}"] = v
-            if r["intention"] and r["window_set"] == _H[-1]:
-                flat["F1"] = r["intention"]["per_step"]["f1"]
-                flat["accuracy"] = r["intention"]["per_step"]["accuracy"]
-        elif r["trajectory"]:
-            flat.update(r["trajectory"])
+        out.setdefault((r["method"], r.get("inputs", "-"), r["decoding"]), {}).update(_rows(result).figures(r))
     return out
 
 
 def comparison_table(result: EvaluationResult) -> str:
     """Our numbers beside the published ones of the same dataset and protocol; a protocol that is not
     published (``pie_segments``, ``pcpa_short``) gets none beside it."""
-    name, dataset = family(result.protocol), result.data["dataset"]
+    name, dataset, layout = family(result.protocol), result.data["dataset"], _rows(result)
     shown = published(result.protocol)
-    if name == "ptinet":
-        columns = [f"ADE {h}" for h in _H] + [f"FDE {h}" for h in _H] + ["F1", "accuracy"]
-    elif name == "pcpa":
-        columns = [f"{m} {s}" for s in ("JAAD_beh", "JAAD_all") for m in ("AUC", "F1")]
-    else:
-        columns = ["MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE"]
+    ours = _ours_by_method(result)
+    columns = list(layout.columns) or list(dict.fromkeys(c for flat in ours.values() for c in flat))
     split = f"{result.data['split']} of `{result.data['split_scheme']}`"
     rows = []
-    for (method, inputs, decoding), flat in _ours_by_method(result).items():
+    for (method, inputs, decoding), flat in ours.items():
         rows.append([f"ours: {method}", inputs, result.protocol["name"], decoding, split,
                      *(_fmt(flat.get(c)) if c in flat else "-" for c in columns)])
     for method, pub in PUBLISHED.get(dataset, {}).items():
@@ -241,13 +220,8 @@ def comparison_table(result: EvaluationResult) -> str:
         rows.append([f"published: {method}", pub["inputs"], pub["protocol"], pub["decoding"], pub["split"],
                      *(_fmt(pub["metrics"].get(c)) if c in pub["metrics"] else "-" for c in columns)])
     other = sorted({p["protocol"] for p in PUBLISHED.get(dataset, {}).values()} - ({name} if shown else set()))
-    note = [("Units: ADE and FDE in px (box centres, original image), F1 and accuracy in [0, 1]" if name == "ptinet"
-             else "Units: AUC and F1 in [0, 1], per sample" if name == "pcpa"
-             else "Units: MSE@k (box corners over the first k frames), C_MSE and CF_MSE (box centres) in px²"),
-            *([f"Published figures: {PUBLISHED_SOURCE}"] if shown else [])]
-    if name == "ptinet":
-        note.append("Our F1 and accuracy are per future step at the 1.5 s horizon; the paper does not say which "
-                    "step or horizon its intention figures pool over.")
+    note = [*([layout.units] if layout.units else []), *([f"Published figures: {PUBLISHED_SOURCE}"] if shown else []),
+            *layout.notes]
     if not shown:
         note.append(f"`{result.protocol['name']}` is not a published protocol: its windows are not the ones behind "
                     f"any published figure, so none is shown; run with `--protocol {name}` to compare with them.")

@@ -131,6 +131,7 @@ def test_a_new_protocol_trains_evaluates_and_predicts_unchanged(ten_twenty, tmp_
     from model.checkpoint import load_checkpoint
     from model.config import ModelConfig, TrainConfig
     from model.evaluate import EvaluateConfig, run_evaluate
+    from model.report import comparison_table, markdown
     from model.serving.predict import PredictConfig, run_predict
     from model.train import run_train
 
@@ -157,6 +158,9 @@ def test_a_new_protocol_trains_evaluates_and_predicts_unchanged(ten_twenty, tmp_
     (ws,) = evaluated.window_sets
     assert ws["label"] == "20f" and ws["n_windows"] == {"train": 10, "val": 5, "test": 5}
     assert {r["method"] for r in evaluated.results} >= {"constant_velocity"} and len(evaluated.results) == 2
+    comparison = comparison_table(evaluated)  # its report rows: the default layout, each figure of every row
+    assert comparison.splitlines()[0] == "| method | inputs | protocol | decoding | split | ADE 20f | FDE 20f |"
+    assert "not a published protocol" in markdown(evaluated)
     predicted = run_predict(PredictConfig(checkpoint=result.best, shards=(root,), out=tmp_path / "p.h5", split="test"))
     assert (predicted.windows, predicted.obs_len, predicted.horizon) == (5, 10, 20)
 
