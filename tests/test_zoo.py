@@ -10,6 +10,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -194,3 +195,30 @@ def test_predict_cuts_the_windows_the_protocol_scores(installed, jaad_shards, tm
     assert res.exit_code == 0, res.output
     (scored,) = installed["pie-observable"].card["test"]["windows"].values()
     assert len(out.read_text(encoding="utf-8").splitlines()) == scored["n"]
+
+
+PINNED = REPO / "tests" / "data" / "zoo_predictions.jsonl"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["pie-observable", "pcpa-all-observable"])
+def test_predict_gives_the_pinned_predictions_on_the_real_annotations(name, installed, jaad_shards, tmp_path):
+    """`ptinet predict` of two zoo models on the real test split: the row count and a spread of rows recorded
+    by an earlier build (``tests/data/zoo_predictions.jsonl``, every so many rows of the whole output), equal
+    to the printed digit (boxes to 0.001 px, one unit of rounding apart at most): moving or recomposing model
+    code must not move a prediction."""
+    pinned = [r for r in map(json.loads, PINNED.read_text(encoding="utf-8").splitlines()) if r["model"] == name]
+    out = tmp_path / "pred.jsonl"
+    res = CliRunner().invoke(main, ["predict", name, str(jaad_shards), "--split", "test", "--split-scheme",
+                                    "default", "--threads", "1", "--no-progress", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    rows = out.read_text(encoding="utf-8").splitlines()
+    assert len(rows) == pinned[0]["of"]
+    for p in pinned:
+        got, want = json.loads(rows[p["row"]]), p["prediction"]
+        assert {k: v for k, v in got.items() if k not in ("boxes", "crossing_prob")} == \
+            {k: v for k, v in want.items() if k not in ("boxes", "crossing_prob")}, p["row"]
+        for key in ("boxes", "crossing_prob"):
+            assert got[key] is None or want[key] is None or \
+                abs(np.asarray(got[key], float) - np.asarray(want[key], float)).max() <= 1.5e-3, (p["row"], key)
+            assert (got[key] is None) == (want[key] is None), (p["row"], key)
