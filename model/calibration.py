@@ -13,8 +13,8 @@ every ranking metric are unchanged. With ``b = 0`` it is one temperature
 ``1 / a``.
 
 It is fitted on what the protocols score: a window's score is its highest step
-probability (:func:`model.metrics.window_scores`) against "crossing anywhere in
-the horizon" (:func:`model.metrics.window_targets`); PCPA's samples carry one
+logit (:func:`model.evaluation.metrics.window_scores`, which its caller takes) against
+"crossing anywhere in the horizon" (:func:`model.evaluation.metrics.window_targets`); PCPA's samples carry one
 label at every step, so there a window is a sample. As ``a * l + b`` is
 increasing in ``l``, the window score of the calibrated steps is the calibrated
 window score. Per-step probabilities are then calibrated for the window
@@ -25,8 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from . import metrics as M
 
 MIN_PER_CLASS = 5  # fewer val windows of a class than this: nothing to fit a likelihood on
 
@@ -104,11 +102,10 @@ def fit_platt(logit: np.ndarray, target: np.ndarray, *, iterations: int = 100) -
     return float(w[0]), float(w[1])
 
 
-def fit(crossing_logit: np.ndarray, future_crossing: np.ndarray, *, split: str, index_hash: str) -> Calibration:
-    """The calibration of window scores: per-step logits (N, n) and per-step targets (N, n) of the
-    ``split`` windows (index hash ``index_hash``) the model was not trained on."""
-    crossing_logit = np.asarray(crossing_logit, np.float64)
-    scores, targets = M.window_scores(crossing_logit), M.window_targets(future_crossing)
+def fit(scores: np.ndarray, targets: np.ndarray, *, split: str, index_hash: str) -> Calibration:
+    """The calibration of window scores: each window's highest step logit (N,) and its target (N,: 1, 0
+    or -1 unknown) of the ``split`` windows (index hash ``index_hash``) the model was not trained on."""
+    scores, targets = np.asarray(scores, np.float64), np.asarray(targets)
     scale, shift = fit_platt(scores, targets)
     known = targets != -1
     x, y = scores[known], (targets[known] == 1).astype(np.float64)

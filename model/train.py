@@ -382,7 +382,9 @@ def fit_calibration(ckpt: dict, val: Windows, *, horizon: int, device: str = "cp
     model.to(model_device(device))
     model.set_calibration(1.0, 0.0)
     p = predict_windows(model, config, val, horizon=horizon)
-    return calibration.fit(p.crossing_logit, val.future_crossing, split=config.val_split, index_hash=val.index_hash())
+    scores = metrics.window_scores(np.asarray(p.crossing_logit, np.float64))
+    return calibration.fit(scores, metrics.window_targets(val.future_crossing), split=config.val_split,
+                           index_hash=val.index_hash())
 
 
 def calibrate_checkpoint(path: Path, shards: str, *, out: Path | None = None, progress: bool = False,

@@ -48,7 +48,7 @@ def test_the_window_score_is_calibrated_and_the_ranking_kept():
     logits = rng.normal(-1, 1.5, size=(400, 5))
     fc = np.zeros((400, 5), np.int8)
     fc[rng.random(400) < 1 / (1 + np.exp(-(2.0 * logits.max(axis=1) + 1.5))), 3:] = 1
-    c = calibration.fit(logits, fc, split="val", index_hash="h")
+    c = calibration.fit(M.window_scores(logits), M.window_targets(fc), split="val", index_hash="h")
     assert c.fitted_on["nll_after"] < c.fitted_on["nll_before"] and c.fitted_on["windows"] == 400
     raw, calibrated = 1 / (1 + np.exp(-logits)), 1 / (1 + np.exp(-(c.scale * logits + c.shift)))
     assert M.roc_auc(M.window_targets(fc), M.window_scores(raw)) == M.roc_auc(M.window_targets(fc),
