@@ -16,9 +16,9 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from model.config import (PRESETS, TRAIN_PROTOCOLS, TrainConfig, config_fields, config_from_fields, field_default,
+from model.network.config import (PRESETS, TRAIN_PROTOCOLS, TrainConfig, config_fields, config_from_fields, field_default,
                           ignored_fields, parse_value, preset_values, fields_from_file)
-from model.protocols import PROTOCOLS
+from model.windows.protocols import PROTOCOLS
 
 
 def _manifest_choices() -> tuple[list[str], list[str]]:
@@ -410,7 +410,7 @@ def sample_cmd(out, clips, frames, size, seed, visual_cue):
 
 
 # --- ptinet: train -----------------------------------------------------------------------------
-# `ptinet train`'s options are generated from the config fields' metadata (model/config.py: help, unit,
+# `ptinet train`'s options are generated from the config fields' metadata (model/network/config.py: help, unit,
 # choices), so the help cannot drift from the classes. TRAIN_FLAGS are the fields that a preset or the README's
 # walkthrough sets, each a first-class flag; every other field is `--set FIELD=VALUE` or a key of a --config
 # file, parsed and checked by the same metadata.
@@ -610,8 +610,8 @@ def train_cmd(**options):
     be written, e.g. on a full disk (the last good checkpoint is kept), 2 on
     bad usage or bad input.
     """
-    from model.checkpoint import CheckpointError, CheckpointWriteError
-    from model.train import TrainingDiverged, run_train
+    from model.network.checkpoint import CheckpointError, CheckpointWriteError
+    from model.training.train import TrainingDiverged, run_train
     from pipeline.schema import ShardError
 
     ctx = click.get_current_context()
@@ -655,7 +655,7 @@ def fields_cmd(as_markdown):
 
 
 def field_table(*, markdown: bool = False) -> str:
-    """The fields of :func:`model.config.config_fields` a person sets, one a row (flags named where one sets it)."""
+    """The fields of :func:`model.network.config.config_fields` a person sets, one a row (flags named where one sets it)."""
     rows = []
     for name, f in config_fields().items():
         if f.metadata["derived"]:
@@ -695,8 +695,8 @@ def calibrate_cmd(checkpoint, shards, out, device, threads, progress):
     evaluate, predict, stream and export then apply it. Only the val split is
     read for the fit: the test split never is.
     """
-    from model.checkpoint import CheckpointError, CheckpointWriteError
-    from model.train import calibrate_checkpoint
+    from model.network.checkpoint import CheckpointError, CheckpointWriteError
+    from model.training.train import calibrate_checkpoint
     from pipeline.device import set_threads
     from model.zoo import zoo_model_at
     from pipeline.schema import ShardError
@@ -795,8 +795,8 @@ def evaluate_cmd(shards, checkpoint, baselines, no_baselines, protocol, split, s
     """
     from pathlib import Path
 
-    from model.evaluate import EvaluateConfig, run_evaluate
-    from model.report import markdown, write_json, write_markdown
+    from model.evaluation.evaluate import EvaluateConfig, run_evaluate
+    from model.evaluation.report import markdown, write_json, write_markdown
 
     writers = {".json": write_json, ".md": write_markdown}
     bad = [o for o in outs if Path(o).suffix not in writers]
@@ -1066,7 +1066,7 @@ def render_window_cmd(shards, out, video, checkpoint, baseline, clip, ped_id, in
     """
     from pathlib import Path
 
-    from model.render import RenderConfig, run_render
+    from model.evaluation.render import RenderConfig, run_render
 
     try:
         res = run_render(RenderConfig(shards=Path(shards), out=Path(out), video=Path(video) if video else None,
@@ -1087,7 +1087,7 @@ def render_curves_cmd(log, out):
     """Training curves from LOG, the trainer's metrics.jsonl (loss, ADE/FDE, F1, learning rate)."""
     from pathlib import Path
 
-    from model.render import plot_training_curves
+    from model.evaluation.render import plot_training_curves
 
     try:
         keys = plot_training_curves(Path(log), Path(out))
@@ -1104,7 +1104,7 @@ def render_calibration_cmd(report, out, method):
     """The reliability diagram of crossing probabilities from REPORT, a `ptinet evaluate --out FILE.json` report:
     per window set, observed crossing frequency against predicted probability in 15 equal-width bins,
     with the windows per bin, ECE, Brier and F1 at 0.5."""
-    from model.render import plot_calibration
+    from model.evaluation.render import plot_calibration
 
     try:
         sets = plot_calibration(Path(report), Path(out), method=method)

@@ -2,7 +2,7 @@
 
 Loads a trained checkpoint, counts its subnormal float32 weights per module, then
 times on the checkpoint's own test windows, with ``torch.set_flush_denormal``
-off and on: the deterministic prediction (``model.serving.infer.predict_windows``) and
+off and on: the deterministic prediction (``model.network.infer.predict_windows``) and
 training steps (forward, loss, backward, Adam step, from the checkpoint's
 weights, on its train windows, the same batches and seed both ways). It prints
 the largest output difference between the two settings. Asserts nothing.
@@ -25,11 +25,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import data_manifest  # noqa: E402
-from model.checkpoint import load_checkpoint, model_from_checkpoint  # noqa: E402
-from model.dataset import WindowDataset, window_loader  # noqa: E402
-from model.serving.infer import batch_to, predict_windows  # noqa: E402
-from model.network import ptinet_loss  # noqa: E402
-from model.windows import WindowSpec, cut_windows, horizon_frames  # noqa: E402
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint  # noqa: E402
+from model.windows.dataset import WindowDataset, window_loader  # noqa: E402
+from model.network.infer import batch_to, predict_windows  # noqa: E402
+from model.network.ptinet import ptinet_loss  # noqa: E402
+from model.windows.cut import WindowSpec, cut_windows, horizon_frames  # noqa: E402
 from model.zoo import ZooError, resolve  # noqa: E402
 from pipeline.shard_index import index_shards, read_tracks  # noqa: E402
 

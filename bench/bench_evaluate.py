@@ -19,11 +19,11 @@ from pathlib import Path
 import click
 import numpy as np
 
-from model import baselines as B
-from model import metrics as M
-from model.evaluate import EvaluateConfig, run_evaluate
-from model.protocols import PTINET, window_sets
-from model.windows import load_windows
+from model.evaluation import baselines as B
+from model.evaluation import metrics as M
+from model.evaluation.evaluate import EvaluateConfig, run_evaluate
+from model.windows.protocols import PTINET, window_sets
+from model.windows.cut import load_windows
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 

@@ -7,7 +7,7 @@ latency, and ``ptinet evaluate`` with the checkpoint against baselines only.
 * batch: FLOPs per window of one forward pass at the checkpoint's horizon
   (``torch.utils.flop_counter.FlopCounterMode``, plus the LSTM encoders' FLOPs, which it does not count:
   :func:`recurrent_flops`), the achieved GFLOP/s of
-  :func:`model.serving.infer.predict_windows` over ``--windows`` test windows (fastest of ``--repeat``),
+  :func:`model.network.infer.predict_windows` over ``--windows`` test windows (fastest of ``--repeat``),
   the GFLOP/s of a 256x512 @ 512x512 float32 matmul on the same threads, and their ratio;
 * online: p50 and p99 of :meth:`model.serving.online.Predictor.update` for 1, 10 and 100 tracked
   pedestrians (each track replays a real test track's boxes and context), eager and with the
@@ -40,7 +40,7 @@ def _load() -> str:
 
 def evaluate_rows(checkpoint: Path, shards: Path) -> list[tuple[str, float]]:
     """Seconds of run_evaluate with baselines only, then with the checkpoint (and the baselines)."""
-    from model.evaluate import EvaluateConfig, run_evaluate
+    from model.evaluation.evaluate import EvaluateConfig, run_evaluate
 
     rows = []
     for what, ckpt in (("baselines only", None), ("checkpoint + baselines", checkpoint)):
@@ -54,9 +54,9 @@ def test_windows(checkpoint: Path, shards: Path):
     """The model, its config and the ptinet protocol's 1.5 s test windows (the checkpoint's obs_len)."""
     from dataclasses import replace
 
-    from model.checkpoint import load_checkpoint, model_from_checkpoint
-    from model.protocols import get_protocol, window_sets
-    from model.windows import cut_windows
+    from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+    from model.windows.protocols import get_protocol, window_sets
+    from model.windows.cut import cut_windows
     from pipeline.shard_index import index_shards, read_tracks
 
     model, config = model_from_checkpoint(load_checkpoint(checkpoint))
@@ -109,7 +109,7 @@ def model_flops(model, *args, **kwargs) -> tuple[int, int]:
 
 def flops_per_window(model, windows, horizon: int, rows: int = 100) -> tuple[float, float]:
     """:func:`model_flops` of one forward pass over ``rows`` windows at ``horizon`` frames, per window."""
-    from model.dataset import WindowDataset, window_loader
+    from model.windows.dataset import WindowDataset, window_loader
 
     batch = next(iter(window_loader(WindowDataset(windows.subset(range(rows))), batch_size=rows, shuffle=False)))
     total, counted = model_flops(model, batch, horizon=horizon, sample=False)
@@ -135,7 +135,7 @@ def _sync(device: torch.device) -> None:
 
 
 def batch_rows(model, config, windows, device, repeat: int, flops: float) -> list[tuple]:
-    from model.serving.infer import predict_windows
+    from model.network.infer import predict_windows
 
     rows = []
     for batch_size in (256, 1024):
@@ -251,7 +251,7 @@ def main(checkpoint, shards, threads, only, evaluate, device, repeat, frames, on
         if profile:
             from torch.profiler import ProfilerActivity, profile as prof
 
-            from model.serving.infer import predict_windows
+            from model.network.infer import predict_windows
 
             with prof(activities=[ProfilerActivity.CPU]) as p:
                 predict_windows(model, config, windows, horizon=45, batch_size=256)

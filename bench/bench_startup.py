@@ -43,8 +43,8 @@ def _count_opens(counter: collections.Counter):
 
 
 def _train_startup(shards: Path) -> None:
-    from model import train
-    from model.config import ModelConfig, TrainConfig
+    from model.training import train
+    from model.network.config import ModelConfig, TrainConfig
 
     def started(*args, **kwargs):
         raise Started
@@ -61,7 +61,7 @@ def _train_startup(shards: Path) -> None:
 
 
 def _evaluate_startup(shards: Path) -> None:
-    from model import evaluate
+    from model.evaluation import evaluate
 
     real = evaluate.baseline_methods
 

@@ -55,7 +55,7 @@ def walking(track: int, frame: int, width: float = 1920.0) -> list[float]:
 
 
 def throughput(args) -> None:
-    from model.checkpoint import load_checkpoint, model_from_checkpoint
+    from model.network.checkpoint import load_checkpoint, model_from_checkpoint
 
     model, _ = model_from_checkpoint(load_checkpoint(Path(args.checkpoint)))
     ego = model.config.active("ego")

@@ -29,9 +29,9 @@ sys.path.insert(0, str(REPO))
 def case(args) -> dict:
     import torch
 
-    from model.config import ModelConfig, TrainConfig
-    from model.serving.infer import predict_windows
-    from model.train import run_train
+    from model.network.config import ModelConfig, TrainConfig
+    from model.network.infer import predict_windows
+    from model.training.train import run_train
     from pipeline.device import set_threads
 
     with tempfile.TemporaryDirectory() as out:
@@ -39,7 +39,7 @@ def case(args) -> dict:
                              threads=args.threads, device="cpu", progress=False, frames=False, flow=False,
                              model=ModelConfig(hidden=128, decoder_hidden=128, use_vae=False))
         result = run_train(config)
-    from model.windows import WindowSpec, cut_windows
+    from model.windows.cut import WindowSpec, cut_windows
     from pipeline.shard_index import index_shards, read_tracks
 
     set_threads(args.threads)

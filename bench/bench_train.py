@@ -54,8 +54,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import data_manifest  # noqa: E402
-from model.config import LossConfig, ModelConfig
-from model.network import build_ptinet, ptinet_loss  # noqa: E402
+from model.network.config import LossConfig, ModelConfig
+from model.network.ptinet import build_ptinet, ptinet_loss  # noqa: E402
 from pipeline.device import model_device  # noqa: E402
 
 BOX_TOL_PX, PROB_TOL = 2.0, 0.01  # bf16 / channels_last outputs must stay this close to fp32
@@ -86,7 +86,7 @@ def extract(root: Path, out: Path) -> Path:
 
 
 def count_windows(shards: Path) -> dict:
-    from model.windows import WindowSpec, load_windows
+    from model.windows.cut import WindowSpec, load_windows
     from pipeline.schema import list_shards
 
     import numpy as np
@@ -134,8 +134,8 @@ def profile_table(fn, steps: int, rows: int = 8) -> list[tuple[str, float, float
 
 
 def case_traj(args) -> dict:
-    from model.config import TrainConfig
-    from model.train import evaluate, run_train
+    from model.network.config import TrainConfig
+    from model.training.train import evaluate, run_train
 
     with tempfile.TemporaryDirectory() as out:
         config = TrainConfig(shards=args.shards, out=out, epochs=1, max_batches=args.traj_batches, threads=args.threads,
@@ -145,7 +145,7 @@ def case_traj(args) -> dict:
         total = time.time() - t0
     row = result.history[0]
     model = result.model
-    from model.windows import WindowSpec, load_windows
+    from model.windows.cut import WindowSpec, load_windows
     from pipeline.schema import list_shards
 
     val = load_windows(list_shards(Path(args.shards)), WindowSpec(obs_len=16, horizon=45, stride=16), scheme="default", split="val")

@@ -69,7 +69,7 @@ def train_config(shards: Path, out: Path, *, visual: tuple[str, ...], seed: int,
     """The one configuration every model trains with; ``visual`` names the lean visual encoders it reads
     (none: the annotation-only model; frames and flow themselves stay off: a visual model reads them through
     the visual stage's inputs)."""
-    from model.config import LossConfig, ModelConfig, TrainConfig
+    from model.network.config import LossConfig, ModelConfig, TrainConfig
 
     unknown = sorted(set(visual) - set(VISUAL))
     if unknown:
@@ -85,9 +85,9 @@ def train_config(shards: Path, out: Path, *, visual: tuple[str, ...], seed: int,
 
 def score(checkpoint: Path) -> dict:
     """ADE/FDE (px) and per-step crossing F1 of ``checkpoint`` and of constant velocity on the test windows."""
-    from model import baselines, metrics
-    from model.checkpoint import load_checkpoint, model_from_checkpoint
-    from model.train import _data, evaluate
+    from model.evaluation import baselines, metrics
+    from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+    from model.training.train import _data, evaluate
 
     model, config = model_from_checkpoint(load_checkpoint(checkpoint))
     data = _data(replace(config, val_split="test"), progress=False)
@@ -105,7 +105,7 @@ def compare(shards: Path, work: Path, *, seeds=(0, 1), epochs: int = 12, threads
     """Per seed, the annotation-only model and one visual model per variant (a tuple of :data:`VISUAL`
     names), each trained by :func:`train_config` and scored; a row's ``visual`` is its variant, () for the
     annotation-only model."""
-    from model.train import run_train
+    from model.training.train import run_train
 
     rows = []
     for seed in seeds:

@@ -20,7 +20,7 @@ from typing import NamedTuple
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from model.checkpoint import load_checkpoint  # noqa: E402
+from model.network.checkpoint import load_checkpoint  # noqa: E402
 from model.serving.online import Predictor  # noqa: E402
 from model.zoo import ZOO  # noqa: E402
 from pipeline.atomic import write_text_atomic  # noqa: E402

@@ -6,7 +6,7 @@ tables made from the reports there; ``--check`` exits 1, naming each table that 
 not those; with neither it prints the tables. Which reports make which row is the ``TABLES`` list below: every
 row names the input set its model read and the files of its seeds, and the script refuses a report of another
 protocol, split, input set or window set than its table's, so a row cannot say more than its reports do.
-Published figures (``model.report.PUBLISHED``) join a table only when they were made on its protocol and a split
+Published figures (``model.evaluation.report.PUBLISHED``) join a table only when they were made on its protocol and a split
 that is not another one (a paper's split that docs/PROTOCOLS.md does not state is said so in the caption)."""
 
 import argparse
@@ -15,7 +15,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from model.report import PUBLISHED
+from model.evaluation.report import PUBLISHED
 from model.zoo import models as zoo_models
 from pipeline.atomic import write_text_atomic
 

@@ -26,11 +26,11 @@ from pipeline.raft import find_weights
 from pipeline.sample import SampleConfig, write_sample
 from pipeline.visual import VisualConfig, run_visual
 
-from .config import TrainConfig, preset_config, preset_values
-from .evaluate import EvaluateConfig, run_evaluate
-from .render import RenderConfig, busiest_window, plot_training_curves, run_render
-from .report import write_json, write_markdown
-from .train import run_train
+from model.network.config import TrainConfig, preset_config, preset_values
+from model.evaluation.evaluate import EvaluateConfig, run_evaluate
+from model.evaluation.render import RenderConfig, busiest_window, plot_training_curves, run_render
+from model.evaluation.report import write_json, write_markdown
+from model.training.train import run_train
 
 RAFT_MODEL = "raft_small"
 # Shard bytes per pedestrian and clip frame with frames, Farneback flow and the visual inputs: the default
@@ -149,8 +149,8 @@ def disk_estimate(config: DemoConfig) -> tuple[float, float]:
     Adam's two moments)."""
     import data_manifest
 
-    from .config import ANNOTATED_GROUPS, ModelConfig
-    from .network import build_ptinet
+    from model.network.config import ANNOTATED_GROUPS, ModelConfig
+    from model.network.ptinet import build_ptinet
 
     train = config.train_config(Path("shards"), Path("run"))
     arch = {k: v for k, v in train.model.__dict__.items() if not k.endswith("_columns")}

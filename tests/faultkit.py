@@ -34,7 +34,7 @@ import torch
 from click.testing import CliRunner
 
 import cli
-from model.checkpoint import CheckpointError, load_checkpoint
+from model.network.checkpoint import CheckpointError, load_checkpoint
 from model_shards import make_shards
 from pipeline.extract import ExtractConfig, run_extract
 from pipeline.flow import FlowConfig, run_flow

@@ -39,9 +39,9 @@ def tiny_checkpoint(out: Path, *, horizon: int = 8) -> Path:
     readers' checks need a model, not a good one, and this one answers a frame in about a millisecond."""
     import torch
 
-    from model.checkpoint import load_checkpoint, save_checkpoint
-    from model.config import TrainConfig
-    from model.network import build_ptinet
+    from model.network.checkpoint import load_checkpoint, save_checkpoint
+    from model.network.config import TrainConfig
+    from model.network.ptinet import build_ptinet
 
     ckpt = load_checkpoint(OBSERVABLE)
     config = TrainConfig.from_dict(ckpt["config"])

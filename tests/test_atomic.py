@@ -16,11 +16,11 @@ import pytest
 import torch
 
 import data_manifest
-from model.checkpoint import CheckpointWriteError, save_checkpoint
-from model.evaluate import MethodOutput
+from model.network.checkpoint import CheckpointWriteError, save_checkpoint
+from model.evaluation.evaluate import MethodOutput
 from model.serving.predict import write_predictions
-from model.render import plot_training_curves, write_mp4, write_png
-from model.windows import WindowSpec, load_windows
+from model.evaluation.render import plot_training_curves, write_mp4, write_png
+from model.windows.cut import WindowSpec, load_windows
 from model_shards import make_segment, make_shards
 from pipeline import atomic
 from pipeline.atomic import atomic_path, write_json_atomic, write_text_atomic

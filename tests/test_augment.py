@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from model.augment import mirror
+from model.training.augment import mirror
 
 
 def batch():
@@ -39,8 +39,8 @@ def test_mirror_wants_one_flag_per_window():
 
 def test_mirroring_is_refused_where_ego_columns_have_a_side():
     import data_manifest
-    from model.augment import check_mirrorable
-    from model.config import ModelConfig
+    from model.training.augment import check_mirrorable
+    from model.network.config import ModelConfig
 
     check_mirrorable(ModelConfig.for_manifest(data_manifest.load("jaad")), data_manifest.load("jaad"))
     pie = data_manifest.load("pie")
@@ -51,8 +51,8 @@ def test_mirroring_is_refused_where_ego_columns_have_a_side():
 
 def test_mirror_swaps_the_columns_named_for_a_side():
     import data_manifest
-    from model.augment import side_swaps
-    from model.config import ModelConfig
+    from model.training.augment import side_swaps
+    from model.network.config import ModelConfig
 
     jaad = data_manifest.load("jaad")
     assert side_swaps(ModelConfig.for_manifest(jaad), jaad) == {}  # the model reads no side-named column
@@ -71,8 +71,8 @@ def test_mirror_swaps_the_columns_named_for_a_side():
 
 def test_mirror_swaps_the_codes_of_values_named_for_a_side():
     import data_manifest
-    from model.augment import SideSwaps, side_swaps
-    from model.config import ModelConfig
+    from model.training.augment import SideSwaps, side_swaps
+    from model.network.config import ModelConfig
 
     pie = data_manifest.load("pie")
     swaps = side_swaps(ModelConfig.for_manifest(pie, use_ego=False), pie)
@@ -101,7 +101,7 @@ def test_the_masks_follow_the_batch_device_not_the_flags():
     b["appearance"] = torch.zeros(2, 1, 4, device="meta")
     with pytest.raises(RuntimeError, match="device"):
         torch.where(torch.tensor([True, False]).view(-1, 1, 1, 1, 1), b["frames"], b["frames"])
-    from model.augment import SideSwaps
+    from model.training.augment import SideSwaps
 
     out = mirror(b, torch.tensor([True, False]), swaps={"appearance": SideSwaps(columns=((0, 1),))})
     for key in ("obs_boxes", "future_boxes", "frames", "flow", "appearance"):

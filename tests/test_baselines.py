@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from sklearn.linear_model import LogisticRegression as SkLogistic
 
-from model import baselines as B
-from model.windows import WindowSpec, Windows
+from model.evaluation import baselines as B
+from model.windows.cut import WindowSpec, Windows
 
 
 def straight_tracks(n=5, m=16, h=30, seed=0):

@@ -1,4 +1,4 @@
-"""model/calibration.py: Platt scaling of the crossing logit, fitted on val, stored, applied and monotone."""
+"""model/network/calibration.py: Platt scaling of the crossing logit, fitted on val, stored, applied and monotone."""
 from __future__ import annotations
 
 import json
@@ -11,12 +11,12 @@ from click.testing import CliRunner
 
 import cli
 import data_manifest
-from model import calibration
-from model import metrics as M
-from model.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
-from model.config import ModelConfig, TrainConfig
-from model.evaluate import EvaluateConfig, run_evaluate
-from model.train import calibrate_checkpoint, run_train
+from model.network import calibration
+from model.evaluation import metrics as M
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from model.network.config import ModelConfig, TrainConfig
+from model.evaluation.evaluate import EvaluateConfig, run_evaluate
+from model.training.train import calibrate_checkpoint, run_train
 from model_shards import make_segment
 from pipeline.record import PER_FRAME_GROUPS
 from pipeline.schema import shard_relpath, write_shard
@@ -158,9 +158,9 @@ def test_every_path_from_the_checkpoint_applies_the_calibration(run, tmp_path):
     """predict_windows (evaluate, predict), the online Predictor and the TorchScript export: the stored
     scale and shift, not the raw logit."""
     from model.serving.export import export_checkpoint, load_exported
-    from model.serving.infer import array_batch
+    from model.network.infer import array_batch
     from model.serving.online import Predictor
-    from model.windows import WindowSpec, load_windows
+    from model.windows.cut import WindowSpec, load_windows
     from pipeline.schema import list_shards
 
     root, result = run
@@ -186,7 +186,7 @@ def test_every_path_from_the_checkpoint_applies_the_calibration(run, tmp_path):
 def test_the_evaluate_report_says_which_calibration_it_scored(run, tmp_path):
     """A calibration fitted after a report was made changes its ECE and F1@0.5: the report records the one
     its probabilities had (None: raw), in the JSON and the Markdown."""
-    from model.report import markdown
+    from model.evaluation.report import markdown
 
     root, result = run
     ckpt = load_checkpoint(result.best)

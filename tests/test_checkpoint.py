@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from model import checkpoint as checkpoint_module
-from model.checkpoint import CheckpointError, code_version, load_checkpoint, model_from_checkpoint, rng_state, save_checkpoint, set_rng_state
-from model.config import ModelConfig, TrainConfig
-from model.serving.infer import predict_windows
-from model.train import run_train
-from model.windows import WindowSpec, load_windows
+from model.network import checkpoint as checkpoint_module
+from model.network.checkpoint import CheckpointError, code_version, load_checkpoint, model_from_checkpoint, rng_state, save_checkpoint, set_rng_state
+from model.network.config import ModelConfig, TrainConfig
+from model.network.infer import predict_windows
+from model.training.train import run_train
+from model.windows.cut import WindowSpec, load_windows
 from model_shards import make_shards
 
 

@@ -12,7 +12,7 @@ import torch
 from click.testing import CliRunner
 
 import cli
-from model.config import (PRESETS, TRAIN_PROTOCOLS, TrainConfig, config_fields, field_default, ignored_fields, resolve,
+from model.network.config import (PRESETS, TRAIN_PROTOCOLS, TrainConfig, config_fields, field_default, ignored_fields, resolve,
                           parse_value, preset_values)
 
 FIELDS = config_fields()
@@ -37,7 +37,7 @@ def invoke(*args: str, group=None) -> click.testing.Result:
 
 
 def test_config_module_imports_no_torch():
-    code = "import sys, cli, model.config; assert 'torch' not in sys.modules, 'torch was imported'"
+    code = "import sys, cli, model.network.config; assert 'torch' not in sys.modules, 'torch was imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -399,12 +399,12 @@ def test_flow_and_visual_on_annotation_only_shards_say_so_first_and_exit_2(tmp_p
 
 
 def test_evaluate_says_which_threshold_and_why(tmp_path, monkeypatch):
-    import model.evaluate
+    import model.evaluation.evaluate
 
     def stop(config):
         raise ValueError("stopped")
 
-    monkeypatch.setattr(model.evaluate, "run_evaluate", stop)
+    monkeypatch.setattr(model.evaluation.evaluate, "run_evaluate", stop)
     res = invoke("evaluate", str(tmp_path))
     assert "threshold: each method's threshold of best F1 on the val split (the default, as the README's tables" \
         in res.output

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from model.config import LossConfig, TrainConfig, resolve
+from model.network.config import LossConfig, TrainConfig, resolve
 
 
 def test_paper_defaults():

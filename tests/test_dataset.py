@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from model.dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
-from model.windows import WindowSpec, load_windows
+from model.windows.dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
+from model.windows.cut import WindowSpec, load_windows
 from model_shards import make_shards
 from pipeline.schema import FLOW_SCALE, ShardError
 

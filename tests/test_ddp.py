@@ -8,8 +8,8 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from model.config import ModelConfig, TrainConfig
-from model.train import run_train
+from model.network.config import ModelConfig, TrainConfig
+from model.training.train import run_train
 from model_shards import make_shards
 
 
@@ -41,7 +41,7 @@ def test_two_gloo_ranks_agree_on_parameters(tmp_path):
     # rank 0 alone wrote the checkpoint, and it holds the trained (not the initial) parameters
     ckpt = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
     torch.manual_seed(0)
-    from model.network import build_ptinet
+    from model.network.ptinet import build_ptinet
 
     init = build_ptinet(TrainConfig.from_dict(ckpt["config"]).model).state_dict()
     assert any(not torch.equal(init[k], ckpt["model"][k]) for k in init if not k.endswith(("mean", "std", "vel_std")))

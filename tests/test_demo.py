@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from cli import main
 from model.demo import DemoConfig
-from model.render import FIGURE_WIDTH
+from model.evaluation.render import FIGURE_WIDTH
 
 
 def test_demo_end_to_end(tmp_path):

@@ -51,11 +51,11 @@ def test_set_threads_takes_a_count_and_0_means_the_default():
 def test_train_evaluate_and_predict_apply_threads_through_set_threads():
     import inspect
 
-    import model.evaluate
+    import model.evaluation.evaluate
     import model.serving.predict
-    import model.render
-    import model.train
-    for module in (model.train, model.evaluate, model.serving.predict, model.render):
+    import model.evaluation.render
+    import model.training.train
+    for module in (model.training.train, model.evaluation.evaluate, model.serving.predict, model.evaluation.render):
         source = inspect.getsource(module)
         assert "set_threads(config.threads)" in source, module.__name__
         assert "torch.set_num_threads" not in source, f"{module.__name__} sets threads itself"

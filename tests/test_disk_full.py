@@ -23,11 +23,11 @@ import torch
 from click.testing import CliRunner
 
 import cli
-import model.checkpoint as checkpoint_mod
+import model.network.checkpoint as checkpoint_mod
 from faultkit import can_mount_tmpfs, run_on_full_disk, shard_temporaries, snapshot
-from model.checkpoint import CheckpointWriteError, load_checkpoint
-from model.config import ModelConfig, TrainConfig
-from model.train import run_train
+from model.network.checkpoint import CheckpointWriteError, load_checkpoint
+from model.network.config import ModelConfig, TrainConfig
+from model.training.train import run_train
 from model_shards import make_shards
 from pipeline import schema
 from pipeline.schema import list_shards

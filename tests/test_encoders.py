@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch.distributions import Normal, kl_divergence
 
-from model.encoders import (
+from model.network.encoders import (
     AttributeMLP, ConvLSTMCell, FlowEncoder, FrameEncoder, LSTMEncoder, LSTMVAE, gaussian_kl, gaussian_nll,
 )
 
@@ -102,7 +102,7 @@ def test_flow_encoder_resnet50_takes_two_channels():
 
 
 def test_lean_visual_encoders_shapes_and_errors():
-    from model.encoders import CropEncoder, FlowStatsEncoder
+    from model.network.encoders import CropEncoder, FlowStatsEncoder
 
     crop = CropEncoder(size=32, out_dim=16)
     assert crop(torch.randint(0, 256, (3, 5, 32, 32, 3), dtype=torch.uint8)).shape == (3, 16)

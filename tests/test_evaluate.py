@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from sklearn.metrics import f1_score
 
-from model.checkpoint import load_checkpoint
-from model.evaluate import EvaluateConfig, LeakageError, Method, MethodOutput, run_evaluate
+from model.network.checkpoint import load_checkpoint
+from model.evaluation.evaluate import EvaluateConfig, LeakageError, Method, MethodOutput, run_evaluate
 from pipeline.resume import sha256_file
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
@@ -136,8 +136,8 @@ def tiny_checkpoint(tmp_path, **train):
     """best.pt of a one-epoch run of a tiny model on shards written to ``tmp_path / "shards"``."""
     import torch
 
-    from model.config import ModelConfig, TrainConfig
-    from model.train import run_train
+    from model.network.config import ModelConfig, TrainConfig
+    from model.training.train import run_train
     from model_shards import make_shards
 
     torch.set_num_threads(1)
@@ -179,7 +179,7 @@ def test_horizons_past_the_trained_one_are_noted(tmp_path):
 
 
 def test_the_checkpoints_training_clips_may_not_be_evaluated():
-    from model.evaluate import audit_checkpoint
+    from model.evaluation.evaluate import audit_checkpoint
     from pipeline.shard_index import ShardHeader, ShardIndex
 
     def header(clip, splits):
@@ -204,7 +204,7 @@ def test_the_command_line(shards, tmp_path):
     from click.testing import CliRunner
 
     from cli import evaluate_cmd, main
-    from model.baselines import BASELINES
+    from model.evaluation.baselines import BASELINES
 
     choices = next(p for p in evaluate_cmd.params if p.name == "baselines").type.choices
     assert tuple(choices) == BASELINES
@@ -257,7 +257,7 @@ def test_the_command_line_takes_a_val_threshold(shards):
 
 
 def test_reports_hold_no_absolute_paths(tmp_path, monkeypatch):
-    from model.evaluate import portable_path
+    from model.evaluation.evaluate import portable_path
 
     (tmp_path / "work" / "runs").mkdir(parents=True)
     monkeypatch.chdir(tmp_path / "work")
@@ -268,8 +268,8 @@ def test_reports_hold_no_absolute_paths(tmp_path, monkeypatch):
 
 def test_unknown_columns_blank_one_input_for_every_method(tmp_path):
     import data_manifest
-    from model.evaluate import set_unknown
-    from model.windows import WindowSpec, load_windows
+    from model.evaluation.evaluate import set_unknown
+    from model.windows.cut import WindowSpec, load_windows
     from model_shards import make_shards
 
     manifest = data_manifest.load("jaad")
@@ -298,7 +298,7 @@ def test_unknown_columns_blank_one_input_for_every_method(tmp_path):
 
 
 def test_the_progress_bar_counts_methods_on_each_window_set(shards, monkeypatch):
-    import model.evaluate as ev
+    import model.evaluation.evaluate as ev
 
     bars = []
 
@@ -348,8 +348,8 @@ def test_each_split_is_predicted_once_per_window_set(shards, split):
 def test_a_checkpoint_without_vae_gets_no_sampled_pass_and_the_report_says_so(tmp_path):
     import torch
 
-    from model.config import ModelConfig, TrainConfig
-    from model.train import run_train
+    from model.network.config import ModelConfig, TrainConfig
+    from model.training.train import run_train
     from model_shards import make_shards
 
     torch.set_num_threads(1)
@@ -391,7 +391,7 @@ def replace_split(track: tuple, split: str) -> tuple:
 def test_a_pcpa_threshold_is_chosen_on_vals_samples_not_their_steps(tmp_path):
     """PCPA scores each sample once, by its highest step probability: the val threshold is the one of best
     per-sample F1 (a per-step choice would cut inside the samples' rising probabilities)."""
-    from model import metrics as M
+    from model.evaluation import metrics as M
     from model_shards import PCPA_TRACKS, make_pcpa_shards
 
     tracks = [replace_split(t, "test") if t[1] == "0_4_4b" else t for t in PCPA_TRACKS]

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from model.checkpoint import load_checkpoint, model_from_checkpoint
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint
 from model.serving.export import SUFFIXES, export_checkpoint, load_exported
-from model.serving.infer import array_batch
+from model.network.infer import array_batch
 from model.serving.predict import window_spec
 from model.zoo import resolve
 
@@ -22,7 +22,7 @@ HAS_ONNX = all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript", "onnx
 
 def real_windows(shards: Path, checkpoint: Path):
     from pipeline.shard_index import index_shards, read_tracks
-    from model.windows import cut_windows
+    from model.windows.cut import cut_windows
 
     model, config = model_from_checkpoint(load_checkpoint(checkpoint))
     spec = window_spec(config, 45, cut="training", stride=8)
@@ -98,7 +98,7 @@ def test_stream_runs_an_export_of_its_own_checkpoint_only(tmp_path):
 def test_an_exported_predictor_runs_the_ready_tracks_alone(tmp_path):
     """Not padded to MIN_ROWS as the eager model is (issue 29: padding made a 1-track update 8 times its
     arithmetic), and within 1e-3 px of the eager predictor."""
-    from model.serving.infer import MIN_ROWS
+    from model.network.infer import MIN_ROWS
     from model.serving.online import Predictor
 
     export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.pt2", fmt="export")
@@ -140,9 +140,9 @@ def test_the_command_line_and_what_does_not_export(tmp_path):
     assert "inputs obs_boxes, image_size, ego; observe 15, predict 15 frames" in res.output
     forward, about = load_exported(tmp_path / "m.pt")
     assert about["horizon"] == 15 and about["input_set"] == "observable"
-    from model.config import ModelConfig
+    from model.network.config import ModelConfig
     from model.serving.export import TensorPTINet
-    from model.network import build_ptinet
+    from model.network.ptinet import build_ptinet
 
     with pytest.raises(ValueError, match="reads frames"):
         TensorPTINet(model=build_ptinet(ModelConfig(hidden=8, latent=4, decoder_hidden=8, use_frames=True,

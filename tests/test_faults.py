@@ -18,10 +18,10 @@ from pathlib import Path
 import h5py
 import pytest
 
-import model.train as train_mod
+import model.training.train as train_mod
 from faultkit import commit_crash, count_commits, random_kill, shard_temporaries, snapshot
-from model.config import ModelConfig, TrainConfig
-from model.train import run_train
+from model.network.config import ModelConfig, TrainConfig
+from model.training.train import run_train
 from model_shards import make_shards
 from pipeline.schema import ShardError, list_shards
 

@@ -6,11 +6,11 @@ import pytest
 import torch
 
 import data_manifest
-from model.config import ModelConfig, TrainConfig
-from model.dataset import WindowDataset, window_loader
-from model.serving.infer import Prediction, predict_windows
-from model.network import build_ptinet
-from model.windows import WindowSpec, load_windows
+from model.network.config import ModelConfig, TrainConfig
+from model.windows.dataset import WindowDataset, window_loader
+from model.network.infer import Prediction, predict_windows
+from model.network.ptinet import build_ptinet
+from model.windows.cut import WindowSpec, load_windows
 from model_shards import make_shards
 from pipeline.schema import ShardError
 

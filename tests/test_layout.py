@@ -95,3 +95,68 @@ def test_the_scan_finds_an_import_a_path_and_a_joined_folder(tmp_path):
                       encoding="utf-8")
     found = lab_references(source, tmp_path, lab=(lab, other))
     assert [f.split(": ", 1)[0] for f in found] == ["probe.py:2", "probe.py:3", "probe.py:4", "probe.py:5"], found
+
+
+# model/'s rooms in the order of the flow: each imports only from itself and the rooms before it. A module at
+# model/'s top is ranked by ROOM_OF_TOP (the zoo reads no room, the demo runs them all).
+ROOMS = ("windows", "network", "evaluation", "training", "serving")
+ROOM_OF_TOP = {"zoo": -1, "demo": len(ROOMS), "__init__": -1}
+MOST_MODULES_A_ROOM = 10
+
+
+def _room(module: str) -> int:
+    """The rank of a module ``model.<room>.<name>`` or ``model.<name>`` in the flow."""
+    parts = module.split(".")
+    if len(parts) > 2 and parts[1] in ROOMS:
+        return ROOMS.index(parts[1])
+    return ROOM_OF_TOP.get(parts[1], ROOMS.index(parts[1]) if parts[1] in ROOMS else -1) if len(parts) > 1 else -1
+
+
+def model_imports(path: Path, root: Path = REPO) -> list[tuple[int, str]]:
+    """(line, absolute module) of every import of a ``model`` module in the source ``path``."""
+    package = path.relative_to(root).with_suffix("").parts[:-1]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names if a.name.split(".")[0] == "model"]
+        elif isinstance(node, ast.ImportFrom):
+            base = ".".join(package[:len(package) - node.level + 1]) if node.level else ""
+            module = ".".join(p for p in (base, node.module or "") if p)
+            if module.split(".")[0] == "model":
+                # `from model.network import calibration` imports the module model.network.calibration
+                out += [(node.lineno, f"{module}.{a.name}" if len(module.split(".")) < 3 else module)
+                        for a in node.names]
+    return out
+
+
+def back_arrows(root: Path = REPO) -> list[str]:
+    """Each import in model/ of a room that comes after the importer's own, as ``file:line: a -> b``."""
+    found = []
+    for path in sorted((root / "model").rglob("*.py")):
+        source = ".".join(path.relative_to(root).with_suffix("").parts)
+        for line, module in model_imports(path, root):
+            if _room(module) > _room(source):
+                found.append(f"{path.relative_to(root).as_posix()}:{line}: {source} -> {module}")
+    return found
+
+
+def test_model_rooms_import_only_from_the_rooms_before_them():
+    assert back_arrows() == [], "imports against the flow (windows, network, evaluation, training, serving):\n  " + \
+        "\n  ".join(back_arrows())
+
+
+def test_the_room_order_test_finds_a_back_arrow(tmp_path):
+    for room in ("network", "serving"):
+        (tmp_path / "model" / room).mkdir(parents=True)
+    (tmp_path / "model" / "serving" / "online.py").write_text("from ..network.ptinet import PTINet\n")
+    (tmp_path / "model" / "network" / "ptinet.py").write_text("import torch\nfrom model.serving import online\n")
+    assert back_arrows(tmp_path) == ["model/network/ptinet.py:2: model.network.ptinet -> model.serving.online"]
+
+
+def test_every_room_of_model_is_a_known_room_of_a_few_modules():
+    rooms = {p.parent.name for p in (REPO / "model").glob("*/*.py")}
+    assert rooms == set(ROOMS)
+    for room in ROOMS:
+        modules = [p for p in (REPO / "model" / room).glob("*.py") if p.name != "__init__.py"]
+        assert len(modules) <= MOST_MODULES_A_ROOM, (room, len(modules))
+    assert {p.stem for p in (REPO / "model").glob("*.py")} == set(ROOM_OF_TOP)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from sklearn import metrics as skm
 
-from model import metrics as M
+from model.evaluation import metrics as M
 
 
 def boxes(n_windows=3, steps=45, seed=0):
@@ -130,3 +130,4 @@ def test_f1_threshold_is_the_best_cut_between_distinct_scores():
     assert t == 0.7  # predicts 0.9, 0.8, 0.7: F1 = 4/5, better than 0.9 alone (2/3) or everything (4/6)
     assert skm.f1_score(y[y != -1], p[y != -1] >= t) == pytest.approx(0.8)
     assert M.f1_threshold(np.zeros(3), np.array([0.1, 0.2, 0.3])) == 0.5
+

@@ -11,8 +11,8 @@ from torch import nn
 from torch.nn import functional as F
 
 import data_manifest
-from model.config import LossConfig, ModelConfig
-from model.network import (CrossingHead, GroupCoder, ObservationEncoder, PTINet, SampleCrossingHead, StepCrossingHead,
+from model.network.config import LossConfig, ModelConfig
+from model.network.ptinet import (CrossingHead, GroupCoder, ObservationEncoder, PTINet, SampleCrossingHead, StepCrossingHead,
                            StepDecoder, TrajectoryDecoder, build_ptinet, ptinet_loss)
 
 SMALL = dict(hidden=16, latent=8, decoder_hidden=16, attributes_hidden=8)
@@ -121,7 +121,7 @@ def test_constant_velocity_head_extrapolates_in_pixels():
 def test_residual_cv_starts_as_the_constant_velocity_baseline():
     """trajectory_output="residual_cv": a fresh model (zero head) is the constant-velocity baseline in pixels;
     a non-zero head moves it away; "velocity" (the paper) is not."""
-    from model.baselines import constant_velocity
+    from model.evaluation.baselines import constant_velocity
 
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, trajectory_output="residual_cv")
     torch.manual_seed(0)
@@ -147,7 +147,7 @@ def test_unknown_trajectory_output_is_refused():
 
 
 def test_fit_normalisation_sets_velocity_std_and_numeric_stats():
-    class W:  # the fields of model.windows.Windows that fit_normalisation reads
+    class W:  # the fields of model.windows.cut.Windows that fit_normalisation reads
         image_size = np.array([[100, 50]] * 2)
         obs_boxes = np.cumsum(np.ones((2, 4, 4), np.float32), axis=1)
         future_boxes = obs_boxes[:, -1:] + np.cumsum(np.ones((2, 3, 4), np.float32), axis=1)
@@ -415,7 +415,7 @@ def test_no_group_of_any_dataset_holds_a_label(dataset):
 @pytest.mark.parametrize("joint", [False, True], ids=["", "crossing_reads_trajectory"])
 @pytest.mark.parametrize("head", ["steps", "sample"])
 def test_outputs_do_not_depend_on_labels_or_on_groups_outside_the_input_set(dataset, inputs, joint, head):
-    from model.config import ANNOTATED_GROUPS
+    from model.network.config import ANNOTATED_GROUPS
 
     cfg = ModelConfig.for_manifest(data_manifest.load(dataset), **SMALL, use_appearance=True,
                                    crossing_reads_trajectory=joint, crossing_head=head)
@@ -552,7 +552,7 @@ def test_the_builder_composes_the_parts_the_config_names_in_a_fixed_order():
         assert net.config is cfg and net.feature_dim == net.trajectory_decoder.feature_dim == net.crossing_head.feature_dim
         assert sorted({k.split(".")[0] for k in net.state_dict()}) == ["crossing_head", "encoders", "trajectory_decoder",
                                                                        "vel_std"]
-    from model.network import build_crossing_head, build_encoders
+    from model.network.ptinet import build_crossing_head, build_encoders
 
     cfg = ModelConfig.for_manifest(jaad, **SMALL)
     torch.manual_seed(0)
@@ -626,7 +626,7 @@ def test_a_crossing_head_is_anything_with_the_interface():
 
 def _legacy_keys(state: dict) -> dict:
     """``state`` with the keys checkpoints had before the network was composed of parts."""
-    from model.network import LEGACY_PREFIXES
+    from model.network.ptinet import LEGACY_PREFIXES
 
     back = {new: old for old, new in LEGACY_PREFIXES.items()}
     out = {}
@@ -654,8 +654,8 @@ def test_a_state_dict_of_the_old_layout_loads(head):
 def test_a_checkpoint_that_used_the_removed_wide_head_is_refused_by_name(tmp_path):
     """A checkpoint whose config has crossing_wide (an option that left the network) loads when it was off
     and is refused, naming the option, when it was on."""
-    from model.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
-    from model.config import TrainConfig
+    from model.network.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
+    from model.network.config import TrainConfig
 
     cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL)
     torch.manual_seed(0)

@@ -298,8 +298,8 @@ def test_a_jump_is_answered_with_a_warning():
 
 
 def test_a_checkpoint_reading_frames_is_refused_when_loaded():
-    from model.config import ModelConfig, TrainConfig
-    from model.network import build_ptinet
+    from model.network.config import ModelConfig, TrainConfig
+    from model.network.ptinet import build_ptinet
 
     cfg = ModelConfig(hidden=8, latent=4, decoder_hidden=8, use_crop=True)
     with pytest.raises(ValueError, match="reads crop, which an update does not carry"):

@@ -1,4 +1,4 @@
-"""model/pcpa.py: the PCPA benchmark's samples, on tracks written in code and on the real JAAD annotations."""
+"""model/windows/pcpa.py: the PCPA benchmark's samples, on tracks written in code and on the real JAAD annotations."""
 from __future__ import annotations
 
 from collections import Counter
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import data_manifest
-from model import pcpa
-from model.windows import WindowSpec, cut_windows
+from model.windows import pcpa
+from model.windows.cut import WindowSpec, cut_windows
 from model_shards import make_segment
 from pipeline.record import PER_FRAME_GROUPS
 from pipeline.schema import ShardError, shard_relpath, write_shard

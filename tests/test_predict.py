@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from model.checkpoint import load_checkpoint, model_from_checkpoint
-from model.config import ModelConfig, TrainConfig
-from model.serving.infer import predict_windows
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+from model.network.config import ModelConfig, TrainConfig
+from model.network.infer import predict_windows
 from model.serving.predict import CUTS, PredictConfig, run_predict
-from model.train import run_train
-from model.windows import WindowSpec, load_windows
+from model.training.train import run_train
+from model.windows.cut import WindowSpec, load_windows
 from model_shards import PCPA_TRACKS, make_pcpa_shards, make_shards
 from pipeline.schema import list_shards
 

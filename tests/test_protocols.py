@@ -5,10 +5,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from model.protocols import (PCPA, PCPA_SHORT, PIE, PIE_SEGMENTS, PTINET, Protocol, get_protocol, register, unregister,
+from model.windows.protocols import (PCPA, PCPA_SHORT, PIE, PIE_SEGMENTS, PTINET, Protocol, get_protocol, register, unregister,
                              window_sets)
-from model.windows import cut_windows
-from model.windows import load_windows
+from model.windows.cut import cut_windows
+from model.windows.cut import load_windows
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 
@@ -128,12 +128,12 @@ def ten_twenty():
 
 
 def test_a_new_protocol_trains_evaluates_and_predicts_unchanged(ten_twenty, tmp_path):
-    from model.checkpoint import load_checkpoint
-    from model.config import ModelConfig, TrainConfig
-    from model.evaluate import EvaluateConfig, run_evaluate
-    from model.report import comparison_table, markdown
+    from model.network.checkpoint import load_checkpoint
+    from model.network.config import ModelConfig, TrainConfig
+    from model.evaluation.evaluate import EvaluateConfig, run_evaluate
+    from model.evaluation.report import comparison_table, markdown
     from model.serving.predict import PredictConfig, run_predict
-    from model.train import run_train
+    from model.training.train import run_train
 
     import data_manifest
     from model_shards import make_segment
@@ -172,7 +172,7 @@ def test_registering_makes_a_protocol_known_and_unregistering_forgets_it(ten_twe
         get_protocol("ten_twenty")
 
 
-@pytest.mark.parametrize("caller", ["model/train.py", "model/evaluate.py", "model/serving/predict.py"])
+@pytest.mark.parametrize("caller", ["model/training/train.py", "model/evaluation/evaluate.py", "model/serving/predict.py"])
 def test_the_callers_ask_their_protocol_rather_than_which_protocol_it_is(caller):
     from pathlib import Path
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from model.render import (BAR, BAR_ON, CANVAS, FIGURE_WIDTH, PAST, PREDICTED, THRESHOLD, TRUTH, RenderConfig,
+from model.evaluation.render import (BAR, BAR_ON, CANVAS, FIGURE_WIDTH, PAST, PREDICTED, THRESHOLD, TRUTH, RenderConfig,
                           compose_figure, draw_window, plot_training_curves, probability_panel, run_render)
 
 TITLE_H = 58  # the title strip above the scene
@@ -122,7 +122,7 @@ def test_render_errors_name_the_problem(tmp_path):
 
 
 def test_a_one_epoch_log_gets_whole_epoch_ticks(tmp_path):
-    from model.render import epoch_ticks
+    from model.evaluation.render import epoch_ticks
 
     assert epoch_ticks([1]) == [1] and epoch_ticks([1, 2, 3]) == [1, 2, 3] and epoch_ticks(list(range(1, 50))) == []
     log = tmp_path / "metrics.jsonl"
@@ -163,8 +163,8 @@ def test_the_reliability_diagram_from_an_evaluation_report(tmp_path):
     from click.testing import CliRunner
 
     from cli import main
-    from model import metrics as M
-    from model.render import plot_calibration
+    from model.evaluation import metrics as M
+    from model.evaluation.render import plot_calibration
 
     rng = np.random.default_rng(0)
     prob = rng.random((200, 5))

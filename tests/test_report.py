@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from model.evaluate import EvaluateConfig, run_evaluate
-from model.report import PUBLISHED, comparison_table, markdown, results_table, write_json, write_markdown
+from model.evaluation.evaluate import EvaluateConfig, run_evaluate
+from model.evaluation.report import PUBLISHED, comparison_table, markdown, results_table, write_json, write_markdown
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 

@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from model.config import LossConfig, ModelConfig, TrainConfig
-from model.evaluate import EvaluateConfig, run_evaluate
-from model.train import run_train
+from model.network.config import LossConfig, ModelConfig, TrainConfig
+from model.evaluation.evaluate import EvaluateConfig, run_evaluate
+from model.training.train import run_train
 from model_shards import make_shards
 
 TINY = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4, trajectory_output="residual_cv")

@@ -8,8 +8,8 @@ import h5py
 import numpy as np
 import pytest
 
-import model.train as train_mod
-from model.config import ModelConfig, TrainConfig
+import model.training.train as train_mod
+from model.network.config import ModelConfig, TrainConfig
 from model_shards import FLOW_META, make_shards
 from pipeline.schema import ShardError, read_record
 from pipeline.shard_index import FlowMismatch, ShardIndex, index_shards, read_header, read_tracks

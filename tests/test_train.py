@@ -13,13 +13,13 @@ from click.testing import CliRunner
 
 import cli
 import data_manifest
-import model.train as train_mod
-from model.checkpoint import CheckpointError, load_checkpoint
-from model.config import LossConfig, ModelConfig, TrainConfig
-from model.dataset import WindowDataset, window_loader
-from model.network import build_ptinet, ptinet_loss
-from model.train import TrainingDiverged, run_train
-from model.windows import WindowSpec, load_windows
+import model.training.train as train_mod
+from model.network.checkpoint import CheckpointError, load_checkpoint
+from model.network.config import LossConfig, ModelConfig, TrainConfig
+from model.windows.dataset import WindowDataset, window_loader
+from model.network.ptinet import build_ptinet, ptinet_loss
+from model.training.train import TrainingDiverged, run_train
+from model.windows.cut import WindowSpec, load_windows
 from model_shards import make_pcpa_shards, make_segment, make_shards
 from pipeline.record import PER_FRAME_GROUPS
 from pipeline.schema import shard_relpath, write_shard
@@ -237,7 +237,7 @@ def test_multi_horizon_training_adds_windows_and_best_by_picks_the_metric(shards
     with pytest.raises(ValueError, match="best_by"):
         tiny(shards, tmp_path / "x", best_by="val_f1")  # higher is better: not a choice
     with pytest.raises(ValueError, match="train_min_horizon_s"):
-        tiny(shards, tmp_path / "x", train_min_horizon_s=2.0)
+        run_train(tiny(shards, tmp_path / "x", train_min_horizon_s=2.0))  # resolved before any window is cut
 
 
 def test_loss_horizons_train_and_must_be_shorter_than_the_horizon(shards, tmp_path):
@@ -246,7 +246,7 @@ def test_loss_horizons_train_and_must_be_shorter_than_the_horizon(shards, tmp_pa
     assert short.history[0]["val_traj"] != pytest.approx(plain.history[0]["val_traj"])
     assert load_checkpoint(short.best)["config"]["loss"]["horizons_s"] == (0.5, 1.0)
     with pytest.raises(ValueError, match="horizons_s"):
-        tiny(shards, tmp_path / "x", loss=LossConfig(horizons_s=(1.5,)))
+        run_train(tiny(shards, tmp_path / "x", loss=LossConfig(horizons_s=(1.5,))))
     with pytest.raises(ValueError, match="whole number of frames"):
         run_train(tiny(shards, tmp_path / "y", loss=LossConfig(horizons_s=(0.51,))))
 
@@ -282,7 +282,7 @@ def test_bystanders_join_the_training_windows_only_when_asked(tmp_path):
 
 
 def test_observable_inputs_turn_every_annotated_group_off_and_are_recorded(shards, tmp_path):
-    from model.config import ANNOTATED_GROUPS
+    from model.network.config import ANNOTATED_GROUPS
 
     result = run_train(tiny(shards, tmp_path / "obs", inputs="observable"))
     assert result.model_config.input_set == "observable"
@@ -319,7 +319,7 @@ def test_the_pcpa_protocol_trains_on_its_samples_with_class_weights(tmp_path):
     assert stored["loss"]["pos_weight"] == pytest.approx(2.0)  # 22 not-crossing samples / 11 crossing, per step
     assert load_checkpoint(result.best)["horizon"] == 60
     with pytest.raises(ValueError, match="leave these unset: horizon_s 1.5"):
-        tiny(root, tmp_path / "x", protocol="pcpa", horizon_s=1.5)
+        run_train(tiny(root, tmp_path / "x", protocol="pcpa", horizon_s=1.5))
     # PCPA's code takes the observation length as a parameter: 15 frames end 30-60 frames before the event too
     obs15 = run_train(tiny(root, tmp_path / "obs15", protocol="pcpa", obs_len=15))
     assert (obs15.train_windows, obs15.val_windows) == (48, 16)  # starts n-75 .. n-45, every int((1-0.8) * 15) = 2
@@ -337,8 +337,8 @@ def test_the_pcpa_protocol_trains_on_its_samples_with_class_weights(tmp_path):
     with pytest.raises(ValueError, match="train_stride must be >= 0"):
         tiny(root, tmp_path / "x", protocol="pcpa", train_stride=-1)
     with pytest.raises(ValueError, match="train_max_time_to_event must be >= 30"):
-        tiny(root, tmp_path / "x", protocol="pcpa", train_max_time_to_event=20)
+        run_train(tiny(root, tmp_path / "x", protocol="pcpa", train_max_time_to_event=20))
     with pytest.raises(ValueError, match="applies to protocol pcpa's samples only"):
-        tiny(root, tmp_path / "x", protocol="ptinet", train_max_time_to_event=90)
+        run_train(tiny(root, tmp_path / "x", protocol="ptinet", train_max_time_to_event=90))
     plain = run_train(tiny(root, tmp_path / "plain", protocol="pcpa", class_weights=False, loss=LossConfig(pos_weight=3.0)))
     assert load_checkpoint(plain.best)["config"]["loss"]["pos_weight"] == 3.0

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from model.windows import WindowSpec, horizon_frames, load_windows
+from model.windows.cut import WindowSpec, horizon_frames, load_windows
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 

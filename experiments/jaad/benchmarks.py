@@ -15,8 +15,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from model import zoo
-from model.checkpoint import CheckpointError, load_checkpoint
-from model.report import PUBLISHED
+from model.network.checkpoint import CheckpointError, load_checkpoint
+from model.evaluation.report import PUBLISHED
 from pipeline.atomic import write_text_atomic
 from pipeline.resume import sha256_file
 
@@ -83,7 +83,7 @@ def first_scored(reports: list[dict], name: str) -> dict:
     return next(filter(None, scored), {})
 
 
-# the calibration columns (model/calibration.py): F1 at p >= 0.5 beside F1 at the val threshold, and ECE
+# the calibration columns (model/network/calibration.py): F1 at p >= 0.5 beside F1 at the val threshold, and ECE
 CALIBRATION = (("f1_at_0.5", "F1@0.5"), ("ece", "ECE"))
 
 
@@ -200,7 +200,7 @@ def ptinet_section(by_inputs: dict) -> list[str]:
 
 
 # PCPA's own samples observe 16 frames; a model that observes fewer (the pie-window models' 15, pcpa-all-obs15)
-# is scored on samples of its own length, more of them (model/pcpa.py: the step is 2 at 15 frames, 3 at 16)
+# is scored on samples of its own length, more of them (model/windows/pcpa.py: the step is 2 at 15 frames, 3 at 16)
 PCPA_OBS_LEN = 16
 
 

@@ -36,11 +36,12 @@ from pathlib import Path
 
 import numpy as np
 
-from model import calibration, metrics
-from model.checkpoint import load_checkpoint, model_from_checkpoint
-from model.serving.infer import predict_windows
-from model.protocols import PTINET, window_sets
-from model.windows import cut_windows
+from model.network import calibration
+from model.evaluation import metrics
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+from model.network.infer import predict_windows
+from model.windows.protocols import PTINET, window_sets
+from model.windows.cut import cut_windows
 from pipeline.atomic import write_text_atomic
 from pipeline.shard_index import index_shards, read_tracks
 

@@ -3,10 +3,10 @@
     python experiments/jaad/cv_blend.py SHARDS --checkpoint 'runs/cv_<set-up>_f{fold}/best.pt' --out experiments/jaad/cv_blend.md
 
 On each of the default split's CV folds (cv.py says how they are dealt) this fits the annotated logistic
-regression (`model.baselines.LogisticIntention`, the evaluator's baseline at C=1 and the same at each
+regression (`model.evaluation.baselines.LogisticIntention`, the evaluator's baseline at C=1 and the same at each
 ``--c``) on the fold's train windows, predicts the fold's val windows at 1.5 s with it and with the fold's
 checkpoint, and scores per-window ROC-AUC for each and for a weighted average of the network's window logit
-(the highest step's, as `model.metrics.window_scores`) and the regression's, each divided by its standard
+(the highest step's, as `model.evaluation.metrics.window_scores`) and the regression's, each divided by its standard
 deviation over the fold's windows. The weights are fixed beforehand, not fitted, so no fold's labels choose
 them. AUC is a ranking metric: a weighted average of logits scores what a model with both terms could rank.
 """
@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from model import baselines as B
-from model import metrics as M
-from model.evaluate import EvaluateConfig, Method, MethodOutput, checkpoint_method, run_evaluate
+from model.evaluation import baselines as B
+from model.evaluation import metrics as M
+from model.evaluation.evaluate import EvaluateConfig, Method, MethodOutput, checkpoint_method, run_evaluate
 from pipeline.atomic import write_text_atomic
 
 WINDOW_SET = "1.5s"

@@ -13,7 +13,7 @@ both stated: every window of a bin is taken at the bin's mean probability (which
 slightly overstates the binomial spread), and the windows are taken as independent (overlapping windows
 of one track share their future, so the real floor is higher; calibration_val.md measures that on val).
 
-"Platt on test" is the ECE after the Platt map (`model.calibration.fit_platt`, what `ptinet calibrate`
+"Platt on test" is the ECE after the Platt map (`model.network.calibration.fit_platt`, what `ptinet calibrate`
 fits on val) fitted by maximum likelihood to these test windows themselves, from the same bins: about the
 best a map of that family could do for these scores here. Where it is within the goal and the report's
 ECE is not, the scores' ranking would allow the goal, and what misses is the map val chose; where it is
@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from model import calibration, metrics
+from model.network import calibration
+from model.evaluation import metrics
 from pipeline.atomic import write_text_atomic
 
 ROUNDS = 2000

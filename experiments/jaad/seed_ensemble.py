@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from model.checkpoint import load_checkpoint, model_from_checkpoint
-from model.serving.infer import predict_windows
-from model import pcpa
-from model.metrics import ade, binary_metrics, f1_threshold, fde, roc_auc, window_scores, window_targets
-from model.protocols import PTINET, window_sets
-from model.windows import cut_windows
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+from model.network.infer import predict_windows
+from model.windows import pcpa
+from model.evaluation.metrics import ade, binary_metrics, f1_threshold, fde, roc_auc, window_scores, window_targets
+from model.windows.protocols import PTINET, window_sets
+from model.windows.cut import cut_windows
 from pipeline.atomic import write_text_atomic
 from pipeline.shard_index import index_shards, read_tracks
 

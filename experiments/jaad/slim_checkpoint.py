@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from model.checkpoint import load_checkpoint, save_checkpoint
+from model.network.checkpoint import load_checkpoint, save_checkpoint
 
 RESUME_ONLY = ("optimizer", "rng", "format", "version")
 

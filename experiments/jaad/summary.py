@@ -120,7 +120,7 @@ def against_cv(rs: list[dict], metric: str, s: str) -> str:
 
 
 def inputs(r: dict, name: str) -> str:
-    """The input set a method's rows name (``model.config.INPUT_SETS``)."""
+    """The input set a method's rows name (``model.network.config.INPUT_SETS``)."""
     return next((row.get("inputs", "n/a") for (n, _), row in r.items() if n == name), "n/a")
 
 

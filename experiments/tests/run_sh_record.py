@@ -63,7 +63,7 @@ def train_config(argv: list[str]) -> dict:
     cli.py in a scratch folder where the paths it checks exist."""
     sys.path.insert(0, str(REPO))
     import cli
-    from model.config import TrainConfig, resolve
+    from model.network.config import TrainConfig, resolve
 
     here = os.getcwd()
     with tempfile.TemporaryDirectory() as scratch:

@@ -4,7 +4,7 @@ import json
 import pytest
 import torch
 
-from model.checkpoint import FORMAT, VERSION
+from model.network.checkpoint import FORMAT, VERSION
 from pipeline.resume import sha256_file
 from labkit import load_script
 

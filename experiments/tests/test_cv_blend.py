@@ -1,7 +1,7 @@
 """experiments/jaad/cv_blend.py: the weighted average of two standardised logits."""
 import numpy as np
 
-from model import metrics as M
+from model.evaluation import metrics as M
 from labkit import load_script
 
 

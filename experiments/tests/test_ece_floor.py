@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from model import metrics as M
+from model.evaluation import metrics as M
 from labkit import load_script
 
 

@@ -34,9 +34,9 @@ from torch import nn
 from pipeline.atomic import atomic_path, write_text_atomic
 from pipeline.resume import sha256_file
 
-from ..checkpoint import load_checkpoint, model_from_checkpoint
-from ..config import SEQUENCE_GROUPS
-from ..windows import horizon_frames
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+from model.network.config import SEQUENCE_GROUPS
+from model.windows.cut import horizon_frames
 
 FORMATS = ("export", "aoti", "torchscript", "onnx")
 SUFFIXES = {"export": ".pt2", "aoti": ".pt2", "torchscript": ".pt", "onnx": ".onnx"}
@@ -44,7 +44,7 @@ EXAMPLE_BATCH = 8  # rows of the example input the graph is traced with (the bat
 
 
 def input_names(model) -> list[str]:
-    """The exported graph's inputs, in order, for ``model`` (a :class:`model.network.PTINet`)."""
+    """The exported graph's inputs, in order, for ``model`` (a :class:`model.network.ptinet.PTINet`)."""
     cfg = model.config
     return ["obs_boxes", "image_size", *(g for g in SEQUENCE_GROUPS if cfg.active(g)),
             *(["attributes"] if cfg.active("attributes") else [])]

@@ -59,10 +59,10 @@ import data_manifest
 from pipeline.device import model_device
 from pipeline.userinput import MAX_LINE_BYTES, json_reason, read_lines
 
-from ..checkpoint import load_checkpoint, model_from_checkpoint
-from ..config import SEQUENCE_GROUPS, TrainConfig
-from .infer import MIN_ROWS, padded
-from ..windows import horizon_frames
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+from model.network.config import SEQUENCE_GROUPS, TrainConfig
+from model.network.infer import MIN_ROWS, padded
+from model.windows.cut import horizon_frames
 
 PER_FRAME = tuple(g for g in SEQUENCE_GROUPS if g != "ego")  # per track and frame; ego is per frame
 
@@ -186,10 +186,10 @@ class Predictor:
 
     ``forward(batch) -> (boxes (B, horizon, 4) px, crossing_prob (B, horizon))`` runs the network on
     a batch of windows (``obs_boxes``, ``image_size`` and the groups the model reads, as
-    :func:`model.serving.infer.array_batch` holds them); by default the eager model,
+    :func:`model.network.infer.array_batch` holds them); by default the eager model,
     or e.g. :func:`model.serving.export.load_exported`'s module for an exported one (:meth:`run_exported`).
 
-    The eager model runs at least :data:`model.serving.infer.MIN_ROWS` rows (fewer tracks are padded), so that
+    The eager model runs at least :data:`model.network.infer.MIN_ROWS` rows (fewer tracks are padded), so that
     it gives ``ptinet predict``'s bits; another ``forward`` runs the ready tracks alone, within 1e-3 px
     of it (tests/test_export.py): at 1 track, padding made the compiled update 8 times its arithmetic.
     """

@@ -56,12 +56,12 @@ from pipeline.schema import list_shards
 from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_tracks
 from pipeline.userinput import InputError, read_json_lines
 
-from ..checkpoint import load_checkpoint, model_from_checkpoint
-from ..config import TrainConfig
-from ..evaluate import MethodOutput, portable_path
-from .infer import predict_windows
-from ..protocols import get_protocol
-from ..windows import WindowColumns, WindowSpec, Windows, cut_windows, horizon_frames
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+from model.network.config import TrainConfig
+from model.evaluation.evaluate import MethodOutput, portable_path
+from model.network.infer import predict_windows
+from model.windows.protocols import get_protocol
+from model.windows.cut import WindowColumns, WindowSpec, Windows, cut_windows, horizon_frames
 
 SUFFIXES = (".h5", ".jsonl")
 WINDOW_KEYS = ("clip", "ped_id", "current_frame")  # the keys of a --windows row, all required, no others
@@ -273,9 +273,9 @@ def write_predictions(path: Path, windows: Windows, out: MethodOutput, *, meta: 
 
 def window_spec(train_config: TrainConfig, horizon: int, *, cut: str, stride: int = 0) -> WindowSpec:
     """The windows ``ptinet predict`` cuts for a checkpoint of ``train_config``: its ``obs_len`` and
-    ``horizon``, the rest from its protocol (``cut="protocol"``, as :func:`model.protocols.window_sets`)
+    ``horizon``, the rest from its protocol (``cut="protocol"``, as :func:`model.windows.protocols.window_sets`)
     or its training windows (``"training"``); ``stride`` > 0 overrides the stride
-    (:meth:`model.protocols.Protocol.predict_spec`)."""
+    (:meth:`model.windows.protocols.Protocol.predict_spec`)."""
     if cut not in CUTS:
         raise ValueError(f"cut must be one of {CUTS}, got {cut!r}")
     return get_protocol(train_config.protocol).predict_spec(train_config, horizon, cut=cut, stride=stride)

@@ -1,4 +1,4 @@
-"""Training-time augmentation of window batches (see :mod:`model.dataset` for the keys).
+"""Training-time augmentation of window batches (see :mod:`model.windows.dataset` for the keys).
 
 :func:`mirror` flips chosen windows left to right, as if the scene had been
 filmed in a mirror: box x coordinates become ``width - x`` (x1 and x2 swap so
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .config import CONTEXT_GROUPS
+from model.network.config import CONTEXT_GROUPS
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ def side_swaps(model_config, manifest) -> dict[str, SideSwaps]:
 
 
 def check_mirrorable(model_config, manifest) -> None:
-    """Raise ValueError when the model (a :class:`model.network.ModelConfig`) reads numeric
+    """Raise ValueError when the model (a :class:`model.network.ptinet.ModelConfig`) reads numeric
     ego-vehicle columns of ``manifest``, which a mirror would change but :func:`mirror` leaves alone."""
     if model_config.active("ego") and 0 in model_config.ego_columns:
         columns = ", ".join(manifest.column_names("ego"))

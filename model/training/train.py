@@ -32,16 +32,17 @@ from pipeline.device import model_device, set_threads
 from pipeline.resume import sha256_file
 from pipeline.shard_index import ShardIndex, index_shards, read_tracks
 
-from . import calibration, metrics
+from model.network import calibration
+from model.evaluation import metrics
 from .augment import check_mirrorable, mirror, side_swaps
-from .checkpoint import (CheckpointError, code_version, load_checkpoint, model_from_checkpoint, rng_state,
+from model.network.checkpoint import (CheckpointError, code_version, load_checkpoint, model_from_checkpoint, rng_state,
                          save_checkpoint, set_rng_state)
-from .config import ANNOTATED_GROUPS, ModelConfig, TrainConfig, resolve
-from .dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
-from .serving.infer import batch_to, batches, predict_windows
-from .network import PTINet, build_ptinet, ptinet_loss
-from .protocols import get_protocol
-from .windows import Windows, horizon_frames
+from model.network.config import ANNOTATED_GROUPS, ModelConfig, TrainConfig, resolve
+from model.windows.dataset import WindowDataset, dataset_of, require_media, shards_lacking, window_loader
+from model.network.infer import batch_to, batches, predict_windows
+from model.network.ptinet import PTINet, build_ptinet, ptinet_loss
+from model.windows.protocols import get_protocol
+from model.windows.cut import Windows, horizon_frames
 
 TERMS = ("loss", "traj", "bce", "kl", "recon")
 
@@ -359,7 +360,7 @@ def _train(config: TrainConfig, d: _Dist, *, announce=None) -> TrainResult:
 
 def _calibrate_best(path: Path, data: _Data) -> str:
     """Fit the crossing calibration of the checkpoint at ``path`` on the run's val windows and store it
-    there (:mod:`model.calibration`); what was done, in words. A val split with too few windows of a
+    there (:mod:`model.network.calibration`); what was done, in words. A val split with too few windows of a
     class leaves the checkpoint's probabilities raw, and says so."""
     if not path.exists():
         return "no best.pt to calibrate"

@@ -14,8 +14,8 @@ from typing import Iterator
 import numpy as np
 import torch
 
-from ..dataset import WindowDataset, require_media, window_loader
-from ..windows import Windows
+from model.windows.dataset import WindowDataset, require_media, window_loader
+from model.windows.cut import Windows
 
 # Fewest rows a forward pass runs on the CPU. With fewer, the BLAS and oneDNN take other kernels whose
 # float32 rounding differs in the last bits (up to ~1e-4 px after 45 steps on this project's machines);
@@ -45,7 +45,7 @@ def batch_to(batch: dict, device: torch.device) -> dict:
 
 
 def array_batch(windows: Windows, rows: slice) -> dict:
-    """The annotation arrays of ``windows[rows]`` as the tensors a :class:`model.dataset.WindowDataset`
+    """The annotation arrays of ``windows[rows]`` as the tensors a :class:`model.windows.dataset.WindowDataset`
     batch holds (no frames or flow), without building one item per window."""
     w = windows
     batch = {"obs_boxes": w.obs_boxes[rows], "future_boxes": w.future_boxes[rows],

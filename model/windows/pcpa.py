@@ -30,7 +30,7 @@ its segment (run of consecutive frames) that holds the event, tracks of
 ``obs_len`` frames or more are kept, and starts below 0 are left out, so a
 track of 46-75 frames gives 1-10 samples.
 
-A sample is a :class:`model.windows.Windows` row whose ``future_crossing`` is
+A sample is a :class:`model.windows.cut.Windows` row whose ``future_crossing`` is
 the label at every one of :data:`HORIZON` future steps: the per-window
 intention metrics (crossing anywhere in the horizon, scored by the highest
 step probability) are then the benchmark's per-sample metrics.
@@ -45,7 +45,7 @@ from pipeline.record import TrackSegment
 from pipeline.shard_index import ShardTrack
 from pipeline.schema import ShardError
 
-from .windows import TrackInOrder, WindowColumns, WindowSpec, Windows
+from .cut import TrackInOrder, WindowColumns, WindowSpec, Windows
 
 OBS_LEN = 16
 TIME_TO_EVENT = (30, 60)  # frames from the end of the observation to the event

@@ -1,9 +1,9 @@
 """The evaluate stage: a checkpoint and the baselines, scored on one protocol's windows.
 
 Entry point :func:`run_evaluate` takes an :class:`EvaluateConfig` and returns
-an :class:`EvaluationResult` (see :mod:`model.report` for JSON and Markdown).
+an :class:`EvaluationResult` (see :mod:`model.evaluation.report` for JSON and Markdown).
 Every method is scored on the same windows of the chosen split, each metric
-pooled over the whole split (:mod:`model.metrics`). Every run also audits the
+pooled over the whole split (:mod:`model.evaluation.metrics`). Every run also audits the
 splits (train, val and test share no clip, read from the shards' ``splits``
 attribute for the chosen scheme) and reports the windows already crossing
 during their observation.
@@ -26,10 +26,10 @@ from pipeline.shard_index import ShardIndex, ShardTrack, index_shards, read_trac
 
 from . import baselines as B
 from . import metrics as M
-from .checkpoint import load_checkpoint, model_from_checkpoint
-from .serving.infer import predict_windows
-from .protocols import DEFAULT_SPLIT_SCHEME, WindowSet, get_protocol, window_sets
-from .windows import Windows
+from model.network.checkpoint import load_checkpoint, model_from_checkpoint
+from model.network.infer import predict_windows
+from model.windows.protocols import DEFAULT_SPLIT_SCHEME, WindowSet, get_protocol, window_sets
+from model.windows.cut import Windows
 
 
 class LeakageError(ValueError):
@@ -42,8 +42,8 @@ class EvaluateConfig:
 
     ``threshold`` turns crossing probabilities into decisions (F1, accuracy);
     None means each method's own, the one with the best F1 on the ``val`` split's windows of the same
-    window set (:func:`model.metrics.f1_threshold`; per step, or under pcpa per sample:
-    :attr:`model.protocols.WindowSet.threshold_on`).
+    window set (:func:`model.evaluation.metrics.f1_threshold`; per step, or under pcpa per sample:
+    :attr:`model.windows.protocols.WindowSet.threshold_on`).
     ``unknown_columns`` (``GROUP.COLUMN``, e.g. ``attributes.motion_direction``) are set to
     unknown in every window of every split before any method sees them: an input ablation at
     test time, reported in the notes.
@@ -106,7 +106,7 @@ class Method:
     predict: Callable[[Windows], MethodOutput]
     fit: Callable[[Windows], None] = lambda train: None
     needs_train: bool = False
-    inputs: str = "observable"  # the input set (model.config.INPUT_SETS) the method needs
+    inputs: str = "observable"  # the input set (model.network.config.INPUT_SETS) the method needs
     # The predictions a crossing threshold is chosen on (no sampled passes); None: ``predict``.
     predict_deterministic: Callable[[Windows], MethodOutput] | None = None
 
@@ -187,7 +187,7 @@ def baseline_methods(names: tuple[str, ...]) -> list[Method]:
 
 def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, ckpt: dict | None = None,
                       device: str = "cpu") -> Method:
-    """The model of a checkpoint (``model.checkpoint`` / ``model.serving.infer``) on ``device`` as a scored method.
+    """The model of a checkpoint (``model.network.checkpoint`` / ``model.network.infer``) on ``device`` as a scored method.
 
     ``ckpt`` is the already loaded checkpoint of ``path``, if any."""
     model, config = model_from_checkpoint(ckpt if ckpt is not None else load_checkpoint(path))
@@ -234,7 +234,7 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
     path = Path(config.checkpoint)
     about = {"path": portable_path(path), "sha256": sha256_file(path), "epoch": int(loaded["epoch"]),
              "trained_windows": loaded.get("windows"), "trained_code": loaded.get("code"),
-             # what the scored probabilities are (model.calibration): a calibration fitted after the report was
+             # what the scored probabilities are (model.network.calibration): a calibration fitted after the report was
              # made changes its ECE and F1@0.5, so the report says which it was; None: the raw probabilities
              "calibration": loaded.get("calibration")}
     audit.update(audit_checkpoint(loaded, index, scheme=config.split_scheme, split=config.split, path=path))

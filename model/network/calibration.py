@@ -8,7 +8,7 @@ Platt scaling (Platt, 1999) maps each step's logit ``l`` to ``a * l + b``
 with ``a > 0``, fitted by maximum likelihood on the val split after training
 and stored in the checkpoint (key ``calibration``, :func:`as_record`); every
 path that builds the network from a checkpoint applies it
-(:func:`model.checkpoint.model_from_checkpoint`). It is monotone, so AUC and
+(:func:`model.network.checkpoint.model_from_checkpoint`). It is monotone, so AUC and
 every ranking metric are unchanged. With ``b = 0`` it is one temperature
 ``1 / a``.
 

@@ -1,14 +1,14 @@
 """Checkpoints: one plain dict per file, readable with ``torch.load(path, weights_only=True)``.
 
 Keys: ``format`` (``"ptinet-checkpoint"``), ``version``, ``config`` (the full
-:class:`model.config.TrainConfig` as plain data), ``model`` (state dict,
+:class:`model.network.config.TrainConfig` as plain data), ``model`` (state dict,
 normalisation statistics included), ``optimizer``, ``scheduler`` (the epoch
 and learning rate; the rate is a pure function of the epoch),
 ``epoch`` (epochs completed), ``best_score``, ``rng`` (python, numpy and
 torch generator states as lists and tensors), ``dataset``, ``horizon``
 (frames), ``windows`` (counts and index hashes of the train/val windows) and, for a
 run started from another's weights (``init_from``), ``init`` (that file's path and sha256), and once fitted
-on val, ``calibration`` (:func:`model.calibration.as_record`: the crossing logit's scale and shift),
+on val, ``calibration`` (:func:`model.network.calibration.as_record`: the crossing logit's scale and shift),
 and ``code`` (:func:`code_version`: the package version and the git commit it was trained at).
 Files are written to a temporary name and renamed into place.
 """
@@ -27,7 +27,7 @@ from pipeline.atomic import atomic_path
 
 from . import calibration
 from .config import TrainConfig
-from .network import PTINet, build_ptinet
+from .ptinet import PTINet, build_ptinet
 
 FORMAT = "ptinet-checkpoint"
 VERSION = 1

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 
-from .protocols import TRAINABLE, get_protocol
+from model.windows.protocols import TRAINABLE, get_protocol
 
 TRAIN_PROTOCOLS = ("ptinet", "pie", "pcpa")  # the shipped protocols whose windows a run can train on
 
@@ -62,7 +62,7 @@ class ModelConfig:
     ``crossing_reads_trajectory`` feeds the intention decoder, besides its last
     probability, the trajectory decoder's new ``[box, velocity]`` at each step.
     ``crossing_head`` ``"steps"`` is the paper's intention decoder, a logit per future step;
-    ``"sample"`` is one logit per window (:class:`model.network.SampleCrossingHead`, from F and, with
+    ``"sample"`` is one logit per window (:class:`model.network.ptinet.SampleCrossingHead`, from F and, with
     ``crossing_reads_trajectory``, the trajectory decoder's last state), the same at every step: a
     benchmark with one label per sample (PCPA) then scores that logit, not the highest of 60.
     """
@@ -272,13 +272,13 @@ class TrainConfig:
     required (a shard without them is an error naming it), False = never.
     ``max_batches`` > 0 cuts each epoch short (smoke runs and benchmarks).
     ``best_by`` is the validation metric (lower is better) that picks ``best.pt``.
-    ``protocol`` (:data:`model.protocols.PROTOCOLS`) is the benchmark the run
+    ``protocol`` (:data:`model.windows.protocols.PROTOCOLS`) is the benchmark the run
     trains for: its windows cut the validation set (at the training horizon),
     and ``obs_len`` 0, ``train_stride`` 0, ``drop_crossing_in_obs`` None and
     ``train_all_pedestrians`` None take its values (``ptinet``: 16, 16, True,
     False; ``pie``: 15, 7, False, True). ``horizon_s`` 0 is the protocol's
     horizon (``ptinet`` and ``pie`` 1.5 s, ``pcpa`` 2 s). Under ``pcpa`` the
-    windows are the benchmark's own samples (:mod:`model.pcpa`: ``obs_len``
+    windows are the benchmark's own samples (:mod:`model.windows.pcpa`: ``obs_len``
     frames, 16 by default, ending 30-60 frames before the event, each labelled
     with its pedestrian's ``crossing`` attribute at every step), training and
     validation alike;
@@ -310,7 +310,7 @@ class TrainConfig:
     JAAD_beh model from a JAAD_all one); its model configuration must equal
     this run's. The optimiser and the learning-rate schedule start anew.
     ``freeze_encoders`` (with ``init_from`` only) keeps that run's input
-    encoders (:meth:`model.network.PTINet.encoders`) as they are and trains
+    encoders (:meth:`model.network.ptinet.PTINet.encoders`) as they are and trains
     the decoders and heads alone, on the features the other run learnt.
     """
 
@@ -387,10 +387,9 @@ class TrainConfig:
         for name in ("epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name, least in (("obs_len", 1), ("train_stride", get_protocol(self.protocol).least_train_stride)):
-            if getattr(self, name) != 0 and getattr(self, name) < least:
-                raise ValueError(f"TrainConfig.{name} must be 0 (the protocol's) or >= {least}, "
-                                 f"got {getattr(self, name)}")
+        for name in ("obs_len", "train_stride"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"TrainConfig.{name} must be >= 0 (0: the protocol's), got {getattr(self, name)}")
         for name in ("val_stride", "threads", "workers", "max_batches"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -449,7 +448,7 @@ class TrainConfig:
 
 def resolve(config: TrainConfig) -> TrainConfig:
     """``config`` with the fields it leaves to its protocol (0 / None) set as the protocol says
-    (:meth:`model.protocols.Protocol.resolve`): what a run trains and stores. A ValueError for a setting the
+    (:meth:`model.windows.protocols.Protocol.resolve`): what a run trains and stores. A ValueError for a setting the
     protocol does not take."""
     return get_protocol(config.protocol).resolve(config)
 

@@ -1,7 +1,7 @@
 """PTINet: encoders -> concatenated features F -> a trajectory decoder and a crossing head, built by
-:func:`build_ptinet` from a :class:`model.config.ModelConfig`.
+:func:`build_ptinet` from a :class:`model.network.config.ModelConfig`.
 
-Inputs are the raw window arrays (see :mod:`model.dataset`); the model does its
+Inputs are the raw window arrays (see :mod:`model.windows.dataset`); the model does its
 own normalisation so that a checkpoint alone turns windows into pixels:
 
 * boxes ``[x1, y1, x2, y2]`` are divided by the clip's image size
@@ -387,7 +387,7 @@ class PTINet(nn.Module):
                                  f"the encoders give {encoders.feature_dim}")
         self.config = config
         self.register_buffer("vel_std", torch.ones(4))
-        # (scale, shift) of the crossing logit (model.calibration): the identity while training; set from the
+        # (scale, shift) of the crossing logit (model.network.calibration): the identity while training; set from the
         # checkpoint's record, not its state dict, so that weights and calibration are loaded and fitted apart
         self.register_buffer("crossing_calibration", torch.tensor([1.0, 0.0]), persistent=False)
         self.encoders, self.trajectory_decoder, self.crossing_head = encoders, trajectory_decoder, crossing_head
@@ -446,7 +446,7 @@ class PTINet(nn.Module):
         return {"boxes": boxes, "boxes_norm": boxes_norm, "cross_logit": logits, "kl": kl, "recon": recon}
 
     def set_calibration(self, scale: float, shift: float) -> None:
-        """Output ``scale * logit + shift`` as ``cross_logit`` (:mod:`model.calibration`); (1, 0) is the raw logit."""
+        """Output ``scale * logit + shift`` as ``cross_logit`` (:mod:`model.network.calibration`); (1, 0) is the raw logit."""
         self.crossing_calibration.copy_(torch.tensor([scale, shift], dtype=self.crossing_calibration.dtype))
 
     def decode(self, feature: torch.Tensor, last: torch.Tensor, base: torch.Tensor,
@@ -556,7 +556,7 @@ def ptinet_loss(out: dict, batch: dict, config: LossConfig, *, prefixes: tuple[i
     """
     traj = trajectory_loss(out["boxes_norm"], batch, config.trajectory, prefixes=prefixes)
     cross, logit = batch["future_crossing"], out["cross_logit"]
-    if config.crossing_target == "window":  # as model.metrics.window_targets / window_scores, in torch
+    if config.crossing_target == "window":  # as model.evaluation.metrics.window_targets / window_scores, in torch
         known_negative = (cross == 0).all(dim=1, keepdim=True)
         cross = torch.where((cross == 1).any(dim=1, keepdim=True), 1, torch.where(known_negative, 0, -1))
         logit = logit.max(dim=1, keepdim=True).values

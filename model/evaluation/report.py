@@ -14,9 +14,9 @@ from pathlib import Path
 
 from pipeline.atomic import write_text_atomic
 
-from . import calibration
+from model.network import calibration
 from .evaluate import EvaluationResult
-from .protocols import ReportRows, get_protocol
+from model.windows.protocols import ReportRows, get_protocol
 
 PUBLISHED_SOURCE = (
     "Munir & Kucner, 'Context-aware Multi-task Learning for Pedestrian Intent and Trajectory Prediction' "
@@ -30,7 +30,7 @@ PUBLISHED_SOURCE = (
 _H = ("0.5s", "1.0s", "1.5s")
 
 
-# Input sets of the published methods (model.config.INPUT_SETS): PTINet reads the annotated behaviour,
+# Input sets of the published methods (model.network.config.INPUT_SETS): PTINet reads the annotated behaviour,
 # scene and attributes besides frames and optical flow; the trajectory peers read the tracked boxes alone.
 PTINET_INPUTS = "annotated + frames + flow"
 

@@ -27,8 +27,8 @@ from pipeline.shard_index import index_shards, read_tracks
 
 from .evaluate import MethodOutput, baseline_methods, checkpoint_method
 from .metrics import centres
-from .protocols import PTINET
-from .windows import WindowSpec, Windows, cut_windows, horizon_frames
+from model.windows.protocols import PTINET
+from model.windows.cut import WindowSpec, Windows, cut_windows, horizon_frames
 
 # RGB colours
 CURRENT = (255, 255, 255)

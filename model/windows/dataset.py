@@ -1,10 +1,10 @@
-"""A torch Dataset over :class:`model.windows.Windows`, reading frames and flow per window.
+"""A torch Dataset over :class:`model.windows.cut.Windows`, reading frames and flow per window.
 
-Annotation arrays are already in memory (:func:`model.windows.cut_windows`); frames and flow
+Annotation arrays are already in memory (:func:`model.windows.cut.cut_windows`); frames and flow
 stay in the shards and are sliced per window (``frames[start:start + m]``),
 through HDF5 handles that each DataLoader worker opens lazily for itself.
 Videos are never decoded here. Items are dicts of numpy arrays, raw as the
-shards store them (pixels, codes); :class:`model.network.PTINet` normalises.
+shards store them (pixels, codes); :class:`model.network.ptinet.PTINet` normalises.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from pipeline.schema import ShardError, open_shard, read_flow
 from pipeline.shard_index import ShardHeader
 
-from .windows import Windows
+from .cut import Windows
 
 MEDIA = ("frames", "flow", "crop", "flow_stats")  # read per window from the shards
 

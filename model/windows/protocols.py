@@ -3,7 +3,7 @@
 A protocol fixes which pedestrians and windows are scored and which metrics
 are reported. Each horizon of a protocol is its own window set (longer
 horizons have fewer windows); :func:`window_sets` turns a protocol and a
-dataset's frame rate into the :class:`~model.windows.WindowSpec` of each set.
+dataset's frame rate into the :class:`~model.windows.cut.WindowSpec` of each set.
 
 Each protocol also cuts its own windows: for training and validation
 (:meth:`Protocol.training_windows`, :meth:`Protocol.validation_windows`), for
@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, replace
 
 from . import pcpa
-from .windows import WindowSpec, Windows, cut_windows, horizon_frames
+from .cut import WindowSpec, Windows, cut_windows, horizon_frames
 
 DEFAULT_SPLIT_SCHEME = "default"
 
@@ -54,7 +54,7 @@ INTENTION_COLUMNS = (("per_step", "f1"), ("per_step", "accuracy"), ("per_step", 
 
 @dataclass(frozen=True)
 class ReportRows:
-    """How a protocol's results sit in a report (:mod:`model.report`).
+    """How a protocol's results sit in a report (:mod:`model.evaluation.report`).
 
     ``intention_columns`` are the results table's crossing columns, (level, metric). The comparison with
     the published figures has ``columns`` (empty: every figure a row has, in order), each result row giving
@@ -179,7 +179,7 @@ class Protocol:
 
     # -- training ------------------------------------------------------------------------------------------
     def training_horizon(self, config, fps: float) -> int:
-        """Future frames a run of ``config`` (a resolved :class:`~model.config.TrainConfig`) trains for."""
+        """Future frames a run of ``config`` (a resolved :class:`~model.network.config.TrainConfig`) trains for."""
         return horizon_frames(config.horizon_s, fps)
 
     def _training_spec(self, config, fps: float) -> WindowSpec:
@@ -201,7 +201,7 @@ class Protocol:
         return cut_windows(tracks, spec, scheme=config.scheme, split=config.val_split)
 
     def resolve(self, config):
-        """``config`` (a :class:`~model.config.TrainConfig`) with the fields it leaves to this protocol (0 /
+        """``config`` (a :class:`~model.network.config.TrainConfig`) with the fields it leaves to this protocol (0 /
         None) set to :meth:`train_defaults`; a new config, as configs are frozen."""
         return replace(config, **self.train_defaults(config))
 
@@ -222,11 +222,6 @@ class Protocol:
                                                 ("train_all_pedestrians", not self.behavioural_only))
                 if getattr(config, name) is None}
 
-    @property
-    def least_train_stride(self) -> int:
-        """The smallest ``train_stride`` a run may set."""
-        return 1
-
     def ignored_train_fields(self) -> dict[str, str]:
         """The run settings this protocol's windows do not read, each with why."""
         return {"train_max_time_to_event": "it applies to protocol pcpa's samples only"}
@@ -246,7 +241,7 @@ class Protocol:
 
 @dataclass(frozen=True)
 class SampleProtocol(Protocol):
-    """A protocol of the PCPA benchmark's samples (:mod:`model.pcpa`): observations ending 30-60 frames before
+    """A protocol of the PCPA benchmark's samples (:mod:`model.windows.pcpa`): observations ending 30-60 frames before
     each pedestrian's event, one label per pedestrian, scored on its behavioural and all-pedestrian subsets;
     the observation length is a parameter of the benchmark's code, so its samples observe what the checkpoint
     was trained on."""
@@ -301,13 +296,9 @@ class SampleProtocol(Protocol):
         wrong = [f"{k} {values.get(k, getattr(config, k))!r} (its samples have {v!r})" for k, v in fixed.items()
                  if values.get(k, getattr(config, k)) != v]
         if wrong:
-            raise ValueError(f"TrainConfig: protocol {self.name} trains on the benchmark's own samples (model/pcpa.py); "
+            raise ValueError(f"TrainConfig: protocol {self.name} trains on the benchmark's own samples (model/windows/pcpa.py); "
                              "leave these unset: " + ", ".join(wrong))
         return {**values, **self._fixed_defaults(config)}
-
-    @property
-    def least_train_stride(self) -> int:
-        return 0  # the benchmark's step
 
     def ignored_train_fields(self) -> dict[str, str]:
         return dict.fromkeys(("drop_crossing_in_obs", "val_stride"),
@@ -394,7 +385,7 @@ PCPA = SampleProtocol(
         "JAAD; one label per pedestrian, JAAD's crossing "
         "attribute. Two sets: JAAD_beh (behavioural pedestrians) and JAAD_all (and the bystanders). Accuracy, "
         "ROC-AUC, F1, precision and recall over all samples; a sample's score is the model's highest crossing "
-        "probability over the next 60 frames (see model/pcpa.py)."
+        "probability over the next 60 frames (see model/windows/pcpa.py)."
     ),
     obs_len=pcpa.OBS_LEN,
     stride=0,
@@ -407,7 +398,7 @@ PCPA = SampleProtocol(
     defined_at_fps=30.0,
     join_gaps=True,
     peers=(("PCPA", "JAAD_beh and JAAD_all of the default split, as defined here"),),
-    # per sample (the per-window metrics), then how far the probabilities mean what they say (model/calibration.py)
+    # per sample (the per-window metrics), then how far the probabilities mean what they say (model/network/calibration.py)
     report=ReportRows(
         intention_columns=tuple(("per_window", m) for m in ("accuracy", "roc_auc", "f1", "precision", "recall",
                                                              "f1_at_0.5", "ece", "brier")),

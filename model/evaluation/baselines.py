@@ -31,9 +31,9 @@ import numpy as np
 
 from pipeline.record import PER_FRAME_GROUPS
 
-from .config import INPUT_SETS
+from model.network.config import INPUT_SETS
 from .metrics import window_targets
-from .windows import Windows
+from model.windows.cut import Windows
 
 
 def _check_obs(obs_boxes: np.ndarray, horizon: int) -> np.ndarray:

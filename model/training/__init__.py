@@ -1,0 +1,1 @@
+"""The trainer (``train``) and its augmentation (``augment``)."""
