@@ -96,6 +96,9 @@ def test_the_evaluator_pools_intention_over_the_whole_split(shards):
     assert rows[("fake", "deterministic", 15)]["intention"]["per_step"]["f1"] == pytest.approx(expected)
     assert rows[("fake", "deterministic", 15)]["trajectory"]["ADE"] == pytest.approx(math.sqrt(2))
     assert rows[("fake", "best_of_3", 15)]["trajectory"]["ADE"] == pytest.approx(0.5 * math.sqrt(2), rel=1e-5)
+    # the samples end 4.5, 2 and 2.5 px apart in x and in y: their mean pairwise distance is 3 * sqrt(2)
+    assert rows[("fake", "best_of_3", 15)]["endpoint_diversity_px"] == pytest.approx(3 * math.sqrt(2), rel=1e-5)
+    assert "endpoint_diversity_px" not in rows[("fake", "deterministic", 15)]
 
 
 def test_leakage_is_refused(shards):

@@ -131,3 +131,17 @@ def test_f1_threshold_is_the_best_cut_between_distinct_scores():
     assert skm.f1_score(y[y != -1], p[y != -1] >= t) == pytest.approx(0.8)
     assert M.f1_threshold(np.zeros(3), np.array([0.1, 0.2, 0.3])) == 0.5
 
+
+def test_endpoint_diversity_is_the_mean_pairwise_distance_of_the_last_centres():
+    box = np.zeros((1, 3, 4))
+    box[..., 2:] = 10.0  # a 10 x 10 box at the origin, three steps
+    moved = box.copy()
+    moved[:, -1, [0, 2]] += 6.0
+    moved[:, -1, [1, 3]] += 8.0  # its last centre 10 px away
+    assert M.endpoint_diversity(np.stack([box, moved])) == pytest.approx(10.0)
+    assert M.endpoint_diversity(np.stack([box, box, box])) == 0.0
+    three = np.stack([box, moved, box])  # pairs: 10, 0, 10 -> 20 / 3
+    assert M.endpoint_diversity(three) == pytest.approx(20.0 / 3)
+    assert np.isnan(M.endpoint_diversity(box[None]))
+    with pytest.raises(ValueError, match=r"shape \(K, N, n, 4\)"):
+        M.endpoint_diversity(box)

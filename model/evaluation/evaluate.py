@@ -212,7 +212,8 @@ def score(method: Method, out: MethodOutput, windows: Windows, ws: WindowSet, *,
                            if ws.intention and out.crossing_prob is not None else None)}]
     if out.sampled_boxes is not None and samples > 0:
         rows.append({**base, "decoding": f"best_of_{out.sampled_boxes.shape[0]}",
-                     "trajectory": M.best_of_k(out.sampled_boxes, truth, ws.trajectory_metrics), "intention": None})
+                     "trajectory": M.best_of_k(out.sampled_boxes, truth, ws.trajectory_metrics), "intention": None,
+                     "endpoint_diversity_px": M.endpoint_diversity(out.sampled_boxes)})
     return rows
 
 

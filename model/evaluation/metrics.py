@@ -113,6 +113,20 @@ def best_of_k(samples: np.ndarray, true: np.ndarray, names: tuple[str, ...]) -> 
     return out
 
 
+def endpoint_diversity(samples: np.ndarray) -> float:
+    """How far apart K sampled futures (K, N, n, 4) end: per window the mean distance between the box centres
+    of every pair of samples at the last step, then the mean over windows, in px (0: the samples agree)."""
+    samples = np.asarray(samples, dtype=np.float64)
+    if samples.ndim != 4 or samples.shape[-1] != 4:
+        raise ValueError(f"samples must have shape (K, N, n, 4), got {samples.shape}")
+    k = samples.shape[0]
+    if k < 2 or not samples.shape[1]:
+        return float("nan")
+    ends = centres(samples[:, :, -1])  # (K, N, 2)
+    gaps = np.linalg.norm(ends[:, None] - ends[None, :], axis=-1)  # (K, K, N)
+    return float(gaps.sum(axis=(0, 1)).mean() / (k * (k - 1)))
+
+
 def _average_ranks(x: np.ndarray) -> np.ndarray:
     """1-based ranks of ``x``, ties given the mean of their ranks."""
     _, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)

@@ -166,6 +166,11 @@ def table_legend(result: EvaluationResult) -> str:
                      "at probability >= 0.5 whatever the threshold; ece: expected calibration error over 15 "
                      "equal-width probability bins (sum over bins of the bin's share times |observed crossing "
                      "rate - mean probability|); brier: mean squared difference between probability and target")
+    spread = [f"{r['method']} {r['window_set']} {r['decoding']}: {_fmt(r['endpoint_diversity_px'])} px"
+              for r in result.results if "endpoint_diversity_px" in r]
+    if spread:
+        lines.append("endpoint diversity of the sampled futures (each window's mean distance between the last box "
+                     "centres of every pair of samples, averaged over windows): " + "; ".join(spread))
     lines.append("formulas: docs/PROTOCOLS.md, Metrics")
     return "\n".join(f"- {line}" for line in lines)
 
