@@ -2,6 +2,7 @@
 
     python bench/bench_visual_cue.py                         # ~15-25 min on 2 busy CPU cores
     python bench/bench_visual_cue.py --seeds 0 --epochs 4    # a quick look
+    python bench/bench_visual_cue.py --json rows.json        # also the figures per seed and model, as JSON
 
 The built-in sample with ``visual_cue="signal"`` (``ptinet-prep sample
 --visual-cue signal``): pedestrians wait on the curbs and those who will cross
@@ -23,6 +24,23 @@ the same seed: ADE below it, and crossing F1 above the better of it and
 "always crossing". The goal is >= 20 % in ADE or in crossing F1,
 whichever the cue drives, at every seed.
 
+Every model trains with ``trajectory_reads_crossing`` (the trajectory decoder reads the crossing head's
+probability at each step; ``--plain-decoder``: without it, to measure it against today's decoder).
+
+Onset windows (:func:`model.windows.onset_windows`) are those whose future holds the pedestrian's first step: its box
+is the same at every observed frame and differs from it at some future frame. On this sample a waiter's
+box is constant, to the pixel, until the frame after its ``decision_point`` (the first step) and moves at
+every frame after it, so these are exactly the windows whose observation ends at or before the
+``decision_point`` and whose horizon reaches past it. The table gives each model's ADE and FDE on them
+beside constant velocity's (which predicts no motion there), and the onset goals: the visual model's ADE
+on onset windows at most ``ONSET_GOAL`` x constant velocity's, and on all windows at most ``ALL_GOAL`` x,
+with crossing F1 at least ``F1_GOAL``, at every seed. ``--split val`` scores the validation windows
+instead of the test ones (to choose a mechanism without reading the test set). ``--json FILE`` writes,
+per seed and model, ``ade``, ``fde``, ``ade_onset``, ``fde_onset``, ``cv_ade``, ``cv_ade_onset``, ``f1`` and
+``n_onset`` (with the run's settings), written to a temporary name and renamed into place.
+
+Every figure here is of the synthetic sample: none is comparable with a published JAAD result.
+
 ``tests/test_visual_cue.py`` (slow) runs :func:`compare` and asserts the goal.
 """
 from __future__ import annotations
@@ -41,6 +59,9 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 GOAL = 0.20  # the visual model at least this fraction better than the annotation-only one (ADE or F1), every seed
+ONSET_GOAL = 0.5  # the visual model's ADE on onset windows at most this times constant velocity's, every seed
+ALL_GOAL = 0.85  # ... and on all windows at most this times constant velocity's
+F1_GOAL = 0.88  # ... with crossing F1 at least this
 
 
 def build_shards(work: Path, *, clips: int, frames: int, flow: str, seed: int = 0) -> Path:
@@ -65,10 +86,11 @@ def build_shards(work: Path, *, clips: int, frames: int, flow: str, seed: int = 
 VISUAL = ("crop", "flow_stats")  # the lean visual inputs of ``ptinet-prep visual`` (a variant is a subset)
 
 
-def train_config(shards: Path, out: Path, *, visual: tuple[str, ...], seed: int, epochs: int, threads: int):
+def train_config(shards: Path, out: Path, *, visual: tuple[str, ...], seed: int, epochs: int, threads: int,
+                 reads_crossing: bool = True):
     """The one configuration every model trains with; ``visual`` names the lean visual encoders it reads
     (none: the annotation-only model; frames and flow themselves stay off: a visual model reads them through
-    the visual stage's inputs)."""
+    the visual stage's inputs); ``reads_crossing``: ``trajectory_reads_crossing``."""
     from model.config import LossConfig, ModelConfig, TrainConfig
 
     unknown = sorted(set(visual) - set(VISUAL))
@@ -79,32 +101,45 @@ def train_config(shards: Path, out: Path, *, visual: tuple[str, ...], seed: int,
         train_stride=2, best_by="val_ade", seed=seed, threads=threads, device="cpu", progress=False,
         frames=False, flow=False, crop="crop" in visual, flow_stats="flow_stats" in visual,
         loss=LossConfig(trajectory="displacement", lambda_traj=10.0),
-        model=ModelConfig(hidden=64, decoder_hidden=64, use_vae=False, trajectory_output="residual_cv"),
+        model=ModelConfig(hidden=64, decoder_hidden=64, use_vae=False, trajectory_output="residual_cv",
+                          trajectory_reads_crossing=reads_crossing),
     )
 
 
-def score(checkpoint: Path) -> dict:
-    """ADE/FDE (px) and per-step crossing F1 of ``checkpoint`` and of constant velocity on the test windows."""
+
+def score(checkpoint: Path, *, split: str = "test") -> dict:
+    """ADE/FDE (px) and per-step crossing F1 of ``checkpoint`` and of constant velocity on ``split``'s windows,
+    and ADE/FDE on its onset windows (:func:`model.windows.onset_windows`; NaN where there are none)."""
     from model import baselines, metrics
+    from model.windows import onset_windows
     from model.checkpoint import load_checkpoint, model_from_checkpoint
     from model.train import _data, evaluate
 
     model, config = model_from_checkpoint(load_checkpoint(checkpoint))
-    data = _data(replace(config, val_split="test"), progress=False)
+    data = _data(replace(config, val_split=split), progress=False)
     res = evaluate(model, config, data.val, horizon=data.horizon)
     cv = baselines.constant_velocity(data.val.obs_boxes, data.horizon)
     always = metrics.binary_metrics(data.val.future_crossing, np.ones(data.val.future_crossing.shape))["f1"]
+    onset = np.flatnonzero(onset_windows(data.val))
+    on = evaluate(model, config, data.val.subset(onset), horizon=data.horizon) if len(onset) else {}
+    true_on = data.val.future_boxes[onset]
     return {"windows": len(data.val), "ade": res["val_ade"], "fde": res["val_fde"], "f1": res["val_f1"],
             "always_f1": always,
             "cv_ade": metrics.ade(cv, data.val.future_boxes), "cv_fde": metrics.fde(cv, data.val.future_boxes),
-            "crop": model.config.use_crop, "flow_stats": model.config.use_flow_stats}
+            "n_onset": len(onset), "ade_onset": on.get("val_ade", float("nan")),
+            "fde_onset": on.get("val_fde", float("nan")),
+            "cv_ade_onset": metrics.ade(cv[onset], true_on) if len(onset) else float("nan"),
+            "cv_fde_onset": metrics.fde(cv[onset], true_on) if len(onset) else float("nan"),
+            "crop": model.config.use_crop, "flow_stats": model.config.use_flow_stats,
+            "reads_crossing": model.config.trajectory_reads_crossing}
 
 
 def compare(shards: Path, work: Path, *, seeds=(0, 1), epochs: int = 12, threads: int = 1,
-            variants: tuple[tuple[str, ...], ...] = (("crop",),)) -> list[dict]:
+            variants: tuple[tuple[str, ...], ...] = (("crop",),), reads_crossing: bool = True,
+            split: str = "test") -> list[dict]:
     """Per seed, the annotation-only model and one visual model per variant (a tuple of :data:`VISUAL`
-    names), each trained by :func:`train_config` and scored; a row's ``visual`` is its variant, () for the
-    annotation-only model."""
+    names), each trained by :func:`train_config` and scored on ``split``; a row's ``visual`` is its variant,
+    () for the annotation-only model."""
     from model.train import run_train
 
     rows = []
@@ -112,9 +147,10 @@ def compare(shards: Path, work: Path, *, seeds=(0, 1), epochs: int = 12, threads
         for visual in ((), *variants):
             out = work / f"run_{'+'.join(visual) or 'boxes'}_s{seed}"
             t0 = time.time()
-            result = run_train(train_config(shards, out, visual=visual, seed=seed, epochs=epochs, threads=threads))
+            result = run_train(train_config(shards, out, visual=visual, seed=seed, epochs=epochs, threads=threads,
+                                            reads_crossing=reads_crossing))
             rows.append({"seed": seed, "visual": visual, "train_s": time.time() - t0,
-                         "train_windows": result.train_windows, **score(result.best)})
+                         "train_windows": result.train_windows, **score(result.best, split=split)})
     return rows
 
 
@@ -137,6 +173,42 @@ def gains(rows: list[dict]) -> dict[tuple[int, tuple[str, ...]], dict[str, float
 def met(g: dict, variant: tuple[str, ...] | None = None) -> bool:
     """The goal: >= GOAL in ADE or in crossing F1 at every seed (for ``variant``, or for every variant)."""
     return all(max(v["ade"], v["f1"]) >= GOAL for (_, var), v in g.items() if variant is None or var == variant)
+
+
+def onset_met(rows: list[dict], variant: tuple[str, ...]) -> dict[str, bool]:
+    """The onset goals for ``variant``'s rows, each at every seed: ``onset`` (ADE on onset windows <=
+    ONSET_GOAL x constant velocity's) and ``all`` (ADE <= ALL_GOAL x constant velocity's, F1 >= F1_GOAL)."""
+    mine = [r for r in rows if r["visual"] == variant]
+    return {"onset": bool(mine) and all(r["ade_onset"] <= ONSET_GOAL * r["cv_ade_onset"] for r in mine),
+            "all": bool(mine) and all(r["ade"] <= ALL_GOAL * r["cv_ade"] and r["f1"] >= F1_GOAL for r in mine)}
+
+
+def json_rows(rows: list[dict]) -> list[dict]:
+    """:func:`compare`'s rows as plain JSON values: per seed and model, the figures ``--json`` writes."""
+    keys = ("ade", "fde", "ade_onset", "fde_onset", "cv_ade", "cv_fde", "cv_ade_onset", "cv_fde_onset", "f1",
+            "always_f1", "n_onset", "windows", "train_windows", "train_s", "reads_crossing")
+    return [{"seed": r["seed"], "model": "visual" if r["visual"] else "annotation-only",
+             "inputs": ["boxes", "ego", *r["visual"]],
+             **{k: (None if isinstance(r[k], float) and not np.isfinite(r[k]) else r[k]) for k in keys}}
+            for r in rows]
+
+
+def onset_table(rows: list[dict]) -> str:
+    """ADE and FDE on the onset windows, every model beside constant velocity, and the onset goals' verdicts."""
+    lines = ["| seed | model | onset windows | ADE onset (px) | CV ADE onset (px) | ADE / CV | FDE onset (px) "
+             "| CV FDE onset (px) | ADE all / CV |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        name = "+".join(r["visual"]) or "annotation-only"
+        lines.append(f"| {r['seed']} | {name} | {r['n_onset']} | {r['ade_onset']:.2f} | {r['cv_ade_onset']:.2f} | "
+                     f"{r['ade_onset'] / r['cv_ade_onset']:.2f} | {r['fde_onset']:.2f} | {r['cv_fde_onset']:.2f} | "
+                     f"{r['ade'] / r['cv_ade']:.2f} |")
+    lines.append("")
+    for variant in dict.fromkeys(r["visual"] for r in rows if r["visual"]):
+        ok = onset_met(rows, variant)
+        lines.append(f"goal ({' + '.join(variant)}): ADE on onset windows <= {ONSET_GOAL} x constant velocity's at "
+                     f"every seed: {'met' if ok['onset'] else 'NOT met'}; on all windows <= {ALL_GOAL} x with "
+                     f"crossing F1 >= {F1_GOAL}: {'met' if ok['all'] else 'NOT met'}")
+    return "\n".join(lines)
 
 
 def table(rows: list[dict]) -> str:
@@ -173,6 +245,11 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--shards", default=None, help="Reuse shards an earlier run built (under its --work).")
     ap.add_argument("--work", default=None, help="Keep the sample, shards and runs here [default: a temporary folder].")
+    ap.add_argument("--split", default="test", choices=["test", "val"],
+                    help="Score on these windows (val: to choose between mechanisms without the test set).")
+    ap.add_argument("--plain-decoder", action="store_true",
+                    help="Train without trajectory_reads_crossing (the decoder as it was before the option).")
+    ap.add_argument("--json", default=None, help="Also write the figures per seed and model to this JSON file.")
     args = ap.parse_args()
     import torch
 
@@ -185,12 +262,24 @@ def main() -> None:
         built = time.time() - t0
         variants = args.variants or (["crop"] if args.flow == "none" else ["crop+flow_stats"])
         rows = compare(shards, work, seeds=tuple(args.seeds), epochs=args.epochs, threads=args.threads,
-                       variants=tuple(tuple(v.split("+")) for v in variants))
+                       variants=tuple(tuple(v.split("+")) for v in variants), reads_crossing=not args.plain_decoder,
+                       split=args.split)
     print(f"machine: {os.cpu_count()} CPU cores, {args.threads} torch thread(s), no GPU; load average {load:.1f} at "
           f"start, {os.getloadavg()[0]:.1f} at the end; torch {torch.__version__}")
     print(f"signal sample: {args.clips} clips x {args.frames} frames at 320x180, flow {args.flow}; shards, flow and "
-          f"visual inputs built in {built:.0f} s; {args.epochs} epochs per model\n")
+          f"visual inputs built in {built:.0f} s; {args.epochs} epochs per model; trajectory_reads_crossing "
+          f"{'off' if args.plain_decoder else 'on'}; scored on the {args.split} windows (synthetic figures, not "
+          f"comparable with published JAAD results)\n")
     print(table(rows))
+    print("\nOnset windows (the future holds the first step):\n")
+    print(onset_table(rows))
+    if args.json:
+        from pipeline.atomic import write_json_atomic
+
+        write_json_atomic(Path(args.json), {"clips": args.clips, "frames": args.frames, "flow": args.flow,
+                                            "epochs": args.epochs, "split": args.split,
+                                            "trajectory_reads_crossing": not args.plain_decoder,
+                                            "synthetic": True, "rows": json_rows(rows)})
 
 
 if __name__ == "__main__":

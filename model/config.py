@@ -65,6 +65,8 @@ class ModelConfig:
     ``"sample"`` is one logit per window (:class:`model.network.SampleCrossingHead`, from F and, with
     ``crossing_reads_trajectory``, the trajectory decoder's last state), the same at every step: a
     benchmark with one label per sample (PCPA) then scores that logit, not the highest of 60.
+    ``trajectory_reads_crossing`` steps the intention decoder first and feeds its probability for the step
+    to the trajectory decoder's input, so that a crossing the head foresees can move the predicted path.
     """
 
     behaviour_columns: tuple[int, ...] = setting((), help="One-hot width of each behaviour column (0: numeric).",
@@ -123,6 +125,10 @@ class ModelConfig:
     crossing_head: str = setting("steps", help="steps: a crossing logit at every future step (the paper's); sample: "
                                                "one logit per window, the same at every step (PCPA's one label a "
                                                "sample).", choices=CROSSING_HEADS)
+    trajectory_reads_crossing: bool = setting(False, help="The trajectory decoder also reads, at each step, the "
+                                                          "crossing probability the intention decoder gives that "
+                                                          "step (as PIEPredict feeds intention into trajectory); "
+                                                          "needs crossing_head steps.")
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:
@@ -142,6 +148,9 @@ class ModelConfig:
                              f"got {self.decoder_feature!r}")
         if self.crossing_head not in CROSSING_HEADS:
             raise ValueError(f"ModelConfig.crossing_head: expected one of {CROSSING_HEADS}, got {self.crossing_head!r}")
+        if self.trajectory_reads_crossing and self.crossing_head != "steps":
+            raise ValueError("ModelConfig.trajectory_reads_crossing needs crossing_head 'steps' (a probability per "
+                             f"step), got {self.crossing_head!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
         for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample",

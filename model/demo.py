@@ -11,6 +11,11 @@ default) on what a car has online plus those visual inputs, evaluates it beside
 the baselines on the test split, and renders the window where the most happens,
 its video and the training curves. The summary says what each model read: the
 baselines see boxes (and annotations) only, so only the model can see the sign.
+The model's trajectory decoder reads its crossing head's probability
+(``trajectory_reads_crossing``), so a start the sign foretells moves its path:
+the summary gives its ADE on the onset windows (whose future holds the first
+step, :func:`model.windows.onset_windows`) beside constant velocity's, and the
+figure shows the onset window that moves most.
 Everything lands under ``DemoConfig.out``; a rerun resumes every stage (training
 continues from the run's ``last.pt``).
 """
@@ -19,6 +24,8 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from pipeline.extract import ExtractConfig, run_extract
 from pipeline.flow import FlowConfig, run_flow
@@ -72,7 +79,7 @@ class DemoConfig:
         return preset_config("lean", shards=str(shards), out=str(run), inputs="observable", frames=False, flow=False,
                              crop=True, flow_stats=True, epochs=self.epochs or preset_values("lean", "ptinet")["epochs"],
                              seed=self.seed, threads=self.threads, device=self.device, progress=self.progress,
-                             resume=(run / "last.pt").exists(), **size)
+                             resume=(run / "last.pt").exists(), trajectory_reads_crossing=True, **size)
 
 
 @dataclass
@@ -90,6 +97,7 @@ class DemoResult:
     curves: Path
     lines: list[str] = field(default_factory=list)
     crossing: dict = field(default_factory=dict)  # beside_best_baseline's numbers at WINDOW_SET
+    onset: dict = field(default_factory=dict)  # onset_ade's numbers
 
     def summary(self) -> str:
         paths = [("sample dataset (JAAD layout)", self.data_root), ("shards (frames, flow, crops)", self.shards),
@@ -141,6 +149,27 @@ def beside_best_baseline(results: list[dict], window_set: str = WINDOW_SET) -> t
         lines.append(f"ADE ({window_set}): model {ours} px; best baseline {best['method']} "
                      f"{theirs} px [reads {best['inputs']}]{tie}")
     return lines, numbers
+
+
+def onset_ade(checkpoint: Path, *, split: str = "test") -> dict:
+    """ADE (px) of ``checkpoint`` and of constant velocity on ``split``'s onset windows (those whose future
+    holds the first step) at the checkpoint's own horizon and protocol: ``model``, ``cv`` and ``windows``
+    (the ADEs are NaN where there is no such window)."""
+    from dataclasses import replace
+
+    from . import baselines, metrics
+    from .checkpoint import load_checkpoint, model_from_checkpoint
+    from .train import _data, evaluate
+    from .windows import onset_windows
+
+    model, config = model_from_checkpoint(load_checkpoint(checkpoint))
+    data = _data(replace(config, val_split=split, resume=False, progress=False), progress=False)
+    onset = data.val.subset(np.flatnonzero(onset_windows(data.val)))
+    if not len(onset):
+        return {"model": float("nan"), "cv": float("nan"), "windows": 0}
+    cv = baselines.constant_velocity(onset.obs_boxes, data.horizon)
+    return {"model": evaluate(model, config, onset, horizon=data.horizon)["val_ade"],
+            "cv": metrics.ade(cv, onset.future_boxes), "windows": len(onset)}
 
 
 def disk_estimate(config: DemoConfig) -> tuple[float, float]:
@@ -214,14 +243,18 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
          "applies):")
     for line in lines_out:
         note("  " + line)
+    onset = onset_ade(trained.best)
+    note(f"  ADE on the {onset['windows']} onset windows ({WINDOW_SET}, the first step in the future): model "
+         f"{onset['model']:.1f} px; constant velocity {onset['cv']:.1f} px" if onset["windows"] else
+         f"  ADE on the onset windows ({WINDOW_SET}, the first step in the future): no test window has one")
     figure, video, curves = out / "figure.png", out / "figure.mp4", out / "curves.png"
-    clip, ped_id, index = busiest_window(shards)
+    clip, ped_id, index = busiest_window(shards, onset=True)
     rendered = run_render(RenderConfig(shards=shards, out=figure, video=video, checkpoint=trained.best, clip=clip,
                                        ped_id=ped_id, index=index, threads=config.threads,
                                        device=config.device))
     plot_training_curves(run / "metrics.jsonl", curves)
-    note(f"render: {rendered.clip} pedestrian {rendered.ped_id} from frame {rendered.first_frame} (the test window "
-         f"that moves most) on the {'stored frame' if rendered.on_frames else 'plain canvas'}")
+    note(f"render: {rendered.clip} pedestrian {rendered.ped_id} from frame {rendered.first_frame} (the onset test "
+         f"window that moves most) on the {'stored frame' if rendered.on_frames else 'plain canvas'}")
     return DemoResult(out=out, data_root=data_root, shards=shards, run=run, checkpoint=trained.best, flow_method=method,
                       evaluation_json=eval_json, evaluation_md=eval_md, figure=figure, video=video, curves=curves,
-                      lines=lines, crossing=crossing)
+                      lines=lines, crossing=crossing, onset=onset)

@@ -214,7 +214,8 @@ class StepDecoder(nn.Module):
 
 class TrajectoryState(NamedTuple):
     """The trajectory decoder between steps: its input ``x`` (B, 8) (the last ``[box, vel]``), ``h`` and ``c``
-    (B, hidden), and the batch's fused weights and head (:meth:`StepDecoder.fused_weights`)."""
+    (B, hidden), and the batch's fused weights and head (:meth:`StepDecoder.fused_weights`); with
+    ``reads_crossing``, ``crossing_vel`` (B, 4), the velocity a crossing adds."""
 
     x: torch.Tensor
     h: torch.Tensor
@@ -223,19 +224,36 @@ class TrajectoryState(NamedTuple):
     b: torch.Tensor
     head_w: torch.Tensor
     head_b: torch.Tensor
+    crossing_vel: torch.Tensor | None = None
 
 
 class TrajectoryDecoder(StepDecoder):
     """Velocities from F, fed its own ``[box, vel]`` back: ``start(feature (B, D), last (B, 8), base (B, 4))``
     then ``step(state, vel_std (4,)) -> (state, vel (B, 4))`` once a future step, ``vel`` in ``vel_std`` units.
 
+    ``reads_crossing``: ``step`` also takes ``crossing`` (B, 1), the intention decoder's probability p for the
+    step, as a ninth input, and adds p times the crossing velocity to the velocity: the expected velocity of a
+    pedestrian who crosses with probability p, so that the path follows a crossing the intention decoder
+    foresees. The crossing velocity is ``crossing_velocity([F, last])`` (an MLP of one hidden layer, (B, D + 8)
+    -> (B, 4), whose output layer starts at zero; ``last`` is the last observed ``[box, vel]``: where the
+    pedestrian stands says which way a crossing goes) in box heights a frame, turned into ``vel_std`` units
+    with the last observed box's height: a walk's speed in the image scales with the walker's size, and in
+    those units the head learns one speed for near and far pedestrians.
+
     ``output="velocity"``: the head's output is the velocity; ``"residual_cv"``: it is added to the
     observation's mean velocity (:meth:`base`), and the head starts at zero, so that an untrained decoder
     is the constant-velocity extrapolation exactly.
     """
 
-    def __init__(self, *, feature_dim: int, hidden: int = 512, every_step: bool = False, output: str = "velocity"):
-        super().__init__(feature_dim=feature_dim, in_dim=8, out_dim=4, hidden=hidden, every_step=every_step)
+    def __init__(self, *, feature_dim: int, hidden: int = 512, every_step: bool = False, output: str = "velocity",
+                 reads_crossing: bool = False):
+        super().__init__(feature_dim=feature_dim, in_dim=8 + (1 if reads_crossing else 0), out_dim=4, hidden=hidden,
+                         every_step=every_step)
+        self.reads_crossing = reads_crossing
+        if reads_crossing:
+            self.crossing_velocity = nn.Sequential(nn.Linear(feature_dim + 8, hidden), nn.ReLU(), nn.Linear(hidden, 4))
+            nn.init.zeros_(self.crossing_velocity[-1].weight)
+            nn.init.zeros_(self.crossing_velocity[-1].bias)
         if output not in ("velocity", "residual_cv"):
             raise ValueError(f"TrajectoryDecoder: output expected 'velocity' or 'residual_cv', got {output!r}")
         self.output = output
@@ -251,15 +269,29 @@ class TrajectoryDecoder(StepDecoder):
             return boxes.new_zeros(boxes.shape[0], 4)
         return (boxes[:, -1] - boxes[:, 0]) / (boxes.shape[1] - 1) / vel_std
 
-    def start(self, feature: torch.Tensor, *, last: torch.Tensor, base: torch.Tensor) -> TrajectoryState:
+    def start(self, feature: torch.Tensor, *, last: torch.Tensor, base: torch.Tensor,
+              vel_std: torch.Tensor | None = None) -> TrajectoryState:
         h, c = self.initial_state(feature)
         w, b = self.fused_weights(feature)
         # the head's bias and base are added once: the head's output plus base is the velocity
-        return TrajectoryState(last, h, c, w, b, self.head.weight.t(), self.head.bias + base)
+        crossing_vel = None
+        if self.reads_crossing:
+            if vel_std is None:
+                raise ValueError("TrajectoryDecoder: reads_crossing expected vel_std (4,) to scale the crossing velocity")
+            height = (last[:, 3] - last[:, 1]).unsqueeze(1)  # image-normalised, as the box heights it counts in
+            crossing_vel = self.crossing_velocity(torch.cat([feature, last], dim=1)) * height / vel_std
+        return TrajectoryState(last, h, c, w, b, self.head.weight.t(), self.head.bias + base, crossing_vel)
 
-    def step(self, state: TrajectoryState, *, vel_std: torch.Tensor) -> tuple[TrajectoryState, torch.Tensor]:
-        h, c = self.fused_step(state.x, state.h, state.c, state.w, state.b)
+    def step(self, state: TrajectoryState, *, vel_std: torch.Tensor,
+             crossing: torch.Tensor | None = None) -> tuple[TrajectoryState, torch.Tensor]:
+        if self.reads_crossing != (crossing is not None):
+            raise ValueError(f"TrajectoryDecoder: reads_crossing is {self.reads_crossing}, expected a crossing "
+                             f"probability exactly then, got {'one' if crossing is not None else 'none'}")
+        x = state.x if crossing is None else torch.cat([state.x, crossing], dim=1)
+        h, c = self.fused_step(x, state.h, state.c, state.w, state.b)
         vel = torch.addmm(state.head_b, h, state.head_w)
+        if crossing is not None:
+            vel = torch.addcmul(vel, crossing, state.crossing_vel)
         box = torch.addcmul(state.x[:, :4], vel, vel_std)
         return state._replace(x=torch.cat([box, vel], dim=1), h=h, c=c), vel
 
@@ -269,7 +301,8 @@ class CrossingHead(nn.Module):
 
     * ``start(feature (B, D)) -> state``;
     * ``step(state, x (B, 8)) -> state``, once a future step, with the trajectory decoder's new ``[box, vel]``;
-    * ``logits(state, *, feature (B, D), trajectory_hidden (B, H), horizon) -> (B, horizon)``, after the last step.
+    * ``logits(state, *, feature (B, D), trajectory_hidden (B, H), horizon) -> (B, horizon)``, after the last step;
+    * ``probability(state) -> (B, 1)``, the crossing probability of the step just taken (heads with one per step).
 
     ``reads_trajectory``: the head also reads what the trajectory decoder has decoded.
     """
@@ -286,6 +319,9 @@ class CrossingHead(nn.Module):
 
     def logits(self, state, *, feature: torch.Tensor, trajectory_hidden: torch.Tensor, horizon: int) -> torch.Tensor:
         raise NotImplementedError
+
+    def probability(self, state) -> torch.Tensor:
+        raise NotImplementedError(f"{type(self).__name__} gives no crossing probability per step")
 
 
 class StepCrossingHead(CrossingHead):
@@ -315,6 +351,9 @@ class StepCrossingHead(CrossingHead):
 
     def logits(self, state, *, feature: torch.Tensor, trajectory_hidden: torch.Tensor, horizon: int) -> torch.Tensor:
         return torch.cat(state[-1], dim=1)
+
+    def probability(self, state) -> torch.Tensor:
+        return state[4]
 
 
 class SampleCrossingHead(CrossingHead):
@@ -454,12 +493,19 @@ class PTINet(nn.Module):
         """Both decoders, stepped together: F (B, D), the last observed ``[box, vel]`` (B, 8) and
         :meth:`base_velocity` (B, 4) -> velocities (B, horizon, 4) in ``vel_std`` units and crossing
         logits (B, horizon)."""
-        trajectory = self.trajectory_decoder.start(feature, last=last, base=base)
+        trajectory = self.trajectory_decoder.start(feature, last=last, base=base, vel_std=self.vel_std)
         crossing = self.crossing_head.start(feature)
         vels = []
         for _ in range(horizon):
-            trajectory, vel = self.trajectory_decoder.step(trajectory, vel_std=self.vel_std)
-            crossing = self.crossing_head.step(crossing, trajectory.x)
+            if self.trajectory_decoder.reads_crossing:
+                # the intention decoder steps first (reading the box before this step) and its probability is
+                # detached, so that the trajectory loss cannot bend what the crossing head says
+                crossing = self.crossing_head.step(crossing, trajectory.x)
+                p = self.crossing_head.probability(crossing).detach()
+                trajectory, vel = self.trajectory_decoder.step(trajectory, vel_std=self.vel_std, crossing=p)
+            else:
+                trajectory, vel = self.trajectory_decoder.step(trajectory, vel_std=self.vel_std)
+                crossing = self.crossing_head.step(crossing, trajectory.x)
             vels.append(vel)
         logits = self.crossing_head.logits(crossing, feature=feature, trajectory_hidden=trajectory.h, horizon=horizon)
         return torch.stack(vels, dim=1), logits
@@ -513,7 +559,8 @@ def build_ptinet(config: ModelConfig) -> PTINet:
     encoders = build_encoders(config)
     trajectory_decoder = TrajectoryDecoder(feature_dim=encoders.feature_dim, hidden=config.decoder_hidden,
                                            every_step=config.decoder_feature == "every_step",
-                                           output=config.trajectory_output)
+                                           output=config.trajectory_output,
+                                           reads_crossing=config.trajectory_reads_crossing)
     crossing_head = build_crossing_head(config, feature_dim=encoders.feature_dim)
     return PTINet(encoders=encoders, trajectory_decoder=trajectory_decoder, crossing_head=crossing_head, config=config)
 

@@ -28,7 +28,7 @@ from pipeline.shard_index import index_shards, read_tracks
 from .evaluate import MethodOutput, baseline_methods, checkpoint_method
 from .metrics import centres
 from .protocols import PTINET
-from .windows import WindowSpec, Windows, cut_windows, horizon_frames
+from .windows import WindowSpec, Windows, cut_windows, horizon_frames, onset_windows
 
 # RGB colours
 CURRENT = (255, 255, 255)
@@ -277,9 +277,12 @@ def _predict(config: RenderConfig, w: Windows) -> tuple[str, MethodOutput]:
     return name, out
 
 
-def busiest_window(shards: Path, *, horizon_s: float = 1.5, split: str = "test", scheme: str = "default") -> tuple[str, str, int]:
+def busiest_window(shards: Path, *, horizon_s: float = 1.5, split: str = "test", scheme: str = "default",
+                   onset: bool = False) -> tuple[str, str, int]:
     """``(clip, ped_id, index)`` for :class:`RenderConfig` of the ``split`` window (ptinet protocol, ``horizon_s``)
-    whose box centre moves furthest over observation and future: a figure where something happens."""
+    whose box centre moves furthest over observation and future: a figure where something happens. ``onset``:
+    among the windows whose future holds the first step (:func:`model.windows.onset_windows`) where there are
+    any, so that the figure shows a start the model has to foresee."""
     index = index_shards(shards)
     fps = index.fps()
     spec = WindowSpec(obs_len=PTINET.obs_len, horizon=horizon_frames(horizon_s, fps), stride=PTINET.stride,
@@ -288,7 +291,9 @@ def busiest_window(shards: Path, *, horizon_s: float = 1.5, split: str = "test",
     if not len(w):
         raise ValueError(f"{shards}: no {split} window of {horizon_s} s to draw")
     centres = (w.future_boxes[:, -1, :2] + w.future_boxes[:, -1, 2:]) / 2 - (w.obs_boxes[:, 0, :2] + w.obs_boxes[:, 0, 2:]) / 2
-    i = int(np.argmax(np.hypot(centres[:, 0], centres[:, 1])))
+    moved = np.hypot(centres[:, 0], centres[:, 1])
+    starts = onset_windows(w) if onset else np.zeros(len(w), bool)
+    i = int(np.argmax(np.where(starts, moved, -np.inf) if starts.any() else moved))
     everyone = cut_windows(read_tracks(index), spec)  # RenderConfig counts a pedestrian's windows over every split
     same = [j for j in range(len(everyone)) if everyone.clip[j] == w.clip[i] and everyone.ped_id[j] == w.ped_id[i]]
     k = next(n for n, j in enumerate(same) if everyone.first_frame[j] == w.first_frame[i])

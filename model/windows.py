@@ -194,6 +194,15 @@ class Windows:
         )
 
 
+def onset_windows(windows: Windows) -> np.ndarray:
+    """(N,) bool: the windows whose future holds the pedestrian's first step after standing still, i.e. whose
+    observed boxes all equal the last observed one and some future box does not. Exact on the built-in
+    sample, whose waiting pedestrians' boxes stay the same to the pixel until they walk; real tracks jitter."""
+    last = windows.obs_boxes[:, -1:]
+    still = (windows.obs_boxes == last).all(axis=(1, 2))
+    return still & (np.isfinite(windows.future_boxes) & (windows.future_boxes != last)).any(axis=(1, 2))
+
+
 @dataclass
 class WindowColumns:
     """Per-window pieces gathered while cutting, stacked into a :class:`Windows` at the end."""

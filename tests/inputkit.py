@@ -34,9 +34,10 @@ def _index(data, n: int) -> int:
     return min(n, data.draw(st.integers(0, 1 << 16)) * (n + 1) >> 16)
 
 
-def tiny_checkpoint(out: Path, *, horizon: int = 8) -> Path:
+def tiny_checkpoint(out: Path, *, horizon: int = 8, **model) -> Path:
     """:data:`OBSERVABLE` (boxes and ego) with an 8-unit random model and a ``horizon``-frame future: the
-    readers' checks need a model, not a good one, and this one answers a frame in about a millisecond."""
+    readers' checks need a model, not a good one, and this one answers a frame in about a millisecond.
+    ``model``: other model fields (``trajectory_reads_crossing=True``)."""
     import torch
 
     from model.checkpoint import load_checkpoint, save_checkpoint
@@ -45,12 +46,31 @@ def tiny_checkpoint(out: Path, *, horizon: int = 8) -> Path:
 
     ckpt = load_checkpoint(OBSERVABLE)
     config = TrainConfig.from_dict(ckpt["config"])
-    small = replace(config.model, hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
+    changes = dict(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4, **model)
+    small = replace(config.model, **changes)
     torch.manual_seed(0)
-    ckpt["config"]["model"].update(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4)
+    ckpt["config"]["model"].update(changes)
     ckpt["model"] = build_ptinet(small).state_dict()
     ckpt["horizon"] = horizon
     ckpt.pop("calibration", None)
+    save_checkpoint(out, ckpt)
+    return out
+
+
+def crossing_reading_checkpoint(out: Path, *, horizon: int = 8) -> Path:
+    """:func:`tiny_checkpoint` whose trajectory decoder reads the crossing probability, with random (non-zero)
+    trajectory and crossing-velocity heads and :data:`OBSERVABLE`'s velocity scale, so that the probability
+    moves its predicted boxes by pixels, not by images."""
+    import torch
+
+    from model.checkpoint import load_checkpoint, save_checkpoint
+
+    tiny_checkpoint(out, horizon=horizon, trajectory_reads_crossing=True)
+    ckpt, g = load_checkpoint(out), torch.Generator().manual_seed(0)
+    state = ckpt["model"]
+    for name in [k for k in state if k.startswith(("trajectory_decoder.head.", "trajectory_decoder.crossing_velocity."))]:
+        state[name] = torch.randn(state[name].shape, generator=g) * 0.5
+    state["vel_std"] = load_checkpoint(OBSERVABLE)["model"]["vel_std"]
     save_checkpoint(out, ckpt)
     return out
 

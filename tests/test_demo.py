@@ -37,7 +37,9 @@ def test_demo_end_to_end(tmp_path):
     report = (out / "evaluation.md").read_text()
     assert report.startswith("# Evaluation (synthetic sample)") and "published:" not in report
     assert "| ptinet[best] | observable + crop + flow_stats |" in report  # the inputs column names every input
-    assert "(the test window that moves most)" in res.output
+    assert "(the onset test window that moves most)" in res.output
+    assert re.search(r"ADE on the (\d+ )?onset windows \(1.5s, the first step in the future\): (model [\d.]+ px; "
+                     r"constant velocity [\d.]+ px|no test window has one)", res.output)
     assert ev["data"]["source"] and "synthetic" in ev["data"]["source"][0]
     figure = cv2.imread(str(out / "figure.png"))
     assert figure.shape[1] == FIGURE_WIDTH and figure.shape[0] > FIGURE_WIDTH * 240 / 420  # upscaled, titled
@@ -55,13 +57,18 @@ def test_demo_config_refuses_too_few_clips(tmp_path):
 @pytest.mark.slow  # about 4 min on an idle 2-core CPU (6 clips of 150 frames, 10 epochs)
 def test_the_default_demo_model_beats_its_best_baseline_on_crossing(tmp_path):
     """Only the camera shows the raised sign: the lean model with the crop must beat every baseline, and
-    "always crossing", on the sample's crossing (the demo's first impression, issue 30)."""
+    "always crossing", on the sample's crossing (the demo's first impression, issue 30), and constant
+    velocity on the onset windows' ADE by 30 %."""
     from model.demo import run_demo
 
     torch.set_num_threads(1)
     result = run_demo(DemoConfig(out=tmp_path / "demo", threads=1, progress=False), say=lambda line: None)
     c = result.crossing
     assert c["model"] > max(c["baseline"], c["always"]) + 0.1, c
+    # and its path follows the crossing it foresees: at least 30 % below constant velocity where the first
+    # step is in the future (the trajectory decoder reads the crossing head's probability)
+    o = result.onset
+    assert o["windows"] > 0 and o["model"] <= 0.7 * o["cv"], o
 
 
 def test_the_summary_prints_the_digits_that_order_two_figures_or_says_they_tie():

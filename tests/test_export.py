@@ -174,3 +174,31 @@ def test_an_onnx_export_says_nothing_it_always_says(tmp_path, capfd):
         export_checkpoint(CHECKPOINTS["observable"], tmp_path / "m.onnx", fmt="onnx")
     assert [str(w.message) for w in caught] == []
     assert "[torch.onnx]" not in capfd.readouterr().out
+
+
+@pytest.mark.parametrize("fmt", ["torchscript"])  # torch.export: tests/test_online.py, through the predictor
+def test_a_trajectory_reading_the_crossing_probability_exports(fmt, tmp_path):
+    """trajectory_reads_crossing on: the export equals the eager model within 1e-3 px on another batch size
+    than it was traced with, and its boxes are not constant velocity's (the crossing path is in the graph)."""
+    from inputkit import crossing_reading_checkpoint
+
+    from model.serving.export import example_inputs
+
+    torch.set_num_threads(1)
+    path = crossing_reading_checkpoint(tmp_path / "ckpt.pt")
+    export_checkpoint(path, tmp_path / ("m" + SUFFIXES[fmt]), fmt=fmt)
+    model, config = model_from_checkpoint(load_checkpoint(path))
+    forward, _ = load_exported(tmp_path / ("m" + SUFFIXES[fmt]))
+    inputs = example_inputs(model, config.obs_len, rows=5)
+    batch = dict(zip(["obs_boxes", "image_size", "ego"], inputs))
+    batch["ego"] = torch.randn(batch["ego"].shape, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        eager = model(batch, horizon=8, sample=False)
+        boxes, prob = forward(batch)
+    assert float((boxes.double() - eager["boxes"].double()).abs().max()) <= 1e-3
+    assert float((prob.double() - torch.sigmoid(eager["cross_logit"]).double()).abs().max()) <= 1e-6
+    with torch.no_grad():
+        model.trajectory_decoder.crossing_velocity[-1].weight.zero_()
+        model.trajectory_decoder.crossing_velocity[-1].bias.zero_()
+        without = model(batch, horizon=8, sample=False)["boxes"]
+    assert float((eager["boxes"] - without).abs().max()) > 1  # pixels

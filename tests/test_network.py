@@ -517,6 +517,53 @@ def test_the_crossing_decoder_can_read_the_decoded_trajectory():
         assert torch.equal(before, after) != joint
 
 
+def test_the_trajectory_decoder_can_read_the_crossing_probability():
+    """With trajectory_reads_crossing the predicted boxes move with the intention decoder (another crossing
+    head bias, the same features) and equal a plain loop that feeds each step's probability p to the
+    trajectory cell and adds p times the crossing velocity (in the last box's heights); the crossing logits
+    are the intention decoder's alone. Without it they do not move."""
+    for reads in (False, True):
+        cfg = ModelConfig.for_manifest(data_manifest.load("jaad"), **SMALL, trajectory_output="residual_cv",
+                                       trajectory_reads_crossing=reads)
+        torch.manual_seed(0)
+        net = build_ptinet(cfg).eval()
+        assert net.trajectory_decoder.cell.input_size == 8 + reads
+        with torch.no_grad():
+            net.trajectory_decoder.head.weight.normal_(0, 0.3)  # residual_cv starts at zero: make it read h
+            if reads:
+                assert not net.trajectory_decoder.crossing_velocity[-1].weight.any()  # starts as without it
+                net.trajectory_decoder.crossing_velocity[-1].weight.normal_(0, 1.0)
+            net.vel_std.copy_(torch.tensor([0.002, 0.001, 0.002, 0.001]))
+            batch = fake_batch(cfg, b=4)
+            before = net(batch, horizon=6, sample=False)
+            net.crossing_head.decoder.head.bias.add_(2.0)
+            after = net(batch, horizon=6, sample=False)
+        assert torch.equal(before["boxes"], after["boxes"]) != reads
+        assert not torch.equal(before["cross_logit"], after["cross_logit"])
+    feature, last, _, _ = net.encode(batch, sample=False)
+    base = net.base_velocity(batch)
+    with torch.no_grad():
+        height = (last[:, 3:4] - last[:, 1:2])  # the crossing velocity is in box heights a frame
+        crossing_vel = net.trajectory_decoder.crossing_velocity(torch.cat([feature, last], dim=1)) * height / net.vel_std
+        logits = reference_step_loop(net.crossing_head.decoder, feature, feature.new_zeros(4, 1), 6,
+                                     lambda x, out: torch.sigmoid(out)).squeeze(-1)
+        p = torch.sigmoid(logits)
+        step = iter(range(1, 7))
+
+        def next_x(x, out):
+            k = next(step)
+            vel = out + base + p[:, k - 1:k] * crossing_vel
+            return torch.cat([x[:, :4] + vel * net.vel_std, vel, p[:, k:k + 1] if k < 6 else p[:, :1]], dim=1)
+
+        vel = reference_step_loop(net.trajectory_decoder, feature, torch.cat([last, p[:, :1]], dim=1), 6,
+                                  next_x) + base[:, None] + p[..., None] * crossing_vel[:, None]
+    ref = (last[:, None, :4] + torch.cumsum(vel * net.vel_std, dim=1)) * net._scale(batch)
+    assert (after["boxes"] - ref).abs().max() < 1e-3
+    torch.testing.assert_close(after["cross_logit"], logits, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="trajectory_reads_crossing needs crossing_head 'steps'"):
+        ModelConfig(crossing_head="sample", trajectory_reads_crossing=True)
+
+
 def test_a_sample_head_gives_one_crossing_logit_a_window():
     """crossing_head "sample": no intention decoder; the window's one logit at every step, read from F and,
     with crossing_reads_trajectory, the trajectory decoder's last state (which a trajectory head moves)."""

@@ -491,3 +491,39 @@ def test_invalid_utf8_on_the_real_stdin_is_an_answered_line():
     out = [json.loads(x) for x in res.stdout.splitlines()]
     assert [o.get("error", "")[:40] for o in out] == [
         "", "input line 2: not UTF-8 text (invalid st", "input line 3: not valid JSON: unexpected", ""]
+
+
+def test_a_trajectory_reading_the_crossing_probability_predicts_online_as_eager_and_exported(tmp_path):
+    """trajectory_reads_crossing on: the online predictor's boxes and probabilities are the eager model's on
+    the same observed frames (1e-4 px), an exported predictor's within 1e-3 px, and the crossing
+    probability moves the boxes (another crossing head, other boxes)."""
+    from inputkit import box, crossing_reading_checkpoint
+
+    from model.checkpoint import load_checkpoint, model_from_checkpoint
+
+    torch.set_num_threads(1)
+    path = crossing_reading_checkpoint(tmp_path / "m.pt")
+    export_checkpoint(path, tmp_path / "m.pt2", fmt="export")
+    model, _ = model_from_checkpoint(load_checkpoint(path))
+    eager, exported = Predictor.from_checkpoint(path, device="cpu"), Predictor.from_checkpoint(path, device="cpu")
+    exported.run_exported(load_exported(tmp_path / "m.pt2")[0])
+    m, seen = eager.obs_len, {}
+    for f in range(m + 2):
+        tracks = {k: box(f, k) for k in range(2)}
+        seen = {k: [*seen.get(k, []), b] for k, b in tracks.items()}
+        want, got = eager.update(f, tracks, ego=[1]), exported.update(f, tracks, ego=[1])
+        assert set(want) == set(got) == (set(tracks) if f >= m - 1 else set())
+        for k in want:
+            batch = {"obs_boxes": torch.tensor([seen[k][-m:]], dtype=torch.float64),
+                     "image_size": torch.from_numpy(np.asarray(eager.image_size, np.float64)[None]),
+                     "ego": torch.ones(1, m, 1, dtype=torch.float64)}
+            with torch.no_grad():
+                out = model(batch, horizon=eager.horizon, sample=False)
+            assert np.abs(want[k].boxes - out["boxes"][0].numpy()).max() <= 1e-4
+            assert np.abs(want[k].crossing_prob - torch.sigmoid(out["cross_logit"][0]).numpy()).max() <= 1e-6
+            assert np.abs(want[k].boxes - got[k].boxes).max() <= 1e-3
+            assert np.abs(want[k].crossing_prob - got[k].crossing_prob).max() <= 1e-6
+    with torch.no_grad():
+        model.crossing_head.decoder.head.bias.add_(3.0)
+        moved = model(batch, horizon=eager.horizon, sample=False)["boxes"][0].numpy()
+    assert np.abs(moved - out["boxes"][0].numpy()).max() > 1  # pixels: the path follows the probability
