@@ -65,8 +65,10 @@ class ModelConfig:
     ``"sample"`` is one logit per window (:class:`model.network.SampleCrossingHead`, from F and, with
     ``crossing_reads_trajectory``, the trajectory decoder's last state), the same at every step: a
     benchmark with one label per sample (PCPA) then scores that logit, not the highest of 60.
-    ``trajectory_reads_crossing`` steps the intention decoder first and feeds its probability for the step
-    to the trajectory decoder's input, so that a crossing the head foresees can move the predicted path.
+    ``trajectory_reads_crossing`` steps the intention decoder first and feeds its probability p for the step
+    to the trajectory decoder, which adds p times a crossing velocity it learns
+    (:class:`model.network.TrajectoryDecoder`), so that a crossing the head foresees moves the predicted path;
+    with ``crossing_reads_trajectory`` too, the intention decoder then reads the box of the step before.
     """
 
     behaviour_columns: tuple[int, ...] = setting((), help="One-hot width of each behaviour column (0: numeric).",
@@ -126,9 +128,10 @@ class ModelConfig:
                                                "one logit per window, the same at every step (PCPA's one label a "
                                                "sample).", choices=CROSSING_HEADS)
     trajectory_reads_crossing: bool = setting(False, help="The trajectory decoder also reads, at each step, the "
-                                                          "crossing probability the intention decoder gives that "
-                                                          "step (as PIEPredict feeds intention into trajectory); "
-                                                          "needs crossing_head steps.")
+                                                          "crossing probability p the intention decoder gives that "
+                                                          "step (as PIEPredict feeds intention into trajectory) and "
+                                                          "adds p times a learnt crossing velocity; needs "
+                                                          "crossing_head steps.")
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:
