@@ -37,7 +37,9 @@ on onset windows at most ``ONSET_GOAL`` x constant velocity's, and on all window
 with crossing F1 at least ``F1_GOAL``, at every seed. ``--split val`` scores the validation windows
 instead of the test ones (to choose a mechanism without reading the test set). ``--json FILE`` writes,
 per seed and model, ``ade``, ``fde``, ``ade_onset``, ``fde_onset``, ``cv_ade``, ``cv_ade_onset``, ``f1`` and
-``n_onset`` (with the run's settings), written to a temporary name and renamed into place.
+``n_onset`` (with the run's settings), written to a temporary name and renamed into place. Crossing F1 is
+the checkpoint's as it loads, Platt-calibrated on val by the trainer; ``f1_raw`` (the last column) is the
+crossing head's own probability at 0.5.
 
 Every figure here is of the synthetic sample: none is comparable with a published JAAD result.
 
@@ -108,8 +110,9 @@ def train_config(shards: Path, out: Path, *, visual: tuple[str, ...], seed: int,
 
 
 def score(checkpoint: Path, *, split: str = "test") -> dict:
-    """ADE/FDE (px) and per-step crossing F1 of ``checkpoint`` and of constant velocity on ``split``'s windows,
-    and ADE/FDE on its onset windows (:func:`model.windows.onset_windows`; NaN where there are none)."""
+    """ADE/FDE (px) and per-step crossing F1 of ``checkpoint`` (calibrated as it loads, and ``f1_raw`` with
+    the crossing head's own probability) and of constant velocity on ``split``'s windows, and ADE/FDE on its
+    onset windows (:func:`model.windows.onset_windows`; NaN where there are none)."""
     from model import baselines, metrics
     from model.windows import onset_windows
     from model.checkpoint import load_checkpoint, model_from_checkpoint
@@ -123,7 +126,9 @@ def score(checkpoint: Path, *, split: str = "test") -> dict:
     onset = np.flatnonzero(onset_windows(data.val))
     on = evaluate(model, config, data.val.subset(onset), horizon=data.horizon) if len(onset) else {}
     true_on = data.val.future_boxes[onset]
-    return {"windows": len(data.val), "ade": res["val_ade"], "fde": res["val_fde"], "f1": res["val_f1"],
+    model.set_calibration(1.0, 0.0)  # the crossing head's own probability, before the val calibration
+    raw_f1 = evaluate(model, config, data.val, horizon=data.horizon)["val_f1"]
+    return {"f1_raw": raw_f1, "windows": len(data.val), "ade": res["val_ade"], "fde": res["val_fde"], "f1": res["val_f1"],
             "always_f1": always,
             "cv_ade": metrics.ade(cv, data.val.future_boxes), "cv_fde": metrics.fde(cv, data.val.future_boxes),
             "n_onset": len(onset), "ade_onset": on.get("val_ade", float("nan")),
@@ -177,16 +182,19 @@ def met(g: dict, variant: tuple[str, ...] | None = None) -> bool:
 
 def onset_met(rows: list[dict], variant: tuple[str, ...]) -> dict[str, bool]:
     """The onset goals for ``variant``'s rows, each at every seed: ``onset`` (ADE on onset windows <=
-    ONSET_GOAL x constant velocity's) and ``all`` (ADE <= ALL_GOAL x constant velocity's, F1 >= F1_GOAL)."""
+    ONSET_GOAL x constant velocity's) and ``all`` (ADE <= ALL_GOAL x constant velocity's, F1 >= F1_GOAL;
+    ``all_uncalibrated``: the same with the uncalibrated F1)."""
     mine = [r for r in rows if r["visual"] == variant]
     return {"onset": bool(mine) and all(r["ade_onset"] <= ONSET_GOAL * r["cv_ade_onset"] for r in mine),
-            "all": bool(mine) and all(r["ade"] <= ALL_GOAL * r["cv_ade"] and r["f1"] >= F1_GOAL for r in mine)}
+            "all": bool(mine) and all(r["ade"] <= ALL_GOAL * r["cv_ade"] and r["f1"] >= F1_GOAL for r in mine),
+            "all_uncalibrated": bool(mine) and all(r["ade"] <= ALL_GOAL * r["cv_ade"] and r["f1_raw"] >= F1_GOAL
+                                                   for r in mine)}
 
 
 def json_rows(rows: list[dict]) -> list[dict]:
     """:func:`compare`'s rows as plain JSON values: per seed and model, the figures ``--json`` writes."""
     keys = ("ade", "fde", "ade_onset", "fde_onset", "cv_ade", "cv_fde", "cv_ade_onset", "cv_fde_onset", "f1",
-            "always_f1", "n_onset", "windows", "train_windows", "train_s", "reads_crossing")
+            "f1_raw", "always_f1", "n_onset", "windows", "train_windows", "train_s", "reads_crossing")
     return [{"seed": r["seed"], "model": "visual" if r["visual"] else "annotation-only",
              "inputs": ["boxes", "ego", *r["visual"]],
              **{k: (None if isinstance(r[k], float) and not np.isfinite(r[k]) else r[k]) for k in keys}}
@@ -196,18 +204,20 @@ def json_rows(rows: list[dict]) -> list[dict]:
 def onset_table(rows: list[dict]) -> str:
     """ADE and FDE on the onset windows, every model beside constant velocity, and the onset goals' verdicts."""
     lines = ["| seed | model | onset windows | ADE onset (px) | CV ADE onset (px) | ADE / CV | FDE onset (px) "
-             "| CV FDE onset (px) | ADE all / CV |", "|---|---|---|---|---|---|---|---|---|"]
+             "| CV FDE onset (px) | ADE all / CV | crossing F1 | crossing F1 uncalibrated |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         name = "+".join(r["visual"]) or "annotation-only"
         lines.append(f"| {r['seed']} | {name} | {r['n_onset']} | {r['ade_onset']:.2f} | {r['cv_ade_onset']:.2f} | "
                      f"{r['ade_onset'] / r['cv_ade_onset']:.2f} | {r['fde_onset']:.2f} | {r['cv_fde_onset']:.2f} | "
-                     f"{r['ade'] / r['cv_ade']:.2f} |")
+                     f"{r['ade'] / r['cv_ade']:.2f} | {r['f1']:.3f} | {r['f1_raw']:.3f} |")
     lines.append("")
     for variant in dict.fromkeys(r["visual"] for r in rows if r["visual"]):
         ok = onset_met(rows, variant)
         lines.append(f"goal ({' + '.join(variant)}): ADE on onset windows <= {ONSET_GOAL} x constant velocity's at "
                      f"every seed: {'met' if ok['onset'] else 'NOT met'}; on all windows <= {ALL_GOAL} x with "
-                     f"crossing F1 >= {F1_GOAL}: {'met' if ok['all'] else 'NOT met'}")
+                     f"crossing F1 >= {F1_GOAL}: {'met' if ok['all'] else 'NOT met'} (with the uncalibrated F1: "
+                     f"{'met' if ok['all_uncalibrated'] else 'NOT met'})")
     return "\n".join(lines)
 
 

@@ -69,7 +69,7 @@ def crossing_reading_checkpoint(out: Path, *, horizon: int = 8) -> Path:
     ckpt, g = load_checkpoint(out), torch.Generator().manual_seed(0)
     state = ckpt["model"]
     for name in [k for k in state if k.startswith(("trajectory_decoder.head.", "trajectory_decoder.crossing_velocity."))]:
-        state[name] = torch.randn(state[name].shape, generator=g) * 0.5
+        state[name] = torch.randn(state[name].shape, generator=g) * 0.05
     state["vel_std"] = load_checkpoint(OBSERVABLE)["model"]["vel_std"]
     save_checkpoint(out, ckpt)
     return out
