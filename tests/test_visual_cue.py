@@ -1,5 +1,6 @@
 """The proof that the visual path learns (slow, ~15-25 min): on the signal sample, where only the frames show
-who will start to cross, the lean visual model beats the annotation-only model trained by the same command."""
+who will start to cross, the lean visual model beats the annotation-only model trained by the same command,
+and its predicted path moves where the first step is in the future."""
 import pytest
 from scriptkit import load_script
 
@@ -17,3 +18,5 @@ def test_the_visual_model_beats_the_annotation_only_model_at_two_seeds(tmp_path)
     assert [(r["visual"], r["crop"], r["flow_stats"]) for r in rows] == [((), False, False), (("crop",), True, False)] * 2
     assert len({r["windows"] for r in rows}) == 1  # every model scored on the same test windows
     assert bench.met(bench.gains(rows)), (bench.gains(rows), rows)  # ADE or crossing F1, >= 20 %, each seed
+    # the path follows the crossing the crop foretells: onset ADE <= half constant velocity's, each seed
+    assert bench.onset_met(rows, ("crop",))["onset"], rows
