@@ -11,8 +11,9 @@ default) on what a car has online plus those visual inputs, evaluates it beside
 the baselines on the test split, and renders the window where the most happens,
 its video and the training curves. The summary says what each model read: the
 baselines see boxes (and annotations) only, so only the model can see the sign.
-The model's trajectory decoder reads its crossing head's probability
-(``trajectory_reads_crossing``), so a start the sign foretells moves its path:
+The model trains in batches of :data:`BATCH_SIZE` and its trajectory decoder
+reads its crossing head's probability (``trajectory_reads_crossing``), so a
+start the sign foretells moves its path:
 the summary gives its ADE on the onset windows (whose future holds the first
 step, :func:`model.windows.onset_windows`) beside constant velocity's, and the
 figure shows the onset window that moves most.
@@ -46,6 +47,9 @@ RAFT_MODEL = "raft_small"
 SHARD_BYTES_PER_TRACK_FRAME = 1729947217 / (6 * 150 * 6)
 PEDESTRIANS_PER_CLIP = 6  # the signal scenario's (pipeline.sample)
 WINDOW_SET = "1.5s"  # the summary's horizon: the longest, where the sign is up before the first step
+# The sample has a few hundred training windows, where the lean preset's batches of 32 (chosen on JAAD's
+# thousands) leave the crossing velocity too few optimiser steps to learn a walk's speed in its 10 epochs.
+BATCH_SIZE = 8
 
 
 @dataclass(frozen=True)
@@ -74,12 +78,14 @@ class DemoConfig:
 
     def train_config(self, shards: Path, run: Path) -> TrainConfig:
         """The lean preset (what ``ptinet train shards/`` trains) on the observable inputs and the lean
-        visual encoders; the tiny network for tests."""
+        visual encoders, with the trajectory decoder reading the crossing probability and batches of
+        :data:`BATCH_SIZE`; the tiny network for tests."""
         size = dict(hidden=16, decoder_hidden=16, attributes_hidden=8) if self.tiny else {}
         return preset_config("lean", shards=str(shards), out=str(run), inputs="observable", frames=False, flow=False,
                              crop=True, flow_stats=True, epochs=self.epochs or preset_values("lean", "ptinet")["epochs"],
                              seed=self.seed, threads=self.threads, device=self.device, progress=self.progress,
-                             resume=(run / "last.pt").exists(), trajectory_reads_crossing=True, **size)
+                             resume=(run / "last.pt").exists(), trajectory_reads_crossing=True,
+                             batch_size=BATCH_SIZE, **size)
 
 
 @dataclass
@@ -230,7 +236,8 @@ def run_demo(config: DemoConfig, *, say=print) -> DemoResult:
         raise RuntimeError("visual failed:\n" + visual.summary())
     note(visual.summary().splitlines()[0])
     trained = run_train(config.train_config(shards, run))
-    note(f"train (the lean preset, observable inputs + crop + flow statistics): {trained.epochs_done} epoch{'s' * (trained.epochs_done != 1)} on "
+    note(f"train (the lean preset in batches of {BATCH_SIZE}, observable inputs + crop + flow statistics, the "
+         f"trajectory reading the crossing probability): {trained.epochs_done} epoch{'s' * (trained.epochs_done != 1)} on "
          f"{trained.train_windows} windows (val {trained.val_windows}), best {trained.best_by} {trained.best_score:.4f}")
     result = run_evaluate(EvaluateConfig(shards=shards, checkpoint=trained.best, split="test", samples=config.samples,
                                          threshold=None, progress=config.progress, threads=config.threads,
