@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from model.windows import WindowSpec, horizon_frames, load_windows
+from model.windows import WindowSpec, horizon_frames, load_windows, onset_windows
 from pipeline import schema
 from pipeline.record import PER_FRAME_GROUPS, TrackSegment
 
@@ -92,3 +92,17 @@ def test_join_gaps_cuts_a_pedestrians_segments_as_one_track_in_track_order(tmp_p
     a = [i for i, p in enumerate(w.ped_id) if p == "a"]  # starts 0, 24, 48: the last one in the second shard
     assert [int(w.first_frame[i]) for i in a] == [100, 124, 200 + 48 - 40]
     assert [(w.shard[i], int(w.start[i])) for i in a] == [(str(first), 0), (str(first), 24), (str(second), 8)]
+
+
+def test_onset_windows_stand_still_through_the_observation_and_move_in_the_future():
+    from types import SimpleNamespace
+
+    still = np.tile([100.0, 200.0, 150.0, 300.0], (4, 1))
+    walking = still + np.arange(4)[:, None] * [3.0, 0.0, 3.0, 0.0]
+    obs = np.stack([still, still, walking, still])
+    future = np.stack([still + [[0, 0, 0, 0], [2, 0, 2, 0], [4, 0, 4, 0], [6, 0, 6, 0]],  # starts: onset
+                       still,  # waits on: no step
+                       walking + 12.0,  # walking already: not its first step
+                       np.concatenate([still[:2] + [5, 0, 5, 0], np.full((2, 4), np.nan)])])  # moves, then ends
+    got = onset_windows(SimpleNamespace(obs_boxes=obs, future_boxes=future))
+    assert got.tolist() == [True, False, False, True]
