@@ -45,7 +45,7 @@ def run_sh():
     return rows
 
 
-AFTER_RUN_SH = {"seed_spread", "tries_pie"}  # groups of studies written after run.sh retired: nothing to hold them to
+AFTER_RUN_SH = {"seed_spread", "tries_pie", "reads_crossing"}  # groups of studies written after run.sh retired: nothing to hold them to
 
 
 @pytest.fixture(scope="module")
