@@ -34,6 +34,14 @@ def test_platt_recovers_the_scale_and_shift_that_made_the_labels():
     assert calibration.fit_platt(logit, y)[0] == pytest.approx(scale, abs=0.02)
 
 
+def test_separable_val_windows_get_a_finite_fit_from_platts_targets():
+    logit = np.r_[np.linspace(-4, -2, 50), np.linspace(2, 4, 50)]  # every crossing above every other window
+    y = np.r_[np.zeros(50), np.ones(50)]
+    scale, shift = calibration.fit_platt(logit, y)
+    assert 0 < scale < 3 and abs(shift) < 0.1  # plain likelihood has no maximum here: its scale would run off
+    assert 1 / (1 + np.exp(-(scale * 3 + shift))) == pytest.approx(51 / 52, abs=0.02)  # Platt's target for 50
+
+
 def test_platt_refuses_what_it_cannot_fit():
     with pytest.raises(ValueError, match="at least 5 of each"):
         calibration.fit_platt(np.arange(10.0), np.r_[np.zeros(8), np.ones(2)])

@@ -68,8 +68,8 @@ def _nll(logit: np.ndarray, y: np.ndarray, a: float, b: float) -> float:
 
 
 def fit_platt(logit: np.ndarray, target: np.ndarray, *, iterations: int = 100) -> tuple[float, float]:
-    """``(scale, shift)`` maximising the likelihood of ``target`` (1/0; -1 left out) under
-    ``sigmoid(scale * logit + shift)``: Newton's method on the convex two-parameter logistic loss.
+    """``(scale, shift)`` maximising the likelihood of ``target`` (1/0; -1 left out), as Platt (1999) smooths
+    it, under ``sigmoid(scale * logit + shift)``: Newton's method on the convex two-parameter logistic loss.
     A ValueError when a class has fewer than :data:`MIN_PER_CLASS` windows, or when the fitted scale
     is not positive (the logits rank crossings below non-crossings: no monotone calibration helps)."""
     logit, target = np.asarray(logit, np.float64).reshape(-1), np.asarray(target).reshape(-1)
@@ -83,6 +83,9 @@ def fit_platt(logit: np.ndarray, target: np.ndarray, *, iterations: int = 100) -
     if min(positives, negatives) < MIN_PER_CLASS:
         raise ValueError(f"fit_platt: {positives} crossing and {negatives} not-crossing windows; "
                          f"at least {MIN_PER_CLASS} of each are needed")
+    # Platt's targets, (N+ + 1) / (N+ + 2) and 1 / (N- + 2) in place of 1 and 0: a finite fit where the val
+    # windows separate, which plain maximum likelihood would drive to an infinite scale.
+    y = np.where(y == 1, (positives + 1) / (positives + 2), 1 / (negatives + 2))
     w = np.array([1.0, 0.0])
     design = np.stack([x, np.ones_like(x)], axis=1)
     for _ in range(iterations):
