@@ -5,7 +5,7 @@ negatives / positives, about 5 on JAAD_all; the lean ptinet run by 4) ranks
 windows well, but its probabilities are shifted: 0.5 does not mean even odds,
 and F1 at p > 0.5 falls far below F1 at a threshold chosen on val.
 Platt scaling (Platt, 1999) maps each step's logit ``l`` to ``a * l + b``
-with ``a > 0``, fitted by maximum likelihood on the val split after training
+with ``a > 0``, fitted by maximum likelihood (on Platt's smoothed targets) on the val split after training
 and stored in the checkpoint (key ``calibration``, :func:`as_record`); every
 path that builds the network from a checkpoint applies it
 (:func:`model.network.checkpoint.model_from_checkpoint`). It is monotone, so AUC and
