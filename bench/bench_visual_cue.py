@@ -113,8 +113,8 @@ def score(checkpoint: Path, *, split: str = "test") -> dict:
     """ADE/FDE (px) and per-step crossing F1 of ``checkpoint`` (calibrated as it loads, and ``f1_raw`` with
     the crossing head's own probability) and of constant velocity on ``split``'s windows, and ADE/FDE on its
     onset windows (:func:`model.windows.cut.onset_windows`; NaN where there are none)."""
+    from model.demo import onset_scores
     from model.evaluation import baselines, metrics
-    from model.windows.cut import onset_windows
     from model.network.checkpoint import load_checkpoint, model_from_checkpoint
     from model.training.train import _data, evaluate
 
@@ -123,18 +123,14 @@ def score(checkpoint: Path, *, split: str = "test") -> dict:
     res = evaluate(model, config, data.val, horizon=data.horizon)
     cv = baselines.constant_velocity(data.val.obs_boxes, data.horizon)
     always = metrics.binary_metrics(data.val.future_crossing, np.ones(data.val.future_crossing.shape))["f1"]
-    onset = np.flatnonzero(onset_windows(data.val))
-    on = evaluate(model, config, data.val.subset(onset), horizon=data.horizon) if len(onset) else {}
-    true_on = data.val.future_boxes[onset]
+    on = onset_scores(model, config, data.val, horizon=data.horizon)
     model.set_calibration(1.0, 0.0)  # the crossing head's own probability, before the val calibration
     raw_f1 = evaluate(model, config, data.val, horizon=data.horizon)["val_f1"]
     return {"f1_raw": raw_f1, "windows": len(data.val), "ade": res["val_ade"], "fde": res["val_fde"], "f1": res["val_f1"],
             "always_f1": always,
             "cv_ade": metrics.ade(cv, data.val.future_boxes), "cv_fde": metrics.fde(cv, data.val.future_boxes),
-            "n_onset": len(onset), "ade_onset": on.get("val_ade", float("nan")),
-            "fde_onset": on.get("val_fde", float("nan")),
-            "cv_ade_onset": metrics.ade(cv[onset], true_on) if len(onset) else float("nan"),
-            "cv_fde_onset": metrics.fde(cv[onset], true_on) if len(onset) else float("nan"),
+            "n_onset": on["windows"], "ade_onset": on["ade"], "fde_onset": on["fde"],
+            "cv_ade_onset": on["cv_ade"], "cv_fde_onset": on["cv_fde"],
             "crop": model.config.use_crop, "flow_stats": model.config.use_flow_stats,
             "reads_crossing": model.config.trajectory_reads_crossing}
 

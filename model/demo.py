@@ -157,25 +157,35 @@ def beside_best_baseline(results: list[dict], window_set: str = WINDOW_SET) -> t
     return lines, numbers
 
 
+def onset_scores(model, config, windows, *, horizon: int) -> dict:
+    """ADE and FDE (px) of ``model`` (of run ``config``) and of constant velocity on the onset windows among
+    ``windows`` (those whose future holds the first step, :func:`model.windows.cut.onset_windows`): ``ade``,
+    ``fde``, ``cv_ade``, ``cv_fde`` (NaN where there is no such window) and ``windows``."""
+    from model.evaluation import baselines, metrics
+    from model.training.train import evaluate
+    from model.windows.cut import onset_windows
+
+    onset = windows.subset(np.flatnonzero(onset_windows(windows)))
+    if not len(onset):
+        return {**dict.fromkeys(("ade", "fde", "cv_ade", "cv_fde"), float("nan")), "windows": 0}
+    cv = baselines.constant_velocity(onset.obs_boxes, horizon)
+    ours = evaluate(model, config, onset, horizon=horizon)
+    return {"ade": ours["val_ade"], "fde": ours["val_fde"], "cv_ade": metrics.ade(cv, onset.future_boxes),
+            "cv_fde": metrics.fde(cv, onset.future_boxes), "windows": len(onset)}
+
+
 def onset_ade(checkpoint: Path, *, split: str = "test") -> dict:
-    """ADE (px) of ``checkpoint`` and of constant velocity on ``split``'s onset windows (those whose future
-    holds the first step) at the checkpoint's own horizon and protocol: ``model``, ``cv`` and ``windows``
-    (the ADEs are NaN where there is no such window)."""
+    """ADE (px) of ``checkpoint`` and of constant velocity on ``split``'s onset windows at the checkpoint's
+    own horizon and protocol (:func:`onset_scores`): ``model``, ``cv`` and ``windows``."""
     from dataclasses import replace
 
-    from model.evaluation import baselines, metrics
     from model.network.checkpoint import load_checkpoint, model_from_checkpoint
-    from model.training.train import _data, evaluate
-    from model.windows.cut import onset_windows
+    from model.training.train import _data
 
     model, config = model_from_checkpoint(load_checkpoint(checkpoint))
     data = _data(replace(config, val_split=split, resume=False, progress=False), progress=False)
-    onset = data.val.subset(np.flatnonzero(onset_windows(data.val)))
-    if not len(onset):
-        return {"model": float("nan"), "cv": float("nan"), "windows": 0}
-    cv = baselines.constant_velocity(onset.obs_boxes, data.horizon)
-    return {"model": evaluate(model, config, onset, horizon=data.horizon)["val_ade"],
-            "cv": metrics.ade(cv, onset.future_boxes), "windows": len(onset)}
+    onset = onset_scores(model, config, data.val, horizon=data.horizon)
+    return {"model": onset["ade"], "cv": onset["cv_ade"], "windows": onset["windows"]}
 
 
 def disk_estimate(config: DemoConfig) -> tuple[float, float]:
