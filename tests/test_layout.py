@@ -107,9 +107,9 @@ MOST_MODULES_A_ROOM = 10
 def _room(module: str) -> int:
     """The rank of a module ``model.<room>.<name>`` or ``model.<name>`` in the flow."""
     parts = module.split(".")
-    if len(parts) > 2 and parts[1] in ROOMS:
-        return ROOMS.index(parts[1])
-    return ROOM_OF_TOP.get(parts[1], ROOMS.index(parts[1]) if parts[1] in ROOMS else -1) if len(parts) > 1 else -1
+    if len(parts) < 2:
+        return -1
+    return ROOMS.index(parts[1]) if parts[1] in ROOMS else ROOM_OF_TOP.get(parts[1], -1)
 
 
 def model_imports(path: Path, root: Path = REPO) -> list[tuple[int, str]]:

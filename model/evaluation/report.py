@@ -202,8 +202,9 @@ def results_table(result: EvaluationResult) -> str:
 def _ours_by_method(result: EvaluationResult) -> dict[tuple[str, str, str], dict]:
     """(method, input set, decoding) -> its figures under the comparison's column names."""
     out: dict[tuple[str, str, str], dict] = {}
+    layout = _rows(result)
     for r in result.results:
-        out.setdefault((r["method"], r.get("inputs", "-"), r["decoding"]), {}).update(_rows(result).figures(r))
+        out.setdefault((r["method"], r.get("inputs", "-"), r["decoding"]), {}).update(layout.figures(r))
     return out
 
 
