@@ -364,7 +364,7 @@ def test_a_checkpoint_without_vae_gets_no_sampled_pass_and_the_report_says_so(tm
                                          baselines=("constant_velocity",)))
     decodings = {r["decoding"] for r in result.results if r["source"] == "checkpoint"}
     assert decodings == {"deterministic"}
-    assert any("ptinet[best] has no VAE: its 4 sampled passes would all equal the deterministic one" in n
+    assert any("ptinet[best] has neither a VAE nor a future latent: its 4 sampled passes would all equal the deterministic one" in n
                for n in result.notes)
 
 
@@ -422,3 +422,25 @@ def test_a_pcpa_threshold_is_chosen_on_vals_samples_not_their_steps(tmp_path):
     per_step = M.f1_threshold(val.future_crossing, rising(val).crossing_prob)
     assert per_step != pytest.approx(0.6)  # what the threshold was before: the test tells the two apart
     assert {w["threshold_on"] for w in report.window_sets} == {"per_window"}  # the report says which rule it was
+
+
+def test_a_model_that_samples_only_its_future_gets_best_of_k_rows_with_their_spread(tmp_path):
+    from dataclasses import replace as swap
+
+    import torch
+
+    from model.network.config import ModelConfig, TrainConfig
+    from model.training.train import run_train
+    from model_shards import make_shards
+
+    torch.set_num_threads(1)
+    make_shards(tmp_path / "shards", tracks=4, length=80)
+    tiny = ModelConfig(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4, use_vae=False, future_latent=3)
+    ckpt = run_train(TrainConfig(shards=str(tmp_path / "shards"), out=str(tmp_path / "run"), epochs=1, threads=1,
+                                 progress=False, model=tiny)).best
+    config = EvaluateConfig(shards=tmp_path / "shards", split="val", checkpoint=ckpt, samples=3, baselines=())
+    rows = {(r["decoding"], r["window_set"]): r for r in run_evaluate(config).results}
+    best, det = rows[("best_of_3", "1.5s")], rows[("deterministic", "1.5s")]
+    assert best["endpoint_diversity_px"] > 0
+    assert best["n_windows"] == det["n_windows"] > 0 and np.isfinite(best["trajectory"]["ADE"])
+    assert not any("neither a VAE" in n for n in run_evaluate(swap(config, samples=2)).notes)

@@ -202,3 +202,23 @@ def test_a_trajectory_reading_the_crossing_probability_exports(fmt, tmp_path):
         model.trajectory_decoder.crossing_velocity[-1].bias.zero_()
         without = model(batch, horizon=8, sample=False)["boxes"]
     assert float((eager["boxes"] - without).abs().max()) > 1  # pixels
+
+
+def test_a_model_with_a_future_latent_exports_its_deterministic_path(tmp_path):
+    """future_latent on: the export is the prior mean's one pass, equal to the eager deterministic model within
+    1e-3 px; the future boxes are not among its inputs."""
+    from inputkit import tiny_checkpoint
+
+    from model.serving.export import example_inputs
+
+    torch.set_num_threads(1)
+    path = tiny_checkpoint(tmp_path / "ckpt.pt", future_latent=3)
+    export_checkpoint(path, tmp_path / "m.pt", fmt="torchscript")
+    model, config = model_from_checkpoint(load_checkpoint(path))
+    assert model.future_latent is not None
+    forward, _ = load_exported(tmp_path / "m.pt")
+    batch = dict(zip(["obs_boxes", "image_size", "ego"], example_inputs(model, config.obs_len, rows=5)))
+    with torch.no_grad():
+        eager = model(batch, horizon=8, sample=False)
+        boxes, _ = forward(batch)
+    assert float((boxes.double() - eager["boxes"].double()).abs().max()) <= 1e-3

@@ -252,8 +252,9 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
         notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
     method = checkpoint_method(path, samples=config.samples, batch_size=config.batch_size, seed=config.seed,
                                ckpt=loaded, device=config.device)
-    if config.samples and not loaded["config"].get("model", {}).get("use_vae", True):
-        notes.append(f"{method.name} has no VAE: its {config.samples} sampled passes would all equal the deterministic "
+    model_fields = loaded["config"].get("model", {})
+    if config.samples and not (model_fields.get("use_vae", True) or model_fields.get("future_latent", 0)):
+        notes.append(f"{method.name} has neither a VAE nor a future latent: its {config.samples} sampled passes would all equal the deterministic "
                      "one, so none was drawn (no best-of-K rows)")
     return about, method
 

@@ -132,6 +132,11 @@ class ModelConfig:
                                                           "step (as PIEPredict feeds intention into trajectory) and "
                                                           "adds p times a learnt crossing velocity; needs "
                                                           "crossing_head steps.")
+    future_latent: int = setting(0, help="Latent size of a conditional VAE over the future path (0: none): the "
+                                         "trajectory decoder reads a z drawn, in training, from a posterior that "
+                                         "sees the true future (beta weighs its KL to the prior); the "
+                                         "deterministic prediction decodes the prior's mean, sampled passes "
+                                         "draw from the prior (best-of-K).")
 
     def __post_init__(self):
         if self.trajectory_output not in TRAJECTORY_OUTPUTS:
@@ -154,6 +159,8 @@ class ModelConfig:
         if self.trajectory_reads_crossing and self.crossing_head != "steps":
             raise ValueError("ModelConfig.trajectory_reads_crossing needs crossing_head 'steps' (a probability per "
                              f"step), got {self.crossing_head!r}")
+        if self.future_latent < 0:
+            raise ValueError(f"ModelConfig.future_latent must be >= 0 (0: none), got {self.future_latent}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
         for name in ("hidden", "latent", "layers", "attributes_hidden", "decoder_hidden", "frame_downsample",
@@ -212,7 +219,7 @@ class LossConfig:
 
     lambda_traj: float = setting(1.0, help="Weight of beta * KL + trajectory loss + lambda_recon * recon.")
     lambda_int: float = setting(1.0, help="Weight of the intention BCE.")
-    beta: float = setting(1.0, help="Weight of the VAE KL terms.")
+    beta: float = setting(1.0, help="Weight of the KL terms: the VAE encoders' and the future latent's.")
     lambda_recon: float = setting(1.0, help="Weight of the VAE reconstruction NLL.")
     trajectory: str = setting("rmse", help="Trajectory loss: RMSE of image-normalised boxes (the paper's), or mean "
                                            "centre + size displacement in image heights (what ADE scores).",
@@ -566,7 +573,9 @@ def ignored_fields(config: TrainConfig) -> dict[str, str]:
     (a try that changes nothing), so the command line refuses it."""
     m, why = config.model, {}
     if not m.use_vae:
-        why.update(dict.fromkeys(("latent", "beta", "lambda_recon"), "use_vae is off: no VAE"))
+        why.update(dict.fromkeys(("latent", "lambda_recon"), "use_vae is off: no VAE"))
+        if not m.future_latent:
+            why["beta"] = "use_vae is off and future_latent is 0: no KL term"
     if config.frames is False:
         why.update(dict.fromkeys(("frame_downsample", "frame_feature", "conv_filters", "conv_kernel"), "frames is off"))
     if config.flow is False:

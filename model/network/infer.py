@@ -86,8 +86,8 @@ def padded(batch: dict, rows: int = MIN_ROWS) -> tuple[dict, int]:
 
 
 def sampled_passes(model, samples: int) -> int:
-    """How many of ``samples`` sampled passes ``model`` gets: all with a VAE, none without one."""
-    return samples if model.config.use_vae else 0
+    """How many of ``samples`` sampled passes ``model`` gets: all with a VAE or a future latent, none without."""
+    return samples if model.config.use_vae or model.config.future_latent else 0
 
 
 @torch.no_grad()
@@ -95,7 +95,7 @@ def predict_windows(model, config, windows: Windows, *, horizon: int, samples: i
                     seed: int = 0) -> Prediction:
     """Predict ``horizon`` future steps for every window (``config``: the run's ``TrainConfig``).
 
-    A model without a VAE draws nothing, so its sampled passes would all equal the deterministic one:
+    A model without a VAE or a future latent draws nothing, so its sampled passes would all equal the deterministic one:
     it gets none whatever ``samples`` says (``sampled_boxes`` None); see :func:`sampled_passes`."""
     if horizon < 1:
         raise ValueError(f"predict_windows: horizon must be >= 1, got {horizon}")

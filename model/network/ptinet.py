@@ -45,6 +45,7 @@ from pipeline.schema import CROP_SIZE, FLOW_STATS_COLUMNS, FRAME_HEIGHT, FRAME_W
 
 from .config import CONTEXT_GROUPS, SEQUENCE_GROUPS, LossConfig, ModelConfig
 from .encoders import AttributeMLP, CropEncoder, FlowEncoder, FlowStatsEncoder, FrameEncoder, LSTMEncoder, LSTMVAE
+from .future_latent import FutureCVAE
 
 
 class GroupCoder(nn.Module):
@@ -401,13 +402,16 @@ def _rename_legacy_keys(module, state_dict, prefix, *args) -> None:
 
 class PTINet(nn.Module):
     """The multi-task model: ``encoders`` (:class:`ObservationEncoder`) -> F -> ``trajectory_decoder``
-    (:class:`TrajectoryDecoder`) and ``crossing_head`` (a :class:`CrossingHead`), stepped together.
+    (:class:`TrajectoryDecoder`) and ``crossing_head`` (a :class:`CrossingHead`), stepped together. With a
+    ``future_latent`` (:class:`model.network.future_latent.FutureCVAE`), the trajectory decoder reads
+    ``[F, z]``: in training ``z`` comes from the posterior, which reads the batch's ``future_boxes``; out of
+    training from the prior (its mean when not sampling), and the future is not read.
     Build it from a :class:`ModelConfig` with :func:`build_ptinet`; ``config`` is the one it was built from
     (what its callers read the input layout from).
 
     ``forward(batch, horizon=n)`` returns ``boxes`` (B, n, 4) float64 pixels, ``boxes_norm`` (B, n, 4)
     image-normalised, ``cross_logit`` (B, n), ``kl`` (B,) and ``recon`` (B,) (sums over the VAE
-    blocks; zeros without VAE).
+    blocks and the future latent's KL; zeros without either).
 
     ``batch`` holds ``obs_boxes`` (B, m, 4) pixels, ``image_size`` (B, 2)
     (width, height), the raw codes ``behaviour``
@@ -418,18 +422,21 @@ class PTINet(nn.Module):
     """
 
     def __init__(self, *, encoders: ObservationEncoder, trajectory_decoder: TrajectoryDecoder,
-                 crossing_head: CrossingHead, config: ModelConfig):
+                 crossing_head: CrossingHead, config: ModelConfig, future_latent: FutureCVAE | None = None):
         super().__init__()
-        for name, part in (("trajectory_decoder", trajectory_decoder), ("crossing_head", crossing_head)):
-            if part.feature_dim != encoders.feature_dim:
-                raise ValueError(f"PTINet: the {name} expected F of {part.feature_dim} features, "
-                                 f"the encoders give {encoders.feature_dim}")
+        latent = future_latent.latent if future_latent is not None else 0
+        for name, part, extra in (("trajectory_decoder", trajectory_decoder, latent), ("crossing_head", crossing_head, 0),
+                                  ("future_latent", future_latent, 0)):
+            if part is not None and part.feature_dim != encoders.feature_dim + extra:
+                raise ValueError(f"PTINet: the {name} expected F of {part.feature_dim - extra} features, the encoders "
+                                 f"give {encoders.feature_dim}" + (f" (and the future latent {extra})" if extra else ""))
         self.config = config
         self.register_buffer("vel_std", torch.ones(4))
         # (scale, shift) of the crossing logit (model.network.calibration): the identity while training; set from the
         # checkpoint's record, not its state dict, so that weights and calibration are loaded and fitted apart
         self.register_buffer("crossing_calibration", torch.tensor([1.0, 0.0]), persistent=False)
         self.encoders, self.trajectory_decoder, self.crossing_head = encoders, trajectory_decoder, crossing_head
+        self.future_latent = future_latent
         self.register_load_state_dict_pre_hook(_rename_legacy_keys)
 
     @property
@@ -473,7 +480,13 @@ class PTINet(nn.Module):
             raise ValueError(f"PTINet: horizon must be >= 1, got {horizon}")
         sample = self.training if sample is None else sample
         feature, last, kl, recon = self.encode(batch, sample=sample, media=media)
-        vel, logits = self.decode(feature, last, self.base_velocity(batch), horizon)
+        trajectory_feature = feature
+        if self.future_latent is not None:
+            future = batch["future_boxes"].float() / self._scale(batch) if self.training else None
+            z, kl_z = self.future_latent(feature, sample=sample, future=future, last_box=last[:, :4], vel_std=self.vel_std)
+            trajectory_feature, kl = torch.cat([feature, z], dim=1), kl + kl_z
+        vel, logits = self.decode(feature, last, self.base_velocity(batch), horizon,
+                                  trajectory_feature=trajectory_feature)
         steps = torch.cumsum(vel * self.vel_std, dim=1)
         boxes_norm = last[:, None, :4] + steps
         # Pixels in float64, from the last observed pixel box: a float32 coordinate near 1920 px is too coarse
@@ -488,12 +501,14 @@ class PTINet(nn.Module):
         """Output ``scale * logit + shift`` as ``cross_logit`` (:mod:`model.network.calibration`); (1, 0) is the raw logit."""
         self.crossing_calibration.copy_(torch.tensor([scale, shift], dtype=self.crossing_calibration.dtype))
 
-    def decode(self, feature: torch.Tensor, last: torch.Tensor, base: torch.Tensor,
-               horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def decode(self, feature: torch.Tensor, last: torch.Tensor, base: torch.Tensor, horizon: int, *,
+               trajectory_feature: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Both decoders, stepped together: F (B, D), the last observed ``[box, vel]`` (B, 8) and
         :meth:`base_velocity` (B, 4) -> velocities (B, horizon, 4) in ``vel_std`` units and crossing
-        logits (B, horizon)."""
-        trajectory = self.trajectory_decoder.start(feature, last=last, base=base, vel_std=self.vel_std)
+        logits (B, horizon). ``trajectory_feature``: what the trajectory decoder reads instead of F
+        (``[F, z]`` with a future latent)."""
+        trajectory_feature = feature if trajectory_feature is None else trajectory_feature
+        trajectory = self.trajectory_decoder.start(trajectory_feature, last=last, base=base, vel_std=self.vel_std)
         crossing = self.crossing_head.start(feature)
         vels = []
         for _ in range(horizon):
@@ -555,14 +570,19 @@ def build_crossing_head(config: ModelConfig, *, feature_dim: int) -> CrossingHea
 
 def build_ptinet(config: ModelConfig) -> PTINet:
     """The :class:`PTINet` that ``config`` describes. The parts are built in a fixed order (encoders, trajectory
-    decoder, crossing head), so that one seed gives one set of initial weights."""
+    decoder, crossing head, future latent), so that one seed gives one set of initial weights, and a model
+    without a future latent the weights it had before there was one."""
     encoders = build_encoders(config)
-    trajectory_decoder = TrajectoryDecoder(feature_dim=encoders.feature_dim, hidden=config.decoder_hidden,
+    trajectory_decoder = TrajectoryDecoder(feature_dim=encoders.feature_dim + config.future_latent,
+                                           hidden=config.decoder_hidden,
                                            every_step=config.decoder_feature == "every_step",
                                            output=config.trajectory_output,
                                            reads_crossing=config.trajectory_reads_crossing)
     crossing_head = build_crossing_head(config, feature_dim=encoders.feature_dim)
-    return PTINet(encoders=encoders, trajectory_decoder=trajectory_decoder, crossing_head=crossing_head, config=config)
+    future_latent = (FutureCVAE(feature_dim=encoders.feature_dim, latent=config.future_latent, hidden=config.hidden)
+                     if config.future_latent else None)
+    return PTINet(encoders=encoders, trajectory_decoder=trajectory_decoder, crossing_head=crossing_head, config=config,
+                  future_latent=future_latent)
 
 
 def trajectory_loss(boxes_norm: torch.Tensor, batch: dict, kind: str, *, prefixes: tuple[int, ...] = ()) -> torch.Tensor:
