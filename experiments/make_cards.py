@@ -67,13 +67,14 @@ ENTRIES = (
           "pcpa-all-e20jus (one crossing logit a sample): mean val F1 on JAAD_all 0.734 against pcpa-all-e20ju's 0.732 "
           "at seeds 0 and 1 (experiments/jaad/tries.md), a difference well inside e20ju's own spread over seeds 0-3 "
           "(0.682-0.745)"),
-    Entry("pie-observable", "pie", "observable", "pie-e20es", "trajectory",
+    Entry("pie-observable", "pie", "observable", "pie-e30es", "trajectory",
           "future boxes of every tracked pedestrian",
           "the pie-protocol trajectory model from observable inputs",
-          "20 epochs, encoder features at every decoder step (pie-e20es): val MSE@45 911 and 940 against 1137 and 1088 "
-          "for 10 epochs with F at every step at seeds 0 and 1 (experiments/jaad/tries.md)",
-          code_note="not recorded: trained before checkpoints kept their code commit; the file and its test reports "
-                    "were committed in e7964ed3aac9cd8bd705d6fbd27f0600847e329b"),
+          "30 epochs, encoder features at every decoder step (pie-e30es), seed 0, the best of its 3 seeds on val: val "
+          "MSE@45 865, 875 and 901 against pie-e20es's 921-963 over seeds 0-3 (experiments/jaad/val_pie-e30es.md, "
+          "val_spread.md)",
+          code_note="not recorded: trained at 8d1b5f6 from a git archive; experiments/jaad/checks/same_training.sh "
+                    "finds that commit's training bit-equal to 4df2050's, at which seed 2 was trained"),
 )
 
 # (card metric name, window set, where in the result row, key, unit, digits): the columns benchmarks.md shows

@@ -89,8 +89,9 @@ TABLES = (
           "`pie` protocol (PIEPredict's, also BiTraP's and SGNet's: every pedestrian, 15 frames observed, 45 "
           "predicted), JAAD test of the `default` split, MSE in px².",
           tuple(Column(m, "45f", m, m) for m in ("MSE@15", "MSE@30", "MSE@45", "C_MSE", "CF_MSE")),
-          (Row("ours (`pie-observable`): pie windows, 20 epochs, encoder features at every decoder step", "observable",
-               ("benchmarks/eval_pie_observable_pie-e20es-s*.json",)),
+          (Row("ours (`pie-observable`): pie windows, 30 epochs, encoder features at every decoder step", "observable",
+               ("benchmarks/eval_pie_observable_pie-e30es-s*.json",)),
+           Row("ours, the same trained 20 epochs", "observable", ("benchmarks/eval_pie_observable_pie-e20es-s*.json",)),
            Row("ours, pie windows", "annotated", ("benchmarks/eval_pie_annotated_s*.json",))),
           ("constant_velocity", "linear_regression"), 0),
     Table("pcpa", "pcpa", "default",
