@@ -39,6 +39,9 @@ TRAINED_ON = {None: "pie windows", "ptinet": "ptinet windows", "pcpa-all": "PCPA
               "pcpa-beh-ft-e20j": "PCPA samples of JAAD_beh, fine-tuned at lr 1e-4 from pcpa-all-e20j (tries.md)",
               "pie-e10es": "pie windows, 10 epochs, F at every decoder step (tries.md)",
               "pie-e20es": "pie windows, 20 epochs, F at every decoder step (tries.md)",
+              "pie-e30es": "pie windows, 30 epochs, F at every decoder step (val_pie-e30es.md)",
+              "ptinet-e20es-rc": "ptinet windows, 20 epochs, F at every decoder step, the trajectory reading the "
+                                 "crossing head (reads_crossing.md)",
               "ptinet-e20es": "ptinet windows, 20 epochs, F at every decoder step (tries_ptinet.md)",
               "ptinet-e20esj": "ptinet windows, 20 epochs, F at every decoder step, intention decoder reads the "
                                "decoded trajectory (tries_ptinet.md)",
