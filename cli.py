@@ -765,7 +765,8 @@ def _threshold_reason(text: str, split: str) -> str:
               help="The split scored (the train split fits the baselines; val chooses --threshold val).")
 @split_scheme_option()
 @click.option("--samples", type=click.IntRange(min=0), default=20, show_default=True,
-              help="K for the model's best-of-K (0: deterministic only).")
+              help="K for the model's best-of-K (0: deterministic only): K futures drawn from its VAE encoders or "
+                   "its future latent (--set future_latent=Z); a model with neither gets no best-of-K row.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=256, show_default=True,
               help="Windows per forward pass of the checkpoint (results do not depend on it).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the model's samples.")
