@@ -51,12 +51,13 @@ ENTRIES = (
           "the joint model on the ptinet protocol from annotated inputs (the paper's setting, without frames or flow)",
           "main's set-up (the lean preset on ptinet windows), seeds 0-2; of the annotated tries on val at seeds 0 and 1 "
           "(experiments/jaad/tries_ptinet.md), each with a lower mean ADE at 1.5 s had a lower mean window AUC"),
-    Entry("ptinet-observable", "ptinet", "observable", "ptinet-e20es", *PTINET_TASK,
-          "the same joint model from what a car has online (boxes and its own motion)",
-          "20 epochs, encoder features at every decoder step (ptinet-e20es): val ADE at 1.5 s and window AUC above "
-          "the observable base at seeds 0 and 1 (experiments/jaad/tries_ptinet.md); ptinet-e20esj, its crossing also "
-          "reading the decoded trajectory, had a higher mean val window AUC (0.766 against 0.736) for a higher mean "
-          "ADE (33.21 against 32.43 px)"),
+    Entry("ptinet-observable", "ptinet", "observable", "ptinet-e20es-rc", *PTINET_TASK,
+          "the same joint model from what a car has online (boxes and its own motion), its path following its "
+          "crossing head",
+          "ptinet-e20es (20 epochs, encoder features at every decoder step) with the trajectory decoder reading the "
+          "crossing head (trajectory_reads_crossing), seed 1, the lowest val ADE at 1.5 s of its 3 seeds (30.77 px); "
+          "the 3 seeds' val ADE 19.37 / 31.35 px at 1.0 / 1.5 s, against ptinet-e20es's 19.77-19.97 / 32.42-32.43 "
+          "at seeds 0 and 1 (experiments/jaad/reads_crossing.md, tries_ptinet.md)"),
     Entry("realtime-observable", "ptinet", "observable", "realtime", *PTINET_TASK,
           "the real-time observable model, the one recommended for `ptinet stream` (64 units, one layer per encoder)",
           "--preset realtime's set-up on observable inputs, 3 seeds (experiments/jaad/run.sh realtime)"),
