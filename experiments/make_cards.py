@@ -75,7 +75,7 @@ ENTRIES = (
           "MSE@45 865, 875 and 901 against pie-e20es's 921-963 over seeds 0-3 (experiments/jaad/val_pie-e30es.md, "
           "val_spread.md)",
           code_note="not recorded: trained at 8d1b5f6 from a git archive; experiments/jaad/checks/same_training.sh "
-                    "finds that commit's training bit-equal to 4df2050's, at which seed 2 was trained"),
+                    "finds that commit's training bit-equal to d03f603's, at which seed 2 was trained"),
 )
 
 # (card metric name, window set, where in the result row, key, unit, digits): the columns benchmarks.md shows
@@ -154,8 +154,11 @@ def card(entry: Entry, zoo: Path = ZOO, folder: Path = REPORTS) -> dict:
         metrics.append({"name": name, "window_set": window_set, "where": where, "key": key, "unit": unit,
                         "digits": digits, "file": figure(own_report, window_set, where, key),
                         "study": {"mean": sum(values) / len(values), "min": min(values), "max": max(values)}})
-    code = ckpt.get("code") or own_report["checkpoint"].get("trained_code")
-    source = "checkpoint" if ckpt.get("code") else "report" if code else None
+    # a record without a commit (a run from a git archive) says nothing the entry's note does not say better
+    recorded = [(c, where) for c, where in ((ckpt.get("code"), "checkpoint"),
+                                            (own_report["checkpoint"].get("trained_code"), "report"))
+                if c and c.get("commit")]
+    code, source = recorded[0] if recorded else (None, None)
     data = own_report["data"]
     return {
         "name": entry.name,
