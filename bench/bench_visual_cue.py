@@ -108,7 +108,6 @@ def train_config(shards: Path, out: Path, *, visual: tuple[str, ...], seed: int,
     )
 
 
-
 def score(checkpoint: Path, *, split: str = "test") -> dict:
     """ADE/FDE (px) and per-step crossing F1 of ``checkpoint`` (calibrated as it loads, and ``f1_raw`` with
     the crossing head's own probability) and of constant velocity on ``split``'s windows, and ADE/FDE on its

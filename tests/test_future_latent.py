@@ -118,7 +118,7 @@ def test_beta_is_a_setting_of_a_run_with_a_future_latent():
     assert "beta" not in ignored_fields(sampled) and "latent" in ignored_fields(sampled)
 
 
-def test_predict_windows_draws_sampled_passes_from_the_prior():
+def test_a_model_with_a_future_latent_gets_its_sampled_passes():
     from model.network.infer import sampled_passes
 
     net, _ = _net(future_latent=4)

@@ -109,6 +109,7 @@ class Method:
     inputs: str = "observable"  # the input set (model.network.config.INPUT_SETS) the method needs
     # The predictions a crossing threshold is chosen on (no sampled passes); None: ``predict``.
     predict_deterministic: Callable[[Windows], MethodOutput] | None = None
+    stochastic: bool = False  # its sampled passes draw (ModelConfig.stochastic); a baseline's never do
 
 
 @dataclass
@@ -198,7 +199,7 @@ def checkpoint_method(path: Path, *, samples: int, batch_size: int, seed: int, c
         return MethodOutput(boxes=p.boxes, crossing_prob=p.crossing_prob, sampled_boxes=p.sampled_boxes)
 
     return Method(f"ptinet[{Path(path).stem}]", "checkpoint", predict, inputs=model.config.inputs_label,
-                  predict_deterministic=lambda w: predict(w, samples=0))
+                  predict_deterministic=lambda w: predict(w, samples=0), stochastic=model.config.stochastic)
 
 
 def score(method: Method, out: MethodOutput, windows: Windows, ws: WindowSet, *, samples: int, threshold: float) -> list[dict]:
@@ -252,10 +253,9 @@ def _checkpoint(config: EvaluateConfig, protocol, sets: list[WindowSet], index: 
         notes.append(f"the checkpoint was trained or validated on the {config.split!r} split itself")
     method = checkpoint_method(path, samples=config.samples, batch_size=config.batch_size, seed=config.seed,
                                ckpt=loaded, device=config.device)
-    model_fields = loaded["config"].get("model", {})
-    if config.samples and not (model_fields.get("use_vae", True) or model_fields.get("future_latent", 0)):
-        notes.append(f"{method.name} has neither a VAE nor a future latent: its {config.samples} sampled passes would all equal the deterministic "
-                     "one, so none was drawn (no best-of-K rows)")
+    if config.samples and not method.stochastic:
+        notes.append(f"{method.name} has neither a VAE nor a future latent: its {config.samples} sampled passes would "
+                     "all equal the deterministic one, so none was drawn (no best-of-K rows)")
     return about, method
 
 

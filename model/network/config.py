@@ -184,6 +184,12 @@ class ModelConfig:
         return getattr(self, f"use_{group}") and self.width(group) > 0
 
     @property
+    def stochastic(self) -> bool:
+        """Whether a sampled pass draws anything: VAE encoders or a future latent. Without either, every sampled
+        pass would equal the deterministic one."""
+        return self.use_vae or self.future_latent > 0
+
+    @property
     def input_set(self) -> str:
         """The smallest of :data:`INPUT_SETS` holding every group this model reads: what it needs to run."""
         return "annotated" if any(self.active(g) for g in ANNOTATED_GROUPS) else "observable"
@@ -574,7 +580,7 @@ def ignored_fields(config: TrainConfig) -> dict[str, str]:
     m, why = config.model, {}
     if not m.use_vae:
         why.update(dict.fromkeys(("latent", "lambda_recon"), "use_vae is off: no VAE"))
-        if not m.future_latent:
+        if not m.stochastic:
             why["beta"] = "use_vae is off and future_latent is 0: no KL term"
     if config.frames is False:
         why.update(dict.fromkeys(("frame_downsample", "frame_feature", "conv_filters", "conv_kernel"), "frames is off"))

@@ -87,7 +87,7 @@ def padded(batch: dict, rows: int = MIN_ROWS) -> tuple[dict, int]:
 
 def sampled_passes(model, samples: int) -> int:
     """How many of ``samples`` sampled passes ``model`` gets: all with a VAE or a future latent, none without."""
-    return samples if model.config.use_vae or model.config.future_latent else 0
+    return samples if model.config.stochastic else 0
 
 
 @torch.no_grad()
