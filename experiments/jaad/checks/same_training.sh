@@ -1,19 +1,27 @@
 #!/usr/bin/env bash
-# Does a study's training give the same weights at two commits? Trains the pie base's settings
-# (try_pie-e30es_observable, 2 epochs) on small synthetic shards in a worktree of each commit and
-# compares the last checkpoints tensor by tensor. Usage: same_training.sh OLD_COMMIT NEW_COMMIT
+# Does a study's training give the same weights at two commits? Trains the study's first run, as run_study.py
+# would (its settings, read from the study file of the current checkout), for 2 epochs on small synthetic shards
+# in a worktree of each commit and compares the last checkpoints tensor by tensor.
+# Usage: same_training.sh OLD_COMMIT NEW_COMMIT [STUDY, default try_pie-e30es_observable]
 set -euo pipefail
-old=$1 new=$2 repo=$(git rev-parse --show-toplevel) tmp=$(mktemp -d)
+old=$1 new=$2 name=${3:-try_pie-e30es_observable} repo=$(git rev-parse --show-toplevel) tmp=$(mktemp -d)
 trap 'git -C "$repo" worktree remove --force "$tmp/old"; git -C "$repo" worktree remove --force "$tmp/new"; rm -rf "$tmp"' EXIT
 git -C "$repo" worktree add -q --detach "$tmp/old" "$old"
 git -C "$repo" worktree add -q --detach "$tmp/new" "$new"
 PYTHONPATH="$tmp/new:$tmp/new/tests" python -c "from model_shards import make_shards; make_shards('$tmp/shards', tracks=12, length=120)"
-args=(--preset paper --set hidden=128 --set decoder_hidden=128 --set batch_size=32 --set lr=0.001 --set epochs=2
-      --set threads=1 --set progress=false --set trajectory_output=residual_cv --set use_vae=false
-      --set trajectory=displacement --set mirror=true --set lambda_traj=10 --set best_by=val_ade
-      --set decoder_feature=every_step --set scheme=default --set protocol=pie --set inputs=observable --seed 2)
 for tree in old new; do
-  (cd "$tmp/$tree" && OMP_NUM_THREADS=1 PYTHONPATH="$tmp/$tree" python -m cli train "$tmp/shards" --out "$tmp/run_$tree" "${args[@]}" >/dev/null)
+  mapfile -t argv < <(PYTHONPATH="$repo/experiments" python - "$name" "$tmp" "$tree" <<'PY'
+import sys
+import run_study as study
+name, tmp, tree = sys.argv[1:]
+s = study.load(name)
+s.fields = {**s.fields, "epochs": 2, "progress": False}
+argv = study.runs_of(s, study.Dirs(work=f"{tmp}/work", shards=f"{tmp}/shards"))[0].train[2:]  # past "ptinet train"
+argv[argv.index("--out") + 1] = f"{tmp}/run_{tree}"
+print("\n".join(argv))
+PY
+)
+  (cd "$tmp/$tree" && OMP_NUM_THREADS=1 PYTHONPATH="$tmp/$tree" python -m cli train "${argv[@]}" >/dev/null)
 done
 python - "$tmp" <<'PY'
 import sys, torch
