@@ -37,7 +37,8 @@ def _index(data, n: int) -> int:
 def tiny_checkpoint(out: Path, *, horizon: int = 8, **model) -> Path:
     """:data:`OBSERVABLE` (boxes and ego) with an 8-unit random model and a ``horizon``-frame future: the
     readers' checks need a model, not a good one, and this one answers a frame in about a millisecond.
-    ``model``: other model fields (``trajectory_reads_crossing=True``)."""
+    Its trajectory decoder is the plain one, whatever the zoo file's is; ``model``: other model fields
+    (``trajectory_reads_crossing=True``)."""
     import torch
 
     from model.network.checkpoint import load_checkpoint, save_checkpoint
@@ -46,7 +47,8 @@ def tiny_checkpoint(out: Path, *, horizon: int = 8, **model) -> Path:
 
     ckpt = load_checkpoint(OBSERVABLE)
     config = TrainConfig.from_dict(ckpt["config"])
-    changes = dict(hidden=8, latent=4, decoder_hidden=8, attributes_hidden=4, **model)
+    changes = {"hidden": 8, "latent": 4, "decoder_hidden": 8, "attributes_hidden": 4, "trajectory_reads_crossing": False,
+               **model}
     small = replace(config.model, **changes)
     torch.manual_seed(0)
     ckpt["config"]["model"].update(changes)
